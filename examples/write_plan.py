@@ -1,0 +1,76 @@
+"""Write a sagin-plan/1 plan with the library, the way your own solver would.
+
+The strategy is deliberately plain: UAV j flies one cell per slot toward GT j mod K and stays
+there; in slot n every UAV votes for GT n mod K (round-robin TDMA) and recommends the RIS phases
+that align the cascaded link from its own antenna to that GT; the slot lasts the mid duration,
+raised where M4 requires. Score the result with ``python -m sagin_bench.evaluate``.
+
+    python examples/write_plan.py --scenario dense_gts --instance 0 --out plan.json
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from sagin_bench.physics.antenna import antenna_positions_m
+from sagin_bench.physics.kinematics import apply_moves, fleet_slot_duration_s
+from sagin_bench.physics.ris import aligned_phases_rad, ris_link
+from sagin_bench.plan import Plan, save_plan
+from sagin_bench.scenario import load_scenario
+from sagin_bench.system import SystemModel
+
+
+def write_plan(family: str, instance: int) -> Plan:
+    """Build the plan described in the module docstring."""
+    sc = load_scenario(family, instance)
+    model = SystemModel.build(sc)
+    g, u = sc.grid, sc.uavs
+    j, k = sc.num_uavs, sc.num_gts
+    target = torch.round(model.gt_m[torch.arange(j) % k, :2] / g.cell_m).long()
+    target[:, 0].clamp_(0, g.nx - 1)
+    target[:, 1].clamp_(0, g.ny - 1)
+    centre_ma = int(torch.linalg.vector_norm(model.ma_offsets_m, dim=-1).argmin())
+    cells, levels = torch.tensor(u.start_cells), torch.tensor(u.start_levels)
+    out = {key: [] for key in ("cells", "levels", "slot_s", "ma", "votes", "phases")}
+    out["cells"].append(cells)
+    out["levels"].append(levels)
+    for n in range(sc.num_slots):
+        gap = target - cells
+        use_x = gap[:, 0].abs() >= gap[:, 1].abs()
+        hor = torch.where(use_x, torch.where(gap[:, 0] > 0, 2, 3), torch.where(gap[:, 1] > 0, 0, 1))
+        hor = torch.where((gap == 0).all(dim=-1), 4, hor)          # north, south, east, west, hover
+        new_cells, new_levels = apply_moves(cells, levels, hor, torch.full((j,), 2), g.nx, g.ny,
+                                            g.level_min, g.level_max)
+        step_h = (new_cells - cells).abs().sum(-1).double() * g.cell_m
+        step_v = (new_levels - levels).abs().double() * g.level_m
+        mid = torch.full((j,), 0.5 * (u.slot_min_s + u.slot_max_s), dtype=torch.float64)
+        t = fleet_slot_duration_s(mid, step_h, step_v, u.vmax_h_mps, u.vmax_v_mps)
+        served = n % k
+        antenna = antenna_positions_m(model.positions_m(new_cells, new_levels), model.ma_offsets_m,
+                                      torch.full((j,), centre_ma))
+        g_ur = ris_link(antenna, model.ris, sc.radio.wavelength_m, sc.radio.xi)
+        phases = aligned_phases_rad(g_ur, model.g_rg[served])
+        cells, levels = new_cells, new_levels
+        for key, value in (("cells", cells), ("levels", levels), ("slot_s", t), ("ma", torch.full((j,), centre_ma)),
+                           ("votes", torch.full((j,), served)), ("phases", phases)):
+            out[key].append(value)
+    arrays = {key: torch.stack(values).numpy() for key, values in out.items()}
+    arrays["slot_s"] = np.asarray(arrays["slot_s"], dtype=np.float64)
+    return Plan(**arrays, solver="examples/write_plan.py", meta={"family": family, "instance": instance})
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="dense_gts")
+    parser.add_argument("--instance", type=int, default=0)
+    parser.add_argument("--out", required=True, help="output path, .json or .npz")
+    args = parser.parse_args()
+    save_plan(write_plan(args.scenario, args.instance), args.out)
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

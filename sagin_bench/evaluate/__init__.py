@@ -1,0 +1,109 @@
+"""The one judge: strict scoring of any sagin-plan/1 plan on a scenario (M18, M18b, M19, C1..C8, M20).
+
+``evaluate`` never repairs a plan: it scores exactly the positions, durations, MA positions, votes
+and phases it is given, through the same ``SystemModel`` the environment uses, and lists every
+violated constraint. See docs/formats.md for the result format.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..physics.energy import propulsion_power_w, slot_energy_j
+from ..physics.kinematics import speeds_mps
+from ..physics.scheduling import delivered_bits, scheduled_gt
+from ..plan import Plan, check_plan_fits
+from ..scenario import Scenario
+from ..system import SystemModel
+from .constraints import REL_TOL, Violation, check_constraints
+
+__all__ = ["REL_TOL", "Evaluation", "Violation", "evaluate"]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """The score of one plan. ``to_json_dict`` gives exactly the formats.md result."""
+
+    energy_j: float
+    energy_per_uav_j: list[float]
+    bits_per_gt: list[float]
+    energy_per_bit_j: float | None
+    """M18; None when no bit was delivered (printed as null)."""
+    energy_per_useful_bit_j: float | None
+    """M18b; None when no useful bit was delivered."""
+    c2_satisfied_fraction: float
+    c2_shortfall_bits: float
+    mission_time_s: float
+    feasible: bool
+    violations: list[Violation]
+    slot_energy_j: np.ndarray
+    """``[N, J]`` energy per UAV and slot (M7), J; not part of the JSON result."""
+    served_gt: np.ndarray
+    """``[N]`` scheduled GT per slot (M16); not part of the JSON result."""
+    served_rate_bps: np.ndarray
+    """``[N]`` rate of the scheduled GT per slot (M15), bit/s; not part of the JSON result."""
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The evaluation result exactly as docs/formats.md specifies."""
+        return {
+            "energy_j": self.energy_j, "energy_per_uav_j": self.energy_per_uav_j,
+            "bits_per_gt": self.bits_per_gt, "energy_per_bit_j": self.energy_per_bit_j,
+            "energy_per_useful_bit_j": self.energy_per_useful_bit_j,
+            "c2_satisfied_fraction": self.c2_satisfied_fraction, "c2_shortfall_bits": self.c2_shortfall_bits,
+            "mission_time_s": self.mission_time_s, "feasible": self.feasible,
+            "violations": [v.to_json_dict() for v in self.violations],
+        }
+
+
+def _ratio(energy: float, bits: float) -> float | None:
+    return energy / bits if bits > 0 else None
+
+
+def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: SystemModel | None = None) -> Evaluation:
+    """Score ``plan`` on ``scenario`` strictly (float64 on the CPU).
+
+    Args:
+        scenario: the instance the plan was made for.
+        plan: the plan; a plan that cannot be scored raises ``PlanError`` naming ``source``.
+        source: label of the plan in error messages (its file name).
+        model: a prebuilt float64 ``SystemModel`` of ``scenario`` to reuse across many plans.
+
+    Returns:
+        The ``Evaluation``: energy (M7), bits (M17), M18, M18b, M19, mission time and violations.
+    """
+    check_plan_fits(plan, scenario, source)
+    model = model or SystemModel.build(scenario)
+    k = scenario.num_gts
+    cells, levels = torch.from_numpy(plan.cells), torch.from_numpy(plan.levels)
+    t = torch.from_numpy(plan.slot_s)
+    pos = model.positions_m(cells, levels)                                   # [N+1, J, 3]
+    v_h, v_v = speeds_mps(pos[:-1], pos[1:], t[:, None])                     # M5  [N, J]
+    power = propulsion_power_w(v_h, v_v, model.rotor)                        # M6
+    energy = slot_energy_j(t[:, None], power)                                # M7  [N, J]
+    served = scheduled_gt(torch.from_numpy(plan.votes), k)                   # M16 [N]
+    rate = model.served_rate_bps(pos[1:], torch.from_numpy(plan.ma), torch.from_numpy(plan.phases), served)
+    bits = delivered_bits(t, rate, served, k).numpy()                        # M17 [K]
+
+    violations = check_constraints(scenario, plan, v_h.numpy(), v_v.numpy())
+    demand = np.asarray(scenario.gts.demand_bits)
+    total_energy = float(energy.sum())
+    return Evaluation(
+        energy_j=total_energy,
+        energy_per_uav_j=energy.sum(dim=0).tolist(),
+        bits_per_gt=bits.tolist(),
+        energy_per_bit_j=_ratio(total_energy, float(bits.sum())),                    # M18
+        energy_per_useful_bit_j=_ratio(total_energy, float(np.minimum(bits, demand).sum())),  # M18b
+        c2_satisfied_fraction=float((bits >= demand).mean()),                       # M19
+        c2_shortfall_bits=float(np.maximum(demand - bits, 0.0).sum()),
+        mission_time_s=float(t.sum()),
+        feasible=not violations,
+        violations=violations,
+        slot_energy_j=energy.numpy(),
+        served_gt=served.numpy(),
+        served_rate_bps=rate.numpy(),
+    )
+

@@ -1,0 +1,244 @@
+"""The resolved scenario instance (public format sagin-scenario/1): typed, strict, complete, SI.
+
+A ``Scenario`` holds everything the model (M1..M20) needs, with nothing left to defaults. It is
+what a family TOML resolves to for one instance, and what a user can hand over as a JSON file.
+Reading is strict: unknown keys, wrong types, NaN or infinity, and inconsistent values are a
+``ScenarioError`` that names the file and the key.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from annotated_types import Ge, Le, Len
+from pydantic import BaseModel, ConfigDict, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt
+
+from ..errors import ScenarioError, validate_model
+from ..physics.energy import RotorParams
+from ..physics.ris import RisGeometry
+from ..strictjson import read_json
+
+SCENARIO_FORMAT = "sagin-scenario/1"
+
+Cell = Annotated[list[int], Len(2, 2)]
+XY = Annotated[list[float], Len(2, 2)]
+XYZ = Annotated[list[float], Len(3, 3)]
+
+
+class StrictModel(BaseModel):
+    """Base of every file schema: unknown keys, type coercion, NaN and infinity are refused."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+
+class Grid(StrictModel):
+    """M1, M2: the horizontal grid and the height levels."""
+
+    nx: PositiveInt
+    ny: PositiveInt
+    cell_m: PositiveFloat
+    level_m: PositiveFloat
+    level_min: PositiveInt
+    level_max: PositiveInt
+
+
+class Rotor(StrictModel):
+    """M6 rotor constants."""
+
+    P0_w: PositiveFloat
+    P1_w: PositiveFloat
+    P2_w_per_mps: NonNegativeFloat
+    U_tip_mps: PositiveFloat
+    v0_mps: PositiveFloat
+    d0: NonNegativeFloat
+    s: NonNegativeFloat
+    rho_kg_m3: PositiveFloat
+    G_m2: PositiveFloat
+
+    def params(self) -> RotorParams:
+        """The physics-layer view of these constants."""
+        return RotorParams(**self.model_dump())
+
+
+class Uavs(StrictModel):
+    """The fleet: start and final positions, kinematic limits (C3, C4, C6), power."""
+
+    count: PositiveInt
+    start_cells: list[Cell]
+    start_levels: list[int]
+    final_cells: list[Cell] | None
+    final_required: bool
+    vmax_h_mps: PositiveFloat
+    vmax_v_mps: PositiveFloat
+    slot_min_s: PositiveFloat
+    slot_max_s: PositiveFloat
+    tx_power_w: PositiveFloat
+    rotor: Rotor
+
+
+class Gts(StrictModel):
+    """Ground terminals on the ground plane and their demands D_k (C2)."""
+
+    positions_m: Annotated[list[XY], Len(1)]
+    demand_bits: list[NonNegativeFloat]
+
+
+class Ris(StrictModel):
+    """M11: the RIS reference element position, array layout and reflection amplitude a_RIS."""
+
+    position_m: XYZ
+    rows: PositiveInt
+    cols: PositiveInt
+    row_spacing_m: PositiveFloat
+    col_spacing_m: PositiveFloat
+    amplitude: Annotated[float, Ge(0.0), Le(1.0)]
+
+    def geometry(self) -> RisGeometry:
+        """The physics-layer view of the array."""
+        return RisGeometry(tuple(self.position_m), self.rows, self.cols,  # type: ignore[arg-type]
+                           self.row_spacing_m, self.col_spacing_m)
+
+
+class Antenna(StrictModel):
+    """M8: the movable antenna's Q offsets from the UAV centre."""
+
+    offsets_m: Annotated[list[XY], Len(1)]
+
+
+class Radio(StrictModel):
+    """M9, M10, M15: carrier, path loss, blockage constants, bandwidth and noise."""
+
+    bandwidth_hz: PositiveFloat
+    noise_psd_w_per_hz: PositiveFloat
+    wavelength_m: PositiveFloat
+    xi: PositiveFloat
+    los_a: PositiveFloat
+    los_b: PositiveFloat
+
+
+class Scenario(StrictModel):
+    """One resolved scenario instance (sagin-scenario/1). See docs/formats.md."""
+
+    format: Literal["sagin-scenario/1"]
+    family: str
+    instance: NonNegativeInt
+    slots: PositiveInt
+    grid: Grid
+    uavs: Uavs
+    gts: Gts
+    ris: Ris
+    antenna: Antenna
+    radio: Radio
+    comm_radius_m: NonNegativeFloat
+    extra: dict[str, Any] | None = None
+
+    @property
+    def num_uavs(self) -> int:
+        """J."""
+        return self.uavs.count
+
+    @property
+    def num_gts(self) -> int:
+        """K."""
+        return len(self.gts.positions_m)
+
+    @property
+    def num_slots(self) -> int:
+        """N."""
+        return self.slots
+
+    @property
+    def num_ris_elements(self) -> int:
+        """M = M_r * M_c."""
+        return self.ris.rows * self.ris.cols
+
+    @property
+    def num_ma_positions(self) -> int:
+        """Q."""
+        return len(self.antenna.offsets_m)
+
+    def to_json_dict(self) -> dict[str, Any]:
+        """The sagin-scenario/1 document (``extra`` only when present)."""
+        return self.model_dump(mode="json", exclude_none=False, exclude={"extra"} if self.extra is None else set())
+
+
+def check_consistency(sc: Scenario, source: str) -> Scenario:
+    """Cross-field rules that a type check cannot express; the first broken rule is a ``ScenarioError``."""
+
+    def fail(key: str, message: str) -> None:
+        raise ScenarioError(source, key, message)
+
+    g, u = sc.grid, sc.uavs
+    if g.level_min > g.level_max:
+        fail("grid.level_min", f"level range is empty: level_min {g.level_min} > level_max {g.level_max}")
+    if u.slot_min_s > u.slot_max_s:
+        fail("uavs.slot_min_s", f"slot range is empty: slot_min_s {u.slot_min_s} > slot_max_s {u.slot_max_s}")
+    if g.cell_m / u.vmax_h_mps > u.slot_max_s:
+        fail("uavs.vmax_h_mps", f"one cell ({g.cell_m} m) at vmax_h_mps {u.vmax_h_mps} takes "
+             f"{g.cell_m / u.vmax_h_mps:.6g} s > slot_max_s {u.slot_max_s} (M4)")
+    if g.level_m / u.vmax_v_mps > u.slot_max_s:
+        fail("uavs.vmax_v_mps", f"one level ({g.level_m} m) at vmax_v_mps {u.vmax_v_mps} takes "
+             f"{g.level_m / u.vmax_v_mps:.6g} s > slot_max_s {u.slot_max_s} (M4)")
+    for name, values in (("start_cells", u.start_cells), ("start_levels", u.start_levels)):
+        if len(values) != u.count:
+            fail(f"uavs.{name}", f"has {len(values)} entries but uavs.count is {u.count}")
+    for j, (ix, iy) in enumerate(u.start_cells):
+        if not (0 <= ix < g.nx and 0 <= iy < g.ny):
+            fail(f"uavs.start_cells[{j}]", f"cell ({ix}, {iy}) is off the {g.nx} x {g.ny} grid")
+    for j, h in enumerate(u.start_levels):
+        if not (g.level_min <= h <= g.level_max):
+            fail(f"uavs.start_levels[{j}]", f"level {h} outside [{g.level_min}, {g.level_max}]")
+    if u.final_required and u.final_cells is None:
+        fail("uavs.final_required", "is true but uavs.final_cells is null")
+    if u.final_cells is not None:
+        if len(u.final_cells) != u.count:
+            fail("uavs.final_cells", f"has {len(u.final_cells)} entries but uavs.count is {u.count}")
+        for j, (fx, fy) in enumerate(u.final_cells):
+            if not (0 <= fx < g.nx and 0 <= fy < g.ny):
+                fail(f"uavs.final_cells[{j}]", f"cell ({fx}, {fy}) is off the {g.nx} x {g.ny} grid")
+            sx, sy = u.start_cells[j]
+            moves = abs(fx - sx) + abs(fy - sy)
+            if u.final_required and moves > sc.slots:
+                fail(f"uavs.final_cells[{j}]", f"unreachable: needs {moves} moves from the start but there are "
+                     f"{sc.slots} slots (M20)")
+    if len(sc.gts.demand_bits) != sc.num_gts:
+        fail("gts.demand_bits", f"has {len(sc.gts.demand_bits)} entries but there are {sc.num_gts} GTs")
+    xr, yr, zr = sc.ris.position_m
+    if zr <= 0.0:
+        fail("ris.position_m[2]", f"RIS height {zr} m must be above the ground (GTs are at z = 0)")
+    _check_ris_not_reachable(sc, fail, xr, yr, zr)
+    return sc
+
+
+def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: float) -> None:
+    """A UAV antenna exactly at the RIS reference element would make d_ur = 0 (M11): refuse such a scenario."""
+    g = sc.grid
+    for q, (dx, dy) in enumerate(sc.antenna.offsets_m):
+        ix, iy, h = (xr - dx) / g.cell_m, (yr - dy) / g.cell_m, zr / g.level_m
+        if not all(abs(v - round(v)) < 1e-9 for v in (ix, iy, h)):
+            continue
+        ix, iy, h = round(ix), round(iy), round(h)
+        if not (0 <= ix < g.nx and 0 <= iy < g.ny and g.level_min <= h <= g.level_max):
+            continue
+        for j, (sx, sy) in enumerate(sc.uavs.start_cells):
+            if abs(ix - sx) + abs(iy - sy) <= sc.slots and abs(h - sc.uavs.start_levels[j]) <= sc.slots:
+                fail("ris.position_m", f"UAV {j} can reach the RIS reference element with MA position {q} "
+                     "(distance 0): move the RIS off the reachable cell centres and levels")
+
+
+def scenario_from_dict(data: object, source: str) -> Scenario:
+    """Validate a sagin-scenario/1 document (types, then consistency)."""
+    sc = validate_model(Scenario, data, source, ScenarioError)
+    return check_consistency(sc, source)  # type: ignore[arg-type]
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    """Read a sagin-scenario/1 JSON file strictly."""
+    return scenario_from_dict(read_json(Path(path), ScenarioError), str(path))
+
+
+def save_scenario_file(sc: Scenario, path: str | Path) -> None:
+    """Write a scenario as sagin-scenario/1 JSON."""
+    Path(path).write_text(json.dumps(sc.to_json_dict(), indent=2) + "\n", encoding="utf-8")
