@@ -1,0 +1,114 @@
+"""M9..M15 against independent figures: hand-computed Al-Hourani values, the aligned closed form,
+the exact path-length difference of a distant point."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sagin_bench.physics.blockage import elevation_deg, los_probability
+from sagin_bench.physics.link import direct_gain, gt_gain, rate_bps
+from sagin_bench.physics.ris import (RisGeometry, aligned_phases_rad, applied_reflection, cascaded_amplitude,
+                                     element_offsets_m, ris_link, steering_vector, wrap_phase_rad)
+
+F64 = torch.float64
+
+
+@pytest.mark.parametrize(("height", "horizontal", "degrees"), [(100.0, 100.0, 45.0), (100.0, 0.0, 90.0),
+                                                               (1.0, math.sqrt(3.0), 30.0)])
+def test_elevation_is_in_degrees_from_the_horizontal_distance(height: float, horizontal: float, degrees: float) -> None:
+    got = elevation_deg(torch.tensor(height, dtype=F64), torch.tensor(horizontal, dtype=F64))
+    assert float(got) == pytest.approx(degrees, abs=1e-12)
+
+
+# P_LoS = 1 / (1 + a exp(-b (theta - a))), evaluated by hand (a = 9.61, b = 0.16 urban; 27.23, 0.08 high-rise)
+@pytest.mark.parametrize(("theta", "a", "b", "p_los"), [
+    (90.0, 9.61, 0.16, 0.999975), (45.0, 9.61, 0.16, 0.967692), (30.0, 9.61, 0.16, 0.730979),
+    (9.61, 9.61, 0.16, 1 / 10.61), (0.0, 9.61, 0.16, 0.0218726),
+    (90.0, 27.23, 0.08, 0.847778), (45.0, 27.23, 0.08, 0.132077), (27.23, 27.23, 0.08, 1 / 28.23),
+])
+def test_al_hourani_values(theta: float, a: float, b: float, p_los: float) -> None:
+    assert float(los_probability(torch.tensor(theta, dtype=F64), a, b)) == pytest.approx(p_los, abs=2e-6)
+
+
+def test_direct_gain_and_rate_by_hand() -> None:
+    # 100 m straight up, LoS prob 0.999975, xi = 10^0.3: g = 0.999975 * 1.99526 / 1e4
+    p = torch.tensor(0.999975, dtype=F64)
+    g = direct_gain(p, torch.tensor(100.0, dtype=F64), 10**0.3)
+    assert float(g) == pytest.approx(1.995213e-4, rel=1e-5)
+    # SNR = g * 0.5 / (2e6 * 10^-19.9) = 3.9614e9 -> r = 2e6 * log2(1 + SNR) = 63.769 Mbit/s
+    r = rate_bps(g, 0.5, 2e6, 10**-19.9)
+    assert float(r) == pytest.approx(2e6 * math.log2(1 + 1.995213e-4 * 0.5 / (2e6 * 10**-19.9)), rel=1e-6)
+    assert float(r) / 1e6 == pytest.approx(63.77, abs=0.01)
+
+
+RIS = RisGeometry((3.0, -2.0, 40.0), rows=16, cols=16, row_spacing_m=0.05, col_spacing_m=0.05)
+
+
+def test_aligned_cascaded_power_equals_closed_form() -> None:
+    uav = torch.tensor([120.0, 80.0, 90.0], dtype=F64)
+    gt = torch.tensor([-60.0, 150.0, 0.0], dtype=F64)
+    xi, amp, lam = (0.1 / (4 * math.pi)) ** 2, 0.8, 0.1
+    g_ur = ris_link(uav, RIS, lam, xi)
+    g_rg = ris_link(gt, RIS, lam, xi)
+    phases = aligned_phases_rad(g_ur, g_rg)
+    theta = applied_reflection(phases.unsqueeze(0))            # one UAV: the RIS applies its phases exactly
+    h = cascaded_amplitude(g_rg, theta, g_ur.unsqueeze(0), amp)
+    r = torch.tensor(RIS.position_m, dtype=F64)
+    d_ur, d_rg = float(torch.linalg.norm(uav - r)), float(torch.linalg.norm(gt - r))
+    expected = (amp * xi * RIS.elements / (d_ur * d_rg)) ** 2
+    assert float(h.abs().square()) == pytest.approx(expected, rel=1e-10)
+    # and no other phase choice does better: random phases give far less
+    rand = torch.rand(256, dtype=F64) * 2 * math.pi - math.pi
+    h_rand = cascaded_amplitude(g_rg, applied_reflection(rand.unsqueeze(0)), g_ur.unsqueeze(0), amp)
+    assert float(h_rand.abs().square()) < 0.2 * expected
+
+
+def test_steering_phase_matches_exact_path_difference_of_a_distant_point() -> None:
+    """Far field: phase of element m relative to m = 0 is k (||p - r_m|| - ||p - r||) for a distant p."""
+    lam = 0.1
+    k = 2 * math.pi / lam
+    offsets = element_offsets_m(RIS).numpy()
+    r = np.array(RIS.position_m)
+    for direction in ([0.3, -0.5, 0.81], [-0.9, 0.1, 0.42], [0.0, 0.0, 1.0]):
+        u = np.array(direction) / np.linalg.norm(direction)
+        p = r + 1e5 * u                                    # 100 km away: far-field error ~ 2e-4 rad
+        s = steering_vector(torch.tensor(p), RIS, lam).numpy()
+        elements = r + np.concatenate([offsets, np.zeros((len(offsets), 1))], axis=1)
+        path_diff = np.linalg.norm(p - elements, axis=1) - np.linalg.norm(p - r)
+        want = np.angle(np.exp(1j * k * path_diff))
+        err = np.angle(s * np.exp(-1j * want))
+        assert np.abs(err).max() < 1e-3
+        assert np.allclose(np.abs(s), 1.0)
+
+
+def test_element_index_is_row_major_rows_along_x() -> None:
+    ris = RisGeometry((0.0, 0.0, 1.0), rows=3, cols=4, row_spacing_m=0.5, col_spacing_m=0.25)
+    off = element_offsets_m(ris)
+    m_r, m_c = 2, 1
+    assert off[m_r * 4 + m_c].tolist() == [1.0, 0.25]
+
+
+def test_applied_reflection_is_the_mean_and_can_lose_modulus() -> None:
+    phases = torch.tensor([[[0.0, 0.0], [0.0, math.pi - 1e-15]]], dtype=F64)  # [1 batch, J = 2, M = 2]
+    theta = applied_reflection(phases)  # two UAVs: element 0 agrees, element 1 opposes
+    assert theta.shape == (1, 2)
+    assert abs(complex(theta[0, 0]) - 1.0) < 1e-12
+    assert abs(theta[0, 1]) < 1e-12
+
+
+def test_wrap_phase_lands_in_half_open_interval() -> None:
+    x = torch.tensor([-math.pi, math.pi, 3 * math.pi, -3 * math.pi, 0.5, -1e-18, 7.0], dtype=F64)
+    w = wrap_phase_rad(x)
+    assert bool(((w >= -math.pi) & (w < math.pi)).all())
+    assert torch.allclose(torch.polar(torch.ones_like(w), w), torch.polar(torch.ones_like(x), x))
+
+
+def test_gt_gain_sums_direct_and_blocked_cascaded_over_uavs() -> None:
+    p_los = torch.tensor([0.9, 0.5], dtype=F64)
+    dist = torch.tensor([100.0, 200.0], dtype=F64)
+    h = torch.tensor([1e-4 + 1e-4j, 2e-4j], dtype=torch.complex128)
+    xi = 2.0
+    want = 0.9 * 2 / 1e4 + 0.1 * 2e-8 + 0.5 * 2 / 4e4 + 0.5 * 4e-8
+    assert float(gt_gain(p_los, dist, h, xi)) == pytest.approx(want, rel=1e-12)
