@@ -60,7 +60,7 @@ class SystemModel:
         return cls(
             scenario=scenario, dtype=dtype, device=device, gt_m=gt_m,
             ma_offsets_m=torch.tensor(scenario.antenna.offsets_m, dtype=dtype, device=device),
-            g_rg=ris_link(gt_m, ris, radio.wavelength_m, radio.xi), ris=ris,
+            g_rg=ris_link(gt_m, ris, radio.wavelength_m, radio.xi).dense(), ris=ris,
             rotor=scenario.uavs.rotor.params(),
         )
 
@@ -89,7 +89,7 @@ class SystemModel:
         horizontal = torch.linalg.vector_norm(delta[..., :2], dim=-1)
         distance = torch.linalg.vector_norm(delta, dim=-1)
         p_los = los_probability(elevation_deg(antenna[..., 2], horizontal), radio.los_a, radio.los_b)  # M9
-        g_ur = ris_link(antenna, self.ris, radio.wavelength_m, radio.xi)             # M11 [..., J, M]
+        g_ur = ris_link(antenna, self.ris, radio.wavelength_m, radio.xi)             # M11 [..., J] x (M_r, M_c)
         theta_bar = applied_reflection(phases_rad)                                    # M12 [..., M]
         h = cascaded_amplitude(self.g_rg[served_gt], theta_bar, g_ur, sc.ris.amplitude)  # M13 [..., J]
         return ServedLink(p_los, distance, h)

@@ -10,7 +10,7 @@ import torch
 from sagin_bench.physics.blockage import elevation_deg, los_probability
 from sagin_bench.physics.link import direct_gain, gt_gain, rate_bps
 from sagin_bench.physics.ris import (RisGeometry, aligned_phases_rad, applied_reflection, cascaded_amplitude,
-                                     element_offsets_m, ris_link, steering_vector, wrap_phase_rad)
+                                     ris_link, wrap_phase_rad)
 
 F64 = torch.float64
 
@@ -50,18 +50,18 @@ def test_aligned_cascaded_power_equals_closed_form() -> None:
     uav = torch.tensor([120.0, 80.0, 90.0], dtype=F64)
     gt = torch.tensor([-60.0, 150.0, 0.0], dtype=F64)
     xi, amp, lam = (0.1 / (4 * math.pi)) ** 2, 0.8, 0.1
-    g_ur = ris_link(uav, RIS, lam, xi)
-    g_rg = ris_link(gt, RIS, lam, xi)
-    phases = aligned_phases_rad(g_ur, g_rg)
-    theta = applied_reflection(phases.unsqueeze(0))            # one UAV: the RIS applies its phases exactly
-    h = cascaded_amplitude(g_rg, theta, g_ur.unsqueeze(0), amp)
+    g_ur = ris_link(uav.unsqueeze(0), RIS, lam, xi)            # J = 1
+    g_rg = ris_link(gt, RIS, lam, xi).dense()
+    phases = aligned_phases_rad(g_ur, g_rg)                    # [1, M]
+    theta = applied_reflection(phases)                         # one UAV: the RIS applies its phases exactly
+    h = cascaded_amplitude(g_rg, theta, g_ur, amp)
     r = torch.tensor(RIS.position_m, dtype=F64)
     d_ur, d_rg = float(torch.linalg.norm(uav - r)), float(torch.linalg.norm(gt - r))
     expected = (amp * xi * RIS.elements / (d_ur * d_rg)) ** 2
     assert float(h.abs().square()) == pytest.approx(expected, rel=1e-10)
     # and no other phase choice does better: random phases give far less
     rand = torch.rand(256, dtype=F64) * 2 * math.pi - math.pi
-    h_rand = cascaded_amplitude(g_rg, applied_reflection(rand.unsqueeze(0)), g_ur.unsqueeze(0), amp)
+    h_rand = cascaded_amplitude(g_rg, applied_reflection(rand.unsqueeze(0)), g_ur, amp)
     assert float(h_rand.abs().square()) < 0.2 * expected
 
 
@@ -69,25 +69,21 @@ def test_steering_phase_matches_exact_path_difference_of_a_distant_point() -> No
     """Far field: phase of element m relative to m = 0 is k (||p - r_m|| - ||p - r||) for a distant p."""
     lam = 0.1
     k = 2 * math.pi / lam
-    offsets = element_offsets_m(RIS).numpy()
+    m_r, m_c = np.divmod(np.arange(RIS.elements), RIS.cols)     # element m = m_r * M_c + m_c
+    offsets = np.stack([m_r * RIS.row_spacing_m, m_c * RIS.col_spacing_m], axis=1)
     r = np.array(RIS.position_m)
     for direction in ([0.3, -0.5, 0.81], [-0.9, 0.1, 0.42], [0.0, 0.0, 1.0]):
         u = np.array(direction) / np.linalg.norm(direction)
         p = r + 1e5 * u                                    # 100 km away: far-field error ~ 2e-4 rad
-        s = steering_vector(torch.tensor(p), RIS, lam).numpy()
+        link = ris_link(torch.tensor(p), RIS, lam, xi=1.0)
+        s = (link.dense() / link.scale).numpy()
+        assert float(link.scale) == pytest.approx(1e-5)
         elements = r + np.concatenate([offsets, np.zeros((len(offsets), 1))], axis=1)
         path_diff = np.linalg.norm(p - elements, axis=1) - np.linalg.norm(p - r)
         want = np.angle(np.exp(1j * k * path_diff))
         err = np.angle(s * np.exp(-1j * want))
         assert np.abs(err).max() < 1e-3
         assert np.allclose(np.abs(s), 1.0)
-
-
-def test_element_index_is_row_major_rows_along_x() -> None:
-    ris = RisGeometry((0.0, 0.0, 1.0), rows=3, cols=4, row_spacing_m=0.5, col_spacing_m=0.25)
-    off = element_offsets_m(ris)
-    m_r, m_c = 2, 1
-    assert off[m_r * 4 + m_c].tolist() == [1.0, 0.25]
 
 
 def test_applied_reflection_is_the_mean_and_can_lose_modulus() -> None:

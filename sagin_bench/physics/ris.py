@@ -34,57 +34,53 @@ class RisGeometry:
         return self.rows * self.cols
 
 
-def element_offsets_m(ris: RisGeometry) -> torch.Tensor:
-    """Element positions relative to the reference element, ``[M, 2]`` (dx, dy) metres, m = m_r * M_c + m_c."""
-    m_r = torch.arange(ris.rows, dtype=torch.float64).repeat_interleave(ris.cols)
-    m_c = torch.arange(ris.cols, dtype=torch.float64).repeat(ris.rows)
-    return torch.stack([m_r * ris.row_spacing_m, m_c * ris.col_spacing_m], dim=-1)
+@dataclass(frozen=True)
+class ArrayLink:
+    """M11 channel between points and the RIS elements, kept in its Kronecker form.
+
+    g[m] = scale * row[m_r] * col[m_c] for m = m_r * M_c + m_c, i.e. g = scale * (row kron col): the
+    far-field response of a uniform planar array factors into a row and a column response.
+    """
+
+    scale: torch.Tensor
+    """``[...]`` real amplitude sqrt(xi) / ||p - r||."""
+    row: torch.Tensor
+    """``[..., M_r]`` complex row response exp(-i k m_r d_r u_x)."""
+    col: torch.Tensor
+    """``[..., M_c]`` complex column response exp(-i k m_c d_c u_y)."""
+
+    def dense(self) -> torch.Tensor:
+        """The full channel vector ``[..., M]``."""
+        return (self.row.unsqueeze(-1) * self.col.unsqueeze(-2)).flatten(-2) * self.scale.unsqueeze(-1)
 
 
-def steering_vector(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float) -> torch.Tensor:
-    """M11: far-field array response toward points p.
+def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: float) -> ArrayLink:
+    """M11: LoS channel between points and the RIS, g(p) = sqrt(xi) / ||p - r|| * s(p), with
 
     s(p)[m] = exp(-i (2 pi / lambda) (m_r d_r u_x + m_c d_c u_y)),  u = (p - r) / ||p - r||.
 
-    Computed as the Kronecker product of the row and column responses (M_r + M_c exponentials
-    per point instead of M).
+    Used for both hops: g_ur,j = ris_link(a_j), g_rg,k = ris_link(w_k). Only M_r + M_c exponentials
+    are evaluated per point; ``ArrayLink.dense`` expands to all M elements.
 
     Args:
         points_m: ``[..., 3]`` points (UAV antennas or GTs), metres.
         ris: RIS geometry.
         wavelength_m: carrier wavelength lambda, metres.
+        xi: channel power gain at the 1 m reference distance (linear).
 
     Returns:
-        ``[..., M]`` complex unit-modulus responses.
+        The channel ``[...]`` in Kronecker form.
     """
     r = torch.tensor(ris.position_m, dtype=points_m.dtype, device=points_m.device)
     d = points_m - r
-    u = d / torch.linalg.vector_norm(d, dim=-1, keepdim=True)
+    dist = torch.linalg.vector_norm(d, dim=-1)
+    u = d / dist.unsqueeze(-1)
     k = 2.0 * math.pi / wavelength_m
     m_r = torch.arange(ris.rows, dtype=points_m.dtype, device=points_m.device)
     m_c = torch.arange(ris.cols, dtype=points_m.dtype, device=points_m.device)
     row = torch.polar(torch.ones_like(m_r), -k * ris.row_spacing_m * u[..., :1] * m_r)
     col = torch.polar(torch.ones_like(m_c), -k * ris.col_spacing_m * u[..., 1:2] * m_c)
-    return (row.unsqueeze(-1) * col.unsqueeze(-2)).flatten(-2)
-
-
-def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: float) -> torch.Tensor:
-    """M11: LoS channel between points and the RIS elements, g(p) = sqrt(xi) / ||p - r|| * s(p).
-
-    Used for both hops: g_ur,j = ris_link(a_j), g_rg,k = ris_link(w_k).
-
-    Args:
-        points_m: ``[..., 3]`` points, metres.
-        ris: RIS geometry.
-        wavelength_m: wavelength lambda, metres.
-        xi: channel power gain at the 1 m reference distance (linear).
-
-    Returns:
-        ``[..., M]`` complex amplitudes.
-    """
-    r = torch.tensor(ris.position_m, dtype=points_m.dtype, device=points_m.device)
-    dist = torch.linalg.vector_norm(points_m - r, dim=-1, keepdim=True)
-    return steering_vector(points_m, ris, wavelength_m) * (math.sqrt(xi) / dist)
+    return ArrayLink(math.sqrt(xi) / dist, row, col)
 
 
 def applied_reflection(phases_rad: torch.Tensor) -> torch.Tensor:
@@ -101,23 +97,27 @@ def applied_reflection(phases_rad: torch.Tensor) -> torch.Tensor:
     return torch.polar(torch.ones_like(phases_rad), phases_rad).mean(dim=-2)
 
 
-def cascaded_amplitude(g_rg: torch.Tensor, theta_bar: torch.Tensor, g_ur: torch.Tensor,
+def cascaded_amplitude(g_rg: torch.Tensor, theta_bar: torch.Tensor, g_ur: ArrayLink,
                        amplitude: float) -> torch.Tensor:
     """M13: cascaded UAV-RIS-GT amplitude h_j = a_RIS * sum_m g_rg[m] theta_bar[m] g_ur,j[m].
 
-    Its power gain is |h_j|^2.
+    Its power gain is |h_j|^2. With g_ur,j = scale_j (row_j kron col_j) the sum is the bilinear form
+    scale_j * row_j^T X col_j with X = (g_rg * theta_bar) as an M_r x M_c matrix: one matrix product
+    for all UAVs instead of J dense M-vectors.
 
     Args:
-        g_rg: ``[..., M]`` RIS-GT channel of the GT considered (broadcast over UAVs).
+        g_rg: ``[..., M]`` RIS-GT channel of the GT considered (dense).
         theta_bar: ``[..., M]`` applied reflection (M12).
-        g_ur: ``[..., J, M]`` UAV-RIS channels.
+        g_ur: ``[..., J]`` UAV-RIS channels (M11, Kronecker form).
         amplitude: reflection amplitude a_RIS in [0, 1].
 
     Returns:
         ``[..., J]`` complex amplitudes.
     """
-    combined = (g_rg * theta_bar).unsqueeze(-2)
-    return amplitude * (combined * g_ur).sum(dim=-1)
+    rows, cols = g_ur.row.shape[-1], g_ur.col.shape[-1]
+    x = (g_rg * theta_bar).unflatten(-1, (rows, cols))                    # [..., M_r, M_c]
+    x_col = torch.matmul(x, g_ur.col.transpose(-1, -2))                    # [..., M_r, J]
+    return amplitude * g_ur.scale * (g_ur.row * x_col.transpose(-1, -2)).sum(dim=-1)
 
 
 def wrap_phase_rad(phase_rad: torch.Tensor) -> torch.Tensor:
@@ -126,17 +126,17 @@ def wrap_phase_rad(phase_rad: torch.Tensor) -> torch.Tensor:
     return torch.where(wrapped >= math.pi, wrapped - 2.0 * math.pi, wrapped)
 
 
-def aligned_phases_rad(g_ur: torch.Tensor, g_rg: torch.Tensor) -> torch.Tensor:
+def aligned_phases_rad(g_ur: ArrayLink, g_rg: torch.Tensor) -> torch.Tensor:
     """Closed-form alignment of one UAV's recommendation toward one GT (the co-phasing optimum of M13).
 
     omega[m] = -arg(g_rg[m] g_ur[m]), wrapped into [-pi, pi); with J = 1 it makes every term of M13
     real and positive, so |h| = a_RIS * sum_m |g_rg[m]| |g_ur[m]|.
 
     Args:
-        g_ur: ``[..., M]`` UAV-RIS channel of the UAV.
-        g_rg: ``[..., M]`` RIS-GT channel of the GT it serves.
+        g_ur: ``[...]`` UAV-RIS channel of the UAV (M11).
+        g_rg: ``[..., M]`` RIS-GT channel of the GT it serves (dense).
 
     Returns:
         ``[..., M]`` phases in radians, in [-pi, pi).
     """
-    return wrap_phase_rad(-torch.angle(g_rg * g_ur))
+    return wrap_phase_rad(-torch.angle(g_rg * g_ur.dense()))

@@ -75,7 +75,7 @@ def _single_uav(model: SystemModel, uav_m: torch.Tensor) -> tuple[torch.Tensor, 
     radio = sc.radio
     k = sc.num_gts
     centre_q = int(torch.linalg.vector_norm(model.ma_offsets_m, dim=-1).argmin())
-    g_ur = ris_link(uav_m, model.ris, radio.wavelength_m, radio.xi)                    # [K, M]
+    g_ur = ris_link(uav_m, model.ris, radio.wavelength_m, radio.xi)                    # [K]
     phases = aligned_phases_rad(g_ur, model.g_rg).unsqueeze(1)                        # [K, 1, M]
     args = (uav_m.unsqueeze(1), torch.full((k, 1), centre_q), phases, torch.arange(k))
     link = model.served_link(*args)
