@@ -16,6 +16,7 @@ from typing import TypeVar
 EXIT_USER_ERROR = 2
 
 F = TypeVar("F", bound=Callable[..., int])
+M = TypeVar("M")
 
 
 def key_path(loc: Sequence[object]) -> str:
@@ -68,12 +69,12 @@ def cli_entry(main: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
-def validate_model(model_cls: type, data: object, source: str, error_cls: type[InputError]) -> object:
+def validate_model(model_cls: type[M], data: object, source: str, error_cls: type[InputError]) -> M:
     """Validate ``data`` against a pydantic model; the first problem becomes one ``error_cls`` naming the key."""
     from pydantic import ValidationError
 
     try:
-        return model_cls.model_validate(data)
+        return model_cls.model_validate(data)  # type: ignore[attr-defined, no-any-return]
     except ValidationError as err:
         first = err.errors()[0]
         kind = first["type"]

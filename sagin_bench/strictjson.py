@@ -18,6 +18,7 @@ def read_json(path: Path, error_cls: type[InputError]) -> object:
     try:
         return json.loads(text, parse_constant=_refuse_constant)
     except json.JSONDecodeError as err:
-        raise error_cls(str(path), "<json>", f"not valid JSON: {err.msg} at line {err.lineno} column {err.colno}") from None
+        where = f"line {err.lineno} column {err.colno}"
+        raise error_cls(str(path), "<json>", f"not valid JSON: {err.msg} at {where}") from None
     except ValueError as err:
         raise error_cls(str(path), "<json>", str(err)) from None

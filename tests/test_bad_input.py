@@ -4,7 +4,6 @@ import copy
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,8 +181,8 @@ def test_cli_user_error_prints_no_traceback(tiny_files, tmp_path) -> None:
 # ---- property tests: malformed documents raise only the documented errors --------------------------
 
 JUNK = st.one_of(st.none(), st.booleans(), st.integers(-10**20, 10**20), st.floats(allow_nan=True, allow_infinity=True),
-                 st.text(max_size=5), st.lists(st.integers(-3, 3), max_size=3), st.dictionaries(st.text(max_size=3),
-                                                                                                  st.integers(), max_size=2))
+                 st.text(max_size=5), st.lists(st.integers(-3, 3), max_size=3),
+                 st.dictionaries(st.text(max_size=3), st.integers(), max_size=2))
 
 
 def _paths(obj, prefix=()):

@@ -9,8 +9,14 @@ import torch
 
 from sagin_bench.physics.blockage import elevation_deg, los_probability
 from sagin_bench.physics.link import direct_gain, gt_gain, rate_bps
-from sagin_bench.physics.ris import (RisGeometry, aligned_phases_rad, applied_reflection, cascaded_amplitude,
-                                     ris_link, wrap_phase_rad)
+from sagin_bench.physics.ris import (
+    RisGeometry,
+    aligned_phases_rad,
+    applied_reflection,
+    cascaded_amplitude,
+    ris_link,
+    wrap_phase_rad,
+)
 
 F64 = torch.float64
 

@@ -32,7 +32,8 @@ def test_climb_adds_p2_per_metre_per_second() -> None:
 def _power_reference(v: float, w: float) -> float:
     """M6 exactly as written in model.md, one scalar at a time."""
     r = PAPER_ROTOR
-    return (r["P0_w"] * (1 + 3 * v**2 / r["U_tip_mps"] ** 2) + 0.5 * r["d0"] * r["rho_kg_m3"] * r["s"] * r["G_m2"] * v**3
+    return (r["P0_w"] * (1 + 3 * v**2 / r["U_tip_mps"] ** 2)
+            + 0.5 * r["d0"] * r["rho_kg_m3"] * r["s"] * r["G_m2"] * v**3
             + r["P1_w"] * math.sqrt(math.sqrt(1 + v**4 / (4 * r["v0_mps"] ** 4)) - v**2 / (2 * r["v0_mps"] ** 2))
             + r["P2_w_per_mps"] * w)
 

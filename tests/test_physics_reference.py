@@ -41,7 +41,8 @@ def _rate_reference(sc, centres, ma, phases, served) -> float:
         g_ur = response(a)
         h = ris.amplitude * sum(g_rg[m] * theta[m] * g_ur[m] for m in range(m_count))
         gain += p_los * xi / d**2 + (1 - p_los) * abs(h) ** 2
-    return radio.bandwidth_hz * math.log2(1 + gain * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz))
+    snr = gain * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    return radio.bandwidth_hz * math.log2(1 + snr)
 
 
 def test_served_rate_equals_loop_reference() -> None:

@@ -37,7 +37,7 @@ class Violation:
 def _collect(code: str, excess: np.ndarray, slot_offset: int, broken: np.ndarray | None = None) -> list[Violation]:
     """Violations where ``broken [slots, J]`` (default: ``excess > 0``); row i is reported as slot i + slot_offset."""
     rows, uavs = np.nonzero(excess > 0 if broken is None else broken)
-    return [Violation(code, int(j), int(i) + slot_offset, float(excess[i, j])) for i, j in zip(rows, uavs)]
+    return [Violation(code, int(j), int(i) + slot_offset, float(excess[i, j])) for i, j in zip(rows, uavs, strict=True)]
 
 
 def check_constraints(scenario: Scenario, plan: Plan, v_h_mps: np.ndarray, v_v_mps: np.ndarray) -> list[Violation]:

@@ -19,7 +19,8 @@ def _show_text(sc: Scenario) -> str:
         f"  grid      {g.nx} x {g.ny} cells of {g.cell_m} m, levels {g.level_min}..{g.level_max} x {g.level_m} m",
         f"  slots     t in [{u.slot_min_s}, {u.slot_max_s}] s, V_max {u.vmax_h_mps} / {u.vmax_v_mps} m/s",
         f"  RIS       {r.rows} x {r.cols} at {r.position_m} m, a_RIS = {r.amplitude}",
-        f"  antenna   Q = {sc.num_ma_positions}, xi = {sc.radio.xi:.6g}, LoS a = {sc.radio.los_a}, b = {sc.radio.los_b}",
+        f"  antenna   Q = {sc.num_ma_positions}, xi = {sc.radio.xi:.6g}, "
+        f"LoS a = {sc.radio.los_a}, b = {sc.radio.los_b}",
         f"  demands   {min(demand):,.0f} .. {max(demand):,.0f} bits",
         f"  R_comm    {sc.comm_radius_m} m",
         "  (--json prints the complete sagin-scenario/1 document)",
@@ -62,13 +63,15 @@ def _stats_text(stats: dict) -> str:
         f"  overhead     rate {b['overhead_rate_bps'] / 1e6:8.3f} Mbit/s   direct gain {b['overhead_direct_gain']:.3e}"
         f"   cascaded p|h|^2 {b['overhead_cascaded_gain']:.3e}",
         f"  300 m off    rate {b['offset_rate_bps'] / 1e6:8.3f} Mbit/s   direct gain {b['offset_direct_gain']:.3e}"
-        f"   cascaded p|h|^2 {b['offset_cascaded_gain']:.3e}   (no RIS: {b['offset_rate_no_ris_bps'] / 1e6:.3f} Mbit/s)",
-        f"  demand       mission {d['mission_time_s']:.0f} s x overhead rate / K = {d['per_gt_share_bits'] / 1e6:.2f} Mbit"
-        f" per GT; mean D_k = {d['mean_demand_bits'] / 1e6:.2f} Mbit (ratio {d['demand_to_share']:.2f})",
+        f"   cascaded p|h|^2 {b['offset_cascaded_gain']:.3e}"
+        f"   (no RIS: {b['offset_rate_no_ris_bps'] / 1e6:.3f} Mbit/s)",
+        f"  demand       mission {d['mission_time_s']:.0f} s x overhead rate / K = "
+        f"{d['per_gt_share_bits'] / 1e6:.2f} Mbit per GT; mean D_k = {d['mean_demand_bits'] / 1e6:.2f} Mbit "
+        f"(ratio {d['demand_to_share']:.2f})",
     ]
     for g in stats["graph"]:
-        lines.append(f"  graph ({g['motion']:6s}) mean degree {g['mean_degree']:.2f}, empty in {g['empty_fraction']:.0%}"
-                     f" of slots, complete in {g['complete_fraction']:.0%}")
+        lines.append(f"  graph ({g['motion']:6s}) mean degree {g['mean_degree']:.2f}, "
+                     f"empty in {g['empty_fraction']:.0%} of slots, complete in {g['complete_fraction']:.0%}")
     return "\n".join(lines)
 
 

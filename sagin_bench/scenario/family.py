@@ -8,10 +8,9 @@ is validated as a whole, so an ablation differs from its base in exactly the key
 from __future__ import annotations
 
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
-
-from dataclasses import dataclass
 
 from annotated_types import Ge, Le, Len
 from pydantic import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt
@@ -172,7 +171,9 @@ def _resolve_raw(name_or_path: str, seen: tuple[str, ...] = ()) -> tuple[dict[st
 def load_family(name_or_path: str) -> Family:
     """Load a shipped family by name, or a family TOML by path; validated strictly."""
     raw, source, stream = _resolve_raw(name_or_path)
-    spec: FamilySpec = validate_model(FamilySpec, raw, source, ScenarioError)  # type: ignore[assignment]
+    spec = validate_model(FamilySpec, raw, source, ScenarioError)
+    if Path(name_or_path).suffix != ".toml" and spec.name != name_or_path:
+        raise ScenarioError(source, "name", f"is {spec.name!r} but the file is {name_or_path}.toml")
     _check_family(spec, source)
     return Family(spec, source, stream)
 

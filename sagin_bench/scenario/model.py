@@ -230,8 +230,7 @@ def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: 
 
 def scenario_from_dict(data: object, source: str) -> Scenario:
     """Validate a sagin-scenario/1 document (types, then consistency)."""
-    sc = validate_model(Scenario, data, source, ScenarioError)
-    return check_consistency(sc, source)  # type: ignore[arg-type]
+    return check_consistency(validate_model(Scenario, data, source, ScenarioError), source)
 
 
 def load_scenario_file(path: str | Path) -> Scenario:
