@@ -17,7 +17,7 @@ import torch
 
 from sagin_bench.physics.antenna import antenna_positions_m
 from sagin_bench.physics.kinematics import apply_moves, fleet_slot_duration_s
-from sagin_bench.physics.ris import aligned_phases_rad, ris_link
+from sagin_bench.physics.ris import aligned_slopes_rad, linear_phases_rad
 from sagin_bench.plan import Plan, save_plan
 from sagin_bench.scenario import load_scenario
 from sagin_bench.system import SystemModel
@@ -51,8 +51,8 @@ def write_plan(family: str, instance: int) -> Plan:
         served = n % k
         antenna = antenna_positions_m(model.positions_m(new_cells, new_levels), model.ma_offsets_m,
                                       torch.full((j,), centre_ma))
-        g_ur = ris_link(antenna, model.ris, sc.radio.wavelength_m, sc.radio.xi)
-        phases = aligned_phases_rad(g_ur, model.g_rg[served])
+        slopes = aligned_slopes_rad(antenna, model.gt_m[served], model.ris, sc.radio.wavelength_m)
+        phases = linear_phases_rad(slopes, model.ris)
         cells, levels = new_cells, new_levels
         for key, value in (("cells", cells), ("levels", levels), ("slot_s", t), ("ma", torch.full((j,), centre_ma)),
                            ("votes", torch.full((j,), served)), ("phases", phases)):

@@ -16,7 +16,7 @@ from .physics.blockage import elevation_deg, los_probability
 from .physics.energy import RotorParams
 from .physics.kinematics import uav_positions_m
 from .physics.link import gt_gain, rate_bps
-from .physics.ris import RisGeometry, applied_reflection, cascaded_amplitude, ris_link
+from .physics.ris import ArrayLink, Reflection, RisGeometry, cascaded_amplitude, ris_link
 from .scenario import Scenario
 
 
@@ -43,8 +43,8 @@ class SystemModel:
     """``[K, 3]`` GT positions (z = 0), metres."""
     ma_offsets_m: torch.Tensor
     """``[Q, 2]`` MA offsets, metres."""
-    g_rg: torch.Tensor
-    """``[K, M]`` complex RIS-GT channels (M11), fixed for the instance."""
+    g_rg: ArrayLink
+    """``[K]`` RIS-GT channels (M11), fixed for the instance."""
     ris: RisGeometry
     rotor: RotorParams
 
@@ -60,7 +60,7 @@ class SystemModel:
         return cls(
             scenario=scenario, dtype=dtype, device=device, gt_m=gt_m,
             ma_offsets_m=torch.tensor(scenario.antenna.offsets_m, dtype=dtype, device=device),
-            g_rg=ris_link(gt_m, ris, radio.wavelength_m, radio.xi).dense(), ris=ris,
+            g_rg=ris_link(gt_m, ris, radio.wavelength_m, radio.xi), ris=ris,
             rotor=scenario.uavs.rotor.params(),
         )
 
@@ -69,14 +69,14 @@ class SystemModel:
         g = self.scenario.grid
         return uav_positions_m(cells, levels, g.cell_m, g.level_m, self.dtype)
 
-    def served_link(self, centres_m: torch.Tensor, ma: torch.Tensor, phases_rad: torch.Tensor,
+    def served_link(self, centres_m: torch.Tensor, ma: torch.Tensor, reflection: Reflection,
                     served_gt: torch.Tensor) -> ServedLink:
         """M8..M13: each UAV's link to the scheduled GT, from the fleet's state at the slot's end.
 
         Args:
             centres_m: ``[..., J, 3]`` UAV centres q_j[n], metres.
             ma: ``[..., J]`` MA position indices.
-            phases_rad: ``[..., J, M]`` RIS phase recommendations, radians.
+            reflection: the RIS reflection the fleet's recommendations produce (M12).
             served_gt: ``[...]`` scheduled GT index (M16).
 
         Returns:
@@ -90,17 +90,16 @@ class SystemModel:
         distance = torch.linalg.vector_norm(delta, dim=-1)
         p_los = los_probability(elevation_deg(antenna[..., 2], horizontal), radio.los_a, radio.los_b)  # M9
         g_ur = ris_link(antenna, self.ris, radio.wavelength_m, radio.xi)             # M11 [..., J] x (M_r, M_c)
-        theta_bar = applied_reflection(phases_rad)                                    # M12 [..., M]
-        h = cascaded_amplitude(self.g_rg[served_gt], theta_bar, g_ur, sc.ris.amplitude)  # M13 [..., J]
+        h = cascaded_amplitude(self.g_rg.select(served_gt), reflection, g_ur, sc.ris.amplitude)  # M13 [..., J]
         return ServedLink(p_los, distance, h)
 
-    def served_rate_bps(self, centres_m: torch.Tensor, ma: torch.Tensor, phases_rad: torch.Tensor,
+    def served_rate_bps(self, centres_m: torch.Tensor, ma: torch.Tensor, reflection: Reflection,
                         served_gt: torch.Tensor) -> torch.Tensor:
         """M8..M15: the rate ``[...]`` bit/s of the scheduled GT (arguments as ``served_link``).
 
         Only the scheduled GT's rate is computed, since c_k = 0 for every other GT (M15, M16).
         """
-        link = self.served_link(centres_m, ma, phases_rad, served_gt)
+        link = self.served_link(centres_m, ma, reflection, served_gt)
         radio, uavs = self.scenario.radio, self.scenario.uavs
         gain = gt_gain(link.p_los, link.distance_m, link.cascaded, radio.xi)          # M10, M14
         return rate_bps(gain, uavs.tx_power_w, radio.bandwidth_hz, radio.noise_psd_w_per_hz)  # M15

@@ -10,10 +10,11 @@ import torch
 from sagin_bench.physics.blockage import elevation_deg, los_probability
 from sagin_bench.physics.link import direct_gain, gt_gain, rate_bps
 from sagin_bench.physics.ris import (
+    Reflection,
     RisGeometry,
-    aligned_phases_rad,
-    applied_reflection,
+    aligned_slopes_rad,
     cascaded_amplitude,
+    linear_phases_rad,
     ris_link,
     wrap_phase_rad,
 )
@@ -53,22 +54,48 @@ RIS = RisGeometry((3.0, -2.0, 40.0), rows=16, cols=16, row_spacing_m=0.05, col_s
 
 
 def test_aligned_cascaded_power_equals_closed_form() -> None:
-    uav = torch.tensor([120.0, 80.0, 90.0], dtype=F64)
+    uav = torch.tensor([[120.0, 80.0, 90.0]], dtype=F64)       # J = 1
     gt = torch.tensor([-60.0, 150.0, 0.0], dtype=F64)
     xi, amp, lam = (0.1 / (4 * math.pi)) ** 2, 0.8, 0.1
-    g_ur = ris_link(uav.unsqueeze(0), RIS, lam, xi)            # J = 1
-    g_rg = ris_link(gt, RIS, lam, xi).dense()
-    phases = aligned_phases_rad(g_ur, g_rg)                    # [1, M]
-    theta = applied_reflection(phases)                         # one UAV: the RIS applies its phases exactly
-    h = cascaded_amplitude(g_rg, theta, g_ur, amp)
+    g_ur = ris_link(uav, RIS, lam, xi)
+    g_rg = ris_link(gt, RIS, lam, xi)
+    slopes = aligned_slopes_rad(uav, gt, RIS, lam)              # [1, 2]
     r = torch.tensor(RIS.position_m, dtype=F64)
-    d_ur, d_rg = float(torch.linalg.norm(uav - r)), float(torch.linalg.norm(gt - r))
+    d_ur, d_rg = float(torch.linalg.norm(uav[0] - r)), float(torch.linalg.norm(gt - r))
     expected = (amp * xi * RIS.elements / (d_ur * d_rg)) ** 2
-    assert float(h.abs().square()) == pytest.approx(expected, rel=1e-10)
-    # and no other phase choice does better: random phases give far less
-    rand = torch.rand(256, dtype=F64) * 2 * math.pi - math.pi
-    h_rand = cascaded_amplitude(g_rg, applied_reflection(rand.unsqueeze(0)), g_ur, amp)
+    for reflection in (Reflection.from_slopes(slopes, RIS), Reflection.from_phases(linear_phases_rad(slopes, RIS))):
+        h = cascaded_amplitude(g_rg, reflection, g_ur, amp)
+        assert float(h.abs().square()) == pytest.approx(expected, rel=1e-10)
+    # and other phases do worse: random ones give far less
+    rand = torch.rand(1, 256, dtype=F64) * 2 * math.pi - math.pi
+    h_rand = cascaded_amplitude(g_rg, Reflection.from_phases(rand), g_ur, amp)
     assert float(h_rand.abs().square()) < 0.2 * expected
+
+
+def test_aligned_slopes_are_minus_the_phase_of_the_cascaded_product() -> None:
+    uav = torch.tensor([40.0, -30.0, 70.0], dtype=F64)
+    gt = torch.tensor([10.0, 20.0, 0.0], dtype=F64)
+    g = ris_link(uav, RIS, 0.1, 1.0).dense() * ris_link(gt, RIS, 0.1, 1.0).dense()
+    phases = linear_phases_rad(aligned_slopes_rad(uav, gt, RIS, 0.1), RIS)
+    assert bool(((phases >= -math.pi) & (phases < math.pi)).all())
+    residual = torch.angle(g * torch.polar(torch.ones_like(phases), phases))
+    assert float(residual.abs().max()) < 1e-9
+
+
+def test_kronecker_and_dense_reflections_give_the_same_cascade() -> None:
+    gen = torch.Generator().manual_seed(7)
+    ris = RisGeometry((0.0, 0.0, 30.0), rows=5, cols=3, row_spacing_m=0.05, col_spacing_m=0.05)
+    uavs = torch.rand(4, 3, 3, generator=gen, dtype=F64) * 100 + torch.tensor([0.0, 0.0, 40.0], dtype=F64)
+    gts = torch.rand(4, 3, generator=gen, dtype=F64) * 100 * torch.tensor([1.0, 1.0, 0.0], dtype=F64)
+    slopes = (torch.rand(4, 3, 2, generator=gen, dtype=F64) * 2 - 1) * math.pi
+    g_ur, g_rg = ris_link(uavs, ris, 0.1, 2.0), ris_link(gts, ris, 0.1, 2.0)
+    kron = cascaded_amplitude(g_rg, Reflection.from_slopes(slopes, ris), g_ur, 0.7)
+    dense = cascaded_amplitude(g_rg, Reflection.from_phases(linear_phases_rad(slopes, ris)), g_ur, 0.7)
+    assert torch.allclose(kron, dense, rtol=1e-12, atol=0)
+    # and the plain sum of M13 over elements
+    theta = Reflection.from_slopes(slopes, ris).to_dense()
+    plain = 0.7 * (g_rg.dense().unsqueeze(-2) * theta.unsqueeze(-2) * g_ur.dense()).sum(-1)
+    assert torch.allclose(kron, plain, rtol=1e-12, atol=0)
 
 
 def test_steering_phase_matches_exact_path_difference_of_a_distant_point() -> None:
@@ -94,7 +121,7 @@ def test_steering_phase_matches_exact_path_difference_of_a_distant_point() -> No
 
 def test_applied_reflection_is_the_mean_and_can_lose_modulus() -> None:
     phases = torch.tensor([[[0.0, 0.0], [0.0, math.pi - 1e-15]]], dtype=F64)  # [1 batch, J = 2, M = 2]
-    theta = applied_reflection(phases)  # two UAVs: element 0 agrees, element 1 opposes
+    theta = Reflection.from_phases(phases).dense  # two UAVs: element 0 agrees, element 1 opposes
     assert theta.shape == (1, 2)
     assert abs(complex(theta[0, 0]) - 1.0) < 1e-12
     assert abs(theta[0, 1]) < 1e-12

@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from sagin_bench.physics.kinematics import HOR_DELTAS_CELLS, VER_DELTAS_LEVELS, apply_moves, fleet_slot_duration_s
+from sagin_bench.physics.ris import Reflection
 from sagin_bench.physics.scheduling import delivered_bits, scheduled_gt
 from sagin_bench.system import SystemModel
 from tests.conftest import tiny_scenario
@@ -55,8 +56,8 @@ def test_served_rate_equals_loop_reference() -> None:
     ma = rng.integers(0, 3, (batch, 3))
     phases = rng.uniform(-math.pi, math.pi, (batch, 3, 12))
     served = rng.integers(0, 2, batch)
-    got = model.served_rate_bps(torch.from_numpy(centres), torch.from_numpy(ma), torch.from_numpy(phases),
-                                torch.from_numpy(served)).numpy()
+    got = model.served_rate_bps(torch.from_numpy(centres), torch.from_numpy(ma),
+                                Reflection.from_phases(torch.from_numpy(phases)), torch.from_numpy(served)).numpy()
     want = [_rate_reference(sc, centres[b], ma[b], phases[b], served[b]) for b in range(batch)]
     np.testing.assert_allclose(got, want, rtol=1e-10)
 

@@ -15,6 +15,7 @@ import torch
 
 from ..physics.energy import propulsion_power_w, slot_energy_j
 from ..physics.kinematics import speeds_mps
+from ..physics.ris import Reflection
 from ..physics.scheduling import delivered_bits, scheduled_gt
 from ..plan import Plan, check_plan_fits
 from ..scenario import Scenario
@@ -85,7 +86,8 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     power = propulsion_power_w(v_h, v_v, model.rotor)                        # M6
     energy = slot_energy_j(t[:, None], power)                                # M7  [N, J]
     served = scheduled_gt(torch.from_numpy(plan.votes), k)                   # M16 [N]
-    rate = model.served_rate_bps(pos[1:], torch.from_numpy(plan.ma), torch.from_numpy(plan.phases), served)
+    reflection = Reflection.from_phases(torch.from_numpy(plan.phases))      # M12
+    rate = model.served_rate_bps(pos[1:], torch.from_numpy(plan.ma), reflection, served)
     bits = delivered_bits(t, rate, served, k).numpy()                        # M17 [K]
 
     violations = check_constraints(scenario, plan, v_h.numpy(), v_v.numpy())

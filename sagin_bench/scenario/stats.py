@@ -12,10 +12,10 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ..graph import adjacency
+from ..env.graph import adjacency
 from ..physics.kinematics import apply_moves
 from ..physics.link import direct_gain, rate_bps
-from ..physics.ris import aligned_phases_rad, ris_link
+from ..physics.ris import Reflection, aligned_slopes_rad
 from ..system import SystemModel
 from .model import Scenario
 
@@ -75,9 +75,9 @@ def _single_uav(model: SystemModel, uav_m: torch.Tensor) -> tuple[torch.Tensor, 
     radio = sc.radio
     k = sc.num_gts
     centre_q = int(torch.linalg.vector_norm(model.ma_offsets_m, dim=-1).argmin())
-    g_ur = ris_link(uav_m, model.ris, radio.wavelength_m, radio.xi)                    # [K]
-    phases = aligned_phases_rad(g_ur, model.g_rg).unsqueeze(1)                        # [K, 1, M]
-    args = (uav_m.unsqueeze(1), torch.full((k, 1), centre_q), phases, torch.arange(k))
+    slopes = aligned_slopes_rad(uav_m, model.gt_m, model.ris, radio.wavelength_m)     # [K, 2]
+    reflection = Reflection.from_slopes(slopes.unsqueeze(1), model.ris)              # J = 1
+    args = (uav_m.unsqueeze(1), torch.full((k, 1), centre_q), reflection, torch.arange(k))
     link = model.served_link(*args)
     direct = direct_gain(link.p_los, link.distance_m, radio.xi)[:, 0]
     cascaded = ((1.0 - link.p_los) * link.cascaded.abs().square())[:, 0]
