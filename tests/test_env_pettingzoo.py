@@ -1,0 +1,34 @@
+"""PettingZoo conformance of sagin_v0 for every family and RIS mode."""
+
+import warnings
+
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
+from pettingzoo.utils.conversions import parallel_to_aec
+
+from sagin_bench.env import parallel_env
+from sagin_bench.scenario import family_names
+
+CASES = [(f, m) for f in family_names() for m in ("full", "gradient", "aligned")]
+
+
+@pytest.mark.parametrize(("family", "mode"), CASES)
+def test_parallel_api(family: str, mode: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # e.g. "observation is all zeros" at the paper's start corner
+        parallel_api_test(parallel_env(family, 0, ris_mode=mode), num_cycles=1000)
+        parallel_seed_test(lambda: parallel_env(family, 0, ris_mode=mode), num_cycles=50)
+        api_test(parallel_to_aec(parallel_env(family, 0, ris_mode=mode)), num_cycles=50)
+
+
+def test_extended_observation_and_demand_aware_reward_conform() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        parallel_api_test(parallel_env("dense_gts", 1, ris_mode="aligned", observation="extended",
+                                       reward="demand_aware", dtype="float64"), num_cycles=1000)
+
+
+def test_docstring_documents_the_env() -> None:
+    doc = parallel_env("paper").__class__.__doc__
+    for word in ("Agents", "Actions", "Observations", "Rewards", "Infos", "Options", "Version"):
+        assert f"**{word}" in doc
