@@ -326,5 +326,5 @@ def _check_range(key: str, value: torch.Tensor, low: torch.Tensor, high: torch.T
         (value < low) | (value > high)
     if bool(bad.any()):
         idx = [int(i) for i in torch.nonzero(bad)[0]]
-        raise ActionError(f"{key}: copy {idx[0]}, uav_{idx[1]}: {value[tuple(idx)].item()!r} outside "
-                          f"[{low.item():.6g}, {high.item():.6g}]")
+        raise ActionError(f"uav_{idx[1]}: {key}: {value[tuple(idx)].item()!r} outside "
+                          f"[{low.item():.6g}, {high.item():.6g}] (copy {idx[0]})")
