@@ -76,11 +76,9 @@ def test_reward_is_m22_and_demand_aware_counts_only_unmet_bits() -> None:
     sc = tiny_scenario(gts={"positions_m": [[0.0, 0.0], [50.0, 50.0]], "demand_bits": [1.0e7, 1.0e12]})
     paper = BatchedEnv(sc, 1, dtype=torch.float64)
     aware = BatchedEnv(sc, 1, EnvOptions(reward="demand_aware"), dtype=torch.float64)
-    gen1, gen2 = torch.Generator().manual_seed(1), torch.Generator().manual_seed(1)
-    a = random_actions(paper, gen1)
+    a = random_actions(paper, torch.Generator().manual_seed(1))
     a = Actions(**{**a.__dict__, "vote": torch.zeros(1, 2, dtype=torch.long)})
-    r_paper = paper.step(a)
-    r_aware = aware.step(Actions(**{**random_actions(aware, gen2).__dict__, "vote": torch.zeros(1, 2, dtype=torch.long)}))
+    r_paper, r_aware = paper.step(a), aware.step(a)
     expected = r_paper.bits[0] / r_paper.energy_j[0] * 1e-6                  # Mbit per joule
     torch.testing.assert_close(r_paper.reward[0], expected)
     assert float(r_paper.bits[0]) > 1e7                                       # the slot delivers more than D_0
