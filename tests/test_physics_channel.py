@@ -63,7 +63,7 @@ def test_aligned_cascaded_power_equals_closed_form() -> None:
     r = torch.tensor(RIS.position_m, dtype=F64)
     d_ur, d_rg = float(torch.linalg.norm(uav[0] - r)), float(torch.linalg.norm(gt - r))
     expected = (amp * xi * RIS.elements / (d_ur * d_rg)) ** 2
-    for reflection in (Reflection.from_slopes(slopes, RIS), Reflection.from_phases(linear_phases_rad(slopes, RIS))):
+    for reflection in (Reflection.from_slopes(slopes), Reflection.from_phases(linear_phases_rad(slopes, RIS))):
         h = cascaded_amplitude(g_rg, reflection, g_ur, amp)
         assert float(h.abs().square()) == pytest.approx(expected, rel=1e-10)
     # and other phases do worse: random ones give far less
@@ -89,11 +89,11 @@ def test_kronecker_and_dense_reflections_give_the_same_cascade() -> None:
     gts = torch.rand(4, 3, generator=gen, dtype=F64) * 100 * torch.tensor([1.0, 1.0, 0.0], dtype=F64)
     slopes = (torch.rand(4, 3, 2, generator=gen, dtype=F64) * 2 - 1) * math.pi
     g_ur, g_rg = ris_link(uavs, ris, 0.1, 2.0), ris_link(gts, ris, 0.1, 2.0)
-    kron = cascaded_amplitude(g_rg, Reflection.from_slopes(slopes, ris), g_ur, 0.7)
+    kron = cascaded_amplitude(g_rg, Reflection.from_slopes(slopes), g_ur, 0.7)
     dense = cascaded_amplitude(g_rg, Reflection.from_phases(linear_phases_rad(slopes, ris)), g_ur, 0.7)
     assert torch.allclose(kron, dense, rtol=1e-12, atol=0)
     # and the plain sum of M13 over elements
-    theta = Reflection.from_slopes(slopes, ris).to_dense()
+    theta = Reflection.from_slopes(slopes).to_dense(ris)
     plain = 0.7 * (g_rg.dense().unsqueeze(-2) * theta.unsqueeze(-2) * g_ur.dense()).sum(-1)
     assert torch.allclose(kron, plain, rtol=1e-12, atol=0)
 
@@ -141,3 +141,16 @@ def test_gt_gain_sums_direct_and_blocked_cascaded_over_uavs() -> None:
     xi = 2.0
     want = 0.9 * 2 / 1e4 + 0.1 * 2e-8 + 0.5 * 2 / 4e4 + 0.5 * 4e-8
     assert float(gt_gain(p_los, dist, h, xi)) == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("count", [1, 2, 16, 64])
+def test_dirichlet_sum_equals_the_plain_series(count: int) -> None:
+    from sagin_bench.physics.ris import dirichlet_sum
+
+    phi = torch.tensor([0.0, 1e-9, -1e-9, 0.3, -2.0, math.pi, -math.pi, 2 * math.pi, 6 * math.pi + 1e-7, 10.0],
+                       dtype=F64)
+    m = torch.arange(count, dtype=F64)
+    plain = torch.polar(torch.ones_like(phi.unsqueeze(-1) * m), phi.unsqueeze(-1) * m).sum(-1)
+    ratio, angle = dirichlet_sum(phi, count)
+    closed = torch.complex(ratio * torch.cos(angle), ratio * torch.sin(angle))
+    assert torch.allclose(closed, plain, rtol=0, atol=1e-9 * count)

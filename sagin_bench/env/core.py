@@ -263,7 +263,7 @@ class BatchedEnv:
         else:
             antenna = antenna_positions_m(pos, self.model.ma_offsets_m, actions.ma)
             slopes = aligned_slopes_rad(antenna, self.model.gt_m[actions.vote], ris, self.scenario.radio.wavelength_m)
-        return Reflection.from_slopes(slopes, ris), slopes
+        return Reflection.from_slopes(slopes), slopes
 
     # ---- input checks -----------------------------------------------------------------------------
 

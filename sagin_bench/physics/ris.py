@@ -36,26 +36,41 @@ class RisGeometry:
 
 @dataclass(frozen=True)
 class ArrayLink:
-    """M11 channel between points and the RIS elements, kept in its Kronecker form.
+    """M11 channel between points and the RIS elements, kept as a scale and a linear phase.
 
-    g[m] = scale * row[m_r] * col[m_c] for m = m_r * M_c + m_c, i.e. g = scale * (row kron col): the
-    far-field response of a uniform planar array factors into a row and a column response.
+    The far-field response of a uniform planar array is linear in the element indices:
+    g[m] = scale * exp(i (m_r step_x + m_c step_y)) for m = m_r * M_c + m_c, with
+    step = (-k d_r u_x, -k d_c u_y). It factors into a row and a column response (``factors``).
     """
 
     scale: torch.Tensor
     """``[...]`` real amplitude sqrt(xi) / ||p - r||."""
-    row: torch.Tensor
-    """``[..., M_r]`` complex row response exp(-i k m_r d_r u_x)."""
-    col: torch.Tensor
-    """``[..., M_c]`` complex column response exp(-i k m_c d_c u_y)."""
+    step_rad: torch.Tensor
+    """``[..., 2]`` phase advance per element along x (rows) and along y (columns), radians."""
+    rows: int
+    """M_r."""
+    cols: int
+    """M_c."""
+
+    def factors(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Row ``[..., M_r]`` and column ``[..., M_c]`` unit responses; g = scale * (row kron col)."""
+        return _linear_factors(self.step_rad, self.rows, self.cols)
 
     def dense(self) -> torch.Tensor:
         """The full channel vector ``[..., M]``."""
-        return _kron(self.row, self.col) * self.scale.unsqueeze(-1)
+        return _kron(*self.factors()) * self.scale.unsqueeze(-1)
 
     def select(self, index: torch.Tensor) -> ArrayLink:
         """The links of the points ``index`` (integer tensor into the leading axis)."""
-        return ArrayLink(self.scale[index], self.row[index], self.col[index])
+        return ArrayLink(self.scale[index], self.step_rad[index], self.rows, self.cols)
+
+
+def _linear_factors(step_rad: torch.Tensor, rows: int, cols: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """exp(i m_r step_x) ``[..., M_r]`` and exp(i m_c step_y) ``[..., M_c]``."""
+    m_r = torch.arange(rows, dtype=step_rad.dtype, device=step_rad.device)
+    m_c = torch.arange(cols, dtype=step_rad.dtype, device=step_rad.device)
+    return (torch.polar(torch.ones_like(m_r), step_rad[..., :1] * m_r),
+            torch.polar(torch.ones_like(m_c), step_rad[..., 1:] * m_c))
 
 
 def _kron(row: torch.Tensor, col: torch.Tensor) -> torch.Tensor:
@@ -71,10 +86,10 @@ def _unit_from_ris(points_m: torch.Tensor, ris: RisGeometry) -> tuple[torch.Tens
     return dist, d / dist.unsqueeze(-1)
 
 
-def _element_index(ris: RisGeometry, like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Row indices 0..M_r-1 and column indices 0..M_c-1 as floating tensors on ``like``'s device."""
-    return (torch.arange(ris.rows, dtype=like.dtype, device=like.device),
-            torch.arange(ris.cols, dtype=like.dtype, device=like.device))
+def _element_steps(u: torch.Tensor, ris: RisGeometry, wavelength_m: float) -> torch.Tensor:
+    """``[..., 2]`` k d_r u_x and k d_c u_y for unit vectors ``u [..., 3]``."""
+    k = 2.0 * math.pi / wavelength_m
+    return torch.stack([k * ris.row_spacing_m * u[..., 0], k * ris.col_spacing_m * u[..., 1]], dim=-1)
 
 
 def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: float) -> ArrayLink:
@@ -82,8 +97,8 @@ def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: 
 
     s(p)[m] = exp(-i (2 pi / lambda) (m_r d_r u_x + m_c d_c u_y)),  u = (p - r) / ||p - r||.
 
-    Used for both hops: g_ur,j = ris_link(a_j), g_rg,k = ris_link(w_k). Only M_r + M_c exponentials
-    are evaluated per point; ``ArrayLink.dense`` expands to all M elements.
+    Used for both hops: g_ur,j = ris_link(a_j), g_rg,k = ris_link(w_k). No exponential is evaluated
+    here; ``ArrayLink.factors`` and ``dense`` expand the phase when a dense reflection needs it.
 
     Args:
         points_m: ``[..., 3]`` points (UAV antennas or GTs), metres.
@@ -92,14 +107,10 @@ def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: 
         xi: channel power gain at the 1 m reference distance (linear).
 
     Returns:
-        The channel ``[...]`` in Kronecker form.
+        The channel ``[...]``.
     """
     dist, u = _unit_from_ris(points_m, ris)
-    k = 2.0 * math.pi / wavelength_m
-    m_r, m_c = _element_index(ris, points_m)
-    row = torch.polar(torch.ones_like(m_r), -k * ris.row_spacing_m * u[..., :1] * m_r)
-    col = torch.polar(torch.ones_like(m_c), -k * ris.col_spacing_m * u[..., 1:2] * m_c)
-    return ArrayLink(math.sqrt(xi) / dist, row, col)
+    return ArrayLink(math.sqrt(xi) / dist, -_element_steps(u, ris, wavelength_m), ris.rows, ris.cols)
 
 
 def wrap_phase_rad(phase_rad: torch.Tensor) -> torch.Tensor:
@@ -118,7 +129,8 @@ def linear_phases_rad(slopes_rad: torch.Tensor, ris: RisGeometry) -> torch.Tenso
     Returns:
         ``[..., M]`` phases, radians, in [-pi, pi).
     """
-    m_r, m_c = _element_index(ris, slopes_rad)
+    m_r = torch.arange(ris.rows, dtype=slopes_rad.dtype, device=slopes_rad.device)
+    m_c = torch.arange(ris.cols, dtype=slopes_rad.dtype, device=slopes_rad.device)
     grid = (slopes_rad[..., :1] * m_r).unsqueeze(-1) + (slopes_rad[..., 1:] * m_c).unsqueeze(-2)
     return wrap_phase_rad(grid.flatten(-2))
 
@@ -144,23 +156,21 @@ def aligned_slopes_rad(antenna_m: torch.Tensor, gt_m: torch.Tensor, ris: RisGeom
     """
     _, u = _unit_from_ris(antenna_m, ris)
     _, w = _unit_from_ris(gt_m, ris)
-    k = 2.0 * math.pi / wavelength_m
-    return torch.stack([k * ris.row_spacing_m * (u[..., 0] + w[..., 0]),
-                        k * ris.col_spacing_m * (u[..., 1] + w[..., 1])], dim=-1)
+    return _element_steps(u + w, ris, wavelength_m)
 
 
 @dataclass(frozen=True)
 class Reflection:
     """M12: the reflection theta_bar = (1/J) sum_j exp(i omega_j) that the RIS applies, in one of two forms.
 
-    ``dense``: theta_bar itself, ``[..., M]``, from arbitrary phases. ``kron``: each UAV's linear profile in
-    Kronecker form, exp(i omega_j) = row_j kron col_j with ``rows`` ``[..., J, M_r]`` and ``cols``
-    ``[..., J, M_c]``; theta_bar is their mean. Both are the same M12; the second never forms M-vectors.
+    ``dense``: theta_bar itself, ``[..., M]``, from arbitrary phases. ``slopes_rad``: every UAV's
+    recommendation is a linear profile omega_j[m] = m_r sigma_r,j + m_c sigma_c,j (``linear_phases_rad``),
+    ``[..., J, 2]``; theta_bar is the mean of their exponentials. Both are the same M12; the second never
+    forms M-vectors.
     """
 
     dense: torch.Tensor | None = None
-    rows: torch.Tensor | None = None
-    cols: torch.Tensor | None = None
+    slopes_rad: torch.Tensor | None = None
 
     @classmethod
     def from_phases(cls, phases_rad: torch.Tensor) -> Reflection:
@@ -168,44 +178,68 @@ class Reflection:
         return cls(dense=torch.polar(torch.ones_like(phases_rad), phases_rad).mean(dim=-2))
 
     @classmethod
-    def from_slopes(cls, slopes_rad: torch.Tensor, ris: RisGeometry) -> Reflection:
-        """M12 from ``[..., J, 2]`` linear-profile slopes (see ``linear_phases_rad``)."""
-        m_r, m_c = _element_index(ris, slopes_rad)
-        rows = torch.polar(torch.ones_like(m_r), slopes_rad[..., :1] * m_r)
-        cols = torch.polar(torch.ones_like(m_c), slopes_rad[..., 1:] * m_c)
-        return cls(rows=rows, cols=cols)
+    def from_slopes(cls, slopes_rad: torch.Tensor) -> Reflection:
+        """M12 from ``[..., J, 2]`` linear-profile slopes (radians per element along x and y)."""
+        return cls(slopes_rad=slopes_rad)
 
-    def to_dense(self) -> torch.Tensor:
+    def to_dense(self, ris: RisGeometry) -> torch.Tensor:
         """theta_bar as ``[..., M]``."""
         if self.dense is not None:
             return self.dense
-        assert self.rows is not None and self.cols is not None
-        return _kron(self.rows, self.cols).mean(dim=-2)
+        assert self.slopes_rad is not None
+        return _kron(*_linear_factors(self.slopes_rad, ris.rows, ris.cols)).mean(dim=-2)
+
+
+def dirichlet_sum(phase_rad: torch.Tensor, count: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Sum of a geometric series of unit phasors, sum_{m=0}^{count-1} exp(i m phi), in closed form.
+
+    exp(i (count - 1) phi / 2) * sin(count phi / 2) / sin(phi / 2), equal to ``count`` where sin(phi / 2) = 0.
+    Returned as (modulus-with-sign, angle) so products of several sums stay real until the end.
+
+    Args:
+        phase_rad: ``[...]`` phase step phi, radians.
+        count: number of terms.
+
+    Returns:
+        ``(ratio, angle)``, each ``[...]``: the sum is ratio * exp(i angle).
+    """
+    half = 0.5 * phase_rad
+    s = torch.sin(half)
+    zero = s == 0
+    ratio = torch.where(zero, float(count), torch.sin(count * half) / torch.where(zero, 1.0, s))
+    return ratio, (count - 1) * half
 
 
 def cascaded_amplitude(g_rg: ArrayLink, reflection: Reflection, g_ur: ArrayLink, amplitude: float) -> torch.Tensor:
     """M13: cascaded UAV-RIS-GT amplitude h_j = a_RIS * sum_m g_rg[m] theta_bar[m] g_ur,j[m].
 
-    Its power gain is |h_j|^2. With g_ur,j = scale_j (row_j kron col_j) the sum is the bilinear form
-    scale_j * row_j^T X col_j, X = (g_rg * theta_bar) as an M_r x M_c matrix: one matrix product for all
-    UAVs. When theta_bar is itself a mean of Kronecker products (linear profiles), X is a sum of J
-    rank-one matrices and the sum factors further into J^2 products of M_r- and M_c-sums.
+    Its power gain is |h_j|^2. For a dense theta_bar the sum is the bilinear form
+    scale_j * row_j^T X col_j, X = (g_rg * theta_bar) as an M_r x M_c matrix: one matrix product for
+    all UAVs. When theta_bar is a mean of linear profiles every term is a plane wave across the array,
+    so the sum over M elements is, for each pair (UAV j, recommending UAV i), a product of two geometric
+    series over M_r and M_c, each in closed form (``dirichlet_sum``): J^2 terms, no M-vectors.
 
     Args:
         g_rg: ``[...]`` RIS-GT channel of the GT considered (M11).
-        reflection: the applied reflection (M12), dense ``[..., M]`` or Kronecker ``[..., J, ...]``.
+        reflection: the applied reflection (M12).
         g_ur: ``[..., J]`` UAV-RIS channels (M11).
         amplitude: reflection amplitude a_RIS in [0, 1].
 
     Returns:
         ``[..., J]`` complex amplitudes.
     """
+    scale = (amplitude * g_rg.scale).unsqueeze(-1) * g_ur.scale
     if reflection.dense is not None:
-        x = (_kron(g_rg.row, g_rg.col) * reflection.dense).unflatten(-1, (g_ur.row.shape[-1], g_ur.col.shape[-1]))
-        bilinear = (g_ur.row * torch.matmul(x, g_ur.col.transpose(-1, -2)).transpose(-1, -2)).sum(dim=-1)
-        return (amplitude * g_rg.scale).unsqueeze(-1) * g_ur.scale * bilinear
-    assert reflection.rows is not None and reflection.cols is not None
-    rows = torch.matmul(g_ur.row * g_rg.row.unsqueeze(-2), reflection.rows.transpose(-1, -2))   # [..., J, J]
-    cols = torch.matmul(g_ur.col * g_rg.col.unsqueeze(-2), reflection.cols.transpose(-1, -2))   # [..., J, J]
-    scale = amplitude * g_rg.scale / reflection.rows.shape[-2]
-    return scale.unsqueeze(-1) * g_ur.scale * (rows * cols).sum(dim=-1)
+        row, col = g_ur.factors()
+        x = (_kron(*g_rg.factors()) * reflection.dense).unflatten(-1, (g_ur.rows, g_ur.cols))
+        return scale * (row * torch.matmul(x, col.transpose(-1, -2)).transpose(-1, -2)).sum(dim=-1)
+    assert reflection.slopes_rad is not None
+    series = []
+    for axis, count in ((0, g_ur.rows), (1, g_ur.cols)):                                # along x, then y
+        phase = (reflection.slopes_rad[..., axis].unsqueeze(-2) + g_ur.step_rad[..., axis].unsqueeze(-1)
+                 + g_rg.step_rad[..., axis].unsqueeze(-1).unsqueeze(-1))               # [..., J, J_rec]
+        series.append(dirichlet_sum(phase, count))
+    (ratio_x, angle_x), (ratio_y, angle_y) = series
+    modulus, angle = ratio_x * ratio_y, angle_x + angle_y                                 # product of the two sums
+    real, imag = (modulus * torch.cos(angle)).mean(dim=-1), (modulus * torch.sin(angle)).mean(dim=-1)
+    return scale * torch.complex(real, imag)

@@ -76,7 +76,7 @@ def _single_uav(model: SystemModel, uav_m: torch.Tensor) -> tuple[torch.Tensor, 
     k = sc.num_gts
     centre_q = int(torch.linalg.vector_norm(model.ma_offsets_m, dim=-1).argmin())
     slopes = aligned_slopes_rad(uav_m, model.gt_m, model.ris, radio.wavelength_m)     # [K, 2]
-    reflection = Reflection.from_slopes(slopes.unsqueeze(1), model.ris)              # J = 1
+    reflection = Reflection.from_slopes(slopes.unsqueeze(1))            # J = 1
     args = (uav_m.unsqueeze(1), torch.full((k, 1), centre_q), reflection, torch.arange(k))
     link = model.served_link(*args)
     direct = direct_gain(link.p_los, link.distance_m, radio.xi)[:, 0]
