@@ -71,11 +71,34 @@ class Plan:
         return doc
 
 
+def _element(key: str, index: np.ndarray) -> str:
+    """``key[i][j]...`` for an element index."""
+    return key + "".join(f"[{int(i)}]" for i in index)
+
+
+_I64 = np.iinfo(np.int64)
+_OK, _BOOL, _HUGE = 0, 1, 2
+_CLASSIFY = np.frompyfunc(lambda x: _BOOL if (x is True or x is False) else
+                          _HUGE if (type(x) is int and not _I64.min <= x <= _I64.max) else _OK, 1, 1)
+
+
 def _as_array(value: object, key: str, source: str) -> np.ndarray:
+    if isinstance(value, list):  # decoded JSON: NumPy would silently turn true / false into 1 / 0
+        try:
+            objects = np.asarray(value, dtype=object)
+        except ValueError:
+            raise PlanError(source, key, "must be a rectangular array of numbers (ragged)") from None
+        kinds = np.asarray(_CLASSIFY(objects), dtype=np.int8) if objects.size else np.zeros(0, np.int8)
+        for kind, message in ((_BOOL, "must be a number, got a boolean"),
+                              (_HUGE, "holds an integer beyond the int64 range")):
+            if np.any(kinds == kind):
+                raise PlanError(source, _element(key, np.argwhere(kinds == kind)[0]), message)
     try:
         arr = np.asarray(value)
     except (ValueError, OverflowError, TypeError):
         raise PlanError(source, key, "must be a rectangular array of numbers (ragged or not numeric)") from None
+    if arr.dtype.kind == "u" and arr.size and int(arr.max()) > _I64.max:
+        raise PlanError(source, key, "holds an integer beyond the int64 range")
     if arr.dtype.kind == "b" or arr.dtype.kind not in "iuf":
         raise PlanError(source, key, f"must hold numbers, got {arr.dtype} values")
     if arr.ndim != NDIM[key]:
@@ -86,8 +109,7 @@ def _as_array(value: object, key: str, source: str) -> np.ndarray:
         return arr.astype(np.int64, copy=False)
     arr = arr.astype(np.float64, copy=False)
     if not np.isfinite(arr).all():
-        bad = tuple(int(i) for i in np.argwhere(~np.isfinite(arr))[0])
-        raise PlanError(source, f"{key}{list(bad)}", "must be finite (NaN or infinity)")
+        raise PlanError(source, _element(key, np.argwhere(~np.isfinite(arr))[0]), "must be finite (NaN or infinity)")
     return arr
 
 
@@ -171,6 +193,9 @@ def load_plan(path: str | Path) -> Plan:
 
 
 def _read_npz(path: Path, source: str) -> dict[str, Any]:
+    with open(path, "rb") as fh:
+        if fh.read(4) != b"PK\x03\x04":
+            raise PlanError(source, "<npz>", "not a .npz file (no zip header)")
     try:
         with np.load(path, allow_pickle=False) as npz:
             doc: dict[str, Any] = {key: npz[key] for key in npz.files}

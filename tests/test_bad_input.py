@@ -4,6 +4,7 @@ import copy
 import json
 import subprocess
 import sys
+import tomllib
 
 import numpy as np
 import pytest
@@ -37,11 +38,17 @@ TOML_CASES = [
     ("level too tall for t_max", ("level_m = 2.0", "level_m = 31.0"), "uavs.vmax_v_mps", "slot_max_s"),
     ("empty level range", ("level_min = 30", "level_min = 101"), "grid.level_min", "empty"),
     ("unreachable L_f", ("final_required = false", "final_required = true"), "uavs.final_cells[0]", "unreachable"),
-    ("zero GTs", ("count = 6", "count = 0"), "gts.count", "greater than 0"),
+    ("zero GTs", ("count = 6", "count = 0"), "gts.count", "greater than or equal to 1"),
+    ("absurd UAV count", ("count = 10", "count = 100000"), "uavs.count", "less than or equal to 1024"),
     ("negative demand", ("low_bits = 512000.0", "low_bits = -1.0"), "gts.demand.low_bits", "greater than or equal"),
     ("demand bounds swapped", ("high_bits = 512000.0", "high_bits = 1.0"), "gts.demand.low_bits", "> high_bits"),
-    ("start off grid", ("cell = [0, 0]", "cell = [100, 0]"), "uavs.start_cells[0]", "off the"),
-    ("start level out of range", ("level = 30", "level = 29"), "uavs.start_levels[0]", "outside"),
+    ("start off grid", ("cell = [0, 0]", "cell = [100, 0]"), "uavs.start", "off the"),
+    ("start block off grid", ("spacing_cells = 0", "spacing_cells = 12"), "uavs.start", "reaches cell (108, 0)"),
+    ("start level out of range", ("level = 30", "level = 29"), "uavs.start.level", "outside"),
+    ("final cell off grid", ("final_cell = [99, 99]", "final_cell = [99, 100]"), "uavs.final_cell", "off the"),
+    ("noise overflow", ("noise_psd_dbm_per_hz = -169.0", "noise_psd_dbm_per_hz = 1.0e4"),
+     "radio.noise_psd_dbm_per_hz", "representable"),
+    ("unknown base", ('name = "paper"', 'name = "paper"\nbase = "atlantis"'), "base", "unknown family 'atlantis'"),
     ("infinite value", ("bandwidth_hz = 2.0e6", "bandwidth_hz = inf"), "radio.bandwidth_hz", "finite"),
     ("nan value", ("wavelength_m = 0.1", "wavelength_m = nan"), "radio.wavelength_m", "finite"),
     ("RIS reachable by a UAV", ("slots = 60", "slots = 120"), "ris.position_m", "reach the RIS"),
@@ -111,7 +118,11 @@ PLAN_CASES = [
     ("missing key", lambda p: p.pop("votes"), "votes", "missing key"),
     ("wrong format", lambda p: p.update(format="plan"), "format", "sagin-plan/1"),
     ("float cells", lambda p: p["cells"][1][0].__setitem__(0, 0.5), "cells", "integers"),
-    ("bool votes", lambda p: p.update(votes=[[True, False]] * 3), "votes", "numbers"),
+    ("bool votes", lambda p: p.update(votes=[[True, False]] * 3), "votes[0][0]", "got a boolean"),
+    ("bool among floats", lambda p: p["slot_s"].__setitem__(2, True), "slot_s[2]", "got a boolean"),
+    ("bool among ints", lambda p: p["cells"][1][0].__setitem__(1, False), "cells[1][0][1]", "got a boolean"),
+    ("huge integer", lambda p: p["votes"][0].__setitem__(0, 2**63), "votes[0][0]", "int64"),
+    ("repeated key", None, "<json>", "appears twice"),
     ("ragged phases", lambda p: p["phases"][0][0].pop(), "phases", "rectangular"),
     ("string slot", lambda p: p["slot_s"].__setitem__(0, "2"), "slot_s", "numbers"),
     ("too few slots", lambda p: [p[k].pop() for k in ("slot_s", "ma", "votes", "phases", "cells", "levels")],
@@ -129,9 +140,13 @@ PLAN_CASES = [
 @pytest.mark.parametrize(("label", "mutate", "key", "phrase"), PLAN_CASES, ids=[c[0] for c in PLAN_CASES])
 def test_bad_plan_json(label, mutate, key, phrase, tiny_files, tmp_path, capsys) -> None:
     scenario_path, doc = tiny_files
-    mutate(doc)
     plan_path = tmp_path / "plan.json"
-    plan_path.write_text(json.dumps(doc))
+    if mutate is None:   # a repeated key cannot be built as a dict: write the text
+        text = json.dumps(doc)
+        plan_path.write_text(text[:-1] + ', "slot_s": [2.0, 2.0, 2.0]}')
+    else:
+        mutate(doc)
+        plan_path.write_text(json.dumps(doc))
     assert evaluate_main(["--scenario", str(scenario_path), "--plan", str(plan_path), "--json"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith(f"error: {plan_path}: {key}: ") and phrase in err, err
@@ -142,7 +157,7 @@ def test_nan_phase_in_npz_is_refused(tiny_files, tmp_path) -> None:
     plan.phases[1, 0, 2] = np.nan
     path = tmp_path / "p.npz"
     save_plan(plan, path)
-    with pytest.raises(PlanError, match=r"phases\[1, 0, 2\]: must be finite"):
+    with pytest.raises(PlanError, match=r"phases\[1\]\[0\]\[2\]: must be finite"):
         load_plan(path)
 
 
@@ -220,10 +235,13 @@ SCENARIO_PATHS = list(_paths(tiny_doc()))
 def test_malformed_scenarios_raise_only_scenario_error(path, action, junk) -> None:
     doc = tiny_doc()
     _mutate(doc, path, action, junk)
+    must_fail = action in ("add", "delete") and isinstance(path[-1], str)   # an unknown or a missing key
     try:
         scenario_from_dict(doc, "fuzz.json")
     except ScenarioError as err:
         assert str(err).startswith("fuzz.json: ") and "\n" not in str(err)
+    else:
+        assert not must_fail, f"{action} at {path} was accepted"
 
 
 PLAN_DOC = hover_plan(tiny_scenario()).to_json_dict()
@@ -236,26 +254,128 @@ TINY = tiny_scenario()
 def test_malformed_plans_raise_only_plan_error(path, action, junk) -> None:
     doc = copy.deepcopy(PLAN_DOC)
     _mutate(doc, path, action, junk)
+    # an unknown key, a missing key or element, or a non-number in an array always breaks the plan
+    junk_is_number = (type(junk) is int and abs(junk) < 2**63) or (type(junk) is float and np.isfinite(junk))
+    must_fail = ((action == "add" and isinstance(path[-1], str)) or action == "delete"
+                 or (len(path) > 1 and not junk_is_number))
     try:
         ev = evaluate(TINY, plan_from_dict(doc, "fuzz.json"), source="fuzz.json")
     except PlanError as err:
         assert str(err).startswith("fuzz.json: ") and "\n" not in str(err)
     else:
-        assert np.isfinite(ev.energy_j)
+        assert not must_fail, f"{action} {junk!r} at {path} was accepted"
+        assert np.isfinite(ev.energy_j) and np.isfinite(ev.bits_per_gt).all()
 
 
-@settings(max_examples=60, deadline=None)
-@given(cells=st.lists(st.tuples(st.integers(-3, 12), st.integers(-3, 12)), min_size=3, max_size=3),
-       levels=st.lists(st.integers(20, 70), min_size=3, max_size=3),
+def _expected_feasible(cells: np.ndarray, levels: np.ndarray, slot: np.ndarray, phases: np.ndarray) -> bool:
+    """C3..C7 of the tiny scenario, written out independently of the evaluator."""
+    steps = np.abs(np.diff(cells, axis=0)).sum(axis=-1)
+    climbs = np.abs(np.diff(levels, axis=0))
+    on_grid = ((cells >= 0) & (cells <= 9)).all()
+    return bool(on_grid and ((levels >= 30) & (levels <= 60)).all() and (steps <= 1).all() and (climbs <= 1).all()
+                and (steps * 10.0 <= 10.0 * slot[:, None] + 1e-9).all() and (climbs * 2.0 <= 10.0 * slot[:, None]).all()
+                and ((slot >= 1.0) & (slot <= 3.0)).all() and ((phases >= -np.pi) & (phases < np.pi)).all())
+
+
+@settings(max_examples=100, deadline=None)
+@given(cells=st.lists(st.tuples(st.integers(-2, 11), st.integers(-2, 11)), min_size=3, max_size=3),
+       levels=st.lists(st.integers(-1, 62), min_size=3, max_size=3),
        slot=st.lists(st.floats(0.01, 10.0), min_size=3, max_size=3),
        phase=st.floats(-10.0, 10.0))
-def test_any_well_formed_plan_is_scored_with_violations_not_errors(cells, levels, slot, phase) -> None:
+def test_any_well_formed_plan_is_scored_or_refused_never_garbage(cells, levels, slot, phase) -> None:
     doc = copy.deepcopy(PLAN_DOC)
     for n in range(3):
         doc["cells"][n + 1][0] = list(cells[n])
         doc["levels"][n + 1][0] = levels[n]
         doc["slot_s"][n] = slot[n]
         doc["phases"][n][0][0] = phase
-    ev = evaluate(TINY, plan_from_dict(doc, "p.json"))
-    assert np.isfinite(ev.energy_j) and all(np.isfinite(ev.bits_per_gt))
-    assert ev.feasible == (not ev.violations)
+    plan = plan_from_dict(doc, "p.json")
+    try:
+        ev = evaluate(TINY, plan, source="p.json")
+    except PlanError as err:       # only an antenna exactly on the served GT (cell (0, 0), level 0) is unscorable
+        assert "the antenna sits on" in str(err)
+        assert any(c == (0, 0) and h == 0 for c, h in zip(cells, levels, strict=True))
+        return
+    assert np.isfinite(ev.energy_j) and np.isfinite(ev.bits_per_gt).all()
+    assert ev.feasible == _expected_feasible(plan.cells, plan.levels, plan.slot_s, plan.phases)
+
+
+@pytest.mark.parametrize(("level", "cell", "what"), [(0, [0, 0], "the scheduled GT"), (50, [5, 5], None)])
+def test_antenna_on_the_gt_is_refused_not_scored(level, cell, what) -> None:
+    """Breaking C5 to put the antenna on the served GT (level 0 over GT 0) leaves M10 undefined."""
+    sc = tiny_scenario()
+    plan = hover_plan(sc)
+    plan.levels[2, 0] = level
+    plan.cells[2, 0] = cell
+    if what is None:
+        ev = evaluate(sc, plan)   # a legal-looking neighbour position is simply scored (with violations)
+        assert np.isfinite(ev.bits_per_gt).all()
+        return
+    with pytest.raises(PlanError, match=r"cells\[2\]\[0\]: slot 2, UAV 0: the antenna sits on the scheduled GT"):
+        evaluate(sc, plan)
+
+
+def test_files_that_are_not_utf8(tiny_files, tmp_path, capsys) -> None:
+    scenario_path, _ = tiny_files
+    binary = tmp_path / "binary.json"
+    binary.write_bytes(b"\xff\xfe\x00garbage")
+    assert evaluate_main(["--scenario", str(scenario_path), "--plan", str(binary)]) == 2
+    assert f"{binary}: <file>: not UTF-8" in capsys.readouterr().err
+    assert scenario_main(["show", str(binary)]) == 2
+    toml = tmp_path / "binary.toml"
+    toml.write_bytes(b"\xff\xfe\x00garbage")
+    assert scenario_main(["show", str(toml)]) == 2
+    assert f"{toml}: <file>: not UTF-8" in capsys.readouterr().err
+
+
+def test_garbage_npz_is_not_called_pickled(tiny_files, tmp_path) -> None:
+    path = tmp_path / "garbage.npz"
+    path.write_bytes(b"this is not a zip archive at all")
+    with pytest.raises(PlanError, match="no zip header"):
+        load_plan(path)
+
+
+def test_instance_must_match_a_scenario_file(tiny_files, tmp_path, capsys) -> None:
+    scenario_path, _ = tiny_files
+    assert scenario_main(["show", str(scenario_path), "--instance", "7"]) == 2
+    assert "holds instance 0, not 7" in capsys.readouterr().err
+    no_suffix = tmp_path / "tiny_scenario"
+    no_suffix.write_text(scenario_path.read_text())
+    assert scenario_main(["show", str(no_suffix), "--json"]) == 0   # recognised as a file, not a family name
+    assert json.loads(capsys.readouterr().out)["family"] == "tiny"
+
+
+def test_denormal_cell_size_is_refused_cleanly(capsys, tmp_path) -> None:
+    doc = tiny_doc(grid={"cell_m": 1e-320})
+    path = tmp_path / "tiny.json"
+    path.write_text(json.dumps(doc))
+    assert scenario_main(["show", str(path)]) in (0, 2)   # whatever the verdict, one line and no traceback
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def _leaf(doc, path):
+    for part in path:
+        doc = doc[part]
+    return doc
+
+
+TOML_RAW = tomllib.loads(PAPER_TOML)
+TOML_NUMERIC_PATHS = [p for p in _paths(TOML_RAW) if type(_leaf(TOML_RAW, p)) in (int, float)]
+NUMBERS = st.one_of(st.floats(allow_nan=False), st.integers(-10**30, 10**30),
+                    st.sampled_from([0, -1, 1e-320, 1e308, -1e308, 2**63, 0.5]))
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(path=st.sampled_from(TOML_NUMERIC_PATHS), value=NUMBERS)
+def test_fuzzed_family_numbers_raise_only_scenario_error(path, value) -> None:
+    from sagin_bench.scenario.family import family_from_dict
+    from sagin_bench.scenario.generate import make_instance
+
+    raw = copy.deepcopy(TOML_RAW)
+    _mutate(raw, path, "replace", value)
+    try:
+        sc = make_instance(family_from_dict(raw, "fuzz.toml", "paper"), 0)
+    except ScenarioError as err:
+        assert str(err).startswith("fuzz.toml") and "\n" not in str(err)
+    else:
+        assert sc.num_uavs >= 1

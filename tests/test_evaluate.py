@@ -55,12 +55,12 @@ def test_bits_count_once_per_gt_and_useful_bits_cap_at_demand() -> None:
     assert ev.c2_satisfied_fraction == 0.5
 
 
-def test_no_bits_gives_null_energy_per_bit() -> None:
+def test_no_useful_bits_gives_null_energy_per_useful_bit() -> None:
     sc = tiny_scenario(gts={"positions_m": [[0.0, 0.0], [50.0, 50.0]], "demand_bits": [0.0, 0.0]})
-    ev = evaluate(sc, dataclasses.replace(hover_plan(sc)))
-    assert ev.energy_per_bit_j is not None
-    zero_demand = ev.to_json_dict()
-    assert zero_demand["c2_satisfied_fraction"] == 1.0
+    doc = evaluate(sc, hover_plan(sc)).to_json_dict()
+    assert doc["energy_per_useful_bit_j"] is None          # every demand is 0: no bit is useful (M18b undefined)
+    assert doc["energy_per_bit_j"] == pytest.approx(doc["energy_j"] / sum(doc["bits_per_gt"]))
+    assert doc["c2_satisfied_fraction"] == 1.0 and doc["c2_shortfall_bits"] == 0.0
 
 
 def _codes(ev):
@@ -88,9 +88,10 @@ def test_grid_level_and_step_rules_c5() -> None:
     levels[3, 1] = 51               # UAV 1, slot 3: one level above level_max 50 (a single-level step is fine)
     cells[3, 1] = [5, 7]            # UAV 1, slot 3: two cells in one slot
     ev = evaluate(sc, dataclasses.replace(plan, cells=cells, levels=levels, slot_s=np.full(3, 3.0)))
-    assert ("C5", 0, 1) in _codes(ev)
-    c5_uav1 = sorted(v.amount for v in ev.violations if v.constraint == "C5" and v.uav == 1)
-    assert c5_uav1 == pytest.approx([2.0, 10.0])  # 1 level (2 m) too high; 1 cell (10 m) too far
+    # UAV 0 slot 1: a diagonal step is one cell (10 m) too many and 14.1 m in 3 s stays under 10 m/s;
+    # UAV 1 slot 3: 2 cells in one slot (10 m too far), one level (2 m) above the range
+    assert [(v.constraint, v.uav, v.slot, v.amount) for v in ev.violations] == [
+        ("C5", 0, 1, 10.0), ("C5", 1, 3, 2.0), ("C5", 1, 3, 10.0)]
 
 
 def test_off_grid_c5() -> None:

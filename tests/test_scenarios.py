@@ -117,7 +117,9 @@ def test_deep_urban_ris_is_sized_so_it_competes() -> None:
 
 
 @pytest.mark.parametrize("name", ["dense_gts", "sparse_wide", "deep_urban", "swarm"])
-def test_comm_graph_is_neither_empty_nor_complete(name: str) -> None:
-    deg = graph_degree(load_scenario(name, 0), "to_gts")
-    assert deg.empty_fraction < 0.5 and deg.complete_fraction < 0.5
-    assert deg.mean_degree >= 1.0
+@pytest.mark.parametrize("motion", ["random", "to_gts"])
+def test_comm_graph_is_neither_empty_nor_complete(name: str, motion: str) -> None:
+    for instance in range(3):
+        deg = graph_degree(load_scenario(name, instance), motion)
+        assert deg.empty_fraction < 0.5 and deg.complete_fraction < 0.5, (instance, deg)
+        assert 0.5 <= deg.mean_degree < load_scenario(name, instance).num_uavs - 1

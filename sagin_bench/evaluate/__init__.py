@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..errors import PlanError
+from ..physics.antenna import antenna_positions_m
 from ..physics.energy import propulsion_power_w, slot_energy_j
 from ..physics.kinematics import speeds_mps
 from ..physics.ris import Reflection
@@ -64,6 +66,23 @@ def _ratio(energy: float, bits: float) -> float | None:
     return energy / bits if bits > 0 else None
 
 
+def _refuse_undefined_geometry(model: SystemModel, plan: Plan, pos: torch.Tensor, served: torch.Tensor,
+                               rate: torch.Tensor, source: str) -> None:
+    """A plan that puts an antenna exactly on the served GT or on the RIS (possible only by breaking C5)
+    leaves M10 / M11 undefined (distance 0): refuse it, naming the slot and the UAV."""
+    i = int(torch.nonzero(~torch.isfinite(rate))[0])
+    antenna = antenna_positions_m(pos[i + 1], model.ma_offsets_m, torch.from_numpy(plan.ma[i]))   # [J, 3]
+    ris = torch.tensor(model.ris.position_m, dtype=antenna.dtype)
+    for what, point in (("the scheduled GT", model.gt_m[served[i]]), ("the RIS reference element", ris)):
+        hit = torch.nonzero(torch.linalg.vector_norm(antenna - point, dim=-1) == 0)
+        if hit.numel():
+            j = int(hit[0])
+            raise PlanError(source, f"cells[{i + 1}][{j}]", f"slot {i + 1}, UAV {j}: the antenna sits on {what} "
+                            "(distance 0), where the channel model is undefined")
+    raise PlanError(source, f"slot_s[{i}]", f"slot {i + 1}: the rate is not finite (are the scenario's radio "
+                    "values sensible?)")
+
+
 def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: SystemModel | None = None) -> Evaluation:
     """Score ``plan`` on ``scenario`` strictly (float64 on the CPU).
 
@@ -88,6 +107,8 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     served = scheduled_gt(torch.from_numpy(plan.votes), k)                   # M16 [N]
     reflection = Reflection.from_phases(torch.from_numpy(plan.phases))      # M12
     rate = model.served_rate_bps(pos[1:], torch.from_numpy(plan.ma), reflection, served)
+    if not bool(torch.isfinite(rate).all()):
+        _refuse_undefined_geometry(model, plan, pos, served, rate, source)
     bits = delivered_bits(t, rate, served, k).numpy()                        # M17 [K]
 
     violations = check_constraints(scenario, plan, v_h.numpy(), v_v.numpy())

@@ -41,16 +41,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sagin_bench.evaluate", description=__doc__)
     parser.add_argument("--scenario", required=True,
                         help="family name, family TOML path, or sagin-scenario/1 JSON path")
-    parser.add_argument("--instance", type=int, default=0, help="instance number (families only)")
+    parser.add_argument("--instance", type=int, default=None,
+                        help="instance number (default 0; for a scenario file, must match the file's)")
     parser.add_argument("--plan", required=True, help="sagin-plan/1 file (.json or .npz)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON (docs/formats.md)")
     args = parser.parse_args(argv)
-    if args.instance < 0:
+    if args.instance is not None and args.instance < 0:
         parser.error("--instance must be >= 0")
     scenario = load_scenario(args.scenario, args.instance)
     ev = evaluate(scenario, load_plan(args.plan), source=args.plan)
     if args.json:
-        json.dump(ev.to_json_dict(), sys.stdout, indent=2)
+        json.dump(ev.to_json_dict(), sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write("\n")
     else:
         print(summary(ev, f"{scenario.family} instance {scenario.instance}", args.plan))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import ScenarioError
 from .family import Family, FamilySpec, family_names, load_family
 from .generate import make_instance
 from .model import Scenario, load_scenario_file, save_scenario_file, scenario_from_dict
@@ -12,8 +13,15 @@ __all__ = ["Family", "FamilySpec", "Scenario", "family_names", "load_family", "l
            "load_scenario_file", "make_instance", "save_scenario_file", "scenario_from_dict"]
 
 
-def load_scenario(family_or_file: str, instance: int = 0) -> Scenario:
-    """A scenario from a family name, a family TOML path (instance ``instance``), or a sagin-scenario/1 JSON file."""
-    if Path(family_or_file).suffix == ".json":
-        return load_scenario_file(family_or_file)
-    return make_instance(load_family(family_or_file), instance)
+def load_scenario(family_or_file: str, instance: int | None = None) -> Scenario:
+    """A scenario from a family name or family TOML path (instance ``instance``, default 0), or from a
+    sagin-scenario/1 file (any other existing file), whose own instance ``instance`` must match if given."""
+    path = Path(family_or_file)
+    if path.is_file() and path.suffix != ".toml":
+        sc = load_scenario_file(path)
+        if instance is not None and instance != sc.instance:
+            raise ScenarioError(str(path), "instance", f"the file holds instance {sc.instance}, not {instance}")
+        return sc
+    if path.suffix in (".json", ".toml") and not path.is_file():
+        raise ScenarioError(str(path), "<file>", "no such file")
+    return make_instance(load_family(family_or_file), 0 if instance is None else instance)

@@ -36,14 +36,14 @@ def main(argv: list[str] | None = None) -> int:
     for name, text in (("show", "print one resolved instance"), ("stats", "link budget, demand scale, graph degree")):
         p = sub.add_parser(name, help=text)
         p.add_argument("scenario", help="family name, family TOML path, or sagin-scenario/1 JSON path")
-        p.add_argument("--instance", type=int, default=0)
+        p.add_argument("--instance", type=int, default=None, help="instance number (default 0)")
         p.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.command == "list":
         for name in family_names():
             print(f"{name:15s} {load_family(name).spec.description}")
         return 0
-    if args.instance < 0:
+    if args.instance is not None and args.instance < 0:
         parser.error("--instance must be >= 0")
     sc = load_scenario(args.scenario, args.instance)
     if args.command == "show":

@@ -7,18 +7,36 @@ is validated as a whole, so an ablation differs from its base in exactly the key
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from annotated_types import Ge, Le, Len
-from pydantic import NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt
+from pydantic import NonNegativeFloat, PositiveFloat
 
 from ..errors import ScenarioError, validate_model
-from .model import XYZ, Cell, Grid, Rotor, StrictModel
+from ..strictjson import read_text
+from ..units import dbm_to_w
+from .model import (
+    MAX_GRID_SIDE,
+    MAX_GTS,
+    XYZ,
+    Cell,
+    Grid,
+    Level,
+    RisSide,
+    Rotor,
+    SlotCount,
+    StrictModel,
+    UavCount,
+    check_grid,
+)
 
 FAMILY_FORMAT = "sagin-family/1"
+MAX_AREA_SIDE_M = 1e7
+"""Largest area side a family may draw GTs over (10,000 km: far beyond any UAV mission)."""
 FAMILY_DIR = Path(__file__).resolve().parent.parent / "families"
 """Where the shipped family TOMLs are (``scenarios/`` in the repository, linked into the package)."""
 
@@ -27,15 +45,15 @@ class StartSpec(StrictModel):
     """Start formation: UAVs fill a block of ``columns`` per row from ``cell``, ``spacing_cells`` apart."""
 
     cell: Cell
-    level: PositiveInt
-    spacing_cells: NonNegativeInt
-    columns: PositiveInt
+    level: Level
+    spacing_cells: Annotated[int, Ge(0), Le(MAX_GRID_SIDE)]
+    columns: UavCount
 
 
 class UavSpec(StrictModel):
     """The fleet of a family."""
 
-    count: PositiveInt
+    count: UavCount
     start: StartSpec
     final_cell: Cell | None = None
     final_required: bool
@@ -57,10 +75,10 @@ class DemandSpec(StrictModel):
 class GtSpec(StrictModel):
     """How GTs are placed: ``uniform`` over the area, or ``clustered`` around incident sites."""
 
-    count: PositiveInt
+    count: Annotated[int, Ge(1), Le(MAX_GTS)]
     layout: Literal["uniform", "clustered"]
     margin_m: NonNegativeFloat
-    sites: PositiveInt = 1
+    sites: Annotated[int, Ge(1), Le(MAX_GTS)] = 1
     site_radius_m: NonNegativeFloat = 0.0
     site_box_m: Annotated[list[float], Len(4, 4)] | None = None
     demand: DemandSpec
@@ -70,8 +88,8 @@ class RisSpec(StrictModel):
     """The RIS: reference element position, array size, spacing in wavelengths, amplitude a_RIS."""
 
     position_m: XYZ
-    rows: PositiveInt
-    cols: PositiveInt
+    rows: RisSide
+    cols: RisSide
     spacing_wavelengths: PositiveFloat
     amplitude: Annotated[float, Ge(0.0), Le(1.0)]
 
@@ -79,7 +97,7 @@ class RisSpec(StrictModel):
 class AntennaSpec(StrictModel):
     """The MA grid: ``points_per_side``^2 positions, ``spacing_wavelengths`` apart (M8)."""
 
-    points_per_side: PositiveInt
+    points_per_side: Annotated[int, Ge(1), Le(64)]
     spacing_wavelengths: PositiveFloat
 
 
@@ -101,7 +119,7 @@ class FamilySpec(StrictModel):
     name: str
     base: str | None = None
     description: str
-    slots: PositiveInt
+    slots: SlotCount
     comm_radius_m: NonNegativeFloat
     grid: Grid
     uavs: UavSpec
@@ -126,16 +144,21 @@ def family_names() -> list[str]:
     return sorted(p.stem for p in FAMILY_DIR.glob("*.toml"))
 
 
-def _read_toml(name_or_path: str) -> tuple[dict[str, Any], str]:
+def _read_toml(name_or_path: str, referrer: tuple[str, str] | None = None) -> tuple[dict[str, Any], str]:
+    """The raw table of a family TOML (by path) or a shipped family (by name).
+
+    ``referrer`` is (source, key) of the file that names this family, for the error message.
+    """
     path = Path(name_or_path)
     if path.suffix == ".toml":
         source = str(path)
-        text = path.read_text(encoding="utf-8")
     else:
         if name_or_path not in family_names():
-            raise ScenarioError(name_or_path, "family", f"unknown family; known: {', '.join(family_names())}")
+            where, key = referrer or (name_or_path, "family")
+            raise ScenarioError(where, key, f"unknown family {name_or_path!r}; known: {', '.join(family_names())}")
         source = f"scenarios/{name_or_path}.toml"
-        text = (FAMILY_DIR / f"{name_or_path}.toml").read_text(encoding="utf-8")
+        path = FAMILY_DIR / f"{name_or_path}.toml"
+    text = read_text(path, ScenarioError)
     try:
         return tomllib.loads(text), source
     except tomllib.TOMLDecodeError as err:
@@ -153,9 +176,10 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _resolve_raw(name_or_path: str, seen: tuple[str, ...] = ()) -> tuple[dict[str, Any], str, str]:
+def _resolve_raw(name_or_path: str, seen: tuple[str, ...] = (),
+                 referrer: tuple[str, str] | None = None) -> tuple[dict[str, Any], str, str]:
     """The merged raw table of a family, its source label, and its seed-stream root name."""
-    raw, source = _read_toml(name_or_path)
+    raw, source = _read_toml(name_or_path, referrer)
     base = raw.get("base")
     if base is None:
         return raw, source, str(raw.get("name", name_or_path))
@@ -163,7 +187,7 @@ def _resolve_raw(name_or_path: str, seen: tuple[str, ...] = ()) -> tuple[dict[st
         raise ScenarioError(source, "base", f"must be a family name (got {base!r})")
     if base in seen:
         raise ScenarioError(source, "base", f"inheritance cycle: {' -> '.join((*seen, base))}")
-    base_raw, _, stream = _resolve_raw(base, (*seen, str(raw.get("name", name_or_path))))
+    base_raw, _, stream = _resolve_raw(base, (*seen, str(raw.get("name", name_or_path))), (source, "base"))
     base_raw = {k: v for k, v in base_raw.items() if k not in ("base", "name", "description")}
     return _merge(base_raw, raw), source, stream
 
@@ -171,9 +195,15 @@ def _resolve_raw(name_or_path: str, seen: tuple[str, ...] = ()) -> tuple[dict[st
 def load_family(name_or_path: str) -> Family:
     """Load a shipped family by name, or a family TOML by path; validated strictly."""
     raw, source, stream = _resolve_raw(name_or_path)
+    family = family_from_dict(raw, source, stream)
+    if Path(name_or_path).suffix != ".toml" and family.spec.name != name_or_path:
+        raise ScenarioError(source, "name", f"is {family.spec.name!r} but the file is {name_or_path}.toml")
+    return family
+
+
+def family_from_dict(raw: dict[str, Any], source: str, stream: str) -> Family:
+    """Validate a merged family table (sagin-family/1) strictly."""
     spec = validate_model(FamilySpec, raw, source, ScenarioError)
-    if Path(name_or_path).suffix != ".toml" and spec.name != name_or_path:
-        raise ScenarioError(source, "name", f"is {spec.name!r} but the file is {name_or_path}.toml")
     _check_family(spec, source)
     return Family(spec, source, stream)
 
@@ -187,8 +217,31 @@ def _check_family(spec: FamilySpec, source: str) -> None:
         x0, y0, x1, y1 = spec.gts.site_box_m
         if x0 > x1 or y0 > y1:
             raise ScenarioError(source, "gts.site_box_m", "must be [x_min, y_min, x_max, y_max] with min <= max")
-    width = (spec.grid.nx - 1) * spec.grid.cell_m
-    height = (spec.grid.ny - 1) * spec.grid.cell_m
+    g = spec.grid
+    check_grid(g, source)
+    width, height = (g.nx - 1) * g.cell_m, (g.ny - 1) * g.cell_m
+    if max(width, height) > MAX_AREA_SIDE_M:
+        raise ScenarioError(source, "grid.cell_m", f"the area ({width:.3g} x {height:.3g} m) exceeds "
+                            f"{MAX_AREA_SIDE_M:.0e} m a side")
     if 2 * spec.gts.margin_m > min(width, height):
         raise ScenarioError(source, "gts.margin_m", f"{spec.gts.margin_m} m leaves no room in a "
                             f"{width} x {height} m area")
+    start, count = spec.uavs.start, spec.uavs.count
+    far_x = start.cell[0] + start.spacing_cells * (min(count, start.columns) - 1)
+    far_y = start.cell[1] + start.spacing_cells * ((count - 1) // start.columns)
+    if min(start.cell) < 0 or far_x >= g.nx or far_y >= g.ny:
+        raise ScenarioError(source, "uavs.start", f"the {count}-UAV block from cell {start.cell} ({start.columns} "
+                            f"per row, {start.spacing_cells} cells apart) reaches cell ({far_x}, {far_y}), off the "
+                            f"{g.nx} x {g.ny} grid")
+    if not g.level_min <= start.level <= g.level_max:
+        raise ScenarioError(source, "uavs.start.level", f"level {start.level} outside [{g.level_min}, {g.level_max}]")
+    final = spec.uavs.final_cell
+    if final is not None and not (0 <= final[0] < g.nx and 0 <= final[1] < g.ny):
+        raise ScenarioError(source, "uavs.final_cell", f"cell {final} is off the {g.nx} x {g.ny} grid")
+    try:
+        noise = dbm_to_w(spec.radio.noise_psd_dbm_per_hz)
+    except OverflowError:
+        noise = math.inf
+    if not (math.isfinite(noise) and noise > 0):
+        raise ScenarioError(source, "radio.noise_psd_dbm_per_hz", f"{spec.radio.noise_psd_dbm_per_hz} dBm/Hz is not a "
+                            "representable power density")

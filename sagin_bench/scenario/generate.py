@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from ..physics.antenna import ma_offsets_grid_m
+from ..units import dbm_to_w, free_space_xi
 from .family import Family, FamilySpec
 from .model import SCENARIO_FORMAT, Scenario, scenario_from_dict
 
@@ -60,16 +61,6 @@ def start_formation(spec: FamilySpec) -> tuple[list[list[int]], list[int]]:
     cells = [[s.cell[0] + s.spacing_cells * (j % s.columns), s.cell[1] + s.spacing_cells * (j // s.columns)]
              for j in range(spec.uavs.count)]
     return cells, [s.level] * spec.uavs.count
-
-
-def free_space_xi(wavelength_m: float) -> float:
-    """Free-space channel power gain at 1 m, (lambda / (4 pi))^2 (Friis, isotropic antennas)."""
-    return (wavelength_m / (4.0 * math.pi)) ** 2
-
-
-def dbm_to_w(dbm: float) -> float:
-    """Convert dBm (or dBm/Hz) to W (or W/Hz)."""
-    return 10.0 ** ((dbm - 30.0) / 10.0)
 
 
 def make_instance(family: Family, instance: int) -> Scenario:

@@ -9,19 +9,35 @@ Reading is strict: unknown keys, wrong types, NaN or infinity, and inconsistent 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import torch
 from annotated_types import Ge, Le, Len
-from pydantic import BaseModel, ConfigDict, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt
+from pydantic import BaseModel, ConfigDict, NonNegativeFloat, NonNegativeInt, PositiveFloat
 
 from ..errors import ScenarioError, validate_model
-from ..physics.energy import RotorParams
+from ..physics.energy import RotorParams, propulsion_power_w
 from ..physics.ris import RisGeometry
 from ..strictjson import read_json
 
 SCENARIO_FORMAT = "sagin-scenario/1"
 
+MAX_GRID_SIDE = 100_000
+"""Most cells along one axis (and most height levels)."""
+MAX_UAVS = 1024
+MAX_GTS = 100_000
+MAX_SLOTS = 100_000
+MAX_RIS_SIDE = 1024
+"""Most RIS elements along one axis."""
+MAX_MA_POSITIONS = 4096
+
+GridSide = Annotated[int, Ge(1), Le(MAX_GRID_SIDE)]
+Level = Annotated[int, Ge(1), Le(MAX_GRID_SIDE)]
+UavCount = Annotated[int, Ge(1), Le(MAX_UAVS)]
+SlotCount = Annotated[int, Ge(1), Le(MAX_SLOTS)]
+RisSide = Annotated[int, Ge(1), Le(MAX_RIS_SIDE)]
 Cell = Annotated[list[int], Len(2, 2)]
 XY = Annotated[list[float], Len(2, 2)]
 XYZ = Annotated[list[float], Len(3, 3)]
@@ -36,12 +52,12 @@ class StrictModel(BaseModel):
 class Grid(StrictModel):
     """M1, M2: the horizontal grid and the height levels."""
 
-    nx: PositiveInt
-    ny: PositiveInt
+    nx: GridSide
+    ny: GridSide
     cell_m: PositiveFloat
     level_m: PositiveFloat
-    level_min: PositiveInt
-    level_max: PositiveInt
+    level_min: Level
+    level_max: Level
 
 
 class Rotor(StrictModel):
@@ -65,7 +81,7 @@ class Rotor(StrictModel):
 class Uavs(StrictModel):
     """The fleet: start and final positions, kinematic limits (C3, C4, C6), power."""
 
-    count: PositiveInt
+    count: UavCount
     start_cells: list[Cell]
     start_levels: list[int]
     final_cells: list[Cell] | None
@@ -81,7 +97,7 @@ class Uavs(StrictModel):
 class Gts(StrictModel):
     """Ground terminals on the ground plane and their demands D_k (C2)."""
 
-    positions_m: Annotated[list[XY], Len(1)]
+    positions_m: Annotated[list[XY], Len(1, MAX_GTS)]
     demand_bits: list[NonNegativeFloat]
 
 
@@ -89,8 +105,8 @@ class Ris(StrictModel):
     """M11: the RIS reference element position, array layout and reflection amplitude a_RIS."""
 
     position_m: XYZ
-    rows: PositiveInt
-    cols: PositiveInt
+    rows: RisSide
+    cols: RisSide
     row_spacing_m: PositiveFloat
     col_spacing_m: PositiveFloat
     amplitude: Annotated[float, Ge(0.0), Le(1.0)]
@@ -104,7 +120,7 @@ class Ris(StrictModel):
 class Antenna(StrictModel):
     """M8: the movable antenna's Q offsets from the UAV centre."""
 
-    offsets_m: Annotated[list[XY], Len(1)]
+    offsets_m: Annotated[list[XY], Len(1, MAX_MA_POSITIONS)]
 
 
 class Radio(StrictModel):
@@ -124,7 +140,7 @@ class Scenario(StrictModel):
     format: Literal["sagin-scenario/1"]
     family: str
     instance: NonNegativeInt
-    slots: PositiveInt
+    slots: SlotCount
     grid: Grid
     uavs: Uavs
     gts: Gts
@@ -164,6 +180,13 @@ class Scenario(StrictModel):
         return self.model_dump(mode="json", exclude_none=False, exclude={"extra"} if self.extra is None else set())
 
 
+def check_grid(g: Grid, source: str) -> None:
+    """The level range must not be empty."""
+    if g.level_min > g.level_max:
+        raise ScenarioError(source, "grid.level_min",
+                            f"level range is empty: level_min {g.level_min} > level_max {g.level_max}")
+
+
 def check_consistency(sc: Scenario, source: str) -> Scenario:
     """Cross-field rules that a type check cannot express; the first broken rule is a ``ScenarioError``."""
 
@@ -171,8 +194,7 @@ def check_consistency(sc: Scenario, source: str) -> Scenario:
         raise ScenarioError(source, key, message)
 
     g, u = sc.grid, sc.uavs
-    if g.level_min > g.level_max:
-        fail("grid.level_min", f"level range is empty: level_min {g.level_min} > level_max {g.level_max}")
+    check_grid(g, source)
     if u.slot_min_s > u.slot_max_s:
         fail("uavs.slot_min_s", f"slot range is empty: slot_min_s {u.slot_min_s} > slot_max_s {u.slot_max_s}")
     if g.cell_m / u.vmax_h_mps > u.slot_max_s:
@@ -203,6 +225,10 @@ def check_consistency(sc: Scenario, source: str) -> Scenario:
             if u.final_required and moves > sc.slots:
                 fail(f"uavs.final_cells[{j}]", f"unreachable: needs {moves} moves from the start but there are "
                      f"{sc.slots} slots (M20)")
+    peak = propulsion_power_w(torch.tensor(u.vmax_h_mps, dtype=torch.float64),
+                              torch.tensor(u.vmax_v_mps, dtype=torch.float64), u.rotor.params())
+    if not math.isfinite(float(peak)):
+        fail("uavs.rotor", "the propulsion power (M6) at the speed limits is not a finite number")
     if len(sc.gts.demand_bits) != sc.num_gts:
         fail("gts.demand_bits", f"has {len(sc.gts.demand_bits)} entries but there are {sc.num_gts} GTs")
     xr, yr, zr = sc.ris.position_m
@@ -217,7 +243,7 @@ def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: 
     g = sc.grid
     for q, (dx, dy) in enumerate(sc.antenna.offsets_m):
         ix, iy, h = (xr - dx) / g.cell_m, (yr - dy) / g.cell_m, zr / g.level_m
-        if not all(abs(v - round(v)) < 1e-9 for v in (ix, iy, h)):
+        if not all(math.isfinite(v) and abs(v - round(v)) < 1e-9 for v in (ix, iy, h)):
             continue
         ix, iy, h = round(ix), round(iy), round(h)
         if not (0 <= ix < g.nx and 0 <= iy < g.ny and g.level_min <= h <= g.level_max):
