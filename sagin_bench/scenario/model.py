@@ -225,9 +225,12 @@ def check_consistency(sc: Scenario, source: str) -> Scenario:
             if u.final_required and moves > sc.slots:
                 fail(f"uavs.final_cells[{j}]", f"unreachable: needs {moves} moves from the start but there are "
                      f"{sc.slots} slots (M20)")
-    peak = propulsion_power_w(torch.tensor(u.vmax_h_mps, dtype=torch.float64),
-                              torch.tensor(u.vmax_v_mps, dtype=torch.float64), u.rotor.params())
-    if not math.isfinite(float(peak)):
+    try:
+        peak = float(propulsion_power_w(torch.tensor(u.vmax_h_mps, dtype=torch.float64),
+                                        torch.tensor(u.vmax_v_mps, dtype=torch.float64), u.rotor.params()))
+    except OverflowError:
+        peak = math.inf
+    if not math.isfinite(peak):
         fail("uavs.rotor", "the propulsion power (M6) at the speed limits is not a finite number")
     if len(sc.gts.demand_bits) != sc.num_gts:
         fail("gts.demand_bits", f"has {len(sc.gts.demand_bits)} entries but there are {sc.num_gts} GTs")
