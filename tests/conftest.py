@@ -9,12 +9,17 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from hypothesis import settings
 
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario, scenario_from_dict
 
 PAPER_ROTOR = {"P0_w": 79.85628, "P1_w": 88.62793774108202, "P2_w_per_mps": 11.46, "U_tip_mps": 120.0,
                "v0_mps": 4.3, "d0": 0.6, "s": 0.05, "rho_kg_m3": 1.225, "G_m2": 0.503}
+
+
+settings.register_profile("deterministic", derandomize=True, database=None)
+settings.load_profile("deterministic")
 
 
 def tiny_doc(**updates: Any) -> dict[str, Any]:
