@@ -14,6 +14,7 @@ import torch
 from .physics.antenna import antenna_positions_m
 from .physics.blockage import elevation_deg, los_probability
 from .physics.energy import RotorParams
+from .physics.geometry import norm
 from .physics.kinematics import uav_positions_m
 from .physics.link import gt_gain, rate_bps
 from .physics.ris import ArrayLink, Reflection, RisGeometry, cascaded_amplitude, ris_link
@@ -86,8 +87,8 @@ class SystemModel:
         radio = sc.radio
         antenna = antenna_positions_m(centres_m, self.ma_offsets_m, ma)             # M8  [..., J, 3]
         delta = antenna - self.gt_m[served_gt].unsqueeze(-2)
-        horizontal = torch.linalg.vector_norm(delta[..., :2], dim=-1)
-        distance = torch.linalg.vector_norm(delta, dim=-1)
+        horizontal = norm(delta[..., :2])
+        distance = norm(delta)
         p_los = los_probability(elevation_deg(antenna[..., 2], horizontal), radio.los_a, radio.los_b)  # M9
         g_ur = ris_link(antenna, self.ris, radio.wavelength_m, radio.xi)             # M11 [..., J] x (M_r, M_c)
         h = cascaded_amplitude(self.g_rg.select(served_gt), reflection, g_ur, sc.ris.amplitude)  # M13 [..., J]

@@ -9,6 +9,7 @@ All copies run in lockstep: an episode is exactly N slots, so every copy ends at
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Literal
@@ -18,7 +19,7 @@ import torch
 
 from ..physics.antenna import antenna_positions_m
 from ..physics.energy import propulsion_power_w, slot_energy_j
-from ..physics.kinematics import apply_moves, fleet_slot_duration_s, speeds_mps
+from ..physics.kinematics import apply_moves, fleet_slot_duration_s, step_lengths_m
 from ..physics.ris import Reflection, aligned_slopes_rad, linear_phases_rad, wrap_phase_rad
 from ..physics.scheduling import scheduled_gt
 from ..plan import Plan
@@ -92,7 +93,7 @@ class Actions:
 
 @dataclass(frozen=True)
 class StepResult:
-    """What one ``step`` returns."""
+    """What one ``step`` returns. ``hops`` is computed on first access (only M23 needs it)."""
 
     obs: torch.Tensor
     """``[B, J, D]`` observations for the next slot."""
@@ -102,12 +103,15 @@ class StepResult:
     """True after slot N: the episode is over for every copy."""
     adjacency: torch.Tensor
     """``[B, J, J]`` M21 graph of the next slot (positions at its start)."""
-    hops: torch.Tensor
-    """``[B, J, J]`` hop distances of that graph, +inf where disconnected."""
     bits: torch.Tensor
     """``[B]`` bits delivered in the slot (M17)."""
     energy_j: torch.Tensor
     """``[B, J]`` energy each UAV spent in the slot (M7)."""
+
+    @functools.cached_property
+    def hops(self) -> torch.Tensor:
+        """``[B, J, J]`` hop distances of the next slot's graph, +inf where disconnected."""
+        return hop_distances(self.adjacency)
 
 
 _INT_KEYS = ("hor", "ver", "ma", "vote")
@@ -225,12 +229,10 @@ class BatchedEnv:
         cells, levels = apply_moves(self.cells, self.levels, actions.hor, actions.ver,
                                     g.nx, g.ny, g.level_min, g.level_max)                     # M3
         pos = model.positions_m(cells, levels)
-        delta = pos - prev
-        step_h = torch.linalg.vector_norm(delta[..., :2], dim=-1)
-        step_v = delta[..., 2].abs()
+        step_h, step_v = step_lengths_m(prev, pos)
         t = fleet_slot_duration_s(actions.slot.to(self.dtype), step_h, step_v,
                                   u.vmax_h_mps, u.vmax_v_mps)                                   # M4  [B]
-        v_h, v_v = speeds_mps(prev, pos, t.unsqueeze(-1))                                       # M5
+        v_h, v_v = step_h / t.unsqueeze(-1), step_v / t.unsqueeze(-1)                           # M5
         energy = slot_energy_j(t.unsqueeze(-1), propulsion_power_w(v_h, v_v, model.rotor))      # M6, M7 [B, J]
         served = scheduled_gt(actions.vote, sc.num_gts)                                        # M16 [B]
         reflection, phases = self._reflection(actions, pos)                                     # M12
@@ -248,8 +250,8 @@ class BatchedEnv:
             for key, value in (("cells", cells), ("levels", levels), ("slot_s", t), ("ma", actions.ma.clone()),
                                ("votes", actions.vote.clone()), ("phases", phases)):
                 self._record[key].append(value)
-        adj, hops = self.graph()
-        return StepResult(self.observe(), reward, self.done, adj, hops, bits, energy)
+        adj = adjacency(self.positions_m(), self.scenario.comm_radius_m)
+        return StepResult(self.observe(), reward, self.done, adj, bits, energy)
 
     def _reflection(self, actions: Actions, pos: torch.Tensor) -> tuple[Reflection, torch.Tensor]:
         """M12 in the RIS mode's form, and the compact recommendation to record (phases or slopes)."""

@@ -15,8 +15,7 @@ def adjacency(positions_m: torch.Tensor, comm_radius_m: float) -> torch.Tensor:
     Returns:
         ``[..., J, J]`` boolean adjacency, symmetric, False on the diagonal.
     """
-    diff = positions_m.unsqueeze(-2) - positions_m.unsqueeze(-3)
-    dist = torch.linalg.vector_norm(diff, dim=-1)
+    dist = torch.cdist(positions_m, positions_m, compute_mode="donot_use_mm_for_euclid_dist")   # exact
     eye = torch.eye(positions_m.shape[-2], dtype=torch.bool, device=positions_m.device)
     return (dist <= comm_radius_m) & ~eye
 
@@ -24,8 +23,9 @@ def adjacency(positions_m: torch.Tensor, comm_radius_m: float) -> torch.Tensor:
 def hop_distances(adj: torch.Tensor) -> torch.Tensor:
     """M21: hop distance d_ji between every pair, +inf where no path exists, 0 on the diagonal.
 
-    Breadth-first search for all sources at once: after h rounds of a boolean matrix product the
-    reachable set is every node within h hops, so h runs over path lengths (at most J - 1), not nodes.
+    Floyd-Warshall: after relaxing through intermediate nodes 0..k every entry is the shortest path
+    that uses only those nodes. Each of the J relaxations is one batched min-plus update over all
+    copies and pairs; the loop runs over the recursion's intermediate node, never per copy or pair.
 
     Args:
         adj: ``[..., J, J]`` boolean adjacency (symmetric).
@@ -35,15 +35,9 @@ def hop_distances(adj: torch.Tensor) -> torch.Tensor:
     """
     j = adj.shape[-1]
     eye = torch.eye(j, dtype=torch.bool, device=adj.device)
-    reached = eye.expand_as(adj).clone()
     hops = torch.full(adj.shape, float("inf"), device=adj.device)
-    hops.masked_fill_(reached, 0.0)
-    step = adj.to(torch.float32)
-    for h in range(1, j):
-        grown = reached | (torch.matmul(reached.to(torch.float32), step) > 0)
-        new = grown & ~reached
-        if not bool(new.any()):
-            break
-        hops.masked_fill_(new, float(h))
-        reached = grown
+    hops.masked_fill_(adj, 1.0)
+    hops.masked_fill_(eye, 0.0)
+    for k in range(j):
+        torch.minimum(hops, hops[..., :, k:k + 1] + hops[..., k:k + 1, :], out=hops)  # row and column k stay fixed
     return hops

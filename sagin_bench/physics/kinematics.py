@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import torch
 
+from .geometry import norm
+
 HOR_MOVES: tuple[str, ...] = ("north", "south", "east", "west", "hover")
 """Horizontal action names (M3), in action-index order."""
 HOR_DELTAS_CELLS: tuple[tuple[int, int], ...] = ((0, 1), (0, -1), (1, 0), (-1, 0), (0, 0))
@@ -101,6 +103,17 @@ def fleet_slot_duration_s(proposals_s: torch.Tensor, step_h_m: torch.Tensor, ste
     return torch.maximum(proposals_s.mean(dim=-1), least)
 
 
+def step_lengths_m(prev_m: torch.Tensor, next_m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Horizontal and vertical distance moved in a slot, ``[...]`` metres each (the numerators of M5).
+
+    Args:
+        prev_m: ``[..., 3]`` positions at the start of the slot, metres.
+        next_m: ``[..., 3]`` positions at the end of the slot, metres.
+    """
+    delta = next_m - prev_m
+    return norm(delta[..., :2]), delta[..., 2].abs()
+
+
 def speeds_mps(prev_m: torch.Tensor, next_m: torch.Tensor,
                slot_s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """M5: horizontal and vertical speeds over one slot.
@@ -115,7 +128,5 @@ def speeds_mps(prev_m: torch.Tensor, next_m: torch.Tensor,
     Returns:
         ``(v_h, v_v)``, each ``[...]`` in m/s.
     """
-    delta = next_m - prev_m
-    v_h = torch.linalg.vector_norm(delta[..., :2], dim=-1) / slot_s
-    v_v = delta[..., 2].abs() / slot_s
-    return v_h, v_v
+    step_h, step_v = step_lengths_m(prev_m, next_m)
+    return step_h / slot_s, step_v / slot_s

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import torch
 
+from .geometry import norm
+
 
 @dataclass(frozen=True)
 class RisGeometry:
@@ -82,7 +84,7 @@ def _unit_from_ris(points_m: torch.Tensor, ris: RisGeometry) -> tuple[torch.Tens
     """Distances ``[...]`` and unit vectors ``[..., 3]`` from the reference element r to the points."""
     r = torch.tensor(ris.position_m, dtype=points_m.dtype, device=points_m.device)
     d = points_m - r
-    dist = torch.linalg.vector_norm(d, dim=-1)
+    dist = norm(d)
     return dist, d / dist.unsqueeze(-1)
 
 
