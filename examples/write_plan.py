@@ -15,7 +15,6 @@ import argparse
 import numpy as np
 import torch
 
-from sagin_bench.physics.antenna import antenna_positions_m
 from sagin_bench.physics.kinematics import apply_moves, fleet_slot_duration_s
 from sagin_bench.physics.ris import aligned_slopes_rad, linear_phases_rad
 from sagin_bench.plan import Plan, save_plan
@@ -49,9 +48,8 @@ def write_plan(family: str, instance: int) -> Plan:
         mid = torch.full((j,), 0.5 * (u.slot_min_s + u.slot_max_s), dtype=torch.float64)
         t = fleet_slot_duration_s(mid, step_h, step_v, u.vmax_h_mps, u.vmax_v_mps)
         served = n % k
-        antenna = antenna_positions_m(model.positions_m(new_cells, new_levels), model.ma_offsets_m,
-                                      torch.full((j,), centre_ma))
-        slopes = aligned_slopes_rad(antenna, model.gt_m[served], model.ris, sc.radio.wavelength_m)
+        fleet = model.uav_links(model.positions_m(new_cells, new_levels), torch.full((j,), centre_ma))
+        slopes = aligned_slopes_rad(fleet.g_ur, model.g_rg.select(torch.tensor(served)))
         phases = linear_phases_rad(slopes, model.ris)
         cells, levels = new_cells, new_levels
         for key, value in (("cells", cells), ("levels", levels), ("slot_s", t), ("ma", torch.full((j,), centre_ma)),

@@ -22,6 +22,16 @@ from .scenario import Scenario
 
 
 @dataclass(frozen=True)
+class UavLinks:
+    """The fleet's antennas (M8) and their channels to the RIS (M11) in one slot."""
+
+    antenna_m: torch.Tensor
+    """``[..., J, 3]`` antenna positions a_j, metres."""
+    g_ur: ArrayLink
+    """``[..., J]`` UAV-RIS channels."""
+
+
+@dataclass(frozen=True)
 class ServedLink:
     """Each UAV's link to the scheduled GT in one slot (the inputs of M14)."""
 
@@ -70,13 +80,17 @@ class SystemModel:
         g = self.scenario.grid
         return uav_positions_m(cells, levels, g.cell_m, g.level_m, self.dtype)
 
-    def served_link(self, centres_m: torch.Tensor, ma: torch.Tensor, reflection: Reflection,
-                    served_gt: torch.Tensor) -> ServedLink:
-        """M8..M13: each UAV's link to the scheduled GT, from the fleet's state at the slot's end.
+    def uav_links(self, centres_m: torch.Tensor, ma: torch.Tensor) -> UavLinks:
+        """M8, M11: antennas and UAV-RIS channels from UAV centres ``[..., J, 3]`` and MA indices ``[..., J]``."""
+        radio = self.scenario.radio
+        antenna = antenna_positions_m(centres_m, self.ma_offsets_m, ma)                   # M8
+        return UavLinks(antenna, ris_link(antenna, self.ris, radio.wavelength_m, radio.xi))  # M11
+
+    def served_link(self, uavs: UavLinks, reflection: Reflection, served_gt: torch.Tensor) -> ServedLink:
+        """M9..M13: each UAV's link to the scheduled GT, from the fleet's state at the slot's end.
 
         Args:
-            centres_m: ``[..., J, 3]`` UAV centres q_j[n], metres.
-            ma: ``[..., J]`` MA position indices.
+            uavs: the fleet's antennas and UAV-RIS channels (``uav_links``), ``[..., J]``.
             reflection: the RIS reflection the fleet's recommendations produce (M12).
             served_gt: ``[...]`` scheduled GT index (M16).
 
@@ -85,22 +99,20 @@ class SystemModel:
         """
         sc = self.scenario
         radio = sc.radio
-        antenna = antenna_positions_m(centres_m, self.ma_offsets_m, ma)             # M8  [..., J, 3]
+        antenna = uavs.antenna_m
         delta = antenna - self.gt_m[served_gt].unsqueeze(-2)
         horizontal = norm(delta[..., :2])
         distance = norm(delta)
         p_los = los_probability(elevation_deg(antenna[..., 2], horizontal), radio.los_a, radio.los_b)  # M9
-        g_ur = ris_link(antenna, self.ris, radio.wavelength_m, radio.xi)             # M11 [..., J] x (M_r, M_c)
-        h = cascaded_amplitude(self.g_rg.select(served_gt), reflection, g_ur, sc.ris.amplitude)  # M13 [..., J]
+        h = cascaded_amplitude(self.g_rg.select(served_gt), reflection, uavs.g_ur, sc.ris.amplitude)  # M13
         return ServedLink(p_los, distance, h)
 
-    def served_rate_bps(self, centres_m: torch.Tensor, ma: torch.Tensor, reflection: Reflection,
-                        served_gt: torch.Tensor) -> torch.Tensor:
-        """M8..M15: the rate ``[...]`` bit/s of the scheduled GT (arguments as ``served_link``).
+    def served_rate_bps(self, uavs: UavLinks, reflection: Reflection, served_gt: torch.Tensor) -> torch.Tensor:
+        """M9..M15: the rate ``[...]`` bit/s of the scheduled GT (arguments as ``served_link``).
 
         Only the scheduled GT's rate is computed, since c_k = 0 for every other GT (M15, M16).
         """
-        link = self.served_link(centres_m, ma, reflection, served_gt)
-        radio, uavs = self.scenario.radio, self.scenario.uavs
+        link = self.served_link(uavs, reflection, served_gt)
+        radio, fleet = self.scenario.radio, self.scenario.uavs
         gain = gt_gain(link.p_los, link.distance_m, link.cascaded, radio.xi)          # M10, M14
-        return rate_bps(gain, uavs.tx_power_w, radio.bandwidth_hz, radio.noise_psd_w_per_hz)  # M15
+        return rate_bps(gain, fleet.tx_power_w, radio.bandwidth_hz, radio.noise_psd_w_per_hz)  # M15

@@ -59,7 +59,7 @@ def test_aligned_cascaded_power_equals_closed_form() -> None:
     xi, amp, lam = (0.1 / (4 * math.pi)) ** 2, 0.8, 0.1
     g_ur = ris_link(uav, RIS, lam, xi)
     g_rg = ris_link(gt, RIS, lam, xi)
-    slopes = aligned_slopes_rad(uav, gt, RIS, lam)              # [1, 2]
+    slopes = aligned_slopes_rad(g_ur, g_rg)                     # [1, 2]
     r = torch.tensor(RIS.position_m, dtype=F64)
     d_ur, d_rg = float(torch.linalg.norm(uav[0] - r)), float(torch.linalg.norm(gt - r))
     expected = (amp * xi * RIS.elements / (d_ur * d_rg)) ** 2
@@ -76,7 +76,7 @@ def test_aligned_slopes_are_minus_the_phase_of_the_cascaded_product() -> None:
     uav = torch.tensor([40.0, -30.0, 70.0], dtype=F64)
     gt = torch.tensor([10.0, 20.0, 0.0], dtype=F64)
     g = ris_link(uav, RIS, 0.1, 1.0).dense() * ris_link(gt, RIS, 0.1, 1.0).dense()
-    phases = linear_phases_rad(aligned_slopes_rad(uav, gt, RIS, 0.1), RIS)
+    phases = linear_phases_rad(aligned_slopes_rad(ris_link(uav, RIS, 0.1, 1.0), ris_link(gt, RIS, 0.1, 1.0)), RIS)
     assert bool(((phases >= -math.pi) & (phases < math.pi)).all())
     residual = torch.angle(g * torch.polar(torch.ones_like(phases), phases))
     assert float(residual.abs().max()) < 1e-9
@@ -144,13 +144,12 @@ def test_gt_gain_sums_direct_and_blocked_cascaded_over_uavs() -> None:
 
 
 @pytest.mark.parametrize("count", [1, 2, 16, 64])
-def test_dirichlet_sum_equals_the_plain_series(count: int) -> None:
-    from sagin_bench.physics.ris import dirichlet_sum
+def test_dirichlet_ratio_equals_the_plain_series(count: int) -> None:
+    from sagin_bench.physics.ris import dirichlet_ratio
 
     phi = torch.tensor([0.0, 1e-9, -1e-9, 0.3, -2.0, math.pi, -math.pi, 2 * math.pi, 6 * math.pi + 1e-7, 10.0],
                        dtype=F64)
     m = torch.arange(count, dtype=F64)
     plain = torch.polar(torch.ones_like(phi.unsqueeze(-1) * m), phi.unsqueeze(-1) * m).sum(-1)
-    ratio, angle = dirichlet_sum(phi, count)
-    closed = torch.complex(ratio * torch.cos(angle), ratio * torch.sin(angle))
+    closed = torch.polar(torch.ones_like(phi), (count - 1) * phi / 2) * dirichlet_ratio(phi, count)
     assert torch.allclose(closed, plain, rtol=0, atol=1e-9 * count)

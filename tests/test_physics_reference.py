@@ -56,8 +56,9 @@ def test_served_rate_equals_loop_reference() -> None:
     ma = rng.integers(0, 3, (batch, 3))
     phases = rng.uniform(-math.pi, math.pi, (batch, 3, 12))
     served = rng.integers(0, 2, batch)
-    got = model.served_rate_bps(torch.from_numpy(centres), torch.from_numpy(ma),
-                                Reflection.from_phases(torch.from_numpy(phases)), torch.from_numpy(served)).numpy()
+    fleet = model.uav_links(torch.from_numpy(centres), torch.from_numpy(ma))
+    reflection = Reflection.from_phases(torch.from_numpy(phases))
+    got = model.served_rate_bps(fleet, reflection, torch.from_numpy(served)).numpy()
     want = [_rate_reference(sc, centres[b], ma[b], phases[b], served[b]) for b in range(batch)]
     np.testing.assert_allclose(got, want, rtol=1e-10)
 

@@ -17,14 +17,13 @@ from typing import Literal
 import numpy as np
 import torch
 
-from ..physics.antenna import antenna_positions_m
 from ..physics.energy import propulsion_power_w, slot_energy_j
 from ..physics.kinematics import apply_moves, fleet_slot_duration_s, step_lengths_m
 from ..physics.ris import Reflection, aligned_slopes_rad, linear_phases_rad, wrap_phase_rad
 from ..physics.scheduling import scheduled_gt
 from ..plan import Plan
 from ..scenario import Scenario
-from ..system import SystemModel
+from ..system import SystemModel, UavLinks
 from .graph import adjacency, hop_distances
 
 RisMode = Literal["full", "gradient", "aligned"]
@@ -235,8 +234,9 @@ class BatchedEnv:
         v_h, v_v = step_h / t.unsqueeze(-1), step_v / t.unsqueeze(-1)                           # M5
         energy = slot_energy_j(t.unsqueeze(-1), propulsion_power_w(v_h, v_v, model.rotor))      # M6, M7 [B, J]
         served = scheduled_gt(actions.vote, sc.num_gts)                                        # M16 [B]
-        reflection, phases = self._reflection(actions, pos)                                     # M12
-        rate = model.served_rate_bps(pos, actions.ma, reflection, served)                      # M8-M15 [B]
+        fleet = model.uav_links(pos, actions.ma)                                               # M8, M11
+        reflection, phases = self._reflection(actions, fleet)                                  # M12
+        rate = model.served_rate_bps(fleet, reflection, served)                                # M9-M15 [B]
         bits = (t * rate).to(torch.float64)                                                     # M17 [B]
         remaining = (self._demand - self.bits_per_gt).clamp_min(0.0).gather(1, served.unsqueeze(1)).squeeze(1)
         counted = bits if self.options.reward == "paper" else torch.minimum(bits, remaining)
@@ -253,18 +253,16 @@ class BatchedEnv:
         adj = adjacency(self.positions_m(), self.scenario.comm_radius_m)
         return StepResult(self.observe(), reward, self.done, adj, bits, energy)
 
-    def _reflection(self, actions: Actions, pos: torch.Tensor) -> tuple[Reflection, torch.Tensor]:
+    def _reflection(self, actions: Actions, fleet: UavLinks) -> tuple[Reflection, torch.Tensor]:
         """M12 in the RIS mode's form, and the compact recommendation to record (phases or slopes)."""
-        ris = self.model.ris
         mode = self.options.ris_mode
         if mode == "full":
             phases = wrap_phase_rad(actions.phase.to(self.dtype))   # [-pi, pi] -> [-pi, pi): the same angles
             return Reflection.from_phases(phases), phases
         if mode == "gradient":
             slopes = actions.phase.to(self.dtype, copy=True)  # recorded: must not alias the caller's tensor
-        else:
-            antenna = antenna_positions_m(pos, self.model.ma_offsets_m, actions.ma)
-            slopes = aligned_slopes_rad(antenna, self.model.gt_m[actions.vote], ris, self.scenario.radio.wavelength_m)
+        else:   # each UAV co-phases toward the GT it votes for, from its own antenna
+            slopes = aligned_slopes_rad(fleet.g_ur, self.model.g_rg.select(actions.vote))
         return Reflection.from_slopes(slopes), slopes
 
     # ---- input checks -----------------------------------------------------------------------------

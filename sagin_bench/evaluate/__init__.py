@@ -106,7 +106,7 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     energy = slot_energy_j(t[:, None], power)                                # M7  [N, J]
     served = scheduled_gt(torch.from_numpy(plan.votes), k)                   # M16 [N]
     reflection = Reflection.from_phases(torch.from_numpy(plan.phases))      # M12
-    rate = model.served_rate_bps(pos[1:], torch.from_numpy(plan.ma), reflection, served)
+    rate = model.served_rate_bps(model.uav_links(pos[1:], torch.from_numpy(plan.ma)), reflection, served)
     if not bool(torch.isfinite(rate).all()):
         _refuse_undefined_geometry(model, plan, pos, served, rate, source)
     bits = delivered_bits(t, rate, served, k).numpy()                        # M17 [K]

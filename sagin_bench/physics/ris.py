@@ -137,28 +137,23 @@ def linear_phases_rad(slopes_rad: torch.Tensor, ris: RisGeometry) -> torch.Tenso
     return wrap_phase_rad(grid.flatten(-2))
 
 
-def aligned_slopes_rad(antenna_m: torch.Tensor, gt_m: torch.Tensor, ris: RisGeometry,
-                       wavelength_m: float) -> torch.Tensor:
-    """Closed-form co-phasing of one UAV's recommendation toward one GT, as the slopes of a linear profile.
+def aligned_slopes_rad(g_ur: ArrayLink, g_rg: ArrayLink) -> torch.Tensor:
+    """Closed-form co-phasing of a UAV's recommendation toward a GT, as the slopes of a linear profile.
 
-    In the far field (M11) the phase of g_rg[m] g_ur[m] is -k (m_r d_r (u_x + w_x) + m_c d_c (u_y + w_y)),
-    u and w the unit vectors from the RIS to the antenna and to the GT, k = 2 pi / lambda. The
-    recommendation omega[m] = -arg(g_rg[m] g_ur[m]) is therefore linear, with slopes
-    sigma_r = k d_r (u_x + w_x) and sigma_c = k d_c (u_y + w_y); with J = 1 it makes every term of M13 real
-    and positive, so |h| = a_RIS * sum_m |g_rg[m]| |g_ur[m]|, the largest possible.
+    In the far field (M11) the phase of g_rg[m] g_ur[m] is linear in the element indices with steps
+    step_ur + step_rg, so omega[m] = -arg(g_rg[m] g_ur[m]) is the linear profile with slopes
+    -(step_ur + step_rg) = k (d_r (u_x + w_x), d_c (u_y + w_y)), u and w the unit vectors from the RIS to
+    the antenna and to the GT. With J = 1 it makes every term of M13 real and positive, so
+    |h| = a_RIS * sum_m |g_rg[m]| |g_ur[m]|, the largest possible.
 
     Args:
-        antenna_m: ``[..., 3]`` UAV antenna positions, metres.
-        gt_m: ``[..., 3]`` positions of the GTs they align to, metres.
-        ris: RIS geometry.
-        wavelength_m: wavelength lambda, metres.
+        g_ur: ``[...]`` the UAV's channel to the RIS.
+        g_rg: ``[...]`` the RIS's channel to the GT it aligns to.
 
     Returns:
         ``[..., 2]`` slopes (sigma_r, sigma_c), radians per element.
     """
-    _, u = _unit_from_ris(antenna_m, ris)
-    _, w = _unit_from_ris(gt_m, ris)
-    return _element_steps(u + w, ris, wavelength_m)
+    return -(g_ur.step_rad + g_rg.step_rad)
 
 
 @dataclass(frozen=True)
@@ -192,24 +187,23 @@ class Reflection:
         return _kron(*_linear_factors(self.slopes_rad, ris.rows, ris.cols)).mean(dim=-2)
 
 
-def dirichlet_sum(phase_rad: torch.Tensor, count: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Sum of a geometric series of unit phasors, sum_{m=0}^{count-1} exp(i m phi), in closed form.
+def dirichlet_ratio(phase_rad: torch.Tensor, count: int) -> torch.Tensor:
+    """The real part of a geometric series of unit phasors once its phase is taken out:
 
-    exp(i (count - 1) phi / 2) * sin(count phi / 2) / sin(phi / 2), equal to ``count`` where sin(phi / 2) = 0.
-    Returned as (modulus-with-sign, angle) so products of several sums stay real until the end.
+    sum_{m=0}^{count-1} exp(i m phi) = exp(i (count - 1) phi / 2) * D(phi),
+    D(phi) = sin(count phi / 2) / sin(phi / 2) = count * sinc(count x) / sinc(x),  x = phi / (2 pi),
+
+    with numpy's normalised sinc, so D(0) = count needs no special case.
 
     Args:
         phase_rad: ``[...]`` phase step phi, radians.
         count: number of terms.
 
     Returns:
-        ``(ratio, angle)``, each ``[...]``: the sum is ratio * exp(i angle).
+        ``[...]`` D(phi), real (it changes sign).
     """
-    half = 0.5 * phase_rad
-    s = torch.sin(half)
-    zero = s == 0
-    ratio = torch.where(zero, float(count), torch.sin(count * half) / torch.where(zero, 1.0, s))
-    return ratio, (count - 1) * half
+    x = phase_rad * (0.5 / math.pi)
+    return count * torch.sinc(count * x) / torch.sinc(x)
 
 
 def cascaded_amplitude(g_rg: ArrayLink, reflection: Reflection, g_ur: ArrayLink, amplitude: float) -> torch.Tensor:
@@ -219,7 +213,8 @@ def cascaded_amplitude(g_rg: ArrayLink, reflection: Reflection, g_ur: ArrayLink,
     scale_j * row_j^T X col_j, X = (g_rg * theta_bar) as an M_r x M_c matrix: one matrix product for
     all UAVs. When theta_bar is a mean of linear profiles every term is a plane wave across the array,
     so the sum over M elements is, for each pair (UAV j, recommending UAV i), a product of two geometric
-    series over M_r and M_c, each in closed form (``dirichlet_sum``): J^2 terms, no M-vectors.
+    series over M_r and M_c, each in closed form (``dirichlet_ratio``): J^2 real terms, no M-vectors, and
+    the series' phases factor into a part of each UAV, so no exponential is taken per pair.
 
     Args:
         g_rg: ``[...]`` RIS-GT channel of the GT considered (M11).
@@ -236,12 +231,16 @@ def cascaded_amplitude(g_rg: ArrayLink, reflection: Reflection, g_ur: ArrayLink,
         x = (_kron(*g_rg.factors()) * reflection.dense).unflatten(-1, (g_ur.rows, g_ur.cols))
         return scale * (row * torch.matmul(x, col.transpose(-1, -2)).transpose(-1, -2)).sum(dim=-1)
     assert reflection.slopes_rad is not None
-    series = []
-    for axis, count in ((0, g_ur.rows), (1, g_ur.cols)):                                # along x, then y
-        phase = (reflection.slopes_rad[..., axis].unsqueeze(-2) + g_ur.step_rad[..., axis].unsqueeze(-1)
-                 + g_rg.step_rad[..., axis].unsqueeze(-1).unsqueeze(-1))               # [..., J, J_rec]
-        series.append(dirichlet_sum(phase, count))
-    (ratio_x, angle_x), (ratio_y, angle_y) = series
-    modulus, angle = ratio_x * ratio_y, angle_x + angle_y                                 # product of the two sums
-    real, imag = (modulus * torch.cos(angle)).mean(dim=-1), (modulus * torch.sin(angle)).mean(dim=-1)
+    # phase step of the pair (UAV j, recommending UAV i) along each axis: sigma_i + step_ur,j + step_rg
+    rec, own = reflection.slopes_rad, g_ur.step_rad + g_rg.step_rad.unsqueeze(-2)       # [..., J, 2] each
+    ratio = (dirichlet_ratio(rec[..., 0].unsqueeze(-2) + own[..., 0].unsqueeze(-1), g_ur.rows)
+             * dirichlet_ratio(rec[..., 1].unsqueeze(-2) + own[..., 1].unsqueeze(-1), g_ur.cols))  # [..., J, J_rec]
+    # the series' phase (count - 1) phi / 2 splits into a part of i and a part of j: no per-pair exponential
+    half_counts = torch.tensor([(g_ur.rows - 1) / 2, (g_ur.cols - 1) / 2], dtype=rec.dtype, device=rec.device)
+    rec_angle, own_angle = (rec * half_counts).sum(-1), (own * half_counts).sum(-1)       # [..., J]
+    real = torch.matmul(ratio, torch.cos(rec_angle).unsqueeze(-1)).squeeze(-1)
+    imag = torch.matmul(ratio, torch.sin(rec_angle).unsqueeze(-1)).squeeze(-1)
+    real, imag = (real * torch.cos(own_angle) - imag * torch.sin(own_angle),
+                  real * torch.sin(own_angle) + imag * torch.cos(own_angle))
+    scale = scale / rec.shape[-2]
     return scale * torch.complex(real, imag)

@@ -75,9 +75,9 @@ def _single_uav(model: SystemModel, uav_m: torch.Tensor) -> tuple[torch.Tensor, 
     radio = sc.radio
     k = sc.num_gts
     centre_q = int(torch.linalg.vector_norm(model.ma_offsets_m, dim=-1).argmin())
-    slopes = aligned_slopes_rad(uav_m, model.gt_m, model.ris, radio.wavelength_m)     # [K, 2]
-    reflection = Reflection.from_slopes(slopes.unsqueeze(1))            # J = 1
-    args = (uav_m.unsqueeze(1), torch.full((k, 1), centre_q), reflection, torch.arange(k))
+    fleet = model.uav_links(uav_m.unsqueeze(1), torch.full((k, 1), centre_q))            # J = 1
+    reflection = Reflection.from_slopes(aligned_slopes_rad(fleet.g_ur, model.g_rg.select(torch.arange(k)[:, None])))
+    args = (fleet, reflection, torch.arange(k))
     link = model.served_link(*args)
     direct = direct_gain(link.p_los, link.distance_m, radio.xi)[:, 0]
     cascaded = ((1.0 - link.p_los) * link.cascaded.abs().square())[:, 0]
