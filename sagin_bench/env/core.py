@@ -257,8 +257,9 @@ class BatchedEnv:
         """M12 in the RIS mode's form, and the compact recommendation to record (phases or slopes)."""
         mode = self.options.ris_mode
         if mode == "full":
-            phases = wrap_phase_rad(actions.phase.to(self.dtype))   # [-pi, pi] -> [-pi, pi): the same angles
-            return Reflection.from_phases(phases), phases
+            phases = actions.phase.to(self.dtype)
+            recorded = phases.clone() if self.options.record else phases   # wrapped into [-pi, pi) on export
+            return Reflection.from_phases(phases), recorded
         if mode == "gradient":
             slopes = actions.phase.to(self.dtype, copy=True)  # recorded: must not alias the caller's tensor
         else:   # each UAV co-phases toward the GT it votes for, from its own antenna
@@ -312,7 +313,8 @@ class BatchedEnv:
             return torch.stack([v[env] for v in rec[key]]).cpu().numpy()
 
         recs = torch.stack([v[env] for v in rec["phases"]]).to(torch.float64)
-        phases = recs if self.options.ris_mode == "full" else linear_phases_rad(recs, self.model.ris)
+        # +pi (allowed in an action) and -pi are the same angle; the plan holds [-pi, pi) as C7 requires
+        phases = wrap_phase_rad(recs) if self.options.ris_mode == "full" else linear_phases_rad(recs, self.model.ris)
         return Plan(cells=stack("cells").astype(np.int64), levels=stack("levels").astype(np.int64),
                     slot_s=stack("slot_s").astype(np.float64), ma=stack("ma").astype(np.int64),
                     votes=stack("votes").astype(np.int64), phases=phases.cpu().numpy(),
@@ -322,9 +324,12 @@ class BatchedEnv:
 
 
 def _check_range(key: str, value: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> None:
-    bad = (value < low) | (value > high) | torch.isnan(value) if value.is_floating_point() else \
-        (value < low) | (value > high)
-    if bool(bad.any()):
-        idx = [int(i) for i in torch.nonzero(bad)[0]]
-        raise ActionError(f"uav_{idx[1]}: {key}: {value[tuple(idx)].item()!r} outside "
-                          f"[{low.item():.6g}, {high.item():.6g}] (copy {idx[0]})")
+    """Refuse values outside [low, high] or NaN; one pass (min and max) unless something is wrong."""
+    if value.numel() == 0:
+        return
+    smallest, largest = torch.aminmax(value)
+    if bool((smallest >= low) & (largest <= high)):     # NaN fails both comparisons
+        return
+    idx = [int(i) for i in torch.nonzero(~((value >= low) & (value <= high)))[0]]
+    raise ActionError(f"uav_{idx[1]}: {key}: {value[tuple(idx)].item()!r} outside "
+                      f"[{low.item():.6g}, {high.item():.6g}] (copy {idx[0]})")

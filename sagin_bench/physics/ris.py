@@ -172,7 +172,7 @@ class Reflection:
     @classmethod
     def from_phases(cls, phases_rad: torch.Tensor) -> Reflection:
         """M12 from ``[..., J, M]`` recommended phases (radians)."""
-        return cls(dense=torch.polar(torch.ones_like(phases_rad), phases_rad).mean(dim=-2))
+        return cls(dense=torch.complex(torch.cos(phases_rad).mean(dim=-2), torch.sin(phases_rad).mean(dim=-2)))
 
     @classmethod
     def from_slopes(cls, slopes_rad: torch.Tensor) -> Reflection:
