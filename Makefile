@@ -27,6 +27,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/evaluate_speed.py --json
+	$(PY) benchmarks/env_throughput.py --json
 
 clean:
 	rm -rf $(VENV) out

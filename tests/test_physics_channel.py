@@ -119,7 +119,7 @@ def test_steering_phase_matches_exact_path_difference_of_a_distant_point() -> No
         assert np.allclose(np.abs(s), 1.0)
 
 
-def test_applied_reflection_is_the_mean_and_can_lose_modulus() -> None:
+def test_dense_reflection_is_the_mean_and_can_lose_modulus() -> None:
     phases = torch.tensor([[[0.0, 0.0], [0.0, math.pi - 1e-15]]], dtype=F64)  # [1 batch, J = 2, M = 2]
     theta = Reflection.from_phases(phases).dense  # two UAVs: element 0 agrees, element 1 opposes
     assert theta.shape == (1, 2)
