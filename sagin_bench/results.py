@@ -1,0 +1,174 @@
+"""Result records: one row per (family, instance, solver, seed, budget), stored atomically, resumable, aggregated.
+
+The table lives in ``DIR/records.parquet`` (the source of truth) with a CSV twin ``DIR/records.csv``;
+``DIR/traces/`` holds the small per-job series the report plots (votes, rates, energy, trajectory of
+UAV 0, MA choices, one slot's phases), and ``DIR/plans/`` the full plans when ``--save-plans`` is given.
+Every write goes to a temporary file first and is renamed into place, so a crash or Ctrl-C leaves
+either the old table or the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import math
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from .evaluate import Evaluation
+from .plan import Plan
+from .scenario import Scenario
+
+KEY_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget", "config_hash")
+CONSTRAINT_CODES: tuple[str, ...] = ("C3", "C4", "C5", "C6", "C7", "final")
+TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s",)
+"""Columns that legitimately differ between two runs of the same job."""
+TRACE_SLOT = 30
+"""The slot (1-based, clamped to N) whose RIS phases the trace keeps for the phase-map plot."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work of a sweep."""
+
+    family: str
+    instance: int
+    solver: str
+    seed: int
+    budget: str
+
+    @property
+    def label(self) -> str:
+        """``family__iI__solver__sS`` (file-name safe)."""
+        return f"{self.family}__i{self.instance}__{self.solver}__s{self.seed}"
+
+
+def config_hash(scenario: Scenario, solver: str, budget: str) -> str:
+    """A short hash of everything that determines a job's result apart from the seed and code version."""
+    payload = json.dumps({"scenario": scenario.to_json_dict(), "solver": solver, "budget": budget}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def evaluation_columns(ev: Evaluation, num_gts: int) -> dict[str, Any]:
+    """The evaluator's metrics as flat record columns (violation counts by constraint)."""
+    counts = {f"violations_{code}": 0 for code in CONSTRAINT_CODES}
+    for v in ev.violations:
+        counts[f"violations_{v.constraint}"] += 1
+    return {
+        "energy_j": ev.energy_j, "energy_per_bit_j": _nan_if_none(ev.energy_per_bit_j),
+        "energy_per_useful_bit_j": _nan_if_none(ev.energy_per_useful_bit_j),
+        "bits_total": float(sum(ev.bits_per_gt)), "c2_satisfied_fraction": ev.c2_satisfied_fraction,
+        "c2_satisfied_gts": round(ev.c2_satisfied_fraction * num_gts), "c2_feasible": ev.c2_satisfied_fraction == 1.0,
+        "c2_shortfall_bits": ev.c2_shortfall_bits, "mission_time_s": ev.mission_time_s,
+        "feasible": ev.feasible, "violations": len(ev.violations), **counts,
+    }
+
+
+def _nan_if_none(value: float | None) -> float:
+    return math.nan if value is None else value
+
+
+def trace_of(plan: Plan, ev: Evaluation) -> dict[str, Any]:
+    """The small series the report plots, from a plan and its evaluation."""
+    slot = min(TRACE_SLOT, plan.num_slots) - 1
+    return {
+        "uav0_cells": plan.cells[:, 0].tolist(), "uav0_levels": plan.levels[:, 0].tolist(),
+        "votes": plan.votes.tolist(), "served_gt": ev.served_gt.tolist(), "ma": plan.ma.tolist(),
+        "slot_s": plan.slot_s.tolist(), "served_rate_bps": ev.served_rate_bps.tolist(),
+        "slot_energy_j": ev.slot_energy_j.sum(axis=1).tolist(),
+        "phase_slot": slot + 1, "uav0_phases": plan.phases[slot, 0].tolist(),
+    }
+
+
+class ResultStore:
+    """The records of one results directory: load, append atomically, know what is done."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.directory = Path(directory)
+        self.parquet = self.directory / "records.parquet"
+        self.csv = self.directory / "records.csv"
+        self.traces = self.directory / "traces"
+        self.plans = self.directory / "plans"
+
+    def load(self) -> pd.DataFrame:
+        """All records (an empty frame if there are none yet)."""
+        return pd.read_parquet(self.parquet) if self.parquet.exists() else pd.DataFrame()
+
+    def done_keys(self) -> set[tuple[Any, ...]]:
+        """Keys of the jobs already recorded."""
+        df = self.load()
+        if df.empty:
+            return set()
+        return {tuple(row) for row in df[list(KEY_COLUMNS)].itertuples(index=False, name=None)}
+
+    def append(self, records: Iterable[dict[str, Any]]) -> None:
+        """Add records and rewrite both files atomically."""
+        new = pd.DataFrame(list(records))
+        if new.empty:
+            return
+        self.directory.mkdir(parents=True, exist_ok=True)
+        old = self.load()
+        df = pd.concat([old, new], ignore_index=True) if not old.empty else new
+        df = df.sort_values(list(KEY_COLUMNS[:4]), kind="stable").reset_index(drop=True)
+        _atomic(self.parquet, lambda p: df.to_parquet(p, index=False))
+        _atomic(self.csv, lambda p: df.to_csv(p, index=False))
+
+    def write_trace(self, job: Job, trace: dict[str, Any]) -> Path:
+        """Store a job's trace (gzip JSON), atomically."""
+        self.traces.mkdir(parents=True, exist_ok=True)
+        path = self.traces / f"{job.label}.json.gz"
+        _atomic(path, lambda p: p.write_bytes(gzip.compress(json.dumps(trace).encode(), mtime=0)))
+        return path
+
+    def read_trace(self, label: str) -> dict[str, Any] | None:
+        """A job's trace, or None if it has none."""
+        path = self.traces / f"{label}.json.gz"
+        return json.loads(gzip.decompress(path.read_bytes())) if path.exists() else None
+
+
+def _atomic(path: Path, write: Any) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+# ---- statistics -------------------------------------------------------------------------------------
+
+def bootstrap_ci(values: np.ndarray, confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """95 % bootstrap confidence interval of the mean (scipy.stats.bootstrap, BCa, seeded); NaN if n < 2."""
+    values = values[np.isfinite(values)]
+    if len(values) < 2 or np.all(values == values[0]):
+        m = float(values.mean()) if len(values) else math.nan
+        return (m, m) if len(values) else (math.nan, math.nan)
+    res = stats.bootstrap((values,), np.mean, confidence_level=confidence, n_resamples=2000,
+                          random_state=np.random.default_rng(seed), method="BCa")
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def aggregate(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (family, solver): mean and 95 % bootstrap CI of energy per bit over instances x seeds, mean energy
+    per useful bit, C2 satisfied fraction, C2-feasible rate, constraint-feasible rate, solve time, counts."""
+    rows = []
+    for (family, solver), group in df.groupby(["family", "solver"], sort=True):
+        ok = group[group["status"] == "ok"]
+        epb = ok["energy_per_bit_j"].to_numpy(dtype=float)
+        low, high = bootstrap_ci(epb)
+        rows.append({
+            "family": family, "solver": solver, "information": group["information"].iloc[0],
+            "runs": len(group), "failed": int((group["status"] != "ok").sum()),
+            "epb_mean_j": float(np.nanmean(epb)) if len(epb) else math.nan, "epb_ci_low_j": low, "epb_ci_high_j": high,
+            "useful_epb_mean_j": float(np.nanmean(ok["energy_per_useful_bit_j"])) if len(ok) else math.nan,
+            "c2_satisfied_mean": float(ok["c2_satisfied_fraction"].mean()) if len(ok) else math.nan,
+            "c2_feasible_rate": float(ok["c2_feasible"].mean()) if len(ok) else math.nan,
+            "feasible_rate": float(ok["feasible"].mean()) if len(ok) else math.nan,
+            "wall_time_mean_s": float(group["wall_time_s"].mean()),
+        })
+    return pd.DataFrame(rows)

@@ -1,0 +1,88 @@
+"""The Solver protocol shared by every family, and the registry that finds solvers through entry points.
+
+A solver turns a scenario instance, a seed and a budget into a sagin-plan/1 ``Plan`` plus ``SolveInfo``.
+It never scores itself: the runner hands the plan to ``sagin_bench.evaluate``. The core knows no solver
+by name; ``available_solvers`` reads the entry-point group ``sagin_bench.solvers``, so a user's package
+adds a solver by declaring, in its own pyproject.toml::
+
+    [project.entry-points."sagin_bench.solvers"]
+    my_solver = "my_package.module:MySolver"
+
+where ``MySolver()`` builds an object satisfying ``Solver``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from importlib.metadata import EntryPoint, entry_points
+from typing import Literal, Protocol, runtime_checkable
+
+from .errors import InputError
+from .plan import Plan
+from .scenario import Scenario
+
+ENTRY_POINT_GROUP = "sagin_bench.solvers"
+BUDGETS: tuple[str, ...] = ("quick", "full")
+Budget = Literal["quick", "full"]
+Information = Literal["centralised", "decentralised"]
+
+
+@dataclass(frozen=True)
+class SolveInfo:
+    """What a solver reports about one solve (never a score: the evaluator makes those)."""
+
+    status: str = "ok"
+    """``ok``, or a solver-specific word such as ``max_iterations`` or ``infeasible_subproblem``."""
+    iterations: int | None = None
+    """Iterations, episodes or steps the solver ran, where that is meaningful."""
+    notes: str = ""
+    """Free text: what the solver did, warnings."""
+    extra: dict[str, float | int | str] = field(default_factory=dict)
+    """Solver-specific figures (e.g. a relaxed objective), recorded beside the evaluator's score."""
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """A plan and its solve info."""
+
+    plan: Plan
+    info: SolveInfo
+
+
+@runtime_checkable
+class Solver(Protocol):
+    """Anything with a name, a declared information need and a ``solve`` method."""
+
+    name: str
+    """Registry name (the entry point's name)."""
+    information: Information
+    """``centralised``: plans with every UAV's and GT's state; ``decentralised``: each UAV acts on its own
+    observation and its neighbours' messages."""
+
+    def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+        """Plan one episode of ``scenario``; deterministic given ``seed`` and ``budget``."""
+        ...
+
+
+class SolverError(InputError):
+    """An unknown solver name, or an entry point that does not build a ``Solver``."""
+
+
+def _entry_points() -> dict[str, EntryPoint]:
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def available_solvers() -> list[str]:
+    """Names of every registered solver, sorted."""
+    return sorted(_entry_points())
+
+
+def load_solver(name: str) -> Solver:
+    """Build the registered solver ``name``."""
+    eps = _entry_points()
+    if name not in eps:
+        raise SolverError("--solvers", name, f"unknown solver; registered: {', '.join(sorted(eps)) or 'none'}")
+    solver = eps[name].load()()
+    if not isinstance(solver, Solver) or solver.name != name:
+        raise SolverError(eps[name].value, name, "the entry point does not build a Solver with this name")
+    return solver
