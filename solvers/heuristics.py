@@ -50,8 +50,8 @@ class PolicySolver(ABC):
         plan = type(plan)(**{**plan.__dict__, "solver": self.name})
         return SolveResult(plan, SolveInfo(iterations=scenario.num_slots, notes=self.description))
 
-    def begin(self, env: BatchedEnv, rng: np.random.Generator) -> None:
-        """Prepare the episode (targets, tours)."""
+    def begin(self, env: BatchedEnv, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook
+        """Prepare the episode (targets, tours); nothing by default."""
 
     @abstractmethod
     def act(self, env: BatchedEnv, rng: np.random.Generator) -> Actions:
