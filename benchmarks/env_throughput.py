@@ -62,8 +62,10 @@ def _peak_rss_mib() -> float | None:
     return None
 
 
-def time_batched(sc: Scenario, mode: str, b: int, device: str, min_seconds: float) -> dict[str, object]:
-    """Env-steps/s of ``BatchedEnv`` (record=False, float32) and the run's peak memory."""
+def time_batched(sc: Scenario, mode: str, b: int, device: str, min_seconds: float,
+                 graph: bool = False) -> dict[str, object]:
+    """Env-steps/s of ``BatchedEnv`` (record=False, float32) and the run's peak memory; with ``graph`` every
+    step also computes both communication graphs and the played slot's hop distances (what M23 needs)."""
     can_reset = _reset_peak_rss()
     env = BatchedEnv(sc, b, EnvOptions(ris_mode=mode, record=False), device=device)
     gen = torch.Generator().manual_seed(0)
@@ -75,7 +77,9 @@ def time_batched(sc: Scenario, mode: str, b: int, device: str, min_seconds: floa
         torch.cuda.reset_peak_memory_stats()
     steps, start = 0, time.perf_counter()
     while True:
-        env.step(pool[steps % 4])
+        result = env.step(pool[steps % 4])
+        if graph:
+            _ = result.adjacency, result.slot_hops
         steps += 1
         if env.done:
             env.reset()
@@ -222,6 +226,10 @@ def main() -> None:
                                    "met": run["env_steps_per_s"] >= goal, "vs_loop": run["vs_loop"],
                                    "vs_loop_met": run["vs_loop"] >= 100}
     result["paper_B4096"] = checks
+    if "paper" in args.scenarios.split(",") and 4096 in sizes:
+        sc = load_scenario("paper", 0)
+        result["paper_B4096_with_graphs"] = {mode: time_batched(sc, mode, 4096, args.device, args.seconds, graph=True)
+                                             for mode in args.modes.split(",")}
     print(json.dumps(result, indent=2))
 
 

@@ -104,7 +104,8 @@ def plot_family(store: ResultStore, df: pd.DataFrame, family: str, out_dir: Path
     for key, unit, scale, name, caption in (
             ("served_rate_bps", "throughput of the scheduled GT (Mbit/s)", 1e-6, "cdf_throughput.png",
              "CDF over slots of the scheduled GT's throughput"),
-            ("slot_energy_j", "fleet energy per slot (J)", 1.0, "cdf_energy.png", "CDF over slots of the fleet's energy")):
+            ("slot_energy_j", "fleet energy per slot (J)", 1.0, "cdf_energy.png",
+             "CDF over slots of the fleet's energy")):
         fig, ax = plt.subplots(figsize=(6, 4))
         for solver, t in traces.items():
             values = np.sort(np.asarray(t[key]) * scale)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from sagin_bench.env import ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError, parallel_env
+from sagin_bench.env import ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError, adjacency, parallel_env
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.ris import Reflection, cascaded_amplitude, ris_link
 from sagin_bench.scenario import family_names, load_scenario
@@ -135,7 +135,14 @@ def test_graph_hops_on_a_chain_and_a_disconnected_uav() -> None:
 @pytest.mark.parametrize(("key", "value", "message"), [
     ("hor", torch.tensor([[5, 0]]), "uav_0: hor: 5 outside [0, 4] (copy 0)"),
     ("vote", torch.tensor([[0, -1]]), "uav_1: vote: -1 outside"),
-    ("ma", torch.tensor([[0.0, 0.0]]), "ma: dtype torch.float32, expected an integer dtype"),
+    ("ma", torch.tensor([[0.0, 0.0]]), "ma: dtype torch.float32, expected torch.int64"),
+    ("vote", torch.tensor([[0, 1]], dtype=torch.int32), "vote: dtype torch.int32, expected torch.int64"),
+    ("hor", torch.tensor([[1, 0]], dtype=torch.uint8), "hor: dtype torch.uint8, expected torch.int64"),
+    ("slot", torch.tensor([[True, True]]), "slot: dtype torch.bool, expected torch.float32 or torch.float64"),
+    ("phase", torch.zeros(1, 2, 4, dtype=torch.complex64), "phase: dtype torch.complex64"),
+    ("slot", torch.tensor([[2.0, 3.0]], dtype=torch.float16), "slot: dtype torch.float16"),
+    ("slot", torch.tensor([[2.0, torch.nextafter(torch.tensor(3.0), torch.tensor(4.0)).item()]]),
+     "uav_1: slot: 3.0000002"),
     ("slot", torch.tensor([[0.5, 2.0]]), "uav_0: slot: 0.5 outside [1, 3]"),
     ("slot", torch.tensor([[2.0, float("nan")]]), "uav_1: slot: nan"),
     ("phase", torch.full((1, 2, 4), 3.2), "uav_0: phase: 3.2"),
@@ -171,7 +178,10 @@ def test_parallel_env_refuses_bad_agent_actions() -> None:
     for bad, message in ((dict(acts["uav_1"], vote=0.5), "uav_1: vote: must be an integer scalar"),
                          (dict(acts["uav_1"], phase=np.zeros(3)), "uav_1: phase: must be a float array of shape (2,)"),
                          ({k: v for k, v in acts["uav_1"].items() if k != "ma"}, "uav_1: action must be a dict"),
-                         (dict(acts["uav_1"], slot=np.array([9.0])), "uav_1: slot: 9.0 outside [1, 3]")):
+                         (dict(acts["uav_1"], slot=np.array([9.0])), "uav_1: slot[0]: 9.0 outside [1, 3]"),
+                         (dict(acts["uav_1"], slot=np.array([3.0 + 1e-7])), "uav_1: slot[0]: 3.0000001"),
+                         (dict(acts["uav_1"], hor=np.uint64(2**64 - 1)), "uav_1: hor: 18446744073709551615 outside"),
+                         (dict(acts["uav_1"], ma=np.int64(1)), "uav_1: ma: 1 outside [0, 0]")):
         with pytest.raises(ActionError) as err:
             pz.step({**acts, "uav_1": bad})
         assert message in str(err.value)
@@ -195,6 +205,7 @@ def test_observation_ignores_non_neighbours() -> None:
             for a in ("uav_0", "uav_1"):
                 acts[a]["vote"] = np.int64(0)
             obs, *_ = pz.step(acts)
+            # local: everything; extended: all but the GT-broadcast remaining-demand fractions (documented global)
             own = obs["uav_0"] if observation == "local" else obs["uav_0"][:4 + 2 * 2]
             if obs0 is None:
                 obs0 = own
@@ -214,8 +225,41 @@ def test_extended_observation_content() -> None:
     assert float(remaining.min()) < 1.0 and bool(torch.all((remaining >= 0) & (remaining <= 1)))
 
 
-def test_float32_default_and_gpu_free_device_argument() -> None:
+def test_float32_default_and_device_spelling() -> None:
     env = BatchedEnv(tiny_scenario(), 3)
     assert env.reset().dtype == torch.float32
     results = run_episode(env)
     assert results[-1].done and results[-1].reward.dtype == torch.float32
+    indexed = BatchedEnv(tiny_scenario(), 2, device="cpu:0")        # "cpu:0" and "cpu" are the same device
+    run_episode(indexed)
+    pz = parallel_env(tiny_scenario(), device="cpu:0")
+    pz.reset(seed=0)
+    pz.step({a: pz.action_space(a).sample() for a in pz.agents})
+
+
+def test_float32_slot_at_an_unrepresentable_t_max_stays_inside_c6() -> None:
+    """t_max = 2.7 is 2.70000005 in float32; the Box allows it, and the recorded plan must still satisfy C6."""
+    sc = tiny_scenario(uavs={"slot_max_s": 2.7})
+    pz = parallel_env(sc)
+    pz.reset(seed=0)
+    while pz.agents:
+        acts = {a: pz.action_space(a).sample() for a in pz.agents}
+        for a in acts.values():
+            a["slot"] = pz.action_space("uav_0")["slot"].high.copy()        # exactly the Box's bound
+            a["hor"] = np.int64(4)
+        pz.step(acts)
+    ev = evaluate(sc, pz.recorded_plan())
+    assert ev.feasible, ev.violations
+    assert max(pz.recorded_plan().slot_s) == 2.7
+
+
+def test_step_result_pairs_rewards_with_the_graph_of_the_slot_played() -> None:
+    """M23 pairs R_i[n] with d_ji[n] of positions q[n-1]; the next slot's graph comes separately."""
+    sc = tiny_scenario(comm_radius_m=15.0, uavs={"start_cells": [[0, 0], [1, 0]]})
+    env = BatchedEnv(sc, 1, dtype=torch.float64)
+    a = random_actions(env, torch.Generator().manual_seed(0))
+    a = Actions(**{**a.__dict__, "hor": torch.tensor([[3, 2]]), "ver": torch.full((1, 2), 2)})  # west, east: apart
+    result = env.step(a)
+    assert result.slot_hops[0].tolist() == [[0.0, 1.0], [1.0, 0.0]]          # neighbours while the slot was played
+    assert result.hops[0].tolist() == [[0.0, math.inf], [math.inf, 0.0]]    # 20 m apart afterwards
+    assert torch.equal(result.slot_adjacency, adjacency(result.slot_positions_m, 15.0))

@@ -10,12 +10,21 @@ from sagin_bench.env import parallel_env
 from sagin_bench.scenario import family_names
 
 CASES = [(f, m) for f in family_names() for m in ("full", "gradient", "aligned")]
+# the only two warnings PettingZoo's checks give: the issue asks for a Dict action space, and a UAV at the
+# grid corner on the lowest level at slot 0 (the paper's start) has an all-zero local observation
+EXPECTED_WARNINGS = ("Action space for each agent probably should be", "Observation numpy array is all zeros")
+
+
+def _ignore_expected() -> None:
+    warnings.simplefilter("error")
+    for text in EXPECTED_WARNINGS:
+        warnings.filterwarnings("ignore", message=text)
 
 
 @pytest.mark.parametrize(("family", "mode"), CASES)
 def test_parallel_api(family: str, mode: str) -> None:
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")   # e.g. "observation is all zeros" at the paper's start corner
+        _ignore_expected()
         parallel_api_test(parallel_env(family, 0, ris_mode=mode), num_cycles=1000)
         parallel_seed_test(lambda: parallel_env(family, 0, ris_mode=mode), num_cycles=50)
         api_test(parallel_to_aec(parallel_env(family, 0, ris_mode=mode)), num_cycles=50)
@@ -23,9 +32,15 @@ def test_parallel_api(family: str, mode: str) -> None:
 
 def test_extended_observation_and_demand_aware_reward_conform() -> None:
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        _ignore_expected()
         parallel_api_test(parallel_env("dense_gts", 1, ris_mode="aligned", observation="extended",
                                        reward="demand_aware", dtype="float64"), num_cycles=1000)
+
+
+def test_render_mode_and_close() -> None:
+    env = parallel_env("paper")
+    assert env.render_mode is None and parallel_to_aec(env).render_mode is None
+    env.close()
 
 
 def test_docstring_documents_the_env() -> None:

@@ -92,20 +92,44 @@ class Actions:
 
 @dataclass(frozen=True)
 class StepResult:
-    """What one ``step`` returns. ``hops`` is computed on first access (only M23 needs it)."""
+    """What one ``step`` returns. The communication graphs (M21) are computed on first access.
+
+    Two graphs matter: the one the slot was played under (``slot_adjacency``, ``slot_hops``; positions
+    at the slot's start), which M23 and M24 pair with this slot's ``reward``, and the one of the next
+    slot (``adjacency``, ``hops``), over which the agents exchange messages before their next action.
+    """
 
     obs: torch.Tensor
     """``[B, J, D]`` observations for the next slot."""
     reward: torch.Tensor
-    """``[B, J]`` local rewards R_j[n] (M22, scaled)."""
+    """``[B, J]`` local rewards R_j[n] (M22, scaled) of the slot just played."""
     done: bool
     """True after slot N: the episode is over for every copy."""
-    adjacency: torch.Tensor
-    """``[B, J, J]`` M21 graph of the next slot (positions at its start)."""
     bits: torch.Tensor
     """``[B]`` bits delivered in the slot (M17)."""
     energy_j: torch.Tensor
     """``[B, J]`` energy each UAV spent in the slot (M7)."""
+    slot_positions_m: torch.Tensor
+    """``[B, J, 3]`` UAV centres at the start of the slot just played, q[n-1]."""
+    next_positions_m: torch.Tensor
+    """``[B, J, 3]`` UAV centres at its end, the start of the next slot, q[n]."""
+    comm_radius_m: float
+    """R_comm of M21."""
+
+    @functools.cached_property
+    def slot_adjacency(self) -> torch.Tensor:
+        """``[B, J, J]`` M21 graph of the slot just played (pairs with ``reward`` in M23)."""
+        return adjacency(self.slot_positions_m, self.comm_radius_m)
+
+    @functools.cached_property
+    def slot_hops(self) -> torch.Tensor:
+        """``[B, J, J]`` hop distances of the slot just played, +inf where disconnected (M23, M24)."""
+        return hop_distances(self.slot_adjacency)
+
+    @functools.cached_property
+    def adjacency(self) -> torch.Tensor:
+        """``[B, J, J]`` M21 graph of the next slot: who can message whom before the next action."""
+        return adjacency(self.next_positions_m, self.comm_radius_m)
 
     @functools.cached_property
     def hops(self) -> torch.Tensor:
@@ -137,7 +161,7 @@ class BatchedEnv:
         self.num_envs = num_envs
         self.options = options or EnvOptions()
         self.dtype = dtype
-        self.device = torch.device(device)
+        self.device = torch.empty(0, device=device).device   # "cuda" -> "cuda:0", as tensors report it
         self.model = SystemModel.build(scenario, dtype=dtype, device=self.device)
         g = scenario.grid
         self._start_cells = torch.tensor(scenario.uavs.start_cells, device=self.device)
@@ -247,11 +271,13 @@ class BatchedEnv:
         self.cells, self.levels = cells, levels
         self.slot_index += 1
         if self.options.record:
-            for key, value in (("cells", cells), ("levels", levels), ("slot_s", t), ("ma", actions.ma.clone()),
+            # the fleet mean of proposals within [t_min, t_max] can only leave it by rounding (at most one ulp of
+            # the env's dtype, e.g. float32(2.7) > 2.7): the plan keeps the duration inside, as C6 requires
+            recorded_t = t.to(torch.float64).clamp(u.slot_min_s, u.slot_max_s)
+            for key, value in (("cells", cells), ("levels", levels), ("slot_s", recorded_t), ("ma", actions.ma.clone()),
                                ("votes", actions.vote.clone()), ("phases", phases)):
                 self._record[key].append(value)
-        adj = adjacency(self.positions_m(), self.scenario.comm_radius_m)
-        return StepResult(self.observe(), reward, self.done, adj, bits, energy)
+        return StepResult(self.observe(), reward, self.done, bits, energy, prev, pos, sc.comm_radius_m)
 
     def _reflection(self, actions: Actions, fleet: UavLinks) -> tuple[Reflection, torch.Tensor]:
         """M12 in the RIS mode's form, and the compact recommendation to record (phases or slopes)."""
@@ -282,19 +308,17 @@ class BatchedEnv:
                 raise ActionError(f"{f.name}: shape {tuple(value.shape)}, expected {shape}")
             if value.device != self.device:
                 raise ActionError(f"{f.name}: on {value.device}, expected {self.device}")
-            integer = not (value.is_floating_point() or value.is_complex()) and value.dtype != torch.bool
-            if (f.name in _INT_KEYS) != integer:
-                kind = "an integer" if f.name in _INT_KEYS else "a floating-point"
-                raise ActionError(f"{f.name}: dtype {value.dtype}, expected {kind} dtype")
+            allowed = (torch.int64,) if f.name in _INT_KEYS else (torch.float32, torch.float64)
+            if value.dtype not in allowed:
+                names = " or ".join(str(d) for d in allowed)
+                raise ActionError(f"{f.name}: dtype {value.dtype}, expected {names}")
         for key, limit in limits.items():
             value = getattr(actions, key)
             _check_range(key, value, value.new_tensor(0), value.new_tensor(limit - 1))
-        eps = torch.finfo(actions.slot.dtype).eps
-        u = sc.uavs
-        _check_range("slot", actions.slot, actions.slot.new_tensor(u.slot_min_s * (1 - eps)),
-                     actions.slot.new_tensor(u.slot_max_s * (1 + eps)))
+        u = sc.uavs   # bounds rounded to the action's dtype: exactly the gymnasium Box's float32 bounds
+        _check_range("slot", actions.slot, actions.slot.new_tensor(u.slot_min_s), actions.slot.new_tensor(u.slot_max_s))
         if self.phase_dim:
-            bound = actions.phase.new_tensor(math.pi) * (1 + torch.finfo(actions.phase.dtype).eps)
+            bound = actions.phase.new_tensor(math.pi)
             _check_range("phase", actions.phase, -bound, bound)
 
     # ---- the episode as a plan --------------------------------------------------------------------

@@ -49,8 +49,10 @@ class SaginParallelEnv(ParallelEnv):
     **Observations** (``Box``, float32): own cell x / (n_x - 1), cell y / (n_y - 1),
     (level - h_min) / (h_max - h_min) and slot index n / N; with ``observation="extended"`` also each
     GT's position relative to the UAV (divided by the area's side, 2K values) and each GT's
-    remaining-demand fraction (K values, broadcast by the GTs). An observation never depends on another
-    UAV's state; what neighbours share is the agents' business (``infos``).
+    remaining-demand fraction (K values). The local observation depends on nothing but the UAV's own
+    state; the extended one adds what the GTs broadcast, and remaining demand reflects every UAV's past
+    service, so ``extended`` is not strictly local (a downlink beacon, not a neighbour's message). What
+    neighbours share is the agents' business (``infos``).
 
     **Rewards.** M22, bits delivered in the slot per joule the UAV spent, times ``reward_scale``
     (default 1e-6: Mbit/J). ``reward="demand_aware"`` counts only bits toward the scheduled GT's unmet demand.
@@ -79,6 +81,7 @@ class SaginParallelEnv(ParallelEnv):
                              reward_scale=reward_scale)
         self.core = BatchedEnv(sc, 1, options, dtype=_DTYPES[dtype], device=device)
         self.scenario = sc
+        self.render_mode = None
         self.possible_agents = [f"uav_{j}" for j in range(sc.num_uavs)]
         self.agents: list[str] = []
         self._index = {agent: j for j, agent in enumerate(self.possible_agents)}
@@ -136,7 +139,7 @@ class SaginParallelEnv(ParallelEnv):
         done = result.done
         terminations = dict.fromkeys(self.agents, done)
         truncations = dict.fromkeys(self.agents, False)
-        infos = self._infos(result.adjacency, result.hops)
+        infos = self._infos(result.adjacency, result.hops)   # the graph of the coming slot
         if done:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
@@ -172,29 +175,39 @@ class SaginParallelEnv(ParallelEnv):
             if not isinstance(action, dict) or set(action) != set(ACTION_KEYS):
                 got = sorted(action) if isinstance(action, dict) else type(action).__name__
                 raise ActionError(f"{agent}: action must be a dict with keys {list(ACTION_KEYS)}, got {got}")
+            space = self.action_spaces[agent]
             for key in ints:
-                ints[key][0, j] = _integer(agent, key, action[key])
-            slot[0, j] = _floats(agent, "slot", action["slot"], (1,))[0]
-            phase[0, j] = _floats(agent, "phase", action["phase"], (self.core.phase_dim,))
+                ints[key][0, j] = _integer(agent, key, action[key], space[key].n)
+            slot[0, j] = _floats(agent, "slot", action["slot"], space["slot"])[0]
+            phase[0, j] = _floats(agent, "phase", action["phase"], space["phase"])
         dev, dt = self.core.device, self.core.dtype
         return Actions(**{k: torch.as_tensor(v, device=dev) for k, v in ints.items()},
                        slot=torch.as_tensor(slot, dtype=dt, device=dev),
                        phase=torch.as_tensor(phase, dtype=dt, device=dev))
 
 
-def _integer(agent: str, key: str, value: Any) -> int:
+def _integer(agent: str, key: str, value: Any, n: int) -> int:
     arr = np.asarray(value)
     if arr.shape != () or arr.dtype.kind not in "iu":
         raise ActionError(f"{agent}: {key}: must be an integer scalar, got {value!r}")
-    return int(arr)
+    number = int(arr)
+    if not 0 <= number < n:
+        raise ActionError(f"{agent}: {key}: {number} outside [0, {n - 1}]")
+    return number
 
 
-def _floats(agent: str, key: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+def _floats(agent: str, key: str, value: Any, space: gym.spaces.Box) -> np.ndarray:
+    """The value as float64, refused unless it has the Box's shape and lies within its (float32) bounds."""
     arr = np.asarray(value)
-    if arr.dtype.kind not in "fiu" or arr.shape != shape:
-        raise ActionError(f"{agent}: {key}: must be a float array of shape {shape}, got "
+    if arr.dtype.kind not in "fiu" or arr.shape != space.shape:
+        raise ActionError(f"{agent}: {key}: must be a float array of shape {space.shape}, got "
                           f"{arr.dtype} array of shape {arr.shape}")
-    return arr.astype(np.float64)
+    arr = arr.astype(np.float64)
+    inside = (arr >= space.low.astype(np.float64)) & (arr <= space.high.astype(np.float64))   # NaN is outside
+    if not inside.all():
+        i = int(np.flatnonzero(~inside)[0])
+        raise ActionError(f"{agent}: {key}[{i}]: {float(arr[i])!r} outside [{space.low[i]:.6g}, {space.high[i]:.6g}]")
+    return arr
 
 
 def parallel_env(scenario: str | Scenario = "paper", instance: int = 0, **options: Any) -> SaginParallelEnv:

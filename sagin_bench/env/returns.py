@@ -55,6 +55,8 @@ def spatiotemporal_returns(rewards: torch.Tensor, hops: torch.Tensor, bootstrap:
     Returns:
         ``[T, ..., J]`` returns.
     """
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must be in [0, 1], got {gamma}")
     discounted = spatially_discounted_rewards(rewards, hops, alpha)
     out = torch.empty_like(discounted)
     running = bootstrap.to(discounted.dtype)
