@@ -1,0 +1,146 @@
+"""The runner: records, resume, failures, executors, saved plans, bad input."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pandas as pd
+import pytest
+
+from sagin_bench.evaluate.__main__ import main as evaluate_main
+from sagin_bench.results import KEY_COLUMNS, TIMING_COLUMNS, ResultStore
+from sagin_bench.run import main as run_main
+from sagin_bench.run import parse_range
+
+
+def _sweep(out, *extra: str) -> int:
+    return run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0-1", "--solvers", "hover,random",
+                     "--out", str(out), *extra])
+
+
+def test_parse_range() -> None:
+    assert parse_range("0-4", "--x") == [0, 1, 2, 3, 4]
+    assert parse_range("3", "--x") == [3]
+    assert parse_range("0-1,5,2", "--x") == [0, 1, 2, 5]
+    for bad in ("4-0", "-1", "a", "1-", ""):
+        with pytest.raises(Exception, match="must be like 0-4"):
+            parse_range(bad, "--x")
+
+
+def test_records_resume_and_csv_twin(tmp_path, capsys) -> None:
+    assert _sweep(tmp_path, "--jobs", "2") == 0
+    out = capsys.readouterr()
+    assert "hover" in out.out and "EPB" in out.out                        # the summary table
+    store = ResultStore(tmp_path)
+    df = store.load()
+    assert len(df) == 4 and set(df["status"]) == {"ok"}
+    assert df[list(KEY_COLUMNS)].drop_duplicates().shape[0] == 4
+    for column in ("energy_per_bit_j", "c2_satisfied_fraction", "feasible", "violations_C3", "git_commit",
+                   "package_version", "config_hash", "wall_time_s", "solver_status", "information"):
+        assert column in df.columns
+    csv = pd.read_csv(store.csv)
+    assert len(csv) == 4 and list(csv.columns) == list(df.columns)
+    assert _sweep(tmp_path) == 0                                          # rerun: everything already recorded
+    assert "0 jobs to run, 4 already recorded" in capsys.readouterr().err
+    assert len(store.load()) == 4
+
+
+def test_executors_give_identical_records(tmp_path) -> None:
+    assert _sweep(tmp_path / "local") == 0
+    assert _sweep(tmp_path / "ray", "--executor", "ray") == 0
+    a, b = (ResultStore(tmp_path / d).load().drop(columns=list(TIMING_COLUMNS)) for d in ("local", "ray"))
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_a_failing_solver_becomes_a_failed_record(tmp_path, monkeypatch, capsys) -> None:
+    """A user's package adds a solver through the entry-point group; when it raises, the sweep goes on."""
+    site = tmp_path / "site"
+    (site / "broken_solver-0.1.dist-info").mkdir(parents=True)
+    (site / "broken_solver-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-solver\n"
+                                                                   "Version: 0.1\n")
+    (site / "broken_solver-0.1.dist-info" / "entry_points.txt").write_text(
+        "[sagin_bench.solvers]\nbroken = broken_solver:Broken\n")
+    (site / "broken_solver.py").write_text(textwrap.dedent("""
+        class Broken:
+            name = "broken"
+            information = "centralised"
+            def solve(self, scenario, seed, budget):
+                raise RuntimeError("the relaxation diverged")
+    """))
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.setenv("PYTHONPATH", f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "broken,hover",
+                     "--out", str(tmp_path / "r")]) == 0
+    df = ResultStore(tmp_path / "r").load().set_index("solver")
+    assert df.loc["broken", "status"] == "failed"
+    assert df.loc["broken", "error"] == "RuntimeError: the relaxation diverged"
+    assert df.loc["hover", "status"] == "ok"
+    assert "failed: broken instance 0 seed 0: RuntimeError" in capsys.readouterr().err
+
+
+def test_saved_plans_can_be_rescored(tmp_path, capsys) -> None:
+    assert run_main(["--scenario", "dense_gts", "--instances", "1", "--seeds", "0", "--solvers", "tour",
+                     "--out", str(tmp_path), "--save-plans"]) == 0
+    capsys.readouterr()
+    plan_file = tmp_path / "plans" / "dense_gts__i1__tour__s0.npz"
+    assert evaluate_main(["--scenario", "dense_gts", "--instance", "1", "--plan", str(plan_file), "--json"]) == 0
+    rescored = json.loads(capsys.readouterr().out)
+    record = ResultStore(tmp_path).load().iloc[0]
+    assert rescored["energy_j"] == pytest.approx(record["energy_j"], rel=1e-12)
+    from sagin_bench.plan import load_plan
+
+    meta = load_plan(plan_file).meta
+    assert (meta["family"], meta["instance"], meta["solver"], meta["seed"]) == ("dense_gts", 1, "tour", 0)
+
+
+def test_killed_and_restarted_sweep_has_one_record_per_job(tmp_path) -> None:
+    cmd = [sys.executable, "-m", "sagin_bench.run", "--scenario", "dense_gts", "--instances", "0-1", "--seeds",
+           "0-1", "--solvers", "hover,tour", "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    store = ResultStore(tmp_path)
+    deadline = time.time() + 120
+    while not store.parquet.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    partial = len(store.load())
+    assert 1 <= partial <= 8
+    assert subprocess.run(cmd, capture_output=True, check=False).returncode == 0
+    df = store.load()
+    assert len(df) == 8 and df[list(KEY_COLUMNS)].drop_duplicates().shape[0] == 8
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--scenario", "atlantis"], "unknown family; known: deep_urban"),
+    (["--scenario", "paper", "--solvers", "hover,magic"], "magic: unknown solver; registered: hover"),
+    (["--scenario", "paper", "--instances", "3-1"], "--instances: 3-1: must be like 0-4"),
+    (["--scenario", "paper", "--budget", "huge"], "--budget: huge: must be one of quick, full"),
+    (["--scenario", "paper", "--executor", "slurm"], "must be local or ray"),
+    (["--scenario", "paper", "--out", "/proc/no_such_dir/results"], "--out: /proc/no_such_dir/results: cannot write"),
+])
+def test_bad_runner_input_is_one_line(args, message, capsys) -> None:
+    assert run_main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and message in err, err
+
+
+def test_known_bad_plan_is_recorded_as_infeasible() -> None:
+    import numpy as np
+
+    from sagin_bench.evaluate import evaluate
+    from sagin_bench.results import evaluation_columns
+    from sagin_bench.scenario import load_scenario
+    from solvers.heuristics import HoverSolver
+
+    sc = load_scenario("paper", 0)
+    plan = HoverSolver().solve(sc, 0, "quick").plan
+    plan.slot_s[5] = 0.2                                                   # below t_min: C6
+    plan.cells[10:, 3] = plan.cells[10:, 3] + np.array([2, 0])   # two cells in slot 10: C5 (20 m in 3 s is no C3)
+    cols = evaluation_columns(evaluate(sc, plan), sc.num_gts)
+    assert not cols["feasible"]
+    assert (cols["violations_C6"], cols["violations_C5"], cols["violations_C3"], cols["violations"]) == (1, 1, 0, 2)

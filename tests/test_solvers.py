@@ -1,0 +1,110 @@
+"""The solver registry, the heuristics' shared pieces, and every registered solver's plans."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from sagin_bench.evaluate import evaluate
+from sagin_bench.physics.energy import propulsion_power_w
+from sagin_bench.physics.ris import Reflection, cascaded_amplitude
+from sagin_bench.results import Job
+from sagin_bench.run import run_job
+from sagin_bench.scenario import family_names, load_scenario
+from sagin_bench.solver import Solver, SolverError, available_solvers, load_solver
+from sagin_bench.system import SystemModel
+from solvers.shared import best_level, best_ma, cruise_speed_mps, fleet_common_slopes, step_toward
+
+HEURISTICS = ["hover", "nearest_gt", "patrol", "random", "tour"]
+
+
+def test_registry_finds_the_heuristics_through_entry_points() -> None:
+    assert set(HEURISTICS) <= set(available_solvers())
+    for name in HEURISTICS:
+        solver = load_solver(name)
+        assert isinstance(solver, Solver) and solver.name == name
+        assert solver.information in ("centralised", "decentralised")
+    with pytest.raises(SolverError, match="registered: .*hover"):
+        load_solver("simulated_annealing")
+
+
+@pytest.mark.parametrize("family", family_names())
+def test_every_solver_yields_a_constraint_feasible_plan(family: str) -> None:
+    sc = load_scenario(family, 1)
+    for name in available_solvers():
+        ev = evaluate(sc, load_solver(name).solve(sc, 0, "quick").plan)
+        assert ev.feasible, (name, ev.violations[:3])
+        assert ev.energy_per_bit_j is not None and ev.energy_per_bit_j > 0
+
+
+@pytest.mark.parametrize("solver", ["random", "tour"])
+def test_same_seed_gives_an_identical_record(solver: str) -> None:
+    job = Job("dense_gts", 0, solver, 3, "quick")
+    a, b = run_job(job, None, "test")["record"], run_job(job, None, "test")["record"]
+    a.pop("wall_time_s"), b.pop("wall_time_s")
+    assert a == b
+    other = run_job(Job("dense_gts", 0, solver, 4, "quick"), None, "test")["record"]
+    if solver == "random":
+        assert other["energy_j"] != a["energy_j"]
+
+
+def test_heuristics_beat_random_and_patrol_beats_hover_on_energy_per_bit() -> None:
+    sc = load_scenario("dense_gts", 0)
+    epb = {n: evaluate(sc, load_solver(n).solve(sc, 0, "quick").plan).energy_per_bit_j for n in HEURISTICS}
+    assert epb["patrol"] < epb["tour"] < epb["random"]
+    assert epb["patrol"] < 0.8 * epb["hover"]
+
+
+def test_cruise_speed_is_the_minimum_of_m6() -> None:
+    model = SystemModel.build(load_scenario("paper"))
+    v = cruise_speed_mps(model)
+    p = lambda x: float(propulsion_power_w(torch.tensor(x), torch.tensor(0.0), model.rotor))  # noqa: E731
+    assert 0 < v <= 10.0
+    assert p(v) < p(0.0) and p(v) <= p(max(v - 0.5, 0.0)) and p(v) <= p(min(v + 0.5, 10.0)) + 1e-9
+
+
+def test_best_level_overhead_is_the_lowest_and_far_away_rises() -> None:
+    model = SystemModel.build(load_scenario("deep_urban"))
+    g = model.scenario.grid
+    levels = best_level(model, torch.tensor([0.0, 400.0]))
+    assert int(levels[0]) == g.level_min
+    assert int(levels[1]) > g.level_min      # high-rise blockage: climbing pays at a distance
+
+
+def test_fleet_common_profile_has_unit_modulus_and_cophases_the_chosen_uav() -> None:
+    sc = load_scenario("deep_urban", 0)
+    model = SystemModel.build(sc, dtype=torch.float64)
+    centres = model.positions_m(torch.tensor([[40, 40], [45, 52], [60, 38]]), torch.tensor([40, 45, 50]))
+    served = torch.tensor(4)
+    fleet = model.uav_links(centres, torch.full((3,), 4))
+    slopes = fleet_common_slopes(model, fleet, served)
+    assert torch.allclose(slopes, slopes[0].expand_as(slopes))
+    theta = Reflection.from_slopes(slopes).to_dense(model.ris)
+    assert torch.allclose(theta.abs(), torch.ones_like(theta.abs()))
+    h = cascaded_amplitude(model.g_rg.select(served), Reflection.from_slopes(slopes), fleet.g_ur, 1.0)
+    coherent = sc.num_ris_elements * fleet.g_ur.scale * model.g_rg.scale[served]
+    assert bool(torch.isclose(h.abs(), coherent).any())    # the chosen UAV gets the co-phased maximum
+
+
+def test_best_ma_enumerates_positions() -> None:
+    model = SystemModel.build(load_scenario("fixed_antenna"))
+    centres = model.positions_m(torch.tensor([[10, 10], [50, 50]]), torch.tensor([30, 30]))
+    assert best_ma(model, centres, torch.tensor(0)).tolist() == [0, 0]
+    model9 = SystemModel.build(load_scenario("dense_gts"))
+    choice = best_ma(model9, centres, torch.tensor(0))
+    assert choice.shape == (2,) and bool(((choice >= 0) & (choice < 9)).all())
+
+
+def test_step_toward_reduces_the_larger_gap_first() -> None:
+    hor, ver = step_toward(torch.tensor([[0, 0], [5, 5], [3, 3]]), torch.tensor([30, 40, 35]),
+                           torch.tensor([[4, 1], [5, 2], [3, 3]]), torch.tensor([31, 40, 30]))
+    assert hor.tolist() == [2, 1, 4] and ver.tolist() == [0, 2, 1]
+
+
+def test_patrol_keeps_moving_over_its_gt() -> None:
+    sc = load_scenario("dense_gts", 0)
+    plan = load_solver("patrol").solve(sc, 0, "quick").plan
+    moved = np.abs(np.diff(plan.cells, axis=0)).sum(axis=-1) > 0            # [N, J]
+    assert moved[-20:].mean() > 0.9                                       # on station it shuttles, never hovers
+    assert math.isclose(float(np.median(plan.slot_s[-20:])), 1.0)          # 10 m at the 10 m/s cruise speed
