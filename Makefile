@@ -6,7 +6,9 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
+
+.PHONY: demo test bench results clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,10 +19,13 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(PY) -m sagin_bench.scenario list
-	$(PY) -m sagin_bench.scenario show dense_gts --instance 0
-	mkdir -p out
-	$(PY) examples/write_plan.py --scenario dense_gts --instance 0 --out out/example_plan.json
-	$(PY) -m sagin_bench.evaluate --scenario dense_gts --instance 0 --plan out/example_plan.json
+	rm -rf out/demo
+	$(PY) -m sagin_bench.run --scenario dense_gts --out out/demo
+
+# the committed records in results/ and the tables and plots in docs/results/ (quick budget, a few instances)
+results: $(STAMP)
+	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-2 --seeds 0-1 --jobs 2 --out results || exit 1; done
+	$(PY) -m sagin_bench.report --results results --docs docs/results
 
 test: $(STAMP)
 	$(PY) -m pytest

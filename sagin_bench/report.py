@@ -62,21 +62,35 @@ def _first_job(df: pd.DataFrame, family: str, solver: str) -> Job | None:
     return Job(family, int(r["instance"]), solver, int(r["seed"]), str(r["budget"]))
 
 
-def plot_family(store: ResultStore, df: pd.DataFrame, family: str, out_dir: Path) -> list[tuple[str, str]]:
-    """Draw the family's figures; returns (file name, caption) pairs."""
+FIGURES: tuple[tuple[str, str], ...] = (
+    ("trajectory_2d.png", "UAV 0's trajectory (top view) under each solver"),
+    ("trajectory_3d.png", "UAV 0's trajectory in 3-D"),
+    ("cdf_throughput.png", "CDF over slots of the scheduled GT's throughput"),
+    ("cdf_energy.png", "CDF over slots of the fleet's energy"),
+    ("votes.png", "GT votes per slot and the scheduled GT (M16)"),
+    ("ris_phases.png", "UAV 0's RIS phase recommendation at slot {slot}"),
+    ("ma.png", "Movable-antenna position chosen by each UAV over time (M8)"),
+)
+"""The figures drawn per family, with their captions."""
+
+
+def family_traces(store: ResultStore, df: pd.DataFrame, family: str) -> tuple[int | None, dict[str, dict[str, Any]]]:
+    """The instance plotted and each solver's trace of its first (instance, seed) in the records."""
     traces: dict[str, dict[str, Any]] = {}
     instance = None
     for solver in sorted(df[df["family"] == family]["solver"].unique()):
         job = _first_job(df, family, solver)
         trace = store.read_trace(job.label) if job else None
-        if trace is not None:
+        if job is not None and trace is not None:
             traces[solver] = trace
-            instance = job.instance if job else instance
-    if not traces or instance is None:
-        return []
+            instance = job.instance if instance is None else instance
+    return instance, traces
+
+
+def plot_family(family: str, instance: int, traces: dict[str, dict[str, Any]], out_dir: Path) -> None:
+    """Draw the family's ``FIGURES`` from the traces."""
     sc = load_scenario(family, instance)
     out_dir.mkdir(parents=True, exist_ok=True)
-    figures = []
     g = sc.grid
     gts = np.asarray(sc.gts.positions_m)
 
@@ -88,7 +102,7 @@ def plot_family(store: ResultStore, df: pd.DataFrame, family: str, out_dir: Path
         ax.plot(xy[:, 0], xy[:, 1], label=solver, lw=1.2)
     ax.set(xlabel="x (m)", ylabel="y (m)", title=f"{family} instance {instance}: UAV 0 trajectory", aspect="equal")
     ax.legend(fontsize=7)
-    figures.append(_save(fig, out_dir / "trajectory_2d.png", "UAV 0's trajectory (top view) under each solver"))
+    _save(fig, out_dir / "trajectory_2d.png")
 
     fig = plt.figure(figsize=(6.5, 5))
     ax3 = fig.add_subplot(projection="3d")
@@ -99,7 +113,7 @@ def plot_family(store: ResultStore, df: pd.DataFrame, family: str, out_dir: Path
     ax3.scatter(gts[:, 0], gts[:, 1], np.zeros(len(gts)), marker="x", color="k")
     ax3.set(xlabel="x (m)", ylabel="y (m)", zlabel="altitude (m)", title="UAV 0 trajectory (3-D)")
     ax3.legend(fontsize=7)
-    figures.append(_save(fig, out_dir / "trajectory_3d.png", "UAV 0's trajectory in 3-D"))
+    _save(fig, out_dir / "trajectory_3d.png")
 
     for key, unit, scale, name, caption in (
             ("served_rate_bps", "throughput of the scheduled GT (Mbit/s)", 1e-6, "cdf_throughput.png",
@@ -112,20 +126,20 @@ def plot_family(store: ResultStore, df: pd.DataFrame, family: str, out_dir: Path
             ax.step(values, np.arange(1, len(values) + 1) / len(values), where="post", label=solver)
         ax.set(xlabel=unit, ylabel="fraction of slots", title=f"{family}: {caption.split(' of ')[-1]}")
         ax.legend(fontsize=7)
-        figures.append(_save(fig, out_dir / name, caption))
+        _save(fig, out_dir / name)
 
     solvers = list(traces)
     fig, axes = plt.subplots(len(solvers), 1, figsize=(7, 1.6 * len(solvers) + 0.6), sharex=True, squeeze=False)
     for ax, solver in zip(axes[:, 0], solvers, strict=True):
         votes = np.asarray(traces[solver]["votes"])
         n = np.arange(1, votes.shape[0] + 1)
-        for j in range(votes.shape[1]):
-            ax.scatter(n, votes[:, j], s=3, color="tab:gray", alpha=0.4)
+        slots, uavs = np.meshgrid(n, np.arange(votes.shape[1]), indexing="ij")
+        ax.scatter(slots.ravel(), votes.ravel(), s=2, color="tab:gray", alpha=0.4, rasterized=True)
         ax.plot(n, traces[solver]["served_gt"], color="tab:red", lw=1, label="scheduled")
         ax.set_ylabel(solver, fontsize=7)
     axes[-1, 0].set_xlabel("slot n")
     axes[0, 0].set_title(f"{family}: GT votes (grey) and the scheduled GT (red)")
-    figures.append(_save(fig, out_dir / "votes.png", "GT votes per slot and the scheduled GT (M16)"))
+    _save(fig, out_dir / "votes.png")
 
     fig, axes = plt.subplots(1, len(solvers), figsize=(2.3 * len(solvers), 2.6), squeeze=False,
                              layout="constrained")
@@ -138,7 +152,7 @@ def plot_family(store: ResultStore, df: pd.DataFrame, family: str, out_dir: Path
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="rad")
     slot = next(iter(traces.values()))["phase_slot"]
     fig.suptitle(f"{family}: UAV 0's RIS phase recommendation at slot {slot} (x right, y up)", fontsize=9)
-    figures.append(_save(fig, out_dir / "ris_phases.png", f"UAV 0's RIS phase recommendation at slot {slot}"))
+    _save(fig, out_dir / "ris_phases.png")
 
     fig, axes = plt.subplots(len(solvers), 1, figsize=(7, 1.3 * len(solvers) + 0.6), sharex=True, squeeze=False)
     for ax, solver in zip(axes[:, 0], solvers, strict=True):
@@ -147,16 +161,14 @@ def plot_family(store: ResultStore, df: pd.DataFrame, family: str, out_dir: Path
         ax.set_ylabel(solver, fontsize=7)
     axes[-1, 0].set_xlabel("slot n")
     axes[0, 0].set_title(f"{family}: MA position index per UAV (rows) and slot")
-    figures.append(_save(fig, out_dir / "ma.png", "Movable-antenna position chosen by each UAV over time (M8)"))
-    return figures
+    _save(fig, out_dir / "ma.png")
 
 
-def _save(fig: plt.Figure, path: Path, caption: str) -> tuple[str, str]:
+def _save(fig: plt.Figure, path: Path) -> None:
     if fig.get_layout_engine() is None:
         fig.tight_layout()
-    fig.savefig(path, dpi=90, metadata={"Software": None})
+    fig.savefig(path, dpi=72, metadata={"Software": None})
     plt.close(fig)
-    return path.name, caption
 
 
 def write_reports(results: Path, docs: Path, plots: bool = True) -> list[Path]:
@@ -181,15 +193,18 @@ def write_reports(results: Path, docs: Path, plots: bool = True) -> list[Path]:
     written.append(path)
     for family in sorted(df["family"].unique()):
         rows = df[df["family"] == family]
-        figures = plot_family(store, df, family, docs / family) if plots else []
+        instance, traces = family_traces(store, df, family)
+        if plots and traces and instance is not None:
+            plot_family(family, instance, traces, docs / family)
         text = [header, f"# {family}\n",
                 f"{rows['instance'].nunique()} instances × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}; commit {rows['git_commit'].iloc[0][:12]}.\n",
                 results_table(agg[agg["family"] == family], with_family=False)]
-        if not plots:
-            figures = [(p.name, "") for p in sorted((docs / family).glob("*.png"))]
-        for name, caption in figures:
-            text.append(f"![{caption or name}]({family}/{name})\n")
+        if traces:
+            slot = next(iter(traces.values()))["phase_slot"]
+            text.append(f"Figures: instance {instance}, each solver's first seed.\n")
+            for name, caption in FIGURES:
+                text.append(f"![{caption.format(slot=slot)}]({family}/{name})\n")
         path = docs / f"{family}.md"
         path.write_text("\n".join(text), encoding="utf-8")
         written.append(path)

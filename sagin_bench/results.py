@@ -79,12 +79,12 @@ def _nan_if_none(value: float | None) -> float:
 def trace_of(plan: Plan, ev: Evaluation) -> dict[str, Any]:
     """The small series the report plots, from a plan and its evaluation."""
     slot = min(TRACE_SLOT, plan.num_slots) - 1
-    return {
+    return {   # rounded to what a plot can show, to keep the committed traces small
         "uav0_cells": plan.cells[:, 0].tolist(), "uav0_levels": plan.levels[:, 0].tolist(),
         "votes": plan.votes.tolist(), "served_gt": ev.served_gt.tolist(), "ma": plan.ma.tolist(),
-        "slot_s": plan.slot_s.tolist(), "served_rate_bps": ev.served_rate_bps.tolist(),
-        "slot_energy_j": ev.slot_energy_j.sum(axis=1).tolist(),
-        "phase_slot": slot + 1, "uav0_phases": plan.phases[slot, 0].tolist(),
+        "slot_s": np.round(plan.slot_s, 6).tolist(), "served_rate_bps": np.round(ev.served_rate_bps).tolist(),
+        "slot_energy_j": np.round(ev.slot_energy_j.sum(axis=1), 3).tolist(),
+        "phase_slot": slot + 1, "uav0_phases": np.round(plan.phases[slot, 0], 4).tolist(),
     }
 
 

@@ -154,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--save-plans", action="store_true", help="store every plan as DIR/plans/*.npz")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (local executor)")
     p.add_argument("--executor", default="local", help="local | ray")
+    p.add_argument("--traces", default="first", help="plot traces to keep: first (each solver's first instance "
+                   "and seed of this sweep, what the report draws), all, or none")
     args = p.parse_args(argv)
 
     family = args.scenario
@@ -168,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
         raise RunError("--budget", args.budget, f"must be one of {', '.join(BUDGETS)}")
     if args.executor not in ("local", "ray"):
         raise RunError("--executor", args.executor, "must be local or ray")
+    if args.traces not in ("first", "all", "none"):
+        raise RunError("--traces", args.traces, "must be first, all or none")
     if args.jobs < 1:
         raise RunError("--jobs", str(args.jobs), "must be >= 1")
     instances, seeds = parse_range(args.instances, "--instances"), parse_range(args.seeds, "--seeds")
@@ -201,7 +205,9 @@ def main(argv: list[str] | None = None) -> int:
                                  desc=name, unit="job", file=sys.stderr, disable=not jobs):
             outcome["record"]["family"] = name
             store.append([outcome["record"]])
-            if outcome["trace"] is not None:
+            first = (job.instance, job.seed) == (instances[0], seeds[0])
+            keep = args.traces == "all" or (args.traces == "first" and first)
+            if outcome["trace"] is not None and keep:
                 store.write_trace(dataclasses.replace(job, family=name), outcome["trace"])
             finished += 1
     except KeyboardInterrupt:
