@@ -53,12 +53,14 @@ def _reset_peak_rss() -> bool:
 
 
 def _peak_rss_mib() -> float | None:
+    """Peak resident memory since the last reset (Linux VmHWM), MiB; None where /proc is not available."""
     try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024
+        status = Path("/proc/self/status").read_text()
     except OSError:
-        pass
+        return None
+    for line in status.splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
     return None
 
 

@@ -17,7 +17,7 @@ def read_text(path: Path, error_cls: type[InputError]) -> str:
 
 
 class _Refused(ValueError):
-    pass
+    """A JSON construct the strict reader refuses (NaN, Infinity, a repeated key)."""
 
 
 def _refuse_constant(name: str) -> float:
