@@ -7,11 +7,12 @@ exits with status 2, never a traceback.
 
 from __future__ import annotations
 
+import argparse
 import functools
 import os
 import sys
 from collections.abc import Callable, Sequence
-from typing import TypeVar
+from typing import NoReturn, TypeVar
 
 EXIT_USER_ERROR = 2
 
@@ -67,6 +68,13 @@ def cli_entry(main: F) -> F:
             return EXIT_USER_ERROR
 
     return wrapper  # type: ignore[return-value]
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """``argparse`` whose usage errors are one-line ``InputError``s (exit 2 through ``cli_entry``)."""
+
+    def error(self, message: str) -> NoReturn:  # type: ignore[override]
+        raise InputError(self.prog, "<arguments>", message)
 
 
 def validate_model(model_cls: type[M], data: object, source: str, error_cls: type[InputError]) -> M:

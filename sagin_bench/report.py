@@ -10,7 +10,6 @@ with the scheduled GT, UAV 0's RIS phase recommendation at slot 30, and MA choic
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -23,7 +22,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from .errors import InputError, cli_entry  # noqa: E402
+from .errors import ArgumentParser, InputError, cli_entry  # noqa: E402
 from .results import Job, ResultStore, aggregate  # noqa: E402
 from .scenario import load_scenario  # noqa: E402
 
@@ -41,13 +40,13 @@ def _pct(value: float) -> str:
 def results_table(agg: pd.DataFrame, with_family: bool) -> str:
     """A markdown table of ``aggregate`` rows, best energy per bit first within each family."""
     head = (["family"] if with_family else []) + [
-        "solver", "information", "runs", "energy per bit µJ/bit (95 % CI)", "per useful bit µJ/bit",
+        "solver", "information", "instances × seeds", "energy per bit µJ/bit (95 % CI)", "per useful bit µJ/bit",
         "C2 satisfied", "C2-feasible", "constraint-feasible", "solve time s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in agg.sort_values(["family", "epb_mean_j"]).itertuples():
-        failed = f" ({r.failed} failed)" if r.failed else ""
+        notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         cells = ([r.family] if with_family else []) + [
-            f"`{r.solver}`", r.information, f"{r.runs}{failed}",
+            f"`{r.solver}`", r.information, f"{r.runs}{notes}",
             f"{_uj(r.epb_mean_j)} ({_uj(r.epb_ci_low_j)} – {_uj(r.epb_ci_high_j)})", _uj(r.useful_epb_mean_j),
             _pct(r.c2_satisfied_mean), _pct(r.c2_feasible_rate), _pct(r.feasible_rate), f"{r.wall_time_mean_s:.2f}"]
         lines.append("| " + " | ".join(cells) + " |")
@@ -182,7 +181,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True) -> list[Path]:
     header = HEADER.format(results=results)
     written = []
     index = [header, "# Results\n",
-             "Energy per bit is the mean over instances × seeds with a 95 % bootstrap confidence interval; "
+             "Energy per bit is the mean over instances of each instance's mean over seeds, with a 95 % "
+             "bootstrap confidence interval over instances (few instances give wide, rough intervals); "
              "C2 satisfied is the mean fraction of GTs whose demand is met, C2-feasible the share of runs meeting "
              "every demand, constraint-feasible the share with no violation of C1, C3–C8. Budget: "
              f"{', '.join(sorted(df['budget'].unique()))}. Per family: "
@@ -214,7 +214,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True) -> list[Path]:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    p = argparse.ArgumentParser(prog="python -m sagin_bench.report", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="python -m sagin_bench.report", description=__doc__.splitlines()[0])
     p.add_argument("--results", default="results", help="results directory written by sagin_bench.run")
     p.add_argument("--docs", default="docs/results", help="where the tables and plots go")
     p.add_argument("--no-plots", action="store_true", help="tables only")

@@ -27,7 +27,10 @@ from .evaluate import Evaluation
 from .plan import Plan
 from .scenario import Scenario
 
-KEY_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget", "config_hash")
+JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget")
+"""One record per job: a new record for a job replaces the old one."""
+KEY_COLUMNS: tuple[str, ...] = (*JOB_COLUMNS, "config_hash")
+"""A job is done when a successful record with this key exists (the hash changes with the scenario)."""
 CONSTRAINT_CODES: tuple[str, ...] = ("C3", "C4", "C5", "C6", "C7", "final")
 TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s",)
 """Columns that legitimately differ between two runs of the same job."""
@@ -40,10 +43,18 @@ class Job:
     """One unit of work of a sweep."""
 
     family: str
+    """The family's name (what records and files are named by)."""
     instance: int
     solver: str
     seed: int
     budget: str
+    source: str = ""
+    """Where the family is read from: its name, or a family TOML path (default: ``family``)."""
+
+    @property
+    def key(self) -> tuple[Any, ...]:
+        """The job's identity in the records."""
+        return (self.family, self.instance, self.solver, self.seed, self.budget)
 
     @property
     def label(self) -> str:
@@ -63,7 +74,8 @@ def evaluation_columns(ev: Evaluation, num_gts: int) -> dict[str, Any]:
     for v in ev.violations:
         counts[f"violations_{v.constraint}"] += 1
     return {
-        "energy_j": ev.energy_j, "energy_per_bit_j": _nan_if_none(ev.energy_per_bit_j),
+        "energy_j": ev.energy_j, "energy_per_uav_j": json.dumps(ev.energy_per_uav_j),
+        "bits_per_gt": json.dumps(ev.bits_per_gt), "energy_per_bit_j": _nan_if_none(ev.energy_per_bit_j),
         "energy_per_useful_bit_j": _nan_if_none(ev.energy_per_useful_bit_j),
         "bits_total": float(sum(ev.bits_per_gt)), "c2_satisfied_fraction": ev.c2_satisfied_fraction,
         "c2_satisfied_gts": round(ev.c2_satisfied_fraction * num_gts), "c2_feasible": ev.c2_satisfied_fraction == 1.0,
@@ -103,23 +115,35 @@ class ResultStore:
         return pd.read_parquet(self.parquet) if self.parquet.exists() else pd.DataFrame()
 
     def done_keys(self) -> set[tuple[Any, ...]]:
-        """Keys of the jobs already recorded."""
+        """Keys (``KEY_COLUMNS``) of the jobs recorded successfully; failed jobs are run again."""
         df = self.load()
         if df.empty:
             return set()
-        return {tuple(row) for row in df[list(KEY_COLUMNS)].itertuples(index=False, name=None)}
+        ok = df[df["status"] == "ok"]
+        return {tuple(row) for row in ok[list(KEY_COLUMNS)].itertuples(index=False, name=None)}
+
+    def repair(self) -> None:
+        """Rewrite the CSV twin from the parquet table if a crash left it behind."""
+        if self.parquet.exists():
+            df = self.load()
+            if not self.csv.exists() or len(pd.read_csv(self.csv, usecols=[0])) != len(df):
+                _atomic(self.csv, lambda p: df.to_csv(p, index=False))
 
     def append(self, records: Iterable[dict[str, Any]]) -> None:
-        """Add records and rewrite both files atomically."""
+        """Add records, replacing any earlier record of the same job, and rewrite both files atomically.
+
+        The CSV twin is written first and the parquet table last: the parquet rename is the commit.
+        """
         new = pd.DataFrame(list(records))
         if new.empty:
             return
         self.directory.mkdir(parents=True, exist_ok=True)
         old = self.load()
         df = pd.concat([old, new], ignore_index=True) if not old.empty else new
-        df = df.sort_values(list(KEY_COLUMNS[:4]), kind="stable").reset_index(drop=True)
-        _atomic(self.parquet, lambda p: df.to_parquet(p, index=False))
+        df = df.drop_duplicates(list(JOB_COLUMNS), keep="last")
+        df = df.sort_values(list(JOB_COLUMNS[:4]), kind="stable").reset_index(drop=True)
         _atomic(self.csv, lambda p: df.to_csv(p, index=False))
+        _atomic(self.parquet, lambda p: df.to_parquet(p, index=False))
 
     def write_trace(self, job: Job, trace: dict[str, Any]) -> Path:
         """Store a job's trace (gzip JSON), atomically."""
@@ -127,6 +151,10 @@ class ResultStore:
         path = self.traces / f"{job.label}.json.gz"
         _atomic(path, lambda p: p.write_bytes(gzip.compress(json.dumps(trace).encode(), mtime=0)))
         return path
+
+    def has_trace(self, job: Job) -> bool:
+        """Whether the job's trace is stored."""
+        return (self.traces / f"{job.label}.json.gz").exists()
 
     def read_trace(self, label: str) -> dict[str, Any] | None:
         """A job's trace, or None if it has none."""
@@ -143,28 +171,36 @@ def _atomic(path: Path, write: Any) -> None:
 # ---- statistics -------------------------------------------------------------------------------------
 
 def bootstrap_ci(values: np.ndarray, confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """95 % bootstrap confidence interval of the mean (scipy.stats.bootstrap, BCa, seeded); NaN if n < 2."""
-    values = values[np.isfinite(values)]
-    if len(values) < 2 or np.all(values == values[0]):
-        m = float(values.mean()) if len(values) else math.nan
-        return (m, m) if len(values) else (math.nan, math.nan)
-    res = stats.bootstrap((values,), np.mean, confidence_level=confidence, n_resamples=2000,
-                          random_state=np.random.default_rng(seed), method="BCa")
+    """Bootstrap confidence interval of the mean (scipy.stats.bootstrap, percentile, 10 000 resamples,
+    seeded); NaN when fewer than two values; a zero-width interval when all values are equal."""
+    values = np.asarray(values, dtype=float)
+    if len(values) < 2 or not np.isfinite(values).all():
+        return math.nan, math.nan
+    if np.all(values == values[0]):
+        return float(values[0]), float(values[0])
+    res = stats.bootstrap((values,), np.mean, confidence_level=confidence, n_resamples=10_000,
+                          random_state=np.random.default_rng(seed), method="percentile")
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def aggregate(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (family, solver): mean and 95 % bootstrap CI of energy per bit over instances x seeds, mean energy
-    per useful bit, C2 satisfied fraction, C2-feasible rate, constraint-feasible rate, solve time, counts."""
+    """Per (family, solver): energy per bit, mean over instances of the mean over seeds, with a 95 % bootstrap
+    CI over instances (seeds of one instance are not independent draws: deterministic solvers repeat
+    themselves); mean energy per useful bit, C2 satisfied fraction, C2-feasible and constraint-feasible
+    rates, solve time, and counts of runs, failures and runs that delivered no bit (their energy per bit
+    is undefined and they are left out of its mean, so the count is shown)."""
     rows = []
     for (family, solver), group in df.groupby(["family", "solver"], sort=True):
         ok = group[group["status"] == "ok"]
-        epb = ok["energy_per_bit_j"].to_numpy(dtype=float)
-        low, high = bootstrap_ci(epb)
+        delivered = ok[np.isfinite(ok["energy_per_bit_j"].to_numpy(dtype=float))]
+        per_instance = delivered.groupby("instance")["energy_per_bit_j"].mean().to_numpy(dtype=float)
+        low, high = bootstrap_ci(per_instance)
         rows.append({
             "family": family, "solver": solver, "information": group["information"].iloc[0],
             "runs": len(group), "failed": int((group["status"] != "ok").sum()),
-            "epb_mean_j": float(np.nanmean(epb)) if len(epb) else math.nan, "epb_ci_low_j": low, "epb_ci_high_j": high,
+            "no_bits": len(ok) - len(delivered), "instances": len(per_instance),
+            "epb_mean_j": float(per_instance.mean()) if len(per_instance) else math.nan,
+            "epb_ci_low_j": low, "epb_ci_high_j": high,
             "useful_epb_mean_j": float(np.nanmean(ok["energy_per_useful_bit_j"])) if len(ok) else math.nan,
             "c2_satisfied_mean": float(ok["c2_satisfied_fraction"].mean()) if len(ok) else math.nan,
             "c2_feasible_rate": float(ok["c2_feasible"].mean()) if len(ok) else math.nan,

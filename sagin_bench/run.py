@@ -10,14 +10,15 @@ as each job finishes, atomically; a rerun skips recorded jobs; a failing solver 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
+import math
 import multiprocessing
 import subprocess
 import sys
 import time
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from . import __version__
-from .errors import InputError, cli_entry
+from .errors import ArgumentParser, InputError, cli_entry
 from .evaluate import evaluate
 from .plan import save_plan
 from .results import Job, ResultStore, aggregate, config_hash, evaluation_columns, trace_of
@@ -39,6 +40,10 @@ class RunError(InputError):
     """A bad command-line value of the runner."""
 
 
+MAX_RANGE = 100_000
+"""Most values a range argument may expand to."""
+
+
 def parse_range(text: str, flag: str) -> list[int]:
     """``"0-4"``, ``"0,2,5"``, ``"3"`` or ``"0-2,7"`` -> sorted distinct non-negative integers."""
     values: set[int] = set()
@@ -46,11 +51,12 @@ def parse_range(text: str, flag: str) -> list[int]:
         for part in text.split(","):
             lo, sep, hi = part.strip().partition("-")
             first, last = int(lo), int(hi) if sep else int(lo)
-            if first < 0 or last < first:
+            if first < 0 or last < first or last - first + len(values) >= MAX_RANGE:
                 raise ValueError
             values.update(range(first, last + 1))
     except ValueError:
-        raise RunError(flag, text, "must be like 0-4, 0,2,5 or 3 (non-negative, low-high)") from None
+        raise RunError(flag, text, f"must be like 0-4, 0,2,5 or 3 (non-negative, low-high, at most {MAX_RANGE} "
+                       "values)") from None
     return sorted(values)
 
 
@@ -65,32 +71,41 @@ def git_commit() -> str:
         return "unknown"
 
 
-def run_job(job: Job, plans_dir: str | None, commit: str) -> dict[str, Any]:
-    """Solve, score and describe one job; never raises for a solver's failure (it becomes the record)."""
-    scenario = load_scenario(job.family, job.instance)
-    record: dict[str, Any] = {**dataclasses.asdict(job), "config_hash": config_hash(scenario, job.solver, job.budget),
-                              "package_version": __version__, "git_commit": commit}
+def _job_columns(job: Job) -> dict[str, Any]:
+    return {"family": job.family, "instance": job.instance, "solver": job.solver, "seed": job.seed,
+            "budget": job.budget}
+
+
+def failed_outcome(job: Job, config: str, commit: str, error: str, wall_time_s: float = math.nan) -> dict[str, Any]:
+    """The outcome of a job whose solver (or worker process) failed."""
+    record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
+              "information": "", "status": "failed", "error": error, "wall_time_s": wall_time_s}
+    return {"record": record, "trace": None, "plan": None}
+
+
+def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
+    """Solve, score and describe one job. Never raises for a solver's failure: anything the solver or the
+    scoring throws (even ``SystemExit``) becomes a failed record; only ``KeyboardInterrupt`` propagates."""
+    scenario = load_scenario(job.source or job.family, job.instance)
+    config = config_hash(scenario, job.solver, job.budget)
     start = time.perf_counter()
     try:
         solver = load_solver(job.solver)
-        record["information"] = solver.information
         result = solver.solve(scenario, job.seed, job.budget)  # type: ignore[arg-type]
-        record["wall_time_s"] = time.perf_counter() - start
         plan = dataclasses.replace(result.plan, solver=job.solver,
-                                   meta={**dataclasses.asdict(job), "commit": commit, "version": __version__})
+                                   meta={**_job_columns(job), "commit": commit, "version": __version__})
         ev = evaluate(scenario, plan, source=f"{job.solver}'s plan")
-    except Exception as err:  # noqa: BLE001 - any failure of a solver is recorded, not raised
-        record.update(status="failed", error=f"{type(err).__name__}: {err}",
-                      wall_time_s=time.perf_counter() - start)
-        record.setdefault("information", "")
-        return {"record": record, "trace": None}
-    record.update(status="ok", error="", solver_status=result.info.status, iterations=result.info.iterations,
-                  notes=result.info.notes, **{f"solver_{k}": v for k, v in result.info.extra.items()},
-                  **evaluation_columns(ev, scenario.num_gts))
-    if plans_dir is not None:
-        Path(plans_dir).mkdir(parents=True, exist_ok=True)
-        save_plan(plan, Path(plans_dir) / f"{job.label}.npz")
-    return {"record": record, "trace": trace_of(plan, ev)}
+        trace = trace_of(plan, ev)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as err:  # noqa: BLE001 - a solver's failure is the record, not the sweep's end
+        return failed_outcome(job, config, commit, f"{type(err).__name__}: {err}", time.perf_counter() - start)
+    record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
+              "information": solver.information, "status": "ok", "error": "",
+              "wall_time_s": time.perf_counter() - start, "solver_status": result.info.status,
+              "iterations": result.info.iterations, "notes": result.info.notes,
+              **{f"solver_{k}": v for k, v in result.info.extra.items()}, **evaluation_columns(ev, scenario.num_gts)}
+    return {"record": record, "trace": trace, "plan": plan if keep_plan else None}
 
 
 def _worker_init(threads: int) -> None:
@@ -99,29 +114,55 @@ def _worker_init(threads: int) -> None:
     torch.set_num_threads(threads)
 
 
-def execute(jobs: Sequence[Job], executor: str, workers: int, plans_dir: str | None,
+def execute(jobs: Sequence[Job], executor: str, workers: int, keep_plans: bool,
             commit: str) -> Iterator[tuple[Job, dict[str, Any]]]:
-    """Run jobs on a local process pool or through Ray; yields (job, outcome) as each finishes."""
+    """Run jobs on a local process pool or through Ray; yields (job, outcome) as each finishes.
+
+    Plans travel back to this process with the outcome, so ``--save-plans`` writes them here even when
+    Ray runs the jobs on other machines.
+    """
     if executor == "ray":
         import ray
 
         ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)  # RAY_ADDRESS picks a cluster
-        remote = ray.remote(num_cpus=1)(run_job)
-        pending = {remote.remote(job, plans_dir, commit): job for job in jobs}
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+        pending = {remote.remote(job, keep_plans, commit): job for job in jobs}
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
-            yield pending.pop(done[0]), ray.get(done[0])
+            job = pending.pop(done[0])
+            try:
+                yield job, ray.get(done[0])
+            except ray.exceptions.RayError as err:   # the worker died: the job fails, the sweep goes on
+                yield job, failed_outcome(job, "", commit, f"worker died: {type(err).__name__}")
         return
+    suspects: list[Job] = []
+    for outcome in _pool_run(jobs, workers, keep_plans, commit, suspects):
+        yield outcome
+    for job in suspects:            # a worker process died: rerun each affected job alone to find the culprit
+        for outcome in _pool_run([job], 1, keep_plans, commit, []):
+            yield outcome
+            break
+        else:
+            yield job, failed_outcome(job, "", commit, "worker process died (crashed or called os._exit)")
+
+
+def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
+              broken: list[Job]) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """Run ``jobs`` on one process pool; jobs lost to a dying worker are appended to ``broken``."""
     threads = 1 if workers > 1 else 0
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init if threads else None,
                              initargs=(threads,) if threads else ()) as pool:
-        futures = {pool.submit(run_job, job, plans_dir, commit): job for job in jobs}
+        futures = {pool.submit(run_job, job, keep_plans, commit): job for job in jobs}
         try:
             while futures:
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
                 for future in done:
-                    yield futures.pop(future), future.result()
+                    job = futures.pop(future)
+                    try:
+                        yield job, future.result()
+                    except BrokenProcessPool:
+                        broken.append(job)
         except BaseException:
             for future in futures:
                 future.cancel()
@@ -144,13 +185,15 @@ def summary_table(df: pd.DataFrame) -> str:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input, 130 when interrupted)."""
-    p = argparse.ArgumentParser(prog="python -m sagin_bench.run", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="python -m sagin_bench.run", description=__doc__.splitlines()[0])
     p.add_argument("--scenario", required=True, help=f"family: {', '.join(family_names())} (or a family TOML)")
     p.add_argument("--solvers", default=None, help="comma-separated registered solvers (default: all)")
     p.add_argument("--instances", default="0-4")
     p.add_argument("--seeds", default="0-2")
     p.add_argument("--budget", default="quick", help=f"one of {', '.join(BUDGETS)}")
-    p.add_argument("--out", default="results", help="results directory (records.parquet, records.csv, traces/)")
+    p.add_argument("--out", default="out/results",
+                   help="results directory (records.parquet, records.csv, traces/); the committed records are "
+                   "in results/ (make results)")
     p.add_argument("--save-plans", action="store_true", help="store every plan as DIR/plans/*.npz")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (local executor)")
     p.add_argument("--executor", default="local", help="local | ray")
@@ -162,7 +205,8 @@ def main(argv: list[str] | None = None) -> int:
     if not Path(family).suffix == ".toml" and family not in family_names():
         raise RunError("--scenario", family, f"unknown family; known: {', '.join(family_names())}")
     registered = available_solvers()
-    solvers = registered if args.solvers is None else [s.strip() for s in args.solvers.split(",") if s.strip()]
+    named = registered if args.solvers is None else [s.strip() for s in args.solvers.split(",") if s.strip()]
+    solvers = list(dict.fromkeys(named))     # a solver named twice runs once
     unknown = [s for s in solvers if s not in registered]
     if unknown or not solvers:
         raise RunError("--solvers", ",".join(unknown) or "''", f"unknown solver; registered: {', '.join(registered)}")
@@ -184,31 +228,36 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
 
-    for instance in instances:          # validate every instance up front: a bad family fails before any job
-        load_scenario(family, instance)
-    name = load_scenario(family, instances[0]).family
+    scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
+    name = scenarios[instances[0]].family
+    store.repair()
     done = store.done_keys()
     commit = git_commit()
-    jobs = []
-    for instance in instances:
-        scenario = load_scenario(family, instance)
+    jobs: list[Job] = []
+    for instance, scenario in scenarios.items():
         for solver in solvers:
             h = config_hash(scenario, solver, args.budget)
-            jobs += [Job(family, instance, solver, seed, args.budget) for seed in seeds
-                     if (name, instance, solver, seed, args.budget, h) not in done]
+            for seed in seeds:
+                job = Job(name, instance, solver, seed, args.budget, source=family)
+                wants_trace = args.traces == "all" or (args.traces == "first" and (instance, seed) == (
+                    instances[0], seeds[0]))
+                missing = ((wants_trace and not store.has_trace(job))
+                           or (args.save_plans and not (store.plans / f"{job.label}.npz").exists()))
+                if (*job.key, h) not in done or missing:   # not yet (successfully) recorded, or outputs lost
+                    jobs.append(job)
     skipped = len(instances) * len(solvers) * len(seeds) - len(jobs)
     print(f"{name}: {len(jobs)} jobs to run, {skipped} already recorded in {store.parquet}", file=sys.stderr)
-    plans_dir = str(store.plans) if args.save_plans else None
     finished = 0
     try:
-        for job, outcome in tqdm(execute(jobs, args.executor, args.jobs, plans_dir, commit), total=len(jobs),
+        for job, outcome in tqdm(execute(jobs, args.executor, args.jobs, args.save_plans, commit), total=len(jobs),
                                  desc=name, unit="job", file=sys.stderr, disable=not jobs):
-            outcome["record"]["family"] = name
-            store.append([outcome["record"]])
             first = (job.instance, job.seed) == (instances[0], seeds[0])
-            keep = args.traces == "all" or (args.traces == "first" and first)
-            if outcome["trace"] is not None and keep:
-                store.write_trace(dataclasses.replace(job, family=name), outcome["trace"])
+            if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
+                store.write_trace(job, outcome["trace"])
+            if outcome["plan"] is not None:
+                store.plans.mkdir(parents=True, exist_ok=True)
+                save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
+            store.append([outcome["record"]])        # last: the record is the commit of the job
             finished += 1
     except KeyboardInterrupt:
         print(f"interrupted: {finished} finished records kept in {store.parquet}", file=sys.stderr)

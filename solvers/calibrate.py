@@ -10,11 +10,10 @@ it prints are the ones quoted in docs/scenarios.md.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
-from sagin_bench.errors import cli_entry
+from sagin_bench.errors import ArgumentParser, cli_entry
 from sagin_bench.evaluate import evaluate
 from sagin_bench.run import parse_range
 from sagin_bench.scenario import load_scenario
@@ -46,7 +45,7 @@ def calibrate(family: str, instances: list[int]) -> dict[str, object]:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point: exit 0 when every family passes, 1 otherwise."""
-    p = argparse.ArgumentParser(prog="python -m solvers.calibrate", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog="python -m solvers.calibrate", description=__doc__.splitlines()[0])
     p.add_argument("families", nargs="*", default=list(CALIBRATED))
     p.add_argument("--instances", default="0-4")
     p.add_argument("--json", action="store_true")

@@ -63,21 +63,36 @@ def test_a_failing_solver_becomes_a_failed_record(tmp_path, monkeypatch, capsys)
     (site / "broken_solver-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-solver\n"
                                                                    "Version: 0.1\n")
     (site / "broken_solver-0.1.dist-info" / "entry_points.txt").write_text(
-        "[sagin_bench.solvers]\nbroken = broken_solver:Broken\n")
+        "[sagin_bench.solvers]\nbroken = broken_solver:Broken\nquitter = broken_solver:Quitter\n"
+        "crasher = broken_solver:Crasher\n")
     (site / "broken_solver.py").write_text(textwrap.dedent("""
+        import os, sys
+
         class Broken:
             name = "broken"
             information = "centralised"
             def solve(self, scenario, seed, budget):
                 raise RuntimeError("the relaxation diverged")
+
+        class Quitter(Broken):
+            name = "quitter"
+            def solve(self, scenario, seed, budget):
+                sys.exit("giving up")
+
+        class Crasher(Broken):
+            name = "crasher"
+            def solve(self, scenario, seed, budget):
+                os._exit(3)
     """))
     monkeypatch.syspath_prepend(str(site))
     monkeypatch.setenv("PYTHONPATH", f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "broken,hover",
-                     "--out", str(tmp_path / "r")]) == 0
+    assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers",
+                     "broken,quitter,crasher,hover", "--out", str(tmp_path / "r")]) == 0
     df = ResultStore(tmp_path / "r").load().set_index("solver")
     assert df.loc["broken", "status"] == "failed"
     assert df.loc["broken", "error"] == "RuntimeError: the relaxation diverged"
+    assert df.loc["quitter", "error"] == "SystemExit: giving up"
+    assert df.loc["crasher", "error"].startswith("worker process died")
     assert df.loc["hover", "status"] == "ok"
     assert "failed: broken instance 0 seed 0: RuntimeError" in capsys.readouterr().err
 
@@ -144,3 +159,41 @@ def test_known_bad_plan_is_recorded_as_infeasible() -> None:
     cols = evaluation_columns(evaluate(sc, plan), sc.num_gts)
     assert not cols["feasible"]
     assert (cols["violations_C6"], cols["violations_C5"], cols["violations_C3"], cols["violations"]) == (1, 1, 0, 2)
+
+
+def test_one_record_per_job_when_a_family_changes_or_a_solver_is_named_twice(tmp_path, capsys) -> None:
+    from sagin_bench.scenario.family import FAMILY_DIR
+
+    assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "hover,hover",
+                     "--out", str(tmp_path)]) == 0
+    assert len(ResultStore(tmp_path).load()) == 1
+    edited = tmp_path / "paper.toml"     # the same family name, another demand: its jobs rerun and replace
+    edited.write_text((FAMILY_DIR / "paper.toml").read_text().replace("high_bits = 512000.0", "high_bits = 6.0e5"))
+    assert run_main(["--scenario", str(edited), "--instances", "0", "--seeds", "0", "--solvers", "hover",
+                     "--out", str(tmp_path), "--save-plans"]) == 0
+    df = ResultStore(tmp_path).load()
+    assert len(df) == 1 and df.iloc[0]["family"] == "paper"
+    assert (tmp_path / "plans" / "paper__i0__hover__s0.npz").exists()      # named by the family, not the path
+    assert "1 jobs to run" in capsys.readouterr().err
+
+
+def test_a_rerun_repairs_what_a_crash_left_behind(tmp_path, capsys) -> None:
+    assert _sweep(tmp_path) == 0
+    store = ResultStore(tmp_path)
+    store.csv.unlink()                                                    # killed between the two writes
+    trace = next(store.traces.iterdir())
+    trace.unlink()                                                        # killed before the trace
+    assert _sweep(tmp_path) == 0
+    assert len(pd.read_csv(store.csv)) == 4 and trace.exists()
+    assert "1 jobs to run, 3 already recorded" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--scenario", "paper", "--jobs", "x"], "argument --jobs: invalid int value: 'x'"),
+    ([], "the following arguments are required: --scenario"),
+    (["--scenario", "paper", "--instances", "0-999999999"], "at most 100000 values"),
+])
+def test_argument_errors_are_one_line(args, message, capsys) -> None:
+    assert run_main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and message in err, err

@@ -41,12 +41,11 @@ def test_every_solver_yields_a_constraint_feasible_plan(family: str) -> None:
 @pytest.mark.parametrize("solver", ["random", "tour"])
 def test_same_seed_gives_an_identical_record(solver: str) -> None:
     job = Job("dense_gts", 0, solver, 3, "quick")
-    a, b = run_job(job, None, "test")["record"], run_job(job, None, "test")["record"]
+    a, b = run_job(job, False, "test")["record"], run_job(job, False, "test")["record"]
     a.pop("wall_time_s"), b.pop("wall_time_s")
     assert a == b
-    other = run_job(Job("dense_gts", 0, solver, 4, "quick"), None, "test")["record"]
-    if solver == "random":
-        assert other["energy_j"] != a["energy_j"]
+    other = run_job(Job("dense_gts", 0, solver, 4, "quick"), False, "test")["record"]
+    assert other["energy_j"] != a["energy_j"]        # the seed matters: random actions, k-means seeding
 
 
 def test_heuristics_beat_random_and_patrol_beats_hover_on_energy_per_bit() -> None:
@@ -87,13 +86,40 @@ def test_fleet_common_profile_has_unit_modulus_and_cophases_the_chosen_uav() -> 
     assert bool(torch.isclose(h.abs(), coherent).any())    # the chosen UAV gets the co-phased maximum
 
 
-def test_best_ma_enumerates_positions() -> None:
-    model = SystemModel.build(load_scenario("fixed_antenna"))
-    centres = model.positions_m(torch.tensor([[10, 10], [50, 50]]), torch.tensor([30, 30]))
-    assert best_ma(model, centres, torch.tensor(0)).tolist() == [0, 0]
-    model9 = SystemModel.build(load_scenario("dense_gts"))
-    choice = best_ma(model9, centres, torch.tensor(0))
-    assert choice.shape == (2,) and bool(((choice >= 0) & (choice < 9)).all())
+def _own_gain_by_hand(sc, centre, q, k) -> float:
+    """One UAV's M14 term with co-phased phases, from model.md's formulas (plain math)."""
+    r = sc.radio
+    ax, ay = centre[0] + sc.antenna.offsets_m[q][0], centre[1] + sc.antenna.offsets_m[q][1]
+    az = centre[2]
+    gx, gy = sc.gts.positions_m[k]
+    rho = math.hypot(ax - gx, ay - gy)
+    p_los = 1 / (1 + r.los_a * math.exp(-r.los_b * (math.degrees(math.atan2(az, rho)) - r.los_a)))
+    rx, ry, rz = sc.ris.position_m
+    d_ur = math.dist((ax, ay, az), (rx, ry, rz))
+    d_rg = math.dist((gx, gy, 0.0), (rx, ry, rz))
+    cascaded = (sc.ris.amplitude * sc.num_ris_elements * r.xi / (d_ur * d_rg)) ** 2
+    return p_los * r.xi / (rho * rho + az * az) + (1 - p_los) * cascaded
+
+
+def test_best_ma_is_the_argmax_of_the_hand_computed_gain() -> None:
+    sc = load_scenario("deep_urban", 0)
+    model = SystemModel.build(sc, dtype=torch.float64)
+    cells = torch.tensor([[44, 47], [51, 50], [30, 62]])
+    centres = model.positions_m(cells, torch.tensor([30, 44, 31]))
+    for k in (0, 7):
+        got = best_ma(model, centres, torch.tensor(k)).tolist()
+        want = [max(range(sc.num_ma_positions), key=lambda q, c=c: _own_gain_by_hand(sc, c, q, k))
+                for c in centres.tolist()]
+        assert got == want
+    fixed = SystemModel.build(load_scenario("fixed_antenna"))
+    assert best_ma(fixed, centres, torch.tensor(0)).tolist() == [0, 0, 0]
+
+
+def test_calibrated_demands_bind_on_deep_urban() -> None:
+    from solvers.calibrate import calibrate
+
+    report = calibrate("deep_urban", [0, 1])
+    assert report["hover_fails_everywhere"] and report["best_partial_instances"] == 2
 
 
 def test_step_toward_reduces_the_larger_gap_first() -> None:

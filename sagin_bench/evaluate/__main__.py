@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections import Counter
 
-from ..errors import cli_entry
+from ..errors import ArgumentParser, cli_entry
 from ..plan import load_plan
 from ..scenario import load_scenario
 from . import Evaluation, evaluate
@@ -38,7 +37,7 @@ def summary(ev: Evaluation, scenario_label: str, plan_label: str) -> str:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input)."""
-    parser = argparse.ArgumentParser(prog="python -m sagin_bench.evaluate", description=__doc__)
+    parser = ArgumentParser(prog="python -m sagin_bench.evaluate", description=__doc__)
     parser.add_argument("--scenario", required=True,
                         help="family name, family TOML path, or sagin-scenario/1 JSON path")
     parser.add_argument("--instance", type=int, default=None,

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
-from ..errors import cli_entry
+from ..errors import ArgumentParser, cli_entry
 from . import family_names, load_family, load_scenario
 from .model import Scenario
 
@@ -30,7 +29,7 @@ def _show_text(sc: Scenario) -> str:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input)."""
-    parser = argparse.ArgumentParser(prog="python -m sagin_bench.scenario", description=__doc__)
+    parser = ArgumentParser(prog="python -m sagin_bench.scenario", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="list the shipped families")
     for name, text in (("show", "print one resolved instance"), ("stats", "link budget, demand scale, graph degree")):
