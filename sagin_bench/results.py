@@ -32,7 +32,7 @@ JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget"
 KEY_COLUMNS: tuple[str, ...] = (*JOB_COLUMNS, "config_hash")
 """A job is done when a successful record with this key exists (the hash changes with the scenario)."""
 CONSTRAINT_CODES: tuple[str, ...] = ("C3", "C4", "C5", "C6", "C7", "final")
-TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s",)
+TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s", "solver_wall_time_s")
 """Columns that legitimately differ between two runs of the same job."""
 TRACE_SLOT = 30
 """The slot (1-based, clamped to N) whose RIS phases the trace keeps for the phase-map plot."""

@@ -102,7 +102,8 @@ def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
         return failed_outcome(job, config, commit, f"{type(err).__name__}: {err}", time.perf_counter() - start)
     record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
               "information": solver.information, "status": "ok", "error": "",
-              "wall_time_s": time.perf_counter() - start, "solver_status": result.info.status,
+              "wall_time_s": time.perf_counter() - start, "solver_wall_time_s": result.info.wall_time_s,
+              "solver_status": result.info.status,
               "iterations": result.info.iterations, "notes": result.info.notes,
               **{f"solver_{k}": v for k, v in result.info.extra.items()}, **evaluation_columns(ev, scenario.num_gts)}
     return {"record": record, "trace": trace, "plan": plan if keep_plan else None}

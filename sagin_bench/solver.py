@@ -33,6 +33,8 @@ class SolveInfo:
 
     status: str = "ok"
     """``ok``, or a solver-specific word such as ``max_iterations`` or ``infeasible_subproblem``."""
+    wall_time_s: float | None = None
+    """Seconds the solver itself spent (the runner also times solve plus scoring)."""
     iterations: int | None = None
     """Iterations, episodes or steps the solver ran, where that is meaningful."""
     notes: str = ""

@@ -18,6 +18,7 @@ positions, delivered bits).
 from __future__ import annotations
 
 import math
+import time
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -41,6 +42,7 @@ class PolicySolver(ABC):
     description = ""
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+        start = time.perf_counter()
         env = BatchedEnv(scenario, 1, EnvOptions(ris_mode=self.ris_mode), dtype=torch.float64)
         rng = np.random.default_rng(seed)
         self.begin(env, rng)
@@ -48,7 +50,8 @@ class PolicySolver(ABC):
             env.step(self.act(env, rng))
         plan = env.recorded_plan()
         plan = type(plan)(**{**plan.__dict__, "solver": self.name})
-        return SolveResult(plan, SolveInfo(iterations=scenario.num_slots, notes=self.description))
+        return SolveResult(plan, SolveInfo(iterations=scenario.num_slots, notes=self.description,
+                                           wall_time_s=time.perf_counter() - start))
 
     def begin(self, env: BatchedEnv, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook
         """Prepare the episode (targets, tours); nothing by default."""

@@ -9,7 +9,7 @@ import torch
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.ris import Reflection, cascaded_amplitude
-from sagin_bench.results import Job
+from sagin_bench.results import TIMING_COLUMNS, Job
 from sagin_bench.run import run_job
 from sagin_bench.scenario import family_names, load_scenario
 from sagin_bench.solver import Solver, SolverError, available_solvers, load_solver
@@ -42,7 +42,8 @@ def test_every_solver_yields_a_constraint_feasible_plan(family: str) -> None:
 def test_same_seed_gives_an_identical_record(solver: str) -> None:
     job = Job("dense_gts", 0, solver, 3, "quick")
     a, b = run_job(job, False, "test")["record"], run_job(job, False, "test")["record"]
-    a.pop("wall_time_s"), b.pop("wall_time_s")
+    for timing in TIMING_COLUMNS:
+        a.pop(timing), b.pop(timing)
     assert a == b
     other = run_job(Job("dense_gts", 0, solver, 4, "quick"), False, "test")["record"]
     assert other["energy_j"] != a["energy_j"]        # the seed matters: random actions, k-means seeding
