@@ -40,14 +40,16 @@ def _pct(value: float) -> str:
 def results_table(agg: pd.DataFrame, with_family: bool) -> str:
     """A markdown table of ``aggregate`` rows, best energy per bit first within each family."""
     head = (["family"] if with_family else []) + [
-        "solver", "information", "instances × seeds", "energy per bit µJ/bit (95 % CI)", "per useful bit µJ/bit",
+        "solver", "information", "instances × seeds", "energy per bit µJ/bit (95 % CI)", "gap (× bound)",
+        "per useful bit µJ/bit",
         "C2 satisfied", "C2-feasible", "constraint-feasible", "solve time s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in agg.sort_values(["family", "epb_mean_j"]).itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         cells = ([r.family] if with_family else []) + [
             f"`{r.solver}`", r.information, f"{r.runs}{notes}",
-            f"{_uj(r.epb_mean_j)} ({_uj(r.epb_ci_low_j)} – {_uj(r.epb_ci_high_j)})", _uj(r.useful_epb_mean_j),
+            f"{_uj(r.epb_mean_j)} ({_uj(r.epb_ci_low_j)} – {_uj(r.epb_ci_high_j)})",
+            "–" if not math.isfinite(r.gap_mean) else f"{r.gap_mean:.2f}", _uj(r.useful_epb_mean_j),
             _pct(r.c2_satisfied_mean), _pct(r.c2_feasible_rate), _pct(r.feasible_rate), f"{r.wall_time_mean_s:.2f}"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -183,6 +185,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True) -> list[Path]:
     index = [header, "# Results\n",
              "Energy per bit is the mean over instances of each instance's mean over seeds, with a 95 % "
              "bootstrap confidence interval over instances (few instances give wide, rough intervals); "
+             "the gap is energy per bit over the instance's certified lower bound (`sagin_bench/bound.py`, "
+             "docs/oracle.md), so 1.00 would be provably optimal; "
              "C2 satisfied is the mean fraction of GTs whose demand is met, C2-feasible the share of runs meeting "
              "every demand, constraint-feasible the share with no violation of C1, C3–C8. Budget: "
              f"{', '.join(sorted(df['budget'].unique()))}. Per family: "

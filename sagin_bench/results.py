@@ -187,13 +187,16 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
     """Per (family, solver): energy per bit, mean over instances of the mean over seeds, with a 95 % bootstrap
     CI over instances (seeds of one instance are not independent draws: deterministic solvers repeat
     themselves); mean energy per useful bit, C2 satisfied fraction, C2-feasible and constraint-feasible
-    rates, solve time, and counts of runs, failures and runs that delivered no bit (their energy per bit
-    is undefined and they are left out of its mean, so the count is shown)."""
+    rates, solve time, the optimality gap (energy per bit over the instance's certified lower bound,
+    ``sagin_bench.bound``; at least 1, averaged like energy per bit), and counts of runs, failures and runs
+    that delivered no bit (their energy per bit is undefined and they are left out of its mean)."""
     rows = []
     for (family, solver), group in df.groupby(["family", "solver"], sort=True):
         ok = group[group["status"] == "ok"]
         delivered = ok[np.isfinite(ok["energy_per_bit_j"].to_numpy(dtype=float))]
         per_instance = delivered.groupby("instance")["energy_per_bit_j"].mean().to_numpy(dtype=float)
+        gaps = (delivered.groupby("instance")["optimality_gap"].mean().to_numpy(dtype=float)
+                if "optimality_gap" in delivered else np.array([]))
         low, high = bootstrap_ci(per_instance)
         rows.append({
             "family": family, "solver": solver, "information": group["information"].iloc[0],
@@ -201,6 +204,7 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
             "no_bits": len(ok) - len(delivered), "instances": len(per_instance),
             "epb_mean_j": float(per_instance.mean()) if len(per_instance) else math.nan,
             "epb_ci_low_j": low, "epb_ci_high_j": high,
+            "gap_mean": float(gaps.mean()) if len(gaps) else math.nan,
             "useful_epb_mean_j": float(np.nanmean(ok["energy_per_useful_bit_j"])) if len(ok) else math.nan,
             "c2_satisfied_mean": float(ok["c2_satisfied_fraction"].mean()) if len(ok) else math.nan,
             "c2_feasible_rate": float(ok["c2_feasible"].mean()) if len(ok) else math.nan,

@@ -26,6 +26,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from . import __version__
+from .bound import energy_per_bit_bound
 from .errors import ArgumentParser, InputError, cli_entry
 from .evaluate import evaluate
 from .plan import save_plan
@@ -100,8 +101,11 @@ def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
         raise
     except BaseException as err:  # noqa: BLE001 - a solver's failure is the record, not the sweep's end
         return failed_outcome(job, config, commit, f"{type(err).__name__}: {err}", time.perf_counter() - start)
+    bound = energy_per_bit_bound(scenario).energy_per_bit_j
+    epb = ev.energy_per_bit_j
     record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
               "information": solver.information, "status": "ok", "error": "",
+              "epb_lower_bound_j": bound, "optimality_gap": math.nan if epb is None else epb / bound,
               "wall_time_s": time.perf_counter() - start, "solver_wall_time_s": result.info.wall_time_s,
               "solver_status": result.info.status,
               "iterations": result.info.iterations, "notes": result.info.notes,
@@ -173,11 +177,11 @@ def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
 def summary_table(df: pd.DataFrame) -> str:
     """A plain-text table of ``aggregate(df)``."""
     agg = aggregate(df)
-    lines = [f"{'family':13s} {'solver':12s} {'info':6s} {'runs':>4s} {'EPB uJ/bit [95% CI]':>27s} "
+    lines = [f"{'family':13s} {'solver':12s} {'info':6s} {'runs':>4s} {'EPB uJ/bit [95% CI]':>27s} {'gap':>5s} "
              f"{'useful':>8s} {'C2 sat':>6s} {'C2 ok':>5s} {'feas':>5s} {'time s':>7s}"]
     for r in agg.itertuples():
         ci = f"{r.epb_mean_j * 1e6:8.3f} [{r.epb_ci_low_j * 1e6:7.3f}, {r.epb_ci_high_j * 1e6:7.3f}]"
-        lines.append(f"{r.family:13s} {r.solver:12s} {r.information[:6]:6s} {r.runs:4d} {ci:>27s} "
+        lines.append(f"{r.family:13s} {r.solver:12s} {r.information[:6]:6s} {r.runs:4d} {ci:>27s} {r.gap_mean:5.2f} "
                      f"{r.useful_epb_mean_j * 1e6:8.3f} {r.c2_satisfied_mean:6.2f} {r.c2_feasible_rate:5.2f} "
                      f"{r.feasible_rate:5.2f} {r.wall_time_mean_s:7.2f}")
     return "\n".join(lines)
