@@ -64,10 +64,22 @@ def _peak_rss_mib() -> float | None:
     return None
 
 
-def time_batched(sc: Scenario, mode: str, b: int, device: str, min_seconds: float,
-                 graph: bool = False) -> dict[str, object]:
+def time_batched(sc: Scenario, mode: str, b: int, device: str, min_seconds: float, graph: bool = False,
+                 repeats: int = 3) -> dict[str, object]:
+    """``time_once`` ``repeats`` times: the median rate (the VM's runs vary by tens of percent), with min and max."""
+    runs = [time_once(sc, mode, b, device, min_seconds, graph) for _ in range(repeats)]
+    rates = sorted(float(r["env_steps_per_s"]) for r in runs)  # type: ignore[arg-type]
+    median = rates[len(rates) // 2]
+    out = dict(next(r for r in runs if r["env_steps_per_s"] == median))
+    out.update(repeats=repeats, env_steps_per_s_min=rates[0], env_steps_per_s_max=rates[-1])
+    return out
+
+
+def time_once(sc: Scenario, mode: str, b: int, device: str, min_seconds: float,
+              graph: bool = False) -> dict[str, object]:
     """Env-steps/s of ``BatchedEnv`` (record=False, float32) and the run's peak memory; with ``graph`` every
-    step also computes both communication graphs and the played slot's hop distances (what M23 needs)."""
+    step also computes the next slot's adjacency and hop distances: what a trainer needs once per step
+    (messages travel on the next slot's graph, and it is the graph M23 pairs with the next slot's rewards)."""
     can_reset = _reset_peak_rss()
     env = BatchedEnv(sc, b, EnvOptions(ris_mode=mode, record=False), device=device)
     gen = torch.Generator().manual_seed(0)
@@ -81,7 +93,7 @@ def time_batched(sc: Scenario, mode: str, b: int, device: str, min_seconds: floa
     while True:
         result = env.step(pool[steps % 4])
         if graph:
-            _ = result.adjacency, result.slot_hops
+            _ = result.adjacency, result.hops
         steps += 1
         if env.done:
             env.reset()
@@ -199,6 +211,7 @@ def main() -> None:
     parser.add_argument("--scenarios", default="paper,dense_gts")
     parser.add_argument("--modes", default=",".join(MODES))
     parser.add_argument("--seconds", type=float, default=1.0, help="minimum timed seconds per configuration")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs per configuration (the median is reported)")
     args = parser.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     result: dict[str, object] = {
@@ -216,7 +229,8 @@ def main() -> None:
         loops[name] = time_loop(sc, repeats=10)
         for mode in args.modes.split(","):
             for b in sizes:
-                run = {"scenario": name, "mode": mode, **time_batched(sc, mode, b, args.device, args.seconds)}
+                run = {"scenario": name, "mode": mode,
+                       **time_batched(sc, mode, b, args.device, args.seconds, repeats=args.repeats)}
                 run["vs_loop"] = run["env_steps_per_s"] / loops[name]["env_steps_per_s"]  # type: ignore[operator]
                 result["runs"].append(run)  # type: ignore[union-attr]
     result["loop_reference"] = loops
@@ -230,8 +244,9 @@ def main() -> None:
     result["paper_B4096"] = checks
     if "paper" in args.scenarios.split(",") and 4096 in sizes:
         sc = load_scenario("paper", 0)
-        result["paper_B4096_with_graphs"] = {mode: time_batched(sc, mode, 4096, args.device, args.seconds, graph=True)
-                                             for mode in args.modes.split(",")}
+        result["paper_B4096_with_graphs"] = {
+            mode: time_batched(sc, mode, 4096, args.device, args.seconds, graph=True, repeats=args.repeats)
+            for mode in args.modes.split(",")}
     print(json.dumps(result, indent=2))
 
 

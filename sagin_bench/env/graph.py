@@ -38,6 +38,7 @@ def hop_distances(adj: torch.Tensor) -> torch.Tensor:
     hops = torch.full(adj.shape, float("inf"), device=adj.device)
     hops.masked_fill_(adj, 1.0)
     hops.masked_fill_(eye, 0.0)
+    hops = hops.movedim((-2, -1), (0, 1)).contiguous()    # [J, J, ...]: the copies are the fast axis
     for k in range(j):
-        torch.minimum(hops, hops[..., :, k:k + 1] + hops[..., k:k + 1, :], out=hops)  # row and column k stay fixed
-    return hops
+        torch.minimum(hops, hops[:, k:k + 1] + hops[k:k + 1, :], out=hops)   # row and column k stay fixed
+    return hops.movedim((0, 1), (-2, -1)).contiguous()
