@@ -2,6 +2,7 @@
 
 import warnings
 
+import numpy as np
 import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
@@ -35,6 +36,14 @@ def test_extended_observation_and_demand_aware_reward_conform() -> None:
         _ignore_expected()
         parallel_api_test(parallel_env("dense_gts", 1, ris_mode="aligned", observation="extended",
                                        reward="demand_aware", dtype="float64"), num_cycles=1000)
+
+
+def test_global_state_for_centralised_critics() -> None:
+    env = parallel_env("dense_gts", 0, observation="extended")
+    obs, _ = env.reset(seed=0)
+    state = env.state()
+    assert env.state_space.contains(state)
+    assert np.array_equal(state, np.concatenate([obs[a] for a in env.possible_agents]))
 
 
 def test_render_mode_and_close() -> None:

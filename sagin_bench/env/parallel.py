@@ -60,6 +60,9 @@ class SaginParallelEnv(ParallelEnv):
     **Infos** per agent: ``neighbours`` (agent ids within R_comm at the start of the coming slot, M21),
     ``hop_distances`` (float array of J hop counts, inf where unreachable), ``slot`` (n).
 
+    **State** (``state()``, ``state_space``): every agent's observation concatenated in agent order, for
+    centralised critics; decentralised agents must not use it.
+
     **Options.** ``scenario`` (family name, family TOML or sagin-scenario/1 JSON path, or a ``Scenario``),
     ``instance``, ``ris_mode`` (full | gradient | aligned), ``observation`` (local | extended), ``reward``
     (paper | demand_aware), ``reward_scale``, ``dtype`` ("float32" | "float64"), ``device``.
@@ -87,6 +90,9 @@ class SaginParallelEnv(ParallelEnv):
         self._index = {agent: j for j, agent in enumerate(self.possible_agents)}
         self.observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
         self.action_spaces = {a: self._make_action_space() for a in self.possible_agents}
+        single = self.observation_spaces[self.possible_agents[0]]
+        self.state_space = gym.spaces.Box(np.tile(single.low, sc.num_uavs), np.tile(single.high, sc.num_uavs),
+                                          dtype=np.float32)
 
     def _make_observation_space(self) -> gym.spaces.Box:
         k = self.scenario.num_gts
@@ -143,6 +149,10 @@ class SaginParallelEnv(ParallelEnv):
         if done:
             self.agents = []
         return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The global state for centralised critics: every agent's observation, in agent order, concatenated."""
+        return self.core.observe()[0].reshape(-1).cpu().numpy().astype(np.float32)
 
     def recorded_plan(self) -> Plan:
         """The episode so far as a sagin-plan/1 ``Plan``."""
