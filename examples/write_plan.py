@@ -15,7 +15,13 @@ import argparse
 import numpy as np
 import torch
 
-from sagin_bench.physics.kinematics import apply_moves, fleet_slot_duration_s
+from sagin_bench.physics.kinematics import (
+    apply_moves,
+    fleet_slot_duration_s,
+    nearest_cells,
+    step_lengths_m,
+    step_toward,
+)
 from sagin_bench.physics.ris import aligned_slopes_rad, linear_phases_rad
 from sagin_bench.plan import Plan, save_plan
 from sagin_bench.scenario import load_scenario
@@ -28,23 +34,17 @@ def write_plan(family: str, instance: int) -> Plan:
     model = SystemModel.build(sc)
     g, u = sc.grid, sc.uavs
     j, k = sc.num_uavs, sc.num_gts
-    target = torch.round(model.gt_m[torch.arange(j) % k, :2] / g.cell_m).long()
-    target[:, 0].clamp_(0, g.nx - 1)
-    target[:, 1].clamp_(0, g.ny - 1)
+    target = nearest_cells(model.gt_m[torch.arange(j) % k, :2], g.nx, g.ny, g.cell_m)
     centre_ma = int(torch.linalg.vector_norm(model.ma_offsets_m, dim=-1).argmin())
     cells, levels = torch.tensor(u.start_cells), torch.tensor(u.start_levels)
     out = {key: [] for key in ("cells", "levels", "slot_s", "ma", "votes", "phases")}
     out["cells"].append(cells)
     out["levels"].append(levels)
     for n in range(sc.num_slots):
-        gap = target - cells
-        use_x = gap[:, 0].abs() >= gap[:, 1].abs()
-        hor = torch.where(use_x, torch.where(gap[:, 0] > 0, 2, 3), torch.where(gap[:, 1] > 0, 0, 1))
-        hor = torch.where((gap == 0).all(dim=-1), 4, hor)          # north, south, east, west, hover
-        new_cells, new_levels = apply_moves(cells, levels, hor, torch.full((j,), 2), g.nx, g.ny,
+        hor, ver = step_toward(cells, levels, target, levels)     # one cell per slot, x or y first
+        new_cells, new_levels = apply_moves(cells, levels, hor, ver, g.nx, g.ny,
                                             g.level_min, g.level_max)
-        step_h = (new_cells - cells).abs().sum(-1).double() * g.cell_m
-        step_v = (new_levels - levels).abs().double() * g.level_m
+        step_h, step_v = step_lengths_m(model.positions_m(cells, levels), model.positions_m(new_cells, new_levels))
         mid = torch.full((j,), 0.5 * (u.slot_min_s + u.slot_max_s), dtype=torch.float64)
         t = fleet_slot_duration_s(mid, step_h, step_v, u.vmax_h_mps, u.vmax_v_mps)
         served = n % k

@@ -25,12 +25,21 @@ import numpy as np
 import torch
 
 from sagin_bench.env import Actions, BatchedEnv, EnvOptions
-from sagin_bench.physics.kinematics import apply_moves
+from sagin_bench.physics.kinematics import HOR_MOVES, VER_MOVES, apply_moves, nearest_cells, step_toward
 from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.scenario import Scenario
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
+from sagin_bench.system import SystemModel
 
-from .shared import HOVER, STAY, best_level, best_ma, cruise_speed_mps, fleet_common_slopes, gt_cells, step_toward
+from .shared import best_level, best_ma, cruise_speed_mps, fleet_common_slopes
+
+HOVER, STAY = HOR_MOVES.index("hover"), VER_MOVES.index("stay")
+
+
+def gt_cells(model: SystemModel) -> torch.Tensor:
+    """``[K, 2]`` the grid cell nearest to each GT."""
+    g = model.scenario.grid
+    return nearest_cells(model.gt_m[:, :2], g.nx, g.ny, g.cell_m)
 
 
 class PolicySolver(ABC):

@@ -3,7 +3,6 @@
 - ``fleet_common_slopes``: closed-form RIS co-phasing for the fleet's common recommendation.
 - ``best_ma``: the MA position of each UAV, by enumerating the Q positions.
 - ``best_level``: the altitude that maximises the expected direct-link gain (M9, M10).
-- ``step_toward``: the M3 actions that bring a UAV one cell / one level closer to a target.
 - ``cruise_speed_mps``: the speed of least propulsion power (M6), the maximum-endurance speed.
 """
 
@@ -16,8 +15,6 @@ from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.link import direct_gain
 from sagin_bench.physics.ris import Reflection, aligned_slopes_rad, wrap_phase_rad
 from sagin_bench.system import SystemModel, UavLinks
-
-HOVER, STAY = 4, 2
 
 
 def fleet_common_slopes(model: SystemModel, fleet: UavLinks, served: torch.Tensor) -> torch.Tensor:
@@ -91,37 +88,9 @@ def best_level(model: SystemModel, horizontal_m: torch.Tensor) -> torch.Tensor:
     return (gain.argmax(dim=-1) + g.level_min).long()
 
 
-def step_toward(cells: torch.Tensor, levels: torch.Tensor, target_cells: torch.Tensor,
-                target_levels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """M3 actions that bring each UAV one cell (along the axis with the larger gap) and one level closer.
-
-    Args:
-        cells, target_cells: ``[J, 2]`` integer cells.
-        levels, target_levels: ``[J]`` integer levels.
-
-    Returns:
-        ``(hor, ver)`` action indices ``[J]`` (north 0, south 1, east 2, west 3, hover 4; ascend 0,
-        descend 1, stay 2).
-    """
-    gap = target_cells - cells
-    use_x = gap[:, 0].abs() >= gap[:, 1].abs()
-    hor = torch.where(use_x, torch.where(gap[:, 0] > 0, 2, 3), torch.where(gap[:, 1] > 0, 0, 1))
-    hor = torch.where((gap == 0).all(dim=-1), HOVER, hor)
-    rise = target_levels - levels
-    ver = torch.where(rise > 0, 0, torch.where(rise < 0, 1, STAY))
-    return hor, ver
-
-
 def cruise_speed_mps(model: SystemModel) -> float:
     """The horizontal speed in [0, V_max^h] of least propulsion power P(V, 0) (M6), to 0.01 m/s."""
     vmax = model.scenario.uavs.vmax_h_mps
     speeds = torch.linspace(0.0, vmax, int(vmax * 100) + 1, dtype=torch.float64)
     power = propulsion_power_w(speeds, torch.zeros_like(speeds), model.rotor)
     return float(speeds[power.argmin()])
-
-
-def gt_cells(model: SystemModel) -> torch.Tensor:
-    """``[K, 2]`` the grid cell nearest to each GT (clamped onto the grid)."""
-    g = model.scenario.grid
-    cells = torch.round(model.gt_m[:, :2] / g.cell_m).long()
-    return torch.stack([cells[:, 0].clamp(0, g.nx - 1), cells[:, 1].clamp(0, g.ny - 1)], dim=-1)

@@ -130,3 +130,39 @@ def speeds_mps(prev_m: torch.Tensor, next_m: torch.Tensor,
     """
     step_h, step_v = step_lengths_m(prev_m, next_m)
     return step_h / slot_s, step_v / slot_s
+
+
+def step_toward(cells: torch.Tensor, levels: torch.Tensor, target_cells: torch.Tensor,
+                target_levels: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """M3 actions that bring each UAV one cell (along the axis with the larger gap) and one level closer.
+
+    Args:
+        cells, target_cells: ``[J, 2]`` integer cells.
+        levels, target_levels: ``[J]`` integer levels.
+
+    Returns:
+        ``(hor, ver)`` action indices ``[J]`` (north 0, south 1, east 2, west 3, hover 4; ascend 0,
+        descend 1, stay 2).
+    """
+    gap = target_cells - cells
+    use_x = gap[:, 0].abs() >= gap[:, 1].abs()
+    hor = torch.where(use_x, torch.where(gap[:, 0] > 0, 2, 3), torch.where(gap[:, 1] > 0, 0, 1))
+    hor = torch.where((gap == 0).all(dim=-1), HOR_MOVES.index("hover"), hor)
+    rise = target_levels - levels
+    ver = torch.where(rise > 0, 0, torch.where(rise < 0, 1, VER_MOVES.index("stay")))
+    return hor, ver
+
+
+def nearest_cells(points_m: torch.Tensor, nx: int, ny: int, cell_m: float) -> torch.Tensor:
+    """The grid cell nearest to each point, clamped onto the grid (M1).
+
+    Args:
+        points_m: ``[..., 2]`` horizontal positions, metres.
+        nx, ny: grid size in cells.
+        cell_m: cell side l_s, metres.
+
+    Returns:
+        ``[..., 2]`` int64 cells.
+    """
+    cells = torch.round(points_m / cell_m).long()
+    return torch.stack([cells[..., 0].clamp(0, nx - 1), cells[..., 1].clamp(0, ny - 1)], dim=-1)

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 import torch
 
 from ..env.graph import adjacency
-from ..physics.kinematics import apply_moves
+from ..physics.kinematics import apply_moves, nearest_cells, step_toward
 from ..physics.link import direct_gain, rate_bps
 from ..physics.ris import Reflection, aligned_slopes_rad
 from ..system import SystemModel
@@ -130,19 +130,14 @@ def _reference_paths(scenario: Scenario, motion: str, seed: int) -> tuple[torch.
     levels = torch.tensor(scenario.uavs.start_levels)
     j = scenario.num_uavs
     gts = torch.tensor(scenario.gts.positions_m, dtype=torch.float64)
-    target = torch.round(gts[torch.arange(j) % scenario.num_gts] / g.cell_m).long()
-    target = torch.stack([target[:, 0].clamp(0, g.nx - 1), target[:, 1].clamp(0, g.ny - 1)], dim=-1)
+    target = nearest_cells(gts[torch.arange(j) % scenario.num_gts], g.nx, g.ny, g.cell_m)
     all_cells, all_levels = [cells], [levels]
     for _ in range(scenario.num_slots):
         if motion == "random":
             hor = torch.randint(0, 5, (j,), generator=gen)
             ver = torch.randint(0, 3, (j,), generator=gen)
         else:
-            gap = target - cells
-            use_x = gap[:, 0].abs() >= gap[:, 1].abs()
-            hor = torch.where(use_x, torch.where(gap[:, 0] > 0, 2, 3), torch.where(gap[:, 1] > 0, 0, 1))
-            hor = torch.where((gap == 0).all(dim=-1), 4, hor)
-            ver = torch.full((j,), 2)
+            hor, ver = step_toward(cells, levels, target, levels)
         cells, levels = apply_moves(cells, levels, hor, ver, g.nx, g.ny, g.level_min, g.level_max)
         all_cells.append(cells)
         all_levels.append(levels)
