@@ -1,0 +1,98 @@
+"""Checkpoints: atomic writes, safe loading (``weights_only=True``), RNG states, and small policy files.
+
+Two kinds of file, both plain dicts of tensors, numbers and strings (loadable with ``weights_only=True``):
+
+- a training checkpoint (``checkpoint.pt`` in a run folder): everything ``--resume`` needs to continue
+  bit for bit (weights, optimiser, counters, RNG states, environment state, the method's carry);
+- a policy file (``POLICY_FORMAT``): a method's weights and the sizes it was built for, stored in
+  float16 (the committed quick-budget checkpoints, ``agents/checkpoints``), with a provenance JSON beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from sagin_bench.errors import InputError
+
+from .heads import ActionSpace
+from .methods import METHODS, Method
+
+POLICY_FORMAT = "sagin-marl-policy/1"
+
+
+class CheckpointError(InputError):
+    """A checkpoint that cannot be read or does not fit what it is loaded for."""
+
+
+def save_atomic(obj: dict[str, Any], path: Path) -> None:
+    """``torch.save`` to ``path.tmp``, then ``os.replace``: a reader never sees a half-written file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def write_json_atomic(obj: dict[str, Any], path: Path) -> None:
+    """JSON twin of ``save_atomic``."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def load(path: Path) -> dict[str, Any]:
+    """Load a checkpoint or policy file with ``weights_only=True``; unreadable files are a ``CheckpointError``."""
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise CheckpointError(str(path), "<file>", "no such file") from None
+    except Exception as err:  # noqa: BLE001 - any unpickling failure is a bad file, reported in one line
+        raise CheckpointError(str(path), "<file>", f"not a readable checkpoint ({type(err).__name__})") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(str(path), "<file>", "not a checkpoint dictionary")
+    return data
+
+
+def rng_states() -> dict[str, Any]:
+    """The torch, numpy and Python RNG states as tensors and lists (safe under ``weights_only``)."""
+    kind, keys, pos, has_gauss, gauss = np.random.get_state()
+    version, internal, py_gauss = random.getstate()
+    return {"torch": torch.get_rng_state(), "numpy": [kind, torch.from_numpy(keys.astype(np.int64)), pos,
+                                                        has_gauss, gauss],
+            "python": [version, list(internal), py_gauss]}
+
+
+def set_rng_states(states: dict[str, Any]) -> None:
+    """Restore what ``rng_states`` captured."""
+    torch.set_rng_state(states["torch"])
+    kind, keys, pos, has_gauss, gauss = states["numpy"]
+    np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
+    version, internal, py_gauss = states["python"]
+    random.setstate((version, tuple(internal), py_gauss))
+
+
+def policy_record(policy: Method, meta: dict[str, Any], half: bool = True) -> dict[str, Any]:
+    """A policy file's content: weights (float16 when ``half``), the sizes and options they were built for."""
+    state = {k: (v.detach().cpu().half() if half and v.is_floating_point() else v.detach().cpu())
+             for k, v in policy.state_dict().items()}
+    s = policy.space
+    return {"format": POLICY_FORMAT, "method": policy.name, "hidden": policy.hidden, "num_uavs": policy.num_uavs,
+            "obs_dim": policy.obs_dim, "num_ma": s.num_ma, "num_gts": s.num_gts, "phase_dim": s.phase_dim,
+            "slot_min_s": s.slot_min_s, "slot_max_s": s.slot_max_s, "meta": dict(meta), "state": state}
+
+
+def policy_from_record(record: dict[str, Any], source: str) -> Method:
+    """Rebuild the method a policy file describes (float32 weights)."""
+    if record.get("format") != POLICY_FORMAT or record.get("method") not in METHODS:
+        raise CheckpointError(source, "format", f"expected {POLICY_FORMAT} with a known method")
+    space = ActionSpace(num_ma=record["num_ma"], num_gts=record["num_gts"], phase_dim=record["phase_dim"],
+                        slot_min_s=record["slot_min_s"], slot_max_s=record["slot_max_s"])
+    policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"])
+    policy.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in record["state"].items()})
+    return policy

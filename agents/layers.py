@@ -1,0 +1,87 @@
+"""Per-UAV layers with their weights stacked along a leading UAV axis and applied in one batched product.
+
+Every UAV j has its own weights (no sharing), held as ``[J, in, out]`` tensors; activations are laid out
+UAV-major, ``[J, B, features]``, so a layer is one ``baddbmm`` over all UAVs and copies at once: there is
+no Python loop over UAV modules (reference-work.md: a loop of nn.Modules was 2 to 18x slower).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def _orthogonal_stack(num_uavs: int, fan_in: int, fan_out: int, gain: float) -> torch.Tensor:
+    """``[J, in, out]`` weights, each UAV's slice orthogonally initialised (at construction only)."""
+    weight = torch.empty(num_uavs, fan_in, fan_out)
+    for slice_ in weight:
+        nn.init.orthogonal_(slice_, gain=gain)
+    return weight
+
+
+class StackedLinear(nn.Module):
+    """y_j = x_j W_j + b_j for every UAV j at once.
+
+    Args:
+        num_uavs: J.
+        fan_in: input features.
+        fan_out: output features.
+        gain: orthogonal-initialisation gain (sqrt(2) before a ReLU, small for output heads).
+    """
+
+    def __init__(self, num_uavs: int, fan_in: int, fan_out: int, gain: float = math.sqrt(2.0)) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(_orthogonal_stack(num_uavs, fan_in, fan_out, gain))
+        self.bias = nn.Parameter(torch.zeros(num_uavs, 1, fan_out))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``[J, B, in]`` -> ``[J, B, out]``."""
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+class StackedLSTMCell(nn.Module):
+    """One LSTM cell per UAV (the belief extractor g_nu of the paper), all UAVs in one product.
+
+    Gates i, f, g, o = [x, h] W_j + b_j; c' = sigma(f) c + sigma(i) tanh(g); h' = sigma(o) tanh(c').
+    The forget-gate bias starts at 1.
+
+    Args:
+        num_uavs: J.
+        input_size: features of the belief input x.
+        hidden_size: H, the belief width.
+    """
+
+    def __init__(self, num_uavs: int, input_size: int, hidden_size: int) -> None:
+        super().__init__()
+        self.hidden_size = hidden_size
+        self.weight = nn.Parameter(_orthogonal_stack(num_uavs, input_size + hidden_size, 4 * hidden_size, 1.0))
+        bias = torch.zeros(num_uavs, 1, 4 * hidden_size)
+        bias[..., hidden_size:2 * hidden_size] = 1.0
+        self.bias = nn.Parameter(bias)
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``x [J, B, in]``, ``h, c [J, B, H]`` -> new ``(h, c)``, each ``[J, B, H]``."""
+        gates = torch.baddbmm(self.bias, torch.cat((x, h), dim=-1), self.weight)
+        i, f, g, o = gates.chunk(4, dim=-1)
+        c_new = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        return torch.sigmoid(o) * torch.tanh(c_new), c_new
+
+
+def neighbour_mean(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """Mean of the neighbours' vectors (M21 adjacency), zeros for a UAV without neighbours.
+
+    A fixed-slot concatenation cannot hold a neighbour set that changes every slot; the mean is a
+    concatenation whose neighbour slots share one encoder weight, scaled by 1 / |N_j|.
+
+    Args:
+        adj: ``[B, J, J]`` boolean, adj[b, j, i] True when i is j's neighbour.
+        x: ``[J, B, F]`` one vector per UAV (what each sends).
+
+    Returns:
+        ``[J, B, F]`` mean over i in N_j of x_i.
+    """
+    weights = adj.to(x.dtype)
+    weights = weights / weights.sum(dim=-1, keepdim=True).clamp_min(1.0)
+    return torch.bmm(weights, x.transpose(0, 1)).transpose(0, 1)

@@ -1,0 +1,207 @@
+"""The six MARL methods: one belief update each, on shared per-UAV LSTM, actor heads and critic.
+
+Timing (the paper's Step 1..3, prior-decision): at the start of slot n every UAV j observes S_j[n] and,
+over the slot's M21 graph, receives from each neighbour i the message M_i[n] = S_i[n] + pi_i[n-1] + h_i[n-1]
+(its state now, its previous policy fingerprint and its previous belief: one hop per slot). It then updates
+its belief h_j[n] = LSTM(h_j[n-1], x_j[n]) with the method's input x_j[n] below, acts from pi_j(. | h_j[n])
+and its critic is V_j(h_j[n], a_{N_j}[n]) (the neighbours' discrete actions, one-hot, averaged).
+
+Belief inputs x_i[n] (the paper's Baselines list; "mean_N" is the mean over the neighbours, zeros when
+there are none, ``layers.neighbour_mean``; S_V = (S_i, mean_N S)):
+
+- ``ia2c``:     relu(W S_i)
+- ``consenet``: relu(W S_i), and after every update each UAV's LSTM and critic become the mean over
+  itself and its neighbours, all UAVs simultaneously
+- ``fprint``:   concat(relu(W S_i), relu(W' mean_N pi[n-1]))
+- ``commnet``:  tanh(W S_V) + W' mean_N h[n-1]
+- ``dial``:     relu(W S_V) + relu(W' mean_N h[n-1]) + W'' onehot(A_i[n-1])
+- ``neurcomm``: concat(relu(W S_V), relu(W' mean_N pi[n-1]), relu(W'' mean_N h[n-1]))  (the paper's "Ours")
+
+Beliefs received from neighbours keep their gradient (a UAV's loss reaches its neighbours' weights,
+Proposition 3); fingerprints are detached copies of last slot's policies.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from .heads import ActionSpace, HeadOutput, PolicyHeads
+from .layers import StackedLinear, StackedLSTMCell, neighbour_mean
+
+
+@dataclass
+class Carry:
+    """What each UAV keeps from the previous slot (and, in messages, sends): ``[J, B, ...]``."""
+
+    h: torch.Tensor
+    """``[J, B, H]`` belief h_j[n-1]."""
+    c: torch.Tensor
+    """``[J, B, H]`` LSTM cell state."""
+    fingerprint: torch.Tensor
+    """``[J, B, F]`` policy fingerprint pi_j[n-1] (no gradient)."""
+    last_action: torch.Tensor
+    """``[J, B, A]`` one-hot discrete action A_j[n-1] (DIAL's input)."""
+
+
+class Method(nn.Module):
+    """Base of the six methods: per-UAV LSTM belief, actor heads and critic; subclasses define ``belief_input``.
+
+    Args:
+        num_uavs: J.
+        obs_dim: D, each UAV's observation length.
+        space: the action space.
+        hidden: H, encoder and LSTM width (64 in the paper's setting).
+    """
+
+    name = "method"
+    belief_input_size_factor = 1
+    """The belief input's width in units of H."""
+
+    def __init__(self, num_uavs: int, obs_dim: int, space: ActionSpace, hidden: int = 64) -> None:
+        super().__init__()
+        self.num_uavs, self.obs_dim, self.space, self.hidden = num_uavs, obs_dim, space, hidden
+        self.build_encoders()
+        self.lstm = StackedLSTMCell(num_uavs, self.belief_input_size_factor * hidden, hidden)
+        self.actor = PolicyHeads(num_uavs, hidden, space)
+        self.critic = StackedLinear(num_uavs, hidden + space.onehot_dim, 1, gain=1.0)
+
+    def build_encoders(self) -> None:
+        """Create the method's encoders (called before the LSTM is built)."""
+        raise NotImplementedError
+
+    def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
+        """x_j[n] ``[J, B, in]`` from ``obs [J, B, D]`` (S[n]), ``adj [B, J, J]`` (slot n's graph) and the carry."""
+        raise NotImplementedError
+
+    def initial_carry(self, batch: int, device: torch.device | str = "cpu") -> Carry:
+        """All-zero carry: the state at an episode's start."""
+        j, h, s = self.num_uavs, self.hidden, self.space
+        zeros = lambda n: torch.zeros(j, batch, n, device=device)  # noqa: E731
+        return Carry(zeros(h), zeros(h), zeros(s.fingerprint_dim), zeros(s.onehot_dim))
+
+    def step(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> tuple[HeadOutput, torch.Tensor, torch.Tensor]:
+        """One belief update and the policy (Step 3); the one recurrent pass that actor and critic share.
+
+        Args:
+            obs: ``[B, J, D]`` observations S[n] (the environment's layout).
+            adj: ``[B, J, J]`` boolean M21 graph of slot n.
+            carry: the previous slot's carry.
+
+        Returns:
+            The policy, and the new belief and cell state h[n], c[n], each ``[J, B, H]``.
+        """
+        x = self.belief_input(obs.transpose(0, 1), adj, carry)
+        h, c = self.lstm(x, carry.h, carry.c)
+        return self.actor(h), h, c
+
+    def value(self, h: torch.Tensor, adj: torch.Tensor, action_onehot: torch.Tensor) -> torch.Tensor:
+        """Critic V_j(h_j[n], a_{N_j}[n]) ``[J, B]`` (neighbour one-hot actions averaged over N_j)."""
+        return self.critic(torch.cat((h, neighbour_mean(adj, action_onehot)), dim=-1)).squeeze(-1)
+
+    def after_update(self, consensus: torch.Tensor) -> None:  # noqa: B027 - only ConseNet acts here
+        """Hook after each optimiser step; ``consensus [J, J]`` row-stochastic neighbourhood weights."""
+
+    def _state_encoder(self, with_neighbours: bool) -> StackedLinear:
+        return StackedLinear(self.num_uavs, (2 if with_neighbours else 1) * self.obs_dim, self.hidden)
+
+    @staticmethod
+    def _with_neighbours(obs: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
+        """S_V: ``[J, B, 2D]`` own observation and the neighbours' mean."""
+        return torch.cat((obs, neighbour_mean(adj, obs)), dim=-1)
+
+
+class IA2C(Method):
+    """Independent A2C: the belief sees only the UAV's own state."""
+
+    name = "ia2c"
+
+    def build_encoders(self) -> None:
+        self.enc_state = self._state_encoder(with_neighbours=False)
+
+    def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
+        return torch.relu(self.enc_state(obs))
+
+
+class ConseNet(IA2C):
+    """IA2C with consensus: after each update every UAV's LSTM and critic are averaged over its neighbourhood.
+
+    All UAVs are averaged at once from the pre-update values (theta_j <- sum_i C[j, i] theta_i), never in
+    agent order in place (the reference implementation's defect, reference-work.md).
+    """
+
+    name = "consenet"
+
+    def after_update(self, consensus: torch.Tensor) -> None:
+        with torch.no_grad():
+            for param in (*self.lstm.parameters(), *self.critic.parameters()):
+                param.copy_(torch.einsum("ji,i...->j...", consensus.to(param.dtype), param))
+
+
+class FPrint(Method):
+    """Fingerprints: own state and the neighbours' previous policies, encoded separately and concatenated."""
+
+    name = "fprint"
+    belief_input_size_factor = 2
+
+    def build_encoders(self) -> None:
+        self.enc_state = self._state_encoder(with_neighbours=False)
+        self.enc_policy = StackedLinear(self.num_uavs, self.space.fingerprint_dim, self.hidden)
+
+    def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
+        return torch.cat((torch.relu(self.enc_state(obs)),
+                          torch.relu(self.enc_policy(neighbour_mean(adj, carry.fingerprint)))), dim=-1)
+
+
+class CommNet(Method):
+    """CommNet: tanh-encoded neighbourhood state plus a linear map of the neighbours' mean belief."""
+
+    name = "commnet"
+
+    def build_encoders(self) -> None:
+        self.enc_state = self._state_encoder(with_neighbours=True)
+        self.enc_belief = StackedLinear(self.num_uavs, self.hidden, self.hidden, gain=1.0)
+
+    def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
+        return (torch.tanh(self.enc_state(self._with_neighbours(obs, adj)))
+                + self.enc_belief(neighbour_mean(adj, carry.h)))
+
+
+class DIAL(Method):
+    """DIAL: ReLU-encoded neighbourhood state and neighbour beliefs, summed, plus the own previous action."""
+
+    name = "dial"
+
+    def build_encoders(self) -> None:
+        self.enc_state = self._state_encoder(with_neighbours=True)
+        self.enc_belief = StackedLinear(self.num_uavs, self.hidden, self.hidden)
+        self.enc_action = StackedLinear(self.num_uavs, self.space.onehot_dim, self.hidden, gain=1.0)
+
+    def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
+        return (torch.relu(self.enc_state(self._with_neighbours(obs, adj)))
+                + torch.relu(self.enc_belief(neighbour_mean(adj, carry.h)))
+                + self.enc_action(carry.last_action))
+
+
+class NeurComm(Method):
+    """NeurComm (the paper's "Ours"): neighbourhood state, neighbour fingerprints and neighbour beliefs,
+    each through its own ReLU encoder (e^s, e^p, e^h), concatenated into the LSTM g_nu."""
+
+    name = "neurcomm"
+    belief_input_size_factor = 3
+
+    def build_encoders(self) -> None:
+        self.enc_state = self._state_encoder(with_neighbours=True)
+        self.enc_policy = StackedLinear(self.num_uavs, self.space.fingerprint_dim, self.hidden)
+        self.enc_belief = StackedLinear(self.num_uavs, self.hidden, self.hidden)
+
+    def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
+        return torch.cat((torch.relu(self.enc_state(self._with_neighbours(obs, adj))),
+                          torch.relu(self.enc_policy(neighbour_mean(adj, carry.fingerprint))),
+                          torch.relu(self.enc_belief(neighbour_mean(adj, carry.h)))), dim=-1)
+
+
+METHODS: dict[str, type[Method]] = {cls.name: cls for cls in (NeurComm, IA2C, ConseNet, FPrint, DIAL, CommNet)}
+"""The six methods by name."""

@@ -1,0 +1,357 @@
+"""``python -m agents.train``: A2C training of one of the six methods on one scenario instance.
+
+    python -m agents.train --method neurcomm --scenario paper --alpha 0.9 --seed 0 --steps 1000000 --out DIR
+        [--num-envs 64] [--ris-mode full|gradient|aligned] [--observation local|extended] [--device cuda]
+        [--resume] [--export FILE.pt] ...   (every field of ``TrainConfig`` is a flag)
+
+B copies of the instance run in lockstep (``BatchedEnv``); each update plays a rollout of |B| = 120 slots
+and takes one A2C step (``a2c.py``) on the M24 returns. ``--steps`` counts env-steps (slots x copies).
+
+The run folder holds ``checkpoint.pt`` (written atomically at rollout boundaries, every
+``--checkpoint-every`` updates and at the end; ``--resume`` continues from it bit for bit on the same
+device and thread count), ``config.json``, ``log.csv`` (one row per episode: mean training reward, TD error,
+advantage-estimation error, entropy, and the greedy policy's energy per bit and C2 from
+``sagin_bench.evaluate``) and, when the optional ``tensorboard`` package is installed, ``tb/``.
+A NaN or infinite loss stops the run with one line on stderr (exit 1); the last checkpoint is kept.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import random
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from sagin_bench.env import BatchedEnv, EnvOptions
+from sagin_bench.env.core import OBSERVATION_MODES, REWARD_MODES, RIS_MODES
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry
+from sagin_bench.evaluate import evaluate
+from sagin_bench.scenario import Scenario, load_scenario
+
+from .a2c import LossWeights, NonFiniteLoss, UpdateStats, a2c_update, optimiser
+from .checkpoint import (
+    CheckpointError,
+    load,
+    policy_record,
+    rng_states,
+    save_atomic,
+    set_rng_states,
+    write_json_atomic,
+)
+from .methods import METHODS, Carry, Method
+from .rollout import Collector, action_space, greedy_episode
+
+
+def _opt(default: Any, help: str, choices: Sequence[str] | None = None) -> Any:
+    return field(default=default, metadata={"help": help, "choices": choices})
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Every hyperparameter of a run (the paper's MARL table where it gives one)."""
+
+    method: str = _opt("neurcomm", "one of the six methods", tuple(METHODS))
+    scenario: str = _opt("paper", "scenario family")
+    instance: int = _opt(0, "instance of the family")
+    alpha: float = _opt(0.9, "spatial discount of M23 (the paper: 0.8, 0.9, 1.0)")
+    gamma: float = _opt(0.99, "temporal discount of M24")
+    entropy_beta: float = _opt(0.005, "entropy bonus weight beta")
+    lr_actor: float = _opt(5e-4, "Adam learning rate of encoders, LSTM and actor heads")
+    lr_critic: float = _opt(2.5e-4, "Adam learning rate of the critic head")
+    value_coef: float = _opt(0.5, "weight of the critic loss in the summed loss")
+    grad_clip: float = _opt(40.0, "global gradient-norm clip")
+    rollout: int = _opt(120, "slots per rollout |B| (one update each)")
+    num_envs: int = _opt(64, "copies B of the instance stepped together")
+    hidden: int = _opt(64, "encoder and LSTM width H")
+    ris_mode: str = _opt("full", "RIS action: full (M phases), gradient (2 slopes), aligned (none)", RIS_MODES)
+    observation: str = _opt("local", "local (own cell, level, slot) or extended (+ GTs' offsets and demand)",
+                            OBSERVATION_MODES)
+    reward: str = _opt("paper", "M22 (paper) or demand_aware", REWARD_MODES)
+    reward_scale: float = _opt(1e-7, "multiplies M22 (bits/J): 1e-7 gives rewards in 0.1 Mbit/J, O(0.1..3)")
+    seed: int = _opt(0, "seed of torch, numpy and random")
+    steps: int = _opt(100_000, "env-steps to train (slots x copies)")
+    device: str = _opt("cpu", "torch device (cpu, cuda)")
+    threads: int = _opt(0, "torch CPU threads (0: torch's default)")
+    eval_every: int = _opt(1, "greedy evaluation every this many episodes")
+    checkpoint_every: int = _opt(10, "checkpoint every this many updates (and at the end)")
+
+    def check(self) -> None:
+        """Refuse values out of range, naming the flag."""
+        positive = ("rollout", "num_envs", "hidden", "eval_every", "checkpoint_every", "steps")
+        for name in positive:
+            if getattr(self, name) < 1:
+                raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be >= 1")
+        for name in ("alpha", "gamma"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise InputError("agents.train", f"--{name}", "must be in [0, 1]")
+        for name in ("entropy_beta", "lr_actor", "lr_critic", "value_coef", "grad_clip", "reward_scale"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be a finite number >= 0")
+        if self.instance < 0 or self.threads < 0:
+            raise InputError("agents.train", "--instance/--threads", "must be >= 0")
+
+    def env_options(self, record: bool) -> EnvOptions:
+        return EnvOptions(ris_mode=self.ris_mode, observation=self.observation, reward=self.reward,  # type: ignore[arg-type]
+                          reward_scale=self.reward_scale, record=record)
+
+    def loss_weights(self) -> LossWeights:
+        return LossWeights(self.gamma, self.alpha, self.entropy_beta, self.value_coef, self.grad_clip)
+
+
+LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "td_error", "advantage_error", "entropy",
+               "greedy_mean_reward", "greedy_energy_per_bit_j", "greedy_c2_satisfied_fraction", "wall_time_s")
+
+
+class TrainingError(RuntimeError):
+    """Training stopped (a non-finite loss); the message is one line."""
+
+
+def build_policy(cfg: TrainConfig, env: BatchedEnv) -> Method:
+    """The method ``cfg.method`` sized for ``env`` (its observation and action space)."""
+    return METHODS[cfg.method](env.num_uavs, env.obs_dim, action_space(env), cfg.hidden).to(env.device)
+
+
+class Trainer:
+    """One training run; ``out`` None keeps it in memory (the solvers' brief training).
+
+    Args:
+        cfg: the run's configuration.
+        out: the run folder (checkpoint, config, logs), or None.
+        scenario: the instance (default: ``load_scenario(cfg.scenario, cfg.instance)``).
+    """
+
+    def __init__(self, cfg: TrainConfig, out: Path | None = None, scenario: Scenario | None = None) -> None:
+        cfg.check()
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        self.cfg, self.out = cfg, out
+        self.scenario = scenario or load_scenario(cfg.scenario, cfg.instance)
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        torch.manual_seed(cfg.seed)
+        self.env = BatchedEnv(self.scenario, cfg.num_envs, cfg.env_options(record=False), device=cfg.device)
+        self.eval_env = BatchedEnv(self.scenario, 1, cfg.env_options(record=True), device=cfg.device)
+        self.policy = build_policy(cfg, self.env)
+        self.optim = optimiser(self.policy, cfg.lr_actor, cfg.lr_critic)
+        self.collector = Collector(self.env, self.policy)
+        self.env_steps = self.updates = self.episodes = 0
+        self.wall_time_s = 0.0
+        self.last_stats: UpdateStats | None = None
+        self._writer: Any = None
+
+    # ---- checkpoints ------------------------------------------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly (a rollout boundary)."""
+        env, col = self.env, self.collector
+        return {"config": dataclasses.asdict(self.cfg), "policy": self.policy.state_dict(),
+                "optimiser": self.optim.state_dict(), "rng": rng_states(),
+                "counters": {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+                             "wall_time_s": self.wall_time_s},
+                "env": {"cells": env.cells, "levels": env.levels, "slot_index": env.slot_index,
+                        "bits_per_gt": env.bits_per_gt, "energy_per_uav_j": env.energy_per_uav_j},
+                "collector": {"obs": col.obs, "adj": col.adj, "episode_reward": col.episode_reward,
+                              "carry": dataclasses.asdict(col.carry)}}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Continue from ``state()``'s output."""
+        dev = self.env.device
+        self.policy.load_state_dict(state["policy"])
+        self.optim.load_state_dict(state["optimiser"])
+        set_rng_states(state["rng"])
+        c = state["counters"]
+        self.env_steps, self.updates, self.episodes = c["env_steps"], c["updates"], c["episodes"]
+        self.wall_time_s = c["wall_time_s"]
+        e = state["env"]
+        self.env.cells, self.env.levels = e["cells"].to(dev), e["levels"].to(dev)
+        self.env.slot_index = e["slot_index"]
+        self.env.bits_per_gt, self.env.energy_per_uav_j = e["bits_per_gt"].to(dev), e["energy_per_uav_j"].to(dev)
+        col = state["collector"]
+        self.collector.obs, self.collector.adj = col["obs"].to(dev), col["adj"].to(dev)
+        self.collector.episode_reward = col["episode_reward"]
+        self.collector.carry = Carry(**{k: v.to(dev) for k, v in col["carry"].items()})
+
+    def save(self) -> None:
+        if self.out is not None:
+            save_atomic(self.state(), self.out / "checkpoint.pt")
+
+    @classmethod
+    def resume(cls, out: Path, steps: int | None = None) -> Trainer:
+        """Reopen the run in ``out`` (its saved configuration; ``steps`` may extend it)."""
+        state = load(out / "checkpoint.pt")
+        try:
+            cfg = TrainConfig(**state["config"])
+        except (KeyError, TypeError) as err:
+            raise CheckpointError(str(out / "checkpoint.pt"), "config", f"not a training checkpoint ({err})") from None
+        if steps is not None:
+            cfg = dataclasses.replace(cfg, steps=steps)
+        trainer = cls(cfg, out)
+        trainer.restore(state)
+        trainer._truncate_log()
+        return trainer
+
+    # ---- logging ----------------------------------------------------------------------------------
+
+    def _truncate_log(self) -> None:
+        """Drop log rows written after the checkpoint (they will be written again)."""
+        path = self.out / "log.csv" if self.out else None
+        if path is None or not path.exists():
+            return
+        with path.open() as f:
+            rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= self.episodes]
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, LOG_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+
+    def _log(self, row: dict[str, Any]) -> None:
+        if self.out is None:
+            return
+        path = self.out / "log.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, LOG_COLUMNS)
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+        if self._writer is None:
+            try:
+                from torch.utils.tensorboard import SummaryWriter
+            except ImportError:            # tensorboard is optional: the CSV is always written
+                self._writer = False
+            else:
+                self._writer = SummaryWriter(str(self.out / "tb"))
+        if self._writer:
+            tags = {"charts/mean_reward": "mean_reward", "losses/td_error": "td_error",
+                    "losses/advantage_error": "advantage_error", "losses/entropy": "entropy",
+                    "charts/greedy_energy_per_bit_j": "greedy_energy_per_bit_j",
+                    "charts/greedy_c2_satisfied_fraction": "greedy_c2_satisfied_fraction"}
+            for tag, key in tags.items():
+                if row[key] != "":
+                    self._writer.add_scalar(tag, float(row[key]), row["episode"])
+
+    def greedy_score(self) -> dict[str, float]:
+        """The greedy policy's episode, scored by the evaluator (the one judge)."""
+        plan, mean_reward = greedy_episode(self.policy, self.eval_env)
+        ev = evaluate(self.scenario, plan)
+        return {"greedy_mean_reward": mean_reward,
+                "greedy_energy_per_bit_j": ev.energy_per_bit_j if ev.energy_per_bit_j is not None else math.inf,
+                "greedy_c2_satisfied_fraction": ev.c2_satisfied_fraction}
+
+    # ---- the loop ---------------------------------------------------------------------------------
+
+    def train(self, progress: bool = False) -> None:
+        """Run updates until ``cfg.steps`` env-steps; checkpoint every ``checkpoint_every`` updates and at the end.
+
+        Raises:
+            TrainingError: a non-finite loss (nothing after the last checkpoint is kept).
+        """
+        cfg = self.cfg
+        per_update = cfg.rollout * cfg.num_envs
+        if self.out is not None:
+            self.out.mkdir(parents=True, exist_ok=True)
+            write_json_atomic(dataclasses.asdict(cfg), self.out / "config.json")
+        bar = tqdm(total=cfg.steps, initial=min(self.env_steps, cfg.steps), unit="env-step", disable=not progress,
+                   dynamic_ncols=True)
+        while self.env_steps < cfg.steps:
+            start = time.perf_counter()
+            rollout = self.collector.collect(cfg.rollout)
+            try:
+                stats = a2c_update(self.policy, self.optim, rollout, cfg.loss_weights())
+            except NonFiniteLoss as err:
+                bar.close()
+                where = f"; the last good checkpoint is {self.out / 'checkpoint.pt'}" if self.out else ""
+                raise TrainingError(f"update {self.updates + 1}: {err}{where}") from None
+            self.env_steps += per_update
+            self.updates += 1
+            self.last_stats = stats
+            score: dict[str, float] | None = None
+            rows: list[dict[str, Any]] = []
+            for mean_reward in self.collector.finished:
+                self.episodes += 1
+                row: dict[str, Any] = {"episode": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
+                                       "mean_reward": mean_reward, "td_error": stats.td_error,
+                                       "advantage_error": stats.advantage_error, "entropy": stats.entropy,
+                                       "greedy_mean_reward": "", "greedy_energy_per_bit_j": "",
+                                       "greedy_c2_satisfied_fraction": ""}
+                if self.out is not None and self.episodes % cfg.eval_every == 0:
+                    score = score or self.greedy_score()
+                    row.update(score)
+                rows.append(row)
+            self.wall_time_s += time.perf_counter() - start
+            for row in rows:
+                self._log({**row, "wall_time_s": self.wall_time_s})
+            bar.update(min(per_update, cfg.steps - bar.n))
+            bar.set_postfix(episode=self.episodes, td_error=f"{stats.td_error:.3g}")
+            if self.updates % cfg.checkpoint_every == 0 or self.env_steps >= cfg.steps:
+                self.save()
+        bar.close()
+        if self._writer:
+            self._writer.close()
+
+    def export(self, path: Path, command: str) -> None:
+        """Write the policy (float16) to ``path`` and its provenance to ``path`` with ``.json``."""
+        from sagin_bench.run import git_commit
+
+        sc = self.scenario
+        meta = {"family": sc.family, "instance": sc.instance, "ris_mode": self.cfg.ris_mode,
+                "observation": self.cfg.observation, "alpha": self.cfg.alpha, "seed": self.cfg.seed,
+                "env_steps": self.env_steps}
+        save_atomic(policy_record(self.policy, meta), path)
+        provenance = {"command": command, "git_commit": git_commit(), "seed": self.cfg.seed,
+                      "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+                      "torch": torch.__version__, "config": dataclasses.asdict(self.cfg),
+                      "greedy": self.greedy_score()}
+        write_json_atomic(provenance, path.with_suffix(".json"))
+
+
+def _parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
+    for f in fields(TrainConfig):
+        p.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default,
+                       choices=f.metadata["choices"], help=f"{f.metadata['help']} (default {f.default})")
+    p.add_argument("--out", type=Path, required=True, help="run folder")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    p.add_argument("--export", type=Path, default=None, help="write the final policy (float16) and provenance here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+@cli_entry
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    command = "python -m agents.train " + shlex.join(sys.argv[1:] if argv is None else list(argv))
+    if args.resume:
+        explicit_steps = any(a == "--steps" or a.startswith("--steps=") for a in (argv or sys.argv[1:]))
+        trainer = Trainer.resume(args.out, args.steps if explicit_steps else None)
+    else:
+        cfg = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
+        trainer = Trainer(cfg, args.out)
+    try:
+        trainer.train(progress=not args.quiet)
+    except TrainingError as err:
+        print(f"error: training stopped: {err}", file=sys.stderr)
+        return 1
+    if args.export is not None:
+        trainer.export(args.export, command)
+    summary = {"env_steps": trainer.env_steps, "updates": trainer.updates, "episodes": trainer.episodes,
+               "wall_time_s": round(trainer.wall_time_s, 3)}
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
