@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
 
-.PHONY: demo test bench results clean
+.PHONY: demo test bench results retrain clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,6 +26,10 @@ demo: $(STAMP)
 results: $(STAMP)
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-2 --seeds 0-1 --jobs 2 --out results || exit 1; done
 	$(PY) -m sagin_bench.report --results results --docs docs/results
+
+# the committed quick-budget MARL policies in agents/checkpoints (six methods x the families of agents.retrain)
+retrain: $(STAMP)
+	$(PY) -m agents.retrain
 
 test: $(STAMP)
 	$(PY) -m pytest
