@@ -101,5 +101,5 @@ def a2c_update(policy: Method, optim: torch.optim.Optimizer, rollout: Rollout, w
         td = reward + w.gamma * following - value
     j = policy.num_uavs
     return UpdateStats(loss=float(loss.detach()), td_error=float(td.abs().mean()),
-                       advantage_error=float(critic_loss) / j, entropy=float(entropy) / j,
+                       advantage_error=float(critic_loss.detach()) / j, entropy=float(entropy.detach()) / j,
                        grad_norm=float(grad_norm))

@@ -79,7 +79,8 @@ class Method(nn.Module):
     def initial_carry(self, batch: int, device: torch.device | str = "cpu") -> Carry:
         """All-zero carry: the state at an episode's start."""
         j, h, s = self.num_uavs, self.hidden, self.space
-        zeros = lambda n: torch.zeros(j, batch, n, device=device)  # noqa: E731
+        dtype = self.lstm.weight.dtype
+        zeros = lambda n: torch.zeros(j, batch, n, dtype=dtype, device=device)  # noqa: E731
         return Carry(zeros(h), zeros(h), zeros(s.fingerprint_dim), zeros(s.onehot_dim))
 
     def step(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> tuple[HeadOutput, torch.Tensor, torch.Tensor]:

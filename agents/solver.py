@@ -28,9 +28,9 @@ from .train import TrainConfig, Trainer
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 """The committed quick-budget policies."""
-QUICK = TrainConfig(hidden=16, observation="extended", ris_mode="gradient", num_envs=16, steps=200_000)
+QUICK = TrainConfig(hidden=16, observation="extended", ris_mode="gradient", num_envs=8, steps=60_000)
 """The quick-budget policies' configuration (``make retrain`` trains each family's with it)."""
-BRIEF_STEPS = 2 * 120 * 8
+BRIEF_STEPS = 2 * QUICK.rollout * QUICK.num_envs
 """Env-steps of the quick budget's brief training where no committed policy fits (two updates of 8 copies)."""
 FULL = TrainConfig(observation="extended", ris_mode="gradient", steps=1_000_000)
 """The full budget's training run (H = 64, 1M env-steps)."""
@@ -69,7 +69,7 @@ class MarlSolver:
             cfg = QUICK if budget == "quick" else FULL
             steps = BRIEF_STEPS if budget == "quick" else cfg.steps
             cfg = dataclasses.replace(cfg, method=self.name, scenario=scenario.family, instance=scenario.instance,
-                                      seed=seed, steps=steps, num_envs=8 if budget == "quick" else cfg.num_envs)
+                                      seed=seed, steps=steps)
             trainer = Trainer(cfg, None, scenario)
             trainer.train()
             policy, iterations = trainer.policy, trainer.env_steps

@@ -189,8 +189,9 @@ class Trainer:
             save_atomic(self.state(), self.out / "checkpoint.pt")
 
     @classmethod
-    def resume(cls, out: Path, steps: int | None = None) -> Trainer:
-        """Reopen the run in ``out`` (its saved configuration; ``steps`` may extend it)."""
+    def resume(cls, out: Path, steps: int | None = None, scenario: Scenario | None = None) -> Trainer:
+        """Reopen the run in ``out`` (its saved configuration; ``steps`` may extend it; ``scenario`` as in
+        ``Trainer``)."""
         state = load(out / "checkpoint.pt")
         try:
             cfg = TrainConfig(**state["config"])
@@ -198,7 +199,7 @@ class Trainer:
             raise CheckpointError(str(out / "checkpoint.pt"), "config", f"not a training checkpoint ({err})") from None
         if steps is not None:
             cfg = dataclasses.replace(cfg, steps=steps)
-        trainer = cls(cfg, out)
+        trainer = cls(cfg, out, scenario)
         trainer.restore(state)
         trainer._truncate_log()
         return trainer

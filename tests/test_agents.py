@@ -1,0 +1,164 @@
+"""The six MARL methods: shapes, neighbour masks, Proposition 2 timing, gradient flow, consensus, stacked layers."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from agents.a2c import consensus_weights
+from agents.heads import ActionSpace, SampledAction
+from agents.layers import StackedLinear, StackedLSTMCell, neighbour_mean
+from agents.methods import METHODS, Carry, ConseNet, Method
+
+SPACE = ActionSpace(num_ma=4, num_gts=3, phase_dim=2, slot_min_s=1.0, slot_max_s=3.0)
+J, B, D = 4, 3, 5
+FIRST_INFLUENCE = {"neurcomm": -1, "commnet": -1, "dial": -1, "fprint": 0, "ia2c": None, "consenet": None}
+"""Slot offset, after tau + d_ji, at which UAV i's state at tau first changes UAV j's belief (None: never)."""
+
+
+def build(name: str, dtype: torch.dtype = torch.float64) -> Method:
+    torch.manual_seed(0)
+    return METHODS[name](J, D, SPACE, hidden=8).to(dtype)
+
+
+def chain(batch: int = B) -> torch.Tensor:
+    """``[B, J, J]`` the path 0 - 1 - 2 - 3 (d_30 = 3)."""
+    adj = torch.zeros(J, J, dtype=torch.bool)
+    for i in range(J - 1):
+        adj[i, i + 1] = adj[i + 1, i] = True
+    return adj.expand(batch, J, J)
+
+
+def play(policy: Method, obs: torch.Tensor, adj: torch.Tensor) -> list[torch.Tensor]:
+    """Beliefs h[n] ``[J, B, H]`` of a greedy play of ``obs [T, B, J, D]`` on a fixed graph."""
+    carry, beliefs = policy.initial_carry(obs.shape[1]), []
+    for o in obs:
+        out, h, c = policy.step(o, adj, carry)
+        action = policy.actor.sample(out, greedy=True)
+        carry = Carry(h, c, out.fingerprint(), action.onehot(SPACE))
+        beliefs.append(h)
+    return beliefs
+
+
+def test_methods_are_the_paper_six() -> None:
+    assert set(METHODS) == {"neurcomm", "ia2c", "consenet", "fprint", "dial", "commnet"}
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_shapes_ranges_and_an_isolated_uav(name: str) -> None:
+    policy = build(name, torch.float32)
+    obs = torch.rand(B, J, D)
+    adj = chain().clone()
+    adj[:, 3, :] = adj[:, :, 3] = False                           # UAV 3 has no neighbours
+    carry = policy.initial_carry(B)
+    out, h, c = policy.step(obs, adj, carry)
+    assert h.shape == c.shape == (J, B, 8)
+    assert [lg.shape for lg in out.logits] == [(J, B, n) for n in SPACE.categories]
+    assert out.concentration1.shape == (J, B, 1 + SPACE.phase_dim) and bool((out.concentration1 >= 1).all())
+    action = policy.actor.sample(out)
+    log_prob, entropy = policy.actor.log_prob_and_entropy(out, action)
+    value = policy.value(h, adj, action.onehot(SPACE))
+    assert log_prob.shape == entropy.shape == value.shape == (J, B)
+    assert bool(torch.isfinite(log_prob).all() & torch.isfinite(value).all())
+    env_action = action.to_env(SPACE)
+    assert env_action.hor.shape == (B, J) and env_action.phase.shape == (B, J, 2)
+    assert bool(((env_action.slot >= 1.0) & (env_action.slot <= 3.0)).all())
+    assert bool((env_action.phase.abs() <= math.pi).all())
+    # the isolated UAV's belief ignores everyone else's state; no UAV at all with neighbours also works
+    other = obs.clone()
+    other[:, :3] += 1.0
+    _, h_other, _ = policy.step(other, adj, carry)
+    assert torch.equal(h_other[3], h[3])
+    _, h_alone, _ = policy.step(obs, torch.zeros_like(adj), carry)
+    assert bool(torch.isfinite(h_alone).all())
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_proposition_2_first_influence_of_a_state_on_a_belief(name: str) -> None:
+    """Perturb UAV 0's state at slot tau; UAV j (d_j0 = j hops on the path) first changes at tau + d - 1
+    (state, belief messages: neurcomm, commnet, dial), tau + d (fingerprints only: fprint), or never."""
+    policy, tau, steps = build(name), 1, 7
+    obs = torch.rand(steps, B, J, D, dtype=torch.float64)
+    base = play(policy, obs, chain())
+    obs[tau, :, 0] += 1.0
+    moved = play(policy, obs, chain())
+    for j in range(1, J):
+        changed = [n for n in range(steps) if not torch.equal(base[n][j], moved[n][j])]
+        offset = FIRST_INFLUENCE[name]
+        if offset is None:
+            assert changed == [], (j, changed)
+        else:
+            assert changed and changed[0] == tau + j + offset, (j, changed)
+    assert not torch.equal(base[tau][0], moved[tau][0])               # the own belief reacts at once
+
+
+@pytest.mark.parametrize("name", ["neurcomm", "commnet", "dial"])
+def test_beliefs_carry_gradient_to_the_neighbours_weights(name: str) -> None:
+    """Proposition 3: UAV 0's weights make h_0[0], which UAV 2 (d = 2) receives through UAV 1: its belief h_2[n]
+    depends on them first at n = 2 (a loss on h_2 reaches UAV 0's encoder from then on)."""
+    policy = build(name)
+    obs = torch.rand(3, B, J, D, dtype=torch.float64)
+    beliefs = play(policy, obs, chain())
+    weight = policy.enc_state.weight
+    for n, reaches in ((0, False), (1, False), (2, True)):
+        grad = torch.autograd.grad(beliefs[n][2].sum(), weight, retain_graph=True)[0]
+        assert (float(grad[0].abs().sum()) > 0.0) == reaches, n
+
+
+def test_fingerprints_carry_no_gradient() -> None:
+    policy = build("fprint")
+    obs = torch.rand(3, B, J, D, dtype=torch.float64)
+    beliefs = play(policy, obs, chain())
+    grads = torch.autograd.grad(beliefs[2][1].sum(), policy.enc_state.weight)[0]
+    assert float(grads[1].abs().sum()) > 0.0                          # its own weights learn
+    assert float(grads[0].abs().sum() + grads[2].abs().sum()) == 0.0  # the fingerprints' senders do not
+
+
+def test_consensus_averages_every_uav_at_once() -> None:
+    adj = chain(2).unsqueeze(0)                                        # [T=1, B=2, J, J]
+    weights = consensus_weights(adj)
+    third, half = 1 / 3, 1 / 2
+    want = torch.tensor([[half, half, 0, 0], [third, third, third, 0], [0, third, third, third], [0, 0, half, half]])
+    torch.testing.assert_close(weights, want)
+    policy = build("consenet")
+    assert isinstance(policy, ConseNet)
+    before = policy.lstm.weight.detach().clone()
+    encoder = policy.enc_state.weight.detach().clone()
+    policy.after_update(weights)
+    torch.testing.assert_close(policy.lstm.weight.detach(), torch.einsum("ji,iab->jab", want.double(), before))
+    assert torch.equal(policy.enc_state.weight.detach(), encoder)     # only the LSTM and the critic are averaged
+
+
+def test_stacked_layers_equal_per_uav_torch_modules() -> None:
+    torch.manual_seed(1)
+    x, h, c = torch.rand(J, B, 6), torch.rand(J, B, 5), torch.rand(J, B, 5)
+    linear, cell = StackedLinear(J, 6, 5), StackedLSTMCell(J, 6, 5)
+    y = linear(x)
+    h_new, c_new = cell(x, h, c)
+    for j in range(J):
+        ref = torch.nn.Linear(6, 5)
+        ref.weight.data, ref.bias.data = linear.weight[j].T.detach(), linear.bias[j, 0].detach()
+        torch.testing.assert_close(y[j], ref(x[j]))
+        lstm = torch.nn.LSTMCell(6, 5)
+        lstm.weight_ih.data, lstm.weight_hh.data = cell.weight[j, :6].T.detach(), cell.weight[j, 6:].T.detach()
+        lstm.bias_ih.data, lstm.bias_hh.data = cell.bias[j, 0].detach(), torch.zeros(20)
+        want_h, want_c = lstm(x[j], (h[j], c[j]))
+        torch.testing.assert_close(h_new[j], want_h)
+        torch.testing.assert_close(c_new[j], want_c)
+
+
+def test_neighbour_mean_by_hand() -> None:
+    x = torch.arange(J, dtype=torch.float32).view(J, 1, 1).expand(J, B, 1)
+    mean = neighbour_mean(chain(), x)[:, 0, 0]
+    torch.testing.assert_close(mean, torch.tensor([1.0, 1.0, 2.0, 2.0]))
+    assert float(neighbour_mean(torch.zeros(B, J, J, dtype=torch.bool), x).abs().sum()) == 0.0
+
+
+def test_log_prob_of_the_greedy_action_is_finite_at_the_bounds() -> None:
+    policy = build("ia2c", torch.float32)
+    out, _, _ = policy.step(torch.rand(B, J, D), chain(), policy.initial_carry(B))
+    edge = SampledAction(torch.zeros(4, J, B, dtype=torch.int64), torch.full((J, B, 3), 1e-6))
+    log_prob, _ = policy.actor.log_prob_and_entropy(out, edge)
+    assert bool(torch.isfinite(log_prob).all())
