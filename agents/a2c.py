@@ -15,6 +15,7 @@ norm; one Adam step with the actor's and the critic's learning rates as two para
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import torch
@@ -70,12 +71,17 @@ def consensus_weights(adj: torch.Tensor) -> torch.Tensor:
     return (closed / closed.sum(dim=-1, keepdim=True)).mean(dim=(0, 1))
 
 
-def a2c_update(policy: Method, optim: torch.optim.Optimizer, rollout: Rollout, w: LossWeights) -> UpdateStats:
+def a2c_update(policy: Method, optim: torch.optim.Optimizer, rollout: Rollout, w: LossWeights,
+               timings: dict[str, float] | None = None) -> UpdateStats:
     """Replay ``rollout`` with gradients, take one optimiser step, then the method's ``after_update`` hook.
+
+    ``timings``, when given, gets the seconds of the phases added under ``forward``, ``backward`` and
+    ``optimiser`` (the throughput benchmark's profile).
 
     Raises:
         NonFiniteLoss: the loss is NaN or infinite (parameters are left unchanged).
     """
+    marks = [time.perf_counter()]
     rep = replay(policy, rollout)                                                       # [T, J, B]
     t, b = rollout.rewards.shape[:2]
     dones = rollout.dones.unsqueeze(-1).expand(t, b)
@@ -87,12 +93,19 @@ def a2c_update(policy: Method, optim: torch.optim.Optimizer, rollout: Rollout, w
     critic_loss = advantage.square().mean(dim=(0, 2)).sum()
     loss = actor_loss - w.entropy_beta * entropy + w.value_coef * critic_loss
     if not torch.isfinite(loss):
-        raise NonFiniteLoss(f"loss is {float(loss)} (actor {float(actor_loss)}, critic {float(critic_loss)})")
+        raise NonFiniteLoss(f"loss is {float(loss.detach())} (actor {float(actor_loss.detach())}, "
+                            f"critic {float(critic_loss.detach())})")
+    marks.append(time.perf_counter())
     optim.zero_grad(set_to_none=True)
     loss.backward()
+    marks.append(time.perf_counter())
     grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), w.grad_clip)
     optim.step()
     policy.after_update(consensus_weights(rollout.adj))
+    marks.append(time.perf_counter())
+    if timings is not None:
+        for phase, begin, end in zip(("forward", "backward", "optimiser"), marks, marks[1:], strict=False):
+            timings[phase] = timings.get(phase, 0.0) + end - begin
     with torch.no_grad():
         reward = spatially_discounted_rewards(rollout.rewards, rollout.hops, w.alpha).transpose(1, 2)   # M23
         value = rep.value.detach()

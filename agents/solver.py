@@ -16,6 +16,8 @@ import dataclasses
 import time
 from pathlib import Path
 
+import torch
+
 from sagin_bench.env import BatchedEnv
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
@@ -51,6 +53,16 @@ class MarlSolver:
     information: Information = "decentralised"
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+        """Plan one episode on one torch thread (the runner parallelises over jobs; on a loaded 2-core machine two
+        threads per job were many times slower than one)."""
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return self._solve(scenario, seed, budget)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         start = time.perf_counter()
         env = BatchedEnv(scenario, 1, QUICK.env_options(record=True))
         policy, iterations, notes = None, 0, ""
