@@ -2,8 +2,8 @@
 
 - ``quick`` budget: the committed policy of the scenario's family (``agents/checkpoints/FAMILY__METHOD.pt``,
   trained by ``make retrain``, provenance in the ``.json`` beside it) when its sizes fit the instance;
-  otherwise a brief training run (``BRIEF_STEPS`` env-steps from the seed), said in ``SolveInfo.notes``.
-- ``full`` budget: a training run of ``FULL_STEPS`` env-steps with the paper's width (H = 64) from the seed.
+  otherwise a brief training run from the seed (one update of ``BRIEF_COPIES`` copies), noted in SolveInfo.notes.
+- ``full`` budget: a training run (``FULL``: 1M env-steps) with the paper's width (H = 64) from the seed.
 
 Either way the plan is the greedy episode (argmax, Beta means) of one environment copy, recorded by the
 environment (``BatchedEnv.recorded_plan``), so it is feasible (C1, C3..C8) by construction. Execution is
@@ -32,8 +32,8 @@ CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 """The committed quick-budget policies."""
 QUICK = TrainConfig(hidden=16, observation="extended", ris_mode="gradient", num_envs=8, steps=60_000)
 """The quick-budget policies' configuration (``make retrain`` trains each family's with it)."""
-BRIEF_STEPS = 2 * QUICK.rollout * QUICK.num_envs
-"""Env-steps of the quick budget's brief training where no committed policy fits (two updates of 8 copies)."""
+BRIEF_COPIES = 4
+"""Copies of the quick budget's brief training where no committed policy fits: one update of this many copies."""
 FULL = TrainConfig(observation="extended", ris_mode="gradient", steps=1_000_000)
 """The full budget's training run (H = 64, 1M env-steps)."""
 
@@ -79,9 +79,10 @@ class MarlSolver:
                 notes = f"no committed policy for family {scenario.family!r}; "
         if policy is None:
             cfg = QUICK if budget == "quick" else FULL
-            steps = BRIEF_STEPS if budget == "quick" else cfg.steps
+            if budget == "quick":
+                cfg = dataclasses.replace(cfg, num_envs=BRIEF_COPIES, steps=cfg.rollout * BRIEF_COPIES)
             cfg = dataclasses.replace(cfg, method=self.name, scenario=scenario.family, instance=scenario.instance,
-                                      seed=seed, steps=steps)
+                                      seed=seed)
             trainer = Trainer(cfg, None, scenario)
             trainer.train()
             policy, iterations = trainer.policy, trainer.env_steps
