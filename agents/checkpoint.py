@@ -60,17 +60,22 @@ def load(path: Path) -> dict[str, Any]:
 
 
 def rng_states() -> dict[str, Any]:
-    """The torch, numpy and Python RNG states as tensors and lists (safe under ``weights_only``)."""
+    """The torch (and CUDA), numpy and Python RNG states as tensors and lists (safe under ``weights_only``)."""
     kind, keys, pos, has_gauss, gauss = np.random.get_state()
     version, internal, py_gauss = random.getstate()
-    return {"torch": torch.get_rng_state(), "numpy": [kind, torch.from_numpy(keys.astype(np.int64)), pos,
-                                                        has_gauss, gauss],
-            "python": [version, list(internal), py_gauss]}
+    states = {"torch": torch.get_rng_state(), "numpy": [kind, torch.from_numpy(keys.astype(np.int64)), pos,
+                                                          has_gauss, gauss],
+              "python": [version, list(internal), py_gauss]}
+    if torch.cuda.is_available():
+        states["cuda"] = torch.cuda.get_rng_state_all()
+    return states
 
 
 def set_rng_states(states: dict[str, Any]) -> None:
     """Restore what ``rng_states`` captured."""
     torch.set_rng_state(states["torch"])
+    if "cuda" in states and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(states["cuda"])
     kind, keys, pos, has_gauss, gauss = states["numpy"]
     np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
     version, internal, py_gauss = states["python"]
