@@ -38,6 +38,7 @@ from sagin_bench.env import BatchedEnv, EnvOptions
 from sagin_bench.env.core import OBSERVATION_MODES, REWARD_MODES, RIS_MODES
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry
 from sagin_bench.evaluate import evaluate
+from sagin_bench.run import git_commit
 from sagin_bench.scenario import Scenario, load_scenario
 
 from .a2c import LossWeights, NonFiniteLoss, UpdateStats, a2c_update, optimiser
@@ -151,6 +152,8 @@ class Trainer:
         self.wall_time_s = 0.0
         self.last_stats: UpdateStats | None = None
         self._writer: Any = None
+        self.git_commit = git_commit()
+        """The checkout's commit when this process built the run (what its code is)."""
 
     # ---- checkpoints ------------------------------------------------------------------------------
 
@@ -305,14 +308,12 @@ class Trainer:
 
     def export(self, path: Path, command: str) -> None:
         """Write the policy (float16) to ``path`` and its provenance to ``path`` with ``.json``."""
-        from sagin_bench.run import git_commit
-
         sc = self.scenario
         meta = {"family": sc.family, "instance": sc.instance, "ris_mode": self.cfg.ris_mode,
                 "observation": self.cfg.observation, "alpha": self.cfg.alpha, "seed": self.cfg.seed,
                 "env_steps": self.env_steps}
         save_atomic(policy_record(self.policy, meta), path)
-        provenance = {"command": command, "git_commit": git_commit(), "seed": self.cfg.seed,
+        provenance = {"command": command, "git_commit": self.git_commit, "seed": self.cfg.seed,
                       "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
                       "torch": torch.__version__, "config": dataclasses.asdict(self.cfg),
                       "greedy": self.greedy_score()}
