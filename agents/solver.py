@@ -1,9 +1,11 @@
 """The six methods as solvers: a trained policy rolled out greedily into a plan that the evaluator scores.
 
-- ``quick`` budget: the committed policy of the scenario's family (``agents/checkpoints/FAMILY__METHOD.pt``,
-  trained by ``make retrain``, provenance in the ``.json`` beside it) when its sizes fit the instance;
-  otherwise a brief training run from the seed (one update of ``BRIEF_COPIES`` copies), noted in SolveInfo.notes.
-- ``full`` budget: a training run (``FULL``: 1M env-steps) with the paper's width (H = 64) from the seed.
+- ``quick`` (and ``smoke``) budget: the committed policy of the scenario's family
+  (``agents/checkpoints/FAMILY__METHOD.pt``, trained by ``make retrain``, provenance in the ``.json`` beside it)
+  when its sizes fit the instance;
+  otherwise a brief training run from the seed (one update of ``BRIEF_COPIES`` copies), noted in
+  ``SolveInfo.notes``.
+- ``full`` budget: a training run (``FULL``: 1M env-steps at the paper's width, H = 64) from the seed.
 
 Either way the plan is the greedy episode (argmax, Beta means) of one environment copy, recorded by the
 environment (``BatchedEnv.recorded_plan``), so it is feasible (C1, C3..C8) by construction. Execution is
@@ -66,7 +68,7 @@ class MarlSolver:
         start = time.perf_counter()
         env = BatchedEnv(scenario, 1, QUICK.env_options(record=True))
         policy, iterations, notes = None, 0, ""
-        if budget == "quick":
+        if budget != "full":                     # smoke and quick: the committed policy
             path = checkpoint_path(scenario.family, self.name)
             if path.exists():
                 policy = policy_from_record(load(path), str(path))
@@ -78,8 +80,8 @@ class MarlSolver:
             else:
                 notes = f"no committed policy for family {scenario.family!r}; "
         if policy is None:
-            cfg = QUICK if budget == "quick" else FULL
-            if budget == "quick":
+            cfg = FULL if budget == "full" else QUICK
+            if budget != "full":                     # smoke and quick: one brief update
                 cfg = dataclasses.replace(cfg, num_envs=BRIEF_COPIES, steps=cfg.rollout * BRIEF_COPIES)
             cfg = dataclasses.replace(cfg, method=self.name, scenario=scenario.family, instance=scenario.instance,
                                       seed=seed)
