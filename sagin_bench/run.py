@@ -1,7 +1,7 @@
 """``python -m sagin_bench.run``: score solvers on a scenario family, one record per (instance, solver, seed).
 
     python -m sagin_bench.run --scenario dense_gts [--solvers a,b] [--instances 0-4] [--seeds 0-2]
-        [--budget quick|full] [--out DIR] [--save-plans] [--jobs N] [--executor local|ray]
+        [--budget smoke|quick|full] [--out DIR] [--save-plans] [--jobs N] [--executor local|ray]
 
 Solvers come from the entry-point group ``sagin_bench.solvers``; each plan is scored by
 ``sagin_bench.evaluate`` alone. Records are appended to ``DIR/records.parquet`` (and ``records.csv``)
@@ -174,6 +174,14 @@ def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
             raise
 
 
+def _seeded(solver: str) -> bool:
+    """Whether a solver uses its seed (a solver that fails to load counts as seeded: its jobs fail one by one)."""
+    try:
+        return bool(getattr(load_solver(solver), "seeded", True))
+    except Exception:  # noqa: BLE001 - the failure is recorded per job by run_job
+        return True
+
+
 def summary_table(df: pd.DataFrame) -> str:
     """A plain-text table of ``aggregate(df)``."""
     agg = aggregate(df)
@@ -239,10 +247,12 @@ def main(argv: list[str] | None = None) -> int:
     done = store.done_keys()
     commit = git_commit()
     jobs: list[Job] = []
+    # a solver that ignores its seed (``seeded = False``) runs the sweep's first seed only
+    solver_seeds = {s: seeds if _seeded(s) else seeds[:1] for s in solvers}
     for instance, scenario in scenarios.items():
         for solver in solvers:
             h = config_hash(scenario, solver, args.budget)
-            for seed in seeds:
+            for seed in solver_seeds[solver]:
                 job = Job(name, instance, solver, seed, args.budget, source=family)
                 wants_trace = args.traces == "all" or (args.traces == "first" and (instance, seed) == (
                     instances[0], seeds[0]))
@@ -250,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
                            or (args.save_plans and not (store.plans / f"{job.label}.npz").exists()))
                 if (*job.key, h) not in done or missing:   # not yet (successfully) recorded, or outputs lost
                     jobs.append(job)
-    skipped = len(instances) * len(solvers) * len(seeds) - len(jobs)
+    skipped = len(instances) * sum(len(v) for v in solver_seeds.values()) - len(jobs)
     print(f"{name}: {len(jobs)} jobs to run, {skipped} already recorded in {store.parquet}", file=sys.stderr)
     finished = 0
     try:

@@ -22,8 +22,10 @@ from .plan import Plan
 from .scenario import Scenario
 
 ENTRY_POINT_GROUP = "sagin_bench.solvers"
-BUDGETS: tuple[str, ...] = ("quick", "full")
-Budget = Literal["quick", "full"]
+BUDGETS: tuple[str, ...] = ("smoke", "quick", "full")
+"""``smoke``: the least work that still runs a solver end to end (tests, CI); ``quick``: the tables' default;
+``full``: a solver's best effort. Solvers without a notion of effort treat all three alike."""
+Budget = Literal["smoke", "quick", "full"]
 Information = Literal["centralised", "decentralised"]
 
 
@@ -60,6 +62,8 @@ class Solver(Protocol):
     information: Information
     """``centralised``: plans with every UAV's and GT's state; ``decentralised``: each UAV acts on its own
     observation and its neighbours' messages."""
+
+    # Optional: ``seeded = False`` on a solver that ignores its seed; the runner then runs one seed per instance.
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode of ``scenario``; deterministic given ``seed`` and ``budget``."""

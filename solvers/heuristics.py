@@ -52,15 +52,19 @@ class PolicySolver(ABC):
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         start = time.perf_counter()
+        plan = self.play(scenario, seed).recorded_plan()
+        plan = type(plan)(**{**plan.__dict__, "solver": self.name})
+        return SolveResult(plan, SolveInfo(iterations=scenario.num_slots, notes=self.description,
+                                           wall_time_s=time.perf_counter() - start))
+
+    def play(self, scenario: Scenario, seed: int) -> BatchedEnv:
+        """The one-copy environment (float64) after playing ``act`` for the whole episode."""
         env = BatchedEnv(scenario, 1, EnvOptions(ris_mode=self.ris_mode), dtype=torch.float64)
         rng = np.random.default_rng(seed)
         self.begin(env, rng)
         while not env.done:
             env.step(self.act(env, rng))
-        plan = env.recorded_plan()
-        plan = type(plan)(**{**plan.__dict__, "solver": self.name})
-        return SolveResult(plan, SolveInfo(iterations=scenario.num_slots, notes=self.description,
-                                           wall_time_s=time.perf_counter() - start))
+        return env
 
     def begin(self, env: BatchedEnv, rng: np.random.Generator) -> None:  # noqa: B027 - optional hook
         """Prepare the episode (targets, tours); nothing by default."""

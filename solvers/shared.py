@@ -50,16 +50,17 @@ def best_ma(model: SystemModel, centres_m: torch.Tensor, served: torch.Tensor) -
 
     Args:
         model: the instance.
-        centres_m: ``[J, 3]`` UAV centres at the end of the slot.
-        served: ``[]`` served GT.
+        centres_m: ``[..., J, 3]`` UAV centres at the end of the slot.
+        served: ``[...]`` served GT.
 
     Returns:
-        ``[J]`` MA indices.
+        ``[..., J]`` MA indices.
     """
-    q, j = model.ma_offsets_m.shape[0], centres_m.shape[0]
-    ma = torch.arange(q).unsqueeze(-1).expand(q, j)
-    fleet = model.uav_links(centres_m.expand(q, j, 3), ma)
-    served_q = served.expand(q)
+    q = model.ma_offsets_m.shape[0]
+    batch = centres_m.shape[:-1]                                                      # (..., J)
+    ma = torch.arange(q).view(q, *([1] * len(batch))).expand(q, *batch)
+    fleet = model.uav_links(centres_m.unsqueeze(0).expand(q, *centres_m.shape), ma)
+    served_q = served.unsqueeze(0).expand(q, *served.shape)
     slopes = aligned_slopes_rad(fleet.g_ur, model.g_rg.select(served_q.unsqueeze(-1)))
     link = model.served_link(fleet, Reflection.from_slopes(slopes), served_q)
     sc = model.scenario

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import functools
 import random
 from typing import Any
 
@@ -12,7 +13,8 @@ import torch
 from hypothesis import settings
 
 from sagin_bench.plan import Plan
-from sagin_bench.scenario import Scenario, scenario_from_dict
+from sagin_bench.scenario import Scenario, load_scenario, scenario_from_dict
+from sagin_bench.solver import available_solvers, load_solver
 
 PAPER_ROTOR = {"P0_w": 79.85628, "P1_w": 88.62793774108202, "P2_w_per_mps": 11.46, "U_tip_mps": 120.0,
                "v0_mps": 4.3, "d0": 0.6, "s": 0.05, "rho_kg_m3": 1.225, "G_m2": 0.503}
@@ -52,6 +54,24 @@ def tiny_doc(**updates: Any) -> dict[str, Any]:
 def tiny_scenario(**updates: Any) -> Scenario:
     """``tiny_doc`` validated into a ``Scenario``."""
     return scenario_from_dict(tiny_doc(**updates), "tiny")
+
+
+ORACLES_SKIP_FAMILIES = frozenset({"swarm"})
+"""Families too large for the oracles in the suite (about a minute each even at the smoke budget); their
+oracle plans are exercised by ``make results`` and ``benchmarks/oracle_speed.py``."""
+
+
+def solvers_to_check(family: str) -> list[str]:
+    """The registered solvers the every-solver-on-every-family tests run on ``family``."""
+    skip = {"sca_oracle", "nlp_oracle"} if family in ORACLES_SKIP_FAMILIES else set()
+    return [name for name in available_solvers() if name not in skip]
+
+
+@functools.cache
+def solved_plan(family: str, instance: int, solver: str) -> Plan:
+    """A registered solver's plan (seed 0, ``smoke`` budget), computed once per test session: the tests that
+    check every solver on every family share it."""
+    return load_solver(solver).solve(load_scenario(family, instance), 0, "smoke").plan
 
 
 def hover_plan(sc: Scenario, slot_s: float = 2.0) -> Plan:

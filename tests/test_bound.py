@@ -11,8 +11,7 @@ from sagin_bench.bound import energy_per_bit_bound, min_propulsion_power_w
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.scenario import family_names, load_scenario
-from sagin_bench.solver import available_solvers, load_solver
-from tests.conftest import tiny_scenario
+from tests.conftest import solved_plan, solvers_to_check, tiny_scenario
 
 
 def test_min_power_is_just_below_the_true_minimum_of_m6() -> None:
@@ -49,6 +48,6 @@ def test_no_plan_beats_the_bound(family: str) -> None:
             ev = evaluate(sc, plan)
             if ev.feasible:
                 assert ev.energy_per_bit_j >= bound
-        for name in available_solvers():
-            ev = evaluate(sc, load_solver(name).solve(sc, 0, "quick").plan)
-            assert ev.energy_per_bit_j >= bound, name
+    for name in solvers_to_check(family):       # every solver's plan on instance 1 (shared with test_solvers)
+        ev = evaluate(load_scenario(family, 1), solved_plan(family, 1, name))
+        assert ev.energy_per_bit_j >= energy_per_bit_bound(load_scenario(family, 1)).energy_per_bit_j, name

@@ -17,6 +17,8 @@ from sagin_bench.solver import Solver, SolverError, available_solvers, load_solv
 from sagin_bench.system import SystemModel
 from solvers.shared import best_level, best_ma, cruise_speed_mps, fleet_common_slopes
 
+from .conftest import solved_plan, solvers_to_check
+
 HEURISTICS = ["hover", "nearest_gt", "patrol", "random", "tour"]
 
 
@@ -33,8 +35,8 @@ def test_registry_finds_the_heuristics_through_entry_points() -> None:
 @pytest.mark.parametrize("family", family_names())
 def test_every_solver_yields_a_constraint_feasible_plan(family: str) -> None:
     sc = load_scenario(family, 1)
-    for name in available_solvers():
-        ev = evaluate(sc, load_solver(name).solve(sc, 0, "quick").plan)
+    for name in solvers_to_check(family):
+        ev = evaluate(sc, solved_plan(family, 1, name))
         assert ev.feasible, (name, ev.violations[:3])
         assert ev.energy_per_bit_j is not None and ev.energy_per_bit_j > 0
 

@@ -1,0 +1,418 @@
+"""Successive convex approximation (SCA) of the relaxation, in CVXPY with Clarabel (docs/oracle.md).
+
+Each iteration solves one second-order-cone program, built once per instance with ``cp.Parameter``
+(DPP) and re-solved with new expansion points:
+
+- energy (M6, M7): an upper bound, with Zeng's slack for the induced-power term linearised at the last
+  iterate (``induced_slack``);
+- rates (M14, M15): a concave lower bound, the tangent of B log2(1 + gamma sum_j c_j / u_j) in the
+  squared distances u (convex in u), with the LoS probabilities, MA positions and RIS array factors
+  frozen at the last iterate (``RateTangent``);
+- bits (M17 with time shares): the product share * rate bounded below by a difference of squares;
+- a trust region on the positions, since the frozen factors are exact only at the expansion point.
+
+Two phases: ``feasibility`` minimises the demand shortfall (C2) until it is zero, or stops improving
+(then the shortfall reached is kept as a cap); ``efficiency`` runs Dinkelbach on energy per bit (M18)
+subject to the demands. A step is accepted only if the exact relaxed objective (``relaxed_score``)
+improves, so the iterates' true objective is monotone.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sps
+
+from sagin_bench.system import SystemModel
+
+from .relaxation import ContinuousPlan, LinkState, RelaxedScore, link_state, relaxed_score
+
+OK_STATUSES = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+
+
+@dataclass(frozen=True)
+class ScaOptions:
+    """Stopping rules and numerics of the SCA loop."""
+
+    max_iterations: int = 40
+    """Cap on subproblems solved (accepted or not)."""
+    tolerance: float = 1e-4
+    """Stop when an accepted step improves the phase's objective by less than this fraction."""
+    time_limit_s: float = 120.0
+    """Stop after this much wall time (the current iterate is returned)."""
+    trust_m: float = 20.0
+    """Initial trust radius on every coordinate of every position, metres."""
+    trust_min_m: float = 0.25
+    """Stop when rejected steps shrink the trust radius below this."""
+    trust_max_m: float = 160.0
+    """Largest trust radius."""
+    solver_tolerance: float = 1e-6
+    """Clarabel's gap and feasibility tolerances (its 1e-8 default stalls on these problems)."""
+    demand_margin: float = 0.03
+    """The subproblems deliver the demands raised by this fraction: room for the frozen factors' error (a
+    step is accepted only if the true demands still hold) and for the rounding's losses."""
+
+
+@dataclass(frozen=True)
+class ScaIteration:
+    """One SCA iteration's log line."""
+
+    iteration: int
+    phase: str
+    status: str
+    accepted: bool
+    objective: float
+    """The subproblem's optimal value (kJ, or demand fraction in the feasibility phase)."""
+    energy_per_bit_j: float
+    """True relaxed M18 of the iterate after this step."""
+    shortfall_bits: float
+    step_m: float
+    """Largest coordinate change of the positions proposed, metres."""
+    trust_m: float
+    solve_s: float
+
+
+@dataclass
+class ScaResult:
+    """The SCA's final iterate, its exact relaxed score and the log."""
+
+    plan: ContinuousPlan
+    score: RelaxedScore
+    status: str
+    """``converged``, ``max_iterations``, ``time_limit``, ``trust_region`` (no improving step left) or
+    ``demands_unmet`` (converged, but the relaxation could not meet every demand)."""
+    log: list[ScaIteration] = field(default_factory=list)
+
+
+def induced_slack(horizontal_m: np.ndarray, slot_s: np.ndarray, v0_mps: float) -> np.ndarray:
+    """Zeng's slack for M6's induced term: Z = t (sqrt(1 + V^4 / (4 v0^4)) - V^2 / (2 v0^2))^(1/2), V = h / t.
+
+    It satisfies t^4 / Z^2 = Z^2 + h^2 / v0^2, and P1 Z is the slot's induced energy. Shapes broadcast.
+    """
+    v2 = (horizontal_m / slot_s) ** 2 / v0_mps**2
+    inner = 1.0 / (np.sqrt(1.0 + v2 * v2 / 4.0) + v2 / 2.0)   # = sqrt(1 + x^2/4) - x/2 without cancellation
+    return slot_s * np.sqrt(inner)
+
+
+def surrogate_induced_slack(move_m: np.ndarray, slot_s: np.ndarray, expansion_move_m: np.ndarray,
+                            expansion_slack: np.ndarray, v0_mps: float) -> np.ndarray:
+    """The least Z with t^4 / Z^2 <= Z_l^2 + 2 Z_l (Z - Z_l) + (2 dq_l . dq - |dq_l|^2) / v0^2 (the SCA's
+    constraint), by bisection; >= ``induced_slack`` everywhere, equal at the expansion point.
+
+    Args:
+        move_m: ``[..., 2]`` horizontal move dq; ``expansion_move_m`` the same at the expansion point.
+        slot_s: ``[...]`` t; ``expansion_slack``: ``[...]`` Z_l.
+    """
+    lin = (2.0 * (expansion_move_m * move_m).sum(-1) - (expansion_move_m**2).sum(-1)) / v0_mps**2
+    lo = np.full_like(slot_s, 1e-9)
+    hi = np.full_like(slot_s, 1e6)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        ok = slot_s**4 / mid**2 <= expansion_slack**2 + 2.0 * expansion_slack * (mid - expansion_slack) + lin
+        hi = np.where(ok, mid, hi)
+        lo = np.where(ok, lo, mid)
+    return hi
+
+
+@dataclass(frozen=True)
+class RateTangent:
+    """The concave lower bound of every (GT, slot) rate at an expansion point (M14, M15).
+
+    With P_LoS, the MA offsets and the array factors frozen, g_k = sum_j (c_j / u_j + e_j / v_j) with u, v the
+    squared antenna-GT and antenna-RIS distances; r = B log2(1 + gamma g) is convex in (u, v), so its
+    tangent is a global under-estimator, and u, v are convex in the position, so the bound is concave there.
+    All arrays ``[N, K, J]`` unless stated; distances in metres, rates in bit/s.
+    """
+
+    rate_bps: np.ndarray
+    """``[N, K]`` rate at the expansion point."""
+    direct: np.ndarray
+    """c_j = P_LoS xi, frozen."""
+    cascade: np.ndarray
+    """e_j = (1 - P_LoS) |h|^2 v, frozen."""
+    bandwidth_hz: float
+    """B: the rate is B log2(1 + gamma g)."""
+    gamma: float
+    """P / (B N0)."""
+    slope_u: np.ndarray
+    """-dr/du >= 0, bit/s per m^2."""
+    slope_v: np.ndarray
+    """-dr/dv >= 0."""
+    u: np.ndarray
+    v: np.ndarray
+    gt_target_m: np.ndarray
+    """``[N, K, J, 3]`` w_k minus the UAV's MA offset: u = |q - target|^2 for the UAV centre q."""
+    ris_target_m: np.ndarray
+    """``[N, K, J, 3]`` the RIS reference element minus the MA offset."""
+
+    @classmethod
+    def at(cls, model: SystemModel, centres_m: np.ndarray, links: LinkState) -> RateTangent:
+        """The tangent at the centres ``[N, J, 3]`` whose ``link_state`` is ``links``."""
+        sc = model.scenario
+        radio = sc.radio
+        gamma = sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+        u, v = links.distance_m**2, links.ris_distance_m**2
+        direct = links.p_los * radio.xi                                                  # gain = direct / u
+        cascade = (1.0 - links.p_los) * links.cascaded_power * v                         # gain = cascade / v
+        gain = (direct / u + cascade / v).sum(-1, keepdims=True)
+        scale = radio.bandwidth_hz / math.log(2.0) * gamma / (1.0 + gamma * gain)
+        offset = links.antenna_m - centres_m[:, None]
+        gt = model.gt_m.numpy()[None, :, None, :]
+        ris = np.asarray(model.ris.position_m)
+        return cls(links.rates_bps, direct, cascade, radio.bandwidth_hz, gamma, scale * direct / u**2,
+                   scale * cascade / v**2, u, v, gt - offset, ris - offset)
+
+    def frozen_rate_bps(self, centres_m: np.ndarray) -> np.ndarray:
+        """``[N, K]`` the rate with P_LoS, MA offsets and array factors frozen, at centres ``[N, J, 3]``: the
+        convex function whose tangent ``lower_bound_bps`` is (M14, M15 with frozen factors)."""
+        q = centres_m[:, None]
+        u = ((q - self.gt_target_m) ** 2).sum(-1)
+        v = ((q - self.ris_target_m) ** 2).sum(-1)
+        return self.bandwidth_hz * np.log2(1.0 + self.gamma * (self.direct / u + self.cascade / v).sum(-1))
+
+    def lower_bound_bps(self, centres_m: np.ndarray) -> np.ndarray:
+        """``[N, K]`` the bound at other centres ``[N, J, 3]``."""
+        q = centres_m[:, None]
+        du = ((q - self.gt_target_m) ** 2).sum(-1) - self.u
+        dv = ((q - self.ris_target_m) ** 2).sum(-1) - self.v
+        return self.rate_bps - (self.slope_u * du + self.slope_v * dv).sum(-1)
+
+
+def _rotated_soc(x: cp.Expression, y: cp.Expression, z: cp.Expression) -> cp.Constraint:
+    """x^2 <= y z with y, z >= 0, elementwise over equal-shaped expressions, as one vectorised cone."""
+    x, y, z = cp.vec(x, order="C"), cp.vec(y, order="C"), cp.vec(z, order="C")
+    return cp.SOC(y + z, cp.vstack([2 * x, y - z]), axis=0)
+
+
+class ScaSubproblem:
+    """The convex subproblem of one instance, built once (DPP); ``solve`` sets the parameters and solves.
+
+    Units inside: lengths in ``length_m`` (half the grid's larger side) about the grid centre, seconds,
+    kJ, Mbit, Mbit/s, so every number the solver sees is O(1e-3 .. 1e3).
+    """
+
+    def __init__(self, model: SystemModel, start: ContinuousPlan, share_scale: float, options: ScaOptions) -> None:
+        sc = model.scenario
+        g, fleet, rotor = sc.grid, sc.uavs, model.rotor
+        n, j, k = start.slot_s.shape[0], sc.num_uavs, sc.num_gts
+        self.model, self.options, self.shape = model, options, (n, j, k)
+        self.length_m = 0.5 * max(g.nx - 1, g.ny - 1) * g.cell_m
+        self.origin_m = np.array([0.5 * (g.nx - 1) * g.cell_m, 0.5 * (g.ny - 1) * g.cell_m, 0.0])
+        ell = self.length_m
+        self.start_m = start.positions_m[0]
+        start_scaled = (self.start_m - self.origin_m) / ell                                # [J, 3]
+
+        self.pos = [cp.Variable((n, j), name=f"pos_{a}") for a in "xyz"]
+        t = self.t = cp.Variable(n, name="slot")
+        hor, upper, parasite = cp.Variable((n, j), nonneg=True), cp.Variable((n, j), nonneg=True), \
+            cp.Variable((n, j), nonneg=True)
+        induced, induced_aux, climb = cp.Variable((n, j), nonneg=True), cp.Variable((n, j), nonneg=True), \
+            cp.Variable((n, j), nonneg=True)
+        sq, tangent = cp.Variable((n, j), nonneg=True), cp.Variable((n, j), nonneg=True)
+        self.tau = cp.Variable((k, n), nonneg=True, name="shares")
+        rho, bits = cp.Variable((k, n)), cp.Variable((k, n))
+        self.shortfall = cp.Variable(k, nonneg=True)
+
+        moves = [p - cp.vstack([start_scaled[None, :, a], p[:-1]]) for a, p in enumerate(self.pos)]
+        tt = cp.reshape(t, (n, 1), order="C") @ np.ones((1, j))                            # t[n] per UAV
+        step_cells = g.cell_m / ell
+        lo = np.array([0.0, 0.0, g.level_min * g.level_m]) - self.origin_m
+        hi = np.array([(g.nx - 1) * g.cell_m, (g.ny - 1) * g.cell_m, g.level_max * g.level_m]) - self.origin_m
+
+        # parameters: the expansion point
+        self.centre = [cp.Parameter((n, j)) for _ in range(3)]
+        self.trust = cp.Parameter(nonneg=True)
+        self.move_l = [cp.Parameter((n, j)) for _ in range(2)]
+        self.slack_l = cp.Parameter((n, j), nonneg=True)
+        self.slack_const = cp.Parameter((n, j))
+        nkj = n * k * j
+        self.coef_sq = cp.Parameter(nkj, nonpos=True)
+        self.coef_pos = [cp.Parameter(nkj) for _ in range(3)]
+        self.rate_const = cp.Parameter(k * n)
+        self.sum_l = cp.Parameter((k, n), nonneg=True)
+        self.sum_l_sq = cp.Parameter((k, n), nonneg=True)
+        self.price = cp.Parameter(nonneg=True)
+        self.shortfall_cap = cp.Parameter(k, nonneg=True)
+
+        # rate rows: flat (k, n) <- sum_j coef[(k, n, j)] * value[(n, j)]
+        repeat = sps.vstack([sps.identity(n * j, format="csr")] * k, format="csr")          # (k,n,j) <- (n,j)
+        collapse = sps.kron(sps.identity(k * n), np.ones((1, j)), format="csr")
+        flat = lambda e: cp.vec(e, order="C")  # noqa: E731 - local shorthand
+        rate_lb = self.rate_const + collapse @ (cp.multiply(self.coef_sq, repeat @ flat(sq)) + sum(
+            cp.multiply(c, repeat @ flat(p)) for c, p in zip(self.coef_pos, self.pos, strict=True)))
+        v0 = rotor.v0_mps
+        tangent_rhs = (self.slack_const + 2 * cp.multiply(self.slack_l, induced)
+                       + (2 * ell**2 / v0**2) * (cp.multiply(self.move_l[0], moves[0])
+                                                 + cp.multiply(self.move_l[1], moves[1])))
+        self.c_share = share_scale                 # sqrt(Mbit/s per s): makes c tau and rho / c comparable
+        s = self.c_share * self.tau + rho / self.c_share
+        d = self.c_share * self.tau - rho / self.c_share
+        self.target = cp.Parameter(k, nonneg=True)                                          # Mbit to deliver
+        constraints = [
+            t >= fleet.slot_min_s, t <= fleet.slot_max_s,
+            *[p >= lo[a] / ell for a, p in enumerate(self.pos)], *[p <= hi[a] / ell for a, p in enumerate(self.pos)],
+            *[cp.abs(p - c) <= self.trust for p, c in zip(self.pos, self.centre, strict=True)],
+            cp.abs(moves[0]) + cp.abs(moves[1]) <= step_cells,                              # one cell (L1)
+            cp.SOC(flat(hor), cp.vstack([flat(moves[0]), flat(moves[1])]), axis=0),         # hor >= |dq|
+            hor <= fleet.vmax_h_mps * tt / ell,                                              # C3
+            cp.abs(moves[2]) <= climb, climb <= g.level_m / ell, climb <= fleet.vmax_v_mps * tt / ell,  # C4, one level
+            _rotated_soc(hor, tt, upper),                                                    # upper >= hor^2 / t
+            _rotated_soc(upper, hor, parasite),                                              # parasite >= hor^3 / t^2
+            _rotated_soc(tt, induced, induced_aux),                                          # aux >= t^2 / Z
+            tangent <= tangent_rhs,                                                          # parameters: linear rows
+            _rotated_soc(induced_aux, tangent, np.ones((n, j))),                            # aux^2 <= tangent
+            cp.SOC(flat(sq) + 1, cp.vstack([2 * flat(p) for p in self.pos] + [flat(sq) - 1]), axis=0),
+            cp.sum(self.tau, axis=0) <= t,
+            cp.vec(rho, order="C") <= rate_lb,
+            bits <= (2 * cp.multiply(self.sum_l, s) - self.sum_l_sq) / 4 - cp.square(d) / 4,
+            cp.sum(bits, axis=1) + self.shortfall >= self.target,
+        ]
+        energy_kj = (rotor.P0_w * (j * cp.sum(t) + 3 * ell**2 / rotor.U_tip_mps**2 * cp.sum(upper))
+                     + rotor.P1_w * cp.sum(induced)
+                     + 0.5 * rotor.d0 * rotor.rho_kg_m3 * rotor.s * rotor.G_m2 * ell**3 * cp.sum(parasite)
+                     + rotor.P2_w_per_mps * ell * cp.sum(climb)) / 1e3
+        self.energy_kj, self.bits = energy_kj, bits
+        total_demand = float(np.sum(sc.gts.demand_bits)) / 1e6 or 1.0
+        self.feasibility = cp.Problem(cp.Minimize(cp.sum(self.shortfall) / total_demand + 1e-6 * energy_kj),
+                                      constraints)
+        self.efficiency = cp.Problem(cp.Minimize(energy_kj - self.price * cp.sum(bits)),
+                                     [*constraints, self.shortfall <= self.shortfall_cap])
+        for problem in (self.feasibility, self.efficiency):
+            assert problem.is_dcp(dpp=True), "the SCA subproblem must pass CVXPY's DCP (and DPP) rules"
+
+    def set_point(self, plan: ContinuousPlan, tangent: RateTangent, trust_m: float) -> None:
+        """Expand every bound at ``plan`` (its ``tangent``) with the given trust radius."""
+        n, j, k = self.shape
+        ell, model = self.length_m, self.model
+        scaled = (plan.positions_m - self.origin_m) / ell                                  # [N+1, J, 3]
+        for a in range(3):
+            self.centre[a].value = scaled[1:, :, a]
+        self.trust.value = trust_m / ell
+        move = np.diff(plan.positions_m, axis=0)
+        for a in range(2):
+            self.move_l[a].value = move[..., a] / ell
+        slack = induced_slack(np.linalg.norm(move[..., :2], axis=-1), plan.slot_s[:, None], model.rotor.v0_mps)
+        self.slack_l.value = slack
+        self.slack_const.value = -slack**2 - (move[..., :2] ** 2).sum(-1) / model.rotor.v0_mps**2
+        # rate tangent in the scaled coordinates: u = ell^2 (sq - 2 q.w~ + |w~|^2), w~ = (target - origin) / ell
+        su = tangent.slope_u * ell**2 / 1e6                                                 # [N, K, J]
+        sv = tangent.slope_v * ell**2 / 1e6
+        wt = (tangent.gt_target_m - self.origin_m) / ell
+        rt = (tangent.ris_target_m - self.origin_m) / ell
+        to_knj = lambda a: np.ascontiguousarray(np.moveaxis(a, 1, 0)).reshape(-1)  # noqa: E731 - [N,K,J] -> (k,n,j)
+        self.coef_sq.value = to_knj(-(su + sv))
+        for a in range(3):
+            self.coef_pos[a].value = to_knj(2 * (su * wt[..., a] + sv * rt[..., a]))
+        const = tangent.rate_bps / 1e6 - (su * ((wt**2).sum(-1) - tangent.u / ell**2)
+                                          + sv * ((rt**2).sum(-1) - tangent.v / ell**2)).sum(-1)   # [N, K]
+        self.rate_const.value = const.T.reshape(-1)
+        rate_mbps = tangent.rate_bps.T / 1e6                                                 # [K, N]
+        sums = self.c_share * plan.shares_s + rate_mbps / self.c_share
+        self.sum_l.value = sums
+        self.sum_l_sq.value = sums**2
+
+    def solve(self, phase: str, price_kj_per_mbit: float, target_bits: np.ndarray,
+              shortfall_cap_bits: np.ndarray) -> tuple[str, float]:
+        """Solve the phase's problem at the current point; returns (CVXPY status, optimal value)."""
+        self.target.value = target_bits / 1e6
+        self.price.value = max(price_kj_per_mbit, 0.0)
+        self.shortfall_cap.value = np.maximum(shortfall_cap_bits, 0.0) / 1e6
+        problem = self.feasibility if phase == "feasibility" else self.efficiency
+        tol = self.options.solver_tolerance
+        try:
+            problem.solve(solver=cp.CLARABEL, ignore_dpp=True, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
+        except cp.SolverError as exc:
+            return f"solver_error: {exc}".splitlines()[0], math.nan
+        return problem.status, float(problem.value) if problem.value is not None else math.nan
+
+    def candidate(self) -> ContinuousPlan:
+        """The subproblem's solution as a continuous plan (shares clipped into the slot)."""
+        ell = self.length_m
+        pos = np.stack([p.value for p in self.pos], axis=-1) * ell + self.origin_m          # [N, J, 3]
+        t = np.asarray(self.t.value, dtype=np.float64)
+        tau = np.maximum(np.asarray(self.tau.value, dtype=np.float64), 0.0)
+        over = tau.sum(axis=0) / t
+        tau = tau / np.maximum(over, 1.0)
+        return ContinuousPlan(np.concatenate([self.start_m[None], pos]), t, tau)
+
+
+def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | None = None,
+              target_bits: np.ndarray | None = None) -> ScaResult:
+    """Run the SCA from ``start`` (feasible for the relaxation, e.g. a heuristic's plan) and return the last
+    accepted iterate.
+
+    Args:
+        model: the instance (float64).
+        start: the first expansion point.
+        options: stopping rules.
+        target_bits: ``[K]`` bits the subproblems must deliver; default the demands raised by
+            ``options.demand_margin``.
+    """
+    options = options or ScaOptions()
+    began = time.perf_counter()
+    plan, links = start, link_state(model, start.positions_m[1:])
+    share_scale = math.sqrt(float(np.median(links.rates_bps.max(axis=1))) / 1e6 / float(start.slot_s.mean()))
+    sub = ScaSubproblem(model, start, share_scale, options)
+    score = relaxed_score(model, plan, links)
+    target = score.demand_bits * (1.0 + options.demand_margin) if target_bits is None else target_bits
+    feasible_tol = 1e-6 * (float(score.demand_bits.sum()) or 1.0)
+    phase = "feasibility" if _unmet(score, target).sum() > feasible_tol else "efficiency"
+    cap = np.zeros_like(score.demand_bits)              # shortfall a step may leave, against the true demands
+    sub_cap = np.zeros_like(score.demand_bits)          # the same inside the subproblems, against the targets
+    trust, status, log = options.trust_m, "max_iterations", []
+    for iteration in range(1, options.max_iterations + 1):
+        if time.perf_counter() - began > options.time_limit_s:
+            status = "time_limit"
+            break
+        sub.set_point(plan, RateTangent.at(model, plan.positions_m[1:], links), trust)
+        tic = time.perf_counter()
+        solve_status, value = sub.solve(phase, score.energy_per_bit_j * 1e3, target, sub_cap)
+        solve_s = time.perf_counter() - tic
+        accepted, improvement, step = False, 0.0, math.nan
+        if solve_status in OK_STATUSES:
+            cand = sub.candidate()
+            step = float(np.abs(cand.positions_m - plan.positions_m).max())
+            cand_links = link_state(model, cand.positions_m[1:])
+            cand_score = relaxed_score(model, cand, cand_links)
+            old, new = _merit(phase, score, target), _merit(phase, cand_score, target)
+            within_cap = bool((cand_score.shortfall_bits <= cap + feasible_tol).all())
+            if new < old and (phase == "feasibility" or within_cap):
+                accepted, improvement = True, (old - new) / max(abs(old), 1e-300)
+                plan, links, score = cand, cand_links, cand_score
+        log.append(ScaIteration(iteration, phase, solve_status, accepted, value, score.energy_per_bit_j,
+                                float(score.shortfall_bits.sum()), step, trust, solve_s))
+        if accepted:
+            trust = min(2.0 * trust, options.trust_max_m)
+            if phase == "feasibility" and _unmet(score, target).sum() <= feasible_tol:
+                phase = "efficiency"
+                continue
+            if improvement >= options.tolerance:
+                continue
+        else:
+            trust *= 0.5
+            if trust >= options.trust_min_m:
+                continue
+        # converged (small accepted step) or no improving step inside the smallest trust region
+        if phase == "feasibility":
+            phase, cap, sub_cap = "efficiency", score.shortfall_bits.copy(), _unmet(score, target)
+            trust = options.trust_m
+            continue
+        status = "converged" if accepted else "trust_region"
+        break
+    if score.shortfall_bits.sum() > feasible_tol and status in ("converged", "trust_region"):
+        status = "demands_unmet"
+    return ScaResult(plan, score, status, log)
+
+
+def _unmet(score: RelaxedScore, target_bits: np.ndarray) -> np.ndarray:
+    """``[K]`` bits short of the (margin-raised) targets."""
+    return np.maximum(target_bits - score.bits, 0.0)
+
+
+def _merit(phase: str, score: RelaxedScore, target_bits: np.ndarray) -> float:
+    """What a phase minimises, in the exact relaxed model: the shortfall, or energy per bit."""
+    return float(_unmet(score, target_bits).sum()) if phase == "feasibility" else score.energy_per_bit_j

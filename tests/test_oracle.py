@@ -1,0 +1,147 @@
+"""The model-based family: SCA bounds against the exact relaxation, monotone SCA, rounding, IPOPT agreement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from sagin_bench.evaluate import evaluate
+from sagin_bench.physics.energy import propulsion_power_w
+from sagin_bench.solver import load_solver
+from sagin_bench.system import SystemModel
+from solvers.heuristics import PatrolSolver
+from solvers.oracle import best_start
+from solvers.relaxation import continuous_from_plan, link_state, relaxed_score
+from solvers.sca import RateTangent, ScaOptions, induced_slack, solve_sca, surrogate_induced_slack
+
+from .conftest import tiny_scenario
+
+HEURISTICS = ("random", "hover", "nearest_gt", "tour", "patrol")
+AGREEMENT = 0.10
+"""SCA and IPOPT are local methods on a nonconvex problem; their relaxed energies per bit agree within 10 %."""
+
+
+def oracle_scenario():
+    """2 UAVs, 2 GTs, 10 slots; demands that take several slots (so scheduling and flight matter) but that
+    the heuristics can meet."""
+    return tiny_scenario(slots=10, gts={"positions_m": [[20.0, 10.0], [60.0, 70.0]], "demand_bits": [1.2e8, 1.0e8]})
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    start_name, start = best_start(model, sc)
+    return sc, model, start
+
+
+@pytest.fixture(scope="module")
+def sca_run(tiny):
+    sc, model, start = tiny
+    return solve_sca(model, start, ScaOptions(max_iterations=60))
+
+
+def test_induced_slack_is_m6s_induced_term() -> None:
+    sc = oracle_scenario()
+    rotor = SystemModel.build(sc).rotor
+    speeds = np.linspace(0.0, 10.0, 41)
+    t = 2.0
+    power = propulsion_power_w(torch.as_tensor(speeds), torch.zeros(41, dtype=torch.float64), rotor).numpy()
+    profile = rotor.P0_w * (1 + 3 * speeds**2 / rotor.U_tip_mps**2)
+    parasite = 0.5 * rotor.d0 * rotor.rho_kg_m3 * rotor.s * rotor.G_m2 * speeds**3
+    z = induced_slack(speeds * t, np.full(41, t), rotor.v0_mps)
+    np.testing.assert_allclose(rotor.P1_w * z / t, power - profile - parasite, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(t**4 / z**2, z**2 + (speeds * t) ** 2 / rotor.v0_mps**2, rtol=1e-10)
+
+
+def test_surrogate_energy_is_above_the_true_energy_and_tight_at_the_expansion_point() -> None:
+    rng = np.random.default_rng(0)
+    v0 = 4.3
+    move_l = rng.uniform(-10, 10, (500, 2))
+    t_l = rng.uniform(1, 3, 500)
+    z_l = induced_slack(np.linalg.norm(move_l, axis=-1), t_l, v0)
+    move = rng.uniform(-10, 10, (500, 2))
+    t = rng.uniform(1, 3, 500)
+    surrogate = surrogate_induced_slack(move, t, move_l, z_l, v0)
+    assert np.all(surrogate >= induced_slack(np.linalg.norm(move, axis=-1), t, v0) * (1 - 1e-9))
+    np.testing.assert_allclose(surrogate_induced_slack(move_l, t_l, move_l, z_l, v0), z_l, rtol=1e-6)
+
+
+def test_surrogate_rate_is_below_the_rate_everywhere_and_equal_at_the_expansion_point(tiny) -> None:
+    sc, model, start = tiny
+    centres = start.positions_m[1:]
+    links = link_state(model, centres)
+    tangent = RateTangent.at(model, centres, links)
+    np.testing.assert_allclose(tangent.lower_bound_bps(centres), links.rates_bps, rtol=1e-10)
+    np.testing.assert_allclose(tangent.frozen_rate_bps(centres), links.rates_bps, rtol=1e-10)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        other = centres + rng.normal(0.0, 30.0, centres.shape)
+        assert np.all(tangent.lower_bound_bps(other) <= tangent.frozen_rate_bps(other) * (1 + 1e-12))
+
+
+def test_sca_converges_monotonically_and_meets_the_demands(tiny, sca_run) -> None:
+    sc, model, start = tiny
+    assert sca_run.status == "converged", sca_run.status
+    accepted = [it for it in sca_run.log if it.accepted]
+    assert len(accepted) >= 3
+    efficiency = [it.energy_per_bit_j for it in sca_run.log if it.phase == "efficiency"]
+    assert all(b <= a for a, b in zip(efficiency, efficiency[1:], strict=False))
+    assert sca_run.score.energy_per_bit_j < relaxed_score(model, start).energy_per_bit_j
+    assert sca_run.score.shortfall_bits.sum() == 0
+    # the iterate obeys the relaxation's constraints
+    plan, g, u = sca_run.plan, sc.grid, sc.uavs
+    move = np.diff(plan.positions_m, axis=0)
+    assert np.all(np.abs(move[..., 0]) + np.abs(move[..., 1]) <= g.cell_m * (1 + 1e-5))
+    assert np.all(np.linalg.norm(move[..., :2], axis=-1) <= u.vmax_h_mps * plan.slot_s[:, None] * (1 + 1e-5) + 1e-6)
+    assert np.all(plan.shares_s.sum(axis=0) <= plan.slot_s * (1 + 1e-9))
+
+
+def test_relaxed_score_of_a_discrete_plan_is_the_evaluators(tiny) -> None:
+    sc, model, _ = tiny
+    plan = PatrolSolver().solve(sc, 0, "quick").plan
+    score = relaxed_score(model, continuous_from_plan(model, plan))
+    ev = evaluate(sc, plan)
+    assert score.energy_j == pytest.approx(ev.energy_j, rel=1e-12)
+    np.testing.assert_allclose(score.bits, ev.bits_per_gt, rtol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def scored(tiny):
+    sc = tiny[0]
+    return {name: evaluate(sc, load_solver(name).solve(sc, 0, "quick").plan)
+            for name in (*HEURISTICS, "sca_oracle", "nlp_oracle")}
+
+
+def test_oracles_round_to_feasible_plans_that_beat_every_c2_feasible_heuristic(scored) -> None:
+    meeting = {n: ev.energy_per_bit_j for n, ev in scored.items() if n in HEURISTICS and ev.c2_satisfied_fraction == 1}
+    assert meeting, "the test family must let some heuristic meet every demand"
+    for oracle in ("sca_oracle", "nlp_oracle"):
+        ev = scored[oracle]
+        assert ev.feasible and not ev.violations
+        assert ev.c2_satisfied_fraction == 1
+        assert ev.energy_per_bit_j < min(meeting.values()), (oracle, ev.energy_per_bit_j, meeting)
+
+
+def test_ipopt_and_sca_agree(tiny) -> None:
+    sc = tiny[0]
+    relaxed = {n: load_solver(n).solve(sc, 0, "quick").info.extra["relaxed_energy_per_bit_j"]
+               for n in ("sca_oracle", "nlp_oracle")}
+    assert relaxed["nlp_oracle"] == pytest.approx(relaxed["sca_oracle"], rel=AGREEMENT)
+
+
+def test_a_failing_subproblem_is_a_status_not_a_crash(tiny, monkeypatch) -> None:
+    import cvxpy as cp
+
+    def fail(*args, **kwargs):
+        raise cp.SolverError("clarabel exploded")
+
+    monkeypatch.setattr(cp.Problem, "solve", fail)
+    sc, model, start = tiny
+    result = solve_sca(model, start, ScaOptions(max_iterations=50))
+    assert result.status == "trust_region"
+    assert all(it.status.startswith("solver_error: clarabel exploded") for it in result.log)
+    np.testing.assert_array_equal(result.plan.positions_m, start.positions_m)
+    solved = load_solver("sca_oracle").solve(sc, 0, "quick")
+    assert evaluate(sc, solved.plan).feasible and "trust_region" in solved.info.notes
