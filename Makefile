@@ -37,6 +37,8 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/evaluate_speed.py --json
 	$(PY) benchmarks/env_throughput.py --json
+	$(PY) benchmarks/train_throughput.py --json
+	$(PY) benchmarks/oracle_speed.py --json
 
 clean:
 	rm -rf $(VENV) out

@@ -1,0 +1,100 @@
+"""Solve time, iterations and optimality gap of the model-based oracles, and how they grow with N and J.
+
+Each case runs a registered oracle (``sca_oracle``, ``nlp_oracle``) end to end at a budget (start,
+optimisation, rounding, repair) on one instance and scores the rounded plan with the evaluator; the gap is
+its energy per bit over the certified lower bound (docs/oracle.md). Cases: ``paper`` and ``dense_gts``
+instance 0, and ``paper`` instance 0 with N in {60, 120, 240} slots (J = 10) and J in {5, 10, 20} UAVs
+(N = 60; the added UAVs start where the first does; the resized cases move the RIS half a cell).
+
+    python benchmarks/oracle_speed.py --json [--budget quick] [--solvers sca_oracle,nlp_oracle] [--cases all]
+
+Goals (issue 6, 2-core CPU, ``sca_oracle``): a ``paper`` instance in <= 30 s, a ``dense_gts`` one in <= 3 min.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import torch
+
+from sagin_bench.bound import energy_per_bit_bound
+from sagin_bench.evaluate import evaluate
+from sagin_bench.scenario import Scenario, load_scenario, scenario_from_dict
+from sagin_bench.solver import load_solver
+
+SOLVERS = ("sca_oracle", "nlp_oracle")
+
+
+def resized(base: Scenario, slots: int, uavs: int) -> Scenario:
+    """``base`` with N = ``slots`` and J = ``uavs`` (extra UAVs copy the first UAV's start). The RIS moves half
+    a cell east and north: with N >= 100 the paper's RIS cell centre becomes reachable, which the model
+    forbids (an antenna on the reference element)."""
+    doc = base.model_dump(mode="json")
+    doc["slots"] = slots
+    x, y, z = doc["ris"]["position_m"]
+    doc["ris"]["position_m"] = [x + base.grid.cell_m / 2, y + base.grid.cell_m / 2, z]
+    fleet = doc["uavs"]
+    first_cell, first_level = fleet["start_cells"][0], fleet["start_levels"][0]
+    fleet["count"] = uavs
+    fleet["start_cells"] = (fleet["start_cells"] + [first_cell] * uavs)[:uavs]
+    fleet["start_levels"] = (fleet["start_levels"] + [first_level] * uavs)[:uavs]
+    if fleet.get("final_cells") is not None:
+        fleet["final_cells"] = (fleet["final_cells"] + [fleet["final_cells"][0]] * uavs)[:uavs]
+    return scenario_from_dict(doc, f"{base.family} N={slots} J={uavs}")
+
+
+def cases() -> dict[str, Scenario]:
+    """The benchmark's instances by name."""
+    paper = load_scenario("paper", 0)
+    out = {"paper": paper, "dense_gts": load_scenario("dense_gts", 0)}
+    for n in (120, 240):
+        out[f"paper_N{n}"] = resized(paper, n, paper.num_uavs)
+    for j in (5, 20):
+        out[f"paper_J{j}"] = resized(paper, paper.num_slots, j)
+    return out
+
+
+def run_case(name: str, scenario: Scenario, solver: str, budget: str) -> dict:
+    """One oracle on one instance: wall time, iterations, status, score and gap."""
+    began = time.perf_counter()
+    result = load_solver(solver).solve(scenario, 0, budget)  # type: ignore[arg-type]
+    wall = time.perf_counter() - began
+    ev = evaluate(scenario, result.plan)
+    bound = energy_per_bit_bound(scenario).energy_per_bit_j
+    epb = ev.energy_per_bit_j
+    return {"case": name, "solver": solver, "budget": budget, "N": scenario.num_slots, "J": scenario.num_uavs,
+            "K": scenario.num_gts, "wall_time_s": round(wall, 2), "iterations": result.info.iterations,
+            "status": result.info.status, "rounds": result.info.extra.get("rounds"),
+            "energy_per_bit_j": epb, "c2_satisfied_fraction": ev.c2_satisfied_fraction,
+            "relaxed_energy_per_bit_j": result.info.extra.get("relaxed_energy_per_bit_j"),
+            "gap": None if epb is None else epb / bound, "feasible": ev.feasible}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--json", action="store_true", help="print one JSON document (default: a line per case)")
+    p.add_argument("--budget", default="quick")
+    p.add_argument("--solvers", default=",".join(SOLVERS))
+    p.add_argument("--cases", default="all", help="comma-separated case names, or all")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    chosen = cases()
+    if args.cases != "all":
+        chosen = {k: v for k, v in chosen.items() if k in args.cases.split(",")}
+    rows = []
+    for name, scenario in chosen.items():
+        for solver in args.solvers.split(","):
+            rows.append(run_case(name, scenario, solver, args.budget))
+            if not args.json:
+                print(rows[-1], flush=True)
+    if args.json:
+        print(json.dumps({"benchmark": "oracle_speed", "machine": platform.processor() or platform.machine(),
+                          "cpus": os.cpu_count(), "results": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
