@@ -1,6 +1,7 @@
 # make demo : build .venv from nothing and run the main job
 # make test : build .venv from nothing and run the test suite
 # make bench: speed benchmarks (JSON on stdout)
+# make marl-experiments: the MARL training experiments (about 2 h on 2 cores, resumable), then docs/results/marl.md
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
@@ -8,7 +9,7 @@ STAMP  := $(VENV)/.installed
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
 
-.PHONY: demo test bench results retrain clean
+.PHONY: demo test bench results retrain marl-experiments clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +31,11 @@ results: $(STAMP)
 # the committed quick-budget MARL policies in agents/checkpoints (six methods x the families of agents.retrain)
 retrain: $(STAMP)
 	$(PY) -m agents.retrain
+
+# issue 5's experiments (agents/experiment.py, docs/marl.md): 72 training jobs, 2 at a time; rerun to resume
+marl-experiments: $(STAMP)
+	$(PY) -m agents.experiment run --out results/marl --jobs 2
+	$(PY) -m agents.experiment report --out results/marl --docs docs/results
 
 test: $(STAMP)
 	$(PY) -m pytest

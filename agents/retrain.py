@@ -9,10 +9,10 @@ provenance JSON (command, git commit, seed, steps) to ``agents/checkpoints/FAMIL
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from collections.abc import Sequence
-from dataclasses import fields
 from pathlib import Path
 
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry
@@ -27,10 +27,7 @@ COMMITTED_FAMILIES = ("paper", "dense_gts")
 
 def train_argv(family: str, method: str, runs: Path) -> list[str]:
     """The ``agents.train`` command line of one committed policy."""
-    argv = ["--method", method, "--scenario", family]
-    for f in fields(train.TrainConfig):
-        if f.name not in ("method", "scenario") and getattr(QUICK, f.name) != f.default:
-            argv += ["--" + f.name.replace("_", "-"), str(getattr(QUICK, f.name))]
+    argv = train.config_argv(dataclasses.replace(QUICK, method=method, scenario=family))
     return argv + ["--threads", "1", "--quiet", "--out", str(runs / f"{family}__{method}"),
                    "--export", os.path.relpath(checkpoint_path(family, method))]
 

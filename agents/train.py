@@ -320,6 +320,16 @@ class Trainer:
         write_json_atomic(provenance, path.with_suffix(".json"))
 
 
+def config_argv(cfg: TrainConfig) -> list[str]:
+    """The ``agents.train`` flags that reproduce ``cfg``: ``--method``, ``--scenario`` and every field that differs
+    from its default."""
+    argv = ["--method", cfg.method, "--scenario", cfg.scenario]
+    for f in fields(TrainConfig):
+        if f.name not in ("method", "scenario") and getattr(cfg, f.name) != f.default:
+            argv += ["--" + f.name.replace("_", "-"), str(getattr(cfg, f.name))]
+    return argv
+
+
 def _parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
     for f in fields(TrainConfig):

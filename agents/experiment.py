@@ -1,0 +1,357 @@
+"""``python -m agents.experiment``: the MARL experiments of the paper (issue 5), resumable, and their report.
+
+    python -m agents.experiment run [--out results/marl] [--runs out/marl/runs] [--jobs 2] [--steps N]
+        [--only 'paper__neurcomm__*,...']
+    python -m agents.experiment report [--out results/marl] [--results results] [--docs docs/results]
+
+The job list (``planned_jobs``): the six methods at alpha = 0.9 with seeds 0..4 on instance 0 of ``paper``
+and of ``dense_gts`` (60 jobs), then the alpha study on ``paper`` with seeds 0..2: alpha = 0.8 and 1.0 for
+``neurcomm`` and for the strongest baseline (12 jobs; alpha = 0.9 comes from the first 60). The strongest
+baseline (``strongest_baseline``) is the baseline with the highest mean over seeds of the final mean training
+reward on ``paper`` at alpha = 0.9, chosen once all 25 of those runs are finished; its alpha jobs start then.
+
+Each job is one ``python -m agents.train`` subprocess with 1 torch thread (``BASE``; ``--jobs`` of them at a
+time). Its run folder (checkpoint, full log) is ``RUNS/LABEL``; what is kept (and committed) is
+``OUT/LABEL/log.csv`` (the per-episode log, at most ``MAX_LOG_ROWS`` rows, 6 significant digits) and
+``OUT/LABEL/summary.json`` (configuration, counters, final metrics), both written atomically, the summary
+last: a job with a summary for the same ``--steps`` is finished and skipped on a rerun; one with a checkpoint
+and no summary resumes with the trainer's ``--resume``; one without either starts afresh.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import fnmatch
+import io
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import threading
+from collections.abc import Iterable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from tqdm import tqdm
+
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry
+from sagin_bench.run import git_commit
+
+from .checkpoint import write_json_atomic
+from .methods import METHODS
+from .train import LOG_COLUMNS, TrainConfig, config_argv
+
+FAMILIES = ("paper", "dense_gts")
+"""The families trained on (instance 0 of each)."""
+ALPHA = 0.9
+"""The spatial discount (M23) of the method comparison."""
+SEEDS = tuple(range(5))
+"""Seeds of the method comparison."""
+ALPHA_FAMILY = "paper"
+"""The family of the alpha study."""
+ALPHA_STUDY = (0.8, 0.9, 1.0)
+"""The alpha study's spatial discounts (M23); its alpha = 0.9 runs are those of the method comparison."""
+ALPHA_SEEDS = tuple(range(3))
+"""Seeds of the alpha study."""
+OURS = "neurcomm"
+BASELINES = tuple(m for m in METHODS if m != OURS)
+STEPS = 288_000
+"""Env-steps per job: 75 updates of 120 slots x 32 copies (sized from measured throughput: docs/marl.md)."""
+BASE = TrainConfig(ris_mode="gradient", num_envs=32, steps=STEPS, threads=1)
+"""Every job's training configuration but method, scenario, alpha and seed (the paper's local observation,
+H = 64, the ``gradient`` RIS mode: the ``full`` mode trains 6x slower, docs/performance.md)."""
+FINAL_FRACTION = 0.1
+""""Final" training metrics are means over the last this fraction of a run's episodes (at least one)."""
+MAX_LOG_ROWS = 400
+"""The kept log has at most this many episode rows (evenly spaced, first and last kept)."""
+
+
+@dataclass(frozen=True)
+class ExperimentJob:
+    """One training run of the experiment."""
+
+    family: str
+    method: str
+    alpha: float
+    seed: int
+
+    @property
+    def label(self) -> str:
+        """``FAMILY__METHOD__aALPHA__sSEED``: the run's folder name."""
+        return f"{self.family}__{self.method}__a{self.alpha:g}__s{self.seed}"
+
+    def config(self, base: TrainConfig) -> TrainConfig:
+        return dataclasses.replace(base, method=self.method, scenario=self.family, alpha=self.alpha, seed=self.seed)
+
+
+def comparison_jobs() -> list[ExperimentJob]:
+    """The method comparison: every method x seed x family at ``ALPHA`` (``paper`` first)."""
+    return [ExperimentJob(f, m, ALPHA, s) for f in FAMILIES for m in METHODS for s in SEEDS]
+
+
+def alpha_jobs(method: str) -> list[ExperimentJob]:
+    """The alpha study's runs of ``method`` beyond the method comparison (alpha != ``ALPHA``)."""
+    return [ExperimentJob(ALPHA_FAMILY, method, a, s) for a in ALPHA_STUDY if a != ALPHA for s in ALPHA_SEEDS]
+
+
+def planned_jobs(baseline: str | None) -> list[ExperimentJob]:
+    """The whole job list once the strongest ``baseline`` is known (without it: all but its alpha jobs)."""
+    return comparison_jobs() + alpha_jobs(OURS) + (alpha_jobs(baseline) if baseline else [])
+
+
+# ---- the kept log and the summary ------------------------------------------------------------------
+
+def read_log(path: Path) -> list[dict[str, str]]:
+    """The rows of a trainer log (``LOG_COLUMNS``), as strings."""
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _mean_of_last(rows: Sequence[dict[str, str]], key: str) -> float:
+    values = [float(r[key]) for r in rows if r[key] != ""]
+    if not values:
+        return math.nan
+    tail = values[-max(1, round(FINAL_FRACTION * len(values))):]
+    return sum(tail) / len(tail)
+
+
+def final_metrics(rows: Sequence[dict[str, str]]) -> dict[str, float]:
+    """A run's final metrics: mean reward (M22 scaled, per UAV and slot), TD error and advantage-estimation
+    error as means over the last ``FINAL_FRACTION`` of its episodes; the greedy policy's energy per bit (J/bit,
+    inf when it delivered nothing) and C2 satisfied fraction at its last evaluation."""
+    graded = [r for r in rows if r["greedy_energy_per_bit_j"] != ""]
+    last = graded[-1] if graded else None
+    return {"mean_reward": _mean_of_last(rows, "mean_reward"), "td_error": _mean_of_last(rows, "td_error"),
+            "advantage_error": _mean_of_last(rows, "advantage_error"),
+            "greedy_energy_per_bit_j": float(last["greedy_energy_per_bit_j"]) if last else math.nan,
+            "greedy_c2_satisfied_fraction": float(last["greedy_c2_satisfied_fraction"]) if last else math.nan}
+
+
+def _short(value: str) -> str:
+    try:
+        number = float(value)
+    except ValueError:
+        return value
+    return value if number.is_integer() and "." not in value else f"{number:.6g}"
+
+
+def write_kept_log(rows: Sequence[dict[str, str]], path: Path) -> int:
+    """Write at most ``MAX_LOG_ROWS`` evenly spaced rows (first and last kept), numbers to 6 significant digits,
+    atomically; returns the number of rows written."""
+    n = len(rows)
+    keep = (sorted({round(i * (n - 1) / (MAX_LOG_ROWS - 1)) for i in range(MAX_LOG_ROWS)})
+            if n > MAX_LOG_ROWS else range(n))
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, LOG_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows({k: _short(rows[i][k]) for k in LOG_COLUMNS} for i in keep)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(buf.getvalue())
+    os.replace(tmp, path)
+    return len(keep)
+
+
+def read_summaries(out: Path) -> dict[str, dict[str, Any]]:
+    """Every finished job's summary in ``out``, by label."""
+    found = {}
+    for path in sorted(out.glob("*/summary.json")):
+        summary = json.loads(path.read_text())
+        found[summary["label"]] = summary
+    return found
+
+
+def strongest_baseline(summaries: dict[str, dict[str, Any]], steps: int) -> str | None:
+    """The baseline with the highest mean over ``SEEDS`` of the final mean reward on ``ALPHA_FAMILY`` at ``ALPHA``
+    (ties: the first in ``METHODS`` order), once every one of those runs with ``steps`` is finished; else None."""
+    means = {}
+    for method in BASELINES:
+        runs = [summaries.get(ExperimentJob(ALPHA_FAMILY, method, ALPHA, s).label) for s in SEEDS]
+        if any(r is None or r["steps"] != steps for r in runs):
+            return None
+        means[method] = sum(r["final"]["mean_reward"] for r in runs) / len(runs)  # type: ignore[index]
+    return max(BASELINES, key=lambda m: means[m])
+
+
+# ---- running one job -------------------------------------------------------------------------------
+
+class JobFailed(RuntimeError):
+    """A training subprocess failed; the message is one line."""
+
+
+Outcome = Literal["skipped", "trained", "resumed"]
+
+_children: set[subprocess.Popen[bytes]] = set()
+_children_lock = threading.Lock()
+
+
+def _stored_config_differs(run_dir: Path, cfg: TrainConfig) -> str | None:
+    """The first field (but ``steps``) in which ``run_dir/config.json`` differs from ``cfg``, if any."""
+    path = run_dir / "config.json"
+    if not path.exists():
+        return "config.json (missing)"
+    stored = json.loads(path.read_text())
+    for key, value in dataclasses.asdict(cfg).items():
+        if key != "steps" and stored.get(key) != value:
+            return f"{key} ({stored.get(key)!r} there, {value!r} here)"
+    return None
+
+
+def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Outcome:
+    """Train ``job`` (or finish or skip it, see the module docstring) and write its kept log and summary.
+
+    Raises:
+        InputError: the run folder holds a checkpoint of another configuration.
+        JobFailed: the trainer exited with an error.
+    """
+    cfg = job.config(base)
+    summary_path = out / job.label / "summary.json"
+    if summary_path.exists() and json.loads(summary_path.read_text())["steps"] == cfg.steps:
+        return "skipped"
+    run_dir = runs / job.label
+    resume = (run_dir / "checkpoint.pt").exists()
+    if resume and (field := _stored_config_differs(run_dir, cfg)):
+        raise InputError(str(run_dir), field, "the checkpoint is of another configuration; remove the folder "
+                                              "or pass another --runs")
+    if not resume and run_dir.exists():
+        shutil.rmtree(run_dir)                 # no checkpoint yet: nothing to continue (a stale log would be appended)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    argv = (["--resume", "--steps", str(cfg.steps)] if resume else config_argv(cfg)) + ["--quiet", "--out",
+                                                                                           str(run_dir)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    with (run_dir / "train.stderr").open("ab") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "agents.train", *argv], stdout=subprocess.DEVNULL, stderr=err,
+                                env=env)
+        with _children_lock:
+            _children.add(proc)
+        try:
+            status = proc.wait()
+        finally:
+            with _children_lock:
+                _children.discard(proc)
+    if status != 0:
+        lines = (run_dir / "train.stderr").read_text(errors="replace").strip().splitlines()
+        raise JobFailed(f"{job.label}: agents.train exit {status}: {lines[-1] if lines else 'no message'}")
+    rows = read_log(run_dir / "log.csv")
+    kept = write_kept_log(rows, out / job.label / "log.csv")
+    last = rows[-1]
+    summary = {"label": job.label, **dataclasses.asdict(job), "steps": cfg.steps,
+               "env_steps": int(last["env_steps"]), "updates": int(last["updates"]), "episodes": int(last["episode"]),
+               "train_wall_time_s": round(float(last["wall_time_s"]), 1), "log_rows": len(rows),
+               "log_rows_kept": kept, "git_commit": git_commit(), "config": dataclasses.asdict(cfg),
+               "final": final_metrics(rows)}
+    write_json_atomic(summary, summary_path)
+    return "resumed" if resume else "trained"
+
+
+def _stop_children() -> None:
+    with _children_lock:
+        for proc in _children:
+            proc.terminate()
+
+
+# ---- the whole list --------------------------------------------------------------------------------
+
+def select(jobs: Iterable[ExperimentJob], patterns: Sequence[str]) -> list[ExperimentJob]:
+    """The jobs whose label matches one of the glob ``patterns`` (all of them when there are none)."""
+    return [j for j in jobs if not patterns or any(fnmatch.fnmatchcase(j.label, p) for p in patterns)]
+
+
+def run_experiment(base: TrainConfig, out: Path, runs: Path, workers: int, patterns: Sequence[str] = (),
+                   progress: bool = True) -> dict[str, list[str]]:
+    """Run (finish, skip) the selected jobs, ``workers`` at a time, and the strongest baseline's alpha jobs as soon
+    as it is known; returns the labels by outcome (``failed``: one line each)."""
+    outcomes: dict[str, list[str]] = {"skipped": [], "trained": [], "resumed": [], "failed": []}
+    first = select(comparison_jobs() + alpha_jobs(OURS), patterns)
+    bar = tqdm(total=len(first), unit="job", disable=not progress, dynamic_ncols=True)
+    baseline: str | None = None
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        pending: dict[Future[Outcome], ExperimentJob] = {pool.submit(run_job, j, base, out, runs): j for j in first}
+        try:
+            while pending or baseline is None:
+                if baseline is None and (baseline := strongest_baseline(read_summaries(out), base.steps)):
+                    second = select(alpha_jobs(baseline), patterns)
+                    bar.total += len(second)
+                    bar.refresh()
+                    bar.write(f"strongest baseline: {baseline} ({len(second)} alpha-study jobs)")
+                    pending.update({pool.submit(run_job, j, base, out, runs): j for j in second})
+                if not pending:
+                    break
+                done, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    job = pending.pop(future)
+                    try:
+                        outcomes[future.result()].append(job.label)
+                    except JobFailed as err:
+                        outcomes["failed"].append(str(err))
+                        bar.write(f"failed: {err}")
+                    bar.update()
+                    bar.set_postfix_str(job.label)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            _stop_children()
+            raise
+    bar.close()
+    if baseline is None:
+        print("alpha study of the strongest baseline not started: it waits for every baseline's paper runs at "
+              f"alpha = {ALPHA} ({len(SEEDS)} seeds each)", file=sys.stderr)
+    return outcomes
+
+
+# ---- command line ----------------------------------------------------------------------------------
+
+def _parser() -> ArgumentParser:
+    p = ArgumentParser(prog="python -m agents.experiment", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="train every job (skip finished ones, resume interrupted ones)")
+    run.add_argument("--out", type=Path, default=Path("results/marl"), help="kept logs and summaries")
+    run.add_argument("--runs", type=Path, default=Path("out/marl/runs"), help="run folders (checkpoints, full logs)")
+    run.add_argument("--jobs", type=int, default=2, help="training subprocesses at a time")
+    run.add_argument("--steps", type=int, default=STEPS, help=f"env-steps per job (default {STEPS})")
+    run.add_argument("--only", default="", help="comma-separated glob patterns on job labels, e.g. 'paper__*__s0'")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    report = sub.add_parser("report", help="write docs/results/marl.md and its figures")
+    report.add_argument("--out", type=Path, default=Path("results/marl"), help="kept logs and summaries")
+    report.add_argument("--results", type=Path, default=Path("results"), help="the heuristics' records")
+    report.add_argument("--docs", type=Path, default=Path("docs/results"), help="where marl.md and marl/ go")
+    return p
+
+
+@cli_entry
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command == "report":
+        from .experiment_report import write_report  # matplotlib and pandas only for the report
+
+        for path in write_report(args.out, args.results, args.docs):
+            print(f"wrote {path}")
+        return 0
+    if args.jobs < 1:
+        raise InputError("python -m agents.experiment run", "--jobs", "must be >= 1")
+    if args.steps < 1:
+        raise InputError("python -m agents.experiment run", "--steps", "must be >= 1")
+    patterns = [p for p in args.only.split(",") if p]
+    every = planned_jobs(None) + [j for b in BASELINES for j in alpha_jobs(b)]
+    unmatched = [p for p in patterns if not select(every, [p])]
+    if unmatched:
+        raise InputError("python -m agents.experiment run", "--only", f"{unmatched[0]!r} matches no job label "
+                         "(FAMILY__METHOD__aALPHA__sSEED, e.g. paper__neurcomm__a0.9__s0)")
+    try:
+        outcomes = run_experiment(dataclasses.replace(BASE, steps=args.steps), args.out, args.runs, args.jobs,
+                                  patterns, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print("interrupted: rerun the same command to resume", file=sys.stderr)
+        return 130
+    print(json.dumps({k: len(v) for k, v in outcomes.items()}))
+    for line in outcomes["failed"]:
+        print(f"error: {line}", file=sys.stderr)
+    return 1 if outcomes["failed"] else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""The MARL experiment machinery: the job list, the strongest-baseline rule, skipping and resuming jobs, and a
+report whose verdict on the paper's claim is computed from the data."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from agents import experiment_report
+from agents.experiment import (
+    ALPHA,
+    BASELINES,
+    OURS,
+    SEEDS,
+    ExperimentJob,
+    alpha_jobs,
+    comparison_jobs,
+    final_metrics,
+    main,
+    planned_jobs,
+    read_log,
+    run_experiment,
+    run_job,
+    strongest_baseline,
+    write_kept_log,
+)
+from agents.methods import METHODS
+from agents.train import LOG_COLUMNS, TrainConfig, Trainer
+from sagin_bench.errors import InputError
+from sagin_bench.results import ResultStore
+
+TINY = TrainConfig(ris_mode="gradient", num_envs=1, rollout=60, hidden=8, threads=1, checkpoint_every=1, steps=180)
+"""Tiny real runs on paper: one 60-slot episode per update, three updates."""
+
+
+@pytest.fixture(autouse=True)
+def _restore_threads():
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_the_job_list_has_the_required_shape() -> None:
+    jobs = comparison_jobs()
+    assert len(jobs) == 60 and len({j.label for j in jobs}) == 60
+    assert Counter(j.family for j in jobs) == {"paper": 30, "dense_gts": 30}
+    assert Counter(j.method for j in jobs) == dict.fromkeys(METHODS, 10)
+    assert {j.alpha for j in jobs} == {0.9} and {j.seed for j in jobs} == set(range(5))
+    study = alpha_jobs("dial")
+    assert len(study) == 6 and {(j.family, j.method) for j in study} == {("paper", "dial")}
+    assert Counter(j.alpha for j in study) == {0.8: 3, 1.0: 3} and {j.seed for j in study} == {0, 1, 2}
+    assert len(planned_jobs(None)) == 66 and len({j.label for j in planned_jobs("dial")}) == 72
+    assert jobs[0].label == "paper__neurcomm__a0.9__s0"
+
+
+def _summary(job: ExperimentJob, steps: int, reward: float) -> dict[str, object]:
+    return {"label": job.label, "steps": steps, "final": {"mean_reward": reward}}
+
+
+def test_the_strongest_baseline_is_the_best_mean_final_reward_once_all_its_runs_exist() -> None:
+    runs = [ExperimentJob("paper", m, ALPHA, s) for m in BASELINES for s in SEEDS]
+    summaries = {j.label: _summary(j, 100, 1.0 + (j.method == "fprint") + 0.1 * j.seed) for j in runs}
+    assert strongest_baseline(summaries, 100) == "fprint"
+    assert strongest_baseline(summaries, 200) is None                      # another budget
+    del summaries[runs[0].label]
+    assert strongest_baseline(summaries, 100) is None                      # a run missing
+
+
+def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path) -> None:
+    out, runs = tmp_path / "marl", tmp_path / "runs"
+    finished, interrupted = ExperimentJob("paper", "ia2c", ALPHA, 0), ExperimentJob("paper", "neurcomm", ALPHA, 1)
+    (out / finished.label).mkdir(parents=True)
+    (out / finished.label / "summary.json").write_text(json.dumps(_summary(finished, TINY.steps, 0.0)))
+    Trainer(interrupted.config(dataclasses.replace(TINY, steps=60)), runs / interrupted.label).train()  # 1 of 3
+    patterns = [finished.label, interrupted.label]
+    outcomes = run_experiment(TINY, out, runs, workers=1, patterns=patterns, progress=False)
+    assert outcomes == {"skipped": [finished.label], "trained": [], "resumed": [interrupted.label], "failed": []}
+    rows = read_log(out / interrupted.label / "log.csv")
+    assert [(r["episode"], r["env_steps"]) for r in rows] == [("1", "60"), ("2", "120"), ("3", "180")]
+    summary = json.loads((out / interrupted.label / "summary.json").read_text())
+    assert (summary["env_steps"], summary["updates"], summary["config"]["seed"]) == (180, 3, 1)
+    assert math.isfinite(summary["final"]["td_error"]) and not list(out.rglob("*.tmp"))
+    assert run_experiment(TINY, out, runs, 1, patterns, progress=False)["skipped"] == patterns
+    with pytest.raises(InputError, match="hidden"):                   # a checkpoint of another configuration
+        run_job(interrupted, dataclasses.replace(TINY, hidden=16, steps=240), out, runs)
+
+
+def test_the_kept_log_is_downsampled_keeping_the_ends(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("agents.experiment.MAX_LOG_ROWS", 5)
+    rows = [dict.fromkeys(LOG_COLUMNS, "") | {"episode": str(i), "mean_reward": str(i / 3)} for i in range(1, 12)]
+    assert write_kept_log(rows, tmp_path / "log.csv") == 5
+    kept = read_log(tmp_path / "log.csv")
+    assert [r["episode"] for r in kept] == ["1", "3", "6", "9", "11"] and kept[1]["mean_reward"] == "1"
+
+
+def _write_synthetic(out: Path, best: str) -> None:
+    """Every planned job with 20 episodes: ``best`` learns fastest to the highest reward with the lowest errors."""
+    rng = np.random.default_rng(0)
+    for job in planned_jobs("commnet"):
+        good = job.method == best
+        final, rate, error = (2.0, 0.5, 0.1) if good else (1.0 + 0.1 * list(METHODS).index(job.method), 0.15, 1.0)
+        rows = []
+        for e in range(1, 21):
+            reward = final * (1 - math.exp(-rate * e)) + 0.01 * rng.standard_normal()
+            rows.append({"episode": e, "env_steps": 100 * e, "updates": e, "mean_reward": reward,
+                         "td_error": error * (1 + 0.05 * job.seed), "advantage_error": 2 * error, "entropy": 1.0,
+                         "greedy_mean_reward": reward, "greedy_energy_per_bit_j": 2e-5 / final,
+                         "greedy_c2_satisfied_fraction": 1.0, "wall_time_s": e})
+        rows = [{k: str(v) for k, v in r.items()} for r in rows]
+        write_kept_log(rows, out / job.label / "log.csv")
+        summary = {"label": job.label, **dataclasses.asdict(job), "steps": 2000, "env_steps": 2000, "updates": 20,
+                   "train_wall_time_s": 20.0, "config": dataclasses.asdict(job.config(TINY)),
+                   "final": final_metrics(rows)}
+        (out / job.label / "summary.json").write_text(json.dumps(summary))
+
+
+def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(experiment_report, "GRID_POINTS", 8)
+    results = tmp_path / "results"
+    ResultStore(results).append([{"family": "paper", "instance": 0, "solver": "hover", "seed": s, "budget": "quick",
+                                  "status": "ok", "energy_per_bit_j": 2.8e-5, "c2_satisfied_fraction": 1.0}
+                                 for s in (0, 1)])
+    _write_synthetic(tmp_path / "ours", OURS)
+    written = experiment_report.write_report(tmp_path / "ours", results, tmp_path / "docs")
+    names = {p.name for p in written}
+    assert {"marl.md", "learning_paper.png", "learning_dense_gts.png", "alpha_td_error.png",
+            "alpha_advantage_error.png", "alpha_reward.png"} <= names
+    text = (tmp_path / "docs" / "marl.md").read_text()
+    assert "**Verdict: the claim holds here**" in text and "72 of 72 planned jobs" in text
+    assert "**commnet**" in text and "| `hover` | records (quick) | 2 | 28.000 (28.000 – 28.000)" in text
+    assert "at 3 of 3 alpha values" in text
+
+    _write_synthetic(tmp_path / "theirs", "commnet")                  # the same data, another method best
+    runs, logs = experiment_report.load_runs(tmp_path / "theirs")
+    tables = {f: experiment_report.standings(runs[(runs["family"] == f) & (runs["alpha"] == ALPHA)],
+                                             logs[(logs["family"] == f) & (logs["alpha"] == ALPHA)])
+              for f in ("paper", "dense_gts")}
+    paragraph = experiment_report.claim_paragraph(tables, None, None)
+    assert "**Verdict: the claim does not hold here**" in paragraph and "best commnet" in paragraph
+    assert "rank 1 of 6" not in paragraph
+
+
+def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["run", "--jobs", "0"]) == 2
+    assert main(["run", "--only", "nothing*"]) == 2
+    assert main(["report", "--out", str(tmp_path)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 3 and "--jobs" in lines[0] and "--only" in lines[1] and "no finished job" in lines[2]
