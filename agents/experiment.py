@@ -265,7 +265,7 @@ def select(jobs: Iterable[ExperimentJob], patterns: Sequence[str]) -> list[Exper
 def run_experiment(base: TrainConfig, out: Path, runs: Path, workers: int, patterns: Sequence[str] = (),
                    progress: bool = True) -> dict[str, list[str]]:
     """Run (finish, skip) the selected jobs, ``workers`` at a time, and the strongest baseline's alpha jobs as soon
-    as it is known; returns the labels by outcome (``failed``: one line each)."""
+    as it is known; returns the labels by outcome, sorted (``failed``: one line each)."""
     outcomes: dict[str, list[str]] = {"skipped": [], "trained": [], "resumed": [], "failed": []}
     first = select(comparison_jobs() + alpha_jobs(OURS), patterns)
     bar = tqdm(total=len(first), unit="job", disable=not progress, dynamic_ncols=True)
@@ -300,7 +300,7 @@ def run_experiment(base: TrainConfig, out: Path, runs: Path, workers: int, patte
     if baseline is None:
         print("alpha study of the strongest baseline not started: it waits for every baseline's paper runs at "
               f"alpha = {ALPHA} ({len(SEEDS)} seeds each)", file=sys.stderr)
-    return outcomes
+    return {k: sorted(v) for k, v in outcomes.items()}
 
 
 # ---- command line ----------------------------------------------------------------------------------

@@ -87,7 +87,7 @@ def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path
     summary = json.loads((out / interrupted.label / "summary.json").read_text())
     assert (summary["env_steps"], summary["updates"], summary["config"]["seed"]) == (180, 3, 1)
     assert math.isfinite(summary["final"]["td_error"]) and not list(out.rglob("*.tmp"))
-    assert run_experiment(TINY, out, runs, 1, patterns, progress=False)["skipped"] == patterns
+    assert sorted(run_experiment(TINY, out, runs, 1, patterns, progress=False)["skipped"]) == sorted(patterns)
     with pytest.raises(InputError, match="hidden"):                   # a checkpoint of another configuration
         run_job(interrupted, dataclasses.replace(TINY, hidden=16, steps=240), out, runs)
 
