@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(PY) -m sagin_bench.scenario list
 	rm -rf out/demo
-	$(PY) -m sagin_bench.run --scenario dense_gts --out out/demo
+	$(PY) -m sagin_bench.run --scenario dense_gts --jobs 2 --out out/demo
 
 # the committed records in results/ and the tables and plots in docs/results/ (quick budget, a few instances)
 results: $(STAMP)

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from sagin_bench.errors import InputError  # noqa: E402
-from sagin_bench.report import _pct, _save, _uj  # noqa: E402
+from sagin_bench.report import format_pct, format_uj, save_figure  # noqa: E402
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
 from .experiment import (  # noqa: E402
@@ -270,7 +270,7 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     head = ["solver", "source", "seeds", "energy per bit µJ/bit (95 % CI)", "C2 satisfied (95 % CI)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for _, name, source, seeds, epb, c2 in sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0])):
-        lines.append(f"| {name} | {source} | {seeds} | {_ci(_uj, *epb)} | {_ci(_pct, *c2)} |")
+        lines.append(f"| {name} | {source} | {seeds} | {_ci(format_uj, *epb)} | {_ci(format_pct, *c2)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -290,7 +290,7 @@ def plot_learning(logs: pd.DataFrame, family: str, path: Path) -> None:
     ax.set(xlabel="env-steps (slots × copies)", ylabel="mean training reward per UAV and slot",
            title=f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band")
     ax.legend(fontsize=7)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[str], path: Path) -> None:
@@ -302,7 +302,7 @@ def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[st
     axes[0, 0].set_ylabel(label)
     axes[0, 0].legend(fontsize=7)
     fig.suptitle(f"{ALPHA_FAMILY}: {label}, mean over seeds, 95 % CI band", fontsize=9)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 ALPHA_FIGURES = (("mean_reward", "mean training reward", "alpha_reward.png"),

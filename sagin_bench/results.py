@@ -188,8 +188,10 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
     CI over instances (seeds of one instance are not independent draws: deterministic solvers repeat
     themselves); mean energy per useful bit, C2 satisfied fraction, C2-feasible and constraint-feasible
     rates, solve time, the optimality gap (energy per bit over the instance's certified lower bound,
-    ``sagin_bench.bound``; at least 1, averaged like energy per bit), and counts of runs, failures and runs
-    that delivered no bit (their energy per bit is undefined and they are left out of its mean)."""
+    ``sagin_bench.bound``; at least 1, averaged like energy per bit), the mean relaxed energy per bit of
+    solvers that report one (``solver_relaxed_energy_per_bit_j``: what a relaxation reached, not what its plan
+    achieves), and counts of runs, failures and runs that delivered no bit (their energy per bit is undefined
+    and they are left out of its mean)."""
     rows = []
     for (family, solver), group in df.groupby(["family", "solver"], sort=True):
         ok = group[group["status"] == "ok"]
@@ -198,6 +200,9 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
         gaps = (delivered.groupby("instance")["optimality_gap"].mean().to_numpy(dtype=float)
                 if "optimality_gap" in delivered else np.array([]))
         low, high = bootstrap_ci(per_instance)
+        relaxed = (ok["solver_relaxed_energy_per_bit_j"].to_numpy(dtype=float)
+                   if "solver_relaxed_energy_per_bit_j" in ok else np.array([]))
+        relaxed = relaxed[np.isfinite(relaxed)]
         rows.append({
             "family": family, "solver": solver, "information": group["information"].iloc[0],
             "runs": len(group), "failed": int((group["status"] != "ok").sum()),
@@ -205,6 +210,7 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
             "epb_mean_j": float(per_instance.mean()) if len(per_instance) else math.nan,
             "epb_ci_low_j": low, "epb_ci_high_j": high,
             "gap_mean": float(gaps.mean()) if len(gaps) else math.nan,
+            "relaxed_epb_mean_j": float(relaxed.mean()) if len(relaxed) else math.nan,
             "useful_epb_mean_j": float(np.nanmean(ok["energy_per_useful_bit_j"])) if len(ok) else math.nan,
             "c2_satisfied_mean": float(ok["c2_satisfied_fraction"].mean()) if len(ok) else math.nan,
             "c2_feasible_rate": float(ok["c2_feasible"].mean()) if len(ok) else math.nan,

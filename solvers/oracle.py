@@ -25,7 +25,7 @@ from sagin_bench.system import SystemModel
 
 from .heuristics import NearestGtSolver, PatrolSolver, TourSolver
 from .nlp import solve_nlp
-from .relaxation import ContinuousPlan, RelaxedScore, continuous_from_plan, link_state
+from .relaxation import ContinuousPlan, RelaxedScore, continuous_from_plan, link_state, relaxed_score
 from .rounding import Rounded, round_plan
 from .sca import ScaOptions, solve_sca
 
@@ -80,6 +80,20 @@ def best_start(model: SystemModel, scenario: Scenario) -> tuple[str, ContinuousP
     return best[1], best[2]
 
 
+def _no_worse_than(result: Optimised, model: SystemModel, point: ContinuousPlan, target: np.ndarray) -> Optimised:
+    """``result``, or ``point`` again if the optimiser stopped somewhere worse (IPOPT's iterates are not monotone:
+    at an iteration cap it may stop above its start); "worse" is a larger shortfall of ``target``, then a larger
+    energy per bit, in the exact relaxation."""
+    before = relaxed_score(model, point)
+
+    def key(score: RelaxedScore) -> tuple[float, float]:
+        return float(np.maximum(target - score.bits, 0.0).sum()), score.energy_per_bit_j
+
+    if key(result.score) <= key(before):
+        return result
+    return Optimised(point, before, f"{result.status} (worse than its start: kept the start)", result.iterations)
+
+
 class OracleSolver(ABC):
     """Start, optimise, round, repair: the shared driver of the two oracles."""
 
@@ -106,6 +120,7 @@ class OracleSolver(ABC):
             left = limits.time_limit_s - (time.perf_counter() - began)
             budget_iterations = limits.first_iterations if rounds == 1 else limits.repair_iterations
             result = self.optimise(model, point, target, budget_iterations, max(left, 0.0), limits.tolerance)
+            result = _no_worse_than(result, model, point, target)
             iterations += result.iterations
             statuses.append(result.status)
             links = link_state(model, result.plan.positions_m[1:])
@@ -147,11 +162,11 @@ class ScaOracleSolver(OracleSolver):
 
 class NlpOracleSolver(OracleSolver):
     """The relaxation as one smooth NLP in CasADi, solved by IPOPT (``nlp``); IPOPT iterations per round are
-    fifteen times the SCA's subproblem count."""
+    thirty times the SCA's subproblem count."""
 
     name = "nlp_oracle"
 
     def optimise(self, model: SystemModel, start: ContinuousPlan, target_bits: np.ndarray, iterations: int,
                  time_limit_s: float, tolerance: float) -> Optimised:
-        result = solve_nlp(model, start, target_bits, 15 * iterations, time_limit_s, min(tolerance, 1e-6))
+        result = solve_nlp(model, start, target_bits, 30 * iterations, time_limit_s, min(tolerance, 1e-6))
         return Optimised(result.plan, result.score, result.status, result.iterations)

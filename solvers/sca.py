@@ -19,6 +19,7 @@ improves, so the iterates' true objective is monotone.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from dataclasses import dataclass, field
@@ -32,6 +33,8 @@ from sagin_bench.system import SystemModel
 from .relaxation import ContinuousPlan, LinkState, RelaxedScore, link_state, relaxed_score
 
 OK_STATUSES = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+log = logging.getLogger(__name__)
+"""One INFO line per iteration (``logging.basicConfig(level=logging.INFO)`` to see them)."""
 
 
 @dataclass(frozen=True)
@@ -363,7 +366,7 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
     phase = "feasibility" if _unmet(score, target).sum() > feasible_tol else "efficiency"
     cap = np.zeros_like(score.demand_bits)              # shortfall a step may leave, against the true demands
     sub_cap = np.zeros_like(score.demand_bits)          # the same inside the subproblems, against the targets
-    trust, status, log = options.trust_m, "max_iterations", []
+    trust, status, history = options.trust_m, "max_iterations", []
     for iteration in range(1, options.max_iterations + 1):
         if time.perf_counter() - began > options.time_limit_s:
             status = "time_limit"
@@ -383,8 +386,11 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
             if new < old and (phase == "feasibility" or within_cap):
                 accepted, improvement = True, (old - new) / max(abs(old), 1e-300)
                 plan, links, score = cand, cand_links, cand_score
-        log.append(ScaIteration(iteration, phase, solve_status, accepted, value, score.energy_per_bit_j,
-                                float(score.shortfall_bits.sum()), step, trust, solve_s))
+        history.append(ScaIteration(iteration, phase, solve_status, accepted, value, score.energy_per_bit_j,
+                                    float(score.shortfall_bits.sum()), step, trust, solve_s))
+        log.info("SCA %3d %-11s %-17s %-8s objective %.6g  EPB %.6g J/bit  shortfall %.4g bit  step %.3g m  "
+                 "trust %.3g m  %.2f s", iteration, phase, solve_status, "accepted" if accepted else "rejected",
+                 value, score.energy_per_bit_j, score.shortfall_bits.sum(), step, trust, solve_s)
         if accepted:
             trust = min(2.0 * trust, options.trust_max_m)
             if phase == "feasibility" and _unmet(score, target).sum() <= feasible_tol:
@@ -405,7 +411,7 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
         break
     if score.shortfall_bits.sum() > feasible_tol and status in ("converged", "trust_region"):
         status = "demands_unmet"
-    return ScaResult(plan, score, status, log)
+    return ScaResult(plan, score, status, history)
 
 
 def _unmet(score: RelaxedScore, target_bits: np.ndarray) -> np.ndarray:

@@ -145,3 +145,18 @@ def test_a_failing_subproblem_is_a_status_not_a_crash(tiny, monkeypatch) -> None
     np.testing.assert_array_equal(result.plan.positions_m, start.positions_m)
     solved = load_solver("sca_oracle").solve(sc, 0, "quick")
     assert evaluate(sc, solved.plan).feasible and "trust_region" in solved.info.notes
+
+
+def test_an_optimiser_that_ends_worse_than_its_start_returns_the_start(tiny) -> None:
+    from solvers.heuristics import HoverSolver
+    from solvers.oracle import Optimised, _no_worse_than
+
+    sc, model, start = tiny
+    hover = continuous_from_plan(model, HoverSolver().solve(sc, 0, "quick").plan)
+    target = np.asarray(sc.gts.demand_bits, dtype=float)
+    assert relaxed_score(model, hover).energy_per_bit_j > relaxed_score(model, start).energy_per_bit_j
+    worse = Optimised(hover, relaxed_score(model, hover), "Maximum_Iterations_Exceeded", 30)
+    kept = _no_worse_than(worse, model, start, target)
+    assert kept.plan is start and "kept the start" in kept.status and kept.iterations == 30
+    better = Optimised(start, relaxed_score(model, start), "Solve_Succeeded", 12)
+    assert _no_worse_than(better, model, hover, target) is better
