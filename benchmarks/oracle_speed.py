@@ -2,7 +2,9 @@
 
 Each case runs a registered oracle (``sca_oracle``, ``nlp_oracle``) end to end at a budget (start,
 optimisation, rounding, repair) on one instance and scores the rounded plan with the evaluator; the gap is
-its energy per bit over the certified lower bound (docs/oracle.md). Cases: ``paper`` and ``dense_gts``
+its energy per bit over the certified lower bound (docs/oracle.md; ``None`` where the bound is 0, which
+happens when the RIS lies inside the continuous hull the bound assumes reachable, as in the long-N cases).
+Cases: ``paper`` and ``dense_gts``
 instance 0, and ``paper`` instance 0 with N in {60, 120, 240} slots (J = 10) and J in {5, 10, 20} UAVs
 (N = 60; the added UAVs start where the first does; the resized cases move the RIS half a cell).
 
@@ -17,6 +19,7 @@ import argparse
 import json
 import os
 import platform
+import sys
 import time
 
 import torch
@@ -71,12 +74,14 @@ def run_case(name: str, scenario: Scenario, solver: str, budget: str) -> dict:
             "status": result.info.status, "rounds": result.info.extra.get("rounds"),
             "energy_per_bit_j": epb, "c2_satisfied_fraction": ev.c2_satisfied_fraction,
             "relaxed_energy_per_bit_j": result.info.extra.get("relaxed_energy_per_bit_j"),
-            "gap": None if epb is None else epb / bound, "feasible": ev.feasible}
+            "gap": None if epb is None or bound <= 0 else epb / bound, "lower_bound_j_per_bit": bound,
+            "feasible": ev.feasible}
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--json", action="store_true", help="print one JSON document (default: a line per case)")
+    p.add_argument("--json", action="store_true", help="print one JSON document at the end (each case's line also "
+                   "goes to stderr as it finishes)")
     p.add_argument("--budget", default="quick")
     p.add_argument("--solvers", default=",".join(SOLVERS))
     p.add_argument("--cases", default="all", help="comma-separated case names, or all")
@@ -89,8 +94,7 @@ def main() -> None:
     for name, scenario in chosen.items():
         for solver in args.solvers.split(","):
             rows.append(run_case(name, scenario, solver, args.budget))
-            if not args.json:
-                print(rows[-1], flush=True)
+            print(json.dumps(rows[-1]), file=sys.stderr if args.json else sys.stdout, flush=True)
     if args.json:
         print(json.dumps({"benchmark": "oracle_speed", "machine": platform.processor() or platform.machine(),
                           "cpus": os.cpu_count(), "results": rows}, indent=1))

@@ -80,14 +80,15 @@ def best_start(model: SystemModel, scenario: Scenario) -> tuple[str, ContinuousP
     return best[1], best[2]
 
 
-def _no_worse_than(result: Optimised, model: SystemModel, point: ContinuousPlan, target: np.ndarray) -> Optimised:
+def _no_worse_than(result: Optimised, model: SystemModel, point: ContinuousPlan, demands: np.ndarray) -> Optimised:
     """``result``, or ``point`` again if the optimiser stopped somewhere worse (IPOPT's iterates are not monotone:
-    at an iteration cap it may stop above its start); "worse" is a larger shortfall of ``target``, then a larger
-    energy per bit, in the exact relaxation."""
+    at an iteration cap it may stop above its start); "worse" is a larger shortfall of the true ``demands`` (beyond
+    1e-6 of them; not of the optimiser's raised targets), then a larger energy per bit, in the exact relaxation."""
     before = relaxed_score(model, point)
+    tolerance = 1e-6 * float(demands.sum())         # the SCA's own feasibility tolerance on the shortfall
 
     def key(score: RelaxedScore) -> tuple[float, float]:
-        return float(np.maximum(target - score.bits, 0.0).sum()), score.energy_per_bit_j
+        return max(float(np.maximum(demands - score.bits, 0.0).sum()) - tolerance, 0.0), score.energy_per_bit_j
 
     if key(result.score) <= key(before):
         return result
@@ -120,7 +121,7 @@ class OracleSolver(ABC):
             left = limits.time_limit_s - (time.perf_counter() - began)
             budget_iterations = limits.first_iterations if rounds == 1 else limits.repair_iterations
             result = self.optimise(model, point, target, budget_iterations, max(left, 0.0), limits.tolerance)
-            result = _no_worse_than(result, model, point, target)
+            result = _no_worse_than(result, model, point, demands)
             iterations += result.iterations
             statuses.append(result.status)
             links = link_state(model, result.plan.positions_m[1:])

@@ -160,3 +160,18 @@ def test_an_optimiser_that_ends_worse_than_its_start_returns_the_start(tiny) -> 
     assert kept.plan is start and "kept the start" in kept.status and kept.iterations == 30
     better = Optimised(start, relaxed_score(model, start), "Solve_Succeeded", 12)
     assert _no_worse_than(better, model, hover, target) is better
+
+
+def test_a_shortfall_within_the_sca_tolerance_does_not_count_as_worse(tiny) -> None:
+    from solvers.oracle import Optimised, _no_worse_than
+    from solvers.relaxation import RelaxedScore
+
+    sc, model, start = tiny
+    before = relaxed_score(model, start)
+    target = before.bits.copy()                                  # the start meets it exactly
+    nearly = RelaxedScore(0.9 * before.energy_j, target * (1 - 1e-8), before.demand_bits)   # 1e-8 short, cheaper
+    result = Optimised(start, nearly, "converged", 3)
+    assert _no_worse_than(result, model, start, target) is result
+    short = RelaxedScore(0.9 * before.energy_j, target * (1 - 1e-3), before.demand_bits)    # really short
+    assert _no_worse_than(Optimised(start, short, "converged", 3), model, start, target).status.endswith(
+        "kept the start)")
