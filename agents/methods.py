@@ -23,6 +23,7 @@ Proposition 3); fingerprints are detached copies of last slot's policies.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import torch
@@ -46,7 +47,7 @@ class Carry:
     """``[J, B, A]`` one-hot discrete action A_j[n-1] (DIAL's input)."""
 
 
-class Method(nn.Module):
+class Method(nn.Module, ABC):
     """Base of the six methods: per-UAV LSTM belief, actor heads and critic; subclasses define ``belief_input``.
 
     Args:
@@ -68,13 +69,13 @@ class Method(nn.Module):
         self.actor = PolicyHeads(num_uavs, hidden, space)
         self.critic = StackedLinear(num_uavs, hidden + space.onehot_dim, 1, gain=1.0)
 
+    @abstractmethod
     def build_encoders(self) -> None:
         """Create the method's encoders (called before the LSTM is built)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
         """x_j[n] ``[J, B, in]`` from ``obs [J, B, D]`` (S[n]), ``adj [B, J, J]`` (slot n's graph) and the carry."""
-        raise NotImplementedError
 
     def initial_carry(self, batch: int, device: torch.device | str = "cpu") -> Carry:
         """All-zero carry: the state at an episode's start."""
