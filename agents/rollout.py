@@ -25,7 +25,8 @@ def action_space(env: BatchedEnv) -> ActionSpace:
     """The action space of ``env``'s scenario in its RIS mode."""
     sc = env.scenario
     return ActionSpace(num_ma=sc.num_ma_positions, num_gts=sc.num_gts, phase_dim=env.phase_dim,
-                       slot_min_s=sc.uavs.slot_min_s, slot_max_s=sc.uavs.slot_max_s)
+                       slot_min_s=sc.uavs.slot_min_s, slot_max_s=sc.uavs.slot_max_s,
+                       periodic_phases=env.options.ris_mode == "full")
 
 
 @dataclass
@@ -41,7 +42,9 @@ class Rollout:
     indices: torch.Tensor
     """``[T, 4, J, B]`` discrete actions taken."""
     unit: torch.Tensor
-    """``[T, J, B, 1 + P]`` continuous actions taken, in the heads' unit coordinates."""
+    """``[T, J, B, beta_dim]`` Beta-headed actions taken, in the heads' unit coordinates."""
+    angle: torch.Tensor
+    """``[T, J, B, angle_dim]`` wrapped-Gaussian latent phases taken (rad, unwrapped)."""
     rewards: torch.Tensor
     """``[T, B, J]`` local rewards R_j[n] (M22, scaled)."""
     dones: torch.Tensor
@@ -100,7 +103,8 @@ class Collector:
         obs = torch.empty(steps, *self.obs.shape, dtype=self.obs.dtype, device=env.device)
         adj = torch.empty(steps, b, j, j, dtype=torch.bool, device=env.device)
         indices = torch.empty(steps, 4, j, b, dtype=torch.int64, device=env.device)
-        unit = torch.empty(steps, j, b, self.space.continuous_dim, dtype=self.obs.dtype, device=env.device)
+        unit = torch.empty(steps, j, b, self.space.beta_dim, dtype=self.obs.dtype, device=env.device)
+        angle = torch.empty(steps, j, b, self.space.angle_dim, dtype=self.obs.dtype, device=env.device)
         rewards = torch.empty(steps, b, j, dtype=self.obs.dtype, device=env.device)
         dones = torch.zeros(steps, dtype=torch.bool)
         starts = torch.zeros(steps, dtype=torch.bool)
@@ -111,7 +115,7 @@ class Collector:
             obs[t], adj[t] = self.obs, self.adj
             action, self.carry, _ = _advance(policy, self.obs, self.adj, self.carry, None)
             result = env.step(action.to_env(self.space))
-            indices[t], unit[t], rewards[t] = action.indices, action.unit, result.reward
+            indices[t], unit[t], angle[t], rewards[t] = action.indices, action.unit, action.angle, result.reward
             self.obs, self.adj = result.obs, result.adjacency
             self.episode_reward += result.reward.mean().cpu()
             if result.done:
@@ -122,7 +126,7 @@ class Collector:
                 self.adj = env.graph()[0]
                 self.carry = policy.initial_carry(b, env.device)
         _, _, bootstrap = _advance(policy, self.obs, self.adj, self.carry, None)
-        return Rollout(obs, adj, hop_distances(adj), indices, unit, rewards, dones.to(env.device),
+        return Rollout(obs, adj, hop_distances(adj), indices, unit, angle, rewards, dones.to(env.device),
                        starts.to(env.device), carry0, bootstrap.transpose(0, 1))
 
 
@@ -135,12 +139,13 @@ def replay(policy: Method, rollout: Rollout) -> Replay:
     carry = rollout.carry
     log_probs, entropies, values = [], [], []
     starts = rollout.starts.tolist()
-    for t, (obs, adj, idx, unit) in enumerate(zip(rollout.obs.unbind(), rollout.adj.unbind(),
-                                                  rollout.indices.unbind(), rollout.unit.unbind(), strict=True)):
+    for t, (obs, adj, idx, unit, angle) in enumerate(zip(rollout.obs.unbind(), rollout.adj.unbind(),
+                                                         rollout.indices.unbind(), rollout.unit.unbind(),
+                                                         rollout.angle.unbind(), strict=True)):
         if starts[t] and t > 0:
             carry = policy.initial_carry(obs.shape[0], obs.device)
         out, h, c = policy.step(obs, adj, carry)
-        action = SampledAction(idx, unit)
+        action = SampledAction(idx, unit, angle)
         log_prob, entropy = policy.actor.log_prob_and_entropy(out, action)
         onehot = action.onehot(policy.space)
         values.append(policy.value(h, adj, onehot))
@@ -152,7 +157,7 @@ def replay(policy: Method, rollout: Rollout) -> Replay:
 
 @torch.no_grad()
 def greedy_episode(policy: Method, env: BatchedEnv) -> tuple[Plan, float]:
-    """Play one whole episode greedily (argmax, Beta means) in copy 0 of ``env`` (``record=True``).
+    """Play one whole episode greedily (argmax and the heads' means) in copy 0 of ``env`` (``record=True``).
 
     Execution is decentralised: each UAV's action depends only on its own observation and the messages
     of its M21 neighbours.

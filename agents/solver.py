@@ -7,7 +7,7 @@
   ``SolveInfo.notes``.
 - ``full`` budget: a training run (``FULL``: 1M env-steps at the paper's width, H = 64) from the seed.
 
-Either way the plan is the greedy episode (argmax, Beta means) of one environment copy, recorded by the
+Either way the plan is the greedy episode (argmax and the heads' means) of one environment copy, recorded by the
 environment (``BatchedEnv.recorded_plan``), so it is feasible (C1, C3..C8) by construction. Execution is
 decentralised: each UAV acts on its own observation and its M21 neighbours' messages.
 """

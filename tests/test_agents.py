@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 
 import pytest
+import scipy.stats
 import torch
 
 from agents.a2c import consensus_weights
-from agents.heads import ActionSpace, SampledAction
+from agents.heads import SIGMA_INIT, ActionSpace, PolicyHeads, SampledAction
 from agents.layers import StackedLinear, StackedLSTMCell, neighbour_mean
 from agents.methods import METHODS, Carry, ConseNet, Method
 
@@ -159,6 +160,30 @@ def test_neighbour_mean_by_hand() -> None:
 def test_log_prob_of_the_greedy_action_is_finite_at_the_bounds() -> None:
     policy = build("ia2c", torch.float32)
     out, _, _ = policy.step(torch.rand(B, J, D), chain(), policy.initial_carry(B))
-    edge = SampledAction(torch.zeros(4, J, B, dtype=torch.int64), torch.full((J, B, 3), 1e-6))
+    edge = SampledAction(torch.zeros(4, J, B, dtype=torch.int64), torch.full((J, B, 3), 1e-6), torch.zeros(J, B, 0))
     log_prob, _ = policy.actor.log_prob_and_entropy(out, edge)
     assert bool(torch.isfinite(log_prob).all())
+
+
+def test_full_mode_phase_head_is_a_wrapped_gaussian() -> None:
+    """The M-phase head's log-density and entropy are a Normal's (scipy), its phases wrapped into [-pi, pi)."""
+    space = ActionSpace(num_ma=4, num_gts=3, phase_dim=6, slot_min_s=1.0, slot_max_s=3.0, periodic_phases=True)
+    torch.manual_seed(0)
+    heads = PolicyHeads(J, 8, space).double()
+    assert space.beta_dim == 1 and space.angle_dim == 6
+    out = heads(torch.randn(J, B, 8, dtype=torch.float64))
+    assert out.concentration1.shape == (J, B, 1) and out.angle_mean.shape == (J, B, 6)
+    torch.testing.assert_close(out.angle_log_std.exp(), torch.full((J, 1, 6), SIGMA_INIT, dtype=torch.float64))
+    action = heads.sample(out)
+    action.angle[0, 0, 0] = 7.0                                  # a latent beyond pi wraps to 7 - 2 pi
+    phase = action.to_env(space).phase
+    assert phase.shape == (B, J, 6) and bool(((phase >= -math.pi) & (phase < math.pi)).all())
+    assert float(phase[0, 0, 0]) == pytest.approx(7.0 - 2.0 * math.pi)
+    log_prob, entropy = heads.log_prob_and_entropy(out, action)
+    mean, std = out.angle_mean.detach().numpy(), out.angle_log_std.exp().detach().numpy()
+    gauss = scipy.stats.norm.logpdf(action.angle.numpy(), mean, std).sum(-1)
+    gauss_entropy = scipy.stats.norm.entropy(scale=std).sum(-1)
+    heads.space = ActionSpace(num_ma=4, num_gts=3, phase_dim=0, slot_min_s=1.0, slot_max_s=3.0)
+    others, others_entropy = heads.log_prob_and_entropy(out, action)       # the Beta and categorical terms
+    torch.testing.assert_close(log_prob - others, torch.from_numpy(gauss))
+    torch.testing.assert_close(entropy - others_entropy, torch.from_numpy(gauss_entropy).expand(J, B))
