@@ -50,6 +50,10 @@ class UpdateStats:
     """mean (Rhat_j[n] - V_j[n])^2 (the critic loss: error of the M24 advantage estimate)."""
     entropy: float
     grad_norm: float
+    spatial_reward: float
+    """mean M23 reward sum_i alpha^(d_ji) R_i (scaled): the per-slot reward the returns discount."""
+    mean_degree: float
+    """mean |N_j[n]| of the rollout's M21 graphs (how clustered the fleet flies)."""
 
 
 def optimiser(policy: Method, lr_actor: float, lr_critic: float) -> torch.optim.Adam:
@@ -115,4 +119,5 @@ def a2c_update(policy: Method, optim: torch.optim.Optimizer, rollout: Rollout, w
     j = policy.num_uavs
     return UpdateStats(loss=float(loss.detach()), td_error=float(td.abs().mean()),
                        advantage_error=float(critic_loss.detach()) / j, entropy=float(entropy.detach()) / j,
-                       grad_norm=float(grad_norm))
+                       grad_norm=float(grad_norm), spatial_reward=float(reward.mean()),
+                       mean_degree=float(rollout.adj.sum(dim=-1, dtype=torch.float32).mean()))

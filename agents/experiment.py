@@ -7,15 +7,17 @@
 The job list (``planned_jobs``): the six methods at alpha = 0.9 with seeds 0..4 on instance 0 of ``paper``
 and of ``dense_gts`` (60 jobs), then the alpha study on ``paper`` with seeds 0..2: alpha = 0.8 and 1.0 for
 ``neurcomm`` and for the strongest baseline (12 jobs; alpha = 0.9 comes from the first 60). The strongest
-baseline (``strongest_baseline``) is the baseline with the highest mean over seeds of the final mean training
-reward on ``paper`` at alpha = 0.9, chosen once all 25 of those runs are finished; its alpha jobs start then.
+baseline (``strongest_baseline``) is the baseline with the highest mean over seeds of the final M23 reward
+(the trained objective) on ``paper`` at alpha = 0.9, chosen once all 25 of those runs are finished; its alpha
+jobs start then.
 
 Each job is one ``python -m agents.train`` subprocess with 1 torch thread (``BASE``; ``--jobs`` of them at a
 time). Its run folder (checkpoint, full log) is ``RUNS/LABEL``; what is kept (and committed) is
 ``OUT/LABEL/log.csv`` (the per-episode log, at most ``MAX_LOG_ROWS`` rows, 6 significant digits) and
 ``OUT/LABEL/summary.json`` (configuration, counters, final metrics), both written atomically, the summary
 last: a job with a summary for the same ``--steps`` is finished and skipped on a rerun; one with a checkpoint
-and no summary resumes with the trainer's ``--resume``; one without either starts afresh.
+and no summary resumes with the trainer's ``--resume``; one without either starts afresh, and so does one whose
+summary lacks a metric of ``TRAINING_METRICS`` (written by older code).
 """
 
 from __future__ import annotations
@@ -120,14 +122,18 @@ def _mean_of_last(rows: Sequence[dict[str, str]], key: str) -> float:
     return sum(tail) / len(tail)
 
 
+TRAINING_METRICS = ("mean_reward", "spatial_reward", "mean_degree", "td_error", "advantage_error")
+"""The log columns whose final values a summary holds (beside the greedy policy's)."""
+
+
 def final_metrics(rows: Sequence[dict[str, str]]) -> dict[str, float]:
-    """A run's final metrics: mean reward (M22 scaled, per UAV and slot), TD error and advantage-estimation
-    error as means over the last ``FINAL_FRACTION`` of its episodes; the greedy policy's energy per bit (J/bit,
-    inf when it delivered nothing) and C2 satisfied fraction at its last evaluation."""
+    """A run's final metrics: mean reward (M22 scaled, per UAV and slot), mean M23 reward, mean neighbour count,
+    TD error and advantage-estimation error as means over the last ``FINAL_FRACTION`` of its episodes; the greedy
+    policy's energy per bit (J/bit, inf when it delivered nothing) and C2 satisfied fraction at its last
+    evaluation."""
     graded = [r for r in rows if r["greedy_energy_per_bit_j"] != ""]
     last = graded[-1] if graded else None
-    return {"mean_reward": _mean_of_last(rows, "mean_reward"), "td_error": _mean_of_last(rows, "td_error"),
-            "advantage_error": _mean_of_last(rows, "advantage_error"),
+    return {**{k: _mean_of_last(rows, k) for k in TRAINING_METRICS},
             "greedy_energy_per_bit_j": float(last["greedy_energy_per_bit_j"]) if last else math.nan,
             "greedy_c2_satisfied_fraction": float(last["greedy_c2_satisfied_fraction"]) if last else math.nan}
 
@@ -167,14 +173,15 @@ def read_summaries(out: Path) -> dict[str, dict[str, Any]]:
 
 
 def strongest_baseline(summaries: dict[str, dict[str, Any]], steps: int) -> str | None:
-    """The baseline with the highest mean over ``SEEDS`` of the final mean reward on ``ALPHA_FAMILY`` at ``ALPHA``
-    (ties: the first in ``METHODS`` order), once every one of those runs with ``steps`` is finished; else None."""
+    """The baseline with the highest mean over ``SEEDS`` of the final M23 reward (the objective the methods are
+    trained on) on ``ALPHA_FAMILY`` at ``ALPHA`` (ties: the first in ``METHODS`` order), once every one of those
+    runs with ``steps`` is finished; else None."""
     means = {}
     for method in BASELINES:
         runs = [summaries.get(ExperimentJob(ALPHA_FAMILY, method, ALPHA, s).label) for s in SEEDS]
         if any(r is None or r["steps"] != steps for r in runs):
             return None
-        means[method] = sum(r["final"]["mean_reward"] for r in runs) / len(runs)  # type: ignore[index]
+        means[method] = sum(r["final"]["spatial_reward"] for r in runs) / len(runs)  # type: ignore[index]
     return max(BASELINES, key=lambda m: means[m])
 
 
@@ -211,9 +218,15 @@ def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Out
     """
     cfg = job.config(base)
     summary_path = out / job.label / "summary.json"
-    if summary_path.exists() and json.loads(summary_path.read_text())["steps"] == cfg.steps:
-        return "skipped"
+    stale = False
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text())
+        stale = not set(TRAINING_METRICS) <= set(summary["final"])
+        if summary["steps"] == cfg.steps and not stale:
+            return "skipped"
     run_dir = runs / job.label
+    if stale and run_dir.exists():
+        shutil.rmtree(run_dir)                 # trained by older code (its log lacks columns): train afresh
     resume = (run_dir / "checkpoint.pt").exists()
     if resume and (field := _stored_config_differs(run_dir, cfg)):
         raise InputError(str(run_dir), field, "the checkpoint is of another configuration; remove the folder "

@@ -1,15 +1,18 @@
 """The MARL experiments' report (``python -m agents.experiment report``): ``docs/results/marl.md`` and the PNGs in
 ``docs/results/marl/``, from the kept logs and summaries of ``agents.experiment`` and the committed records alone.
 
-- learning curves per family: mean training reward (M22 scaled by ``reward_scale``, per UAV and slot) against
-  env-steps, the mean over seeds with its 95 % bootstrap CI band (``sagin_bench.results.bootstrap_ci``), each
-  seed's curve first smoothed by a trailing mean over ``SMOOTH_FRACTION`` of its episodes and interpolated onto a
-  common env-step grid of at most ``GRID_POINTS`` points;
-- the alpha study (M23's alpha): reward, TD error and advantage-estimation error curves, one panel per alpha;
+- learning curves per family against env-steps: the M23 reward (the per-slot reward the M24 returns discount:
+  what A2C maximises), the local M22 reward (bits/J, scaled by ``reward_scale``, per UAV and slot) and the mean
+  neighbour count; each the mean over seeds with its 95 % bootstrap CI band (``sagin_bench.results.bootstrap_ci``),
+  each seed's curve first smoothed by a trailing mean over ``SMOOTH_FRACTION`` of its episodes and interpolated
+  onto a common env-step grid of at most ``GRID_POINTS`` points;
+- how the fleet's behaviour changed over training (``behaviour_sentence``): first against final M23 reward, M22
+  reward and neighbour count;
+- the alpha study (M23's alpha): reward, neighbour-count, TD-error and advantage-error curves, a panel per alpha;
 - tables of final metrics per method, and the greedy policies' energy per bit and C2 satisfied fraction beside
   the other solvers' records (``results/records.parquet``) on the same instance;
 - the paper's claim ("Ours learns fastest and reaches the highest reward and lowest errors") checked per family
-  on four criteria computed from the data (``standings``, ``claim_paragraph``).
+  on the ``CRITERIA`` computed from the data (``standings``, ``claim_paragraph``).
 """
 
 from __future__ import annotations
@@ -50,11 +53,12 @@ GRID_POINTS = 60
 """Points of the common env-step grid of a band."""
 SMOOTH_FRACTION = 0.05
 """Trailing-mean window of a seed's curve, as a fraction of its episodes (at least one)."""
-FINAL_COLUMNS = ("mean_reward", "td_error", "advantage_error", "greedy_energy_per_bit_j",
-                 "greedy_c2_satisfied_fraction")
+FINAL_COLUMNS = ("spatial_reward", "mean_reward", "mean_degree", "td_error", "advantage_error",
+                 "greedy_energy_per_bit_j", "greedy_c2_satisfied_fraction")
 CRITERIA: tuple[tuple[str, str, bool], ...] = (
-    ("final mean reward", "mean_reward", False),
-    ("env-steps to reach the level", "steps_to_level", True),
+    ("final M23 reward (the trained objective)", "spatial_reward", False),
+    ("final local M22 reward", "mean_reward", False),
+    ("env-steps to reach the M23 level", "steps_to_level", True),
     ("final TD error", "td_error", True),
     ("final advantage-estimation error", "advantage_error", True),
 )
@@ -113,9 +117,9 @@ def band(logs: pd.DataFrame, metric: str) -> pd.DataFrame:
 
 def standings(runs: pd.DataFrame, logs: pd.DataFrame) -> tuple[pd.DataFrame, float]:
     """Per method of one (family, alpha): seeds, the mean and CI over seeds of each final metric, and the env-steps
-    at which its mean reward curve (``band``) first reaches the level, the lowest final value of the methods' mean
-    reward curves (so every method reaches it); returns the table (index: method) and the level."""
-    curves = {m: band(logs[logs["method"] == m], "mean_reward") for m in runs["method"].unique()}
+    at which its mean M23 reward curve (``band``) first reaches the level, the lowest final value of the methods'
+    mean M23 reward curves (so every method reaches it); returns the table (index: method) and the level."""
+    curves = {m: band(logs[logs["method"] == m], "spatial_reward") for m in runs["method"].unique()}
     level = min(c["mean"].iloc[-1] for c in curves.values())
     rows = {}
     for method, group in runs.groupby("method"):
@@ -194,7 +198,7 @@ def criterion_sentence(table: pd.DataFrame, name: str, column: str, lower: bool)
 def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.DataFrame | None,
                     baseline: str | None) -> str:
     """The verdict on the paper's claim, computed: per family, ``OURS``'s rank on each of ``CRITERIA`` (the claim
-    holds on a family when it is first on all four), then the alpha study's pairwise comparison."""
+    holds on a family when it is first on all of them), then the alpha study's pairwise comparison."""
     families, lines = [], []
     for family, (table, level) in tables.items():
         if OURS not in table.index or len(table) < 2:
@@ -209,8 +213,8 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
                    f"does not hold ({OURS} is first on none of the {len(CRITERIA)} criteria)")
         if unresolved:
             verdict += f"; on {unresolved} of them its 95 % CI overlaps the runner-up's"
-        lines.append(f"- **{family}**: the claim {verdict}. The level is {level:.4g} (the lowest final value of "
-                     "the methods' mean reward curves). " + "; ".join(t for t, _, _ in results) + ".")
+        lines.append(f"- **{family}**: the claim {verdict}. The M23 level is {level:.4g} (the lowest final value "
+                     "of the methods' mean M23 reward curves). " + "; ".join(t for t, _, _ in results) + ".")
     held = [f for f, ok in families if ok]
     if not families:
         head = "**Verdict: not computed** (no family has every method's runs yet)."
@@ -223,19 +227,20 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
         head = f"**Verdict: the claim does not hold here**: {OURS} is not first on every criterion on any family."
     text = [head + f" Criteria, on each family at alpha = {ALPHA}: " + ", ".join(n for n, _, _ in CRITERIA)
             + f", each the mean over seeds (95 % bootstrap CI over seeds); the claim holds on a family when {OURS} is "
-              "strictly first by the mean on all four (a tie is not first).\n", *lines]
+              "strictly first by the mean on all of them (a tie is not first).\n", *lines]
     if alpha is not None and baseline is not None:
         text.append("\n" + alpha_sentence(alpha, baseline))
     return "\n".join(text) + "\n"
 
 
 def alpha_sentence(alpha: pd.DataFrame, baseline: str) -> str:
-    """How often ``OURS`` beats ``baseline`` across the alpha study (final reward higher, errors lower)."""
+    """How often ``OURS`` beats ``baseline`` across the alpha study (final rewards higher, errors lower)."""
     parts = []
     values = sorted(alpha["alpha"].unique())
     pairs = {a: alpha[alpha["alpha"] == a] for a in values}
     pairs = {a: t for a, t in pairs.items() if {OURS, baseline} <= set(t.index)}
-    for name, column, lower in (("the higher final mean reward", "mean_reward", False),
+    for name, column, lower in (("the higher final M23 reward", "spatial_reward", False),
+                                ("the higher final local M22 reward", "mean_reward", False),
                                 ("the lower final TD error", "td_error", True),
                                 ("the lower final advantage-estimation error", "advantage_error", True)):
         wins = [a for a, t in pairs.items() if (t.loc[OURS, column] < t.loc[baseline, column]) == lower]
@@ -244,14 +249,39 @@ def alpha_sentence(alpha: pd.DataFrame, baseline: str) -> str:
     return f"Alpha study ({ALPHA_FAMILY}, {OURS} against {baseline}): {OURS} has " + "; ".join(parts) + "."
 
 
+TRAINING_COLUMNS = (("final M23 reward", "spatial_reward"), ("final M22 reward", "mean_reward"),
+                    ("final neighbours", "mean_degree"), ("env-steps to the M23 level", "steps_to_level"),
+                    ("final TD error", "td_error"), ("final advantage error", "advantage_error"))
+
+
 def training_table(table: pd.DataFrame) -> str:
-    head = ["method", "seeds", "final mean reward (95 % CI)", "env-steps to the level", "final TD error (95 % CI)",
-            "final advantage error (95 % CI)"]
+    """Final training metrics per method, mean over seeds (95 % CI)."""
+    head = ["method", "seeds", *(name for name, _ in TRAINING_COLUMNS)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for m in table.index:
         lines.append(f"| `{m}` | {int(table.loc[m, 'seeds'])} | " + " | ".join(
-            _with_ci(table, m, c) for c in ("mean_reward", "steps_to_level", "td_error", "advantage_error")) + " |")
+            _with_ci(table, m, c) for _, c in TRAINING_COLUMNS) + " |")
     return "\n".join(lines) + "\n"
+
+
+def behaviour_sentence(logs: pd.DataFrame) -> str:
+    """First against final values (means over the runs in ``logs``: first episode, and last ``FINAL_FRACTION``) of
+    the M23 reward, the local M22 reward and the neighbour count, and what their directions say."""
+    first = logs.sort_values("episode").groupby("label").head(1)
+    final = pd.DataFrame([run.dropna(subset=["spatial_reward"]).tail(max(1, round(FINAL_FRACTION * len(run))))
+                          .mean(numeric_only=True) for _, run in logs.groupby("label")])
+    change = {k: (float(first[k].mean()), float(final[k].mean())) for k in ("spatial_reward", "mean_reward",
+                                                                           "mean_degree")}
+    parts = [f"{name} {a:.4g} → {b:.4g} ({100 * (b / a - 1):+.0f} %)" for name, (a, b) in
+             zip(("M23 reward", "local M22 reward", "neighbours per UAV"), change.values(), strict=True)]
+    text = (f"Over all {logs['label'].nunique()} runs, first episode → final: " + "; ".join(parts) + ".")
+    (s0, s1), (r0, r1), (d0, d1) = change.values()
+    if s1 > s0 and r1 < r0 and d1 > d0:
+        text += (" The methods raise the objective they are trained on while the fleet delivers fewer bits per "
+                 "joule: M23 adds a neighbour's reward only while the M21 graph connects the two (alpha^inf = 0), "
+                 "so flying together raises every UAV's return whatever it delivers. The policies learned to "
+                 "cluster.")
+    return text + "\n"
 
 
 def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
@@ -284,12 +314,17 @@ def _draw(ax: plt.Axes, logs: pd.DataFrame, metric: str, methods: Sequence[str])
             ax.fill_between(b["env_steps"], b["low"], b["high"], color=COLOURS[m], alpha=0.2, lw=0)
 
 
+LEARNING_PANELS = (("spatial_reward", "M23 reward per UAV and slot (trained)"),
+                   ("mean_reward", "local M22 reward per UAV and slot"), ("mean_degree", "neighbours per UAV"))
+
+
 def plot_learning(logs: pd.DataFrame, family: str, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    _draw(ax, logs, "mean_reward", METHODS)
-    ax.set(xlabel="env-steps (slots × copies)", ylabel="mean training reward per UAV and slot",
-           title=f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band")
-    ax.legend(fontsize=7)
+    fig, axes = plt.subplots(1, len(LEARNING_PANELS), figsize=(11, 3.6), sharex=True)
+    for ax, (metric, label) in zip(axes, LEARNING_PANELS, strict=True):
+        _draw(ax, logs, metric, METHODS)
+        ax.set(xlabel="env-steps (slots × copies)", ylabel=label)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band", fontsize=9)
     save_figure(fig, path)
 
 
@@ -305,7 +340,9 @@ def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[st
     save_figure(fig, path)
 
 
-ALPHA_FIGURES = (("mean_reward", "mean training reward", "alpha_reward.png"),
+ALPHA_FIGURES = (("spatial_reward", "M23 reward", "alpha_spatial_reward.png"),
+                 ("mean_reward", "local M22 reward", "alpha_reward.png"),
+                 ("mean_degree", "neighbours per UAV", "alpha_degree.png"),
                  ("td_error", "TD error", "alpha_td_error.png"),
                  ("advantage_error", "advantage-estimation error", "alpha_advantage_error.png"))
 
@@ -329,9 +366,10 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
             f"`{first['ris_mode']}` RIS mode, `{first['observation']}` observation, 1 torch thread; training time "
             f"{hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s per job). Final metrics are "
             f"means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes (the greedy ones: its last "
-            "evaluation); intervals are 95 % bootstrap CIs over seeds. Rewards are M22 (bits/J) × "
-            f"{first['reward_scale']:g} per UAV and slot; TD and advantage errors are on M23/M24's spatially "
-            "discounted returns.\n"]
+            "evaluation); intervals are 95 % bootstrap CIs over seeds. Rewards are per UAV and slot, × "
+            f"{first['reward_scale']:g}: the local M22 reward (bits/J) and the M23 reward (the alpha-weighted sum "
+            "over the UAVs the M21 graph connects, the reward the M24 returns discount and A2C maximises); TD and "
+            "advantage errors are on M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
     tables: dict[str, tuple[pd.DataFrame, float]] = {}
     sections = []
     for family in FAMILIES:
@@ -343,7 +381,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         tables[family] = (table, level)
         plot_learning(fam_logs, family, figures / f"learning_{family}.png")
         sections += [f"## {family}\n", f"![{family}: learning curves](marl/learning_{family}.png)\n",
-                     training_table(table),
+                     behaviour_sentence(fam_logs), training_table(table),
                      f"Greedy policies after training beside the solvers of `{results}/records.parquet` on "
                      f"{family} instance {int(first['instance'])} (best energy per bit first):\n",
                      energy_table(table, reference_solvers(results, family, int(first["instance"])))]
@@ -352,7 +390,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
                  & runs["method"].isin([OURS, baseline])]
     sections.append(f"## Alpha study ({ALPHA_FAMILY})\n")
     if baseline is None:
-        sections.append(f"The strongest baseline (the highest mean final reward over seeds on {ALPHA_FAMILY} at "
+        sections.append(f"The strongest baseline (the highest mean final M23 reward over seeds on {ALPHA_FAMILY} at "
                         f"alpha = {ALPHA}) is not known yet: some baseline runs there are missing.\n")
     else:
         sub = logs[logs["label"].isin(study["label"])]
@@ -361,14 +399,14 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         per_alpha = [standings(study[study["alpha"] == a], sub[sub["alpha"] == a])[0].assign(alpha=a)
                      for a in ALPHA_STUDY if (study["alpha"] == a).any()]
         alpha_table = pd.concat(per_alpha)
-        lines = ["| alpha | method | seeds | final mean reward (95 % CI) | final TD error (95 % CI) | "
-                 "final advantage error (95 % CI) |", "|---|---|---|---|---|---|"]
+        columns = [c for c in TRAINING_COLUMNS if c[1] != "steps_to_level"]
+        lines = ["| alpha | method | seeds | " + " | ".join(f"{name} (95 % CI)" for name, _ in columns) + " |",
+                 "|" + "---|" * (3 + len(columns))]
         for t in per_alpha:
             lines += [f"| {t['alpha'].iloc[0]:g} | `{m}` | {int(t.loc[m, 'seeds'])} | "
-                      + " | ".join(_with_ci(t, m, c) for c in ("mean_reward", "td_error", "advantage_error")) + " |"
-                      for m in t.index]
-        sections += [f"{OURS} and the strongest baseline, **{baseline}** (the highest mean final reward over seeds "
-                     f"among the five baselines on {ALPHA_FAMILY} at alpha = {ALPHA}).\n",
+                      + " | ".join(_with_ci(t, m, c) for _, c in columns) + " |" for m in t.index]
+        sections += [f"{OURS} and the strongest baseline, **{baseline}** (the highest mean final M23 reward over "
+                     f"seeds among the five baselines on {ALPHA_FAMILY} at alpha = {ALPHA}).\n",
                      *(f"![{label} per alpha](marl/{name})\n" for _, label, name in ALPHA_FIGURES),
                      "\n".join(lines) + "\n"]
     text += ["## The paper's claim\n",

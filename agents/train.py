@@ -9,9 +9,10 @@ and takes one A2C step (``a2c.py``) on the M24 returns. ``--steps`` counts env-s
 
 The run folder holds ``checkpoint.pt`` (written atomically at rollout boundaries, every
 ``--checkpoint-every`` updates and at the end; ``--resume`` continues from it bit for bit on the same
-device and thread count), ``config.json``, ``log.csv`` (one row per episode: mean training reward, TD error,
-advantage-estimation error, entropy, and the greedy policy's energy per bit and C2 from
-``sagin_bench.evaluate``) and, when the optional ``tensorboard`` package is installed, ``tb/``.
+device and thread count), ``config.json``, ``log.csv`` (one row per episode: its mean training reward (M22);
+from its update the mean M23 reward, the mean neighbour count |N_j|, TD error, advantage-estimation error and
+entropy; and the greedy policy's energy per bit and C2 from ``sagin_bench.evaluate``) and, when the optional
+``tensorboard`` package is installed, ``tb/``.
 A NaN or infinite loss stops the run with one line on stderr (exit 1); the last checkpoint is kept.
 """
 
@@ -112,8 +113,9 @@ class TrainConfig:
         return LossWeights(self.gamma, self.alpha, self.entropy_beta, self.value_coef, self.grad_clip)
 
 
-LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "td_error", "advantage_error", "entropy",
-               "greedy_mean_reward", "greedy_energy_per_bit_j", "greedy_c2_satisfied_fraction", "wall_time_s")
+LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "spatial_reward", "mean_degree", "td_error",
+               "advantage_error", "entropy", "greedy_mean_reward", "greedy_energy_per_bit_j",
+               "greedy_c2_satisfied_fraction", "wall_time_s")
 
 
 class TrainingError(RuntimeError):
@@ -239,7 +241,8 @@ class Trainer:
             else:
                 self._writer = SummaryWriter(str(self.out / "tb"))
         if self._writer:
-            tags = {"charts/mean_reward": "mean_reward", "losses/td_error": "td_error",
+            tags = {"charts/mean_reward": "mean_reward", "charts/spatial_reward": "spatial_reward",
+                    "charts/mean_degree": "mean_degree", "losses/td_error": "td_error",
                     "losses/advantage_error": "advantage_error", "losses/entropy": "entropy",
                     "charts/greedy_energy_per_bit_j": "greedy_energy_per_bit_j",
                     "charts/greedy_c2_satisfied_fraction": "greedy_c2_satisfied_fraction"}
@@ -287,7 +290,8 @@ class Trainer:
             for mean_reward in self.collector.finished:
                 self.episodes += 1
                 row: dict[str, Any] = {"episode": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
-                                       "mean_reward": mean_reward, "td_error": stats.td_error,
+                                       "mean_reward": mean_reward, "spatial_reward": stats.spatial_reward,
+                                       "mean_degree": stats.mean_degree, "td_error": stats.td_error,
                                        "advantage_error": stats.advantage_error, "entropy": stats.entropy,
                                        "greedy_mean_reward": "", "greedy_energy_per_bit_j": "",
                                        "greedy_c2_satisfied_fraction": ""}

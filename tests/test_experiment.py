@@ -19,6 +19,7 @@ from agents.experiment import (
     BASELINES,
     OURS,
     SEEDS,
+    TRAINING_METRICS,
     ExperimentJob,
     alpha_jobs,
     comparison_jobs,
@@ -61,7 +62,8 @@ def test_the_job_list_has_the_required_shape() -> None:
 
 
 def _summary(job: ExperimentJob, steps: int, reward: float) -> dict[str, object]:
-    return {"label": job.label, "steps": steps, "final": {"mean_reward": reward}}
+    final = dict.fromkeys(TRAINING_METRICS, 0.0) | {"spatial_reward": reward}
+    return {"label": job.label, "steps": steps, "final": final}
 
 
 def test_the_strongest_baseline_is_the_best_mean_final_reward_once_all_its_runs_exist() -> None:
@@ -76,12 +78,16 @@ def test_the_strongest_baseline_is_the_best_mean_final_reward_once_all_its_runs_
 def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path) -> None:
     out, runs = tmp_path / "marl", tmp_path / "runs"
     finished, interrupted = ExperimentJob("paper", "ia2c", ALPHA, 0), ExperimentJob("paper", "neurcomm", ALPHA, 1)
-    (out / finished.label).mkdir(parents=True)
-    (out / finished.label / "summary.json").write_text(json.dumps(_summary(finished, TINY.steps, 0.0)))
+    stale = ExperimentJob("paper", "dial", ALPHA, 0)                  # a summary by older code: a metric missing
+    for job, summary in ((finished, _summary(finished, TINY.steps, 0.0)),
+                         (stale, {"label": stale.label, "steps": TINY.steps, "final": {"mean_reward": 0.0}})):
+        (out / job.label).mkdir(parents=True)
+        (out / job.label / "summary.json").write_text(json.dumps(summary))
     Trainer(interrupted.config(dataclasses.replace(TINY, steps=60)), runs / interrupted.label).train()  # 1 of 3
-    patterns = [finished.label, interrupted.label]
+    patterns = [finished.label, interrupted.label, stale.label]
     outcomes = run_experiment(TINY, out, runs, workers=1, patterns=patterns, progress=False)
-    assert outcomes == {"skipped": [finished.label], "trained": [], "resumed": [interrupted.label], "failed": []}
+    assert outcomes == {"skipped": [finished.label], "trained": [stale.label], "resumed": [interrupted.label],
+                        "failed": []}
     rows = read_log(out / interrupted.label / "log.csv")
     assert [(r["episode"], r["env_steps"]) for r in rows] == [("1", "60"), ("2", "120"), ("3", "180")]
     summary = json.loads((out / interrupted.label / "summary.json").read_text())
@@ -110,6 +116,7 @@ def _write_synthetic(out: Path, best: str) -> None:
         for e in range(1, 21):
             reward = final * (1 - math.exp(-rate * e)) + 0.01 * rng.standard_normal()
             rows.append({"episode": e, "env_steps": 100 * e, "updates": e, "mean_reward": reward,
+                         "spatial_reward": 3 * reward, "mean_degree": 1.0 + 0.1 * e,
                          "td_error": error * (1 + 0.05 * job.seed), "advantage_error": 2 * error, "entropy": 1.0,
                          "greedy_mean_reward": reward, "greedy_energy_per_bit_j": 2e-5 / final,
                          "greedy_c2_satisfied_fraction": 1.0, "wall_time_s": e})
@@ -132,7 +139,7 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
     written = experiment_report.write_report(tmp_path / "ours", results, tmp_path / "docs")
     names = {p.name for p in written}
     assert {"marl.md", "learning_paper.png", "learning_dense_gts.png", "alpha_td_error.png",
-            "alpha_advantage_error.png", "alpha_reward.png"} <= names
+            "alpha_advantage_error.png", "alpha_reward.png", "alpha_spatial_reward.png", "alpha_degree.png"} <= names
     text = (tmp_path / "docs" / "marl.md").read_text()
     assert "**Verdict: the claim holds here**" in text and "72 of 72 planned jobs" in text
     assert "**commnet**" in text and "| `hover` | records (quick) | 2 | 28.000 (28.000 – 28.000)" in text
@@ -154,3 +161,17 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main(["report", "--out", str(tmp_path)]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 3 and "--jobs" in lines[0] and "--only" in lines[1] and "no finished job" in lines[2]
+
+
+def test_the_behaviour_sentence_reports_first_and_final_values_and_names_clustering_only_when_seen() -> None:
+    import pandas as pd
+
+    def logs(degree_end: float) -> pd.DataFrame:
+        rows = [{"label": f"r{r}", "episode": e, "spatial_reward": 0.1 + 0.1 * e, "mean_reward": 0.03 - 0.001 * e,
+                 "mean_degree": 1.0 + (degree_end - 1.0) * e / 9} for r in range(2) for e in range(10)]
+        return pd.DataFrame(rows)
+
+    clustered = experiment_report.behaviour_sentence(logs(8.0))
+    assert "Over all 2 runs" in clustered and "neighbours per UAV 1 → 8 (+700 %)" in clustered
+    assert "M23 reward 0.1 → 1 (+900 %)" in clustered and "learned to cluster" in clustered
+    assert "learned to cluster" not in experiment_report.behaviour_sentence(logs(0.5))
