@@ -172,6 +172,12 @@ def read_summaries(out: Path) -> dict[str, dict[str, Any]]:
     return found
 
 
+def is_finished(summary: dict[str, Any] | None, steps: int) -> bool:
+    """Whether ``summary`` is of a run finished with ``steps`` env-steps by the current code (every metric of
+    ``TRAINING_METRICS`` present)."""
+    return summary is not None and summary["steps"] == steps and set(TRAINING_METRICS) <= set(summary["final"])
+
+
 def strongest_baseline(summaries: dict[str, dict[str, Any]], steps: int) -> str | None:
     """The baseline with the highest mean over ``SEEDS`` of the final M23 reward (the objective the methods are
     trained on) on ``ALPHA_FAMILY`` at ``ALPHA`` (ties: the first in ``METHODS`` order), once every one of those
@@ -179,7 +185,7 @@ def strongest_baseline(summaries: dict[str, dict[str, Any]], steps: int) -> str 
     means = {}
     for method in BASELINES:
         runs = [summaries.get(ExperimentJob(ALPHA_FAMILY, method, ALPHA, s).label) for s in SEEDS]
-        if any(r is None or r["steps"] != steps for r in runs):
+        if not all(is_finished(r, steps) for r in runs):
             return None
         means[method] = sum(r["final"]["spatial_reward"] for r in runs) / len(runs)  # type: ignore[index]
     return max(BASELINES, key=lambda m: means[m])
@@ -218,12 +224,10 @@ def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Out
     """
     cfg = job.config(base)
     summary_path = out / job.label / "summary.json"
-    stale = False
-    if summary_path.exists():
-        summary = json.loads(summary_path.read_text())
-        stale = not set(TRAINING_METRICS) <= set(summary["final"])
-        if summary["steps"] == cfg.steps and not stale:
-            return "skipped"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
+    if is_finished(summary, cfg.steps):
+        return "skipped"
+    stale = summary is not None and not is_finished(summary, summary["steps"])
     run_dir = runs / job.label
     if stale and run_dir.exists():
         shutil.rmtree(run_dir)                 # trained by older code (its log lacks columns): train afresh

@@ -73,6 +73,8 @@ def test_the_strongest_baseline_is_the_best_mean_final_reward_once_all_its_runs_
     assert strongest_baseline(summaries, 200) is None                      # another budget
     del summaries[runs[0].label]
     assert strongest_baseline(summaries, 100) is None                      # a run missing
+    summaries[runs[0].label] = {"label": runs[0].label, "steps": 100, "final": {"mean_reward": 9.0}}
+    assert strongest_baseline(summaries, 100) is None                      # a run by older code
 
 
 def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path) -> None:
