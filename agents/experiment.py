@@ -66,7 +66,8 @@ STEPS = 288_000
 """Env-steps per job: 75 updates of 120 slots x 32 copies (sized from measured throughput: docs/marl.md)."""
 BASE = TrainConfig(ris_mode="gradient", num_envs=32, steps=STEPS, threads=1)
 """Every job's training configuration but method, scenario, alpha and seed (the paper's local observation,
-H = 64, the ``gradient`` RIS mode: the ``full`` mode trains 6x slower, docs/performance.md)."""
+H = 64, the ``gradient`` RIS mode, two slopes per UAV instead of the ``full`` mode's M phases: the committed
+runs were sized with it, docs/marl.md)."""
 FINAL_FRACTION = 0.1
 """"Final" training metrics are means over the last this fraction of a run's episodes (at least one)."""
 MAX_LOG_ROWS = 400

@@ -264,9 +264,10 @@ def training_table(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def behaviour_sentence(logs: pd.DataFrame) -> str:
+def behaviour_sentence(logs: pd.DataFrame, explain: bool = True) -> str:
     """First against final values (means over the runs in ``logs``: first episode, and last ``FINAL_FRACTION``) of
-    the M23 reward, the local M22 reward and the neighbour count, and what their directions say."""
+    the M23 reward, the local M22 reward and the neighbour count, and what their directions say (why, when
+    ``explain``)."""
     first = logs.sort_values("episode").groupby("label").head(1)
     final = pd.DataFrame([run.dropna(subset=["spatial_reward"]).tail(max(1, round(FINAL_FRACTION * len(run))))
                           .mean(numeric_only=True) for _, run in logs.groupby("label")])
@@ -277,10 +278,11 @@ def behaviour_sentence(logs: pd.DataFrame) -> str:
     text = (f"Over all {logs['label'].nunique()} runs, first episode → final: " + "; ".join(parts) + ".")
     (s0, s1), (r0, r1), (d0, d1) = change.values()
     if s1 > s0 and r1 < r0 and d1 > d0:
-        text += (" The methods raise the objective they are trained on while the fleet delivers fewer bits per "
-                 "joule: M23 adds a neighbour's reward only while the M21 graph connects the two (alpha^inf = 0), "
-                 "so flying together raises every UAV's return whatever it delivers. The policies learned to "
-                 "cluster.")
+        if explain:
+            text += (" The methods raise the objective they are trained on while the fleet delivers fewer bits per "
+                     "joule: M23 adds a neighbour's reward only while the M21 graph connects the two (alpha^inf = 0), "
+                     "so flying together raises every UAV's return whatever it delivers.")
+        text += " The policies learned to cluster."
     return text + "\n"
 
 
@@ -408,7 +410,10 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         sections += [f"{OURS} and the strongest baseline, **{baseline}** (the highest mean final M23 reward over "
                      f"seeds among the five baselines on {ALPHA_FAMILY} at alpha = {ALPHA}).\n",
                      *(f"![{label} per alpha](marl/{name})\n" for _, label, name in ALPHA_FIGURES),
-                     "\n".join(lines) + "\n"]
+                     "\n".join(lines) + "\n",
+                     *(f"alpha = {a:g} ({OURS} and {baseline}): "
+                       + behaviour_sentence(sub[sub["alpha"] == a], explain=False)
+                       for a in ALPHA_STUDY if (sub["alpha"] == a).any())]
     text += ["## The paper's claim\n",
              "\"Ours learns fastest and reaches the highest reward and lowest errors.\"\n",
              claim_paragraph(tables, alpha_table, baseline), *sections]

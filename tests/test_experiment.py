@@ -146,6 +146,7 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
     assert "**Verdict: the claim holds here**" in text and "72 of 72 planned jobs" in text
     assert "**commnet**" in text and "| `hover` | records (quick) | 2 | 28.000 (28.000 – 28.000)" in text
     assert "at 3 of 3 alpha values" in text
+    assert all(f"alpha = {a:g} (neurcomm and commnet): Over all" in text for a in (0.8, 0.9, 1.0))
 
     _write_synthetic(tmp_path / "theirs", "commnet")                  # the same data, another method best
     runs, logs = experiment_report.load_runs(tmp_path / "theirs")
