@@ -89,7 +89,8 @@ def policy_record(policy: Method, meta: dict[str, Any], half: bool = True) -> di
     s = policy.space
     return {"format": POLICY_FORMAT, "method": policy.name, "hidden": policy.hidden, "num_uavs": policy.num_uavs,
             "obs_dim": policy.obs_dim, "num_ma": s.num_ma, "num_gts": s.num_gts, "phase_dim": s.phase_dim,
-            "slot_min_s": s.slot_min_s, "slot_max_s": s.slot_max_s, "meta": dict(meta), "state": state}
+            "slot_min_s": s.slot_min_s, "slot_max_s": s.slot_max_s, "periodic_phases": s.periodic_phases,
+            "meta": dict(meta), "state": state}
 
 
 def policy_from_record(record: dict[str, Any], source: str) -> Method:
@@ -97,7 +98,8 @@ def policy_from_record(record: dict[str, Any], source: str) -> Method:
     if record.get("format") != POLICY_FORMAT or record.get("method") not in METHODS:
         raise CheckpointError(source, "format", f"expected {POLICY_FORMAT} with a known method")
     space = ActionSpace(num_ma=record["num_ma"], num_gts=record["num_gts"], phase_dim=record["phase_dim"],
-                        slot_min_s=record["slot_min_s"], slot_max_s=record["slot_max_s"])
+                        slot_min_s=record["slot_min_s"], slot_max_s=record["slot_max_s"],
+                        periodic_phases=record.get("periodic_phases", False))   # files before it had Beta phases
     policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"])
     policy.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in record["state"].items()})
     return policy

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from agents import solver as marl_solver
-from agents.checkpoint import load
+from agents.checkpoint import load, policy_from_record
 from agents.rollout import greedy_episode
 from agents.train import LOG_COLUMNS, TrainConfig, Trainer, TrainingError, main
 from sagin_bench.env import Actions, BatchedEnv
@@ -105,12 +105,14 @@ def test_bad_cli_input_is_one_line_and_exit_2(tmp_path: Path, capsys, argv: list
 
 def test_cli_trains_exports_and_the_policy_file_loads(tmp_path: Path, capsys) -> None:
     out = tmp_path / "run"
-    assert main(["--method", "ia2c", "--scenario", "paper", "--ris-mode", "aligned", "--num-envs", "2",
+    assert main(["--method", "ia2c", "--scenario", "paper", "--ris-mode", "full", "--num-envs", "2",
                  "--rollout", "30", "--hidden", "8", "--steps", "60", "--threads", "1", "--quiet",
                  "--out", str(out), "--export", str(tmp_path / "p.pt")]) == 0
     assert '"updates": 1' in capsys.readouterr().out
     record = load(tmp_path / "p.pt")
     assert record["method"] == "ia2c" and record["state"]["lstm.weight"].dtype == torch.float16
+    policy = policy_from_record(record, "p.pt")                  # the full mode's wrapped-Gaussian phase head
+    assert policy.space.periodic_phases and policy.actor.angle_mean.weight.shape[-1] == 256
     assert "python -m agents.train --method ia2c" in (tmp_path / "p.json").read_text()
 
 
