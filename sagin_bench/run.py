@@ -61,11 +61,18 @@ def parse_range(text: str, flag: str) -> list[int]:
     return sorted(values)
 
 
+GENERATED_PATHS = ("results", "docs/results", "agents/checkpoints")
+"""Committed outputs of the project's own commands (``make results``, ``make marl-experiments``, ``make retrain``).
+A change there is what a run writes, not the code it ran, so it does not make a commit ``-dirty``."""
+
+
 def git_commit() -> str:
-    """The checkout's commit (``-dirty`` when tracked files changed), or ``unknown`` outside git."""
+    """The checkout's commit (``-dirty`` when tracked files outside ``GENERATED_PATHS`` changed), or ``unknown``
+    outside git."""
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                *(f":(exclude){p}" for p in GENERATED_PATHS)], cwd=REPO,
                                capture_output=True, text=True, check=True).stdout.strip()
         return head.stdout.strip() + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):

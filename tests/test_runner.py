@@ -7,10 +7,12 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
+from sagin_bench import run as run_module
 from sagin_bench.evaluate.__main__ import main as evaluate_main
 from sagin_bench.results import KEY_COLUMNS, TIMING_COLUMNS, ResultStore
 from sagin_bench.run import main as run_main
@@ -197,3 +199,23 @@ def test_argument_errors_are_one_line(args, message, capsys) -> None:
     assert run_main(args) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and message in err, err
+
+
+def test_git_commit_is_dirty_for_code_changes_but_not_for_generated_outputs(tmp_path: Path,
+                                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    repo = tmp_path / "repo"
+    for path in ("sagin_bench/x.py", "results/r.csv", "agents/checkpoints/p.json"):
+        (repo / path).parent.mkdir(parents=True, exist_ok=True)
+        (repo / path).write_text("0\n")
+    git = lambda *a: subprocess.run(["git", *a], cwd=repo, check=True, capture_output=True)  # noqa: E731
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "init")
+    monkeypatch.setattr(run_module, "REPO", repo)
+    head = run_module.git_commit()
+    assert len(head) == 40
+    (repo / "results/r.csv").write_text("1\n")
+    (repo / "agents/checkpoints/p.json").write_text("1\n")
+    assert run_module.git_commit() == head                          # a run's outputs changed: still clean
+    (repo / "sagin_bench/x.py").write_text("1\n")
+    assert run_module.git_commit() == head + "-dirty"
