@@ -264,18 +264,16 @@ def training_table(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def behaviour_sentence(logs: pd.DataFrame, explain: bool = True) -> str:
-    """First against final values (means over the runs in ``logs``: first episode, and last ``FINAL_FRACTION``) of
-    the M23 reward, the local M22 reward and the neighbour count, and what their directions say (why, when
-    ``explain``)."""
-    first = logs.sort_values("episode").groupby("label").head(1)
-    final = pd.DataFrame([run.dropna(subset=["spatial_reward"]).tail(max(1, round(FINAL_FRACTION * len(run))))
-                          .mean(numeric_only=True) for _, run in logs.groupby("label")])
-    change = {k: (float(first[k].mean()), float(final[k].mean())) for k in ("spatial_reward", "mean_reward",
+def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame, explain: bool = True) -> str:
+    """First against final values, each the mean over ``runs``, of the M23 reward, the local M22 reward and the
+    neighbour count, and what their directions say (why, when ``explain``). First: each run's first log row in
+    ``logs``; final: the runs' final metrics (their summaries)."""
+    first = logs[logs["label"].isin(runs["label"])].sort_values("episode").groupby("label").head(1)
+    change = {k: (float(first[k].mean()), float(runs[k].mean())) for k in ("spatial_reward", "mean_reward",
                                                                            "mean_degree")}
     parts = [f"{name} {a:.4g} → {b:.4g} ({100 * (b / a - 1):+.0f} %)" for name, (a, b) in
              zip(("M23 reward", "local M22 reward", "neighbours per UAV"), change.values(), strict=True)]
-    text = (f"Over all {logs['label'].nunique()} runs, first episode → final: " + "; ".join(parts) + ".")
+    text = (f"Over all {len(runs)} runs, first episode → final: " + "; ".join(parts) + ".")
     (s0, s1), (r0, r1), (d0, d1) = change.values()
     if s1 > s0 and r1 < r0 and d1 > d0:
         if explain:
@@ -383,7 +381,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         tables[family] = (table, level)
         plot_learning(fam_logs, family, figures / f"learning_{family}.png")
         sections += [f"## {family}\n", f"![{family}: learning curves](marl/learning_{family}.png)\n",
-                     behaviour_sentence(fam_logs), training_table(table),
+                     behaviour_sentence(runs[sel], fam_logs), training_table(table),
                      f"Greedy policies after training beside the solvers of `{results}/records.parquet` on "
                      f"{family} instance {int(first['instance'])} (best energy per bit first):\n",
                      energy_table(table, reference_solvers(results, family, int(first["instance"])))]
@@ -412,7 +410,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
                      *(f"![{label} per alpha](marl/{name})\n" for _, label, name in ALPHA_FIGURES),
                      "\n".join(lines) + "\n",
                      *(f"alpha = {a:g} ({OURS} and {baseline}): "
-                       + behaviour_sentence(sub[sub["alpha"] == a], explain=False)
+                       + behaviour_sentence(study[study["alpha"] == a], sub, explain=False)
                        for a in ALPHA_STUDY if (sub["alpha"] == a).any())]
     text += ["## The paper's claim\n",
              "\"Ours learns fastest and reaches the highest reward and lowest errors.\"\n",

@@ -10,6 +10,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -167,14 +168,15 @@ def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 def test_the_behaviour_sentence_reports_first_and_final_values_and_names_clustering_only_when_seen() -> None:
-    import pandas as pd
-
     def logs(degree_end: float) -> pd.DataFrame:
         rows = [{"label": f"r{r}", "episode": e, "spatial_reward": 0.1 + 0.1 * e, "mean_reward": 0.03 - 0.001 * e,
                  "mean_degree": 1.0 + (degree_end - 1.0) * e / 9} for r in range(2) for e in range(10)]
         return pd.DataFrame(rows)
 
-    clustered = experiment_report.behaviour_sentence(logs(8.0))
+    def final(log: pd.DataFrame) -> pd.DataFrame:       # a summary's final metrics: here the last of 10 episodes
+        return log.sort_values("episode").groupby("label").tail(1)
+
+    clustered = experiment_report.behaviour_sentence(final(logs(8.0)), logs(8.0))
     assert "Over all 2 runs" in clustered and "neighbours per UAV 1 → 8 (+700 %)" in clustered
     assert "M23 reward 0.1 → 1 (+900 %)" in clustered and "learned to cluster" in clustered
-    assert "learned to cluster" not in experiment_report.behaviour_sentence(logs(0.5))
+    assert "learned to cluster" not in experiment_report.behaviour_sentence(final(logs(0.5)), logs(0.5))
