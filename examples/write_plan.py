@@ -10,11 +10,13 @@ raised where M4 requires. Score the result with ``python -m sagin_bench.evaluate
 
 from __future__ import annotations
 
-import argparse
+import sys
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from sagin_bench.errors import ArgumentParser, cli_entry, cli_int
 from sagin_bench.physics.kinematics import (
     apply_moves,
     fleet_slot_duration_s,
@@ -28,7 +30,7 @@ from sagin_bench.scenario import load_scenario
 from sagin_bench.system import SystemModel
 
 
-def write_plan(family: str, instance: int) -> Plan:
+def write_plan(family: str, instance: int | None) -> Plan:
     """Build the plan described in the module docstring."""
     sc = load_scenario(family, instance)
     model = SystemModel.build(sc)
@@ -57,18 +59,23 @@ def write_plan(family: str, instance: int) -> Plan:
             out[key].append(value)
     arrays = {key: torch.stack(values).numpy() for key, values in out.items()}
     arrays["slot_s"] = np.asarray(arrays["slot_s"], dtype=np.float64)
-    return Plan(**arrays, solver="examples/write_plan.py", meta={"family": family, "instance": instance})
+    return Plan(**arrays, solver="examples/write_plan.py", meta={"family": sc.family, "instance": sc.instance})
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scenario", default="dense_gts")
-    parser.add_argument("--instance", type=int, default=0)
+@cli_entry
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; bad arguments are one line on stderr and exit status 2, as in the package's own tools."""
+    parser = ArgumentParser(prog="examples/write_plan.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--scenario", default="dense_gts", help="family name, family TOML or sagin-scenario/1 JSON")
+    parser.add_argument("--instance", type=cli_int, default=None, help="instance number (default 0)")
     parser.add_argument("--out", required=True, help="output path, .json or .npz")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    if Path(args.out).suffix not in (".json", ".npz"):
+        parser.error(f"--out {args.out}: must end in .json or .npz")
     save_plan(write_plan(args.scenario, args.instance), args.out)
     print(f"wrote {args.out}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -70,6 +70,29 @@ def cli_entry(main: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+MAX_CLI_INT = 2**31 - 1
+"""Largest integer a command-line flag accepts (instances, seeds, sizes)."""
+
+
+def parse_cli_int(text: str, limit: int = MAX_CLI_INT) -> int:
+    """A non-negative integer written in ASCII digits only, at most ``limit``; anything else (``1_0``, ``+3``,
+    `` 3 ``, ``٣``, ``1e3``) is a ``ValueError`` saying what is accepted."""
+    if not (text.isascii() and text.isdigit()):
+        raise ValueError(f"{text!r} is not a whole number written in the digits 0-9")
+    value = int(text)
+    if value > limit:
+        raise ValueError(f"{text} exceeds {limit}")
+    return value
+
+
+def cli_int(text: str) -> int:
+    """``argparse`` type of an integer flag: ``parse_cli_int`` (errors become one-line usage errors)."""
+    try:
+        return parse_cli_int(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """``argparse`` whose usage errors are one-line ``InputError``s (exit 2 through ``cli_entry``)."""
 

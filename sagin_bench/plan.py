@@ -2,12 +2,15 @@
 
 Reading is strict and never repairs: an unknown or missing key, a wrong dtype or shape, NaN or
 infinity, a pickled .npz, or an index that cannot be scored (an MA position or a vote out of range,
-a start that is not the scenario's) is a ``PlanError`` naming the file and the key.
+a start that is not the scenario's) is a ``PlanError`` naming the file and the key. A plan built in
+memory goes through the same checks (``check_plan``) before it is scored. Only regular files of at most
+``MAX_FILE_BYTES`` are read, and a .npz member's header is checked before its array is allocated.
 """
 
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -15,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import PlanError
-from .strictjson import read_json
+from .strictjson import MAX_FILE_BYTES, check_regular_file, parse_json, read_json
 
 if TYPE_CHECKING:
     from .scenario import Scenario
@@ -127,6 +130,25 @@ def _check_shapes(arrays: dict[str, np.ndarray], source: str) -> None:
         raise PlanError(source, "phases", f"shape {arrays['phases'].shape} does not match N = {n}, J = {j}")
 
 
+def _checked_plan(arrays: dict[str, object], solver: object, meta: object, source: str) -> Plan:
+    """The one validation of a plan's content, for loaded documents and in-memory ``Plan``s alike."""
+    checked = {key: _as_array(arrays[key], key, source) for key in ARRAY_KEYS}
+    _check_shapes(checked, source)
+    if solver is not None and not isinstance(solver, str):
+        raise PlanError(source, "solver", f"must be a string (got {type(solver).__name__})")
+    if meta is not None and not isinstance(meta, dict):
+        raise PlanError(source, "meta", f"must be an object (got {type(meta).__name__})")
+    return Plan(solver=solver, meta=meta, **checked)
+
+
+def check_plan(plan: Plan, source: str) -> Plan:
+    """Validate a ``Plan`` built in memory exactly as a loaded one (dtypes, shapes, finite values); returns it with
+    int64 / float64 arrays. ``evaluate`` calls it on every plan it is given."""
+    if not isinstance(plan, Plan):
+        raise PlanError(source, "<root>", f"must be a Plan (got {type(plan).__name__})")
+    return _checked_plan({key: getattr(plan, key) for key in ARRAY_KEYS}, plan.solver, plan.meta, source)
+
+
 def plan_from_dict(doc: object, source: str) -> Plan:
     """Validate a sagin-plan/1 document (JSON-decoded or .npz contents) into a ``Plan``."""
     if not isinstance(doc, dict):
@@ -139,14 +161,7 @@ def plan_from_dict(doc: object, source: str) -> Plan:
     for key in ARRAY_KEYS:
         if key not in doc:
             raise PlanError(source, key, "missing key")
-    arrays = {key: _as_array(doc[key], key, source) for key in ARRAY_KEYS}
-    _check_shapes(arrays, source)
-    solver, meta = doc.get("solver"), doc.get("meta")
-    if solver is not None and not isinstance(solver, str):
-        raise PlanError(source, "solver", f"must be a string (got {type(solver).__name__})")
-    if meta is not None and not isinstance(meta, dict):
-        raise PlanError(source, "meta", f"must be an object (got {type(meta).__name__})")
-    return Plan(solver=solver, meta=meta, **arrays)
+    return _checked_plan(doc, doc.get("solver"), doc.get("meta"), source)
 
 
 def check_plan_fits(plan: Plan, scenario: Scenario, source: str) -> None:
@@ -170,8 +185,8 @@ def check_plan_fits(plan: Plan, scenario: Scenario, source: str) -> None:
             i, uav = (int(v) for v in bad[0])
             raise PlanError(source, f"{key}[{i}][{uav}]", f"slot {i + 1}, UAV {uav}: {what} {int(arr[i, uav])} "
                             f"outside 0..{limit - 1} ({code}; {len(bad)} such entries)")
-    if (plan.slot_s <= 0).any():
-        i = int(np.argwhere(plan.slot_s <= 0)[0][0])
+    if not (plan.slot_s > 0).all():     # NaN-safe: a NaN duration is not positive either
+        i = int(np.argwhere(~(plan.slot_s > 0))[0][0])
         raise PlanError(source, f"slot_s[{i}]", f"slot {i + 1} lasts {plan.slot_s[i]} s; durations must be positive")
     start_cells = np.asarray(scenario.uavs.start_cells)
     start_levels = np.asarray(scenario.uavs.start_levels)
@@ -187,15 +202,43 @@ def load_plan(path: str | Path) -> Plan:
     """Read a plan from ``.json`` or ``.npz`` (loaded with ``allow_pickle=False``)."""
     path = Path(path)
     source = str(path)
+    check_regular_file(path, PlanError)
     if path.suffix == ".npz":
         return plan_from_dict(_read_npz(path, source), source)
     return plan_from_dict(read_json(path, PlanError), source)
+
+
+_NPZ_HEADERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}
+
+
+def _check_npz_members(path: Path, source: str) -> None:
+    """Every member of the archive must be a .npy array whose header declares at most ``MAX_FILE_BYTES``, checked
+    from the headers alone before anything is allocated (a member may claim 10^12 floats)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            for info in archive.infolist():
+                key = info.filename.removesuffix(".npy")
+                if info.file_size > MAX_FILE_BYTES:
+                    raise PlanError(source, key, f"holds {info.file_size:,} bytes uncompressed; at most "
+                                    f"{MAX_FILE_BYTES:,} are read")
+                with archive.open(info) as member:
+                    version = np.lib.format.read_magic(member)
+                    if version not in _NPZ_HEADERS:
+                        raise PlanError(source, key, f"unsupported .npy format version {version}")
+                    shape, _, dtype = _NPZ_HEADERS[version](member)
+                nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                if not dtype.hasobject and nbytes > info.file_size:   # object arrays: np.load refuses the pickle
+                    raise PlanError(source, key, f"declares shape {shape} ({nbytes:,} bytes) but holds "
+                                    f"{info.file_size:,} bytes")
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as err:
+        raise PlanError(source, "<npz>", f"not a readable .npz: {err}") from None
 
 
 def _read_npz(path: Path, source: str) -> dict[str, Any]:
     with open(path, "rb") as fh:
         if fh.read(4) != b"PK\x03\x04":
             raise PlanError(source, "<npz>", "not a .npz file (no zip header)")
+    _check_npz_members(path, source)
     try:
         with np.load(path, allow_pickle=False) as npz:
             doc: dict[str, Any] = {key: npz[key] for key in npz.files}
@@ -212,10 +255,7 @@ def _read_npz(path: Path, source: str) -> dict[str, Any]:
                 raise PlanError(source, key, "must be a 0-d string array in a .npz")
             doc[key] = str(value)
     if "meta" in doc:
-        try:
-            doc["meta"] = json.loads(doc["meta"])
-        except json.JSONDecodeError:
-            raise PlanError(source, "meta", "must hold a JSON object in a .npz") from None
+        doc["meta"] = parse_json(doc["meta"], f"{source} (meta)", PlanError)
     return doc
 
 
@@ -223,14 +263,17 @@ def save_plan(plan: Plan, path: str | Path) -> None:
     """Write a plan as ``.json`` or ``.npz`` (by suffix), atomically (temporary file, then rename)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    if path.suffix == ".npz":
-        extra: dict[str, Any] = {"format": np.array(PLAN_FORMAT)}
-        if plan.solver is not None:
-            extra["solver"] = np.array(plan.solver)
-        if plan.meta is not None:
-            extra["meta"] = np.array(json.dumps(plan.meta))
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **{key: getattr(plan, key) for key in ARRAY_KEYS}, **extra)
-    else:
-        tmp.write_text(json.dumps(plan.to_json_dict()) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    try:
+        if path.suffix == ".npz":
+            extra: dict[str, Any] = {"format": np.array(PLAN_FORMAT)}
+            if plan.solver is not None:
+                extra["solver"] = np.array(plan.solver)
+            if plan.meta is not None:
+                extra["meta"] = np.array(json.dumps(plan.meta))
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **{key: getattr(plan, key) for key in ARRAY_KEYS}, **extra)
+        else:
+            tmp.write_text(json.dumps(plan.to_json_dict()) + "\n", encoding="utf-8")
+        tmp.replace(path)
+    except OSError as err:      # name the file the user asked for, not the temporary one
+        raise PlanError(str(path), "<file>", f"cannot be written ({err.strerror or err})") from None

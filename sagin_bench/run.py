@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from . import __version__
 from .bound import energy_per_bit_bound
-from .errors import ArgumentParser, InputError, cli_entry
+from .errors import MAX_CLI_INT, ArgumentParser, InputError, cli_entry, cli_int, parse_cli_int
 from .evaluate import evaluate
 from .plan import save_plan
 from .results import Job, ResultStore, aggregate, config_hash, evaluation_columns, trace_of
@@ -46,18 +46,19 @@ MAX_RANGE = 100_000
 
 
 def parse_range(text: str, flag: str) -> list[int]:
-    """``"0-4"``, ``"0,2,5"``, ``"3"`` or ``"0-2,7"`` -> sorted distinct non-negative integers."""
+    """``"0-4"``, ``"0,2,5"``, ``"3"`` or ``"0-2,7"`` -> sorted distinct non-negative integers (ASCII digits only,
+    each at most ``MAX_CLI_INT``; no spaces, signs or underscores)."""
     values: set[int] = set()
     try:
         for part in text.split(","):
-            lo, sep, hi = part.strip().partition("-")
-            first, last = int(lo), int(hi) if sep else int(lo)
+            lo, sep, hi = part.partition("-")
+            first, last = parse_cli_int(lo), parse_cli_int(hi) if sep else parse_cli_int(lo)
             if first < 0 or last < first or last - first + len(values) >= MAX_RANGE:
                 raise ValueError
             values.update(range(first, last + 1))
     except ValueError:
-        raise RunError(flag, text, f"must be like 0-4, 0,2,5 or 3 (non-negative, low-high, at most {MAX_RANGE} "
-                       "values)") from None
+        raise RunError(flag, text, f"must be like 0-4, 0,2,5 or 3 (digits 0-9, each at most {MAX_CLI_INT}, "
+                       f"low-high, at most {MAX_RANGE} values)") from None
     return sorted(values)
 
 
@@ -215,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="results directory (records.parquet, records.csv, traces/); the committed records are "
                    "in results/ (make results)")
     p.add_argument("--save-plans", action="store_true", help="store every plan as DIR/plans/*.npz")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes (local executor)")
+    p.add_argument("--jobs", type=cli_int, default=1, help="worker processes (local executor)")
     p.add_argument("--executor", default="local", help="local | ray")
     p.add_argument("--traces", default="first", help="plot traces to keep: first (each solver's first instance "
                    "and seed of this sweep, what the report draws), all, or none")

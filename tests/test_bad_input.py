@@ -1,6 +1,7 @@
 """Bad input: exit code 2 and one line naming the file and the key; never a traceback, never a repair."""
 
 import copy
+import dataclasses
 import json
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from sagin_bench.scenario.family import FAMILY_DIR
 from tests.conftest import hover_plan, tiny_doc, tiny_scenario
 
 PAPER_TOML = (FAMILY_DIR / "paper.toml").read_text()
+ROOT = FAMILY_DIR.parent.parent
 
 
 def _edit_toml(text: str, old: str, new: str) -> str:
@@ -379,3 +381,200 @@ def test_fuzzed_family_numbers_raise_only_scenario_error(path, value) -> None:
         assert str(err).startswith("fuzz.toml") and "\n" not in str(err)
     else:
         assert sc.num_uavs >= 1
+
+
+# ---- issue 15: the hostile pass ---------------------------------------------------------------------
+
+def test_in_memory_plan_is_validated_like_a_loaded_one() -> None:
+    """A NaN duration in a plan built in memory was scored feasible with NaN energy (evaluate re-checked nothing)."""
+    sc = tiny_scenario()
+    plan = hover_plan(sc)
+    plan.slot_s[0] = np.nan
+    with pytest.raises(PlanError, match=r"^plan: slot_s\[0\]: must be finite"):
+        evaluate(sc, plan)
+    plan = hover_plan(sc)
+    plan.phases[1, 0, 2] = np.inf     # was blamed on "the scenario's radio values"
+    with pytest.raises(PlanError, match=r"phases\[1\]\[0\]\[2\]: must be finite"):
+        evaluate(sc, plan, source="mine")
+    float_cells = dataclasses.replace(hover_plan(sc), cells=hover_plan(sc).cells.astype(float))
+    with pytest.raises(PlanError, match="cells: must hold integers"):
+        evaluate(sc, float_cells)
+
+
+BAD_FLOATS = st.sampled_from([np.nan, np.inf, -np.inf, 1e308, -1e308, 1e-300, 0.0, -1.0, 5e-324, 10.0])
+
+
+@settings(max_examples=150, deadline=None)
+@given(slot=st.lists(BAD_FLOATS | st.floats(0.5, 4.0), min_size=3, max_size=3),
+       phase=BAD_FLOATS | st.floats(-4.0, 4.0), move=st.booleans(), level=st.integers(-5, 200))
+def test_evaluator_never_calls_a_non_finite_score_feasible(slot, phase, move, level) -> None:
+    """Plans built in memory with NaN, infinity and absurd values: refused, or scored with every metric finite,
+    or marked infeasible with the non-finite metrics listed as undefined (printed as null)."""
+    plan = hover_plan(TINY)
+    plan.slot_s[:] = slot
+    plan.phases[0, 1, 3] = phase
+    if move:
+        plan.cells[1:, 0] = [1, 0]
+        plan.levels[2:, 1] = level
+    try:
+        ev = evaluate(TINY, plan)
+    except PlanError as err:
+        assert "\n" not in str(err)
+        return
+    doc = ev.to_json_dict()
+    json.dumps(doc, allow_nan=False)                       # never a partial JSON
+    numbers = [ev.energy_j, ev.mission_time_s, ev.c2_shortfall_bits, *ev.bits_per_gt, *ev.energy_per_uav_j,
+               *(v.amount for v in ev.violations)]
+    finite = all(np.isfinite(numbers)) and all(x is None or np.isfinite(x)
+                                               for x in (ev.energy_per_bit_j, ev.energy_per_useful_bit_j))
+    assert finite == (not ev.undefined)
+    if ev.feasible:
+        assert finite and np.isfinite(slot).all()
+
+
+def test_infinite_result_is_null_with_the_reason(tiny_files, tmp_path, capsys) -> None:
+    """evaluate --json printed a partial ``{"energy_j": `` and raised on slot_s = 1e308."""
+    scenario_path, doc = tiny_files
+    doc["slot_s"] = [1e308] * 3
+    plan_path = tmp_path / "plan.json"
+    plan_path.write_text(json.dumps(doc))
+    assert evaluate_main(["--scenario", str(scenario_path), "--plan", str(plan_path), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["energy_j"] is None and result["mission_time_s"] is None and result["feasible"] is False
+    assert "overflows" in result["undefined"]["energy_j"] and "mission_time_s" in result["undefined"]
+
+
+@pytest.mark.parametrize("name", ["../../ESCAPED", "sub/dir", "a.b", "", "x" * 65])
+def test_family_name_must_be_an_identifier(name, tmp_path, capsys) -> None:
+    path = tmp_path / "evil.toml"
+    path.write_text(_edit_toml(PAPER_TOML, 'name = "paper"', f"name = {json.dumps(name)}"))
+    assert scenario_main(["show", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"error: {path}: name: "), err
+
+
+def test_scenario_family_name_must_be_an_identifier(tmp_path, capsys) -> None:
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(tiny_doc(family="../../ESCAPED")))
+    assert scenario_main(["show", str(path)]) == 2
+    assert f"error: {path}: family: " in capsys.readouterr().err
+
+
+def test_non_finite_extra_is_refused(tmp_path, capsys) -> None:
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(tiny_doc(extra={"x": 1.0})).replace('"x": 1.0', '"x": 1e400'))
+    assert scenario_main(["show", str(path), "--json"]) == 2
+    assert "beyond the float64 range" in capsys.readouterr().err
+    with pytest.raises(ScenarioError, match=r"^mem: extra: .*finite"):
+        scenario_from_dict(tiny_doc(extra={"deep": [{"x": float("inf")}]}), "mem")
+
+
+@pytest.mark.parametrize("text", ["1_0", "+3", " 3 ", "3 ", "\u0663", "1e3", "-1", "2147483648", "0x3", "", "3-"])
+def test_instances_and_seeds_are_strict_integers(text) -> None:
+    from sagin_bench.run import RunError, parse_range
+
+    with pytest.raises(RunError, match="--seeds: "):
+        parse_range(text, "--seeds")
+    assert parse_range("0-2,7", "--seeds") == [0, 1, 2, 7]
+
+
+@pytest.mark.parametrize("text", ["\u0663", "1_0", "+3", "99999999999999999999"])
+def test_instance_flags_are_strict_integers(text, tiny_files, capsys) -> None:
+    scenario_path, _ = tiny_files
+    assert scenario_main(["show", str(scenario_path), "--instance", text]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--instance" in err
+
+
+def _deep(depth: int) -> str:
+    return "[" * depth + "]" * depth
+
+
+def test_deep_json_is_refused(tiny_files, tmp_path, capsys) -> None:
+    scenario_path, doc = tiny_files
+    deep_scenario = tmp_path / "deep.json"
+    deep_scenario.write_text(json.dumps(tiny_doc(extra={"x": 0})).replace('"x": 0', f'"x": {_deep(100_000)}'))
+    assert scenario_main(["show", str(deep_scenario)]) == 2
+    assert f"{deep_scenario}: <json>: nested 100002 deep" in capsys.readouterr().err
+    deep_plan = tmp_path / "deep.json"
+    deep_plan.write_text(_deep(100_000))
+    with pytest.raises(PlanError, match="nested 100000 deep"):
+        load_plan(deep_plan)
+    brackets_in_strings = tmp_path / "strings.json"     # brackets inside strings are not nesting
+    brackets_in_strings.write_text(json.dumps({**doc, "solver": "[[[[" * 20 + '\\"'}))
+    assert load_plan(brackets_in_strings).solver.startswith("[[[[")
+
+
+def test_base_cycle_through_an_absolute_path(tmp_path, capsys) -> None:
+    path = tmp_path / "loop.toml"
+    path.write_text(_edit_toml(PAPER_TOML, 'name = "paper"', f'name = "loop"\nbase = "{path}"'))
+    assert scenario_main(["show", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"error: {path}: base: inheritance cycle"), err
+    relative = tmp_path / "rel.toml"      # a relative base path is read beside the file naming it
+    relative.write_text(_edit_toml(PAPER_TOML, 'name = "paper"', 'name = "rel"\nbase = "rel.toml"'))
+    assert scenario_main(["show", str(relative)]) == 2
+    assert "inheritance cycle" in capsys.readouterr().err
+
+
+def test_plan_paths_must_be_regular_files(tiny_files, tmp_path, capsys) -> None:
+    import os
+
+    scenario_path, _ = tiny_files
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)                      # opening it would block forever
+    zero = tmp_path / "zero.npz"
+    zero.symlink_to("/dev/zero")         # reading it would never end
+    folder = tmp_path / "folder.json"
+    folder.mkdir()
+    for path, phrase in ((fifo, "is not a regular file"), (zero, "is not a regular file"), (folder, "is a directory")):
+        with pytest.raises(PlanError, match=f"^{path}: <file>: {phrase}"):
+            load_plan(path)
+        assert scenario_main(["show", str(path)]) == 2
+        assert f"{path}: <file>: {phrase}" in capsys.readouterr().err
+
+
+def test_npz_header_is_checked_before_allocation(tmp_path) -> None:
+    import zipfile
+
+    doc = hover_plan(tiny_scenario()).to_json_dict()
+    path = tmp_path / "bomb.npz"
+    np.savez(path, **{k: np.asarray(v) for k, v in doc.items() if k != "slot_s"})
+    with zipfile.ZipFile(path, "a") as archive, archive.open("slot_s.npy", "w", force_zip64=True) as member:
+        np.lib.format.write_array_header_1_0(member, {"descr": "<f8", "fortran_order": False, "shape": (10**12,)})
+        member.write(b"\0" * 64)
+    with pytest.raises(PlanError, match=r"slot_s: declares shape \(1000000000000,\)"):
+        load_plan(path)
+
+
+def test_overflowing_radio_is_blamed_on_the_scenario(tiny_files, tmp_path, capsys) -> None:
+    """radio.xi = 1e308 was reported as the plan's slot_s[0]."""
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(tiny_doc(radio={"xi": 1e308})))
+    assert scenario_main(["show", str(path)]) == 2
+    assert f"error: {path}: radio.xi: " in capsys.readouterr().err
+
+
+def test_directory_is_not_called_missing(tmp_path, capsys) -> None:
+    folder = tmp_path / "fam.toml"
+    folder.mkdir()
+    assert scenario_main(["show", str(folder)]) == 2
+    assert f"{folder}: <file>: is a directory" in capsys.readouterr().err
+
+
+def _write_plan_main():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("write_plan", ROOT / "examples" / "write_plan.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
+
+
+@pytest.mark.parametrize("argv", [["--instance", "x", "--out", "p.json"], ["--scenario", "atlantis", "--out", "p.json"],
+                                  ["--out", "p.txt"], ["--out", "no/such/dir/p.json"], []])
+def test_example_write_plan_refuses_bad_arguments(argv, tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert _write_plan_main()(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and "Traceback" not in err

@@ -12,7 +12,8 @@ from sagin_bench.scenario import load_scenario
 from tests.conftest import hover_plan, tiny_doc, tiny_scenario
 
 RESULT_KEYS = ["energy_j", "energy_per_uav_j", "bits_per_gt", "energy_per_bit_j", "energy_per_useful_bit_j",
-               "c2_satisfied_fraction", "c2_shortfall_bits", "mission_time_s", "feasible", "violations"]
+               "c2_satisfied_fraction", "c2_shortfall_bits", "mission_time_s", "feasible", "violations",
+               "undefined"]
 
 
 @pytest.mark.parametrize("suffix", [".json", ".npz"])

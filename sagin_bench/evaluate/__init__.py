@@ -2,24 +2,29 @@
 
 ``evaluate`` never repairs a plan: it scores exactly the positions, durations, MA positions, votes
 and phases it is given, through the same ``SystemModel`` the environment uses, and lists every
-violated constraint. See docs/formats.md for the result format.
+violated constraint. Any ``Plan`` it is given, loaded or built in memory, is validated first
+(``check_plan``: NaN or infinity never reaches the physics). A metric that overflows float64 (an
+absurd but finite duration or speed) is reported as undefined, never as a number, and such a plan is
+never feasible. See docs/formats.md for the result format.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+import math
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 import torch
 
-from ..errors import PlanError
+from ..errors import PlanError, ScenarioError
 from ..physics.antenna import antenna_positions_m
 from ..physics.energy import propulsion_power_w, slot_energy_j
 from ..physics.kinematics import speeds_mps
 from ..physics.ris import Reflection
 from ..physics.scheduling import delivered_bits, scheduled_gt
-from ..plan import Plan, check_plan_fits
+from ..plan import Plan, check_plan, check_plan_fits
 from ..scenario import Scenario
 from ..system import SystemModel
 from .constraints import REL_TOL, Violation, check_constraints
@@ -49,9 +54,16 @@ class Evaluation:
     """``[N]`` scheduled GT per slot (M16); not part of the JSON result."""
     served_rate_bps: np.ndarray
     """``[N]`` rate of the scheduled GT per slot (M15), bit/s; not part of the JSON result."""
+    undefined: dict[str, str] = field(default_factory=dict)
+    """Result keys (``energy_j``, ``bits_per_gt[3]``, ``violations[0].amount``) whose value is not a finite number,
+    and why; the JSON result prints them as null and lists them under ``undefined``."""
 
     def to_json_dict(self) -> dict[str, Any]:
-        """The evaluation result exactly as docs/formats.md specifies."""
+        """The evaluation result exactly as docs/formats.md specifies (non-finite numbers as null, explained under
+        ``undefined``)."""
+        return {**_nulled(self._raw_dict()), "undefined": dict(self.undefined)}
+
+    def _raw_dict(self) -> dict[str, Any]:
         return {
             "energy_j": self.energy_j, "energy_per_uav_j": self.energy_per_uav_j,
             "bits_per_gt": self.bits_per_gt, "energy_per_bit_j": self.energy_per_bit_j,
@@ -62,12 +74,37 @@ class Evaluation:
         }
 
 
+def _nulled(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (JSON has no infinity)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _nulled(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_nulled(v) for v in value]
+    return value
+
+
+def _non_finite(doc: dict[str, Any], prefix: str = "") -> dict[str, str]:
+    """Keys of the result document whose float is infinite or NaN, with the reason."""
+    out: dict[str, str] = {}
+    items = doc.items() if isinstance(doc, dict) else enumerate(doc)
+    for key, value in items:
+        name = f"{prefix}[{key}]" if isinstance(key, int) else (f"{prefix}.{key}" if prefix else key)
+        if isinstance(value, float) and not math.isfinite(value):
+            out[name] = ("infinite: the value overflows float64 (an extreme slot duration or speed)"
+                         if math.isinf(value) else "not a number: an overflow met a zero or another overflow")
+        elif isinstance(value, (dict, list)):
+            out.update(_non_finite(value, name))
+    return out
+
+
 def _ratio(energy: float, bits: float) -> float | None:
     return energy / bits if bits > 0 else None
 
 
-def _refuse_undefined_geometry(model: SystemModel, plan: Plan, pos: torch.Tensor, served: torch.Tensor,
-                               rate: torch.Tensor, source: str) -> None:
+def _refuse_undefined_geometry(scenario: Scenario, model: SystemModel, plan: Plan, pos: torch.Tensor,
+                               served: torch.Tensor, rate: torch.Tensor, source: str) -> None:
     """A plan that puts an antenna exactly on the served GT or on the RIS (possible only by breaking C5)
     leaves M10 / M11 undefined (distance 0): refuse it, naming the slot and the UAV."""
     i = int(torch.nonzero(~torch.isfinite(rate))[0])
@@ -79,8 +116,9 @@ def _refuse_undefined_geometry(model: SystemModel, plan: Plan, pos: torch.Tensor
             j = int(hit[0])
             raise PlanError(source, f"cells[{i + 1}][{j}]", f"slot {i + 1}, UAV {j}: the antenna sits on {what} "
                             "(distance 0), where the channel model is undefined")
-    raise PlanError(source, f"slot_s[{i}]", f"slot {i + 1}: the rate is not finite (are the scenario's radio "
-                    "values sensible?)")
+    raise ScenarioError(f"scenario {scenario.family} instance {scenario.instance}", "radio",
+                        f"the rate of slot {i + 1} is not finite: the scenario's radio values (xi, tx_power_w, noise, "
+                        "bandwidth) overflow M15")
 
 
 def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: SystemModel | None = None) -> Evaluation:
@@ -95,6 +133,7 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     Returns:
         The ``Evaluation``: energy (M7), bits (M17), M18, M18b, M19, mission time and violations.
     """
+    plan = check_plan(plan, source)
     check_plan_fits(plan, scenario, source)
     model = model or SystemModel.build(scenario)
     k = scenario.num_gts
@@ -108,13 +147,13 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     reflection = Reflection.from_phases(torch.from_numpy(plan.phases))      # M12
     rate = model.served_rate_bps(model.uav_links(pos[1:], torch.from_numpy(plan.ma)), reflection, served)
     if not bool(torch.isfinite(rate).all()):
-        _refuse_undefined_geometry(model, plan, pos, served, rate, source)
+        _refuse_undefined_geometry(scenario, model, plan, pos, served, rate, source)
     bits = delivered_bits(t, rate, served, k).numpy()                        # M17 [K]
 
     violations = check_constraints(scenario, plan, v_h.numpy(), v_v.numpy())
     demand = np.asarray(scenario.gts.demand_bits)
     total_energy = float(energy.sum())
-    return Evaluation(
+    ev = Evaluation(
         energy_j=total_energy,
         energy_per_uav_j=energy.sum(dim=0).tolist(),
         bits_per_gt=bits.tolist(),
@@ -129,4 +168,8 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
         served_gt=served.numpy(),
         served_rate_bps=rate.numpy(),
     )
+    undefined = _non_finite(ev._raw_dict())
+    if not undefined:
+        return ev
+    return dataclasses.replace(ev, feasible=False, undefined=undefined)   # a non-finite score is never feasible
 

@@ -6,7 +6,7 @@ import json
 import sys
 from collections import Counter
 
-from ..errors import ArgumentParser, cli_entry
+from ..errors import ArgumentParser, cli_entry, cli_int
 from ..plan import load_plan
 from ..scenario import load_scenario
 from . import Evaluation, evaluate
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="python -m sagin_bench.evaluate", description=__doc__)
     parser.add_argument("--scenario", required=True,
                         help="family name, family TOML path, or sagin-scenario/1 JSON path")
-    parser.add_argument("--instance", type=int, default=None,
+    parser.add_argument("--instance", type=cli_int, default=None,
                         help="instance number (default 0; for a scenario file, must match the file's)")
     parser.add_argument("--plan", required=True, help="sagin-plan/1 file (.json or .npz)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON (docs/formats.md)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from ..errors import ScenarioError
@@ -17,11 +18,9 @@ def load_scenario(family_or_file: str, instance: int | None = None) -> Scenario:
     """A scenario from a family name or family TOML path (instance ``instance``, default 0), or from a
     sagin-scenario/1 file (any other existing file), whose own instance ``instance`` must match if given."""
     path = Path(family_or_file)
-    if path.is_file() and path.suffix != ".toml":
-        sc = load_scenario_file(path)
+    if path.suffix == ".json" or (path.suffix != ".toml" and os.path.lexists(path)):
+        sc = load_scenario_file(path)      # refuses a missing path, a directory, a FIFO or a device, naming it
         if instance is not None and instance != sc.instance:
             raise ScenarioError(str(path), "instance", f"the file holds instance {sc.instance}, not {instance}")
         return sc
-    if path.suffix in (".json", ".toml") and not path.is_file():
-        raise ScenarioError(str(path), "<file>", "no such file")
     return make_instance(load_family(family_or_file), 0 if instance is None else instance)

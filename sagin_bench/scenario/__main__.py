@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from ..errors import ArgumentParser, cli_entry
+from ..errors import ArgumentParser, cli_entry, cli_int
 from . import family_names, load_family, load_scenario
 from .model import Scenario
 
@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     for name, text in (("show", "print one resolved instance"), ("stats", "link budget, demand scale, graph degree")):
         p = sub.add_parser(name, help=text)
         p.add_argument("scenario", help="family name, family TOML path, or sagin-scenario/1 JSON path")
-        p.add_argument("--instance", type=int, default=None, help="instance number (default 0)")
+        p.add_argument("--instance", type=cli_int, default=None, help="instance number (default 0)")
         p.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     if args.command == "list":

@@ -8,6 +8,7 @@ is validated as a whole, so an ablation differs from its base in exactly the key
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,10 +23,12 @@ from ..units import dbm_to_w
 from .model import (
     MAX_GRID_SIDE,
     MAX_GTS,
+    NAME_PATTERN,
     XYZ,
     Cell,
     Grid,
     Level,
+    Name,
     RisSide,
     Rotor,
     SlotCount,
@@ -116,7 +119,7 @@ class FamilySpec(StrictModel):
     """One scenario family (sagin-family/1)."""
 
     format: Literal["sagin-family/1"]
-    name: str
+    name: Name
     base: str | None = None
     description: str
     slots: SlotCount
@@ -152,6 +155,9 @@ def _read_toml(name_or_path: str, referrer: tuple[str, str] | None = None) -> tu
     path = Path(name_or_path)
     if path.suffix == ".toml":
         source = str(path)
+        if referrer is not None and not path.is_absolute():   # a base path is relative to the file naming it
+            path = Path(referrer[0]).parent / path
+            source = str(path)
     else:
         if name_or_path not in family_names():
             where, key = referrer or (name_or_path, "family")
@@ -160,9 +166,16 @@ def _read_toml(name_or_path: str, referrer: tuple[str, str] | None = None) -> tu
         path = FAMILY_DIR / f"{name_or_path}.toml"
     text = read_text(path, ScenarioError)
     try:
-        return tomllib.loads(text), source
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(source, "<toml>", f"not valid TOML: {err}") from None
+    except RecursionError:
+        raise ScenarioError(source, "<toml>", "nested too deeply") from None
+    name = raw.get("name")
+    if isinstance(name, str) and not re.fullmatch(NAME_PATTERN, name):
+        raise ScenarioError(source, "name", f"{name!r} is not a family name (letters, digits, _ and -, at most 64, "
+                            "starting with a letter or digit; it names result files)")
+    return raw, source
 
 
 def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
@@ -176,20 +189,32 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _resolve_raw(name_or_path: str, seen: tuple[str, ...] = (),
+def _resolve_raw(name_or_path: str, seen: tuple[Path, ...] = (),
                  referrer: tuple[str, str] | None = None) -> tuple[dict[str, Any], str, str]:
-    """The merged raw table of a family, its source label, and its seed-stream root name."""
+    """The merged raw table of a family, its source label, and its seed-stream root name.
+
+    ``seen`` holds the resolved paths of the files already in the ``base`` chain: a file that is its own
+    ancestor, by whatever name or path it is reached, is an inheritance cycle."""
     raw, source = _read_toml(name_or_path, referrer)
+    here = _family_path(source).resolve()
+    if here in seen:
+        where, key = referrer or (source, "base")
+        chain = " -> ".join(str(p) for p in (*seen, here))
+        raise ScenarioError(where, key, f"inheritance cycle: {chain}")
     base = raw.get("base")
     if base is None:
         return raw, source, str(raw.get("name", name_or_path))
     if not isinstance(base, str):
-        raise ScenarioError(source, "base", f"must be a family name (got {base!r})")
-    if base in seen:
-        raise ScenarioError(source, "base", f"inheritance cycle: {' -> '.join((*seen, base))}")
-    base_raw, _, stream = _resolve_raw(base, (*seen, str(raw.get("name", name_or_path))), (source, "base"))
+        raise ScenarioError(source, "base", f"must be a family name or a .toml path (got {base!r})")
+    base_raw, _, stream = _resolve_raw(base, (*seen, here), (source, "base"))
     base_raw = {k: v for k, v in base_raw.items() if k not in ("base", "name", "description")}
     return _merge(base_raw, raw), source, stream
+
+
+def _family_path(source: str) -> Path:
+    """The file behind a source label (``scenarios/NAME.toml`` labels a shipped family)."""
+    shipped = source.removeprefix("scenarios/")
+    return FAMILY_DIR / shipped if shipped != source else Path(source)
 
 
 def load_family(name_or_path: str) -> Family:

@@ -13,9 +13,10 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import torch
 from annotated_types import Ge, Le, Len
-from pydantic import BaseModel, ConfigDict, NonNegativeFloat, NonNegativeInt, PositiveFloat
+from pydantic import BaseModel, ConfigDict, NonNegativeFloat, PositiveFloat, StringConstraints, field_validator
 
 from ..errors import ScenarioError, validate_model
 from ..physics.energy import RotorParams, propulsion_power_w
@@ -32,6 +33,12 @@ MAX_SLOTS = 100_000
 MAX_RIS_SIDE = 1024
 """Most RIS elements along one axis."""
 MAX_MA_POSITIONS = 4096
+MAX_INSTANCE = 2**31 - 1
+"""Largest instance number (and seed) the tools accept."""
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+"""A family name: a letter or digit, then up to 63 letters, digits, ``_`` or ``-`` (it names files: no ``/``, ``.``)."""
+MAX_EXTRA_DEPTH = 16
+"""Deepest nesting of a scenario's free-form ``extra`` table."""
 
 GridSide = Annotated[int, Ge(1), Le(MAX_GRID_SIDE)]
 Level = Annotated[int, Ge(1), Le(MAX_GRID_SIDE)]
@@ -41,6 +48,27 @@ RisSide = Annotated[int, Ge(1), Le(MAX_RIS_SIDE)]
 Cell = Annotated[list[int], Len(2, 2)]
 XY = Annotated[list[float], Len(2, 2)]
 XYZ = Annotated[list[float], Len(3, 3)]
+Name = Annotated[str, StringConstraints(pattern=NAME_PATTERN)]
+InstanceNumber = Annotated[int, Ge(0), Le(MAX_INSTANCE)]
+
+
+def check_plain_data(value: object, depth: int = 0) -> None:
+    """``value`` must be JSON data: finite numbers, strings, booleans, null, lists and string-keyed tables, at most
+    ``MAX_EXTRA_DEPTH`` deep. Raises ``ValueError`` (pydantic reports it with the key)."""
+    if depth > MAX_EXTRA_DEPTH:
+        raise ValueError(f"nested deeper than {MAX_EXTRA_DEPTH} levels")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ValueError(f"holds {value}; numbers must be finite")
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if not isinstance(key, str):
+                raise ValueError(f"key {key!r} is not a string")
+            check_plain_data(item, depth + 1)
+    elif isinstance(value, list):
+        for item in value:
+            check_plain_data(item, depth + 1)
+    elif value is not None and not isinstance(value, (str, int, float)):
+        raise ValueError(f"holds a {type(value).__name__}, which is not JSON data")
 
 
 class StrictModel(BaseModel):
@@ -138,8 +166,8 @@ class Scenario(StrictModel):
     """One resolved scenario instance (sagin-scenario/1). See docs/formats.md."""
 
     format: Literal["sagin-scenario/1"]
-    family: str
-    instance: NonNegativeInt
+    family: Name
+    instance: InstanceNumber
     slots: SlotCount
     grid: Grid
     uavs: Uavs
@@ -149,6 +177,12 @@ class Scenario(StrictModel):
     radio: Radio
     comm_radius_m: NonNegativeFloat
     extra: dict[str, Any] | None = None
+
+    @field_validator("extra")
+    @classmethod
+    def _extra_is_plain_data(cls, value: dict[str, Any] | None) -> dict[str, Any] | None:
+        check_plain_data(value)
+        return value
 
     @property
     def num_uavs(self) -> int:
@@ -232,6 +266,7 @@ def check_consistency(sc: Scenario, source: str) -> Scenario:
         peak = math.inf
     if not math.isfinite(peak):
         fail("uavs.rotor", "the propulsion power (M6) at the speed limits is not a finite number")
+    _check_link_budget(sc, fail)
     if len(sc.gts.demand_bits) != sc.num_gts:
         fail("gts.demand_bits", f"has {len(sc.gts.demand_bits)} entries but there are {sc.num_gts} GTs")
     xr, yr, zr = sc.ris.position_m
@@ -239,6 +274,19 @@ def check_consistency(sc: Scenario, source: str) -> Scenario:
         fail("ris.position_m[2]", f"RIS height {zr} m must be above the ground (GTs are at z = 0)")
     _check_ris_not_reachable(sc, fail, xr, yr, zr)
     return sc
+
+
+def _check_link_budget(sc: Scenario, fail: Any) -> None:
+    """The direct link's SNR and rate (M10, M15) at the closest a UAV can be to a GT (straight above it at the lowest
+    level) must be finite numbers: radio values that overflow float64 there leave every score undefined."""
+    r = sc.radio
+    closest_m = sc.grid.level_min * sc.grid.level_m
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        snr = np.float64(sc.uavs.tx_power_w) * r.xi / closest_m**2 / (np.float64(r.bandwidth_hz) * r.noise_psd_w_per_hz)
+        rate = r.bandwidth_hz * np.log2(1.0 + snr)
+    if not (np.isfinite(snr) and np.isfinite(rate)):
+        fail("radio.xi", f"with tx_power_w {sc.uavs.tx_power_w}, bandwidth_hz {r.bandwidth_hz} and noise "
+             f"{r.noise_psd_w_per_hz} W/Hz, the SNR {closest_m:.6g} m above a GT overflows float64 (M10, M15)")
 
 
 def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: float) -> None:
