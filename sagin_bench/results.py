@@ -4,7 +4,9 @@ The table lives in ``DIR/records.parquet`` (the source of truth) with a CSV twin
 ``DIR/traces/`` holds the small per-job series the report plots (votes, rates, energy, trajectory of
 UAV 0, MA choices, one slot's phases), and ``DIR/plans/`` the full plans when ``--save-plans`` is given.
 Every write goes to a temporary file first and is renamed into place, so a crash or Ctrl-C leaves
-either the old table or the new one, never half of one.
+either the old table or the new one, never half of one. A folder whose table or traces this module did not
+write (random bytes, another program's CSV, a table without the key columns) is a ``RecordsError`` naming the
+file, never a traceback and never overwritten.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import hashlib
 import json
 import math
 import os
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,11 +24,14 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 from scipy import stats
 
+from .errors import InputError
 from .evaluate import Evaluation
 from .plan import Plan
 from .scenario import Scenario
+from .scenario.model import NAME_PATTERN
 
 JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget")
 """One record per job: a new record for a job replaces the old one."""
@@ -34,6 +40,8 @@ KEY_COLUMNS: tuple[str, ...] = (*JOB_COLUMNS, "config_hash")
 CONSTRAINT_CODES: tuple[str, ...] = ("C3", "C4", "C5", "C6", "C7", "final")
 TIMING_COLUMNS: tuple[str, ...] = ("wall_time_s", "solver_wall_time_s")
 """Columns that legitimately differ between two runs of the same job."""
+REQUIRED_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "status")
+"""Columns every records table written by the runner has."""
 TRACE_SLOT = 30
 """The slot (1-based, clamped to N) whose RIS phases the trace keeps for the phase-map plot."""
 
@@ -100,6 +108,16 @@ def trace_of(plan: Plan, ev: Evaluation) -> dict[str, Any]:
     }
 
 
+class RecordsError(InputError):
+    """A records folder holds a table or trace that the runner did not write (or that was damaged)."""
+
+
+def _reason(err: BaseException) -> str:
+    """One line about why a file could not be read."""
+    first = (str(err).strip().splitlines() or [""])[0][:120]
+    return f"{type(err).__name__}: {first}" if first else type(err).__name__
+
+
 class ResultStore:
     """The records of one results directory: load, append atomically, know what is done."""
 
@@ -111,8 +129,16 @@ class ResultStore:
         self.plans = self.directory / "plans"
 
     def load(self) -> pd.DataFrame:
-        """All records (an empty frame if there are none yet)."""
-        return pd.read_parquet(self.parquet) if self.parquet.exists() else pd.DataFrame()
+        """All records (an empty frame if there are none yet); a table the runner did not write is a
+        ``RecordsError`` naming ``records.parquet``."""
+        if not self.parquet.exists():
+            return pd.DataFrame()
+        try:
+            df = pd.read_parquet(self.parquet)
+        except (OSError, ValueError, pa.ArrowException) as err:
+            raise RecordsError(str(self.parquet), "<file>", f"not a records table ({_reason(err)})") from None
+        _check_columns(df, str(self.parquet))
+        return df
 
     def done_keys(self) -> set[tuple[Any, ...]]:
         """Keys (``KEY_COLUMNS``) of the jobs recorded successfully; failed jobs are run again."""
@@ -122,17 +148,30 @@ class ResultStore:
         ok = df[df["status"] == "ok"]
         return {tuple(row) for row in ok[list(KEY_COLUMNS)].itertuples(index=False, name=None)}
 
+    def _csv_rows(self) -> int:
+        """Rows of the CSV twin; a CSV the runner did not write is a ``RecordsError`` (it is never overwritten)."""
+        try:
+            twin = pd.read_csv(self.csv)
+        except (OSError, ValueError, UnicodeDecodeError, pd.errors.EmptyDataError, pd.errors.ParserError) as err:
+            raise RecordsError(str(self.csv), "<file>", f"not the CSV twin of records.parquet ({_reason(err)}); "
+                               "move it away and the runner rewrites it") from None
+        _check_columns(twin, str(self.csv))
+        return len(twin)
+
     def repair(self) -> None:
-        """Rewrite the CSV twin from the parquet table if a crash left it behind."""
-        if self.parquet.exists():
-            df = self.load()
-            if not self.csv.exists() or len(pd.read_csv(self.csv, usecols=[0])) != len(df):
-                _atomic(self.csv, lambda p: df.to_csv(p, index=False))
+        """Rewrite the CSV twin from the parquet table if a crash left it behind (missing or short)."""
+        df = self.load()
+        if self.csv.exists() and self._csv_rows() == len(df):
+            return
+        if not df.empty:
+            _atomic(self.csv, lambda p: df.to_csv(p, index=False))
 
     def append(self, records: Iterable[dict[str, Any]]) -> None:
         """Add records, replacing any earlier record of the same job, and rewrite both files atomically.
 
-        The CSV twin is written first and the parquet table last: the parquet rename is the commit.
+        Both files are written in full to temporary names before either is renamed, the parquet table last (its
+        rename is the commit): a table that cannot be written (say, a number parquet cannot hold) leaves both
+        files as they were.
         """
         new = pd.DataFrame(list(records))
         if new.empty:
@@ -142,8 +181,15 @@ class ResultStore:
         df = pd.concat([old, new], ignore_index=True) if not old.empty else new
         df = df.drop_duplicates(list(JOB_COLUMNS), keep="last")
         df = df.sort_values(list(JOB_COLUMNS[:4]), kind="stable").reset_index(drop=True)
-        _atomic(self.csv, lambda p: df.to_csv(p, index=False))
-        _atomic(self.parquet, lambda p: df.to_parquet(p, index=False))
+        csv_tmp, parquet_tmp = _tmp(self.csv), _tmp(self.parquet)
+        try:
+            df.to_csv(csv_tmp, index=False)
+            df.to_parquet(parquet_tmp, index=False)
+            os.replace(csv_tmp, self.csv)
+            os.replace(parquet_tmp, self.parquet)
+        finally:
+            csv_tmp.unlink(missing_ok=True)
+            parquet_tmp.unlink(missing_ok=True)
 
     def write_trace(self, job: Job, trace: dict[str, Any]) -> Path:
         """Store a job's trace (gzip JSON), atomically."""
@@ -157,13 +203,37 @@ class ResultStore:
         return (self.traces / f"{job.label}.json.gz").exists()
 
     def read_trace(self, label: str) -> dict[str, Any] | None:
-        """A job's trace, or None if it has none."""
+        """A job's trace, or None if it has none; a damaged trace is a ``RecordsError`` naming it."""
         path = self.traces / f"{label}.json.gz"
-        return json.loads(gzip.decompress(path.read_bytes())) if path.exists() else None
+        if not path.exists():
+            return None
+        try:
+            trace = json.loads(gzip.decompress(path.read_bytes()))
+        except (OSError, EOFError, zlib.error, ValueError) as err:
+            raise RecordsError(str(path), "<file>", f"not a gzip JSON trace ({_reason(err)})") from None
+        if not isinstance(trace, dict):
+            raise RecordsError(str(path), "<file>", "not a trace (a JSON object)")
+        return trace
+
+
+def _check_columns(df: pd.DataFrame, source: str) -> None:
+    """The key columns must be there, and the names that become file names (family, solver) must be names."""
+    missing = [c for c in REQUIRED_COLUMNS if c not in df.columns]
+    if missing:
+        raise RecordsError(source, missing[0], "missing column: not a records table written by sagin_bench.run")
+    for column in ("family", "solver"):
+        names = df[column].astype(str)
+        bad = ~names.str.fullmatch(NAME_PATTERN)
+        if bad.any():
+            raise RecordsError(source, column, f"{names[bad].iloc[0]!r} is not a name (it would name files)")
+
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp")
 
 
 def _atomic(path: Path, write: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = _tmp(path)
     write(tmp)
     os.replace(tmp, path)
 

@@ -2,23 +2,34 @@
 
     python -m sagin_bench.run --scenario dense_gts [--solvers a,b] [--instances 0-4] [--seeds 0-2]
         [--budget smoke|quick|full] [--out DIR] [--save-plans] [--jobs N] [--executor local|ray]
+        [--job-timeout SECONDS]
 
 Solvers come from the entry-point group ``sagin_bench.solvers``; each plan is scored by
 ``sagin_bench.evaluate`` alone. Records are appended to ``DIR/records.parquet`` (and ``records.csv``)
 as each job finishes, atomically; a rerun skips recorded jobs; a failing solver becomes a failed record.
+The local executor runs the jobs on worker processes: a job that runs past ``--job-timeout`` (default
+per budget, ``DEFAULT_JOB_TIMEOUT_S``) is killed with its worker and becomes a failed record while the
+sweep goes on, and the workers die with the runner (kill -9 or SIGTERM included).
 """
 
 from __future__ import annotations
 
+import argparse
+import collections
+import contextlib
+import ctypes
 import dataclasses
 import math
 import multiprocessing
+import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
+from multiprocessing.connection import Connection
+from multiprocessing.connection import wait as wait_ready
 from pathlib import Path
 from typing import Any
 
@@ -121,18 +132,159 @@ def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
     return {"record": record, "trace": trace, "plan": plan if keep_plan else None}
 
 
-def _worker_init(threads: int) -> None:
-    import torch
+DEFAULT_JOB_TIMEOUT_S: dict[str, float] = {"smoke": 600.0, "quick": 1800.0, "full": 4 * 3600.0}
+"""Wall-clock seconds one job may take before it is killed, per budget: far above what every registered solver
+needs (the oracles stop themselves at 30 s, 100 s and 900 s; learned solvers train within minutes at full)."""
+_PR_SET_PDEATHSIG = 1
+_READY = "ready"
+_PARENT_POLL_S = 1.0
 
-    torch.set_num_threads(threads)
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this worker exit when the runner does, whatever kills it: on Linux the kernel sends SIGKILL when the
+    parent exits (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread polls the parent pid."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):    # no prctl: the watchdog below still ends the worker
+            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(_PARENT_POLL_S)
+        os._exit(1)
+
+    if os.getppid() != parent_pid:     # the runner died before the death signal was armed
+        os._exit(1)
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
 
 
-def execute(jobs: Sequence[Job], executor: str, workers: int, keep_plans: bool,
-            commit: str) -> Iterator[tuple[Job, dict[str, Any]]]:
+def _worker_main(conn: Connection, threads: int, parent_pid: int) -> None:
+    """A pool worker: run the jobs the runner sends until it sends None or goes away."""
+    _die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C reaches the whole process group: the runner handles it
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
+    conn.send(_READY)                              # a job's time starts when its worker is ready, not at its spawn
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        job, keep_plan, commit = task
+        try:
+            outcome = run_job(job, keep_plan, commit)
+        except BaseException as err:  # noqa: BLE001 - whatever escapes run_job is this job's failure
+            outcome = failed_outcome(job, "", commit, f"{type(err).__name__}: {err}")
+        conn.send(outcome)
+
+
+class _Worker:
+    """One worker process of the local pool, the job it runs (if any) and when that job's time is up."""
+
+    def __init__(self, ctx: Any, threads: int) -> None:
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_worker_main, args=(child, threads, os.getpid()), daemon=True)
+        self.process.start()
+        child.close()
+        self.ready = False
+        self.job: Job | None = None
+        self.started = self.deadline = 0.0
+
+    def wait_ready(self) -> None:
+        """Take the worker's ready message; a worker that dies while starting is an error of the installation."""
+        try:
+            message = self.conn.recv()
+        except (EOFError, OSError):
+            message = None
+        if message != _READY:
+            self.process.join()
+            raise RuntimeError(f"a worker process died while starting (exit code {self.process.exitcode})")
+        self.ready = True
+
+    def submit(self, job: Job, keep_plans: bool, commit: str, timeout_s: float) -> None:
+        self.conn.send((job, keep_plans, commit))
+        self.job, self.started = job, time.monotonic()
+        self.deadline = self.started + timeout_s if timeout_s > 0 else math.inf
+
+    def kill(self) -> None:
+        if self.process.is_alive():
+            self.process.kill()
+        self.process.join()
+        self.conn.close()
+
+
+def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
+              timeout_s: float) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """Run ``jobs`` on ``workers`` processes, yielding (job, outcome) as each finishes. A job past ``timeout_s``
+    (0: no limit) or whose worker dies becomes a failed record; its worker is replaced and the sweep goes on."""
+    threads = 1 if workers > 1 else 0
+    ctx = multiprocessing.get_context("spawn")
+    queue = collections.deque(jobs)
+    pool: list[_Worker] = []
+    try:
+        while True:
+            while queue and len(pool) < workers:
+                pool.append(_Worker(ctx, threads))
+            for worker in pool:
+                if worker.ready and worker.job is None and queue:
+                    worker.submit(queue.popleft(), keep_plans, commit, timeout_s)
+            busy = [w for w in pool if w.job is not None]
+            starting = [w for w in pool if not w.ready]
+            if not busy and not starting:
+                return
+            wait_s = min((w.deadline for w in busy), default=math.inf) - time.monotonic()
+            wait_ready([w.conn for w in busy + starting] + [w.process.sentinel for w in busy + starting],
+                       timeout=None if math.isinf(wait_s) else max(wait_s, 0.0))
+            for worker in starting:
+                if worker.conn.poll() or not worker.process.is_alive():
+                    worker.wait_ready()
+            for worker in busy:
+                outcome, job = _finished(worker, commit, timeout_s)
+                if outcome is None:
+                    continue
+                if worker.job is not None:          # the worker died or ran out of time: replace it
+                    worker.kill()
+                    pool.remove(worker)
+                worker.job = None
+                yield job, outcome
+    finally:
+        for worker in pool:
+            worker.kill()
+
+
+def _finished(worker: _Worker, commit: str, timeout_s: float) -> tuple[dict[str, Any] | None, Job]:
+    """The outcome of ``worker``'s job if it has one now: its result, or a failed record when the worker died or the
+    job is past its deadline; None while it is still running. ``worker.job`` is cleared only for a result."""
+    job = worker.job
+    assert job is not None
+    if worker.conn.poll():
+        try:
+            outcome = worker.conn.recv()
+        except (EOFError, OSError):
+            outcome = None
+        if outcome is not None:
+            worker.job = None
+            return outcome, job
+    elapsed = time.monotonic() - worker.started
+    if not worker.process.is_alive():
+        return failed_outcome(job, "", commit, f"worker process died (exit code {worker.process.exitcode}; crashed "
+                              "or called os._exit)", elapsed), job
+    if time.monotonic() >= worker.deadline:
+        return failed_outcome(job, "", commit, f"timed out after {timeout_s:g} s (--job-timeout); the solver was "
+                              "stopped", elapsed), job
+    return None, job
+
+
+def execute(jobs: Sequence[Job], executor: str, workers: int, keep_plans: bool, commit: str,
+            timeout_s: float = 0.0) -> Iterator[tuple[Job, dict[str, Any]]]:
     """Run jobs on a local process pool or through Ray; yields (job, outcome) as each finishes.
 
     Plans travel back to this process with the outcome, so ``--save-plans`` writes them here even when
-    Ray runs the jobs on other machines.
+    Ray runs the jobs on other machines. ``timeout_s`` (seconds per job, 0: none) applies to the local pool;
+    under Ray, the cluster's own limits apply.
     """
     if executor == "ray":
         import ray
@@ -148,38 +300,26 @@ def execute(jobs: Sequence[Job], executor: str, workers: int, keep_plans: bool,
             except ray.exceptions.RayError as err:   # the worker died: the job fails, the sweep goes on
                 yield job, failed_outcome(job, "", commit, f"worker died: {type(err).__name__}")
         return
-    suspects: list[Job] = []
-    for outcome in _pool_run(jobs, workers, keep_plans, commit, suspects):
-        yield outcome
-    for job in suspects:            # a worker process died: rerun each affected job alone to find the culprit
-        for outcome in _pool_run([job], 1, keep_plans, commit, []):
-            yield outcome
-            break
-        else:
-            yield job, failed_outcome(job, "", commit, "worker process died (crashed or called os._exit)")
+    yield from _pool_run(jobs, workers, keep_plans, commit, timeout_s)
 
 
-def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
-              broken: list[Job]) -> Iterator[tuple[Job, dict[str, Any]]]:
-    """Run ``jobs`` on one process pool; jobs lost to a dying worker are appended to ``broken``."""
-    threads = 1 if workers > 1 else 0
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init if threads else None,
-                             initargs=(threads,) if threads else ()) as pool:
-        futures = {pool.submit(run_job, job, keep_plans, commit): job for job in jobs}
-        try:
-            while futures:
-                done, _ = wait(futures, return_when=FIRST_COMPLETED)
-                for future in done:
-                    job = futures.pop(future)
-                    try:
-                        yield job, future.result()
-                    except BrokenProcessPool:
-                        broken.append(job)
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
+class Terminated(KeyboardInterrupt):
+    """The runner received SIGTERM: it stops like on Ctrl-C (workers killed, finished records kept), exit 143."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated
+
+
+def _seconds(text: str) -> float:
+    """``argparse`` type of ``--job-timeout``: a finite number of seconds >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a finite number of seconds >= 0")
+    return value
 
 
 def _seeded(solver: str) -> bool:
@@ -218,6 +358,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--save-plans", action="store_true", help="store every plan as DIR/plans/*.npz")
     p.add_argument("--jobs", type=cli_int, default=1, help="worker processes (local executor)")
     p.add_argument("--executor", default="local", help="local | ray")
+    p.add_argument("--job-timeout", type=_seconds, default=None,
+                   help="seconds one job may run before it is stopped and recorded as failed (0: no limit; default "
+                   + ", ".join(f"{b} {t:g}" for b, t in DEFAULT_JOB_TIMEOUT_S.items()) + "; local executor)")
     p.add_argument("--traces", default="first", help="plot traces to keep: first (each solver's first instance "
                    "and seed of this sweep, what the report draws), all, or none")
     args = p.parse_args(argv)
@@ -240,6 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.jobs < 1:
         raise RunError("--jobs", str(args.jobs), "must be >= 1")
     instances, seeds = parse_range(args.instances, "--instances"), parse_range(args.seeds, "--seeds")
+    timeout_s = DEFAULT_JOB_TIMEOUT_S[args.budget] if args.job_timeout is None else args.job_timeout
     store = ResultStore(args.out)
     try:
         store.directory.mkdir(parents=True, exist_ok=True)
@@ -271,9 +415,10 @@ def main(argv: list[str] | None = None) -> int:
     skipped = len(instances) * sum(len(v) for v in solver_seeds.values()) - len(jobs)
     print(f"{name}: {len(jobs)} jobs to run, {skipped} already recorded in {store.parquet}", file=sys.stderr)
     finished = 0
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
-        for job, outcome in tqdm(execute(jobs, args.executor, args.jobs, args.save_plans, commit), total=len(jobs),
-                                 desc=name, unit="job", file=sys.stderr, disable=not jobs):
+        for job, outcome in tqdm(execute(jobs, args.executor, args.jobs, args.save_plans, commit, timeout_s),
+                                 total=len(jobs), desc=name, unit="job", file=sys.stderr, disable=not jobs):
             first = (job.instance, job.seed) == (instances[0], seeds[0])
             if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
                 store.write_trace(job, outcome["trace"])
@@ -282,9 +427,11 @@ def main(argv: list[str] | None = None) -> int:
                 save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
             store.append([outcome["record"]])        # last: the record is the commit of the job
             finished += 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         print(f"interrupted: {finished} finished records kept in {store.parquet}", file=sys.stderr)
-        return 130
+        return 143 if isinstance(err, Terminated) else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     df = store.load()
     mine = df[(df["family"] == name) & (df["budget"] == args.budget) & df["solver"].isin(solvers)
               & df["instance"].isin(instances) & df["seed"].isin(seeds)]

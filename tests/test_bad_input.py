@@ -578,3 +578,89 @@ def test_example_write_plan_refuses_bad_arguments(argv, tmp_path, monkeypatch, c
     assert _write_plan_main()(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("error: ") and "Traceback" not in err
+
+
+# ---- records folders ---------------------------------------------------------------------------------
+
+def _records_folder(tmp_path):
+    from sagin_bench.results import ResultStore
+
+    store = ResultStore(tmp_path / "r")
+    store.append([{"family": "paper", "instance": 0, "solver": "hover", "seed": 0, "budget": "smoke",
+                   "config_hash": "abc", "status": "failed", "error": "x", "information": "centralised",
+                   "wall_time_s": 1.0}])
+    return store
+
+
+@pytest.mark.parametrize(("target", "content", "key"), [
+    ("records.parquet", b"\x8a\x13 random bytes \x00\xff", "<file>"),
+    ("records.csv", b"", "<file>"),
+    ("records.csv", b"\xff\xfe\x00\x81 not utf-8", "<file>"),
+    ("records.csv", b"a,b\n1,2\n", "family"),
+])
+def test_corrupt_records_folder_is_one_line(target, content, key, tmp_path, capsys) -> None:
+    from sagin_bench.report import main as report_main
+    from sagin_bench.run import main as run_main
+
+    store = _records_folder(tmp_path)
+    (store.directory / target).write_bytes(content)
+    assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "hover",
+                     "--out", str(store.directory)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith(f"error: {store.directory / target}: {key}: "), err
+    if target == "records.parquet":
+        assert report_main(["--results", str(store.directory), "--docs", str(tmp_path / "d"), "--no-plots"]) == 2
+        assert f"error: {store.parquet}: <file>: not a records table" in capsys.readouterr().err
+
+
+def test_records_table_without_status_or_with_a_path_for_a_name(tmp_path) -> None:
+    import pandas as pd
+
+    from sagin_bench.results import RecordsError
+
+    store = _records_folder(tmp_path)
+    df = store.load()
+    df.drop(columns=["status"]).to_parquet(store.parquet)
+    with pytest.raises(RecordsError, match=r"records.parquet: status: missing column"):
+        store.load()
+    pd.concat([df.assign(family="../../ESCAPED")]).to_parquet(store.parquet)
+    with pytest.raises(RecordsError, match=r"records.parquet: family: '../../ESCAPED' is not a name"):
+        store.load()
+
+
+def test_a_table_that_cannot_be_written_leaves_both_files_alone(tmp_path) -> None:
+    """A seed >= 2**63 wrote records.csv, then raised writing records.parquet: the two files disagreed."""
+    store = _records_folder(tmp_path)
+    before = store.csv.read_bytes(), store.parquet.read_bytes()
+    with pytest.raises(Exception):  # noqa: B017 - whatever pyarrow raises, nothing may be renamed into place
+        store.append([{**store.load().iloc[0].to_dict(), "seed": 2**64 + 1, "extra": object()}])
+    assert (store.csv.read_bytes(), store.parquet.read_bytes()) == before
+    assert not list(store.directory.glob(".*.tmp"))
+
+
+def test_corrupt_trace_names_its_file(tmp_path) -> None:
+    from sagin_bench.results import RecordsError
+
+    store = _records_folder(tmp_path)
+    store.traces.mkdir()
+    bad = store.traces / "paper__i0__hover__s0.json.gz"
+    bad.write_bytes(b"\x1f\x8b\x09 not gzip")
+    with pytest.raises(RecordsError, match=f"^{bad}: <file>: not a gzip JSON trace"):
+        store.read_trace("paper__i0__hover__s0")
+
+
+def test_report_does_not_draw_a_user_family_on_the_shipped_one(tmp_path, capsys) -> None:
+    """Records of a user's TOML named ``paper`` were plotted on the shipped ``paper`` instance."""
+    from sagin_bench.report import main as report_main
+    from sagin_bench.run import main as run_main
+
+    mine = tmp_path / "paper.toml"
+    mine.write_text(_edit_toml(PAPER_TOML, "high_bits = 512000.0", "high_bits = 6.0e5"))
+    out = tmp_path / "r"
+    assert run_main(["--scenario", str(mine), "--instances", "0", "--seeds", "0", "--solvers", "hover",
+                     "--budget", "smoke", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert report_main(["--results", str(out), "--docs", str(tmp_path / "d")]) == 0
+    assert "not of the shipped family" in capsys.readouterr().err
+    assert "No figures" in (tmp_path / "d" / "paper.md").read_text()
+    assert not (tmp_path / "d" / "paper").exists()

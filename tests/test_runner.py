@@ -191,7 +191,7 @@ def test_a_rerun_repairs_what_a_crash_left_behind(tmp_path, capsys) -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--scenario", "paper", "--jobs", "x"], "argument --jobs: invalid int value: 'x'"),
+    (["--scenario", "paper", "--jobs", "x"], "argument --jobs: 'x' is not a whole number"),
     ([], "the following arguments are required: --scenario"),
     (["--scenario", "paper", "--instances", "0-999999999"], "at most 100000 values"),
 ])
