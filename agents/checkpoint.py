@@ -59,6 +59,49 @@ def load(path: Path) -> dict[str, Any]:
     return data
 
 
+LOOSE_KEYS = frozenset({"optimiser.state", "rng.cuda"})
+"""Parts of a training checkpoint whose layout a fresh trainer cannot predict (Adam's per-parameter state appears
+after the first step; CUDA RNG states exist only where CUDA does): their loaders check them."""
+
+
+def check_like(loaded: object, template: object, source: str, key: str = "") -> None:
+    """``loaded`` must have the structure of ``template`` (a fresh trainer's ``state()``): the same keys, tensors of
+    the same shape and dtype, numbers, strings and lists where they are. Else a ``CheckpointError`` naming the key.
+
+    A checkpoint that passes ``weights_only`` can still hold anything (no ``policy``, a string for a counter, weights
+    of another width): this refuses it before any of it is loaded."""
+    where = key or "<root>"
+    if key in LOOSE_KEYS:
+        return
+    if isinstance(template, dict):
+        if not isinstance(loaded, dict):
+            raise CheckpointError(source, where, f"must be a table (got {type(loaded).__name__})")
+        for name in template:
+            if name not in loaded and f"{key}.{name}".lstrip(".") not in LOOSE_KEYS:
+                raise CheckpointError(source, f"{key}.{name}".lstrip("."), "missing key")
+        for name in loaded:
+            if name not in template and f"{key}.{name}".lstrip(".") not in LOOSE_KEYS:
+                raise CheckpointError(source, f"{key}.{name}".lstrip("."), "unknown key")
+        for name, value in template.items():
+            if name in loaded:
+                check_like(loaded[name], value, source, f"{key}.{name}".lstrip("."))
+    elif isinstance(template, torch.Tensor):
+        if not isinstance(loaded, torch.Tensor):
+            raise CheckpointError(source, where, f"must be a tensor (got {type(loaded).__name__})")
+        if loaded.shape != template.shape or loaded.dtype != template.dtype:
+            raise CheckpointError(source, where, f"is a {loaded.dtype} tensor of shape {list(loaded.shape)}; this "
+                                  f"configuration needs {template.dtype} of shape {list(template.shape)}")
+    elif isinstance(template, (list, tuple)):
+        if not isinstance(loaded, (list, tuple)) or len(loaded) != len(template):
+            raise CheckpointError(source, where, f"must be a list of {len(template)} (got {type(loaded).__name__})")
+        for i, (a, b) in enumerate(zip(loaded, template, strict=True)):
+            check_like(a, b, source, f"{where}[{i}]")
+    elif template is not None:
+        want = (int, float) if type(template) is float else type(template)
+        if isinstance(loaded, bool) != isinstance(template, bool) or not isinstance(loaded, want):
+            raise CheckpointError(source, where, f"must be a {type(template).__name__} (got {loaded!r:.40})")
+
+
 def rng_states() -> dict[str, Any]:
     """The torch (and CUDA), numpy and Python RNG states as tensors and lists (safe under ``weights_only``)."""
     kind, keys, pos, has_gauss, gauss = np.random.get_state()

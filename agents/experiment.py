@@ -41,8 +41,9 @@ from typing import Any, Literal
 
 from tqdm import tqdm
 
-from sagin_bench.errors import ArgumentParser, InputError, cli_entry
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
 from sagin_bench.run import git_commit
+from sagin_bench.strictjson import read_json
 
 from .checkpoint import write_json_atomic
 from .methods import METHODS
@@ -164,13 +165,39 @@ def write_kept_log(rows: Sequence[dict[str, str]], path: Path) -> int:
     return len(keep)
 
 
-def read_summaries(out: Path) -> dict[str, dict[str, Any]]:
-    """Every finished job's summary in ``out``, by label."""
-    found = {}
-    for path in sorted(out.glob("*/summary.json")):
-        summary = json.loads(path.read_text())
-        found[summary["label"]] = summary
-    return found
+SUMMARY_TYPES: dict[str, type | tuple[type, ...]] = {
+    "label": str, "family": str, "method": str, "alpha": (int, float), "seed": int, "steps": int, "env_steps": int,
+    "updates": int, "train_wall_time_s": (int, float), "config": dict, "final": dict}
+"""The keys of a job's summary.json that the runner and the report read, with their JSON types."""
+
+
+def read_summary(path: Path, complete: bool = True) -> dict[str, Any]:
+    """One job's summary.json, read strictly: a damaged or foreign file is an ``InputError`` naming it and the key.
+
+    ``complete``: every key of ``SUMMARY_TYPES`` and of the configuration must be there (what the report reads);
+    else only ``steps`` and ``final`` (what deciding to skip, resume or retrain reads: a summary written by older
+    code, with fewer keys, is retrained)."""
+    summary = read_json(path, InputError)
+    if not isinstance(summary, dict):
+        raise InputError(str(path), "<root>", "must be a JSON object")
+    for key, kind in SUMMARY_TYPES.items():
+        if key not in summary:
+            if complete or key in ("steps", "final"):
+                raise InputError(str(path), key, "missing key")
+            continue
+        if isinstance(summary[key], bool) or not isinstance(summary[key], kind):
+            raise InputError(str(path), key, f"has the wrong type (got {summary[key]!r:.40})")
+    if "label" in summary and summary["label"] != path.parent.name:
+        raise InputError(str(path), "label", f"is {summary['label']!r} but the file is in {path.parent.name}/")
+    missing = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in summary.get("config", {})]
+    if complete and missing:
+        raise InputError(str(path), f"config.{missing[0]}", "missing key")
+    return summary
+
+
+def read_summaries(out: Path, complete: bool = False) -> dict[str, dict[str, Any]]:
+    """Every finished job's summary in ``out``, by label (``complete`` as in ``read_summary``)."""
+    return {path.parent.name: read_summary(path, complete) for path in sorted(out.glob("*/summary.json"))}
 
 
 def is_finished(summary: dict[str, Any] | None, steps: int) -> bool:
@@ -225,7 +252,7 @@ def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Out
     """
     cfg = job.config(base)
     summary_path = out / job.label / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
+    summary = read_summary(summary_path, complete=False) if summary_path.exists() else None
     if is_finished(summary, cfg.steps):
         return "skipped"
     stale = summary is not None and not is_finished(summary, summary["steps"])
@@ -329,8 +356,8 @@ def _parser() -> ArgumentParser:
     run = sub.add_parser("run", help="train every job (skip finished ones, resume interrupted ones)")
     run.add_argument("--out", type=Path, default=Path("results/marl"), help="kept logs and summaries")
     run.add_argument("--runs", type=Path, default=Path("out/marl/runs"), help="run folders (checkpoints, full logs)")
-    run.add_argument("--jobs", type=int, default=2, help="training subprocesses at a time")
-    run.add_argument("--steps", type=int, default=STEPS, help=f"env-steps per job (default {STEPS})")
+    run.add_argument("--jobs", type=cli_int, default=2, help="training subprocesses at a time")
+    run.add_argument("--steps", type=cli_int, default=STEPS, help=f"env-steps per job (default {STEPS})")
     run.add_argument("--only", default="", help="comma-separated glob patterns on job labels, e.g. 'paper__*__s0'")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     report = sub.add_parser("report", help="write docs/results/marl.md and its figures")

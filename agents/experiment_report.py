@@ -73,7 +73,7 @@ COLOURS = dict(zip(METHODS, plt.get_cmap("tab10").colors, strict=False))
 def load_runs(out: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The finished jobs in ``out`` of its most common ``steps`` budget: one row per job (its summary, the final
     metrics flattened) and one row per kept log row (with the job's family, method, alpha, seed, label)."""
-    summaries = read_summaries(out)
+    summaries = read_summaries(out, complete=True)
     if not summaries:
         raise InputError(str(out), "*/summary.json", "no finished job: run `python -m agents.experiment run` first")
     runs = pd.DataFrame([{k: s[k] for k in ("label", "family", "method", "alpha", "seed", "steps", "env_steps",

@@ -37,7 +37,7 @@ from tqdm import tqdm
 
 from sagin_bench.env import BatchedEnv, EnvOptions
 from sagin_bench.env.core import OBSERVATION_MODES, REWARD_MODES, RIS_MODES
-from sagin_bench.errors import ArgumentParser, InputError, cli_entry
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
 from sagin_bench.evaluate import evaluate
 from sagin_bench.run import git_commit
 from sagin_bench.scenario import Scenario, load_scenario
@@ -45,6 +45,7 @@ from sagin_bench.scenario import Scenario, load_scenario
 from .a2c import LossWeights, NonFiniteLoss, UpdateStats, a2c_update, optimiser
 from .checkpoint import (
     CheckpointError,
+    check_like,
     load,
     policy_record,
     rng_states,
@@ -90,11 +91,25 @@ class TrainConfig:
     checkpoint_every: int = _opt(10, "checkpoint every this many updates (and at the end)")
 
     def check(self) -> None:
-        """Refuse values out of range, naming the flag."""
+        """Refuse values out of range or of the wrong type (a configuration read from a checkpoint), naming the flag."""
+        for f in fields(self):
+            value, flag = getattr(self, f.name), "--" + f.name.replace("_", "-")
+            want = (int, float) if type(f.default) is float else type(f.default)
+            if isinstance(value, bool) or not isinstance(value, want):
+                raise InputError("agents.train", flag, f"must be a {type(f.default).__name__} (got {value!r:.40})")
+            if f.metadata["choices"] and value not in f.metadata["choices"]:
+                raise InputError("agents.train", flag, f"must be one of {', '.join(f.metadata['choices'])}")
         positive = ("rollout", "num_envs", "hidden", "eval_every", "checkpoint_every", "steps")
         for name in positive:
             if getattr(self, name) < 1:
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be >= 1")
+        for name, limit in SIZE_LIMITS.items():
+            if getattr(self, name) > limit:
+                raise InputError("agents.train", f"--{name.replace('_', '-')}", f"must be <= {limit}")
+        if self.rollout * self.num_envs > MAX_ROLLOUT_SLOTS:
+            raise InputError("agents.train", "--rollout/--num-envs", f"a rollout of {self.rollout} slots x "
+                             f"{self.num_envs} copies exceeds {MAX_ROLLOUT_SLOTS} slot-copies")
+        _check_device(self.device)
         for name in ("alpha", "gamma"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError("agents.train", f"--{name}", "must be in [0, 1]")
@@ -111,6 +126,28 @@ class TrainConfig:
 
     def loss_weights(self) -> LossWeights:
         return LossWeights(self.gamma, self.alpha, self.entropy_beta, self.value_coef, self.grad_clip)
+
+
+SIZE_LIMITS = {"hidden": 4096, "num_envs": 65_536, "rollout": 100_000, "threads": 1024}
+"""Largest network width, batch, rollout and thread count a run may ask for (beyond them memory runs out first)."""
+MAX_ROLLOUT_SLOTS = 2**24
+"""Most slot-copies (rollout x num_envs) one rollout buffer may hold."""
+
+
+def _check_device(device: str) -> None:
+    """``device`` must name a torch device this process has: cpu, or cuda[:i] with CUDA present."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, ValueError):
+        raise InputError("agents.train", "--device", f"{device!r} is not a torch device (cpu, cuda, cuda:1)") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise InputError("agents.train", "--device", f"{device}: this torch has no CUDA device "
+                             "(torch.cuda.is_available() is False)")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise InputError("agents.train", "--device", f"{device}: only {torch.cuda.device_count()} CUDA devices")
+    elif dev.type != "cpu":
+        raise InputError("agents.train", "--device", f"{device}: must be cpu or cuda[:index]")
 
 
 LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "spatial_reward", "mean_degree", "td_error",
@@ -197,14 +234,18 @@ class Trainer:
     def resume(cls, out: Path, steps: int | None = None, scenario: Scenario | None = None) -> Trainer:
         """Reopen the run in ``out`` (its saved configuration; ``steps`` may extend it; ``scenario`` as in
         ``Trainer``)."""
+        source = str(out / "checkpoint.pt")
         state = load(out / "checkpoint.pt")
+        check_like(state.get("config"), dataclasses.asdict(TrainConfig()), source, "config")
+        cfg = TrainConfig(**state["config"])
         try:
-            cfg = TrainConfig(**state["config"])
-        except (KeyError, TypeError) as err:
-            raise CheckpointError(str(out / "checkpoint.pt"), "config", f"not a training checkpoint ({err})") from None
+            cfg.check()
+        except InputError as err:
+            raise CheckpointError(source, f"config.{err.key.lstrip('-').replace('-', '_')}", err.message) from None
         if steps is not None:
             cfg = dataclasses.replace(cfg, steps=steps)
         trainer = cls(cfg, out, scenario)
+        check_like(state, trainer.state(), source)        # the content must fit the network the config builds
         trainer.restore(state)
         trainer._truncate_log()
         return trainer
@@ -337,7 +378,8 @@ def config_argv(cfg: TrainConfig) -> list[str]:
 def _parser() -> ArgumentParser:
     p = ArgumentParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
     for f in fields(TrainConfig):
-        p.add_argument("--" + f.name.replace("_", "-"), type=type(f.default), default=f.default,
+        p.add_argument("--" + f.name.replace("_", "-"), type=cli_int if type(f.default) is int else type(f.default),
+                       default=f.default,
                        choices=f.metadata["choices"], help=f"{f.metadata['help']} (default {f.default})")
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")

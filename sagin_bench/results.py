@@ -77,7 +77,8 @@ def config_hash(scenario: Scenario, solver: str, budget: str) -> str:
 
 
 def evaluation_columns(ev: Evaluation, num_gts: int) -> dict[str, Any]:
-    """The evaluator's metrics as flat record columns (violation counts by constraint)."""
+    """The evaluator's metrics as flat record columns (violation counts by constraint; ``undefined_metrics`` names
+    the metrics that overflowed float64, and why, as JSON: such a run is never feasible)."""
     counts = {f"violations_{code}": 0 for code in CONSTRAINT_CODES}
     for v in ev.violations:
         counts[f"violations_{v.constraint}"] += 1
@@ -89,6 +90,7 @@ def evaluation_columns(ev: Evaluation, num_gts: int) -> dict[str, Any]:
         "c2_satisfied_gts": round(ev.c2_satisfied_fraction * num_gts), "c2_feasible": ev.c2_satisfied_fraction == 1.0,
         "c2_shortfall_bits": ev.c2_shortfall_bits, "mission_time_s": ev.mission_time_s,
         "feasible": ev.feasible, "violations": len(ev.violations), **counts,
+        "undefined_metrics": json.dumps(ev.undefined) if ev.undefined else "",
     }
 
 

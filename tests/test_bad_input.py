@@ -664,3 +664,91 @@ def test_report_does_not_draw_a_user_family_on_the_shipped_one(tmp_path, capsys)
     assert "not of the shipped family" in capsys.readouterr().err
     assert "No figures" in (tmp_path / "d" / "paper.md").read_text()
     assert not (tmp_path / "d" / "paper").exists()
+
+
+# ---- MARL training: checkpoints and flags ---------------------------------------------------------------
+
+def _bad_checkpoint(state):
+    import torch
+
+    yield "no policy", {k: v for k, v in state.items() if k != "policy"}, "policy: missing key"
+    yield "unknown method", {**state, "config": {**state["config"], "method": "qmix"}}, "config.method: must be one of"
+    yield "string counter", {**state, "counters": {**state["counters"], "updates": "6"}}, "counters.updates: must be"
+    yield "string number in config", {**state, "config": {**state["config"], "hidden": "32"}}, "config.hidden: must be"
+    name, weight = next(iter(state["policy"].items()))
+    yield "wrong shape", {**state, "policy": {**state["policy"], name: torch.zeros(3, 1)}}, f"policy.{name}: is a"
+    yield "not a table", {**state, "env": [1, 2]}, "env: must be a table"
+
+
+def test_checkpoint_content_is_checked_against_the_config(tmp_path, capsys) -> None:
+    import torch
+
+    from agents.train import main as train_main
+
+    out = tmp_path / "run"
+    assert train_main(["--method", "dial", "--scenario", "paper", "--ris-mode", "aligned", "--num-envs", "1",
+                       "--rollout", "5", "--hidden", "4", "--steps", "5", "--threads", "1", "--quiet",
+                       "--out", str(out)]) == 0
+    capsys.readouterr()
+    good = torch.load(out / "checkpoint.pt", weights_only=True)
+    for label, state, message in _bad_checkpoint(good):
+        torch.save(state, out / "checkpoint.pt")
+        assert train_main(["--resume", "--out", str(out), "--quiet", "--steps", "10"]) == 2, label
+        err = capsys.readouterr().err.strip()
+        assert "\n" not in err and err.startswith(f"error: {out / 'checkpoint.pt'}: ") and message in err, (label, err)
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--device", "bogus"], "--device: 'bogus' is not a torch device"),
+    (["--device", "cuda:99"], "--device: cuda:99"),
+    (["--hidden", "2000000000"], "--hidden: must be <= 4096"),
+    (["--num-envs", "1000000000"], "--num-envs: must be <= 65536"),
+    (["--steps", "1_000"], "--steps: '1_000' is not a whole number"),
+])
+def test_training_flags_are_refused_in_one_line(argv, message, tmp_path, capsys) -> None:
+    from agents.train import main as train_main
+
+    assert train_main([*argv, "--out", str(tmp_path / "run"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and message in err, err
+
+
+def test_cuda_on_a_cpu_only_torch_is_refused(tmp_path, capsys, monkeypatch) -> None:
+    import torch
+
+    from agents.train import main as train_main
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert train_main(["--device", "cuda", "--out", str(tmp_path / "run"), "--quiet"]) == 2
+    assert "--device: cuda: this torch has no CUDA device" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("content", "key"), [
+    (b"{not json", "<json>"), (b"\xff\xfe", "<file>"), (b"[1, 2]", "<root>"), (b'{"label": 3}', "label"),
+])
+def test_corrupt_experiment_summary_is_one_line(content, key, tmp_path, capsys) -> None:
+    from agents.experiment import main as experiment_main
+
+    summary = tmp_path / "paper__neurcomm__a0.9__s0" / "summary.json"
+    summary.parent.mkdir()
+    summary.write_bytes(content)
+    assert experiment_main(["report", "--out", str(tmp_path), "--docs", str(tmp_path / "docs")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"error: {summary}: {key}: "), err
+
+
+@pytest.mark.xfail(reason="item 6 of issue 15 is fixed in aggregate() by issue 14; the lead drops this mark at merge",
+                   strict=False)
+def test_aggregate_of_a_sweep_where_every_job_failed() -> None:
+    """A sweep in which every job failed wrote correct failed records, then aggregate raised KeyError."""
+    import math
+
+    import pandas as pd
+
+    from sagin_bench.results import aggregate
+
+    df = pd.DataFrame([{"family": "paper", "instance": 0, "solver": "hang", "seed": s, "budget": "smoke",
+                        "config_hash": "", "status": "failed", "error": "timed out", "information": "centralised",
+                        "wall_time_s": 1.0} for s in (0, 1)])
+    row = aggregate(df).iloc[0]
+    assert (row["runs"], row["failed"]) == (2, 2) and math.isnan(row["epb_mean_j"])

@@ -136,7 +136,8 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
     monkeypatch.setattr(experiment_report, "GRID_POINTS", 8)
     results = tmp_path / "results"
     ResultStore(results).append([{"family": "paper", "instance": 0, "solver": "hover", "seed": s, "budget": "quick",
-                                  "status": "ok", "energy_per_bit_j": 2.8e-5, "c2_satisfied_fraction": 1.0}
+                                  "config_hash": "synthetic", "status": "ok", "energy_per_bit_j": 2.8e-5,
+                                  "c2_satisfied_fraction": 1.0}
                                  for s in (0, 1)])
     _write_synthetic(tmp_path / "ours", OURS)
     written = experiment_report.write_report(tmp_path / "ours", results, tmp_path / "docs")
