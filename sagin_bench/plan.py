@@ -230,6 +230,8 @@ def _check_npz_members(path: Path, source: str) -> None:
                 if not dtype.hasobject and nbytes > info.file_size:   # object arrays: np.load refuses the pickle
                     raise PlanError(source, key, f"declares shape {shape} ({nbytes:,} bytes) but holds "
                                     f"{info.file_size:,} bytes")
+    except PlanError:
+        raise
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as err:
         raise PlanError(source, "<npz>", f"not a readable .npz: {err}") from None
 

@@ -226,6 +226,9 @@ def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
     pool: list[_Worker] = []
     try:
         while True:
+            for worker in [w for w in pool if w.ready and w.job is None and not w.process.is_alive()]:
+                worker.kill()               # an idle worker that died (killed from outside): replace it
+                pool.remove(worker)
             while queue and len(pool) < workers:
                 pool.append(_Worker(ctx, threads))
             for worker in pool:

@@ -543,7 +543,7 @@ def test_npz_header_is_checked_before_allocation(tmp_path) -> None:
     with zipfile.ZipFile(path, "a") as archive, archive.open("slot_s.npy", "w", force_zip64=True) as member:
         np.lib.format.write_array_header_1_0(member, {"descr": "<f8", "fortran_order": False, "shape": (10**12,)})
         member.write(b"\0" * 64)
-    with pytest.raises(PlanError, match=r"slot_s: declares shape \(1000000000000,\)"):
+    with pytest.raises(PlanError, match=rf"^{path}: slot_s: declares shape \(1000000000000,\)"):
         load_plan(path)
 
 
