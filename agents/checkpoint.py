@@ -64,6 +64,11 @@ LOOSE_KEYS = frozenset({"optimiser.state", "rng.cuda"})
 after the first step; CUDA RNG states exist only where CUDA does): their loaders check them."""
 
 
+def kind_name(kind: type) -> str:
+    """``an integer``, ``a number``, ``a string``, ``a boolean`` or ``a NAME``, for messages."""
+    return {bool: "a boolean", int: "an integer", float: "a number", str: "a string"}.get(kind, f"a {kind.__name__}")
+
+
 def check_like(loaded: object, template: object, source: str, key: str = "") -> None:
     """``loaded`` must have the structure of ``template`` (a fresh trainer's ``state()``): the same keys, tensors of
     the same shape and dtype, numbers, strings and lists where they are. Else a ``CheckpointError`` naming the key.
@@ -99,7 +104,7 @@ def check_like(loaded: object, template: object, source: str, key: str = "") -> 
     elif template is not None:
         want = (int, float) if type(template) is float else type(template)
         if isinstance(loaded, bool) != isinstance(template, bool) or not isinstance(loaded, want):
-            raise CheckpointError(source, where, f"must be a {type(template).__name__} (got {loaded!r:.40})")
+            raise CheckpointError(source, where, f"must be {kind_name(type(template))} (got {loaded!r:.40})")
 
 
 def rng_states() -> dict[str, Any]:

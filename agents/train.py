@@ -46,6 +46,7 @@ from .a2c import LossWeights, NonFiniteLoss, UpdateStats, a2c_update, optimiser
 from .checkpoint import (
     CheckpointError,
     check_like,
+    kind_name,
     load,
     policy_record,
     rng_states,
@@ -96,7 +97,7 @@ class TrainConfig:
             value, flag = getattr(self, f.name), "--" + f.name.replace("_", "-")
             want = (int, float) if type(f.default) is float else type(f.default)
             if isinstance(value, bool) or not isinstance(value, want):
-                raise InputError("agents.train", flag, f"must be a {type(f.default).__name__} (got {value!r:.40})")
+                raise InputError("agents.train", flag, f"must be {kind_name(type(f.default))} (got {value!r:.40})")
             if f.metadata["choices"] and value not in f.metadata["choices"]:
                 raise InputError("agents.train", flag, f"must be one of {', '.join(f.metadata['choices'])}")
         positive = ("rollout", "num_envs", "hidden", "eval_every", "checkpoint_every", "steps")
