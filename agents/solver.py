@@ -53,6 +53,7 @@ class MarlSolver:
 
     name = "marl"
     information: Information = "decentralised"
+    family = "marl"
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode on one torch thread (the runner parallelises over jobs; on a loaded 2-core machine two

@@ -14,7 +14,8 @@ import hashlib
 import json
 import math
 import os
-from collections.abc import Iterable
+import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,9 +24,11 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
+from .errors import InputError
 from .evaluate import Evaluation
 from .plan import Plan
-from .scenario import Scenario
+from .scenario import Scenario, family_names, load_scenario
+from .solver import registered_family
 
 JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget")
 """One record per job: a new record for a job replaces the old one."""
@@ -68,8 +71,18 @@ def config_hash(scenario: Scenario, solver: str, budget: str) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
-def evaluation_columns(ev: Evaluation, num_gts: int) -> dict[str, Any]:
-    """The evaluator's metrics as flat record columns (violation counts by constraint)."""
+def relative_shortfall(bits_per_gt: Sequence[float], demand_bits: Sequence[float]) -> float:
+    """Mean over the K GTs of max(0, D_k - b_k) / D_k (C2's shortfall relative to each demand, dimensionless):
+    0 when every demand is met, 1 when no bit is delivered; a GT with D_k = 0 contributes 0."""
+    bits, demand = np.asarray(bits_per_gt, dtype=float), np.asarray(demand_bits, dtype=float)
+    short = np.divide(np.maximum(demand - bits, 0.0), demand, out=np.zeros_like(demand), where=demand > 0)
+    return float(short.mean()) if len(short) else 0.0
+
+
+def evaluation_columns(ev: Evaluation, demand_bits: Sequence[float]) -> dict[str, Any]:
+    """The evaluator's metrics as flat record columns (violation counts by constraint); ``demand_bits`` is the
+    scenario's ``[K]`` demands D_k (bits), for the relative shortfall."""
+    num_gts = len(demand_bits)
     counts = {f"violations_{code}": 0 for code in CONSTRAINT_CODES}
     for v in ev.violations:
         counts[f"violations_{v.constraint}"] += 1
@@ -79,7 +92,8 @@ def evaluation_columns(ev: Evaluation, num_gts: int) -> dict[str, Any]:
         "energy_per_useful_bit_j": _nan_if_none(ev.energy_per_useful_bit_j),
         "bits_total": float(sum(ev.bits_per_gt)), "c2_satisfied_fraction": ev.c2_satisfied_fraction,
         "c2_satisfied_gts": round(ev.c2_satisfied_fraction * num_gts), "c2_feasible": ev.c2_satisfied_fraction == 1.0,
-        "c2_shortfall_bits": ev.c2_shortfall_bits, "mission_time_s": ev.mission_time_s,
+        "c2_shortfall_bits": ev.c2_shortfall_bits,
+        "c2_relative_shortfall": relative_shortfall(ev.bits_per_gt, demand_bits), "mission_time_s": ev.mission_time_s,
         "feasible": ev.feasible, "violations": len(ev.violations), **counts,
     }
 
@@ -183,38 +197,228 @@ def bootstrap_ci(values: np.ndarray, confidence: float = 0.95, seed: int = 0) ->
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
+def feasibility_first_key(feasible_share: float, relative_shortfall: float,
+                          energy_per_bit_j: float) -> tuple[float, float, float]:
+    """The ranking rule of every table, the runner's summary and the index, as a sort key (smaller is better).
+
+    Deb's (2000) feasibility-first comparison for P1: more C2-feasible beats less; then the smaller relative
+    shortfall (``relative_shortfall``) wins; then the lower energy per bit (J/bit; undefined sorts last). For one
+    run ``feasible_share`` is 1 or 0 (a feasible run has shortfall 0, so energy per bit decides between feasible
+    runs). For a solver (``aggregate``) it is the share of its runs that are C2-feasible, the shortfall is the mean
+    over its runs, and the energy per bit is the mean over its feasible runs (over all its runs when none is
+    feasible): a solver that meets every demand more often ranks first whatever its energy."""
+    def finite(x: float) -> float:
+        return x if math.isfinite(x) else math.inf
+    return (-feasible_share if math.isfinite(feasible_share) else 0.0, finite(relative_shortfall),
+            finite(energy_per_bit_j))
+
+
+# ---- provenance ---------------------------------------------------------------------------------------
+
+CLEAN_COMMIT_LENGTH = 40
+"""A clean ``git_commit`` is a bare 40-hex-digit hash (no ``-dirty``, not ``unknown``)."""
+
+
+class ProvenanceError(InputError):
+    """Records that do not come from one clean commit, where tables need that."""
+
+
+def record_commits(df: pd.DataFrame) -> list[str]:
+    """The distinct ``git_commit`` values of the records, sorted; ``unknown`` for a record without one."""
+    if df.empty:
+        return []
+    if "git_commit" not in df:
+        return ["unknown"]
+    return sorted(df["git_commit"].fillna("unknown").astype(str).unique())
+
+
+def is_clean_commit(commit: str) -> bool:
+    """Whether ``commit`` names a clean tree's commit (a bare hash, not ``-dirty`` or ``unknown``)."""
+    return len(commit) == CLEAN_COMMIT_LENGTH and all(c in "0123456789abcdef" for c in commit)
+
+
+def short_commit(commit: str) -> str:
+    """A commit as its first 12 hex digits, keeping a ``-dirty`` suffix."""
+    return commit[:12] + ("-dirty" if commit.endswith("-dirty") else "") if commit != "unknown" else commit
+
+
+def check_provenance(df: pd.DataFrame, source: str) -> str:
+    """The one clean commit every record comes from; a one-line ``ProvenanceError`` naming ``source`` when the
+    records come from several commits or from a ``-dirty`` or unknown one."""
+    commits = record_commits(df)
+    if len(commits) == 1 and is_clean_commit(commits[0]):
+        return commits[0]
+    shown = ", ".join(short_commit(c) for c in commits[:4]) + (", …" if len(commits) > 4 else "")
+    what = "a tree with uncommitted changes or no git" if len(commits) == 1 else f"{len(commits)} commits"
+    raise ProvenanceError(source, "git_commit", f"records come from {what} ({shown}); tables need one clean "
+                          "commit: rerun `make results` from a clean tree, or pass --allow-dirty")
+
+
+# ---- aggregation --------------------------------------------------------------------------------------
+
+POLICY_LABELS: dict[str, str] = {"trained_family": "trained on the family", "trained_instance":
+                                 "trained on the instance", "library": "library policy"}
+"""How the tables name a learned solver's ``solver_policy_source``."""
+UNTRAINED_LABEL = "untrained"
+UNKNOWN_POLICY_LABEL = "unknown"
+NOT_LEARNED_LABEL = "not learned"
+LEARNED_FAMILIES = ("marl",)
+"""Solver families whose plans come from a learned policy (they must say where it came from)."""
+_BRIEF_UPDATE_NOTE = re.compile(r"trained \d+ env-steps")
+"""What older MARL records' notes say when the solver trained a network briefly at solve time (no policy fitted)."""
+
+
+def _column(df: pd.DataFrame, name: str, default: float = math.nan) -> pd.Series:
+    """Column ``name`` as floats, ``default`` where the records lack it (older records, failed jobs)."""
+    if name not in df:
+        return pd.Series(default, index=df.index, dtype=float)
+    return pd.to_numeric(df[name], errors="coerce").astype(float)
+
+
+def _shortfalls(df: pd.DataFrame) -> pd.Series:
+    """Each record's relative shortfall: the recorded ``c2_relative_shortfall``, or for older records without it,
+    computed from ``bits_per_gt`` and the demands of the shipped family of that name, only where the record's
+    ``config_hash`` proves it was that scenario (NaN otherwise)."""
+    short = _column(df, "c2_relative_shortfall")
+    missing = short.isna() & (df["status"] == "ok")
+    if not missing.any() or "bits_per_gt" not in df:
+        return short
+    scenarios: dict[tuple[str, int], Scenario] = {}
+    for index, row in df[missing].iterrows():
+        key = (str(row["family"]), int(row["instance"]))
+        if key[0] not in family_names():
+            continue
+        if key not in scenarios:
+            scenarios[key] = load_scenario(*key)
+        sc = scenarios[key]
+        if config_hash(sc, str(row["solver"]), str(row["budget"])) == row.get("config_hash"):
+            short[index] = relative_shortfall(json.loads(row["bits_per_gt"]), sc.gts.demand_bits)
+    return short
+
+
+def run_metrics(df: pd.DataFrame) -> pd.DataFrame:
+    """One row per record with the metrics the tables use, failed records included as what they delivered:
+    C2-infeasible, relative shortfall 1, no energy per bit. Columns: family, solver, instance, seed, ok,
+    c2_feasible, shortfall, epb_j, gap, bound_j, relaxed_epb_j, c2_satisfied, feasible, wall_time_s."""
+    ok = (df["status"] == "ok").to_numpy()
+    runs = df[["family", "solver", "instance", "seed"]].copy()
+    runs["ok"] = ok
+    runs["c2_feasible"] = np.where(ok, _column(df, "c2_feasible", 0.0).fillna(0.0), 0.0)
+    runs["shortfall"] = np.where(ok, _shortfalls(df), 1.0)
+    for name, column in (("epb_j", "energy_per_bit_j"), ("gap", "optimality_gap"), ("bound_j", "epb_lower_bound_j"),
+                         ("relaxed_epb_j", "solver_relaxed_energy_per_bit_j"),
+                         ("c2_satisfied", "c2_satisfied_fraction"), ("feasible", "feasible")):
+        runs[name] = np.where(ok, _column(df, name=column), math.nan)
+    runs["wall_time_s"] = _column(df, "wall_time_s")
+    return runs
+
+
+def _mean_over_instances(runs: pd.DataFrame, column: str) -> np.ndarray:
+    """``[I]`` per instance the mean over seeds of ``column``'s finite values (instances with none left out)."""
+    finite = runs[np.isfinite(runs[column].to_numpy(dtype=float))]
+    return finite.groupby("instance")[column].mean().to_numpy(dtype=float)
+
+
+def _mean_ci(per_instance: np.ndarray) -> tuple[float, float, float]:
+    low, high = bootstrap_ci(per_instance)
+    return (float(per_instance.mean()) if len(per_instance) else math.nan), low, high
+
+
+def _text_values(group: pd.DataFrame, column: str) -> list[str]:
+    if column not in group:
+        return []
+    return sorted({str(v) for v in group[column] if isinstance(v, str) and v})
+
+
+def _solver_family(group: pd.DataFrame, solver: str) -> str:
+    recorded = _text_values(group, "solver_family")
+    return recorded[0] if len(recorded) == 1 else ("mixed" if recorded else registered_family(solver))
+
+
+def _policy(group: pd.DataFrame, solver_family: str) -> tuple[str, bool]:
+    """The label of where a solver's policy came from, and whether it is known to be a trained policy."""
+    sources = _text_values(group[group["status"] == "ok"], "solver_policy_source")
+    if sources:
+        return ", ".join(POLICY_LABELS.get(s, s) for s in sources), all(s in POLICY_LABELS for s in sources)
+    if solver_family not in LEARNED_FAMILIES:
+        return NOT_LEARNED_LABEL, True
+    if any(_BRIEF_UPDATE_NOTE.search(n) for n in _text_values(group, "notes")):
+        return UNTRAINED_LABEL, False
+    return UNKNOWN_POLICY_LABEL, False
+
+
 def aggregate(df: pd.DataFrame) -> pd.DataFrame:
-    """Per (family, solver): energy per bit, mean over instances of the mean over seeds, with a 95 % bootstrap
-    CI over instances (seeds of one instance are not independent draws: deterministic solvers repeat
-    themselves); mean energy per useful bit, C2 satisfied fraction, C2-feasible and constraint-feasible
-    rates, solve time, the optimality gap (energy per bit over the instance's certified lower bound,
-    ``sagin_bench.bound``; at least 1, averaged like energy per bit), the mean relaxed energy per bit of
-    solvers that report one (``solver_relaxed_energy_per_bit_j``: what a relaxation reached, not what its plan
-    achieves), and counts of runs, failures and runs that delivered no bit (their energy per bit is undefined
-    and they are left out of its mean)."""
+    """Per (family, solver) one row, ranked within each family by ``feasibility_first_key`` (column ``rank``,
+    1 = best; solvers without a successful run are unranked and last).
+
+    Every mean is over instances of the mean over seeds, with a 95 % bootstrap CI over instances (seeds of one
+    instance are not independent draws: deterministic solvers repeat themselves). Failed runs count as C2-infeasible
+    with relative shortfall 1. Columns: ``feasible_share`` (share of C2-feasible runs), ``shortfall_mean`` (mean
+    relative shortfall, ``relative_shortfall``), ``epb_feasible_mean_j`` (energy per bit over the C2-feasible runs)
+    and ``epb_mean_j`` (over every run that delivered a bit), each with ``*_ci_low``/``*_ci_high``;
+    ``gap_feasible_mean`` (energy per bit over the instance's certified lower bound, ``sagin_bench.bound``, over
+    the feasible runs), ``bound_mean_j``, ``relaxed_epb_mean_j`` (the energy per bit of the local optimum a
+    solver's relaxation reached, ``solver_relaxed_energy_per_bit_j``: neither a bound nor an achieved score),
+    ``c2_satisfied_mean``, ``feasible_rate`` (no violation of C1, C3-C8), ``wall_time_mean_s``; ``solver_family``
+    (recorded, else the registered solver's), ``policy`` and ``policy_trained`` (``_policy``), ``commits``
+    (``record_commits``), the first ``error`` of its failed runs, and counts ``runs``, ``failed``, ``no_bits``
+    (successful runs that delivered no bit), ``instances``."""
     rows = []
+    if df.empty:
+        return pd.DataFrame(rows)
+    runs = run_metrics(df)
     for (family, solver), group in df.groupby(["family", "solver"], sort=True):
-        ok = group[group["status"] == "ok"]
-        delivered = ok[np.isfinite(ok["energy_per_bit_j"].to_numpy(dtype=float))]
-        per_instance = delivered.groupby("instance")["energy_per_bit_j"].mean().to_numpy(dtype=float)
-        gaps = (delivered.groupby("instance")["optimality_gap"].mean().to_numpy(dtype=float)
-                if "optimality_gap" in delivered else np.array([]))
-        low, high = bootstrap_ci(per_instance)
-        relaxed = (ok["solver_relaxed_energy_per_bit_j"].to_numpy(dtype=float)
-                   if "solver_relaxed_energy_per_bit_j" in ok else np.array([]))
-        relaxed = relaxed[np.isfinite(relaxed)]
+        r = runs.loc[group.index]
+        ok = r[r["ok"]]
+        solver_family = _solver_family(group, str(solver))
+        policy, trained = _policy(group, solver_family)
+        share = _mean_ci(_mean_over_instances(r, "c2_feasible"))
+        shortfall = _mean_ci(_mean_over_instances(r, "shortfall"))
+        feasible_runs = ok[ok["c2_feasible"] == 1.0]
+        epb_feasible = _mean_ci(_mean_over_instances(feasible_runs, "epb_j"))
+        epb = _mean_ci(_mean_over_instances(ok, "epb_j"))
+        errors = _text_values(group[group["status"] != "ok"], "error")
+        info = _text_values(group, "information")
+
+        def mean(column: str, runs_: pd.DataFrame = ok) -> float:
+            values = _mean_over_instances(runs_, column)
+            return float(values.mean()) if len(values) else math.nan
+
         rows.append({
-            "family": family, "solver": solver, "information": group["information"].iloc[0],
-            "runs": len(group), "failed": int((group["status"] != "ok").sum()),
-            "no_bits": len(ok) - len(delivered), "instances": len(per_instance),
-            "epb_mean_j": float(per_instance.mean()) if len(per_instance) else math.nan,
-            "epb_ci_low_j": low, "epb_ci_high_j": high,
-            "gap_mean": float(gaps.mean()) if len(gaps) else math.nan,
-            "relaxed_epb_mean_j": float(relaxed.mean()) if len(relaxed) else math.nan,
-            "useful_epb_mean_j": float(np.nanmean(ok["energy_per_useful_bit_j"])) if len(ok) else math.nan,
-            "c2_satisfied_mean": float(ok["c2_satisfied_fraction"].mean()) if len(ok) else math.nan,
-            "c2_feasible_rate": float(ok["c2_feasible"].mean()) if len(ok) else math.nan,
-            "feasible_rate": float(ok["feasible"].mean()) if len(ok) else math.nan,
-            "wall_time_mean_s": float(group["wall_time_s"].mean()),
+            "family": family, "solver": solver, "solver_family": solver_family, "policy": policy,
+            "policy_trained": trained, "information": info[0] if info else "",
+            "runs": len(group), "failed": len(r) - len(ok), "no_bits": int((~np.isfinite(ok["epb_j"])).sum()),
+            "instances": int(r["instance"].nunique()),
+            "feasible_share": share[0], "feasible_ci_low": share[1], "feasible_ci_high": share[2],
+            "shortfall_mean": shortfall[0], "shortfall_ci_low": shortfall[1], "shortfall_ci_high": shortfall[2],
+            "epb_feasible_mean_j": epb_feasible[0], "epb_feasible_ci_low_j": epb_feasible[1],
+            "epb_feasible_ci_high_j": epb_feasible[2],
+            "epb_mean_j": epb[0], "epb_ci_low_j": epb[1], "epb_ci_high_j": epb[2],
+            "gap_feasible_mean": mean("gap", feasible_runs), "bound_mean_j": mean("bound_j"),
+            "relaxed_epb_mean_j": mean("relaxed_epb_j"), "c2_satisfied_mean": mean("c2_satisfied"),
+            "feasible_rate": mean("feasible"), "wall_time_mean_s": float(r["wall_time_s"].mean()),
+            "commits": ", ".join(short_commit(c) for c in record_commits(group)),
+            "error": errors[0] if errors else "",
         })
-    return pd.DataFrame(rows)
+    return rank(pd.DataFrame(rows))
+
+
+def solver_key(row: Any) -> tuple[float, ...]:
+    """``feasibility_first_key`` of an ``aggregate`` row (energy per bit over feasible runs, or over all runs when
+    none is feasible), then the energy per bit over all runs."""
+    epb = row.epb_feasible_mean_j if row.feasible_share > 0 else row.epb_mean_j
+    epb_all = row.epb_mean_j if math.isfinite(row.epb_mean_j) else math.inf
+    return (*feasibility_first_key(row.feasible_share, row.shortfall_mean, epb), epb_all)
+
+
+def rank(agg: pd.DataFrame) -> pd.DataFrame:
+    """``agg`` sorted by family, then best first by ``solver_key`` (ties by solver name), with ``rank`` 1, 2, …
+    within each family; rows without a successful run (``failed == runs``) unranked (NaN) and last."""
+    available = (agg["failed"] < agg["runs"]).to_numpy()
+    keys = [(row.family, not available[i], *(solver_key(row) if available[i] else ()), row.solver)
+            for i, row in enumerate(agg.itertuples())]
+    order = sorted(range(len(agg)), key=lambda i: keys[i])
+    out = agg.iloc[order].reset_index(drop=True)
+    ranks = out[out["failed"] < out["runs"]].groupby("family").cumcount() + 1
+    out.insert(1, "rank", ranks.reindex(out.index).astype(float))
+    return out

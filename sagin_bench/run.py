@@ -30,9 +30,18 @@ from .bound import energy_per_bit_bound
 from .errors import ArgumentParser, InputError, cli_entry
 from .evaluate import evaluate
 from .plan import save_plan
-from .results import Job, ResultStore, aggregate, config_hash, evaluation_columns, trace_of
+from .results import (
+    Job,
+    ResultStore,
+    aggregate,
+    config_hash,
+    evaluation_columns,
+    record_commits,
+    short_commit,
+    trace_of,
+)
 from .scenario import family_names, load_scenario
-from .solver import BUDGETS, available_solvers, load_solver
+from .solver import BUDGETS, available_solvers, load_solver, solver_family
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -111,12 +120,13 @@ def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
     bound = energy_per_bit_bound(scenario).energy_per_bit_j
     epb = ev.energy_per_bit_j
     record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
-              "information": solver.information, "status": "ok", "error": "",
+              "information": solver.information, "solver_family": solver_family(solver), "status": "ok", "error": "",
               "epb_lower_bound_j": bound, "optimality_gap": math.nan if epb is None else epb / bound,
               "wall_time_s": time.perf_counter() - start, "solver_wall_time_s": result.info.wall_time_s,
               "solver_status": result.info.status,
               "iterations": result.info.iterations, "notes": result.info.notes,
-              **{f"solver_{k}": v for k, v in result.info.extra.items()}, **evaluation_columns(ev, scenario.num_gts)}
+              **{f"solver_{k}": v for k, v in result.info.extra.items()},
+              **evaluation_columns(ev, scenario.gts.demand_bits)}
     return {"record": record, "trace": trace, "plan": plan if keep_plan else None}
 
 
@@ -190,15 +200,19 @@ def _seeded(solver: str) -> bool:
 
 
 def summary_table(df: pd.DataFrame) -> str:
-    """A plain-text table of ``aggregate(df)``."""
+    """A plain-text table of ``aggregate(df)`` in its rank order (feasibility first: share of C2-feasible runs,
+    mean relative shortfall, energy per bit over feasible runs), with the records' commit(s) below it."""
     agg = aggregate(df)
-    lines = [f"{'family':13s} {'solver':12s} {'info':6s} {'runs':>4s} {'EPB uJ/bit [95% CI]':>27s} {'gap':>5s} "
-             f"{'useful':>8s} {'C2 sat':>6s} {'C2 ok':>5s} {'feas':>5s} {'time s':>7s}"]
+    lines = [f"{'family':13s} {'#':>2s} {'solver':12s} {'solver fam.':11s} {'policy':11s} {'runs':>4s} {'C2 ok':>5s} "
+             f"{'short':>6s} {'EPB feas':>8s} {'EPB all uJ/bit [95% CI]':>27s} {'gap':>5s} {'time s':>7s}"]
     for r in agg.itertuples():
+        rank = "-" if math.isnan(r.rank) else f"{int(r.rank)}"
         ci = f"{r.epb_mean_j * 1e6:8.3f} [{r.epb_ci_low_j * 1e6:7.3f}, {r.epb_ci_high_j * 1e6:7.3f}]"
-        lines.append(f"{r.family:13s} {r.solver:12s} {r.information[:6]:6s} {r.runs:4d} {ci:>27s} {r.gap_mean:5.2f} "
-                     f"{r.useful_epb_mean_j * 1e6:8.3f} {r.c2_satisfied_mean:6.2f} {r.c2_feasible_rate:5.2f} "
-                     f"{r.feasible_rate:5.2f} {r.wall_time_mean_s:7.2f}")
+        lines.append(f"{r.family:13s} {rank:>2s} {r.solver:12s} {r.solver_family:11s} {r.policy[:11]:11s} "
+                     f"{r.runs:4d} {r.feasible_share:5.2f} {100 * r.shortfall_mean:5.1f}% "
+                     f"{r.epb_feasible_mean_j * 1e6:8.3f} {ci:>27s} {r.gap_feasible_mean:5.2f} "
+                     f"{r.wall_time_mean_s:7.2f}")
+    lines.append("records from commit(s) " + ", ".join(short_commit(c) for c in record_commits(df)))
     return "\n".join(lines)
 
 

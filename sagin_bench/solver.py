@@ -27,6 +27,11 @@ BUDGETS: tuple[str, ...] = ("smoke", "quick", "full")
 ``full``: a solver's best effort. Solvers without a notion of effort treat all three alike."""
 Budget = Literal["smoke", "quick", "full"]
 Information = Literal["centralised", "decentralised"]
+SolverFamily = Literal["model-based", "marl", "heuristic"]
+SOLVER_FAMILIES: tuple[str, ...] = ("model-based", "marl", "heuristic")
+"""The solver families the tables compare: optimisation on the known model, multi-agent RL, hand-written rules."""
+UNKNOWN_FAMILY = "unknown"
+"""The ``solver_family`` of a solver that declares none."""
 
 
 @dataclass(frozen=True)
@@ -64,10 +69,30 @@ class Solver(Protocol):
     observation and its neighbours' messages."""
 
     # Optional: ``seeded = False`` on a solver that ignores its seed; the runner then runs one seed per instance.
+    # Optional: ``family: SolverFamily`` (one of ``SOLVER_FAMILIES``), recorded as column ``solver_family``;
+    # the tables compare the best solver of each family.
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode of ``scenario``; deterministic given ``seed`` and ``budget``."""
         ...
+
+
+def solver_family(solver: object) -> str:
+    """The family a solver (object or class) declares, or ``UNKNOWN_FAMILY``."""
+    family = getattr(solver, "family", UNKNOWN_FAMILY)
+    return family if family in SOLVER_FAMILIES else UNKNOWN_FAMILY
+
+
+def registered_family(name: str) -> str:
+    """The family the registered solver ``name`` declares (read from its class, nothing is built), or
+    ``UNKNOWN_FAMILY`` when no such solver is registered or it cannot be imported."""
+    ep = _entry_points().get(name)
+    if ep is None:
+        return UNKNOWN_FAMILY
+    try:
+        return solver_family(ep.load())
+    except Exception:  # noqa: BLE001 - a broken plug-in has no family; its own jobs report the error
+        return UNKNOWN_FAMILY
 
 
 class SolverError(InputError):

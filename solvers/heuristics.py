@@ -47,6 +47,7 @@ class PolicySolver(ABC):
 
     name = "policy"
     information: Information = "centralised"
+    family = "heuristic"
     ris_mode = "gradient"
     description = ""
 

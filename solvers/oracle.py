@@ -100,6 +100,7 @@ class OracleSolver(ABC):
 
     name = "oracle"
     information: Information = "centralised"
+    family = "model-based"
     seeded = False
     """Deterministic: the runner runs one seed."""
 

@@ -1,12 +1,23 @@
-"""Statistics of the records: bootstrap intervals and the per-(family, solver) aggregation."""
+"""Statistics of the records: bootstrap intervals, relative shortfall, the feasibility-first ranking, the
+per-(family, solver) aggregation and the provenance check."""
 
+import json
 import math
 
 import numpy as np
-import pandas as pd
 import pytest
 
-from sagin_bench.results import aggregate, bootstrap_ci
+from sagin_bench.results import (
+    ProvenanceError,
+    aggregate,
+    bootstrap_ci,
+    check_provenance,
+    feasibility_first_key,
+    is_clean_commit,
+    record_commits,
+    relative_shortfall,
+)
+from tests.synthetic_records import CLEAN, failed, frame, record
 
 
 def test_bootstrap_ci_brackets_the_mean_and_shrinks_with_n() -> None:
@@ -27,25 +38,101 @@ def test_bootstrap_ci_edge_cases() -> None:
     assert all(math.isnan(v) for v in bootstrap_ci(np.array([1.0, math.nan, 2.0])))
 
 
-def _records(rows):
-    base = {"family": "f", "budget": "quick", "information": "centralised", "status": "ok", "wall_time_s": 1.0,
-            "energy_per_useful_bit_j": 1.0, "c2_satisfied_fraction": 0.5, "c2_feasible": False, "feasible": True}
-    return pd.DataFrame([{**base, **r} for r in rows])
+def test_relative_shortfall_by_hand() -> None:
+    # GT 0 gets 3 of 4 bits (1/4 short), GT 1 more than its 2 (0), GT 2 nothing of 5 (1), GT 3 asks for nothing
+    assert relative_shortfall([3.0, 9.0, 0.0, 0.0], [4.0, 2.0, 5.0, 0.0]) == pytest.approx((0.25 + 0 + 1 + 0) / 4)
+    assert relative_shortfall([4.0, 2.0], [4.0, 2.0]) == 0.0
+
+
+def test_feasibility_first_key_orders_runs_as_deb() -> None:
+    feasible_costly = feasibility_first_key(1.0, 0.0, 9e-5)
+    feasible_cheap = feasibility_first_key(1.0, 0.0, 1e-5)
+    infeasible_close = feasibility_first_key(0.0, 0.01, 1e-6)
+    infeasible_far = feasibility_first_key(0.0, 0.5, 1e-7)
+    no_bits = feasibility_first_key(0.0, 1.0, math.nan)
+    assert sorted([no_bits, infeasible_far, feasible_costly, infeasible_close, feasible_cheap]) == [
+        feasible_cheap, feasible_costly, infeasible_close, infeasible_far, no_bits]
+
+
+def test_aggregate_ranks_feasibility_first() -> None:
+    # "cheap" ignores the demands (low energy, large shortfall); "meets" meets them at a high energy per bit;
+    # "close" falls a little short; "half" is feasible on one of two instances
+    df = frame([record("cheap", i, epb=1e-5, shortfall=0.6) for i in (0, 1)]
+               + [record("meets", i, epb=5e-5) for i in (0, 1)]
+               + [record("close", i, epb=3e-5, shortfall=0.02) for i in (0, 1)]
+               + [record("half", 0, epb=2e-5), record("half", 1, epb=2e-5, shortfall=0.1)])
+    agg = aggregate(df)
+    assert list(agg["solver"]) == ["meets", "half", "close", "cheap"]
+    assert list(agg["rank"]) == [1.0, 2.0, 3.0, 4.0]
+    half = agg.set_index("solver").loc["half"]
+    assert half["feasible_share"] == 0.5 and half["shortfall_mean"] == pytest.approx(0.05)
+    assert half["epb_feasible_mean_j"] == pytest.approx(2e-5) and half["gap_feasible_mean"] == pytest.approx(2.0)
 
 
 def test_aggregate_averages_seeds_within_an_instance() -> None:
     # instance 0: seeds give 1 and 3 (mean 2); instance 1: 4; so the mean over instances is 3, not 8/3
-    df = _records([{"solver": "s", "instance": 0, "seed": 0, "energy_per_bit_j": 1.0},
-                   {"solver": "s", "instance": 0, "seed": 1, "energy_per_bit_j": 3.0},
-                   {"solver": "s", "instance": 1, "seed": 0, "energy_per_bit_j": 4.0}])
+    df = frame([record("s", 0, 0, epb=1.0), record("s", 0, 1, epb=3.0), record("s", 1, 0, epb=4.0)])
     row = aggregate(df).iloc[0]
     assert row["epb_mean_j"] == 3.0 and row["instances"] == 2 and row["runs"] == 3
 
 
-def test_aggregate_counts_failures_and_runs_without_bits() -> None:
-    df = _records([{"solver": "s", "instance": 0, "seed": 0, "energy_per_bit_j": 1.0},
-                   {"solver": "s", "instance": 1, "seed": 0, "energy_per_bit_j": math.nan},
-                   {"solver": "s", "instance": 2, "seed": 0, "energy_per_bit_j": math.nan, "status": "failed"}])
+def test_failed_runs_count_as_infeasible_and_runs_without_bits_are_counted() -> None:
+    df = frame([record("s", 0, epb=1.0), record("s", 1, epb=math.nan, shortfall=1.0), failed("s", 2)])
     row = aggregate(df).iloc[0]
-    assert (row["runs"], row["failed"], row["no_bits"], row["instances"]) == (3, 1, 1, 1)
+    assert (row["runs"], row["failed"], row["no_bits"], row["instances"]) == (3, 1, 1, 3)
+    assert row["feasible_share"] == pytest.approx(1 / 3) and row["shortfall_mean"] == pytest.approx(2 / 3)
     assert row["epb_mean_j"] == 1.0 and math.isnan(row["epb_ci_low_j"])
+
+
+def test_aggregate_of_only_failed_runs_is_an_unranked_row_with_the_reason() -> None:
+    """Issue 15 item 6: a sweep in which every job failed has no metric columns at all."""
+    df = frame([failed("a", 0, error="RuntimeError: no trained policy fits"), failed("b", 0)])
+    agg = aggregate(df)
+    assert list(agg["solver"]) == ["a", "b"] and agg["rank"].isna().all()
+    assert agg.set_index("solver").loc["a", "error"] == "RuntimeError: no trained policy fits"
+    assert (agg["feasible_share"] == 0).all() and (agg["shortfall_mean"] == 1).all()
+
+
+def test_policy_labels_and_solver_family_of_old_and_new_records() -> None:
+    df = frame([record("learned", solver_family="marl", solver_policy_source="trained_family"),
+                record("briefly", solver_family="marl", notes="no committed policy; trained 480 env-steps"),
+                record("silent", solver_family="marl", notes="committed policy x.pt"),
+                record("hover", solver_family=math.nan)])          # an old record without the column
+    agg = aggregate(df).set_index("solver")
+    assert agg.loc["learned", "policy"] == "trained on the family" and agg.loc["learned", "policy_trained"]
+    assert agg.loc["briefly", "policy"] == "untrained" and not agg.loc["briefly", "policy_trained"]
+    assert agg.loc["silent", "policy"] == "unknown" and not agg.loc["silent", "policy_trained"]
+    assert agg.loc["hover", "solver_family"] == "heuristic"          # from the registered solver's class
+    assert agg.loc["hover", "policy"] == "not learned" and agg.loc["hover", "policy_trained"]
+
+
+def test_old_records_get_their_shortfall_from_the_shipped_family_only_when_the_hash_matches() -> None:
+    from sagin_bench.results import config_hash
+    from sagin_bench.scenario import load_scenario
+
+    sc = load_scenario("paper", 0)
+    demand = np.asarray(sc.gts.demand_bits)
+    bits = demand.copy()
+    bits[0] = 0.0                                                   # GT 0 gets nothing
+    base = record("hover", family="paper", bits_per_gt=json.dumps(bits.tolist()), c2_relative_shortfall=math.nan)
+    good = {**base, "config_hash": config_hash(sc, "hover", "quick")}
+    other = {**base, "solver": "tour", "config_hash": "not-this-scenario"}
+    agg = aggregate(frame([good, other])).set_index("solver")
+    assert agg.loc["hover", "shortfall_mean"] == pytest.approx(1 / sc.num_gts)
+    assert math.isnan(agg.loc["tour", "shortfall_mean"])
+
+
+def test_record_commits_and_the_provenance_check() -> None:
+    clean = frame([record("a"), record("b")])
+    assert record_commits(clean) == [CLEAN] and check_provenance(clean, "r.parquet") == CLEAN
+    assert is_clean_commit(CLEAN) and not is_clean_commit(CLEAN + "-dirty") and not is_clean_commit("unknown")
+    other = "f" * 40
+    for df, what in ((frame([record("a", git_commit=CLEAN + "-dirty")]), "uncommitted changes"),
+                     (frame([record("a"), record("b", git_commit=other)]), "2 commits"),
+                     (frame([record("a", git_commit="unknown")]), "no git"),
+                     (frame([record("a")]).drop(columns="git_commit"), "no git")):
+        with pytest.raises(ProvenanceError, match=what) as err:
+            check_provenance(df, "r.parquet")
+        assert "\n" not in str(err.value) and str(err.value).startswith("r.parquet: git_commit: ")
+        assert "--allow-dirty" in str(err.value)
+    assert record_commits(frame([record("a"), record("b", git_commit=other)])) == [CLEAN, other]

@@ -97,6 +97,10 @@ def test_a_failing_solver_becomes_a_failed_record(tmp_path, monkeypatch, capsys)
     assert df.loc["crasher", "error"].startswith("worker process died")
     assert df.loc["hover", "status"] == "ok"
     assert "failed: broken instance 0 seed 0: RuntimeError" in capsys.readouterr().err
+    # a sweep in which every job failed still ends with its summary (issue 15 item 6)
+    assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "broken",
+                     "--out", str(tmp_path / "all_failed")]) == 0
+    assert "broken" in capsys.readouterr().out
 
 
 def test_saved_plans_can_be_rescored(tmp_path, capsys) -> None:
@@ -150,7 +154,7 @@ def test_known_bad_plan_is_recorded_as_infeasible() -> None:
     import numpy as np
 
     from sagin_bench.evaluate import evaluate
-    from sagin_bench.results import evaluation_columns
+    from sagin_bench.results import evaluation_columns, relative_shortfall
     from sagin_bench.scenario import load_scenario
     from solvers.heuristics import HoverSolver
 
@@ -158,8 +162,11 @@ def test_known_bad_plan_is_recorded_as_infeasible() -> None:
     plan = HoverSolver().solve(sc, 0, "quick").plan
     plan.slot_s[5] = 0.2                                                   # below t_min: C6
     plan.cells[10:, 3] = plan.cells[10:, 3] + np.array([2, 0])   # two cells in slot 10: C5 (20 m in 3 s is no C3)
-    cols = evaluation_columns(evaluate(sc, plan), sc.num_gts)
+    ev = evaluate(sc, plan)
+    cols = evaluation_columns(ev, sc.gts.demand_bits)
     assert not cols["feasible"]
+    assert cols["c2_relative_shortfall"] == relative_shortfall(ev.bits_per_gt, sc.gts.demand_bits)
+    assert (cols["c2_relative_shortfall"] == 0) == cols["c2_feasible"]
     assert (cols["violations_C6"], cols["violations_C5"], cols["violations_C3"], cols["violations"]) == (1, 1, 0, 2)
 
 
@@ -219,3 +226,13 @@ def test_git_commit_is_dirty_for_code_changes_but_not_for_generated_outputs(tmp_
     assert run_module.git_commit() == head                          # a run's outputs changed: still clean
     (repo / "sagin_bench/x.py").write_text("1\n")
     assert run_module.git_commit() == head + "-dirty"
+
+
+def test_summary_ranks_feasibility_first_and_names_the_commits() -> None:
+    from tests.synthetic_records import CLEAN, failed, frame, record
+
+    df = frame([record("cheap", epb=1e-5, shortfall=0.4), record("meets", epb=5e-5), failed("broken")])
+    lines = run_module.summary_table(df).splitlines()
+    assert [line.split()[2] for line in lines[1:4]] == ["meets", "cheap", "broken"]
+    assert [line.split()[1] for line in lines[1:4]] == ["1", "2", "-"]          # a solver that never ran: unranked
+    assert lines[-1] == f"records from commit(s) {CLEAN[:12]}"
