@@ -23,10 +23,15 @@ demo: $(STAMP)
 	rm -rf out/demo
 	$(PY) -m sagin_bench.run --scenario dense_gts --jobs 2 --out out/demo
 
-# the committed records in results/ and the tables and plots in docs/results/ (quick budget, a few instances)
+# the committed records in results/ and the tables and plots in docs/results/: every family, instances 0-4 x seeds
+# 0-2, quick budget, from a clean tree (the report refuses records of several or -dirty commits; ALLOW_DIRTY=1 to
+# try it out anyway). Records of another commit go first, so every record comes from this one; an interrupted run at
+# the same commit resumes. About 50 minutes on 2 cores (estimated from the records' wall times).
 results: $(STAMP)
-	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-2 --seeds 0-1 --jobs 2 --out results || exit 1; done
-	$(PY) -m sagin_bench.report --results results --docs docs/results
+	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
+	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
+	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-4 --seeds 0-2 --jobs 2 --out results || exit 1; done
+	$(PY) -m sagin_bench.report --results results --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
 
 # the committed quick-budget MARL policies in agents/checkpoints (six methods x the families of agents.retrain)
 retrain: $(STAMP)

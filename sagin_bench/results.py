@@ -15,6 +15,7 @@ import json
 import math
 import os
 import re
+import shutil
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -252,6 +253,21 @@ def check_provenance(df: pd.DataFrame, source: str) -> str:
     what = "a tree with uncommitted changes or no git" if len(commits) == 1 else f"{len(commits)} commits"
     raise ProvenanceError(source, "git_commit", f"records come from {what} ({shown}); tables need one clean "
                           "commit: rerun `make results` from a clean tree, or pass --allow-dirty")
+
+
+def prepare_regeneration(directory: str | Path, commit: str, allow_dirty: bool = False) -> None:
+    """Before ``make results``: refuse (``SystemExit`` with one line) unless ``commit`` is clean or ``allow_dirty``;
+    then delete the directory's records and traces unless they all come from ``commit``, so a regeneration at a
+    new commit starts afresh and an interrupted one at the same commit resumes."""
+    if not (is_clean_commit(commit) or allow_dirty):
+        raise SystemExit(f"make results: the tree is not one clean commit ({short_commit(commit)}): commit first, "
+                         "or make results ALLOW_DIRTY=1")
+    store = ResultStore(directory)
+    if record_commits(store.load()) in ([], [commit]):
+        return
+    for path in (store.parquet, store.csv):
+        path.unlink(missing_ok=True)
+    shutil.rmtree(store.traces, ignore_errors=True)
 
 
 # ---- aggregation --------------------------------------------------------------------------------------

@@ -136,3 +136,19 @@ def test_record_commits_and_the_provenance_check() -> None:
         assert "\n" not in str(err.value) and str(err.value).startswith("r.parquet: git_commit: ")
         assert "--allow-dirty" in str(err.value)
     assert record_commits(frame([record("a"), record("b", git_commit=other)])) == [CLEAN, other]
+
+
+def test_prepare_regeneration_keeps_only_records_of_this_commit(tmp_path) -> None:
+    from sagin_bench.results import Job, ResultStore, prepare_regeneration
+
+    store = ResultStore(tmp_path)
+    store.append([record("a")])
+    store.write_trace(Job("f", 0, "a", 0, "quick"), {"x": 1})
+    prepare_regeneration(tmp_path, CLEAN)                           # same commit: an interrupted run resumes
+    assert len(store.load()) == 1 and store.traces.exists()
+    with pytest.raises(SystemExit, match="not one clean commit"):
+        prepare_regeneration(tmp_path, "f" * 40 + "-dirty")
+    assert len(store.load()) == 1
+    prepare_regeneration(tmp_path, "f" * 40)                        # a new commit: start afresh
+    assert store.load().empty and not store.csv.exists() and not store.traces.exists()
+    prepare_regeneration(tmp_path, "unknown", allow_dirty=True)     # told to: no refusal
