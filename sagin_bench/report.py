@@ -170,20 +170,33 @@ def _shares(r: Any) -> str:
     return f"C2-feasible in {format_pct(r.feasible_share)} of runs, {format_pct1(1 - r.shortfall_mean)} of demand met"
 
 
+def _overlap(best: Any, other: Any, prefix: str, suffix: str = "") -> str:
+    """`` — the 95 % intervals overlap`` when the two rows' intervals of ``prefix + "_ci_low" + suffix`` … overlap."""
+    lows = [getattr(r, f"{prefix}_ci_low{suffix}") for r in (best, other)]
+    highs = [getattr(r, f"{prefix}_ci_high{suffix}") for r in (best, other)]
+    if not all(math.isfinite(v) for v in (*lows, *highs)):
+        return ""
+    return " — the 95 % intervals overlap" if max(lows) <= min(highs) else ""
+
+
 def margin(best: Any, other: Any) -> str:
-    """How much ``best`` beats ``other`` on the first criterion of the rule that separates them."""
+    """How much ``best`` beats ``other`` on the first criterion of the rule that separates them, and whether their
+    confidence intervals on it overlap."""
     if best.feasible_share != other.feasible_share:
         return (f"{100 * (best.feasible_share - other.feasible_share):.0f} points more C2-feasible runs "
-                f"({format_pct(best.feasible_share)} vs {format_pct(other.feasible_share)})")
+                f"({format_pct(best.feasible_share)} vs {format_pct(other.feasible_share)})"
+                + _overlap(best, other, "feasible"))
     if best.shortfall_mean != other.shortfall_mean:
         return (f"{100 * (other.shortfall_mean - best.shortfall_mean):.1f} points less relative shortfall "
-                f"({format_pct1(best.shortfall_mean)} vs {format_pct1(other.shortfall_mean)})")
-    mine, theirs = ((best.epb_feasible_mean_j, other.epb_feasible_mean_j) if best.feasible_share > 0
-                    else (best.epb_mean_j, other.epb_mean_j))
+                f"({format_pct1(best.shortfall_mean)} vs {format_pct1(other.shortfall_mean)})"
+                + _overlap(best, other, "shortfall"))
+    column = "epb_feasible" if best.feasible_share > 0 else "epb"
+    mine, theirs = getattr(best, f"{column}_mean_j"), getattr(other, f"{column}_mean_j")
     if not (math.isfinite(mine) and math.isfinite(theirs)) or theirs <= 0:
         return "a tie on every criterion"
-    return (f"{100 * (1 - mine / theirs):.1f} % less energy per bit ({format_uj(mine)} vs {format_uj(theirs)} "
-            "µJ/bit)")
+    less = 100 * (1 - mine / theirs)
+    return (f"{less:.{1 if abs(less) >= 1 else 2}f} % less energy per bit ({format_uj(mine)} vs "
+            f"{format_uj(theirs)} µJ/bit)" + _overlap(best, other, column, "_j"))
 
 
 def verdict(agg: pd.DataFrame, family: str) -> str:

@@ -73,6 +73,7 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     assert rows[2].startswith("| f | MARL | – | none with a known trained policy")   # `briefly` is untrained
     assert index.count("| g | MARL | – | none in these records |") == 1
     assert "model-based wins with `oracle`" in board and "25.0 % less energy per bit" in board
+    assert "intervals overlap" not in board                             # both solvers are exactly repeatable
     assert "Not available" in index and "`mappo` (2 runs failed: RuntimeError: no trained policy fits" in index
     family = (docs / "f.md").read_text()
     table = [line for line in family.splitlines() if line.startswith("| ") and "`" in line]
@@ -93,3 +94,16 @@ def test_a_second_report_changes_no_byte(tmp_path) -> None:
     assert files == sorted(p.relative_to(second) for p in second.rglob("*") if p.is_file())
     for name in files:
         assert (first / name).read_bytes() == (second / name).read_bytes(), name
+
+
+def test_margin_names_the_deciding_criterion_and_overlapping_intervals() -> None:
+    from sagin_bench.report import margin
+    from sagin_bench.results import aggregate
+    from tests.synthetic_records import frame
+
+    agg = aggregate(frame([record("a", 0, epb=2e-5), record("a", 1, epb=3e-5), record("a", 2, epb=2.5e-5),
+                           record("b", 0, epb=2.1e-5), record("b", 1, epb=3.1e-5), record("b", 2, epb=2.6e-5),
+                           record("c", 0, epb=1e-5, shortfall=0.2), record("c", 1, epb=1e-5, shortfall=0.1)]))
+    a, b, c = (next(agg[agg["solver"] == s].itertuples()) for s in "abc")
+    assert margin(a, b) == "3.8 % less energy per bit (25.000 vs 26.000 µJ/bit) — the 95 % intervals overlap"
+    assert margin(a, c).startswith("100 points more C2-feasible runs (100 % vs 0 %)")
