@@ -660,10 +660,10 @@ def test_report_does_not_draw_a_user_family_on_the_shipped_one(tmp_path, capsys)
     assert run_main(["--scenario", str(mine), "--instances", "0", "--seeds", "0", "--solvers", "hover",
                      "--budget", "smoke", "--out", str(out)]) == 0
     capsys.readouterr()
-    assert report_main(["--results", str(out), "--docs", str(tmp_path / "d")]) == 0
+    assert report_main(["--results", str(out), "--docs", str(tmp_path / "d"), "--allow-dirty"]) == 0
     assert "not of the shipped family" in capsys.readouterr().err
     assert "No figures" in (tmp_path / "d" / "paper.md").read_text()
-    assert not (tmp_path / "d" / "paper").exists()
+    assert [p.name for p in (tmp_path / "d" / "paper").iterdir()] == ["tradeoff.png"]  # no instance figures
 
 
 # ---- MARL training: checkpoints and flags ---------------------------------------------------------------
@@ -737,8 +737,6 @@ def test_corrupt_experiment_summary_is_one_line(content, key, tmp_path, capsys) 
     assert "\n" not in err and err.startswith(f"error: {summary}: {key}: "), err
 
 
-@pytest.mark.xfail(reason="item 6 of issue 15 is fixed in aggregate() by issue 14; the lead drops this mark at merge",
-                   strict=False)
 def test_aggregate_of_a_sweep_where_every_job_failed() -> None:
     """A sweep in which every job failed wrote correct failed records, then aggregate raised KeyError."""
     import math
