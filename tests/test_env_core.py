@@ -198,7 +198,9 @@ def test_observation_ignores_non_neighbours() -> None:
         for far_move in range(5):
             pz = parallel_env(sc, observation=observation, dtype="float64")
             _, infos = pz.reset(seed=0)
-            assert "uav_2" not in infos["uav_0"]["neighbours"] and infos["uav_0"]["hop_distances"][2] == math.inf
+            # numeric infos: a bool mask and the finite unreachable sentinel J = 3
+            assert infos["uav_0"]["neighbours"].tolist() == [False, True, False]
+            assert infos["uav_0"]["hop_distances"].tolist() == [0.0, 1.0, 3.0]
             acts = {a: pz.action_space(a).sample() for a in pz.agents}
             acts["uav_2"]["hor"] = np.int64(far_move)
             acts["uav_2"]["vote"] = np.int64(1)   # the far UAV never decides the schedule

@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import torch
@@ -26,12 +26,17 @@ from ..scenario import Scenario
 from ..system import SystemModel, UavLinks
 from .graph import adjacency, hop_distances
 
+if TYPE_CHECKING:
+    from .spaces import ActionLayout
+
 RisMode = Literal["full", "gradient", "aligned"]
 ObservationMode = Literal["local", "extended"]
 RewardMode = Literal["paper", "demand_aware"]
+ActionFormat = Literal["dict", "box", "multidiscrete"]
 RIS_MODES: tuple[str, ...] = ("full", "gradient", "aligned")
 OBSERVATION_MODES: tuple[str, ...] = ("local", "extended")
 REWARD_MODES: tuple[str, ...] = ("paper", "demand_aware")
+ACTION_FORMATS: tuple[str, ...] = ("dict", "box", "multidiscrete")
 LOCAL_OBS = 4
 """Local observation: own cell x, cell y, level (each normalised to [0, 1]) and the slot index n / N."""
 
@@ -61,12 +66,19 @@ class EnvOptions:
     """Multiplies M22: the default reports rewards in Mbit per joule (paper figures are O(0.1 .. 1))."""
     record: bool = True
     """Keep every decision of the episode so it can be returned as a plan (``recorded_plan``)."""
+    action_format: ActionFormat = "dict"
+    """How a flat action passed to ``step`` is read (``sagin_bench.env.spaces``): ``dict`` (``step`` takes
+    ``Actions``), ``box`` (one float vector per UAV) or ``multidiscrete`` (one integer vector per UAV)."""
+    action_bins: int = 9
+    """Values per continuous entry in the ``multidiscrete`` format."""
 
     def __post_init__(self) -> None:
         for name, allowed in (("ris_mode", RIS_MODES), ("observation", OBSERVATION_MODES),
-                              ("reward", REWARD_MODES)):
+                              ("reward", REWARD_MODES), ("action_format", ACTION_FORMATS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.action_bins < 2:
+            raise ValueError(f"action_bins must be >= 2, got {self.action_bins}")
         if not (math.isfinite(self.reward_scale) and self.reward_scale > 0):
             raise ValueError(f"reward_scale must be a positive number, got {self.reward_scale}")
 
@@ -185,6 +197,12 @@ class BatchedEnv:
         """P, the length of each UAV's RIS recommendation in this RIS mode."""
         return {"full": self.scenario.num_ris_elements, "gradient": 2, "aligned": 0}[self.options.ris_mode]
 
+    @functools.cached_property
+    def action_layout(self) -> ActionLayout:
+        """The ``ActionLayout`` of ``options.action_format``: spaces, and flat actions to and from ``Actions``."""
+        from .spaces import ActionLayout  # spaces builds on this module
+        return ActionLayout.of(self)
+
     @property
     def obs_dim(self) -> int:
         """D, the length of each UAV's observation."""
@@ -241,10 +259,14 @@ class BatchedEnv:
 
     # ---- one slot ---------------------------------------------------------------------------------
 
-    def step(self, actions: Actions) -> StepResult:
-        """Play one slot in every copy. Raises ``ActionError`` on bad actions, ``EpisodeOverError`` after slot N."""
+    def step(self, actions: Actions | torch.Tensor) -> StepResult:
+        """Play one slot in every copy. ``actions``: ``Actions``, or with ``action_format`` ``box`` or
+        ``multidiscrete`` also the ``[B, J, A]`` flat actions of that format (``action_layout``).
+        Raises ``ActionError`` on bad actions, ``EpisodeOverError`` after slot N."""
         if self.done:
             raise EpisodeOverError(f"the episode ended after slot {self.scenario.num_slots}; call reset()")
+        if isinstance(actions, torch.Tensor):
+            actions = self.action_layout.decode(actions, self.dtype)
         self.validate(actions)
         sc, model = self.scenario, self.model
         g, u = sc.grid, sc.uavs

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import gymnasium as gym
@@ -12,9 +11,10 @@ from pettingzoo import ParallelEnv
 
 from ..plan import Plan
 from ..scenario import Scenario, load_scenario
-from .core import LOCAL_OBS, ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError
+from .core import ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError
+from .infos import graph_infos
+from .spaces import DEFAULT_BINS, DISCRETE_KEYS, observation_bounds
 
-ACTION_KEYS: tuple[str, ...] = ("hor", "ver", "ma", "vote", "slot", "phase")
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 
@@ -27,7 +27,8 @@ class SaginParallelEnv(ParallelEnv):
     **Agents.** ``uav_0 .. uav_{J-1}``, all acting every slot; the episode is N slots, after which every
     agent terminates (no truncation) and ``agents`` is empty.
 
-    **Actions** (``gymnasium.spaces.Dict``, one per agent):
+    **Actions** (one per agent; ``action_format`` picks the form, ``sagin_bench.env.spaces``). ``dict``
+    (default, ``gymnasium.spaces.Dict``):
 
     ======== ============================================ ==========================================
     key      space                                        meaning
@@ -39,17 +40,19 @@ class SaginParallelEnv(ParallelEnv):
     slot     Box(t_min, t_max, (1,), float32)             proposed slot duration, s (M4: fleet mean,
                                                           raised to the kinematic minimum)
     phase    Box(-pi, pi, (P,), float32)                  RIS recommendation: P = M phases (``full``),
-                                                          2 slopes rad/element along x, y (``gradient``),
-                                                          P = 0 (``aligned``: co-phased toward the vote)
+                                                          2 slopes rad/element along x, y (``gradient``);
+                                                          absent in ``aligned`` (co-phased toward the vote)
     ======== ============================================ ==========================================
 
-    Moves off the grid or out of the level range become hover / stay (M3); nothing else is clipped:
-    an action outside its space raises ``ActionError`` naming the agent and the key.
+    ``box``: one ``Box`` of 4 + 1 + P floats (hor, ver, ma, vote in [0, 1], each selecting
+    ``min(floor(x n), n - 1)``; then slot and phase as above). ``multidiscrete``: one ``MultiDiscrete`` of the
+    same entries, the continuous ones binned into ``action_bins`` evenly spaced values, bounds included.
 
-    **Observations** (``Box``, float32): own cell x / (n_x - 1), cell y / (n_y - 1),
-    (level - h_min) / (h_max - h_min) and slot index n / N; with ``observation="extended"`` also each
-    GT's position relative to the UAV (divided by the area's side, 2K values) and each GT's
-    remaining-demand fraction (K values). The local observation depends on nothing but the UAV's own
+    **Observations** (``Box``, float32, finite and tight bounds): own cell x / (n_x - 1), cell y / (n_y - 1),
+    (level - h_min) / (h_max - h_min) and slot index n / N, each in [0, 1]; with ``observation="extended"``
+    also each GT's position relative to the UAV (divided by the area's side, 2K values, each within
+    [(g - side) / side, g / side] for the GT's coordinate g) and each GT's remaining-demand fraction (K values
+    in [0, 1]). The local observation depends on nothing but the UAV's own
     state; the extended one adds what the GTs broadcast, and remaining demand reflects every UAV's past
     service, so ``extended`` is not strictly local (a downlink beacon, not a neighbour's message). What
     neighbours share is the agents' business (``infos``).
@@ -57,32 +60,38 @@ class SaginParallelEnv(ParallelEnv):
     **Rewards.** M22, bits delivered in the slot per joule the UAV spent, times ``reward_scale``
     (default 1e-6: Mbit/J). ``reward="demand_aware"`` counts only bits toward the scheduled GT's unmet demand.
 
-    **Infos** per agent: ``neighbours`` (agent ids within R_comm at the start of the coming slot, M21),
-    ``hop_distances`` (float array of J hop counts, inf where unreachable), ``slot`` (n).
+    **Infos** per agent, numeric and of fixed shape (``sagin_bench.env.infos``): ``neighbours`` (bool array of
+    length J, True at the UAVs within R_comm at the start of the coming slot, M21), ``hop_distances`` (float32
+    array of J hop counts, J where unreachable: a finite sentinel above every real hop count), ``slot`` (n).
 
     **State** (``state()``, ``state_space``): every agent's observation concatenated in agent order, for
     centralised critics; decentralised agents must not use it.
 
     **Options.** ``scenario`` (family name, family TOML or sagin-scenario/1 JSON path, or a ``Scenario``),
     ``instance``, ``ris_mode`` (full | gradient | aligned), ``observation`` (local | extended), ``reward``
-    (paper | demand_aware), ``reward_scale``, ``dtype`` ("float32" | "float64"), ``device``.
+    (paper | demand_aware), ``reward_scale``, ``action_format`` (dict | box | multidiscrete), ``action_bins``,
+    ``dtype`` ("float32" | "float64"), ``device``.
     ``reset(seed=...)`` seeds the agents' action and observation spaces (the dynamics are deterministic);
     no reset ``options`` are defined. ``recorded_plan()`` returns the episode as a sagin-plan/1 plan.
 
-    **Version history.** v0: first release.
+    **Version history.** v0: first release; numeric infos, finite observation bounds, no ``phase`` key in
+    ``aligned`` mode and the ``action_format`` option added within v0 (before any published result used them).
     """
 
     metadata = {"name": "sagin_v0", "render_modes": [], "is_parallelizable": True}
 
     def __init__(self, scenario: str | Scenario = "paper", instance: int = 0, ris_mode: str = "full",
                  observation: str = "local", reward: str = "paper", reward_scale: float = 1e-6,
-                 dtype: str = "float32", device: str = "cpu") -> None:
+                 action_format: str = "dict", action_bins: int = DEFAULT_BINS, dtype: str = "float32",
+                 device: str = "cpu") -> None:
         if dtype not in _DTYPES:
             raise ValueError(f"dtype must be one of {tuple(_DTYPES)}, got {dtype!r}")
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, instance)
         options = EnvOptions(ris_mode=ris_mode, observation=observation, reward=reward,  # type: ignore[arg-type]
-                             reward_scale=reward_scale)
+                             reward_scale=reward_scale, action_format=action_format,  # type: ignore[arg-type]
+                             action_bins=action_bins)
         self.core = BatchedEnv(sc, 1, options, dtype=_DTYPES[dtype], device=device)
+        self.layout = self.core.action_layout
         self.scenario = sc
         self.render_mode = None
         self.possible_agents = [f"uav_{j}" for j in range(sc.num_uavs)]
@@ -95,28 +104,17 @@ class SaginParallelEnv(ParallelEnv):
                                           dtype=np.float32)
 
     def _make_observation_space(self) -> gym.spaces.Box:
-        k = self.scenario.num_gts
-        low = np.zeros(self.core.obs_dim, dtype=np.float32)
-        high = np.ones(self.core.obs_dim, dtype=np.float32)
-        if self.core.options.observation == "extended":
-            low[LOCAL_OBS:LOCAL_OBS + 2 * k] = -np.inf
-            high[LOCAL_OBS:LOCAL_OBS + 2 * k] = np.inf
+        low, high = observation_bounds(self.core)
         return gym.spaces.Box(low, high, dtype=np.float32)
 
-    def _make_action_space(self) -> gym.spaces.Dict:
-        sc, u = self.scenario, self.scenario.uavs
-        return gym.spaces.Dict({
-            "hor": gym.spaces.Discrete(5), "ver": gym.spaces.Discrete(3),
-            "ma": gym.spaces.Discrete(sc.num_ma_positions), "vote": gym.spaces.Discrete(sc.num_gts),
-            "slot": gym.spaces.Box(u.slot_min_s, u.slot_max_s, (1,), dtype=np.float32),
-            "phase": gym.spaces.Box(-math.pi, math.pi, (self.core.phase_dim,), dtype=np.float32),
-        })
+    def _make_action_space(self) -> gym.Space:
+        return self.layout.gym_space()
 
     def observation_space(self, agent: str) -> gym.spaces.Box:
         """The agent's observation space (the same object every call)."""
         return self.observation_spaces[agent]
 
-    def action_space(self, agent: str) -> gym.spaces.Dict:
+    def action_space(self, agent: str) -> gym.Space:
         """The agent's action space (the same object every call)."""
         return self.action_spaces[agent]
 
@@ -131,7 +129,7 @@ class SaginParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         return self._obs_dict(obs), self._infos()
 
-    def step(self, actions: dict[str, dict[str, Any]]) -> tuple[dict, dict, dict, dict, dict]:
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Play one slot with every live agent's action."""
         if not self.agents:
             raise EpisodeOverError("the episode is over (all agents terminated); call reset()")
@@ -170,30 +168,52 @@ class SaginParallelEnv(ParallelEnv):
     def _infos(self, adj: torch.Tensor | None = None, hops: torch.Tensor | None = None) -> dict[str, dict]:
         if adj is None or hops is None:
             adj, hops = self.core.graph()
-        adj_np, hops_np = adj[0].cpu().numpy(), hops[0].cpu().numpy().astype(np.float64)
+        info = {key: value[0].cpu().numpy() for key, value in graph_infos(adj, hops).items()}
         slot = self.core.slot_index
-        return {a: {"neighbours": [self.possible_agents[i] for i in np.flatnonzero(adj_np[j])],
-                    "hop_distances": hops_np[j], "slot": slot} for a, j in self._index.items()}
+        return {a: {"neighbours": info["neighbours"][j], "hop_distances": info["hop_distances"][j], "slot": slot}
+                for a, j in self._index.items()}
 
-    def _batched(self, actions: dict[str, dict[str, Any]]) -> Actions:
+    def _batched(self, actions: dict[str, Any]) -> Actions | torch.Tensor:
+        """The agents' actions as the core's: ``Actions`` (dict format) or the ``[1, J, A]`` flat actions."""
+        if self.layout.format != "dict":
+            return self._flat(actions)
         j_count = len(self.possible_agents)
-        ints = {key: np.zeros((1, j_count), dtype=np.int64) for key in ("hor", "ver", "ma", "vote")}
+        ints = {key: np.zeros((1, j_count), dtype=np.int64) for key in DISCRETE_KEYS}
         slot = np.zeros((1, j_count), dtype=np.float64)
         phase = np.zeros((1, j_count, self.core.phase_dim), dtype=np.float64)
+        keys = self.layout.dict_keys
         for agent, action in actions.items():
             j = self._index[agent]
-            if not isinstance(action, dict) or set(action) != set(ACTION_KEYS):
+            if not isinstance(action, dict) or set(action) != set(keys):
                 got = sorted(action) if isinstance(action, dict) else type(action).__name__
-                raise ActionError(f"{agent}: action must be a dict with keys {list(ACTION_KEYS)}, got {got}")
+                raise ActionError(f"{agent}: action must be a dict with keys {list(keys)}, got {got}")
             space = self.action_spaces[agent]
             for key in ints:
                 ints[key][0, j] = _integer(agent, key, action[key], space[key].n)
             slot[0, j] = _floats(agent, "slot", action["slot"], space["slot"])[0]
-            phase[0, j] = _floats(agent, "phase", action["phase"], space["phase"])
+            if self.core.phase_dim:
+                phase[0, j] = _floats(agent, "phase", action["phase"], space["phase"])
         dev, dt = self.core.device, self.core.dtype
         return Actions(**{k: torch.as_tensor(v, device=dev) for k, v in ints.items()},
                        slot=torch.as_tensor(slot, dtype=dt, device=dev),
                        phase=torch.as_tensor(phase, dtype=dt, device=dev))
+
+    def _flat(self, actions: dict[str, Any]) -> torch.Tensor:
+        """``box`` / ``multidiscrete``: each agent's vector, checked for kind and shape here and for range by the
+        layout's decoder (which names the agent and the entry)."""
+        width, box = self.layout.width, self.layout.format == "box"
+        flat = np.zeros((1, len(self.possible_agents), width), dtype=np.float64 if box else np.int64)
+        for agent, action in actions.items():
+            arr = np.asarray(action)
+            if arr.shape != (width,) or arr.dtype.kind not in ("fiu" if box else "iu"):
+                kind = "a numeric" if box else "an integer"
+                raise ActionError(f"{agent}: action must be {kind} array of shape ({width},), got {arr.dtype} "
+                                  f"array of shape {arr.shape}")
+            if not box and arr.dtype.kind == "u" and int(arr.max()) > np.iinfo(np.int64).max:
+                raise ActionError(f"{agent}: action entry {int(arr.max())} outside int64")
+            flat[0, self._index[agent]] = arr
+        tensor = torch.as_tensor(flat, device=self.core.device)
+        return tensor.to(self.core.dtype) if box else tensor
 
 
 def _integer(agent: str, key: str, value: Any, n: int) -> int:

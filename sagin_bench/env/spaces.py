@@ -1,0 +1,182 @@
+"""Observation bounds and the three action formats of the environment, shared by every wrapper.
+
+Libraries differ in what an action may be: PettingZoo loops take a ``Dict`` per agent, BenchMARL and most
+PPO/SAC code one continuous tensor, discrete-action code one vector of categoricals. ``ActionLayout`` maps
+each format onto the core's ``Actions`` (and back), so the physics and the recorded plan are the same
+whatever the format:
+
+``dict`` (default)
+    ``hor`` Discrete(5), ``ver`` Discrete(3), ``ma`` Discrete(Q), ``vote`` Discrete(K), ``slot`` Box(t_min, t_max,
+    (1,)) and, unless the RIS mode is ``aligned`` (P = 0), ``phase`` Box(-pi, pi, (P,)).
+``box``
+    one float vector of 4 + 1 + P entries: ``hor, ver, ma, vote`` each in [0, 1] (entry x selects
+    ``min(floor(x n), n - 1)`` of its n choices), then the slot duration in [t_min, t_max] s, then the P phases or
+    slopes in [-pi, pi] rad.
+``multidiscrete``
+    one integer vector of the same 4 + 1 + P entries: the four choices as they are, then the slot duration
+    and each phase or slope binned into ``bins`` evenly spaced values from its low to its high bound inclusive.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from .core import ACTION_FORMATS, LOCAL_OBS, ActionError, ActionFormat, Actions, BatchedEnv
+
+DISCRETE_KEYS: tuple[str, ...] = ("hor", "ver", "ma", "vote")
+DEFAULT_BINS = 9
+"""Values per continuous entry in the ``multidiscrete`` format (odd, so the middle of each range is one)."""
+
+
+def observation_bounds(env: BatchedEnv) -> tuple[np.ndarray, np.ndarray]:
+    """``[D]`` float32 lower and upper bounds that every observation of ``env`` lies within (tight).
+
+    The local part and the remaining-demand fractions lie in [0, 1]. GT k's offset from a UAV at x in
+    [0, (n_x - 1) cell] is (g_k - x) / area, so it lies in [(g_k - area) / area, g_k / area] (the same along y);
+    both bounds are widened by one float32 ulp for the float32 rounding of the observation.
+    """
+    low = np.zeros(env.obs_dim, dtype=np.float64)
+    high = np.ones(env.obs_dim, dtype=np.float64)
+    if env.options.observation == "extended":
+        k = env.scenario.num_gts
+        gt = np.asarray(env.scenario.gts.positions_m, dtype=np.float64)[:, :2]          # [K, 2]
+        g = env.scenario.grid
+        area = np.array([max(g.nx - 1, 1), max(g.ny - 1, 1)], dtype=np.float64) * g.cell_m
+        reach = np.array([g.nx - 1, g.ny - 1], dtype=np.float64) * g.cell_m              # farthest UAV centre
+        low[LOCAL_OBS:LOCAL_OBS + 2 * k] = ((gt - reach) / area).reshape(-1)
+        high[LOCAL_OBS:LOCAL_OBS + 2 * k] = (gt / area).reshape(-1)
+    low32, high32 = low.astype(np.float32), high.astype(np.float32)
+    return np.nextafter(low32, np.float32(-np.inf)), np.nextafter(high32, np.float32(np.inf))
+
+
+@dataclass(frozen=True)
+class ActionLayout:
+    """One UAV's action in one format, and its conversion to and from the core's ``Actions``.
+
+    Args (fields):
+        format: ``dict``, ``box`` or ``multidiscrete``.
+        choices: number of choices of ``hor``, ``ver``, ``ma``, ``vote`` (5, 3, Q, K).
+        slot_range_s: (t_min, t_max), seconds.
+        phase_dim: P (M phases in ``full``, 2 slopes in ``gradient``, 0 in ``aligned``).
+        bins: values per continuous entry in the ``multidiscrete`` format (>= 2).
+    """
+
+    format: ActionFormat
+    choices: tuple[int, int, int, int]
+    slot_range_s: tuple[float, float]
+    phase_dim: int
+    bins: int = DEFAULT_BINS
+
+    def __post_init__(self) -> None:
+        if self.format not in ACTION_FORMATS:
+            raise ValueError(f"action_format must be one of {ACTION_FORMATS}, got {self.format!r}")
+        if self.bins < 2:
+            raise ValueError(f"action_bins must be >= 2, got {self.bins}")
+
+    @classmethod
+    def of(cls, env: BatchedEnv) -> ActionLayout:
+        """The layout of ``env``'s options (``action_format``, ``action_bins``)."""
+        sc = env.scenario
+        return cls(env.options.action_format, (5, 3, sc.num_ma_positions, sc.num_gts),
+                   (sc.uavs.slot_min_s, sc.uavs.slot_max_s), env.phase_dim, env.options.action_bins)
+
+    # ---- sizes ------------------------------------------------------------------------------------
+
+    @property
+    def width(self) -> int:
+        """A, the entries of one UAV's flat action (``box`` and ``multidiscrete``): 4 + 1 + P."""
+        return len(DISCRETE_KEYS) + 1 + self.phase_dim
+
+    @property
+    def entry_names(self) -> list[str]:
+        """The flat action's entries, named as in error messages: hor, ver, ma, vote, slot, phase[0..P-1]."""
+        return [*DISCRETE_KEYS, "slot", *(f"phase[{i}]" for i in range(self.phase_dim))]
+
+    def continuous_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``[1 + P]`` float32 lower and upper bounds of the slot duration and the phases."""
+        low = np.array([self.slot_range_s[0], *[-math.pi] * self.phase_dim], dtype=np.float32)
+        high = np.array([self.slot_range_s[1], *[math.pi] * self.phase_dim], dtype=np.float32)
+        return low, high
+
+    def flat_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``[A]`` float32 bounds of the ``box`` format (choices in [0, 1])."""
+        low, high = self.continuous_bounds()
+        return (np.concatenate([np.zeros(4, np.float32), low]), np.concatenate([np.ones(4, np.float32), high]))
+
+    def nvec(self) -> np.ndarray:
+        """``[A]`` choices per entry of the ``multidiscrete`` format."""
+        return np.array([*self.choices, *[self.bins] * (1 + self.phase_dim)], dtype=np.int64)
+
+    def gym_space(self) -> gym.Space:
+        """One agent's gymnasium action space in this format."""
+        if self.format == "box":
+            low, high = self.flat_bounds()
+            return gym.spaces.Box(low, high, dtype=np.float32)
+        if self.format == "multidiscrete":
+            return gym.spaces.MultiDiscrete(self.nvec())
+        low, high = self.continuous_bounds()
+        spaces: dict[str, gym.Space] = {key: gym.spaces.Discrete(n) for key, n in zip(DISCRETE_KEYS, self.choices,
+                                                                                        strict=True)}
+        spaces["slot"] = gym.spaces.Box(low[:1], high[:1], dtype=np.float32)
+        if self.phase_dim:
+            spaces["phase"] = gym.spaces.Box(low[1:], high[1:], dtype=np.float32)
+        return gym.spaces.Dict(spaces)
+
+    @property
+    def dict_keys(self) -> tuple[str, ...]:
+        """The keys of the ``dict`` format (no ``phase`` when P = 0)."""
+        return (*DISCRETE_KEYS, "slot", *(("phase",) if self.phase_dim else ()))
+
+    # ---- conversions ------------------------------------------------------------------------------
+
+    def decode(self, flat: torch.Tensor, dtype: torch.dtype = torch.float32) -> Actions:
+        """``[B, J, A]`` flat actions (``box``: float, ``multidiscrete``: int64) as ``Actions``; continuous
+        entries come out in ``dtype``. Raises ``ActionError`` naming the first entry of the wrong kind or range."""
+        if self.format == "dict":
+            raise ValueError("the dict format has no flat action; build Actions from its keys")
+        if flat.dim() != 3 or flat.shape[-1] != self.width:
+            raise ActionError(f"action: shape {tuple(flat.shape)}, expected [B, J, {self.width}]")
+        if self.format == "box":
+            if not flat.is_floating_point():
+                raise ActionError(f"action: dtype {flat.dtype}, expected a float dtype (box format)")
+            low, high = (torch.as_tensor(b, device=flat.device, dtype=flat.dtype) for b in self.flat_bounds())
+            self._check(flat, low, high)
+            n = torch.as_tensor(self.choices, device=flat.device)
+            index = torch.minimum((flat[..., :4] * n).long(), n - 1)      # floor: entries are >= 0
+            continuous = flat[..., 4:].to(dtype)
+        else:
+            if flat.dtype != torch.int64:
+                raise ActionError(f"action: dtype {flat.dtype}, expected torch.int64 (multidiscrete format)")
+            nvec = torch.as_tensor(self.nvec(), device=flat.device)
+            self._check(flat, torch.zeros_like(nvec), nvec - 1)
+            index = flat[..., :4]
+            low, high = (torch.as_tensor(b, device=flat.device, dtype=torch.float64) for b in self.continuous_bounds())
+            continuous = (low + flat[..., 4:].double() * ((high - low) / (self.bins - 1))).to(dtype)
+        hor, ver, ma, vote = index.unbind(-1)
+        return Actions(hor=hor, ver=ver, ma=ma, vote=vote, slot=continuous[..., 0], phase=continuous[..., 1:])
+
+    def encode(self, actions: Actions) -> torch.Tensor:
+        """``Actions`` as ``[B, J, A]`` flat actions; ``decode(encode(a))`` gives back ``a`` exactly wherever ``a``
+        is representable (``box``: always; ``multidiscrete``: continuous values on the bins' grid)."""
+        index = torch.stack([getattr(actions, key) for key in DISCRETE_KEYS], dim=-1)
+        continuous = torch.cat([actions.slot.unsqueeze(-1), actions.phase], dim=-1)
+        if self.format == "box":
+            n = torch.as_tensor(self.choices, device=index.device, dtype=continuous.dtype)
+            return torch.cat([(index.to(continuous.dtype) + 0.5) / n, continuous], dim=-1)
+        if self.format == "multidiscrete":
+            low, high = (torch.as_tensor(b, device=index.device, dtype=torch.float64) for b in self.continuous_bounds())
+            binned = torch.round((continuous.double() - low) / (high - low) * (self.bins - 1)).long()
+            return torch.cat([index, binned.clamp(0, self.bins - 1)], dim=-1)
+        raise ValueError("the dict format has no flat action")
+
+    def _check(self, flat: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> None:
+        bad = ~((flat >= low) & (flat <= high))                                 # NaN is outside
+        if bool(bad.any()):
+            b, j, i = (int(v) for v in torch.nonzero(bad)[0])
+            raise ActionError(f"uav_{j}: {self.entry_names[i]}: {flat[b, j, i].item()!r} outside "
+                              f"[{low[i].item():.6g}, {high[i].item():.6g}] (copy {b})")
