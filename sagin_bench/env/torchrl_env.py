@@ -1,0 +1,175 @@
+"""A TorchRL environment over ``BatchedEnv``: B copies of one instance as one env of batch size [B].
+
+Needs the ``rl`` extra (``pip install 'sagin-bench[rl]'``: torchrl, tensordict); the rest of
+``sagin_bench.env`` does not import this module, so the core works without TorchRL.
+
+    from sagin_bench.env.torchrl_env import SaginTorchRLEnv
+    env = SaginTorchRLEnv("paper", instance=1000, num_envs=64, action_format="box")
+    td = env.rollout(env.max_steps, policy)          # one episode of every copy; env.recorded_plan(i)
+
+Keys (one agent group, ``agents``, of the J UAVs; leading dims [B, J]):
+
+- ``("agents", "observation")`` ``[B, J, D]`` float32, bounded by ``spaces.observation_bounds``;
+- ``("agents", "action")``: ``box`` ``[B, J, A]`` float32 (default), ``multidiscrete`` ``[B, J, A]`` int64,
+  ``dict`` a composite of ``hor``, ``ver``, ``ma``, ``vote`` (``[B, J]`` int64), ``slot`` ``[B, J, 1]`` and
+  ``phase`` ``[B, J, P]`` (not in ``aligned``). Other entries written beside the action (a distribution's
+  ``*_log_prob``) are ignored;
+- ``("agents", "reward")`` ``[B, J, 1]``: M22 per UAV, times ``reward_scale``;
+- ``("agents", "info")`` (with ``infos=True``): ``neighbours`` ``[B, J, J]`` bool and ``hop_distances``
+  ``[B, J, J]`` float32 (J where unreachable), of the coming slot (``sagin_bench.env.infos``);
+- ``"state"`` ``[B, J * D]``: every UAV's observation in UAV order, for centralised critics;
+- ``"done"``, ``"terminated"`` ``[B, 1]`` bool: True after slot N in every copy at once (no truncation).
+
+Every copy runs in lockstep, so a reset always resets them all; a partial ``_reset`` mask is refused.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, MultiCategorical, Unbounded
+from torchrl.envs import EnvBase
+
+from ..plan import Plan
+from ..scenario import Scenario, load_scenario
+from .core import Actions, BatchedEnv, EnvOptions
+from .infos import graph_infos, unreachable_hops
+from .spaces import DEFAULT_BINS, DISCRETE_KEYS, observation_bounds
+
+GROUP = "agents"
+"""The one agent group's key."""
+
+
+class SaginTorchRLEnv(EnvBase):
+    """``sagin_v0`` as a batched TorchRL env (see the module docstring for its keys).
+
+    Args:
+        scenario: family name, family TOML or sagin-scenario/1 JSON path, or a ``Scenario``.
+        instance: the family's instance number (ignored for a ``Scenario``); train on >= 1000, score on 0..4.
+        num_envs: B, the copies stepped together.
+        ris_mode, observation, reward, reward_scale: as ``EnvOptions``.
+        action_format: ``box`` (default: one float vector per UAV), ``multidiscrete`` or ``dict``.
+        action_bins: values per continuous entry in the ``multidiscrete`` format.
+        infos: write the next slot's graph under ``("agents", "info")`` (costs a hop-distance computation per
+            step).
+        record: keep the episode for ``recorded_plan`` (off for training).
+        device: torch device of the env and of every tensor it returns.
+    """
+
+    batch_locked = True
+
+    def __init__(self, scenario: str | Scenario = "paper", instance: int = 0, num_envs: int = 64,
+                 ris_mode: str = "gradient", observation: str = "extended", reward: str = "paper",
+                 reward_scale: float = 1e-6, action_format: str = "box", action_bins: int = DEFAULT_BINS,
+                 infos: bool = False, record: bool = True, device: str | torch.device = "cpu") -> None:
+        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, instance)
+        options = EnvOptions(ris_mode=ris_mode, observation=observation, reward=reward,  # type: ignore[arg-type]
+                             reward_scale=reward_scale, record=record, action_format=action_format,  # type: ignore[arg-type]
+                             action_bins=action_bins)
+        core = BatchedEnv(sc, num_envs, options, device=device)
+        super().__init__(device=core.device, batch_size=torch.Size([num_envs]))
+        self.core = core
+        self.scenario = sc
+        self.layout = core.action_layout
+        self.with_infos = infos
+        self._make_specs()
+
+    # ---- specs ------------------------------------------------------------------------------------
+
+    @property
+    def num_uavs(self) -> int:
+        """J."""
+        return self.core.num_uavs
+
+    @property
+    def max_steps(self) -> int:
+        """N, the slots of one episode."""
+        return self.scenario.num_slots
+
+    def _make_specs(self) -> None:
+        b, j, d, dev = self.core.num_envs, self.num_uavs, self.core.obs_dim, self.device
+        low, high = (torch.as_tensor(v, device=dev) for v in observation_bounds(self.core))
+        agent_obs = {"observation": Bounded(low.expand(b, j, d), high.expand(b, j, d), (b, j, d), dev,
+                                            torch.float32)}
+        if self.with_infos:
+            agent_obs["info"] = Composite(
+                neighbours=Categorical(2, (b, j, j), dev, torch.bool),
+                hop_distances=Bounded(0.0, unreachable_hops(j), (b, j, j), dev, torch.float32),
+                shape=(b, j), device=dev)
+        self.observation_spec = Composite(
+            {GROUP: Composite(agent_obs, shape=(b, j), device=dev),
+             "state": Bounded(low.repeat(j).expand(b, j * d), high.repeat(j).expand(b, j * d), (b, j * d), dev,
+                              torch.float32)},
+            shape=(b,), device=dev)
+        self.action_spec = Composite({GROUP: Composite(action=self._action_leaf(), shape=(b, j), device=dev)},
+                                     shape=(b,), device=dev)
+        self.reward_spec = Composite({GROUP: Composite(reward=Unbounded((b, j, 1), dev, torch.float32),
+                                                       shape=(b, j), device=dev)}, shape=(b,), device=dev)
+        self.done_spec = Composite(done=Categorical(2, (b, 1), dev, torch.bool),
+                                   terminated=Categorical(2, (b, 1), dev, torch.bool), shape=(b,), device=dev)
+
+    def _action_leaf(self) -> Bounded | MultiCategorical | Composite:
+        b, j, a, dev, lay = self.core.num_envs, self.num_uavs, self.layout.width, self.device, self.layout
+        if lay.format == "box":
+            low, high = (torch.as_tensor(v, device=dev).expand(b, j, a) for v in lay.flat_bounds())
+            return Bounded(low, high, (b, j, a), dev, torch.float32)
+        if lay.format == "multidiscrete":
+            return MultiCategorical(torch.as_tensor(lay.nvec(), device=dev), (b, j, a), dev, torch.int64)
+        low, high = (torch.as_tensor(v, device=dev) for v in lay.continuous_bounds())
+        leaves = {key: Categorical(n, (b, j), dev, torch.int64) for key, n in zip(DISCRETE_KEYS, lay.choices,
+                                                                                   strict=True)}
+        leaves["slot"] = Bounded(low[:1].expand(b, j, 1), high[:1].expand(b, j, 1), (b, j, 1), dev, torch.float32)
+        if lay.phase_dim:
+            p = lay.phase_dim
+            leaves["phase"] = Bounded(low[1:].expand(b, j, p), high[1:].expand(b, j, p), (b, j, p), dev,
+                                      torch.float32)
+        return Composite(leaves, shape=(b, j), device=dev)
+
+    # ---- dynamics ---------------------------------------------------------------------------------
+
+    def _observation(self, obs: torch.Tensor, adj: torch.Tensor | None, hops: torch.Tensor | None) -> TensorDict:
+        b, j = self.core.num_envs, self.num_uavs
+        agents: dict[str, object] = {"observation": obs}
+        if self.with_infos:
+            if adj is None or hops is None:
+                adj, hops = self.core.graph()
+            agents["info"] = TensorDict(graph_infos(adj, hops), batch_size=(b, j), device=self.device)
+        return TensorDict({GROUP: TensorDict(agents, batch_size=(b, j), device=self.device),
+                           "state": obs.reshape(b, -1)}, batch_size=(b,), device=self.device)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: object) -> TensorDictBase:
+        if tensordict is not None and "_reset" in tensordict.keys():  # noqa: SIM118 (TensorDict has no `in`)
+            mask = tensordict.get("_reset")
+            if not bool(mask.all()) and bool(mask.any()):
+                raise RuntimeError("the copies run in lockstep: reset all of them or none")
+        obs = self.core.reset()
+        out = self._observation(obs, None, None)
+        done = torch.zeros(self.core.num_envs, 1, dtype=torch.bool, device=self.device)
+        out.set("done", done)
+        out.set("terminated", done.clone())
+        return out
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get((GROUP, "action"))
+        if self.layout.format == "dict":
+            phase = (action.get("phase") if self.layout.phase_dim
+                     else action.get("slot").new_zeros(*action.batch_size, 0))
+            action = Actions(**{key: action.get(key) for key in DISCRETE_KEYS}, slot=action.get("slot")[..., 0],
+                             phase=phase)
+        result = self.core.step(action)
+        adj, hops = (result.adjacency, result.hops) if self.with_infos else (None, None)
+        out = self._observation(result.obs, adj, hops)
+        out.set((GROUP, "reward"), result.reward.unsqueeze(-1))
+        done = torch.full((self.core.num_envs, 1), result.done, dtype=torch.bool, device=self.device)
+        out.set("done", done)
+        out.set("terminated", done.clone())
+        return out
+
+    def _set_seed(self, seed: int | None) -> None:
+        """The dynamics are deterministic; there is nothing to seed."""
+
+    # ---- the evaluator's view ---------------------------------------------------------------------
+
+    def recorded_plan(self, env: int = 0) -> Plan:
+        """Copy ``env``'s episode so far as a sagin-plan/1 ``Plan`` (needs ``record=True``)."""
+        return self.core.recorded_plan(env)
