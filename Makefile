@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
 
-.PHONY: demo test bench results retrain marl-experiments clean
+.PHONY: demo test bench results retrain mappo-policies marl-experiments clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,12 @@ results: $(STAMP)
 # the committed quick-budget MARL policies in agents/checkpoints (six methods x the families of agents.retrain)
 retrain: $(STAMP)
 	$(PY) -m agents.retrain
+
+# the committed TorchRL MAPPO policies in agents/checkpoints/mappo (python -m agents.mappo_train, one family at a
+# time; MAPPO_STEPS env-steps each on the training instances 1000, 1001, ...)
+MAPPO_STEPS ?= 100000
+mappo-policies: $(STAMP)
+	for f in $(FAMILIES); do OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet || exit 1; done
 
 # issue 5's experiments (agents/experiment.py, docs/marl.md): 72 training jobs, 2 at a time; rerun to resume
 marl-experiments: $(STAMP)

@@ -6,10 +6,14 @@ steps ``BatchedEnv`` with uniformly random valid actions generated in batch on t
 memory of the run. The loop reference computes one env-step of the same physics with Python loops
 over UAVs and RIS elements (``math`` on floats), checked against the batched step's reward.
 
-    python benchmarks/env_throughput.py --json [--device cuda] [--sizes 1,64,1024,4096]
+The ``torchrl`` rows step ``SaginTorchRLEnv`` (``sagin_bench.env.torchrl_env``, box actions from a pool of
+TensorDicts, through TorchRL's public ``step``) beside ``BatchedEnv`` in the same run, alternating the two.
+
+    python benchmarks/env_throughput.py --json [--device cuda] [--sizes 1,64,1024,4096] [--torchrl-sizes 1024]
 
 Goals (issue 3, 2-core CPU, ``paper``, float32, B = 4096): >= 200k env-steps/s in the aligned and
-gradient modes, >= 50k in full mode, >= 100x the loop reference.
+gradient modes, >= 50k in full mode, >= 100x the loop reference. Issue 12: the TorchRL env at B = 1024
+>= 80 % of ``BatchedEnv``'s env-steps/s.
 """
 
 from __future__ import annotations
@@ -114,6 +118,51 @@ def time_once(sc: Scenario, mode: str, b: int, device: str, min_seconds: float,
     return out
 
 
+def time_torchrl_once(sc: Scenario, mode: str, b: int, device: str, min_seconds: float) -> float:
+    """Env-steps/s of ``SaginTorchRLEnv`` through ``EnvBase.step``: box actions, and the options of ``time_once``'s
+    ``BatchedEnv`` (local observation, record=False, no graph infos)."""
+    from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv
+
+    env = SaginTorchRLEnv(sc, num_envs=b, ris_mode=mode, observation="local", action_format="box", record=False,
+                          device=device)
+    gen = torch.Generator().manual_seed(0)
+    pool = []
+    for _ in range(4):
+        td = env.reset()
+        td.set((GROUP, "action"), env.layout.encode(random_actions(env.core, gen)).to(torch.float32))
+        pool.append(td)
+    env.reset()
+    for td in pool[:2]:                                      # warm-up
+        env.step(td)
+    steps, start = 0, time.perf_counter()
+    while True:
+        env.step(pool[steps % 4])
+        steps += 1
+        if env.core.done:
+            env.reset()
+        if device.startswith("cuda") and steps % 10 == 0:
+            torch.cuda.synchronize()
+        if time.perf_counter() - start >= min_seconds and steps >= 5:
+            break
+    if device.startswith("cuda"):
+        torch.cuda.synchronize()
+    return steps * b / (time.perf_counter() - start)
+
+
+def time_torchrl_vs_batched(sc: Scenario, mode: str, b: int, device: str, min_seconds: float,
+                            repeats: int) -> dict[str, object]:
+    """Median env-steps/s of ``SaginTorchRLEnv`` and of ``BatchedEnv``, timed alternately, and their ratio."""
+    torchrl_rates, batched_rates = [], []
+    for _ in range(repeats):
+        batched_rates.append(float(time_once(sc, mode, b, device, min_seconds)["env_steps_per_s"]))  # type: ignore[arg-type]
+        torchrl_rates.append(time_torchrl_once(sc, mode, b, device, min_seconds))
+    torchrl_rate, batched_rate = sorted(torchrl_rates)[repeats // 2], sorted(batched_rates)[repeats // 2]
+    return {"scenario": sc.family, "mode": mode, "B": b, "torchrl_env_steps_per_s": torchrl_rate,
+            "batched_env_steps_per_s": batched_rate, "ratio": torchrl_rate / batched_rate,
+            "torchrl_env_steps_per_s_all": torchrl_rates, "batched_env_steps_per_s_all": batched_rates,
+            "goal_ratio": 0.8, "met": torchrl_rate / batched_rate >= 0.8}
+
+
 # ---- the reference: one env-step written as plain loops -----------------------------------------
 
 def loop_step(sc: Scenario, cells: list[list[int]], levels: list[int], a: dict[str, list]) -> list[float]:
@@ -208,6 +257,8 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--sizes", default="1,64,1024,4096", help="comma-separated batch sizes")
+    parser.add_argument("--torchrl-sizes", default="1024",
+                        help="batch sizes of the TorchRL-env rows (paper; empty: none; needs the rl extra)")
     parser.add_argument("--scenarios", default="paper,dense_gts")
     parser.add_argument("--modes", default=",".join(MODES))
     parser.add_argument("--seconds", type=float, default=1.0, help="minimum timed seconds per configuration")
@@ -247,6 +298,11 @@ def main() -> None:
         result["paper_B4096_with_graphs"] = {
             mode: time_batched(sc, mode, 4096, args.device, args.seconds, graph=True, repeats=args.repeats)
             for mode in args.modes.split(",")}
+    torchrl_sizes = [int(v) for v in args.torchrl_sizes.split(",") if v]
+    if torchrl_sizes:
+        sc = load_scenario("paper", 0)
+        result["torchrl_vs_batched"] = [time_torchrl_vs_batched(sc, mode, b, args.device, args.seconds, args.repeats)
+                                        for mode in args.modes.split(",") for b in torchrl_sizes]
     print(json.dumps(result, indent=2))
 
 

@@ -98,15 +98,16 @@ class ActionLayout:
         return [*DISCRETE_KEYS, "slot", *(f"phase[{i}]" for i in range(self.phase_dim))]
 
     def continuous_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """``[1 + P]`` float32 lower and upper bounds of the slot duration and the phases."""
-        low = np.array([self.slot_range_s[0], *[-math.pi] * self.phase_dim], dtype=np.float32)
-        high = np.array([self.slot_range_s[1], *[math.pi] * self.phase_dim], dtype=np.float32)
+        """``[1 + P]`` float64 lower and upper bounds of the slot duration and the phases (float32 spaces round
+        them to the nearest float32, as the core's range check does for float32 actions)."""
+        low = np.array([self.slot_range_s[0], *[-math.pi] * self.phase_dim], dtype=np.float64)
+        high = np.array([self.slot_range_s[1], *[math.pi] * self.phase_dim], dtype=np.float64)
         return low, high
 
     def flat_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """``[A]`` float32 bounds of the ``box`` format (choices in [0, 1])."""
+        """``[A]`` float64 bounds of the ``box`` format (choices in [0, 1])."""
         low, high = self.continuous_bounds()
-        return (np.concatenate([np.zeros(4, np.float32), low]), np.concatenate([np.ones(4, np.float32), high]))
+        return np.concatenate([np.zeros(4), low]), np.concatenate([np.ones(4), high])
 
     def nvec(self) -> np.ndarray:
         """``[A]`` choices per entry of the ``multidiscrete`` format."""
@@ -116,12 +117,13 @@ class ActionLayout:
         """One agent's gymnasium action space in this format."""
         if self.format == "box":
             low, high = self.flat_bounds()
-            return gym.spaces.Box(low, high, dtype=np.float32)
+            return gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         if self.format == "multidiscrete":
             return gym.spaces.MultiDiscrete(self.nvec())
         low, high = self.continuous_bounds()
         spaces: dict[str, gym.Space] = {key: gym.spaces.Discrete(n) for key, n in zip(DISCRETE_KEYS, self.choices,
                                                                                         strict=True)}
+        low, high = low.astype(np.float32), high.astype(np.float32)
         spaces["slot"] = gym.spaces.Box(low[:1], high[:1], dtype=np.float32)
         if self.phase_dim:
             spaces["phase"] = gym.spaces.Box(low[1:], high[1:], dtype=np.float32)
@@ -144,8 +146,8 @@ class ActionLayout:
         if self.format == "box":
             if not flat.is_floating_point():
                 raise ActionError(f"action: dtype {flat.dtype}, expected a float dtype (box format)")
-            low, high = (torch.as_tensor(b, device=flat.device, dtype=flat.dtype) for b in self.flat_bounds())
-            self._check(flat, low, high)
+            # the choices are checked here; the slot and phase entries by BatchedEnv.validate (one pass each)
+            self._check(flat[..., :4], flat.new_zeros(4), flat.new_ones(4))
             n = torch.as_tensor(self.choices, device=flat.device)
             index = torch.minimum((flat[..., :4] * n).long(), n - 1)      # floor: entries are >= 0
             continuous = flat[..., 4:].to(dtype)
@@ -156,7 +158,8 @@ class ActionLayout:
             self._check(flat, torch.zeros_like(nvec), nvec - 1)
             index = flat[..., :4]
             low, high = (torch.as_tensor(b, device=flat.device, dtype=torch.float64) for b in self.continuous_bounds())
-            continuous = (low + flat[..., 4:].double() * ((high - low) / (self.bins - 1))).to(dtype)
+            t = flat[..., 4:].double() / (self.bins - 1)
+            continuous = (low * (1 - t) + high * t).to(dtype)           # exactly low at bin 0, high at the last
         hor, ver, ma, vote = index.unbind(-1)
         return Actions(hor=hor, ver=ver, ma=ma, vote=vote, slot=continuous[..., 0], phase=continuous[..., 1:])
 

@@ -14,7 +14,10 @@ Keys (one agent group, ``agents``, of the J UAVs; leading dims [B, J]):
   ``dict`` a composite of ``hor``, ``ver``, ``ma``, ``vote`` (``[B, J]`` int64), ``slot`` ``[B, J, 1]`` and
   ``phase`` ``[B, J, P]`` (not in ``aligned``). Other entries written beside the action (a distribution's
   ``*_log_prob``) are ignored;
-- ``("agents", "reward")`` ``[B, J, 1]``: M22 per UAV, times ``reward_scale``;
+- ``("agents", "reward")`` ``[B, J, 1]``: M22 per UAV, times ``reward_scale``; with ``demand_bonus`` w > 0 every
+  UAV also gets w times the share of the demand (C2) delivered in the slot toward the scheduled GT's unmet demand
+  (``min(bits, unmet) / demand``), so an episode's bonus adds up to at most w K and is paid only for serving GTs
+  whose demand is not met yet (reward shaping for training; the plan is scored by the evaluator alone);
 - ``("agents", "info")`` (with ``infos=True``): ``neighbours`` ``[B, J, J]`` bool and ``hop_distances``
   ``[B, J, J]`` float32 (J where unreachable), of the coming slot (``sagin_bench.env.infos``);
 - ``"state"`` ``[B, J * D]``: every UAV's observation in UAV order, for centralised critics;
@@ -50,9 +53,12 @@ class SaginTorchRLEnv(EnvBase):
         ris_mode, observation, reward, reward_scale: as ``EnvOptions``.
         action_format: ``box`` (default: one float vector per UAV), ``multidiscrete`` or ``dict``.
         action_bins: values per continuous entry in the ``multidiscrete`` format.
+        demand_bonus: w >= 0, the weight of the demand-share bonus (0: the ``reward`` option alone).
         infos: write the next slot's graph under ``("agents", "info")`` (costs a hop-distance computation per
             step).
         record: keep the episode for ``recorded_plan`` (off for training).
+        dtype: the physics' float dtype (float64 to compare with the evaluator exactly); what the env returns is
+            float32 either way.
         device: torch device of the env and of every tensor it returns.
     """
 
@@ -61,17 +67,22 @@ class SaginTorchRLEnv(EnvBase):
     def __init__(self, scenario: str | Scenario = "paper", instance: int = 0, num_envs: int = 64,
                  ris_mode: str = "gradient", observation: str = "extended", reward: str = "paper",
                  reward_scale: float = 1e-6, action_format: str = "box", action_bins: int = DEFAULT_BINS,
-                 infos: bool = False, record: bool = True, device: str | torch.device = "cpu") -> None:
+                 demand_bonus: float = 0.0, infos: bool = False, record: bool = True,
+                 dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
+        if not demand_bonus >= 0:
+            raise ValueError(f"demand_bonus must be >= 0, got {demand_bonus}")
         sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, instance)
         options = EnvOptions(ris_mode=ris_mode, observation=observation, reward=reward,  # type: ignore[arg-type]
                              reward_scale=reward_scale, record=record, action_format=action_format,  # type: ignore[arg-type]
                              action_bins=action_bins)
-        core = BatchedEnv(sc, num_envs, options, device=device)
+        core = BatchedEnv(sc, num_envs, options, dtype=dtype, device=device)
         super().__init__(device=core.device, batch_size=torch.Size([num_envs]))
         self.core = core
         self.scenario = sc
         self.layout = core.action_layout
         self.with_infos = infos
+        self.demand_bonus = demand_bonus
+        self._demand_bits = torch.tensor(sc.gts.demand_bits, dtype=torch.float64, device=core.device)
         self._make_specs()
 
     # ---- specs ------------------------------------------------------------------------------------
@@ -111,11 +122,11 @@ class SaginTorchRLEnv(EnvBase):
     def _action_leaf(self) -> Bounded | MultiCategorical | Composite:
         b, j, a, dev, lay = self.core.num_envs, self.num_uavs, self.layout.width, self.device, self.layout
         if lay.format == "box":
-            low, high = (torch.as_tensor(v, device=dev).expand(b, j, a) for v in lay.flat_bounds())
+            low, high = (torch.as_tensor(v, device=dev, dtype=torch.float32).expand(b, j, a) for v in lay.flat_bounds())
             return Bounded(low, high, (b, j, a), dev, torch.float32)
         if lay.format == "multidiscrete":
             return MultiCategorical(torch.as_tensor(lay.nvec(), device=dev), (b, j, a), dev, torch.int64)
-        low, high = (torch.as_tensor(v, device=dev) for v in lay.continuous_bounds())
+        low, high = (torch.as_tensor(v, device=dev, dtype=torch.float32) for v in lay.continuous_bounds())
         leaves = {key: Categorical(n, (b, j), dev, torch.int64) for key, n in zip(DISCRETE_KEYS, lay.choices,
                                                                                    strict=True)}
         leaves["slot"] = Bounded(low[:1].expand(b, j, 1), high[:1].expand(b, j, 1), (b, j, 1), dev, torch.float32)
@@ -129,6 +140,7 @@ class SaginTorchRLEnv(EnvBase):
 
     def _observation(self, obs: torch.Tensor, adj: torch.Tensor | None, hops: torch.Tensor | None) -> TensorDict:
         b, j = self.core.num_envs, self.num_uavs
+        obs = obs.to(torch.float32)
         agents: dict[str, object] = {"observation": obs}
         if self.with_infos:
             if adj is None or hops is None:
@@ -156,10 +168,16 @@ class SaginTorchRLEnv(EnvBase):
                      else action.get("slot").new_zeros(*action.batch_size, 0))
             action = Actions(**{key: action.get(key) for key in DISCRETE_KEYS}, slot=action.get("slot")[..., 0],
                              phase=phase)
+        before = self.core.bits_per_gt.clone() if self.demand_bonus else None
         result = self.core.step(action)
+        reward = result.reward
+        if before is not None:     # the slot's bits per GT (the growth of bits_per_gt), capped at the unmet demand
+            unmet = (self._demand_bits - before).clamp_min(0.0)
+            share = (torch.minimum(self.core.bits_per_gt - before, unmet) / self._demand_bits.clamp_min(1e-300)).sum(-1)
+            reward = reward + self.demand_bonus * share.to(reward.dtype).unsqueeze(-1)
         adj, hops = (result.adjacency, result.hops) if self.with_infos else (None, None)
         out = self._observation(result.obs, adj, hops)
-        out.set((GROUP, "reward"), result.reward.unsqueeze(-1))
+        out.set((GROUP, "reward"), reward.to(torch.float32).unsqueeze(-1))
         done = torch.full((self.core.num_envs, 1), result.done, dtype=torch.bool, device=self.device)
         out.set("done", done)
         out.set("terminated", done.clone())

@@ -1,0 +1,147 @@
+"""``mappo``: TorchRL's MAPPO (``ClipPPOLoss``, GAE, a centralised critic) as an off-the-shelf reference solver.
+
+The policy is TorchRL's standard multi-agent continuous actor: a parameter-shared ``MultiAgentMLP`` on each
+UAV's own ``extended`` observation, a ``NormalParamExtractor`` and a ``TanhNormal`` over the ``box`` action
+format of ``sagin_bench.env.spaces`` (the four choices as [0, 1] entries and the slot duration; the RIS
+is co-phased toward each UAV's vote, the ``aligned`` mode). Training is ``python -m agents.mappo_train``
+(``make mappo-policies``) on the family's training instances (numbers >= 1000); the committed policies are ``agents/checkpoints/mappo/FAMILY.pt``
+(float16) with their provenance in ``FAMILY.json``.
+
+The solver plays the committed policy of the scenario's family stochastically (a sample of the TanhNormal
+per slot, from ``torch.manual_seed(seed)``; ``greedy=True`` takes its mode instead) and returns the episode
+recorded by the environment. With no policy that fits the instance it raises ``MappoPolicyError``, which the
+runner records as a failed record; it never plays an untrained network.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from sagin_bench.errors import InputError
+from sagin_bench.plan import Plan
+from sagin_bench.scenario import Scenario
+from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
+
+POLICY_DIR = Path(__file__).resolve().parent / "checkpoints" / "mappo"
+"""The committed MAPPO policies, one per family."""
+POLICY_FORMAT = "sagin-mappo-policy/1"
+
+
+@dataclass(frozen=True)
+class MappoConfig:
+    """The environment options and network sizes a MAPPO policy is built for."""
+
+    ris_mode: str = "aligned"
+    observation: str = "extended"
+    reward: str = "paper"
+    reward_scale: float = 1e-6
+    demand_bonus: float = 4.0
+    """Weight of the demand-share bonus added to M22 in training (``SaginTorchRLEnv``)."""
+    depth: int = 2
+    num_cells: int = 64
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """``SaginTorchRLEnv`` keyword arguments of this configuration (``box`` actions)."""
+        return {"ris_mode": self.ris_mode, "observation": self.observation, "reward": self.reward,
+                "reward_scale": self.reward_scale, "demand_bonus": self.demand_bonus, "action_format": "box"}
+
+
+class MappoPolicyError(InputError):
+    """No committed MAPPO policy fits the instance (missing file or other sizes)."""
+
+
+def build_actor(env: Any, cfg: MappoConfig) -> Any:
+    """The TorchRL ``ProbabilisticActor`` for ``env`` (a ``SaginTorchRLEnv``): obs ``[B, J, D]`` -> action
+    ``[B, J, A]`` sampled from a TanhNormal on the box bounds, log-probability at ``("agents", "action_log_prob")``."""
+    from tensordict.nn import NormalParamExtractor, TensorDictModule
+    from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
+
+    from sagin_bench.env.torchrl_env import GROUP
+
+    spec = env.full_action_spec[GROUP, "action"]
+    net = nn.Sequential(
+        MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=2 * spec.shape[-1], n_agents=env.num_uavs,
+                      centralized=False, share_params=True, device=env.device, depth=cfg.depth,
+                      num_cells=cfg.num_cells, activation_class=nn.Tanh),
+        NormalParamExtractor())
+    module = TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")])
+    return ProbabilisticActor(module, in_keys=[(GROUP, "loc"), (GROUP, "scale")], out_keys=[(GROUP, "action")],
+                              spec=spec, distribution_class=TanhNormal,
+                              distribution_kwargs={"low": spec.space.low[0, 0], "high": spec.space.high[0, 0]},
+                              return_log_prob=True, log_prob_key=(GROUP, "action_log_prob"))
+
+
+def policy_path(family: str) -> Path:
+    return POLICY_DIR / f"{family}.pt"
+
+
+def policy_record(actor: Any, env: Any, cfg: MappoConfig) -> dict[str, Any]:
+    """A policy file's content: the actor's weights in float16 and the sizes and options they were built for."""
+    return {"format": POLICY_FORMAT, "config": asdict(cfg), "num_uavs": env.num_uavs, "obs_dim": env.core.obs_dim,
+            "action_width": env.layout.width,
+            "weights": {k: v.detach().to(torch.float16).cpu() if torch.is_tensor(v) and v.is_floating_point() else v
+                        for k, v in actor.state_dict().items()}}
+
+
+def load_actor(record: dict[str, Any], env: Any, source: str) -> Any:
+    """The actor of a policy file for ``env``; ``MappoPolicyError`` when its sizes do not fit."""
+    if record.get("format") != POLICY_FORMAT:
+        raise MappoPolicyError(source, "format", f"expected {POLICY_FORMAT}, got {record.get('format')!r}")
+    want = {"num_uavs": env.num_uavs, "obs_dim": env.core.obs_dim, "action_width": env.layout.width}
+    for key, value in want.items():
+        if record.get(key) != value:
+            raise MappoPolicyError(source, key, f"the policy has {record.get(key)}, the instance needs {value}")
+    actor = build_actor(env, MappoConfig(**record["config"]))
+    actor.load_state_dict({k: v.to(torch.float32) if torch.is_tensor(v) and v.is_floating_point() else v
+                           for k, v in record["weights"].items()})
+    return actor
+
+
+class MappoSolver:
+    """TorchRL MAPPO's committed family policy, played stochastically with the job's seed."""
+
+    name = "mappo"
+    family = "marl"
+    information: Information = "decentralised"
+    greedy = False
+
+    def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+        """Every budget plays the committed policy (training is ``make mappo-policies``), on one torch thread."""
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return self._solve(scenario, seed)
+        finally:
+            torch.set_num_threads(threads)
+
+    def _solve(self, scenario: Scenario, seed: int) -> SolveResult:
+        from tensordict.nn import InteractionType, set_interaction_type
+
+        from agents.checkpoint import load
+        from sagin_bench.env.torchrl_env import SaginTorchRLEnv
+
+        start = time.perf_counter()
+        path = policy_path(scenario.family)
+        if not path.exists():
+            raise MappoPolicyError(str(path), "<file>", f"no committed MAPPO policy for family {scenario.family!r} "
+                                                        "(make mappo-policies)")
+        record = load(path)
+        cfg = MappoConfig(**record.get("config", {}))
+        env = SaginTorchRLEnv(scenario, num_envs=1, record=True, **{**cfg.env_kwargs(), "demand_bonus": 0.0})
+        actor = load_actor(record, env, str(path))
+        torch.manual_seed(seed)
+        mode = InteractionType.DETERMINISTIC if self.greedy else InteractionType.RANDOM
+        with torch.no_grad(), set_interaction_type(mode):
+            env.rollout(env.max_steps, actor, break_when_any_done=True)
+        plan = env.recorded_plan(0)
+        plan = Plan(**{**plan.__dict__, "solver": self.name})
+        how = "greedy (TanhNormal mode)" if self.greedy else f"stochastic, torch seed {seed}"
+        notes = f"TorchRL MAPPO policy {path.name} (see {path.with_suffix('.json').name}), {how}"
+        return SolveResult(plan, SolveInfo(notes=notes, wall_time_s=time.perf_counter() - start,
+                                           extra={"policy_source": "library"}))

@@ -1,0 +1,157 @@
+"""``python -m agents.mappo_train``: TorchRL MAPPO on a family's training instances, exported as the ``mappo`` policy.
+
+    python -m agents.mappo_train --family paper --steps 300000 --seed 0 [--num-envs 64] [--out FILE.pt]
+
+Each iteration collects one episode (N slots) of ``--num-envs`` copies of a fresh training instance
+(``--first-instance`` + iteration: 1000, 1001, ...; the scored instances 0..4 are never used), computes GAE
+advantages with TorchRL's centralised MAPPO critic (a ``MultiAgentMLP`` over every UAV's observation) and
+runs ``--epochs`` epochs of ``ClipPPOLoss`` minibatches. It logs one JSON line per iteration: env-steps,
+the episode's mean reward, energy per bit (µJ/bit) and C2-satisfied GT share from the env's own counters,
+the critic's explained variance and each action entry's entropy (the TanhNormal's base Normal, nats).
+
+The policy is written (float16, ``agents.mappo.policy_record``) to ``--out`` (default
+``agents/checkpoints/mappo/FAMILY.pt``) with the provenance JSON beside it: commit, budget, seed, command,
+training instances, throughput and the final log line; the whole log goes to ``FAMILY.log.jsonl`` beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from sagin_bench.run import git_commit
+
+from .checkpoint import save_atomic, write_json_atomic
+from .mappo import MappoConfig, build_actor, policy_path, policy_record
+
+
+def _critic(env, cfg: MappoConfig):
+    from tensordict.nn import TensorDictModule
+    from torch import nn
+    from torchrl.modules import MultiAgentMLP
+
+    from sagin_bench.env.torchrl_env import GROUP
+
+    net = MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=1, n_agents=env.num_uavs, centralized=True,
+                        share_params=True, device=env.device, depth=cfg.depth, num_cells=cfg.num_cells,
+                        activation_class=nn.Tanh)
+    return TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+
+
+def _episode_metrics(env) -> dict[str, float]:
+    """Energy per bit (µJ/bit, fleet total over all copies) and the share of GTs whose demand is met."""
+    core = env.core
+    bits = core.bits_per_gt.sum()
+    demand = torch.tensor(env.scenario.gts.demand_bits, dtype=torch.float64)
+    met = (core.bits_per_gt >= demand).double().mean()
+    return {"energy_per_bit_uj": float(core.energy_per_uav_j.sum() / bits * 1e6) if bits > 0 else math.inf,
+            "c2_met_share": float(met)}
+
+
+def train(family: str, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int, minibatch: int,
+          lr: float, cfg: MappoConfig, log=print) -> tuple[object, object, dict]:
+    """Train MAPPO; returns the actor, the last env and the final log line."""
+    from torchrl.objectives import ClipPPOLoss, ValueEstimators
+
+    from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv
+
+    torch.manual_seed(seed)
+
+    def make_env(instance: int) -> SaginTorchRLEnv:
+        return SaginTorchRLEnv(family, instance, num_envs=num_envs, record=False, **cfg.env_kwargs())
+
+    env = make_env(first_instance)
+    actor, critic = build_actor(env, cfg), _critic(env, cfg)
+    loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=1e-2, normalize_advantage=False)
+    loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "action"), sample_log_prob=(GROUP, "action_log_prob"),
+                  value=(GROUP, "state_value"), done=(GROUP, "done"), terminated=(GROUP, "terminated"))
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+    optim = torch.optim.Adam(loss.parameters(), lr)
+    names = env.layout.entry_names
+    done_steps, iteration, start, line = 0, 0, time.perf_counter(), {}
+    while done_steps < steps:
+        if iteration:
+            env = make_env(first_instance + iteration)
+        with torch.no_grad():
+            td = env.rollout(env.max_steps, actor, break_when_any_done=True)     # [B, N]
+            metrics = _episode_metrics(env)
+            shape = td.get(("next", GROUP, "reward")).shape
+            for key in ("done", "terminated"):
+                td.set(("next", GROUP, key), td.get(("next", key)).unsqueeze(-1).expand(shape))
+            loss.value_estimator(td, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
+            target, value = td.get(loss.tensor_keys.value_target), td.get((GROUP, "state_value"))
+            explained = float(1 - (target - value).var() / target.var().clamp_min(1e-12))
+            log_scale = td.get((GROUP, "scale")).log().reshape(-1, len(names)).mean(0)
+        flat = td.reshape(-1)
+        for _ in range(epochs):
+            for idx in torch.randperm(flat.shape[0]).split(minibatch):
+                out = loss(flat[idx])
+                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                optim.zero_grad()
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
+                optim.step()
+        done_steps += td.numel()
+        iteration += 1
+        entropy = 0.5 * math.log(2 * math.pi * math.e) + log_scale
+        line = {"iteration": iteration, "env_steps": done_steps, "instance": first_instance + iteration - 1,
+                "mean_reward": float(td.get(("next", GROUP, "reward")).mean()), **metrics,
+                "critic_explained_variance": explained,
+                "entropy": {n: round(float(e), 4) for n, e in zip(names, entropy, strict=True)},
+                "env_steps_per_s": done_steps / (time.perf_counter() - start)}
+        log(json.dumps(line))
+    return actor, env, line
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--family", required=True)
+    parser.add_argument("--steps", type=int, default=300_000, help="env-steps (slots x copies) to train")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--num-envs", type=int, default=32)
+    parser.add_argument("--first-instance", type=int, default=1000, help="first training instance (>= 1000)")
+    parser.add_argument("--epochs", type=int, default=6)
+    parser.add_argument("--minibatch", type=int, default=480, help="minibatch, in env-steps")
+    parser.add_argument("--lr", type=float, default=3e-4)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=None, help="policy file (default agents/checkpoints/mappo/)")
+    parser.add_argument("--quiet", action="store_true", help="log only every 10th iteration and the last")
+    args = parser.parse_args(argv)
+    if args.first_instance < 1000:
+        parser.error("--first-instance must be >= 1000: instances 0..999 are kept for scoring")
+    torch.set_num_threads(args.threads)
+    cfg = MappoConfig()
+    out = args.out or policy_path(args.family)
+    lines: list[str] = []
+
+    def log(line: str) -> None:
+        lines.append(line)
+        if not args.quiet or len(lines) % 10 == 0:
+            print(line, flush=True)
+
+    actor, env, last = train(args.family, args.steps, args.seed, args.num_envs, args.first_instance, args.epochs,
+                             args.minibatch, args.lr, cfg, log)
+    if args.quiet:
+        print(lines[-1], flush=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    (out.with_suffix(".log.jsonl")).write_text("\n".join(lines) + "\n")
+    save_atomic(policy_record(actor, env, cfg), out)
+    iterations = last["iteration"]
+    write_json_atomic({"family": args.family, "algorithm": "TorchRL ClipPPOLoss (MAPPO, centralised critic)",
+                       "commit": git_commit(), "budget_env_steps": last["env_steps"], "seed": args.seed,
+                       "num_envs": args.num_envs, "epochs": args.epochs, "minibatch": args.minibatch, "lr": args.lr,
+                       "training_instances": [args.first_instance, args.first_instance + iterations - 1],
+                       "command": "python -m agents.mappo_train " + " ".join(sys.argv[1:] if argv is None else argv),
+                       "config": policy_record(actor, env, cfg)["config"], "final": last},
+                      out.with_suffix(".json"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
