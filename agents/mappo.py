@@ -4,8 +4,8 @@ The policy is TorchRL's standard multi-agent continuous actor: a parameter-share
 UAV's own ``extended`` observation, a ``NormalParamExtractor`` and a ``TanhNormal`` over the ``box`` action
 format of ``sagin_bench.env.spaces`` (the four choices as [0, 1] entries and the slot duration; the RIS
 is co-phased toward each UAV's vote, the ``aligned`` mode). Training is ``python -m agents.mappo_train``
-(``make mappo-policies``) on the family's training instances (numbers >= 1000); the committed policies are ``agents/checkpoints/mappo/FAMILY.pt``
-(float16) with their provenance in ``FAMILY.json``.
+(``make mappo-policies``) on the family's training instances (numbers >= 1000); the committed policies are
+``agents/checkpoints/mappo/FAMILY.pt`` (float16) with their provenance in ``FAMILY.json``.
 
 The solver plays the committed policy of the scenario's family stochastically (a sample of the TanhNormal
 per slot, from ``torch.manual_seed(seed)``; ``greedy=True`` takes its mode instead) and returns the episode
