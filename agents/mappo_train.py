@@ -26,6 +26,7 @@ from pathlib import Path
 import torch
 
 from sagin_bench.run import git_commit
+from sagin_bench.scenario import Scenario
 
 from .checkpoint import save_atomic, write_json_atomic
 from .mappo import MappoConfig, build_actor, policy_path, policy_record
@@ -54,9 +55,10 @@ def _episode_metrics(env) -> dict[str, float]:
             "c2_met_share": float(met)}
 
 
-def train(family: str, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int, minibatch: int,
-          lr: float, cfg: MappoConfig, log=print) -> tuple[object, object, dict]:
-    """Train MAPPO; returns the actor, the last env and the final log line."""
+def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int,
+          minibatch: int, lr: float, cfg: MappoConfig, log=print) -> tuple[object, object, dict]:
+    """Train MAPPO on ``family``'s instances ``first_instance``, ``first_instance + 1``, ... (one per iteration; a
+    ``Scenario`` is that one instance throughout); returns the actor, the last env and the final log line."""
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
     from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv

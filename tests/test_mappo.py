@@ -1,0 +1,65 @@
+"""The mappo solver: a committed TorchRL MAPPO policy played with the job's seed; no fitting policy is an error."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("torchrl")
+
+from agents import mappo  # noqa: E402
+from agents.checkpoint import load, save_atomic  # noqa: E402
+from agents.mappo_train import train  # noqa: E402
+from sagin_bench.evaluate import evaluate  # noqa: E402
+from sagin_bench.run import Job, run_job  # noqa: E402
+from sagin_bench.scenario import scenario_from_dict  # noqa: E402
+from tests.conftest import tiny_doc  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """A MAPPO policy trained for two iterations on a tiny family, saved as the committed files are."""
+    folder = tmp_path_factory.mktemp("mappo")
+    doc = tiny_doc(slots=6)
+    cfg = mappo.MappoConfig()
+    actor, env, last = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
+                             log=lambda _: None)
+    save_atomic(mappo.policy_record(actor, env, cfg), folder / "tiny.pt")
+    assert last["iteration"] == 2 and 0 <= last["c2_met_share"] <= 1
+    assert set(last["entropy"]) == {"hor", "ver", "ma", "vote", "slot"}
+    return folder, doc
+
+
+def test_plays_the_committed_policy_with_the_jobs_seed(tiny_policy, monkeypatch) -> None:
+    folder, doc = tiny_policy
+    monkeypatch.setattr(mappo, "POLICY_DIR", folder)
+    sc = scenario_from_dict(doc, "tiny")
+    solver = mappo.MappoSolver()
+    assert (solver.name, solver.family) == ("mappo", "marl")
+    first, again, other = (solver.solve(sc, seed, "quick") for seed in (0, 0, 1))
+    assert first.info.extra["policy_source"] == "library" and first.plan.solver == "mappo"
+    assert evaluate(sc, first.plan).feasible
+    np.testing.assert_array_equal(first.plan.slot_s, again.plan.slot_s)
+    assert not np.array_equal(first.plan.slot_s, other.plan.slot_s)          # stochastic: the seed matters
+    floats = [v for v in load(folder / "tiny.pt")["weights"].values() if torch.is_tensor(v) and v.is_floating_point()]
+    assert floats and all(v.dtype == torch.float16 for v in floats)
+
+
+def test_no_fitting_policy_is_an_error(tiny_policy, monkeypatch) -> None:
+    folder, doc = tiny_policy
+    monkeypatch.setattr(mappo, "POLICY_DIR", folder)
+    three = scenario_from_dict(tiny_doc(slots=6, uavs={"count": 3, "start_cells": [[0, 0], [5, 5], [9, 9]],
+                                                        "start_levels": [50] * 3}), "tiny")
+    with pytest.raises(mappo.MappoPolicyError, match="num_uavs: the policy has 2, the instance needs 3"):
+        mappo.MappoSolver().solve(three, 0, "quick")
+    other = scenario_from_dict({**tiny_doc(slots=6), "family": "nowhere"}, "nowhere")
+    with pytest.raises(mappo.MappoPolicyError, match="no committed MAPPO policy for family 'nowhere'"):
+        mappo.MappoSolver().solve(other, 0, "smoke")
+
+
+def test_the_runner_records_a_missing_policy_as_a_failed_record(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(mappo, "POLICY_DIR", tmp_path)
+    record = run_job(Job("paper", 0, "mappo", 0, "quick"), False, "test")["record"]
+    assert record["status"] == "failed"
+    assert "MappoPolicyError" in record["error"] and "no committed MAPPO policy for family 'paper'" in record["error"]
