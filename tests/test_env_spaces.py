@@ -24,8 +24,8 @@ def grid_actions(env: BatchedEnv, gen: torch.Generator, bins: int) -> Actions:
                    slot=continuous[..., 0], phase=continuous[..., 1:])
 
 
-@pytest.mark.parametrize("mode", ["full", "gradient", "aligned"])
-@pytest.mark.parametrize("family", ["paper", "fixed_antenna"])
+@pytest.mark.parametrize(("family", "mode"), [("paper", "full"), ("paper", "gradient"), ("paper", "aligned"),
+                                            ("fixed_antenna", "aligned")])      # Q = 1: a one-choice entry
 def test_every_action_format_round_trips_to_the_same_plan(family: str, mode: str) -> None:
     sc = load_scenario(family, 0)
     envs = {fmt: BatchedEnv(sc, 2, EnvOptions(ris_mode=mode, action_format=fmt, action_bins=5), dtype=torch.float64)
