@@ -45,6 +45,9 @@ class MappoConfig:
     """Weight of the demand-share bonus added to M22 in training (``SaginTorchRLEnv``)."""
     depth: int = 2
     num_cells: int = 64
+    scale_floor: float = 0.05
+    """Least standard deviation of the TanhNormal's base Normal: keeps the policy from collapsing onto one choice
+    before it has learnt (the first runs' entropies fell below -1.5 nats per entry within 25 iterations)."""
 
     def env_kwargs(self) -> dict[str, Any]:
         """``SaginTorchRLEnv`` keyword arguments of this configuration (``box`` actions)."""
@@ -69,7 +72,7 @@ def build_actor(env: Any, cfg: MappoConfig) -> Any:
         MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=2 * spec.shape[-1], n_agents=env.num_uavs,
                       centralized=False, share_params=True, device=env.device, depth=cfg.depth,
                       num_cells=cfg.num_cells, activation_class=nn.Tanh),
-        NormalParamExtractor())
+        NormalParamExtractor(scale_lb=cfg.scale_floor))
     module = TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")])
     return ProbabilisticActor(module, in_keys=[(GROUP, "loc"), (GROUP, "scale")], out_keys=[(GROUP, "action")],
                               spec=spec, distribution_class=TanhNormal,

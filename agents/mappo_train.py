@@ -31,6 +31,10 @@ from sagin_bench.scenario import Scenario
 from .checkpoint import save_atomic, write_json_atomic
 from .mappo import MappoConfig, build_actor, policy_path, policy_record
 
+LOSS = {"clip_epsilon": 0.2, "entropy_coeff": 1e-2, "normalize_advantage": True}
+"""``ClipPPOLoss`` settings (advantages normalised over the whole batch, every UAV together)."""
+GAE = {"gamma": 0.99, "lmbda": 0.95}
+
 
 def _critic(env, cfg: MappoConfig):
     from tensordict.nn import TensorDictModule
@@ -70,10 +74,10 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
 
     env = make_env(first_instance)
     actor, critic = build_actor(env, cfg), _critic(env, cfg)
-    loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=1e-2, normalize_advantage=False)
+    loss = ClipPPOLoss(actor, critic, **LOSS)
     loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "action"), sample_log_prob=(GROUP, "action_log_prob"),
                   value=(GROUP, "state_value"), done=(GROUP, "done"), terminated=(GROUP, "terminated"))
-    loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+    loss.make_value_estimator(ValueEstimators.GAE, **GAE)
     optim = torch.optim.Adam(loss.parameters(), lr)
     names = env.layout.entry_names
     done_steps, iteration, start, line = 0, 0, time.perf_counter(), {}
@@ -147,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     iterations = last["iteration"]
     write_json_atomic({"family": args.family, "algorithm": "TorchRL ClipPPOLoss (MAPPO, centralised critic)",
                        "commit": git_commit(), "budget_env_steps": last["env_steps"], "seed": args.seed,
-                       "num_envs": args.num_envs, "epochs": args.epochs, "minibatch": args.minibatch, "lr": args.lr,
+                       "num_envs": args.num_envs, "loss": LOSS, "gae": GAE, "epochs": args.epochs,
+                       "minibatch": args.minibatch, "lr": args.lr,
                        "training_instances": [args.first_instance, args.first_instance + iterations - 1],
                        "command": "python -m agents.mappo_train " + " ".join(sys.argv[1:] if argv is None else argv),
                        "config": policy_record(actor, env, cfg)["config"], "final": last},
