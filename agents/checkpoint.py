@@ -24,7 +24,8 @@ from sagin_bench.errors import InputError
 from .heads import ActionSpace
 from .methods import METHODS, Method
 
-POLICY_FORMAT = "sagin-marl-policy/1"
+POLICY_FORMAT = "sagin-marl-policy/2"
+"""/2: the slot head is categorical, the critic carries PopArt statistics, votes may be masked (issue 11)."""
 
 
 class CheckpointError(InputError):
@@ -90,6 +91,7 @@ def policy_record(policy: Method, meta: dict[str, Any], half: bool = True) -> di
     return {"format": POLICY_FORMAT, "method": policy.name, "hidden": policy.hidden, "num_uavs": policy.num_uavs,
             "obs_dim": policy.obs_dim, "num_ma": s.num_ma, "num_gts": s.num_gts, "phase_dim": s.phase_dim,
             "slot_min_s": s.slot_min_s, "slot_max_s": s.slot_max_s, "periodic_phases": s.periodic_phases,
+            "slot_choices": s.slot_choices, "mask_votes": s.mask_votes,
             "meta": dict(meta), "state": state}
 
 
@@ -99,7 +101,8 @@ def policy_from_record(record: dict[str, Any], source: str) -> Method:
         raise CheckpointError(source, "format", f"expected {POLICY_FORMAT} with a known method")
     space = ActionSpace(num_ma=record["num_ma"], num_gts=record["num_gts"], phase_dim=record["phase_dim"],
                         slot_min_s=record["slot_min_s"], slot_max_s=record["slot_max_s"],
-                        periodic_phases=record.get("periodic_phases", False))   # files before it had Beta phases
+                        periodic_phases=record["periodic_phases"], slot_choices=record["slot_choices"],
+                        mask_votes=record["mask_votes"])
     policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"])
     policy.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in record["state"].items()})
     return policy

@@ -63,11 +63,11 @@ ALPHA_SEEDS = tuple(range(3))
 OURS = "neurcomm"
 BASELINES = tuple(m for m in METHODS if m != OURS)
 STEPS = 288_000
-"""Env-steps per job: 75 updates of 120 slots x 32 copies (sized from measured throughput: docs/marl.md)."""
-BASE = TrainConfig(ris_mode="gradient", num_envs=32, steps=STEPS, threads=1)
-"""Every job's training configuration but method, scenario, alpha and seed (the paper's local observation,
-H = 64, the ``gradient`` RIS mode, two slopes per UAV instead of the ``full`` mode's M phases: the committed
-runs were sized with it, docs/marl.md)."""
+"""Env-steps per job: 900 updates of 20 slots x 16 copies (docs/marl.md)."""
+BASE = TrainConfig(steps=STEPS, threads=1, eval_every=5)
+"""Every job's training configuration but method, scenario, alpha and seed: the trainer's defaults (issue 11's
+recipe: H = 64, ``aligned`` RIS mode, extended observation, 20-slot bootstrapped rollouts of 16 copies, PopArt,
+per-UAV advantage normalisation, the C2 multipliers), a greedy evaluation every 5 episodes."""
 FINAL_FRACTION = 0.1
 """"Final" training metrics are means over the last this fraction of a run's episodes (at least one)."""
 MAX_LOG_ROWS = 400
@@ -156,7 +156,7 @@ def write_kept_log(rows: Sequence[dict[str, str]], path: Path) -> int:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, LOG_COLUMNS, lineterminator="\n")
     writer.writeheader()
-    writer.writerows({k: _short(rows[i][k]) for k in LOG_COLUMNS} for i in keep)
+    writer.writerows({k: _short(rows[i].get(k, "")) for k in LOG_COLUMNS} for i in keep)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(buf.getvalue())

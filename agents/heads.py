@@ -1,13 +1,17 @@
 """The action heads of every method: four categorical heads and the continuous heads per UAV.
 
-The paper's action (its eq. "action"): a horizontal move (5), a vertical move (3), an MA position (Q) and a
-GT vote (K), each one categorical (softmax) head; the proposed slot duration t_j in [t_min, t_max] (M4) and
-the RIS recommendation in the environment's RIS mode (M12: ``full`` M phases, ``gradient`` 2 slopes,
-``aligned`` none).
+The paper's action (its eq. "action"): a horizontal move (5), a vertical move (3), an MA position (Q), a
+GT vote (K) and the proposed slot duration t_j (M4), each one categorical (softmax) head, and the RIS
+recommendation in the environment's RIS mode (M12: ``full`` M phases, ``gradient`` 2 slopes, ``aligned`` none).
 
-- The slot duration and the ``gradient`` slopes are Beta distributions on [0, 1] mapped affinely onto their
-  ranges (seconds; radians in [-pi, pi]). The concentrations are 1 + softplus(.), so every density is
-  unimodal and bounded.
+- The slot duration is a categorical over ``slot_choices`` durations evenly spaced on [t_min, t_max], t_min
+  included: proposing t_min gives the kinematic least duration of the chosen moves (M4 raises the fleet's mean
+  proposal to it), which a Beta head on [t_min, t_max] reaches only in its tail (the committed Beta heads of
+  issue 5 never left their mean, 2 s on ``paper``).
+- The vote head can mask GTs whose demand is already met (``mask_votes``, extended observation only): their
+  logits get ``MASKED_LOGIT`` unless every GT is met.
+- The ``gradient`` slopes are Beta distributions on [0, 1] mapped affinely onto [-pi, pi]. The concentrations are
+  1 + softplus(.), so every density is unimodal and bounded.
 - The ``full`` mode's M phases are a wrapped Gaussian: a latent angle x ~ N(mu_j(h), sigma_j^2) per element,
   sent to the environment as x wrapped into [-pi, pi). The mean depends on the belief; the standard
   deviation is a per-UAV, per-element parameter in [SIGMA_MIN, SIGMA_MAX] rad. The policy gradient uses the
@@ -34,6 +38,8 @@ from .layers import StackedLinear
 
 UNIT_EPS = 1e-6
 """Beta samples are kept in [eps, 1 - eps] so their log-density stays finite in float32."""
+MASKED_LOGIT = -1e9
+"""Logit of a masked vote: probability exactly 0 in float32, log-probability finite (entropy terms stay 0, not NaN)."""
 SIGMA_MIN, SIGMA_MAX, SIGMA_INIT = 0.01, math.pi, math.pi / 2
 """Bounds and initial value (rad) of the wrapped-Gaussian phase head's standard deviation. At pi the wrapped
 Gaussian is within 1 % of uniform on the circle (circular variance 1 - exp(-sigma^2 / 2) = 0.993)."""
@@ -53,11 +59,24 @@ class ActionSpace:
     slot_max_s: float
     periodic_phases: bool = False
     """True (``full`` mode): the P phases get the wrapped-Gaussian head; False: Beta heads on [-pi, pi]."""
+    slot_choices: int = 4
+    """S, durations of the slot head, evenly spaced on [t_min, t_max] with both ends."""
+    mask_votes: bool = False
+    """Mask votes for GTs whose demand is met (needs the extended observation's remaining-demand fractions)."""
 
     @property
-    def categories(self) -> tuple[int, int, int, int]:
-        """Sizes of the four categorical heads: horizontal move, vertical move, MA, vote."""
-        return (5, 3, self.num_ma, self.num_gts)
+    def categories(self) -> tuple[int, int, int, int, int]:
+        """Sizes of the five categorical heads: horizontal move, vertical move, MA, vote, slot duration."""
+        return (5, 3, self.num_ma, self.num_gts, self.slot_choices)
+
+    @property
+    def head_names(self) -> tuple[str, ...]:
+        """Names of the heads whose entropies ``log_prob_and_entropy`` returns, in its order."""
+        return ("move_h", "move_v", "ma", "vote", "slot") + (("ris",) if self.phase_dim else ())
+
+    def slot_durations_s(self) -> torch.Tensor:
+        """``[S]`` the slot head's durations, seconds."""
+        return torch.linspace(self.slot_min_s, self.slot_max_s, self.slot_choices, dtype=torch.float64)
 
     @property
     def onehot_dim(self) -> int:
@@ -66,13 +85,13 @@ class ActionSpace:
 
     @property
     def fingerprint_dim(self) -> int:
-        """Length of a policy fingerprint: the four heads' probabilities and the slot head's mean."""
-        return self.onehot_dim + 1
+        """Length of a policy fingerprint: the five categorical heads' probabilities."""
+        return self.onehot_dim
 
     @property
     def beta_dim(self) -> int:
-        """Beta-headed coordinates: 1 (slot) + P unless the phases are periodic."""
-        return 1 + (0 if self.periodic_phases else self.phase_dim)
+        """Beta-headed coordinates: the P ``gradient`` slopes (0 if the phases are periodic or absent)."""
+        return 0 if self.periodic_phases else self.phase_dim
 
     @property
     def angle_dim(self) -> int:
@@ -85,9 +104,9 @@ class HeadOutput:
     """The policy pi_j(. | h_j) of every UAV in every copy."""
 
     logits: list[torch.Tensor]
-    """Four ``[J, B, n]`` unnormalised log-probabilities (hor, ver, ma, vote)."""
+    """Five ``[J, B, n]`` unnormalised log-probabilities (hor, ver, ma, vote, slot)."""
     concentration1: torch.Tensor
-    """``[J, B, beta_dim]`` Beta alpha of the slot (and the ``gradient`` slopes)."""
+    """``[J, B, beta_dim]`` Beta alpha of the ``gradient`` slopes."""
     concentration0: torch.Tensor
     """``[J, B, beta_dim]`` Beta beta."""
     angle_mean: torch.Tensor
@@ -100,9 +119,14 @@ class HeadOutput:
 
     def fingerprint(self) -> torch.Tensor:
         """``[J, B, F]`` the policy vector a UAV sends next slot (no gradient: a copy of this slot's policy)."""
-        probs = [torch.softmax(lg, dim=-1) for lg in self.logits]
-        slot_mean = self.concentration1[..., :1] / (self.concentration1[..., :1] + self.concentration0[..., :1])
-        return torch.cat((*probs, slot_mean), dim=-1).detach()
+        return torch.cat([torch.softmax(lg, dim=-1) for lg in self.logits], dim=-1).detach()
+
+    def mask_votes(self, remaining: torch.Tensor) -> None:
+        """Mask (in place) the votes of GTs whose demand is met, ``remaining [J, B, K]`` their unmet fractions;
+        where every GT is met nothing is masked."""
+        met = remaining <= 0.0
+        met = met & ~met.all(dim=-1, keepdim=True)
+        self.logits[3] = self.logits[3].masked_fill(met, MASKED_LOGIT)
 
 
 @dataclass
@@ -110,28 +134,27 @@ class SampledAction:
     """One slot's action of every UAV in every copy, in the heads' own coordinates."""
 
     indices: torch.Tensor
-    """``[4, J, B]`` int64 categorical choices (hor, ver, ma, vote)."""
+    """``[5, J, B]`` int64 categorical choices (hor, ver, ma, vote, slot)."""
     unit: torch.Tensor
-    """``[J, B, beta_dim]`` Beta samples in [eps, 1 - eps]: slot, then (``gradient``) the slopes."""
+    """``[J, B, beta_dim]`` Beta samples in [eps, 1 - eps] (the ``gradient`` slopes)."""
     angle: torch.Tensor
     """``[J, B, angle_dim]`` latent phases (rad, unwrapped) of the wrapped-Gaussian head."""
 
     def onehot(self, space: ActionSpace) -> torch.Tensor:
-        """``[J, B, A]`` concatenated one-hot of the four discrete choices."""
+        """``[J, B, A]`` concatenated one-hot of the five discrete choices."""
         return torch.cat([F.one_hot(i, n) for i, n in zip(self.indices, space.categories, strict=True)],
                          dim=-1).to(self.unit.dtype)
 
     def to_env(self, space: ActionSpace) -> Actions:
-        """The env's ``Actions`` ``[B, J]``: unit samples mapped onto [t_min, t_max] (M4) and [-pi, pi] (M12),
-        latent phases wrapped into [-pi, pi)."""
-        hor, ver, ma, vote = self.indices.transpose(1, 2)
-        unit = self.unit.transpose(0, 1)
-        span = space.slot_max_s - space.slot_min_s
-        slot = (space.slot_min_s + span * unit[..., 0]).clamp(space.slot_min_s, space.slot_max_s)
+        """The env's ``Actions`` ``[B, J]``: the slot choice as its duration in [t_min, t_max] (M4), unit samples
+        mapped onto [-pi, pi] (M12), latent phases wrapped into [-pi, pi)."""
+        hor, ver, ma, vote, slot_choice = self.indices.transpose(1, 2)
+        durations = space.slot_durations_s().to(self.unit.dtype).to(self.unit.device)
+        slot = durations[slot_choice].clamp(space.slot_min_s, space.slot_max_s)
         if space.periodic_phases:
             phase = torch.remainder(self.angle.transpose(0, 1) + math.pi, 2.0 * math.pi) - math.pi
         else:
-            phase = (2.0 * math.pi * unit[..., 1:] - math.pi).clamp(-math.pi, math.pi)
+            phase = (2.0 * math.pi * self.unit.transpose(0, 1) - math.pi).clamp(-math.pi, math.pi)
         return Actions(hor=hor, ver=ver, ma=ma, vote=vote, slot=slot, phase=phase)
 
 
@@ -148,10 +171,9 @@ class PolicyHeads(nn.Module):
         super().__init__()
         self.space = space
         self.categorical = StackedLinear(num_uavs, hidden, space.onehot_dim, gain=0.01)
-        self.continuous = StackedLinear(num_uavs, hidden, 2 * space.beta_dim, gain=0.01)
-        span = space.slot_max_s - space.slot_min_s
-        log_scale = [math.log(span) if span > 0 else 0.0] + [math.log(2.0 * math.pi)] * (space.beta_dim - 1)
-        self.register_buffer("log_scale", torch.tensor(log_scale), persistent=False)
+        if space.beta_dim:
+            self.continuous = StackedLinear(num_uavs, hidden, 2 * space.beta_dim, gain=0.01)
+        self.register_buffer("log_scale", torch.full((space.beta_dim,), math.log(2.0 * math.pi)), persistent=False)
         if space.angle_dim:
             self.angle_mean = StackedLinear(num_uavs, hidden, space.angle_dim, gain=0.01)
             share = (math.log(SIGMA_INIT) - math.log(SIGMA_MIN)) / (math.log(SIGMA_MAX) - math.log(SIGMA_MIN))
@@ -161,7 +183,10 @@ class PolicyHeads(nn.Module):
     def forward(self, h: torch.Tensor) -> HeadOutput:
         """``h [J, B, H]`` -> the policy."""
         logits = list(self.categorical(h).split(self.space.categories, dim=-1))
-        c1, c0 = (1.0 + F.softplus(self.continuous(h))).chunk(2, dim=-1)
+        if self.space.beta_dim:
+            c1, c0 = (1.0 + F.softplus(self.continuous(h))).chunk(2, dim=-1)
+        else:
+            c1 = c0 = h.new_ones(h.shape[0], h.shape[1], 0)
         if self.space.angle_dim:
             mean = self.angle_mean(h)
             lo, hi = math.log(SIGMA_MIN), math.log(SIGMA_MAX)
@@ -183,27 +208,31 @@ class PolicyHeads(nn.Module):
         else:
             indices = torch.stack([(lg - torch.empty_like(lg).exponential_().log()).argmax(dim=-1)
                                    for lg in out.logits])
-            unit = out.beta().sample()
+            unit = out.beta().sample() if out.concentration1.shape[-1] else out.concentration1
             angle = out.angle_mean + out.angle_log_std.exp() * torch.randn_like(out.angle_mean)
         return SampledAction(indices, unit.clamp(UNIT_EPS, 1.0 - UNIT_EPS), angle)
 
     def log_prob_and_entropy(self, out: HeadOutput, action: SampledAction) -> tuple[torch.Tensor, torch.Tensor]:
-        """``[J, B]`` log pi_j(a_j | h_j) of a taken action and the policy's entropy H(pi_j(. | h_j)).
+        """``[J, B]`` log pi_j(a_j | h_j) of a taken action and ``[heads, J, B]`` each head's entropy
+        (``space.head_names``; the policy's entropy H(pi_j(. | h_j)) is their sum).
 
-        Both are sums over the independent heads. The Beta heads are scaled onto each range: log-density
-        minus log range, entropy plus log range. The wrapped-Gaussian head uses its latent's log-density
-        and entropy (0.5 log(2 pi e) + log sigma per element).
+        The log-probability is the sum over the independent heads. The Beta heads are scaled onto [-pi, pi]:
+        log-density minus log range, entropy plus log range. The wrapped-Gaussian head uses its latent's
+        log-density and entropy (0.5 log(2 pi e) + log sigma per element).
         """
-        beta = out.beta()
-        log_prob = (beta.log_prob(action.unit) - self.log_scale).sum(dim=-1)
-        entropy = (beta.entropy() + self.log_scale).sum(dim=-1)
+        log_prob = torch.zeros_like(out.logits[0][..., 0])
+        entropies = []
+        for lg, idx in zip(out.logits, action.indices, strict=True):
+            logp = torch.log_softmax(lg, dim=-1)
+            log_prob = log_prob + logp.gather(-1, idx.unsqueeze(-1)).squeeze(-1)
+            entropies.append(-(logp.exp() * logp).sum(dim=-1))
+        if self.space.beta_dim:
+            beta = out.beta()
+            log_prob = log_prob + (beta.log_prob(action.unit) - self.log_scale).sum(dim=-1)
+            entropies.append((beta.entropy() + self.log_scale).sum(dim=-1))
         if self.space.angle_dim:
             z = (action.angle - out.angle_mean) * torch.exp(-out.angle_log_std)
             log_norm = out.angle_log_std + 0.5 * math.log(2.0 * math.pi)
             log_prob = log_prob - (0.5 * z.square() + log_norm).sum(dim=-1)
-            entropy = entropy + (log_norm + 0.5).sum(dim=-1)
-        for lg, idx in zip(out.logits, action.indices, strict=True):
-            logp = torch.log_softmax(lg, dim=-1)
-            log_prob = log_prob + logp.gather(-1, idx.unsqueeze(-1)).squeeze(-1)
-            entropy = entropy - (logp.exp() * logp).sum(dim=-1)
-        return log_prob, entropy
+            entropies.append((log_norm + 0.5).sum(dim=-1).expand_as(log_prob))
+        return log_prob, torch.stack(entropies)

@@ -4,7 +4,9 @@ Timing (the paper's Step 1..3, prior-decision): at the start of slot n every UAV
 over the slot's M21 graph, receives from each neighbour i the message M_i[n] = S_i[n] + pi_i[n-1] + h_i[n-1]
 (its state now, its previous policy fingerprint and its previous belief: one hop per slot). It then updates
 its belief h_j[n] = LSTM(h_j[n-1], x_j[n]) with the method's input x_j[n] below, acts from pi_j(. | h_j[n])
-and its critic is V_j(h_j[n], a_{N_j}[n]) (the neighbours' discrete actions, one-hot, averaged).
+and its critic is V_j(h_j[n], a_{N_j}[n]) (the neighbours' discrete actions, one-hot, averaged). The critic's
+head predicts the return normalised by per-UAV running statistics (PopArt, ``a2c.update_value_statistics``):
+V_j = mu_j + sigma_j * head_j(.).
 
 Belief inputs x_i[n] (the paper's Baselines list; "mean_N" is the mean over the neighbours, zeros when
 there are none, ``layers.neighbour_mean``; S_V = (S_i, mean_N S)):
@@ -28,6 +30,8 @@ from dataclasses import dataclass
 
 import torch
 from torch import nn
+
+from sagin_bench.env.core import LOCAL_OBS
 
 from .heads import ActionSpace, HeadOutput, PolicyHeads
 from .layers import StackedLinear, StackedLSTMCell, neighbour_mean
@@ -68,6 +72,12 @@ class Method(nn.Module, ABC):
         self.lstm = StackedLSTMCell(num_uavs, self.belief_input_size_factor * hidden, hidden)
         self.actor = PolicyHeads(num_uavs, hidden, space)
         self.critic = StackedLinear(num_uavs, hidden + space.onehot_dim, 1, gain=1.0)
+        self.register_buffer("value_mean", torch.zeros(num_uavs, 1))
+        """``[J, 1]`` PopArt mean mu_j of UAV j's return targets."""
+        self.register_buffer("value_std", torch.ones(num_uavs, 1))
+        """``[J, 1]`` PopArt scale sigma_j of UAV j's return targets."""
+        self.register_buffer("value_updates", torch.zeros((), dtype=torch.int64))
+        """How many rollouts the PopArt statistics have seen."""
 
     @abstractmethod
     def build_encoders(self) -> None:
@@ -93,15 +103,23 @@ class Method(nn.Module, ABC):
             carry: the previous slot's carry.
 
         Returns:
-            The policy, and the new belief and cell state h[n], c[n], each ``[J, B, H]``.
+            The policy (votes for met GTs masked when ``space.mask_votes``), and the new belief and cell state
+            h[n], c[n], each ``[J, B, H]``.
         """
-        x = self.belief_input(obs.transpose(0, 1), adj, carry)
+        local = obs.transpose(0, 1)
+        x = self.belief_input(local, adj, carry)
         h, c = self.lstm(x, carry.h, carry.c)
-        return self.actor(h), h, c
+        out = self.actor(h)
+        if self.space.mask_votes:      # the extended observation ends with the K remaining-demand fractions
+            k = self.space.num_gts
+            out.mask_votes(local[..., LOCAL_OBS + 2 * k:LOCAL_OBS + 3 * k])
+        return out, h, c
 
     def value(self, h: torch.Tensor, adj: torch.Tensor, action_onehot: torch.Tensor) -> torch.Tensor:
-        """Critic V_j(h_j[n], a_{N_j}[n]) ``[J, B]`` (neighbour one-hot actions averaged over N_j)."""
-        return self.critic(torch.cat((h, neighbour_mean(adj, action_onehot)), dim=-1)).squeeze(-1)
+        """Critic V_j(h_j[n], a_{N_j}[n]) ``[J, B]`` (neighbour one-hot actions averaged over N_j), in return units:
+        mu_j + sigma_j * head_j."""
+        raw = self.critic(torch.cat((h, neighbour_mean(adj, action_onehot)), dim=-1)).squeeze(-1)
+        return self.value_mean + self.value_std * raw
 
     def after_update(self, consensus: torch.Tensor) -> None:  # noqa: B027 - only ConseNet acts here
         """Hook after each optimiser step; ``consensus [J, J]`` row-stochastic neighbourhood weights."""

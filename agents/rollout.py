@@ -9,6 +9,7 @@ rollout; the carry is detached between rollouts and zeroed at every episode star
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -18,15 +19,17 @@ from sagin_bench.env.graph import hop_distances
 from sagin_bench.plan import Plan
 
 from .heads import ActionSpace, SampledAction
+from .lagrangian import DemandMultipliers
 from .methods import Carry, Method
 
 
-def action_space(env: BatchedEnv) -> ActionSpace:
-    """The action space of ``env``'s scenario in its RIS mode."""
+def action_space(env: BatchedEnv, mask_votes: bool = False, slot_choices: int = 4) -> ActionSpace:
+    """The action space of ``env``'s scenario in its RIS mode (vote masking needs the extended observation)."""
     sc = env.scenario
     return ActionSpace(num_ma=sc.num_ma_positions, num_gts=sc.num_gts, phase_dim=env.phase_dim,
                        slot_min_s=sc.uavs.slot_min_s, slot_max_s=sc.uavs.slot_max_s,
-                       periodic_phases=env.options.ris_mode == "full")
+                       periodic_phases=env.options.ris_mode == "full", slot_choices=slot_choices,
+                       mask_votes=mask_votes and env.options.observation == "extended")
 
 
 @dataclass
@@ -40,30 +43,49 @@ class Rollout:
     hops: torch.Tensor
     """``[T, B, J, J]`` its hop distances (M23, M24)."""
     indices: torch.Tensor
-    """``[T, 4, J, B]`` discrete actions taken."""
+    """``[T, 5, J, B]`` discrete actions taken."""
     unit: torch.Tensor
     """``[T, J, B, beta_dim]`` Beta-headed actions taken, in the heads' unit coordinates."""
     angle: torch.Tensor
     """``[T, J, B, angle_dim]`` wrapped-Gaussian latent phases taken (rad, unwrapped)."""
     rewards: torch.Tensor
-    """``[T, B, J]`` local rewards R_j[n] (M22, scaled)."""
+    """``[T, B, J]`` local rewards R'_j[n] trained on: M22 (scaled) plus the C2 multipliers' demand term."""
     dones: torch.Tensor
     """``[T]`` bool, True where slot t is an episode's last (all copies run in lockstep)."""
     starts: torch.Tensor
     """``[T]`` bool, True where slot t is an episode's first (the carry is zeroed before it)."""
     carry: Carry
     """The carry before slot 0."""
+    values: torch.Tensor
+    """``[T, J, B]`` V_j[n] as collected (the replay recomputes the same numbers with gradients)."""
     bootstrap: torch.Tensor
-    """``[B, J]`` V_j(n_B) after the rollout (M24)."""
+    """``[J, B]`` V_j(n_B) after the rollout (M24)."""
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    """One finished episode of the training copies (means over copies)."""
+
+    mean_reward: float
+    """mean local M22 reward (scaled) over slots, copies and UAVs."""
+    lagrangian: float
+    """per-UAV Lagrangian: sum over slots of the mean M22 reward minus sum_k lambda_k (1 - min(b_k, D_k) / D_k)."""
+    c2_satisfied_fraction: float
+    """share of (copy, GT) pairs whose demand was met."""
+    violation: torch.Tensor
+    """``[K]`` the dual step's mean clip(1 - b_k / D_k, -1, 1)."""
 
 
 @dataclass
 class Replay:
-    """The rollout recomputed with gradients: ``[T, J, B]`` each."""
+    """The rollout recomputed with gradients."""
 
     log_prob: torch.Tensor
+    """``[T, J, B]``."""
     entropy: torch.Tensor
+    """``[T, heads, J, B]`` each head's entropy (``ActionSpace.head_names``)."""
     value: torch.Tensor
+    """``[T, J, B]``."""
 
 
 def _advance(policy: Method, obs: torch.Tensor, adj: torch.Tensor, carry: Carry,
@@ -82,30 +104,51 @@ class Collector:
     Args:
         env: the batched environment (``record=False`` for training).
         policy: the method.
+        multipliers: the C2 multipliers (None: train on M22 alone).
+        next_env: builds the environment of the next episode from its index (fresh training instances); None
+            plays ``env`` again.
     """
 
-    def __init__(self, env: BatchedEnv, policy: Method) -> None:
-        self.env, self.policy = env, policy
-        self.space = action_space(env)
+    def __init__(self, env: BatchedEnv, policy: Method, multipliers: DemandMultipliers | None = None,
+                 next_env: Callable[[int], BatchedEnv] | None = None) -> None:
+        self.env, self.policy, self.multipliers, self.next_env = env, policy, multipliers, next_env
+        self.space = policy.space
         self.obs = env.reset()
         self.adj = env.graph()[0]
         self.carry = policy.initial_carry(env.num_envs, env.device)
+        self.episode_index = 0
+        """Episodes started so far minus one (the current episode's index)."""
         self.episode_reward = torch.zeros((), dtype=torch.float64)
-        """Sum over the current episode's slots of the mean local reward (over copies and UAVs)."""
-        self.finished: list[float] = []
-        """Mean local reward (over slots, copies and UAVs) of each episode finished since the last ``collect``."""
+        """Sum over the current episode's slots of the mean local M22 reward (over copies and UAVs)."""
+        self.finished: list[EpisodeStats] = []
+        """The episodes finished since the last ``collect``."""
+
+    def _finish_episode(self) -> None:
+        env, m = self.env, self.multipliers
+        bits = env.bits_per_gt
+        demand = torch.as_tensor(env.scenario.gts.demand_bits, dtype=torch.float64, device=bits.device)
+        met = (bits >= demand).to(torch.float64).mean()
+        penalty = float(m.penalty(bits).mean()) if m else 0.0
+        violation = m.update(bits) if m else torch.zeros(demand.numel(), dtype=torch.float64)
+        self.finished.append(EpisodeStats(float(self.episode_reward) / env.scenario.num_slots,
+                                          float(self.episode_reward) - penalty, float(met), violation))
+        self.episode_reward.zero_()
+        self.episode_index += 1
+        if self.next_env is not None:
+            self.env = self.next_env(self.episode_index)
 
     @torch.no_grad()
     def collect(self, steps: int) -> Rollout:
         """Play ``steps`` slots (resetting every copy when the episode ends) and bootstrap the last value."""
-        env, policy = self.env, self.policy
+        env, policy, m = self.env, self.policy, self.multipliers
         b, j = env.num_envs, env.num_uavs
         obs = torch.empty(steps, *self.obs.shape, dtype=self.obs.dtype, device=env.device)
         adj = torch.empty(steps, b, j, j, dtype=torch.bool, device=env.device)
-        indices = torch.empty(steps, 4, j, b, dtype=torch.int64, device=env.device)
+        indices = torch.empty(steps, 5, j, b, dtype=torch.int64, device=env.device)
         unit = torch.empty(steps, j, b, self.space.beta_dim, dtype=self.obs.dtype, device=env.device)
         angle = torch.empty(steps, j, b, self.space.angle_dim, dtype=self.obs.dtype, device=env.device)
         rewards = torch.empty(steps, b, j, dtype=self.obs.dtype, device=env.device)
+        values = torch.empty(steps, j, b, dtype=self.obs.dtype, device=env.device)
         dones = torch.zeros(steps, dtype=torch.bool)
         starts = torch.zeros(steps, dtype=torch.bool)
         carry0 = self.carry                               # zeroed already where slot 0 starts an episode
@@ -113,21 +156,25 @@ class Collector:
         for t in range(steps):
             starts[t] = env.slot_index == 0
             obs[t], adj[t] = self.obs, self.adj
-            action, self.carry, _ = _advance(policy, self.obs, self.adj, self.carry, None)
+            action, self.carry, values[t] = _advance(policy, self.obs, self.adj, self.carry, None)
+            before = env.bits_per_gt.clone() if m else None
             result = env.step(action.to_env(self.space))
-            indices[t], unit[t], angle[t], rewards[t] = action.indices, action.unit, action.angle, result.reward
+            indices[t], unit[t], angle[t] = action.indices, action.unit, action.angle
+            rewards[t] = result.reward
+            if m:
+                rewards[t] += m.bonus(before, env.bits_per_gt).to(rewards.dtype).unsqueeze(-1)
             self.obs, self.adj = result.obs, result.adjacency
             self.episode_reward += result.reward.mean().cpu()
             if result.done:
                 dones[t] = True
-                self.finished.append(float(self.episode_reward) / env.scenario.num_slots)
-                self.episode_reward.zero_()
+                self._finish_episode()
+                env = self.env
                 self.obs = env.reset()
                 self.adj = env.graph()[0]
                 self.carry = policy.initial_carry(b, env.device)
         _, _, bootstrap = _advance(policy, self.obs, self.adj, self.carry, None)
         return Rollout(obs, adj, hop_distances(adj), indices, unit, angle, rewards, dones.to(env.device),
-                       starts.to(env.device), carry0, bootstrap.transpose(0, 1))
+                       starts.to(env.device), carry0, values, bootstrap)
 
 
 def replay(policy: Method, rollout: Rollout) -> Replay:
@@ -156,8 +203,9 @@ def replay(policy: Method, rollout: Rollout) -> Replay:
 
 
 @torch.no_grad()
-def greedy_episode(policy: Method, env: BatchedEnv) -> tuple[Plan, float]:
-    """Play one whole episode greedily (argmax and the heads' means) in copy 0 of ``env`` (``record=True``).
+def play_episode(policy: Method, env: BatchedEnv, greedy: bool = True) -> tuple[Plan, float]:
+    """Play one whole episode in copy 0 of ``env`` (``record=True``): greedily (argmax and the Beta / Gaussian
+    means) or drawn from the policy with torch's global generator (seed it first).
 
     Execution is decentralised: each UAV's action depends only on its own observation and the messages
     of its M21 neighbours.
@@ -165,13 +213,13 @@ def greedy_episode(policy: Method, env: BatchedEnv) -> tuple[Plan, float]:
     Returns:
         The recorded plan of copy 0 and the episode's mean local reward (over slots and UAVs).
     """
-    space = action_space(env)
+    space = policy.space
     obs = env.reset()
     adj = env.graph()[0]
     carry = policy.initial_carry(env.num_envs, env.device)
     total = 0.0
     while not env.done:
-        action, carry, _ = _advance(policy, obs, adj, carry, None, greedy=True)
+        action, carry, _ = _advance(policy, obs, adj, carry, None, greedy=greedy)
         result = env.step(action.to_env(space))
         total += float(result.reward[0].mean())
         obs, adj = result.obs, result.adjacency

@@ -1,14 +1,16 @@
-"""The six methods as solvers: a trained policy rolled out greedily into a plan that the evaluator scores.
+"""The six methods as solvers: a trained policy played in the environment into a plan that the evaluator scores.
 
-- ``quick`` (and ``smoke``) budget: the committed policy of the scenario's family
-  (``agents/checkpoints/FAMILY__METHOD.pt``, trained by ``make retrain``, provenance in the ``.json`` beside it)
-  when its sizes fit the instance;
-  otherwise a brief training run from the seed (one update of ``BRIEF_COPIES`` copies), noted in
-  ``SolveInfo.notes``.
-- ``full`` budget: a training run (``FULL``: 1M env-steps at the paper's width, H = 64) from the seed.
+- ``quick`` (and ``smoke``) budget: the committed family policy (``agents/checkpoints/FAMILY__METHOD.pt``, trained
+  by ``make retrain`` on fresh instances >= 1000 of the family, never the scored ones; provenance in the ``.json``
+  beside it). Without a committed policy that fits the instance's sizes the solve raises ``NoPolicyError``, which
+  the runner records as a failed record saying so: an untrained network is never scored.
+  ``SolveInfo.extra["policy_source"]`` is ``trained_family``.
+- ``full`` budget: a training run on the instance itself (``FULL``: 1M env-steps at the paper's width, H = 64) from
+  the seed; ``policy_source`` ``trained_instance``.
 
-Either way the plan is the greedy episode (argmax and the heads' means) of one environment copy, recorded by the
-environment (``BatchedEnv.recorded_plan``), so it is feasible (C1, C3..C8) by construction. Execution is
+The plan is one episode of one environment copy, recorded by the environment (``BatchedEnv.recorded_plan``), so it
+is feasible (C1, C3..C8) by construction: drawn from the stochastic policy with the job's seed (on-policy methods
+are evaluated that way, reference-work of the six methods), or greedy (argmax) with ``greedy=True``. Execution is
 decentralised: each UAV acts on its own observation and its M21 neighbours' messages.
 """
 
@@ -27,17 +29,22 @@ from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 
 from .checkpoint import load, policy_from_record
 from .methods import Method
-from .rollout import action_space, greedy_episode
+from .rollout import action_space, play_episode
 from .train import TrainConfig, Trainer
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
-"""The committed quick-budget policies."""
-QUICK = TrainConfig(hidden=16, observation="extended", ris_mode="gradient", num_envs=8, steps=60_000)
-"""The quick-budget policies' configuration (``make retrain`` trains each family's with it)."""
-BRIEF_COPIES = 4
-"""Copies of the quick budget's brief training where no committed policy fits: one update of this many copies."""
-FULL = TrainConfig(observation="extended", ris_mode="gradient", steps=1_000_000)
-"""The full budget's training run (H = 64, 1M env-steps)."""
+"""The committed family policies."""
+QUICK = TrainConfig(hidden=32, alpha=1.0, num_envs=32, train_instances="fresh", instance=900, steps=240_000,
+                    eval_every=10)
+"""The committed family policies' configuration (``make retrain``, which sets the steps per family): H = 32,
+alpha = 1 (the fleet's reward: no M23 incentive to cluster), fresh instances >= 1000 every episode, greedy
+evaluation on instance 900 (not scored either), aligned RIS, extended observation, C2 multipliers."""
+FULL = TrainConfig(steps=1_000_000, eval_every=10)
+"""The full budget's training run on the instance (H = 64, 1M env-steps)."""
+
+
+class NoPolicyError(RuntimeError):
+    """No committed policy fits the instance at the quick or smoke budget (the runner records a failed record)."""
 
 
 def checkpoint_path(family: str, method: str) -> Path:
@@ -45,54 +52,71 @@ def checkpoint_path(family: str, method: str) -> Path:
 
 
 def _fits(policy: Method, env: BatchedEnv) -> bool:
-    return (policy.num_uavs, policy.obs_dim, policy.space) == (env.num_uavs, env.obs_dim, action_space(env))
+    space = action_space(env, policy.space.mask_votes, policy.space.slot_choices)
+    return (policy.num_uavs, policy.obs_dim, policy.space) == (env.num_uavs, env.obs_dim, space)
 
 
 class MarlSolver:
-    """A method as a ``Solver``; subclasses name the method."""
+    """A method as a ``Solver``; subclasses name the method.
+
+    Args:
+        greedy: play the argmax action instead of drawing from the policy with the job's seed.
+    """
 
     name = "marl"
+    family = "marl"
     information: Information = "decentralised"
+
+    def __init__(self, greedy: bool = False) -> None:
+        self.greedy = greedy
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode on one torch thread (the runner parallelises over jobs; on a loaded 2-core machine two
-        threads per job were many times slower than one)."""
+        threads per job were many times slower than one).
+
+        Raises:
+            NoPolicyError: quick or smoke budget and no committed policy fits the instance.
+        """
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            return self._solve(scenario, seed, budget)
+            with torch.random.fork_rng():
+                return self._solve(scenario, seed, budget)
         finally:
             torch.set_num_threads(threads)
 
+    def _committed(self, scenario: Scenario, env: BatchedEnv) -> tuple[Method, str]:
+        path = checkpoint_path(scenario.family, self.name)
+        if not path.exists():
+            raise NoPolicyError(f"no committed {self.name} policy for family {scenario.family!r} ({path.name}; "
+                                "make retrain trains it); an untrained network is not scored")
+        policy = policy_from_record(load(path), str(path))
+        if not _fits(policy, env):
+            raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}'s sizes (J, K, Q, "
+                                "observation or slot bounds); an untrained network is not scored")
+        return policy, f"committed family policy {path.name} (see {path.with_suffix('.json').name})"
+
     def _solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         start = time.perf_counter()
-        env = BatchedEnv(scenario, 1, QUICK.env_options(record=True))
-        policy, iterations, notes = None, 0, ""
-        if budget != "full":                     # smoke and quick: the committed policy
-            path = checkpoint_path(scenario.family, self.name)
-            if path.exists():
-                policy = policy_from_record(load(path), str(path))
-                if _fits(policy, env):
-                    notes = f"committed policy {path.name} (see {path.with_suffix('.json').name}), greedy rollout"
-                else:
-                    policy = None
-                    notes = f"{path.name} does not fit this instance's sizes (J, K, Q or observation); "
-            else:
-                notes = f"no committed policy for family {scenario.family!r}; "
-        if policy is None:
-            cfg = FULL if budget == "full" else QUICK
-            if budget != "full":                     # smoke and quick: one brief update
-                cfg = dataclasses.replace(cfg, num_envs=BRIEF_COPIES, steps=cfg.rollout * BRIEF_COPIES)
+        cfg = FULL if budget == "full" else QUICK
+        env = BatchedEnv(scenario, 1, cfg.env_options(record=True))
+        iterations = 0
+        if budget == "full":
             cfg = dataclasses.replace(cfg, method=self.name, scenario=scenario.family, instance=scenario.instance,
                                       seed=seed)
             trainer = Trainer(cfg, None, scenario)
             trainer.train()
-            policy, iterations = trainer.policy, trainer.env_steps
-            notes += f"trained {trainer.env_steps} env-steps from seed {seed} (H = {cfg.hidden}), greedy rollout"
-        plan, _ = greedy_episode(policy, env)
+            policy, iterations, source = trainer.policy, trainer.env_steps, "trained_instance"
+            notes = f"trained {trainer.env_steps} env-steps on this instance from seed {seed} (H = {cfg.hidden})"
+        else:
+            (policy, notes), source = self._committed(scenario, env), "trained_family"
+        torch.manual_seed(seed)
+        plan, _ = play_episode(policy, env, greedy=self.greedy)
+        notes += ", greedy episode" if self.greedy else f", episode drawn from the policy with seed {seed}"
         plan = Plan(**{**plan.__dict__, "solver": self.name})
         return SolveResult(plan, SolveInfo(iterations=iterations or None, notes=notes,
-                                           wall_time_s=time.perf_counter() - start))
+                                           wall_time_s=time.perf_counter() - start,
+                                           extra={"policy_source": source}))
 
 
 class NeurCommSolver(MarlSolver):

@@ -4,8 +4,12 @@
         [--num-envs 64] [--ris-mode full|gradient|aligned] [--observation local|extended] [--device cuda]
         [--resume] [--export FILE.pt] ...   (every field of ``TrainConfig`` is a flag)
 
-B copies of the instance run in lockstep (``BatchedEnv``); each update plays a rollout of |B| = 120 slots
-and takes one A2C step (``a2c.py``) on the M24 returns. ``--steps`` counts env-steps (slots x copies).
+B copies of the instance run in lockstep (``BatchedEnv``); each update plays a rollout of ``--rollout`` slots
+(shorter than an episode, bootstrapped) and takes one A2C step (``a2c.py``) on the M24 returns (GAE with
+``--gae-lambda`` < 1) of the M22 rewards shaped by the C2 multipliers (``lagrangian.py``; ``--constraint none``
+trains on M22 alone). ``--train-instances fresh`` plays instance ``FRESH_INSTANCE_BASE + e`` in episode e (a
+family policy, never the scored instances 0-4); ``--instance`` is then only the greedy evaluation's instance.
+``--steps`` counts env-steps (slots x copies).
 
 The run folder holds ``checkpoint.pt`` (written atomically at rollout boundaries, every
 ``--checkpoint-every`` updates and at the end; ``--resume`` continues from it bit for bit on the same
@@ -52,8 +56,14 @@ from .checkpoint import (
     set_rng_states,
     write_json_atomic,
 )
+from .lagrangian import DemandMultipliers
 from .methods import METHODS, Carry, Method
-from .rollout import Collector, action_space, greedy_episode
+from .rollout import Collector, EpisodeStats, action_space, play_episode
+
+FRESH_INSTANCE_BASE = 1000
+"""``--train-instances fresh``: episode e plays instance FRESH_INSTANCE_BASE + e (the scored instances are 0-4)."""
+CONSTRAINTS = ("lagrangian", "none")
+TRAIN_INSTANCES = ("fixed", "fresh")
 
 
 def _opt(default: Any, help: str, choices: Sequence[str] | None = None) -> Any:
@@ -69,19 +79,31 @@ class TrainConfig:
     instance: int = _opt(0, "instance of the family")
     alpha: float = _opt(0.9, "spatial discount of M23 (the paper: 0.8, 0.9, 1.0)")
     gamma: float = _opt(0.99, "temporal discount of M24")
-    entropy_beta: float = _opt(0.005, "entropy bonus weight beta")
-    lr_actor: float = _opt(5e-4, "Adam learning rate of encoders, LSTM and actor heads")
-    lr_critic: float = _opt(2.5e-4, "Adam learning rate of the critic head")
-    value_coef: float = _opt(0.5, "weight of the critic loss in the summed loss")
-    grad_clip: float = _opt(40.0, "global gradient-norm clip")
-    rollout: int = _opt(120, "slots per rollout |B| (one update each)")
-    num_envs: int = _opt(64, "copies B of the instance stepped together")
+    gae_lambda: float = _opt(1.0, "lambda of the GAE targets (1: M24's bootstrapped returns)")
+    normalise_advantage: int = _opt(1, "1: advantages normalised per UAV over each rollout; 0: raw")
+    popart_rate: float = _opt(0.01, "step of the critic's PopArt target statistics")
+    entropy_beta: float = _opt(0.01, "entropy bonus weight beta (on the sum of the heads' entropies)")
+    lr_actor: float = _opt(1e-3, "Adam learning rate of encoders, LSTM and actor heads")
+    lr_critic: float = _opt(3e-3, "Adam learning rate of the critic head")
+    value_coef: float = _opt(0.1, "weight of the critic loss in the summed loss")
+    grad_clip: float = _opt(5.0, "global gradient-norm clip")
+    grad_ratio_every: int = _opt(20, "measure the critic/actor gradient ratio on shared layers every this many updates")
+    rollout: int = _opt(20, "slots per rollout (one update each; bootstrapped where it cuts an episode)")
+    num_envs: int = _opt(16, "copies B of the instance stepped together")
     hidden: int = _opt(64, "encoder and LSTM width H")
-    ris_mode: str = _opt("full", "RIS action: full (M phases), gradient (2 slopes), aligned (none)", RIS_MODES)
-    observation: str = _opt("local", "local (own cell, level, slot) or extended (+ GTs' offsets and demand)",
+    ris_mode: str = _opt("aligned", "RIS action: full (M phases), gradient (2 slopes), aligned (none)", RIS_MODES)
+    observation: str = _opt("extended", "local (own cell, level, slot) or extended (+ GTs' offsets and demand)",
                             OBSERVATION_MODES)
+    slot_choices: int = _opt(4, "durations of the slot head, evenly spaced on [t_min, t_max]")
+    mask_votes: int = _opt(1, "1: no votes for GTs whose demand is met (extended observation only)")
     reward: str = _opt("paper", "M22 (paper) or demand_aware", REWARD_MODES)
     reward_scale: float = _opt(1e-7, "multiplies M22 (bits/J): 1e-7 gives rewards in 0.1 Mbit/J, O(0.1..3)")
+    constraint: str = _opt("lagrangian", "C2 by per-GT Lagrange multipliers (lagrangian) or ignored (none)",
+                           CONSTRAINTS)
+    lagrange_lr: float = _opt(0.05, "dual step of the multipliers per finished episode")
+    lagrange_init: float = _opt(1.0, "initial multipliers")
+    train_instances: str = _opt("fixed", "fixed: --instance; fresh: a new instance every episode (>= 1000)",
+                                TRAIN_INSTANCES)
     seed: int = _opt(0, "seed of torch, numpy and random")
     steps: int = _opt(100_000, "env-steps to train (slots x copies)")
     device: str = _opt("cpu", "torch device (cpu, cuda)")
@@ -91,14 +113,16 @@ class TrainConfig:
 
     def check(self) -> None:
         """Refuse values out of range, naming the flag."""
-        positive = ("rollout", "num_envs", "hidden", "eval_every", "checkpoint_every", "steps")
+        positive = ("rollout", "num_envs", "hidden", "eval_every", "checkpoint_every", "steps", "slot_choices",
+                    "grad_ratio_every")
         for name in positive:
             if getattr(self, name) < 1:
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be >= 1")
-        for name in ("alpha", "gamma"):
+        for name in ("alpha", "gamma", "gae_lambda", "popart_rate"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError("agents.train", f"--{name}", "must be in [0, 1]")
-        for name in ("entropy_beta", "lr_actor", "lr_critic", "value_coef", "grad_clip", "reward_scale"):
+        for name in ("entropy_beta", "lr_actor", "lr_critic", "value_coef", "grad_clip", "reward_scale",
+                     "lagrange_lr", "lagrange_init"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be a finite number >= 0")
@@ -109,12 +133,16 @@ class TrainConfig:
         return EnvOptions(ris_mode=self.ris_mode, observation=self.observation, reward=self.reward,  # type: ignore[arg-type]
                           reward_scale=self.reward_scale, record=record)
 
-    def loss_weights(self) -> LossWeights:
-        return LossWeights(self.gamma, self.alpha, self.entropy_beta, self.value_coef, self.grad_clip)
+    def loss_weights(self, grad_ratio: bool = False) -> LossWeights:
+        return LossWeights(self.gamma, self.alpha, self.entropy_beta, self.value_coef, self.grad_clip,
+                           self.gae_lambda, bool(self.normalise_advantage), self.popart_rate, grad_ratio)
 
 
-LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "spatial_reward", "mean_degree", "td_error",
-               "advantage_error", "entropy", "greedy_mean_reward", "greedy_energy_per_bit_j",
+HEADS = ("move_h", "move_v", "ma", "vote", "slot", "ris")
+LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "lagrangian", "train_c2_satisfied_fraction",
+               "multiplier_mean", "multiplier_max", "spatial_reward", "mean_degree", "td_error",
+               "advantage_error", "explained_variance", "grad_ratio", "entropy",
+               *(f"entropy_{h}" for h in HEADS), "greedy_mean_reward", "greedy_energy_per_bit_j",
                "greedy_c2_satisfied_fraction", "wall_time_s")
 
 
@@ -124,7 +152,8 @@ class TrainingError(RuntimeError):
 
 def build_policy(cfg: TrainConfig, env: BatchedEnv) -> Method:
     """The method ``cfg.method`` sized for ``env`` (its observation and action space)."""
-    return METHODS[cfg.method](env.num_uavs, env.obs_dim, action_space(env), cfg.hidden).to(env.device)
+    space = action_space(env, bool(cfg.mask_votes), cfg.slot_choices)
+    return METHODS[cfg.method](env.num_uavs, env.obs_dim, space, cfg.hidden).to(env.device)
 
 
 class Trainer:
@@ -145,17 +174,34 @@ class Trainer:
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)
-        self.env = BatchedEnv(self.scenario, cfg.num_envs, cfg.env_options(record=False), device=cfg.device)
+        fresh = cfg.train_instances == "fresh"
+        env = self.training_env(0) if fresh else BatchedEnv(self.scenario, cfg.num_envs,
+                                                             cfg.env_options(record=False), device=cfg.device)
         self.eval_env = BatchedEnv(self.scenario, 1, cfg.env_options(record=True), device=cfg.device)
-        self.policy = build_policy(cfg, self.env)
+        self.policy = build_policy(cfg, env)
         self.optim = optimiser(self.policy, cfg.lr_actor, cfg.lr_critic)
-        self.collector = Collector(self.env, self.policy)
+        demand = torch.as_tensor(env.scenario.gts.demand_bits, dtype=torch.float64)
+        self.multipliers = (DemandMultipliers(demand, cfg.lagrange_lr, cfg.lagrange_init, shared=fresh)
+                            if cfg.constraint == "lagrangian" else None)
+        self.collector = Collector(env, self.policy, self.multipliers, self.training_env if fresh else None)
         self.env_steps = self.updates = self.episodes = 0
         self.wall_time_s = 0.0
+        self.grad_ratio = math.nan
+        """The last measured critic/actor gradient ratio on the shared layers."""
         self.last_stats: UpdateStats | None = None
         self._writer: Any = None
         self.git_commit = git_commit()
         """The checkout's commit when this process built the run (what its code is)."""
+
+    @property
+    def env(self) -> BatchedEnv:
+        """The training copies (the current episode's instance)."""
+        return self.collector.env
+
+    def training_env(self, episode: int) -> BatchedEnv:
+        """``--train-instances fresh``: the copies of episode ``episode``'s instance."""
+        sc = load_scenario(self.cfg.scenario, FRESH_INSTANCE_BASE + episode)
+        return BatchedEnv(sc, self.cfg.num_envs, self.cfg.env_options(record=False), device=self.cfg.device)
 
     # ---- checkpoints ------------------------------------------------------------------------------
 
@@ -165,11 +211,12 @@ class Trainer:
         return {"config": dataclasses.asdict(self.cfg), "policy": self.policy.state_dict(),
                 "optimiser": self.optim.state_dict(), "rng": rng_states(),
                 "counters": {"env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
-                             "wall_time_s": self.wall_time_s},
+                             "wall_time_s": self.wall_time_s, "grad_ratio": self.grad_ratio},
                 "env": {"cells": env.cells, "levels": env.levels, "slot_index": env.slot_index,
                         "bits_per_gt": env.bits_per_gt, "energy_per_uav_j": env.energy_per_uav_j},
                 "collector": {"obs": col.obs, "adj": col.adj, "episode_reward": col.episode_reward,
-                              "carry": dataclasses.asdict(col.carry)}}
+                              "episode_index": col.episode_index, "carry": dataclasses.asdict(col.carry)},
+                "multipliers": self.multipliers.values if self.multipliers else torch.zeros(0)}
 
     def restore(self, state: dict[str, Any]) -> None:
         """Continue from ``state()``'s output."""
@@ -179,12 +226,17 @@ class Trainer:
         set_rng_states(state["rng"])
         c = state["counters"]
         self.env_steps, self.updates, self.episodes = c["env_steps"], c["updates"], c["episodes"]
-        self.wall_time_s = c["wall_time_s"]
+        self.wall_time_s, self.grad_ratio = c["wall_time_s"], c["grad_ratio"]
+        col = state["collector"]
+        self.collector.episode_index = col["episode_index"]
+        if self.cfg.train_instances == "fresh":
+            self.collector.env = self.training_env(col["episode_index"])
+        if self.multipliers:
+            self.multipliers.values = state["multipliers"].clone()
         e = state["env"]
         self.env.cells, self.env.levels = e["cells"].to(dev), e["levels"].to(dev)
         self.env.slot_index = e["slot_index"]
         self.env.bits_per_gt, self.env.energy_per_uav_j = e["bits_per_gt"].to(dev), e["energy_per_uav_j"].to(dev)
-        col = state["collector"]
         self.collector.obs, self.collector.adj = col["obs"].to(dev), col["adj"].to(dev)
         self.collector.episode_reward = col["episode_reward"]
         self.collector.carry = Carry(**{k: v.to(dev) for k, v in col["carry"].items()})
@@ -242,8 +294,12 @@ class Trainer:
                 self._writer = SummaryWriter(str(self.out / "tb"))
         if self._writer:
             tags = {"charts/mean_reward": "mean_reward", "charts/spatial_reward": "spatial_reward",
-                    "charts/mean_degree": "mean_degree", "losses/td_error": "td_error",
-                    "losses/advantage_error": "advantage_error", "losses/entropy": "entropy",
+                    "charts/lagrangian": "lagrangian",
+                    "charts/train_c2_satisfied_fraction": "train_c2_satisfied_fraction",
+                    "charts/multiplier_mean": "multiplier_mean", "charts/mean_degree": "mean_degree",
+                    "losses/td_error": "td_error", "losses/advantage_error": "advantage_error",
+                    "losses/explained_variance": "explained_variance", "losses/grad_ratio": "grad_ratio",
+                    "losses/entropy": "entropy", **{f"losses/entropy_{h}": f"entropy_{h}" for h in HEADS},
                     "charts/greedy_energy_per_bit_j": "greedy_energy_per_bit_j",
                     "charts/greedy_c2_satisfied_fraction": "greedy_c2_satisfied_fraction"}
             for tag, key in tags.items():
@@ -252,11 +308,23 @@ class Trainer:
 
     def greedy_score(self) -> dict[str, float]:
         """The greedy policy's episode, scored by the evaluator (the one judge)."""
-        plan, mean_reward = greedy_episode(self.policy, self.eval_env)
+        plan, mean_reward = play_episode(self.policy, self.eval_env)
         ev = evaluate(self.scenario, plan)
         return {"greedy_mean_reward": mean_reward,
                 "greedy_energy_per_bit_j": ev.energy_per_bit_j if ev.energy_per_bit_j is not None else math.inf,
                 "greedy_c2_satisfied_fraction": ev.c2_satisfied_fraction}
+
+    def _episode_row(self, episode: EpisodeStats, stats: UpdateStats) -> dict[str, Any]:
+        """A log row's training part: the finished episode and the update that ended it."""
+        lam = self.multipliers.values if self.multipliers else torch.zeros(1, dtype=torch.float64)
+        return {"episode": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
+                "mean_reward": episode.mean_reward, "lagrangian": episode.lagrangian,
+                "train_c2_satisfied_fraction": episode.c2_satisfied_fraction,
+                "multiplier_mean": float(lam.mean()), "multiplier_max": float(lam.max()),
+                "spatial_reward": stats.spatial_reward, "mean_degree": stats.mean_degree,
+                "td_error": stats.td_error, "advantage_error": stats.advantage_error,
+                "explained_variance": stats.explained_variance, "grad_ratio": self.grad_ratio,
+                "entropy": stats.entropy, **{f"entropy_{h}": stats.head_entropy.get(h, "") for h in HEADS}}
 
     # ---- the loop ---------------------------------------------------------------------------------
 
@@ -276,8 +344,9 @@ class Trainer:
         while self.env_steps < cfg.steps:
             start = time.perf_counter()
             rollout = self.collector.collect(cfg.rollout)
+            measure = self.updates % cfg.grad_ratio_every == 0
             try:
-                stats = a2c_update(self.policy, self.optim, rollout, cfg.loss_weights())
+                stats = a2c_update(self.policy, self.optim, rollout, cfg.loss_weights(grad_ratio=measure))
             except NonFiniteLoss as err:
                 bar.close()
                 where = f"; the last good checkpoint is {self.out / 'checkpoint.pt'}" if self.out else ""
@@ -285,20 +354,18 @@ class Trainer:
             self.env_steps += per_update
             self.updates += 1
             self.last_stats = stats
+            if measure:
+                self.grad_ratio = stats.grad_ratio
             score: dict[str, float] | None = None
             rows: list[dict[str, Any]] = []
-            for mean_reward in self.collector.finished:
+            for episode in self.collector.finished:
                 self.episodes += 1
-                row: dict[str, Any] = {"episode": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
-                                       "mean_reward": mean_reward, "spatial_reward": stats.spatial_reward,
-                                       "mean_degree": stats.mean_degree, "td_error": stats.td_error,
-                                       "advantage_error": stats.advantage_error, "entropy": stats.entropy,
-                                       "greedy_mean_reward": "", "greedy_energy_per_bit_j": "",
-                                       "greedy_c2_satisfied_fraction": ""}
+                rows.append({**self._episode_row(episode, stats), "greedy_mean_reward": "",
+                             "greedy_energy_per_bit_j": "", "greedy_c2_satisfied_fraction": ""})
+                row = rows[-1]
                 if self.out is not None and self.episodes % cfg.eval_every == 0:
                     score = score or self.greedy_score()
                     row.update(score)
-                rows.append(row)
             self.wall_time_s += time.perf_counter() - start
             for row in rows:
                 self._log({**row, "wall_time_s": self.wall_time_s})
@@ -315,7 +382,8 @@ class Trainer:
         sc = self.scenario
         meta = {"family": sc.family, "instance": sc.instance, "ris_mode": self.cfg.ris_mode,
                 "observation": self.cfg.observation, "alpha": self.cfg.alpha, "seed": self.cfg.seed,
-                "env_steps": self.env_steps}
+                "env_steps": self.env_steps, "train_instances": self.cfg.train_instances,
+                "multipliers": self.multipliers.values.tolist() if self.multipliers else []}
         save_atomic(policy_record(self.policy, meta), path)
         provenance = {"command": command, "git_commit": self.git_commit, "seed": self.cfg.seed,
                       "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,

@@ -57,15 +57,15 @@ def test_shapes_ranges_and_an_isolated_uav(name: str) -> None:
     out, h, c = policy.step(obs, adj, carry)
     assert h.shape == c.shape == (J, B, 8)
     assert [lg.shape for lg in out.logits] == [(J, B, n) for n in SPACE.categories]
-    assert out.concentration1.shape == (J, B, 1 + SPACE.phase_dim) and bool((out.concentration1 >= 1).all())
+    assert out.concentration1.shape == (J, B, SPACE.phase_dim) and bool((out.concentration1 >= 1).all())
     action = policy.actor.sample(out)
     log_prob, entropy = policy.actor.log_prob_and_entropy(out, action)
     value = policy.value(h, adj, action.onehot(SPACE))
-    assert log_prob.shape == entropy.shape == value.shape == (J, B)
+    assert log_prob.shape == value.shape == (J, B) and entropy.shape == (len(SPACE.head_names), J, B)
     assert bool(torch.isfinite(log_prob).all() & torch.isfinite(value).all())
     env_action = action.to_env(SPACE)
     assert env_action.hor.shape == (B, J) and env_action.phase.shape == (B, J, 2)
-    assert bool(((env_action.slot >= 1.0) & (env_action.slot <= 3.0)).all())
+    assert bool(torch.isclose(env_action.slot.unsqueeze(-1), SPACE.slot_durations_s().float()).any(-1).all())
     assert bool((env_action.phase.abs() <= math.pi).all())
     # the isolated UAV's belief ignores everyone else's state; no UAV at all with neighbours also works
     other = obs.clone()
@@ -160,7 +160,7 @@ def test_neighbour_mean_by_hand() -> None:
 def test_log_prob_of_the_greedy_action_is_finite_at_the_bounds() -> None:
     policy = build("ia2c", torch.float32)
     out, _, _ = policy.step(torch.rand(B, J, D), chain(), policy.initial_carry(B))
-    edge = SampledAction(torch.zeros(4, J, B, dtype=torch.int64), torch.full((J, B, 3), 1e-6), torch.zeros(J, B, 0))
+    edge = SampledAction(torch.zeros(5, J, B, dtype=torch.int64), torch.full((J, B, 2), 1e-6), torch.zeros(J, B, 0))
     log_prob, _ = policy.actor.log_prob_and_entropy(out, edge)
     assert bool(torch.isfinite(log_prob).all())
 
@@ -170,9 +170,9 @@ def test_full_mode_phase_head_is_a_wrapped_gaussian() -> None:
     space = ActionSpace(num_ma=4, num_gts=3, phase_dim=6, slot_min_s=1.0, slot_max_s=3.0, periodic_phases=True)
     torch.manual_seed(0)
     heads = PolicyHeads(J, 8, space).double()
-    assert space.beta_dim == 1 and space.angle_dim == 6
+    assert space.beta_dim == 0 and space.angle_dim == 6
     out = heads(torch.randn(J, B, 8, dtype=torch.float64))
-    assert out.concentration1.shape == (J, B, 1) and out.angle_mean.shape == (J, B, 6)
+    assert out.concentration1.shape == (J, B, 0) and out.angle_mean.shape == (J, B, 6)
     torch.testing.assert_close(out.angle_log_std.exp(), torch.full((J, 1, 6), SIGMA_INIT, dtype=torch.float64))
     action = heads.sample(out)
     action.angle[0, 0, 0] = 7.0                                  # a latent beyond pi wraps to 7 - 2 pi
@@ -184,6 +184,42 @@ def test_full_mode_phase_head_is_a_wrapped_gaussian() -> None:
     gauss = scipy.stats.norm.logpdf(action.angle.numpy(), mean, std).sum(-1)
     gauss_entropy = scipy.stats.norm.entropy(scale=std).sum(-1)
     heads.space = ActionSpace(num_ma=4, num_gts=3, phase_dim=0, slot_min_s=1.0, slot_max_s=3.0)
-    others, others_entropy = heads.log_prob_and_entropy(out, action)       # the Beta and categorical terms
+    others, others_entropy = heads.log_prob_and_entropy(out, action)       # the categorical terms
     torch.testing.assert_close(log_prob - others, torch.from_numpy(gauss))
-    torch.testing.assert_close(entropy - others_entropy, torch.from_numpy(gauss_entropy).expand(J, B))
+    torch.testing.assert_close(entropy[-1], torch.from_numpy(gauss_entropy).expand(J, B))
+    torch.testing.assert_close(entropy[:-1], others_entropy)
+
+
+def test_the_slot_head_reaches_t_min_and_so_the_kinematic_least_duration() -> None:
+    """A categorical over evenly spaced durations with both ends: t_min is a choice (M4 then gives the moves' least
+    duration), t_max too; the fingerprint holds the five heads' probabilities."""
+    heads = PolicyHeads(J, 8, SPACE)
+    out = heads(torch.randn(J, B, 8))
+    out.logits[4] = torch.tensor([50.0, 0.0, 0.0, 0.0]).expand(J, B, 4)
+    slot = heads.sample(out).to_env(SPACE).slot
+    assert bool((slot == SPACE.slot_min_s).all())
+    torch.testing.assert_close(SPACE.slot_durations_s()[[0, -1]], torch.tensor([1.0, 3.0], dtype=torch.float64))
+    assert out.fingerprint().shape == (J, B, SPACE.onehot_dim)
+
+
+def test_votes_for_met_gts_are_masked_unless_every_gt_is_met() -> None:
+    """The extended observation's last K entries are the remaining-demand fractions (the env's own); a GT with 0
+    left gets probability 0 and is never drawn, and where all are met nothing is masked."""
+    from sagin_bench.env import BatchedEnv, EnvOptions
+    from tests.conftest import tiny_scenario
+
+    sc = tiny_scenario()
+    env = BatchedEnv(sc, 2, EnvOptions(observation="extended", ris_mode="aligned", record=False))
+    env.bits_per_gt[0] = torch.tensor([2e6, 0.0], dtype=torch.float64)   # copy 0: GT 0 met
+    env.bits_per_gt[1] = torch.tensor([2e6, 3e6], dtype=torch.float64)   # copy 1: both met
+    obs = env.observe()
+    space = ActionSpace(num_ma=1, num_gts=2, phase_dim=0, slot_min_s=1.0, slot_max_s=3.0, mask_votes=True)
+    torch.manual_seed(0)
+    policy = METHODS["ia2c"](2, env.obs_dim, space, hidden=8)
+    out, _, _ = policy.step(obs, torch.zeros(2, 2, 2, dtype=torch.bool), policy.initial_carry(2))
+    probs = torch.softmax(out.logits[3], dim=-1)                          # [J, B, K]
+    assert bool((probs[:, 0, 0] == 0).all()) and bool((probs[:, 1] > 0).all())
+    votes = torch.stack([policy.actor.sample(out).indices[3] for _ in range(200)])
+    assert bool((votes[:, :, 0] == 1).all())
+    _, entropy = policy.actor.log_prob_and_entropy(out, policy.actor.sample(out))
+    assert bool(torch.isfinite(entropy).all())

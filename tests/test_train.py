@@ -1,5 +1,6 @@
-"""The A2C trainer: it learns on a tiny scenario, resumes bit for bit, stops on a non-finite loss, refuses bad
-input in one line; and the six methods as solvers."""
+"""The A2C trainer: GAE / M24 targets, PopArt statistics, the C2 multipliers by hand; it learns on a tiny scenario
+(the Lagrangian rises, the critic explains the returns), resumes bit for bit, stops on a non-finite loss, refuses
+bad input in one line; and the six methods as solvers (committed policy or a failed record)."""
 
 from __future__ import annotations
 
@@ -8,20 +9,25 @@ import dataclasses
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from agents import solver as marl_solver
+from agents.a2c import lambda_returns, update_value_statistics
 from agents.checkpoint import load, policy_from_record
-from agents.rollout import greedy_episode
+from agents.lagrangian import DemandMultipliers
+from agents.methods import METHODS
+from agents.rollout import Collector, action_space
 from agents.train import LOG_COLUMNS, TrainConfig, Trainer, TrainingError, main
-from sagin_bench.env import Actions, BatchedEnv
+from sagin_bench.env import BatchedEnv
+from sagin_bench.env.returns import spatially_discounted_rewards, spatiotemporal_returns
 from sagin_bench.evaluate import evaluate
 from tests.conftest import tiny_scenario
 
-TINY = TrainConfig(method="neurcomm", scenario="tiny", ris_mode="gradient", num_envs=8, rollout=15, hidden=32,
-                   reward_scale=1e-5, lr_actor=1e-3, threads=1, seed=0)
-"""Tiny runs: many small updates (3-slot episodes) and rewards of O(1)."""
+TINY = TrainConfig(method="neurcomm", scenario="tiny", num_envs=16, rollout=3, hidden=16, lr_actor=3e-3,
+                   lr_critic=3e-3, reward_scale=1e-5, lagrange_lr=0.0, lagrange_init=2.0, threads=1, seed=0)
+"""Tiny runs: one 3-slot episode per update, rewards of O(1), fixed multipliers (a fixed Lagrangian to raise)."""
 
 
 @pytest.fixture(autouse=True)
@@ -32,42 +38,103 @@ def _restore_threads():
     torch.set_num_threads(threads)
 
 
-def random_mean_reward(cfg: TrainConfig, copies: int = 256) -> float:
-    """Mean local reward of uniformly random valid actions (the ``random`` heuristic's policy)."""
-    sc = tiny_scenario()
-    env = BatchedEnv(sc, copies, cfg.env_options(record=False))
-    gen = torch.Generator().manual_seed(0)
-    total, shape = 0.0, (copies, sc.num_uavs)
-    ints = lambda n: torch.randint(0, n, shape, generator=gen)  # noqa: E731
-    while not env.done:
-        action = Actions(hor=ints(5), ver=ints(3), ma=ints(sc.num_ma_positions), vote=ints(sc.num_gts),
-                         slot=1.0 + 2.0 * torch.rand(shape, generator=gen),
-                         phase=(2 * torch.rand(*shape, 2, generator=gen) - 1) * math.pi)
-        total += float(env.step(action).reward.mean())
-    return total / sc.num_slots
+def test_lambda_returns_are_m24_at_lambda_1_and_one_step_targets_at_0() -> None:
+    torch.manual_seed(0)
+    t, b, j = 5, 3, 4
+    rewards, values, bootstrap = torch.rand(t, b, j), torch.rand(t, j, b), torch.rand(j, b)
+    hops = torch.randint(0, 3, (t, b, j, j)).float()
+    dones = torch.tensor([False, True, False, False, False])
+    m23 = spatially_discounted_rewards(rewards, hops, 0.9).transpose(1, 2)
+    m24 = spatiotemporal_returns(rewards, hops, bootstrap.T, 0.9, 0.9, dones.unsqueeze(-1).expand(t, b))
+    torch.testing.assert_close(lambda_returns(m23, values, bootstrap, dones, 0.9, 1.0), m24.transpose(1, 2))
+    following = torch.cat((values[1:], bootstrap.unsqueeze(0)))
+    following[1] = 0.0                                                      # slot 1 ends an episode
+    torch.testing.assert_close(lambda_returns(m23, values, bootstrap, dones, 0.9, 0.0), m23 + 0.9 * following)
 
 
-def test_short_training_beats_random_on_mean_reward() -> None:
-    trainer = Trainer(dataclasses.replace(TINY, steps=20_000), None, tiny_scenario())
-    trainer.train()
-    _, greedy = greedy_episode(trainer.policy, trainer.eval_env)
-    baseline = random_mean_reward(TINY)
-    assert greedy > 1.08 * baseline, (greedy, baseline)
+def test_popart_statistics_are_the_targets_moments_and_values_are_preserved() -> None:
+    """The first two calls average exactly (steps 1, 1/2): mean and std of both batches pooled; V is unchanged."""
+    torch.manual_seed(0)
+    space = action_space(BatchedEnv(tiny_scenario(), 1))
+    policy = METHODS["ia2c"](2, 4, space, hidden=8).double()
+    h, adj = torch.randn(2, 5, 8, dtype=torch.float64), torch.zeros(5, 2, 2, dtype=torch.bool)
+    onehot = torch.zeros(2, 5, space.onehot_dim, dtype=torch.float64)
+    first, second = 3.0 + 2.0 * torch.randn(7, 2, 5, dtype=torch.float64), torch.randn(7, 2, 5, dtype=torch.float64)
+    before = policy.value(h, adj, onehot)
+    update_value_statistics(policy, first, rate=0.01)
+    update_value_statistics(policy, second, rate=0.01)
+    both = torch.cat((first, second)).transpose(0, 1).reshape(2, -1)
+    torch.testing.assert_close(policy.value_mean.squeeze(-1), both.mean(dim=1))
+    torch.testing.assert_close(policy.value_std.squeeze(-1), both.std(dim=1, unbiased=False))
+    torch.testing.assert_close(policy.value(h, adj, onehot), before)
+    assert int(policy.value_updates) == 2
 
 
-def _run(out: Path, updates: int) -> Trainer:
-    cfg = dataclasses.replace(TINY, method="dial", rollout=5, num_envs=2, steps=updates * 10, checkpoint_every=1)
-    trainer = Trainer(cfg, out, tiny_scenario())
+def test_multiplier_update_bonus_and_penalty_by_hand() -> None:
+    """D = (2, 4) bits; two copies deliver (1, 4) and (3, 8): g = mean(clip(1 - b / D, -1, 1)) = (0, -0.5)."""
+    m = DemandMultipliers(torch.tensor([2.0, 4.0]), lr=0.1, init=1.0, shared=False)
+    bits = torch.tensor([[1.0, 4.0], [3.0, 8.0]], dtype=torch.float64)
+    torch.testing.assert_close(m.penalty(bits), torch.tensor([0.5, 0.0], dtype=torch.float64))   # lambda = 1
+    torch.testing.assert_close(m.update(bits), torch.tensor([0.0, -0.5], dtype=torch.float64))
+    torch.testing.assert_close(m.values, torch.tensor([1.0, 0.95], dtype=torch.float64))
+    # a slot taking copy 0 from (0, 3) to (1, 5) bits: 1 * (0.5 - 0) + 0.95 * (1 - 0.75) = 0.7375
+    before, after = torch.tensor([[0.0, 3.0]], dtype=torch.float64), torch.tensor([[1.0, 5.0]], dtype=torch.float64)
+    torch.testing.assert_close(m.bonus(before, after), torch.tensor([0.7375], dtype=torch.float64))
+    shared = DemandMultipliers(torch.tensor([2.0, 4.0]), lr=0.1, init=1.0, shared=True)
+    shared.update(bits)
+    torch.testing.assert_close(shared.values, torch.tensor([0.975], dtype=torch.float64))
+    low = DemandMultipliers(torch.tensor([2.0, 4.0]), lr=10.0, init=1.0, shared=False)
+    low.update(bits)
+    assert low.values.tolist() == [1.0, 0.0]                                # projected onto lambda >= 0
+
+
+def lagrangian(trainer: Trainer, copies: int = 512) -> float:
+    """Mean per-UAV Lagrangian of the stochastic policy over ``copies`` episodes (the trainer's multipliers)."""
+    env = BatchedEnv(trainer.scenario, copies, trainer.cfg.env_options(record=False))
+    fixed = DemandMultipliers(trainer.multipliers.demand, 0.0, 0.0, False)
+    fixed.values = trainer.multipliers.values.clone()
+    collector = Collector(env, trainer.policy, fixed)
+    torch.manual_seed(1)
+    collector.collect(trainer.scenario.num_slots)
+    return collector.finished[0].lagrangian
+
+
+def test_a_short_run_raises_the_lagrangian_and_the_critic_explains_the_returns() -> None:
+    trainer = Trainer(dataclasses.replace(TINY, steps=16 * 3 * 150), None, tiny_scenario())
+    start = lagrangian(trainer)
+    evs = []
+    while trainer.env_steps < 16 * 3 * 150:
+        trainer.cfg = dataclasses.replace(trainer.cfg, steps=trainer.env_steps + 48)
+        trainer.train()
+        evs.append(trainer.last_stats.explained_variance)
+    end = lagrangian(trainer)
+    assert end > start + 0.1 * abs(start), (start, end)
+    assert sum(evs[-20:]) / 20 > 0.5, evs[-20:]
+
+
+FRESH = dataclasses.replace(TINY, method="dial", scenario="paper", rollout=25, num_envs=2, hidden=4,
+                            train_instances="fresh", instance=900, lagrange_lr=0.5, grad_ratio_every=2)
+"""Fresh ``paper`` instances every 60-slot episode, rollouts of 25 slots, shared moving multipliers."""
+
+
+def _run(out: Path, updates: int, fresh: bool = False) -> Trainer:
+    base = FRESH if fresh else dataclasses.replace(TINY, method="dial", rollout=5, num_envs=2, lagrange_lr=0.5,
+                                                   grad_ratio_every=2)
+    cfg = dataclasses.replace(base, steps=updates * base.rollout * 2, checkpoint_every=1)
+    trainer = Trainer(cfg, out, None if fresh else tiny_scenario())
     trainer.train()
     return trainer
 
 
-def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path) -> None:
-    whole = _run(tmp_path / "whole", 6)                   # rollouts of 5 slots cut the 3-slot episodes mid-way
-    _run(tmp_path / "parts", 3)
-    resumed = Trainer.resume(tmp_path / "parts", steps=60, scenario=tiny_scenario())
+@pytest.mark.parametrize("fresh", [False, True])
+def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fresh: bool) -> None:
+    whole = _run(tmp_path / "whole", 6, fresh)       # rollouts of 5 (25) slots cut the 3 (60)-slot episodes mid-way
+    _run(tmp_path / "parts", 3, fresh)
+    resumed = Trainer.resume(tmp_path / "parts", steps=whole.env_steps, scenario=None if fresh else tiny_scenario())
     resumed.train()
     assert resumed.updates == whole.updates == 6
+    assert torch.equal(resumed.multipliers.values, whole.multipliers.values)
+    assert resumed.env.scenario.instance == whole.env.scenario.instance
     for (name, a), b in zip(whole.policy.state_dict().items(), resumed.policy.state_dict().values(), strict=True):
         assert torch.equal(a, b), name
     ref, got = whole.optim.state_dict()["state"], resumed.optim.state_dict()["state"]
@@ -76,6 +143,7 @@ def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path) -> 
                       for r in csv.DictReader((p / "log.csv").open())]
     assert rows(tmp_path / "whole") == rows(tmp_path / "parts")
     assert rows(tmp_path / "whole")[0]["greedy_energy_per_bit_j"] != ""
+    assert rows(tmp_path / "whole")[0]["explained_variance"] != "" and rows(tmp_path / "whole")[0]["grad_ratio"] != ""
     saved = load(tmp_path / "parts" / "checkpoint.pt")   # weights_only=True
     assert saved["counters"]["updates"] == 6 and not list((tmp_path / "parts").glob("*.tmp"))
 
@@ -116,16 +184,26 @@ def test_cli_trains_exports_and_the_policy_file_loads(tmp_path: Path, capsys) ->
     assert "python -m agents.train --method ia2c" in (tmp_path / "p.json").read_text()
 
 
-def test_solver_without_a_fitting_policy_trains_briefly_and_says_so(tmp_path: Path, monkeypatch) -> None:
+def test_solver_without_a_fitting_policy_fails_and_says_so(tmp_path: Path, monkeypatch) -> None:
+    """Quick budget: no committed policy, or one of other sizes, is an error (the runner's failed record), never
+    an untrained network's plan; a fitting one is played from the job's seed (same seed, same plan) or greedily."""
     sc = tiny_scenario()
     monkeypatch.setattr(marl_solver, "CHECKPOINTS", tmp_path)
-    first = marl_solver.ConseNetSolver().solve(sc, 0, "quick")
-    assert "no committed policy for family 'tiny'" in first.info.notes
+    with pytest.raises(marl_solver.NoPolicyError, match="no committed consenet policy for family 'tiny'"):
+        marl_solver.ConseNetSolver().solve(sc, 0, "quick")
+    small = tiny_scenario(uavs={"count": 3, "start_cells": [[0, 0], [5, 5], [1, 1]], "start_levels": [50, 50, 50]})
+    other = Trainer(dataclasses.replace(TINY, method="consenet", steps=3, num_envs=1, hidden=4), None, small)
+    other.export(tmp_path / "tiny__consenet.pt", "test")
+    with pytest.raises(marl_solver.NoPolicyError, match="does not fit"):
+        marl_solver.ConseNetSolver().solve(sc, 0, "smoke")
+    fitting = Trainer(dataclasses.replace(TINY, method="consenet", steps=3, num_envs=1, hidden=4), None, sc)
+    fitting.export(tmp_path / "tiny__consenet.pt", "test")
+    first, again = (marl_solver.ConseNetSolver().solve(sc, 0, "quick") for _ in range(2))
+    assert first.info.extra["policy_source"] == "trained_family" and "seed 0" in first.info.notes
     assert evaluate(sc, first.plan).feasible and first.plan.solver == "consenet"
-    # a policy of another size under this family's name is not used
-    trainer = Trainer(dataclasses.replace(TINY, method="consenet", steps=1, rollout=3, num_envs=1, hidden=4), None,
-                      tiny_scenario(uavs={"count": 3, "start_cells": [[0, 0], [5, 5], [1, 1]],
-                                          "start_levels": [50, 50, 50]}))
-    trainer.export(tmp_path / "tiny__consenet.pt", "test")
-    second = marl_solver.ConseNetSolver().solve(sc, 0, "quick")
-    assert "does not fit" in second.info.notes and evaluate(sc, second.plan).feasible
+    assert np.array_equal(first.plan.cells, again.plan.cells) and np.array_equal(first.plan.votes, again.plan.votes)
+    plans = [marl_solver.ConseNetSolver().solve(sc, seed, "quick").plan for seed in range(1, 6)]
+    assert any(not np.array_equal(p.votes, first.plan.votes) or not np.array_equal(p.cells, first.plan.cells)
+               for p in plans)                                            # the seed draws the actions
+    greedy = marl_solver.ConseNetSolver(greedy=True).solve(sc, 0, "quick")
+    assert "greedy" in greedy.info.notes and marl_solver.ConseNetSolver.family == "marl"

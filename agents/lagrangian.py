@@ -1,0 +1,80 @@
+"""C2 as a constraint: per-GT Lagrange multipliers on the relative demand shortfall (primal-dual, RCPO style).
+
+Problem P1 asks for the least energy per bit subject to every GT's demand (C2). The A2C methods maximise the M24
+return of the M22 rewards; with multipliers lambda_k >= 0 on the constraints g_k = 1 - b_k / D_k <= 0 (b_k the
+bits GT k received in the episode, D_k its demand) the Lagrangian of one episode is
+
+    L(pi, lambda) = E_pi[ sum_n sum_j R_j[n] ] - J sum_k lambda_k E_pi[ 1 - min(b_k, D_k) / D_k ].
+
+Capping b_k at D_k changes nothing where the constraint binds and pays nothing for over-serving. Since
+min(b_k, D_k) = sum_n (min(b_k[n], D_k) - min(b_k[n-1], D_k)) (b_k[n] the bits received up to slot n), the
+penalty splits over slots: the primal step is A2C on the shaped local reward
+
+    R'_j[n] = R_j[n] + sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k,
+
+the same demand term for every UAV (the fleet serves the GT together; its J copies sum to J times the fleet's
+term, which is why L carries the factor J). The dual step, after every finished episode, is projected gradient
+descent on lambda (ascent on the violation):
+
+    lambda_k <- clip(lambda_k + eta * mean_copies clip(1 - b_k / D_k, -1, 1), 0, lambda_max),
+
+raising lambda_k while GT k is short and lowering it while it is over-served. Multipliers are either one per GT
+(``shared=False``: a fixed training instance, where GT k is one terminal) or one for all GTs (``shared=True``:
+fresh instances every episode, where GT indices do not name the same terminal twice; the mean violation drives it).
+"""
+
+from __future__ import annotations
+
+import torch
+
+LAMBDA_MAX = 100.0
+"""Upper bound of every multiplier (keeps the shaped rewards bounded while a demand is out of reach)."""
+
+
+class DemandMultipliers:
+    """The multipliers lambda (``[K]`` or ``[1]``, float64) and their two uses.
+
+    Args:
+        demand_bits: ``[K]`` D_k.
+        lr: eta, the dual step per finished episode.
+        init: lambda's initial value.
+        shared: one multiplier for all GTs.
+    """
+
+    def __init__(self, demand_bits: torch.Tensor, lr: float, init: float, shared: bool) -> None:
+        self.demand = demand_bits.to(torch.float64)
+        self.lr, self.shared = lr, shared
+        self.values = torch.full((1 if shared else self.demand.numel(),), float(init), dtype=torch.float64)
+
+    def _capped_fraction(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[..., K]`` min(b_k, D_k) / D_k (0 where D_k = 0)."""
+        d = self.demand.to(bits.device)
+        return torch.where(d > 0, torch.minimum(bits, d) / d.clamp_min(1e-300), torch.zeros_like(bits))
+
+    def bonus(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
+        """``[B]`` the slot's demand term sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k.
+
+        Args:
+            bits_before, bits_after: ``[B, K]`` bits each GT had received before and after the slot (float64).
+        """
+        gain = self._capped_fraction(bits_after) - self._capped_fraction(bits_before)
+        return (gain * self.values.to(gain.device)).sum(dim=-1)
+
+    def violation(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[K]`` mean over copies of clip(1 - b_k / D_k, -1, 1) (0 where D_k = 0), ``bits [B, K]`` an episode's."""
+        d = self.demand.to(bits.device)
+        g = torch.where(d > 0, 1.0 - bits / d.clamp_min(1e-300), torch.zeros_like(bits)).clamp(-1.0, 1.0)
+        return g.mean(dim=0).cpu()
+
+    def update(self, bits: torch.Tensor) -> torch.Tensor:
+        """The dual step after an episode whose copies delivered ``bits [B, K]``; returns its ``[K]`` violation."""
+        g = self.violation(bits)
+        step = g.mean(dim=0, keepdim=True) if self.shared else g
+        self.values = (self.values + self.lr * step).clamp(0.0, LAMBDA_MAX)
+        return g
+
+    def penalty(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[B]`` sum_k lambda_k (1 - min(b_k, D_k) / D_k): the episode's Lagrangian penalty per UAV and fleet term."""
+        short = 1.0 - self._capped_fraction(bits)
+        short = torch.where(self.demand.to(bits.device) > 0, short, torch.zeros_like(short))
+        return (short * self.values.to(bits.device)).sum(dim=-1)
