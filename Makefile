@@ -1,7 +1,7 @@
 # make demo : build .venv from nothing and run the main job
 # make test : build .venv from nothing and run the test suite
 # make bench: speed benchmarks (JSON on stdout)
-# make marl-experiments: the MARL training experiments (about 2 h on 2 cores, resumable), then docs/results/marl.md
+# make marl-experiments: the MARL training experiments (hours on 2 cores, resumable; docs/marl.md), then docs/results/marl.md
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
@@ -28,7 +28,7 @@ results: $(STAMP)
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-2 --seeds 0-1 --jobs 2 --out results || exit 1; done
 	$(PY) -m sagin_bench.report --results results --docs docs/results
 
-# the committed quick-budget MARL policies in agents/checkpoints (six methods x the families of agents.retrain)
+# the committed MARL family policies in agents/checkpoints (six methods x seven families, fresh training instances >= 1000)
 retrain: $(STAMP)
 	$(PY) -m agents.retrain
 

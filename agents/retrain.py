@@ -27,9 +27,9 @@ from .solver import QUICK, checkpoint_path
 
 COMMITTED_FAMILIES = ("paper", "dense_gts", "sparse_wide", "deep_urban", "swarm", "no_ris", "fixed_antenna")
 """Families with committed policies: every family of the benchmark."""
-UAV_STEPS = 600_000
+UAV_STEPS = 300_000
 """UAV-steps (env-steps x J) of each committed policy, sized from the measured throughput (docs/marl.md)."""
-LONG = {("paper", "neurcomm"): 4, ("dense_gts", "neurcomm"): 4}
+LONG = {("paper", "neurcomm"): 8, ("dense_gts", "neurcomm"): 8}
 """Policies trained this many times longer (the paper's method on the paper's family and the default job's)."""
 
 
