@@ -123,7 +123,8 @@ def _mean_of_last(rows: Sequence[dict[str, str]], key: str) -> float:
     return sum(tail) / len(tail)
 
 
-TRAINING_METRICS = ("mean_reward", "spatial_reward", "mean_degree", "td_error", "advantage_error")
+TRAINING_METRICS = ("mean_reward", "spatial_reward", "mean_degree", "td_error", "advantage_error",
+                    "explained_variance", "lagrangian", "train_c2_satisfied_fraction", "multiplier_mean")
 """The log columns whose final values a summary holds (beside the greedy policy's)."""
 
 

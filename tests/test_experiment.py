@@ -121,6 +121,8 @@ def _write_synthetic(out: Path, best: str) -> None:
             rows.append({"episode": e, "env_steps": 100 * e, "updates": e, "mean_reward": reward,
                          "spatial_reward": 3 * reward, "mean_degree": 1.0 + 0.1 * e,
                          "td_error": error * (1 + 0.05 * job.seed), "advantage_error": 2 * error, "entropy": 1.0,
+                         "explained_variance": 1 - error / 2, "lagrangian": reward, "train_c2_satisfied_fraction": 1.0,
+                         "multiplier_mean": 0.0,
                          "greedy_mean_reward": reward, "greedy_energy_per_bit_j": 2e-5 / final,
                          "greedy_c2_satisfied_fraction": 1.0, "wall_time_s": e})
         rows = [{k: str(v) for k, v in r.items()} for r in rows]
