@@ -1,21 +1,17 @@
-"""A certified lower bound on energy per bit (M18) for every feasible plan of a scenario instance.
+"""Certified lower bounds on energy per bit (M18) for the plans of a scenario instance (docs/oracle.md).
 
-For any plan that satisfies C3..C6 (see docs/oracle.md for the derivation):
+Two bounds, the second at least the first:
 
-    E = sum_n t[n] sum_j P(v_h,j[n], v_v,j[n])  >=  J * P_min * T,      T = sum_n t[n],
-    sum_k b_k = sum_n t[n] r[n]                 <=  r_max * T,
+- ``demand_free``: for every plan that satisfies C3..C6 (C2 met or not),
+      EPB >= min over t, tau of  sum_n psi(t[n]) / sum_n sum_k tau_k[n] rbar_k[n],
+  with psi(t) <= J t min(P(0, 0), P(l_s / t, 0)) the energy of a slot of duration t (a move is one cell or
+  none, M3, M5, M6), rbar_k[n] >= the rate GT k can get at the end of slot n from any position the fleet can
+  reach in n moves (M8..M15), tau_k[n] >= 0, sum_k tau_k[n] <= t[n] in [t_min, t_max] (R5 of the relaxation).
+- ``c2``: the same program with every demand met, sum_n tau_k[n] rbar_k[n] >= D_k (C2): a bound for every
+  C2-feasible plan. This is ``energy_per_bit_j``, the runner's gap column.
 
-so E / sum_k b_k >= J * P_min / r_max, whatever the trajectory, schedule, durations, MA and phases.
-
-- P_min is the least propulsion power (M6) over the feasible speeds, 0 <= V <= V_max^h, W >= 0 (the climb
-  term only adds), found on a fine grid and lowered by the largest possible change of P between grid
-  points (|dP/dV| bounded on [0, V_max^h]), so it is a true lower bound.
-- r_max bounds the rate (M15) of any GT in any slot: each UAV's term of M14 is at most
-  max(P_LoS_max d + (1 - P_LoS_max) c, c) with d = xi / d_min^2 the direct gain at the least possible
-  antenna-GT distance, c = (a_RIS M xi / (d_ur,min d_rg))^2 the fully coherent cascade (|theta_bar| <= 1)
-  at the least possible antenna-RIS distance, and P_LoS_max = P_LoS(90 deg). The least distances are
-  taken over regions that contain every antenna position a feasible plan can reach (``_least_distance_m``),
-  so they are the true minima or smaller.
+psi is a convex piecewise-linear minorant, so each program is a linear-fractional program; the
+Charnes-Cooper substitution makes it one LP, solved to global optimality by HiGHS (``scipy.optimize.linprog``).
 """
 
 from __future__ import annotations
@@ -24,23 +20,37 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.optimize as so
+import scipy.sparse as sps
 import torch
 
 from .physics.blockage import los_probability
 from .physics.energy import propulsion_power_w
 from .scenario import Scenario
 
+LP_SAFETY = 1e-6
+"""Relative amount taken off the LP's optimum: room for HiGHS's feasibility and optimality tolerances."""
+DURATION_POINTS = 2001
+"""Slot durations at which the slot energy is sampled for its convex minorant."""
+MINORANT_LINES = 48
+"""Edges of the lower hull whose lines are kept (each line supports the convex hull, so any subset stays below)."""
+
 
 @dataclass(frozen=True)
 class EnergyPerBitBound:
-    """The bound and the figures it is made of (SI)."""
+    """The bounds and the figures they are made of (SI)."""
 
     energy_per_bit_j: float
-    """J * P_min / r_max, J/bit."""
+    """The bound for every C2-feasible plan (``c2``), J/bit; the demand-free bound where no plan can meet C2
+    even in the bound's model (``demands_meetable`` false)."""
+    demand_free_energy_per_bit_j: float
+    """The bound for every plan that satisfies C3..C6, C2 met or not, J/bit."""
     min_power_w: float
-    """P_min, the least propulsion power of one UAV over feasible speeds, W."""
+    """P_min, a lower bound on the propulsion power of one UAV at any feasible speed, W."""
     max_rate_bps: float
-    """r_max, the largest rate any GT can get in any slot, bit/s."""
+    """The largest rate any GT can get in any slot, bit/s."""
+    demands_meetable: bool
+    """Whether the bound's model can meet every demand (if not, no plan meets C2)."""
 
 
 def min_propulsion_power_w(scenario: Scenario, points: int = 100_001) -> float:
@@ -48,52 +58,193 @@ def min_propulsion_power_w(scenario: Scenario, points: int = 100_001) -> float:
     rotor, vmax = scenario.uavs.rotor.params(), scenario.uavs.vmax_h_mps
     speeds = torch.linspace(0.0, vmax, points, dtype=torch.float64)
     power = propulsion_power_w(speeds, torch.zeros_like(speeds), rotor)
-    # |dP/dV| <= 6 P0 V / U^2 + 1.5 d0 rho s G V^2 + P1 V / v0^2 (the induced term falls no faster than that)
-    slope = (6 * rotor.P0_w * vmax / rotor.U_tip_mps ** 2 + 1.5 * rotor.d0 * rotor.rho_kg_m3 * rotor.s * rotor.G_m2
-             * vmax ** 2 + rotor.P1_w * vmax / rotor.v0_mps ** 2)
-    return float(power.min()) - slope * (vmax / (points - 1)) / 2
+    return float(power.min()) - _power_slope_w_per_mps(scenario) * (vmax / (points - 1)) / 2
 
 
-def _least_distance_m(scenario: Scenario, point: np.ndarray) -> float:
-    """A lower bound on the distance from ``point`` (x, y, z metres) to any antenna a feasible plan can place.
+def _power_slope_w_per_mps(scenario: Scenario) -> float:
+    """An upper bound on |dP/dV| (M6, W = 0) on [0, V_max^h]: 6 P0 V / U^2 + 1.5 d0 rho s G V^2 + P1 V / v0^2
+    at V_max (the induced term falls no faster than P1 V / (2 v0^2))."""
+    rotor, vmax = scenario.uavs.rotor.params(), scenario.uavs.vmax_h_mps
+    return (6 * rotor.P0_w * vmax / rotor.U_tip_mps ** 2 + 1.5 * rotor.d0 * rotor.rho_kg_m3 * rotor.s * rotor.G_m2
+            * vmax ** 2 + rotor.P1_w * vmax / rotor.v0_mps ** 2)
 
-    UAV j can only reach cells within N moves (L1) of its start, on the grid, and levels within N of its
-    start level, in range; the antenna adds an MA offset. The horizontal distance to that region is at
-    least the larger of the distances to the grid-clipped box and to the L1 diamond (both contain it;
-    the diamond is a square after a 45-degree rotation), and the vertical part adds in quadrature.
+
+def slot_energy_minorant(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Lines (intercept a_m J, slope b_m W) whose maximum psi(t) = max_m (a_m + b_m t) is convex and at most the
+    least energy J t P(V, W) a slot of duration t in [t_min, t_max] can cost the fleet.
+
+    In a slot every UAV moves one cell or none (M3), so V = l_s / t or 0 (and 0 if l_s / t > V_max^h, C3), and
+    W only adds (M6). f(t) = J t min(P(0, 0), P(l_s / t, 0)) is sampled at ``DURATION_POINTS`` durations; with
+    L >= |f'| (``_duration_slope``), every sample lowered by L h / 2 (h the spacing) lies below f between its
+    neighbours, so the lower convex hull of the lowered samples is below f on [t_min, t_max]. The line
+    J P_min t (the speed-free bound) is added: it is below f too.
     """
-    g, u, n = scenario.grid, scenario.uavs, scenario.num_slots
-    best = math.inf
-    for (sx, sy), h in zip(u.start_cells, u.start_levels, strict=True):
-        z_lo, z_hi = max(h - n, g.level_min) * g.level_m, min(h + n, g.level_max) * g.level_m
-        dz = max(z_lo - point[2], point[2] - z_hi, 0.0)
-        for ox, oy in scenario.antenna.offsets_m:
-            px, py = (point[0] - ox) / g.cell_m, (point[1] - oy) / g.cell_m      # in cells, the offset undone
-            box_x = max(max(sx - n, 0) - px, px - min(sx + n, g.nx - 1), 0.0)
-            box_y = max(max(sy - n, 0) - py, py - min(sy + n, g.ny - 1), 0.0)
-            a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
-            half = n / math.sqrt(2)
-            diamond = math.hypot(max(abs(a) - half, 0.0), max(abs(b) - half, 0.0))
-            horizontal = max(math.hypot(box_x, box_y), diamond) * g.cell_m
-            best = min(best, math.hypot(horizontal, dz))
-    return best
+    u, g, j = scenario.uavs, scenario.grid, scenario.num_uavs
+    rotor = u.rotor.params()
+    t = np.linspace(u.slot_min_s, u.slot_max_s, DURATION_POINTS)
+    speed = g.cell_m / t
+    moving = propulsion_power_w(torch.as_tensor(np.minimum(speed, u.vmax_h_mps)), torch.zeros(len(t),
+                                dtype=torch.float64), rotor).numpy()
+    hover = float(propulsion_power_w(torch.zeros(1, dtype=torch.float64), torch.zeros(1, dtype=torch.float64),
+                                     rotor)[0])
+    power = np.where(speed <= u.vmax_h_mps, np.minimum(moving, hover), hover)
+    f = j * t * power
+    spacing = float(t[1] - t[0]) if len(t) > 1 else 0.0
+    lowered = f - _duration_slope(scenario) * spacing / 2
+    hull = _lower_hull(t, lowered)
+    a = lowered[hull[:-1]] - (lowered[hull[1:]] - lowered[hull[:-1]]) / (t[hull[1:]] - t[hull[:-1]]) * t[hull[:-1]]
+    b = (lowered[hull[1:]] - lowered[hull[:-1]]) / (t[hull[1:]] - t[hull[:-1]])
+    if len(hull) == 1:
+        a, b = np.array([lowered[0]]), np.array([0.0])
+    keep = np.unique(np.linspace(0, len(a) - 1, min(len(a), MINORANT_LINES)).round().astype(int))
+    a, b = a[keep], b[keep]                  # some edges' lines: their maximum is still below the hull
+    p_min = min_propulsion_power_w(scenario)
+    return np.append(a, 0.0), np.append(b, j * p_min)
+
+
+def _duration_slope(scenario: Scenario) -> float:
+    """An upper bound on |d/dt (J t P(l_s / t, 0))| = J |P(V) - V P'(V)| and on J P(0, 0), over feasible speeds."""
+    u, j = scenario.uavs, scenario.num_uavs
+    speeds = torch.linspace(0.0, u.vmax_h_mps, 1001, dtype=torch.float64)
+    p_max = float(propulsion_power_w(speeds, torch.zeros_like(speeds), u.rotor.params()).max())
+    return j * (p_max + u.vmax_h_mps * _power_slope_w_per_mps(scenario))
+
+
+def _lower_hull(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Indices of the lower convex hull of the points (x increasing), left to right (Andrew's monotone chain)."""
+    hull: list[int] = []
+    for i in range(len(x)):
+        while len(hull) >= 2:
+            o, a = hull[-2], hull[-1]
+            if (x[a] - x[o]) * (y[i] - y[o]) - (y[a] - y[o]) * (x[i] - x[o]) <= 0:
+                hull.pop()
+            else:
+                break
+        hull.append(i)
+    return np.asarray(hull)
+
+
+def least_distance_m(scenario: Scenario, points_m: np.ndarray) -> np.ndarray:
+    """``[N, J, P]`` a lower bound on the distance from each point (``[P, 3]``, metres) to UAV j's antenna at the
+    end of slot n (n = 1..N).
+
+    After n moves UAV j's centre lies within the L1 diamond of radius n cells around its start cell, on the
+    grid, and within n levels of its start level, in range (M1..M3); the antenna adds one of the MA offsets
+    (M8). The horizontal distance to that region is at least the larger of the distances to the grid-clipped
+    box and to the diamond (a square after a 45-degree rotation; both contain it), and the vertical gap adds
+    in quadrature. The least over the Q offsets is taken.
+    """
+    g, u, n_slots = scenario.grid, scenario.uavs, scenario.num_slots
+    n = np.arange(1, n_slots + 1, dtype=np.float64)[:, None, None, None]                 # [N, 1, 1, 1]
+    start = np.asarray(u.start_cells, dtype=np.float64)[None, :, None, None, :]          # [1, J, 1, 1, 2]
+    level = np.asarray(u.start_levels, dtype=np.float64)[None, :, None, None]            # [1, J, 1, 1]
+    offsets = np.asarray(scenario.antenna.offsets_m, dtype=np.float64)                   # [Q, 2]
+    pts = np.asarray(points_m, dtype=np.float64)
+    rel = (pts[None, :, :2] - offsets[:, None, :]) / g.cell_m                            # [Q, P, 2] in cells
+    p = rel[None, None]                                                                  # [1, 1, Q, P, 2]
+    sx, sy = start[..., 0], start[..., 1]
+    px, py = p[..., 0], p[..., 1]
+    box_x = np.maximum(np.maximum(np.maximum(sx - n, 0.0) - px, px - np.minimum(sx + n, g.nx - 1)), 0.0)
+    box_y = np.maximum(np.maximum(np.maximum(sy - n, 0.0) - py, py - np.minimum(sy + n, g.ny - 1)), 0.0)
+    a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
+    half = n / math.sqrt(2)
+    diamond = np.hypot(np.maximum(np.abs(a) - half, 0.0), np.maximum(np.abs(b) - half, 0.0))
+    horizontal = np.maximum(np.hypot(box_x, box_y), diamond) * g.cell_m                  # [N, J, Q, P]
+    z_lo = np.maximum(level - n, g.level_min) * g.level_m
+    z_hi = np.minimum(level + n, g.level_max) * g.level_m
+    z = pts[None, None, None, :, 2]
+    dz = np.maximum(np.maximum(z_lo - z, z - z_hi), 0.0)
+    return np.hypot(horizontal, dz).min(axis=2)
+
+
+def max_rates_bps(scenario: Scenario) -> np.ndarray:
+    """``[K, N]`` rbar_k[n] >= the rate (M15) GT k can get at the end of slot n from any reachable fleet position.
+
+    M14's per-UAV term (1 - p) xi / d^2 + p |h|^2 is linear in p, with 1 - p = P_LoS <= P_LoS(90 deg) (M9 grows
+    with elevation), so it is at most max(P_LoS(90) D + (1 - P_LoS(90)) C, C) with D = xi / d_min^2 at the least
+    antenna-GT distance and C = (a_RIS M xi / (d_ur,min d_rg))^2 (|theta_bar| <= 1, M12, M13) at the least
+    antenna-RIS distance, both over the positions reachable by slot n (``least_distance_m``).
+    """
+    sc, radio, ris = scenario, scenario.radio, scenario.ris
+    r_pos = np.asarray(ris.position_m, dtype=np.float64)
+    gts = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
+    d = least_distance_m(sc, np.concatenate([gts, r_pos[None]]))                        # [N, J, K + 1]
+    d_gt, d_ur = d[..., :-1], d[..., -1:]
+    d_rg = np.linalg.norm(gts - r_pos, axis=1)                                           # [K]
+    p_los_max = float(los_probability(torch.tensor(90.0, dtype=torch.float64), radio.los_a, radio.los_b))
+    with np.errstate(divide="ignore"):
+        direct = radio.xi / d_gt ** 2
+        coherent = (ris.amplitude * sc.num_ris_elements * radio.xi / (d_ur * d_rg)) ** 2
+    coherent = np.where(ris.amplitude * sc.num_ris_elements == 0, 0.0, coherent)
+    per_uav = np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)      # [N, J, K]
+    snr = per_uav.sum(axis=1) * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    return (radio.bandwidth_hz * np.log2(1 + snr)).T
+
+
+def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None) -> float:
+    """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0,
+    sum_k tau_k[n] <= t[n] and (if ``demand_bits`` is given) sum_n tau_k[n] rbar_k[n] >= D_k, J/bit.
+
+    Charnes-Cooper: with s = 1 / (the bits) and every variable multiplied by s, the ratio becomes the LP
+    min sum_n e_n  s.t.  sum rbar tau = 1, e_n >= a_m s + b_m t_n, t_min s <= t_n <= t_max s,
+    sum_k tau_k[n] <= t_n, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is the ratio's global
+    minimum. Returns inf when the demands cannot be met (the LP is infeasible).
+    """
+    u = scenario.uavs
+    k, n = rates_bps.shape
+    a, b = slot_energy_minorant(scenario)
+    m = len(a)
+    r = rates_bps / 1e6                                                                  # Mbit/s: J/Mbit out
+    # variables: tau [K, N] (k-major), t [N], e [N], s
+    nv = k * n + 2 * n + 1
+    it, ie, js = k * n, k * n + n, k * n + 2 * n
+    slots = np.arange(n)
+    blocks = []
+    # a_m s + b_m t_n - e_n <= 0, one row per (slot, line)
+    rows = np.arange(n * m)
+    slot_of = np.repeat(slots, m)
+    blocks.append(sps.csr_matrix((np.concatenate([np.tile(a, n), np.tile(b, n), -np.ones(n * m)]),
+                                  (np.concatenate([rows, rows, rows]),
+                                   np.concatenate([np.full(n * m, js), it + slot_of, ie + slot_of]))),
+                                 shape=(n * m, nv)))
+    # t_min s - t_n <= 0 and t_n - t_max s <= 0
+    blocks.append(sps.csr_matrix((np.concatenate([np.full(n, u.slot_min_s), -np.ones(n)]),
+                                  (np.concatenate([slots, slots]), np.concatenate([np.full(n, js), it + slots]))),
+                                 shape=(n, nv)))
+    blocks.append(sps.csr_matrix((np.concatenate([np.ones(n), np.full(n, -u.slot_max_s)]),
+                                  (np.concatenate([slots, slots]), np.concatenate([it + slots, np.full(n, js)]))),
+                                 shape=(n, nv)))
+    # sum_k tau_k[n] - t_n <= 0
+    tau_cols = np.arange(k * n)
+    blocks.append(sps.csr_matrix((np.concatenate([np.ones(k * n), -np.ones(n)]),
+                                  (np.concatenate([tau_cols % n, slots]), np.concatenate([tau_cols, it + slots]))),
+                                 shape=(n, nv)))
+    if demand_bits is not None:                                  # D_k s - sum_n rbar tau <= 0
+        gts = np.arange(k)
+        blocks.append(sps.csr_matrix((np.concatenate([-r.reshape(-1), np.asarray(demand_bits) / 1e6]),
+                                      (np.concatenate([tau_cols // n, gts]), np.concatenate([tau_cols,
+                                                                                              np.full(k, js)]))),
+                                     shape=(k, nv)))
+    a_ub = sps.vstack(blocks, format="csr")
+    cost = np.zeros(nv)
+    cost[ie:ie + n] = 1.0
+    equality = sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv))
+    bounds = [(0, None)] * (k * n + n) + [(None, None)] * n + [(0, None)]
+    result = so.linprog(cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=[1.0], bounds=bounds,
+                        method="highs")
+    if result.status == 2:
+        return math.inf
+    if result.status != 0:
+        raise RuntimeError(f"bound LP: {result.message}")
+    return float(result.fun) * (1 - LP_SAFETY) / 1e6
 
 
 def energy_per_bit_bound(scenario: Scenario) -> EnergyPerBitBound:
-    """The certified lower bound on M18 for ``scenario`` (see the module docstring)."""
-    sc, radio, ris = scenario, scenario.radio, scenario.ris
-    r_pos = np.asarray(ris.position_m)
-    d_ur = _least_distance_m(sc, r_pos)
-    p_los_max = float(los_probability(torch.tensor(90.0, dtype=torch.float64), radio.los_a, radio.los_b))
-    best_gain = 0.0
-    for x, y in sc.gts.positions_m:
-        gt = np.array([x, y, 0.0])
-        direct = radio.xi / _least_distance_m(sc, gt) ** 2
-        d_rg = float(np.linalg.norm(gt - r_pos))
-        coherent = (ris.amplitude * sc.num_ris_elements * radio.xi / (d_ur * d_rg)) ** 2 if d_ur > 0 else math.inf
-        per_uav = max(p_los_max * direct + (1 - p_los_max) * coherent, coherent)
-        best_gain = max(best_gain, sc.num_uavs * per_uav)
-    snr = best_gain * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
-    r_max = radio.bandwidth_hz * math.log2(1 + snr)
-    p_min = min_propulsion_power_w(sc)
-    return EnergyPerBitBound(sc.num_uavs * p_min / r_max, p_min, r_max)
+    """The certified lower bounds on M18 for ``scenario`` (see the module docstring)."""
+    rates = max_rates_bps(scenario)
+    demands = np.asarray(scenario.gts.demand_bits, dtype=np.float64)
+    free = fractional_bound(scenario, rates, None)
+    with_demands = fractional_bound(scenario, rates, demands)
+    meetable = math.isfinite(with_demands)
+    return EnergyPerBitBound(max(with_demands, free) if meetable else free, free,
+                             min_propulsion_power_w(scenario), float(rates.max()), meetable)
