@@ -14,23 +14,22 @@ minimum (M4). Per slot:
   by a GT with a large share in every slot.
 - RIS and MA: the fleet's common profile co-phased toward the scheduled GT and the best MA position
   (``PolicySolver._actions``).
+
+This greedy schedule is the warm start of the exact schedule step (``schedule``), which keeps these moves.
 """
 
 from __future__ import annotations
-
-import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from sagin_bench.env import Actions, BatchedEnv
 from sagin_bench.physics.kinematics import HOR_MOVES, VER_MOVES, apply_moves
-from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
 
 from .heuristics import PolicySolver
 from .relaxation import ContinuousPlan
+from .schedule import Played, play
 
 _PREFER_STILL = 1e-9
 """Metres added to every move but hover / stay, so ties keep the UAV still (less energy)."""
@@ -69,25 +68,9 @@ class TrackingPolicy(PolicySolver):
         return self._actions(env, hor_miss.argmin(dim=0), ver_miss.argmin(dim=0), torch.full((j,), gt), slot)
 
 
-@dataclass(frozen=True)
-class Rounded:
-    """A rounded plan and what the environment measured while playing it (the evaluator gives the score)."""
-
-    plan: Plan
-    bits_per_gt: np.ndarray
-    """``[K]`` bits delivered (M17)."""
-    energy_j: float
-    """Total energy (M7)."""
-
-    @property
-    def energy_per_bit_j(self) -> float:
-        """M18, inf when nothing is delivered."""
-        total = float(self.bits_per_gt.sum())
-        return self.energy_j / total if total > 0 else float("inf")
-
-
-def round_plan(scenario: Scenario, continuous: ContinuousPlan, slot_bits: np.ndarray, solver: str) -> Rounded:
-    """The discrete plan that tracks ``continuous`` (see the module docstring), labelled with ``solver``.
+def round_plan(scenario: Scenario, continuous: ContinuousPlan, slot_bits: np.ndarray, solver: str) -> Played:
+    """The discrete plan that tracks ``continuous`` (see the module docstring), labelled with ``solver``, as the
+    environment played it.
 
     Args:
         scenario: the instance.
@@ -95,7 +78,5 @@ def round_plan(scenario: Scenario, continuous: ContinuousPlan, slot_bits: np.nda
         slot_bits: ``[K, N]`` bits the relaxation delivers to each GT in each slot.
         solver: the plan's ``solver`` field.
     """
-    policy = TrackingPolicy(continuous, slot_bits, np.asarray(scenario.gts.demand_bits, dtype=np.float64))
-    env = policy.play(scenario, 0)
-    plan = dataclasses.replace(env.recorded_plan(), solver=solver)
-    return Rounded(plan, env.bits_per_gt[0].numpy().copy(), float(env.energy_per_uav_j[0].sum()))
+    return play(scenario, TrackingPolicy(continuous, slot_bits, np.asarray(scenario.gts.demand_bits,
+                                                                           dtype=np.float64)), solver)

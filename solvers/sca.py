@@ -45,8 +45,8 @@ class ScaOptions:
     """Cap on subproblems solved (accepted or not)."""
     tolerance: float = 1e-4
     """Stop when an accepted step improves the phase's objective by less than this fraction."""
-    time_limit_s: float = 120.0
-    """Stop after this much wall time (the current iterate is returned)."""
+    time_limit_s: float = 3600.0
+    """Safety net: stop after this much wall time (status ``time_limit``); the budget is ``max_iterations``."""
     trust_m: float = 20.0
     """Initial trust radius on every coordinate of every position, metres."""
     trust_min_m: float = 0.25

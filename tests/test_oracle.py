@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 import torch
@@ -10,10 +12,11 @@ from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.solver import load_solver
 from sagin_bench.system import SystemModel
-from solvers.heuristics import PatrolSolver
-from solvers.oracle import best_start
+from solvers.heuristics import HoverSolver, PatrolSolver
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score
 from solvers.sca import RateTangent, ScaOptions, induced_slack, solve_sca, surrogate_induced_slack
+from solvers.schedule import ScheduleOptions, play, schedule_milp
+from solvers.starts import split_among_uavs, visiting_order
 
 from .conftest import tiny_scenario
 
@@ -32,8 +35,7 @@ def oracle_scenario():
 def tiny():
     sc = oracle_scenario()
     model = SystemModel.build(sc)
-    start_name, start = best_start(model, sc)
-    return sc, model, start
+    return sc, model, continuous_from_plan(model, PatrolSolver().solve(sc, 0, "quick").plan)
 
 
 @pytest.fixture(scope="module")
@@ -122,6 +124,8 @@ def test_oracles_round_to_feasible_plans_that_beat_every_c2_feasible_heuristic(s
         assert ev.feasible and not ev.violations
         assert ev.c2_satisfied_fraction == 1
         assert ev.energy_per_bit_j < min(meeting.values()), (oracle, ev.energy_per_bit_j, meeting)
+    # the NLP polishes the SCA's best answer and keeps the better plan
+    assert scored["nlp_oracle"].energy_per_bit_j <= scored["sca_oracle"].energy_per_bit_j
 
 
 def test_ipopt_and_sca_agree(tiny) -> None:
@@ -143,35 +147,47 @@ def test_a_failing_subproblem_is_a_status_not_a_crash(tiny, monkeypatch) -> None
     assert result.status == "trust_region"
     assert all(it.status.startswith("solver_error: clarabel exploded") for it in result.log)
     np.testing.assert_array_equal(result.plan.positions_m, start.positions_m)
-    solved = load_solver("sca_oracle").solve(sc, 0, "quick")
-    assert evaluate(sc, solved.plan).feasible and "trust_region" in solved.info.notes
+    solved = load_solver("sca_oracle").solve(sc, 0, "smoke")
+    assert evaluate(sc, solved.plan).feasible and "patrol/sca: max_iterations" in solved.info.notes
 
 
-def test_an_optimiser_that_ends_worse_than_its_start_returns_the_start(tiny) -> None:
-    from solvers.heuristics import HoverSolver
-    from solvers.oracle import Optimised, _no_worse_than
+def test_the_same_budget_gives_the_same_plan_whatever_the_clock(monkeypatch) -> None:
+    """Budgets are counts: a clock that jumps 20 s at every reading (a loaded machine) changes nothing (the
+    time-capped budgets before stopped the SCA at once here)."""
+    sc = oracle_scenario()
+    calm = load_solver("sca_oracle").solve(sc, 0, "smoke")
+    ticks = iter(range(10**9))
+    real = time.perf_counter
+    monkeypatch.setattr(time, "perf_counter", lambda: real() + 20.0 * next(ticks))
+    loaded = load_solver("sca_oracle").solve(sc, 0, "smoke")
+    for name in ("cells", "levels", "slot_s", "votes", "ma", "phases"):
+        np.testing.assert_array_equal(getattr(loaded.plan, name), getattr(calm.plan, name))
+    assert loaded.info.status == calm.info.status and loaded.info.iterations == calm.info.iterations
+    assert loaded.info.extra["stopped_by_time"] == 0
 
-    sc, model, start = tiny
-    hover = continuous_from_plan(model, HoverSolver().solve(sc, 0, "quick").plan)
-    target = np.asarray(sc.gts.demand_bits, dtype=float)
-    assert relaxed_score(model, hover).energy_per_bit_j > relaxed_score(model, start).energy_per_bit_j
-    worse = Optimised(hover, relaxed_score(model, hover), "Maximum_Iterations_Exceeded", 30)
-    kept = _no_worse_than(worse, model, start, target)
-    assert kept.plan is start and "kept the start" in kept.status and kept.iterations == 30
-    better = Optimised(start, relaxed_score(model, start), "Solve_Succeeded", 12)
-    assert _no_worse_than(better, model, hover, target) is better
+
+def test_the_schedule_milp_meets_demands_that_round_robin_misses() -> None:
+    """Hover in place with round-robin votes gives each GT half the slots; demands that need 7 of the 10 slots
+    for GT 0 and 2 for GT 1 are missed by it and met by the MILP on the same trajectory."""
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    hover = play(sc, HoverSolver(), "hover")
+    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps      # [N, K]
+    t = sc.uavs.slot_max_s
+    demands = [7 * t * float(rates[:, 0].min()), 2 * t * float(rates[:, 1].min())]
+    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
+    greedy = play(sc, HoverSolver(), "hover")
+    assert greedy.rank()[0], "round robin must miss a demand here"
+    done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
+    ev = evaluate(sc, done.played.plan)
+    assert done.status.startswith("milp") and ev.feasible and ev.c2_satisfied_fraction == 1
+    np.testing.assert_array_equal(done.played.plan.cells, greedy.plan.cells)        # the trajectory is kept
+    np.testing.assert_allclose(ev.bits_per_gt, done.played.bits_per_gt, rtol=1e-9)
 
 
-def test_a_shortfall_within_the_sca_tolerance_does_not_count_as_worse(tiny) -> None:
-    from solvers.oracle import Optimised, _no_worse_than
-    from solvers.relaxation import RelaxedScore
-
-    sc, model, start = tiny
-    before = relaxed_score(model, start)
-    target = before.bits.copy()                                  # the start meets it exactly
-    nearly = RelaxedScore(0.9 * before.energy_j, target * (1 - 1e-8), before.demand_bits)   # 1e-8 short, cheaper
-    result = Optimised(start, nearly, "converged", 3)
-    assert _no_worse_than(result, model, start, target) is result
-    short = RelaxedScore(0.9 * before.energy_j, target * (1 - 1e-3), before.demand_bits)    # really short
-    assert _no_worse_than(Optimised(start, short, "converged", 3), model, start, target).status.endswith(
-        "kept the start)")
+def test_visiting_order_is_the_shortest_path_on_a_line_and_runs_go_to_the_nearest_uav() -> None:
+    points = np.array([[0.0, 0.0], [50.0, 0.0], [10.0, 0.0], [40.0, 0.0], [20.0, 0.0], [30.0, 0.0]])
+    order = visiting_order(points)
+    assert order in ([0, 2, 4, 5, 3, 1], [1, 3, 5, 4, 2, 0])
+    tours = split_among_uavs(order, points, np.array([[60.0, 0.0], [-5.0, 0.0]]))
+    assert tours == [[1, 3, 5], [0, 2, 4]]
