@@ -1,16 +1,18 @@
 """Solve time, iterations and optimality gap of the model-based oracles, and how they grow with N and J.
 
-Each case runs a registered oracle (``sca_oracle``, ``nlp_oracle``) end to end at a budget (start,
-optimisation, rounding, repair) on one instance and scores the rounded plan with the evaluator; the gap is
-its energy per bit over the certified lower bound (docs/oracle.md; ``None`` where the bound is 0, which
-happens when the RIS lies inside the continuous hull the bound assumes reachable, as in the long-N cases).
-Cases: ``paper`` and ``dense_gts``
-instance 0, and ``paper`` instance 0 with N in {60, 120, 240} slots (J = 10) and J in {5, 10, 20} UAVs
-(N = 60; the added UAVs start where the first does; the resized cases move the RIS half a cell).
+Each case runs a registered oracle (``sca_oracle``, ``nlp_oracle``) end to end at a budget (starts, SCA,
+rounding, schedule MILP, and IPOPT for ``nlp_oracle``) on one instance and scores the plan with the
+evaluator; the gap is its energy per bit over the certified C2-aware lower bound (docs/oracle.md; ``None``
+where the bound is 0). Cases: ``paper`` and ``dense_gts`` instance 0, ``paper`` instance 0 with N in
+{120, 240} slots (J = 10) and J in {5, 20} UAVs (N = 60; the added UAVs start where the first does; the
+resized cases move the RIS half a cell), and any ``FAMILY:I`` (instance I of a family). Each row carries
+the 1-minute load average before and after it: the budgets are iteration counts, so the plan does not
+depend on the load, but the time does.
 
-    python benchmarks/oracle_speed.py --json [--budget quick] [--solvers sca_oracle,nlp_oracle] [--cases all]
+    python benchmarks/oracle_speed.py --json [--budget quick] [--solvers sca_oracle,nlp_oracle]
+        [--cases all | paper,dense_gts:0,dense_gts:1,...]
 
-Goals (issue 6, 2-core CPU, ``sca_oracle``): a ``paper`` instance in <= 30 s, a ``dense_gts`` one in <= 3 min.
+Goals (issue 13, 2-core CPU, ``sca_oracle``): a ``paper`` instance in <= 5 s, a ``dense_gts`` one in <= 30 s.
 """
 
 from __future__ import annotations
@@ -63,19 +65,23 @@ def cases() -> dict[str, Scenario]:
 
 def run_case(name: str, scenario: Scenario, solver: str, budget: str) -> dict:
     """One oracle on one instance: wall time, iterations, status, score and gap."""
+    load_before = os.getloadavg()[0]
     began = time.perf_counter()
     result = load_solver(solver).solve(scenario, 0, budget)  # type: ignore[arg-type]
     wall = time.perf_counter() - began
     ev = evaluate(scenario, result.plan)
-    bound = energy_per_bit_bound(scenario).energy_per_bit_j
+    bounds = energy_per_bit_bound(scenario)
+    bound = bounds.energy_per_bit_j
     epb = ev.energy_per_bit_j
     return {"case": name, "solver": solver, "budget": budget, "N": scenario.num_slots, "J": scenario.num_uavs,
             "K": scenario.num_gts, "wall_time_s": round(wall, 2), "iterations": result.info.iterations,
-            "status": result.info.status, "rounds": result.info.extra.get("rounds"),
+            "status": result.info.status, "start": result.info.extra.get("start"),
+            "stopped_by_time": result.info.extra.get("stopped_by_time"),
             "energy_per_bit_j": epb, "c2_satisfied_fraction": ev.c2_satisfied_fraction,
             "relaxed_energy_per_bit_j": result.info.extra.get("relaxed_energy_per_bit_j"),
             "gap": None if epb is None or bound <= 0 else epb / bound, "lower_bound_j_per_bit": bound,
-            "feasible": ev.feasible}
+            "demand_free_bound_j_per_bit": bounds.demand_free_energy_per_bit_j, "feasible": ev.feasible,
+            "load_1min_before": round(load_before, 2), "load_1min_after": round(os.getloadavg()[0], 2)}
 
 
 def main() -> None:
@@ -89,7 +95,12 @@ def main() -> None:
     torch.set_num_threads(1)
     chosen = cases()
     if args.cases != "all":
-        chosen = {k: v for k, v in chosen.items() if k in args.cases.split(",")}
+        names = args.cases.split(",")
+        for k in names:
+            if k not in chosen and not (k.count(":") == 1 and k.split(":")[1].isdigit()):
+                p.error(f"--cases: {k!r} is neither a case ({', '.join(chosen)}) nor FAMILY:INSTANCE")
+        chosen = {k: chosen[k] if k in chosen else load_scenario(k.split(":")[0], int(k.split(":")[1]))
+                  for k in names}
     rows = []
     for name, scenario in chosen.items():
         for solver in args.solvers.split(","):

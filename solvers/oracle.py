@@ -26,7 +26,7 @@ from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 from sagin_bench.system import SystemModel
 
 from .nlp import solve_nlp
-from .relaxation import ContinuousPlan, RelaxedScore, continuous_from_plan, link_state, relaxed_score
+from .relaxation import ContinuousPlan, LinkState, RelaxedScore, continuous_from_plan, link_state, relaxed_score
 from .rounding import round_plan
 from .sca import ScaOptions, solve_sca
 from .schedule import Played, ScheduleOptions, play, schedule_milp
@@ -98,13 +98,14 @@ class OracleSolver:
         for start_cls in STARTS:
             start_played = play(scenario, start_cls(), self.name)
             start = continuous_from_plan(model, start_played.plan)
-            candidates.append(Candidate(start_cls.name, start_played, relaxed_score(model, start), start,
+            start_links = link_state(model, start.positions_m[1:])
+            candidates.append(Candidate(start_cls.name, start_played, relaxed_score(model, start, start_links), start,
                                         "start", 0))
             options = ScaOptions(max_iterations=limits.sca_iterations, tolerance=limits.tolerance,
                                  time_limit_s=max(left_s(), 0.0))
-            result = solve_sca(model, start, options, target)
+            result = solve_sca(model, start, options, target, start_links)
             found = self._finish(scenario, model, f"{start_cls.name}/sca", result.plan, result.score, result.status,
-                                 len(result.log), limits, left_s())
+                                 len(result.log), limits, left_s(), result.links)
             candidates.append(found)
             optimised.append(found)
         if self.polish_with_nlp:
@@ -112,7 +113,7 @@ class OracleSolver:
             result = solve_nlp(model, best_sca.point, target, limits.nlp_iterations, max(left_s(), 1.0),
                                min(limits.tolerance, 1e-6))
             candidates.append(self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score,
-                                           result.status, result.iterations, limits, left_s()))
+                                           result.status, result.iterations, limits, left_s(), None))
         best = min(candidates, key=lambda c: c.played.rank())
         stopped_by_time = left_s() <= 0 or any("time" in c.status.lower() for c in candidates)
         relaxed = best.relaxed
@@ -132,9 +133,11 @@ class OracleSolver:
                                                        notes=notes, extra=extra))
 
     def _finish(self, scenario: Scenario, model: SystemModel, label: str, point: ContinuousPlan,
-                score: RelaxedScore, status: str, iterations: int, limits: OracleBudget, left_s: float) -> Candidate:
-        """Round ``point``'s moves (greedy schedule), then re-schedule them with the MILP."""
-        links = link_state(model, point.positions_m[1:])
+                score: RelaxedScore, status: str, iterations: int, limits: OracleBudget, left_s: float,
+                links: LinkState | None) -> Candidate:
+        """Round ``point``'s moves (greedy schedule), then re-schedule them with the MILP (``links``: the
+        point's ``link_state`` if known)."""
+        links = links if links is not None else link_state(model, point.positions_m[1:])
         greedy = round_plan(scenario, point, point.shares_s * links.rates_bps.T, self.name)
         options = ScheduleOptions(**{**limits.schedule.__dict__,
                                      "time_limit_s": min(limits.schedule.time_limit_s, max(left_s, 1.0))})

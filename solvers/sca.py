@@ -88,6 +88,8 @@ class ScaResult:
     status: str
     """``converged``, ``max_iterations``, ``time_limit``, ``trust_region`` (no improving step left) or
     ``demands_unmet`` (converged, but the relaxation could not meet every demand)."""
+    links: LinkState
+    """``link_state`` of the final iterate (kept so callers need not recompute it)."""
     log: list[ScaIteration] = field(default_factory=list)
 
 
@@ -344,7 +346,7 @@ class ScaSubproblem:
 
 
 def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | None = None,
-              target_bits: np.ndarray | None = None) -> ScaResult:
+              target_bits: np.ndarray | None = None, start_links: LinkState | None = None) -> ScaResult:
     """Run the SCA from ``start`` (feasible for the relaxation, e.g. a heuristic's plan) and return the last
     accepted iterate.
 
@@ -354,10 +356,12 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
         options: stopping rules.
         target_bits: ``[K]`` bits the subproblems must deliver; default the demands raised by
             ``options.demand_margin``.
+        start_links: ``link_state`` of ``start``, if the caller has it.
     """
     options = options or ScaOptions()
     began = time.perf_counter()
-    plan, links = start, link_state(model, start.positions_m[1:])
+    plan = start
+    links = start_links if start_links is not None else link_state(model, start.positions_m[1:])
     share_scale = math.sqrt(float(np.median(links.rates_bps.max(axis=1))) / 1e6 / float(start.slot_s.mean()))
     sub = ScaSubproblem(model, start, share_scale, options)
     score = relaxed_score(model, plan, links)
@@ -367,11 +371,12 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
     cap = np.zeros_like(score.demand_bits)              # shortfall a step may leave, against the true demands
     sub_cap = np.zeros_like(score.demand_bits)          # the same inside the subproblems, against the targets
     trust, status, history = options.trust_m, "max_iterations", []
+    tangent = RateTangent.at(model, plan.positions_m[1:], links)      # recomputed only when a step is accepted
     for iteration in range(1, options.max_iterations + 1):
         if time.perf_counter() - began > options.time_limit_s:
             status = "time_limit"
             break
-        sub.set_point(plan, RateTangent.at(model, plan.positions_m[1:], links), trust)
+        sub.set_point(plan, tangent, trust)
         tic = time.perf_counter()
         solve_status, value = sub.solve(phase, score.energy_per_bit_j * 1e3, target, sub_cap)
         solve_s = time.perf_counter() - tic
@@ -386,6 +391,7 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
             if new < old and (phase == "feasibility" or within_cap):
                 accepted, improvement = True, (old - new) / max(abs(old), 1e-300)
                 plan, links, score = cand, cand_links, cand_score
+                tangent = RateTangent.at(model, plan.positions_m[1:], links)
         history.append(ScaIteration(iteration, phase, solve_status, accepted, value, score.energy_per_bit_j,
                                     float(score.shortfall_bits.sum()), step, trust, solve_s))
         log.info("SCA %3d %-11s %-17s %-8s objective %.6g  EPB %.6g J/bit  shortfall %.4g bit  step %.3g m  "
@@ -411,7 +417,7 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
         break
     if score.shortfall_bits.sum() > feasible_tol and status in ("converged", "trust_region"):
         status = "demands_unmet"
-    return ScaResult(plan, score, status, history)
+    return ScaResult(plan, score, status, links, history)
 
 
 def _unmet(score: RelaxedScore, target_bits: np.ndarray) -> np.ndarray:

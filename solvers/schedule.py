@@ -70,6 +70,9 @@ class ScheduleOptions:
     """Candidate slots per GT (those of its best rates)."""
     energy_points: int = 12
     """Durations at which each slot's energy is interpolated."""
+    fix_integral_lp: bool = True
+    """Solve the LP relaxation first and fix the x it already makes 0/1 (exact in the other slots only: the
+    MILP is then a restriction, much faster; the plan is still played and ranked against the greedy one)."""
 
 
 @dataclass(frozen=True)
@@ -252,11 +255,21 @@ def _solve(rates: np.ndarray, kk: np.ndarray, nn: np.ndarray, grid: np.ndarray, 
     lower = np.concatenate([np.zeros(2 * c), grid[:, 0], np.full(n, -np.inf), np.zeros(k), [1.0]])
     upper = np.concatenate([np.ones(c), np.full(c, t_max), np.full(n, t_max), np.full(n, np.inf), np.full(k, np.inf),
                             [1.0]])
+    matrix = so.LinearConstraint(sps.vstack(rows, format="csr"), np.concatenate(lo), np.concatenate(hi))
+    if options.fix_integral_lp:
+        # the LP relaxation couples the slots only through the K demand rows, so at a vertex most slots'
+        # x are already 0/1: fix those, and branch on the others
+        relaxed = so.milp(cost, constraints=matrix, bounds=so.Bounds(lower, upper),
+                          options={"time_limit": time_limit_s, "presolve": True, "disp": DISP})
+        if relaxed.x is not None:
+            x_lp = relaxed.x[ix:ix + c]
+            fractional_slots = np.unique(nn[np.abs(x_lp - np.round(x_lp)) > 1e-6])
+            fixed = ~np.isin(nn, fractional_slots)
+            lower[ix:ix + c] = np.where(fixed, np.round(x_lp), 0.0)
+            upper[ix:ix + c] = np.where(fixed, np.round(x_lp), 1.0)
     integrality = np.zeros(nv)
     integrality[ix:ix + c] = 1
-    result = so.milp(cost, constraints=so.LinearConstraint(sps.vstack(rows, format="csr"), np.concatenate(lo),
-                                                           np.concatenate(hi)),
-                     integrality=integrality, bounds=so.Bounds(lower, upper),
+    result = so.milp(cost, constraints=matrix, integrality=integrality, bounds=so.Bounds(lower, upper),
                      options={"node_limit": options.node_limit, "mip_rel_gap": options.mip_rel_gap,
                               "time_limit": time_limit_s, "presolve": True, "disp": DISP})
     if result.x is None:
