@@ -51,7 +51,7 @@ class OracleBudget:
 ORACLE_BUDGETS: dict[str, OracleBudget] = {
     "smoke": OracleBudget(sca_iterations=1, nlp_iterations=10, tolerance=1e-3,
                           schedule=ScheduleOptions(dinkelbach_rounds=1, node_limit=1, mip_rel_gap=1e-2)),
-    "quick": OracleBudget(sca_iterations=5, nlp_iterations=60, tolerance=1e-3,
+    "quick": OracleBudget(sca_iterations=5, nlp_iterations=300, tolerance=1e-3,
                           schedule=ScheduleOptions(dinkelbach_rounds=2, node_limit=50, mip_rel_gap=2e-3)),
     "full": OracleBudget(sca_iterations=40, nlp_iterations=300, tolerance=1e-4, safety_time_s=14400.0,
                          schedule=ScheduleOptions(dinkelbach_rounds=6, node_limit=2000, mip_rel_gap=1e-4)),
