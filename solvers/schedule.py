@@ -43,7 +43,6 @@ from sagin_bench.system import SystemModel
 from .heuristics import PolicySolver
 from .relaxation import continuous_from_plan, link_state
 
-DISP = False
 SHORTFALL_WEIGHT = 1e3
 """W: the weight of the relative shortfall against the Dinkelbach objective scaled by the greedy plan's energy."""
 
@@ -180,28 +179,28 @@ def schedule_milp(scenario: Scenario, model: SystemModel, greedy: Played, option
     t_lo = np.minimum(kinematic_minimum_s(model, plan), u.slot_max_s)
     grid = t_lo[:, None] + (u.slot_max_s - t_lo)[:, None] * np.linspace(0.0, 1.0, options.energy_points)[None]
     energy = slot_energy_curve_j(model, plan, grid)                                     # [N, G]
-    best, status, milps = greedy, "greedy", 0
+    best, milps, stopped_by_time = greedy, 0, False
     price = greedy.energy_per_bit_j * 1e6 if np.isfinite(greedy.energy_per_bit_j) else 0.0   # J/Mbit
     began = time.perf_counter()
     for _ in range(options.dinkelbach_rounds):
         left = options.time_limit_s - (time.perf_counter() - began)
         if left <= 0:
-            status += " (time_limit)"
+            stopped_by_time = True
             break
         choice = _solve(rates, kk, nn, grid, energy, greedy, price, options, left)
         milps += 1
         if choice is None:
             break
         gts, slot_s, hit_time = choice
-        if hit_time:
-            status = "milp (time_limit)"
+        stopped_by_time = stopped_by_time or hit_time
         played = play(scenario, ReplayPolicy(plan.cells, plan.levels, gts, slot_s), solver)
         if played.rank() < best.rank():
-            best, status = played, "milp" + (" (time_limit)" if hit_time else "")
+            best = played
         new_price = played.energy_per_bit_j * 1e6
         if played.rank()[0] or abs(new_price - price) <= options.tolerance * price:
             break                               # C2 missed (a new price would not help), or Dinkelbach converged
         price = new_price
+    status = ("greedy" if best is greedy else "milp") + (" (time_limit)" if stopped_by_time else "")
     return Scheduled(best, status, milps)
 
 
@@ -260,7 +259,7 @@ def _solve(rates: np.ndarray, kk: np.ndarray, nn: np.ndarray, grid: np.ndarray, 
         # the LP relaxation couples the slots only through the K demand rows, so at a vertex most slots'
         # x are already 0/1: fix those, and branch on the others
         relaxed = so.milp(cost, constraints=matrix, bounds=so.Bounds(lower, upper),
-                          options={"time_limit": time_limit_s, "presolve": True, "disp": DISP})
+                          options={"time_limit": time_limit_s, "presolve": True})
         if relaxed.x is not None:
             x_lp = relaxed.x[ix:ix + c]
             fractional_slots = np.unique(nn[np.abs(x_lp - np.round(x_lp)) > 1e-6])
@@ -271,7 +270,7 @@ def _solve(rates: np.ndarray, kk: np.ndarray, nn: np.ndarray, grid: np.ndarray, 
     integrality[ix:ix + c] = 1
     result = so.milp(cost, constraints=matrix, integrality=integrality, bounds=so.Bounds(lower, upper),
                      options={"node_limit": options.node_limit, "mip_rel_gap": options.mip_rel_gap,
-                              "time_limit": time_limit_s, "presolve": True, "disp": DISP})
+                              "time_limit": time_limit_s, "presolve": True})
     if result.x is None:
         return None
     x = result.x[ix:ix + c]
