@@ -30,7 +30,7 @@ import pyarrow as pa
 from scipy import stats
 
 from .errors import InputError
-from .evaluate import Evaluation
+from .evaluate import Evaluation, relative_shortfall
 from .plan import Plan
 from .scenario import Scenario, family_names, load_scenario
 from .scenario.model import NAME_PATTERN
@@ -77,14 +77,6 @@ def config_hash(scenario: Scenario, solver: str, budget: str) -> str:
     """A short hash of everything that determines a job's result apart from the seed and code version."""
     payload = json.dumps({"scenario": scenario.to_json_dict(), "solver": solver, "budget": budget}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:16]
-
-
-def relative_shortfall(bits_per_gt: Sequence[float], demand_bits: Sequence[float]) -> float:
-    """Mean over the K GTs of max(0, D_k - b_k) / D_k (C2's shortfall relative to each demand, dimensionless):
-    0 when every demand is met, 1 when no bit is delivered; a GT with D_k = 0 contributes 0."""
-    bits, demand = np.asarray(bits_per_gt, dtype=float), np.asarray(demand_bits, dtype=float)
-    short = np.divide(np.maximum(demand - bits, 0.0), demand, out=np.zeros_like(demand), where=demand > 0)
-    return float(short.mean()) if len(short) else 0.0
 
 
 def evaluation_columns(ev: Evaluation, demand_bits: Sequence[float]) -> dict[str, Any]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +30,7 @@ from ..scenario import Scenario
 from ..system import SystemModel
 from .constraints import REL_TOL, Violation, check_constraints
 
-__all__ = ["REL_TOL", "Evaluation", "Violation", "evaluate"]
+__all__ = ["REL_TOL", "Evaluation", "Violation", "evaluate", "relative_shortfall"]
 
 
 @dataclass(frozen=True)
@@ -173,3 +174,10 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
         return ev
     return dataclasses.replace(ev, feasible=False, undefined=undefined)   # a non-finite score is never feasible
 
+
+def relative_shortfall(bits_per_gt: Sequence[float], demand_bits: Sequence[float]) -> float:
+    """Mean over the K GTs of max(0, D_k - b_k) / D_k (C2's shortfall relative to each demand, dimensionless):
+    0 when every demand is met, 1 when no bit is delivered; a GT with D_k = 0 contributes 0."""
+    bits, demand = np.asarray(bits_per_gt, dtype=float), np.asarray(demand_bits, dtype=float)
+    short = np.divide(np.maximum(demand - bits, 0.0), demand, out=np.zeros_like(demand), where=demand > 0)
+    return float(short.mean()) if len(short) else 0.0
