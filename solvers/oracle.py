@@ -1,10 +1,11 @@
 """The model-based family as solvers: ``sca_oracle`` (CVXPY + Clarabel) and ``nlp_oracle`` (CasADi + IPOPT).
 
-Per start (``starts.STARTS``: tour, patrol, a TSP visiting order), the SCA optimises the relaxation
-(``relaxation``) for a fixed number of iterations; its answer's moves are rounded through the environment
-(``rounding``), and the exact schedule step (``schedule``) re-chooses each slot's GT and duration on that
-trajectory by a MILP. ``nlp_oracle`` then runs IPOPT, for a capped number of iterations, from the best
-SCA answer, and rounds and schedules that too. Every candidate (the starts' own plans included) has been
+Every start (``starts.STARTS``: tour, patrol, a TSP visiting order) gets a few SCA iterations on the
+relaxation (``relaxation``); the start whose iterate is best under the feasibility-first rule (on the
+relaxed score) goes on for the rest of the iteration budget. Its answer's moves are rounded through the
+environment (``rounding``), and the exact schedule step (``schedule``) re-chooses each slot's GT and
+duration on that trajectory by a MILP. ``nlp_oracle`` then runs IPOPT, for a capped number of iterations,
+from that SCA answer, and rounds and schedules that too. Every candidate (the starts' own plans included) has been
 played through the environment; the best under the feasibility-first rule (C2 met, then the smaller
 relative shortfall, then energy per bit) is returned, and the runner scores it with the evaluator.
 
@@ -16,11 +17,14 @@ a local optimum of a restricted model (docs/oracle.md), neither a bound nor a sc
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from sagin_bench.evaluate import relative_shortfall
+from sagin_bench.results import feasibility_first_key
 from sagin_bench.scenario import Scenario
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 from sagin_bench.system import SystemModel
@@ -28,7 +32,7 @@ from sagin_bench.system import SystemModel
 from .nlp import solve_nlp
 from .relaxation import ContinuousPlan, LinkState, RelaxedScore, continuous_from_plan, link_state, relaxed_score
 from .rounding import round_plan
-from .sca import ScaOptions, solve_sca
+from .sca import ScaOptions, ScaRun
 from .schedule import Played, ScheduleOptions, play, schedule_milp
 from .starts import STARTS
 
@@ -37,23 +41,33 @@ from .starts import STARTS
 class OracleBudget:
     """What an oracle may do: counts and tolerances only, plus the safety net."""
 
+    screen_iterations: int
+    """SCA subproblems every start gets before the best one is chosen."""
     sca_iterations: int
-    """SCA subproblems per start."""
+    """SCA subproblems of the chosen start, its screening ones included (``screen_iterations`` or more)."""
     nlp_iterations: int
-    """IPOPT iterations from the SCA's answer (``nlp_oracle``)."""
+    """IPOPT iterations from the SCA's answer (``nlp_oracle``), at most."""
     tolerance: float
     """The SCA's stopping tolerance (relative improvement of an accepted step)."""
+    nlp_work: float = math.inf
+    """IPOPT iterations times N J K at most: an IPOPT iteration's cost grows with the instance, so large
+    instances get proportionally fewer iterations (``nlp_iteration_cap``)."""
+    gts_per_slot: int | None = None
+    """The SCA's time shares only for the strongest (GT, slot) pairs (``ScaOptions.gts_per_slot``); None: all."""
+    slots_per_gt: int | None = None
     schedule: ScheduleOptions = field(default_factory=ScheduleOptions)
     safety_time_s: float = 3600.0
     """Wall-time safety net for the whole solve; a hit is recorded, never expected."""
 
 
 ORACLE_BUDGETS: dict[str, OracleBudget] = {
-    "smoke": OracleBudget(sca_iterations=1, nlp_iterations=10, tolerance=1e-3,
+    "smoke": OracleBudget(screen_iterations=1, sca_iterations=1, nlp_iterations=10, tolerance=1e-3,
                           schedule=ScheduleOptions(dinkelbach_rounds=1, node_limit=1, mip_rel_gap=1e-2)),
-    "quick": OracleBudget(sca_iterations=5, nlp_iterations=300, tolerance=1e-3,
+    "quick": OracleBudget(screen_iterations=3, sca_iterations=6, nlp_iterations=300, nlp_work=1.08e6,
+                          tolerance=1e-3, gts_per_slot=8, slots_per_gt=12,
                           schedule=ScheduleOptions(dinkelbach_rounds=2, node_limit=50, mip_rel_gap=2e-3)),
-    "full": OracleBudget(sca_iterations=40, nlp_iterations=300, tolerance=1e-4, safety_time_s=14400.0,
+    "full": OracleBudget(screen_iterations=40, sca_iterations=40, nlp_iterations=300, tolerance=1e-4,
+                         safety_time_s=14400.0,
                          schedule=ScheduleOptions(dinkelbach_rounds=6, node_limit=2000, mip_rel_gap=1e-4)),
 }
 
@@ -73,13 +87,27 @@ class Candidate:
     iterations: int
 
 
+def relaxed_rank(score: RelaxedScore) -> tuple[float, float, float]:
+    """The feasibility-first key (``results.feasibility_first_key``) of a relaxed score, which picks the start
+    the SCA goes on with."""
+    met = bool((score.bits >= score.demand_bits).all())
+    return feasibility_first_key(float(met), relative_shortfall(score.bits, score.demand_bits),
+                                 score.energy_per_bit_j)
+
+
+def nlp_iteration_cap(scenario: Scenario, limits: OracleBudget) -> int:
+    """IPOPT's iteration cap on ``scenario``: ``limits.nlp_iterations``, or fewer where ``limits.nlp_work``
+    divided by N J K is smaller (at least 1)."""
+    size = scenario.slots * scenario.num_uavs * scenario.num_gts
+    return int(max(1, min(limits.nlp_iterations, limits.nlp_work // size)))
+
+
 class OracleSolver:
     """Starts, SCA, rounding, schedule MILP (and IPOPT for ``nlp_oracle``): the shared driver of the two oracles."""
 
     name = "sca_oracle"
     family = "model-based"
     information: Information = "centralised"
-    family = "model-based"
     seeded = False
     """Deterministic: the runner runs one seed."""
     polish_with_nlp = False
@@ -95,23 +123,28 @@ class OracleSolver:
             return limits.safety_time_s - (time.perf_counter() - began)
 
         candidates: list[Candidate] = []
-        optimised: list[Candidate] = []
+        runs: list[tuple[str, ScaRun]] = []
+        options = ScaOptions(max_iterations=limits.sca_iterations, tolerance=limits.tolerance,
+                             time_limit_s=limits.safety_time_s, gts_per_slot=limits.gts_per_slot,
+                             slots_per_gt=limits.slots_per_gt)
         for start_cls in STARTS:
             start_played = play(scenario, start_cls(), self.name)
             start = continuous_from_plan(model, start_played.plan)
             start_links = link_state(model, start.positions_m[1:])
             candidates.append(Candidate(start_cls.name, start_played, relaxed_score(model, start, start_links), start,
                                         "start", 0))
-            options = ScaOptions(max_iterations=limits.sca_iterations, tolerance=limits.tolerance,
-                                 time_limit_s=max(left_s(), 0.0))
-            result = solve_sca(model, start, options, target, start_links)
-            found = self._finish(scenario, model, f"{start_cls.name}/sca", result.plan, result.score, result.status,
-                                 len(result.log), limits, left_s(), result.links)
-            candidates.append(found)
-            optimised.append(found)
+            run = ScaRun(model, start, options, target, start_links)
+            runs.append((start_cls.name, run.advance(limits.screen_iterations)))
+        label, chosen = min(runs, key=lambda r: relaxed_rank(r[1].score))
+        chosen.advance(limits.sca_iterations - len(chosen.history))
+        result = chosen.result()
+        spent = sum(len(r.history) for _, r in runs)                 # subproblems solved, screening included
+        best_sca = self._finish(scenario, model, f"{label}/sca", result.plan, result.score, result.status, spent,
+                                limits, left_s(), result.links)
+        candidates.append(best_sca)
         if self.polish_with_nlp:
-            best_sca = min(optimised, key=lambda c: c.played.rank())
-            result = solve_nlp(model, best_sca.point, target, limits.nlp_iterations, max(left_s(), 1.0),
+            iterations = nlp_iteration_cap(scenario, limits)
+            result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),
                                min(limits.tolerance, 1e-6))
             candidates.append(self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score,
                                            result.status, result.iterations, limits, left_s(), None))
@@ -124,7 +157,7 @@ class OracleSolver:
             "relaxed_energy_j": relaxed.energy_j,
             "relaxed_shortfall_bits": float(relaxed.shortfall_bits.sum()),
             "start": best.label, "stopped_by_time": int(stopped_by_time)}
-        tried = "; ".join(f"{c.label}: {c.status}, C2 {'met' if not c.played.rank()[0] else 'missed'}, "
+        tried = "; ".join(f"{c.label}: {c.status}, C2 {'met' if c.played.c2_met else 'missed'}, "
                           f"{c.played.energy_per_bit_j * 1e6:.2f} uJ/bit" for c in candidates)
         notes = (f"{self.name}: best of {len(candidates)} candidates is {best.label} ({tried}); relaxed objective "
                  f"in solver_relaxed_* (a local optimum of a restricted model, neither a bound nor a score)")

@@ -144,3 +144,18 @@ def relaxed_score(model: SystemModel, plan: ContinuousPlan, links: LinkState | N
     bits = (plan.shares_s * links.rates_bps.T).sum(axis=1)
     demands = np.asarray(model.scenario.gts.demand_bits, dtype=np.float64)
     return RelaxedScore(energy, bits, demands)
+
+
+def strongest_pairs(rates: np.ndarray, gts_per_slot: int | None, slots_per_gt: int | None) -> np.ndarray:
+    """``[K, N]`` which (GT, slot) pairs a restricted schedule may use: in every slot the ``gts_per_slot`` GTs
+    of the largest rate, and for every GT its ``slots_per_gt`` slots of the largest rate (``rates`` ``[K, N]``,
+    any unit; ties by index). None keeps every pair."""
+    k, n = rates.shape
+    if gts_per_slot is None or slots_per_gt is None:
+        return np.ones((k, n), dtype=bool)
+    keep = np.zeros((k, n), dtype=bool)
+    top_gts = np.argsort(-rates, axis=0, kind="stable")[:gts_per_slot]                # [C, N]
+    keep[top_gts, np.arange(n)[None]] = True
+    top_slots = np.argsort(-rates, axis=1, kind="stable")[:, :slots_per_gt]            # [K, S]
+    keep[np.arange(k)[:, None], top_slots] = True
+    return keep

@@ -30,7 +30,7 @@ import scipy.sparse as sps
 
 from sagin_bench.system import SystemModel
 
-from .relaxation import ContinuousPlan, LinkState, RelaxedScore, link_state, relaxed_score
+from .relaxation import ContinuousPlan, LinkState, RelaxedScore, link_state, relaxed_score, strongest_pairs
 
 OK_STATUSES = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
 log = logging.getLogger(__name__)
@@ -58,6 +58,12 @@ class ScaOptions:
     demand_margin: float = 0.03
     """The subproblems deliver the demands raised by this fraction: room for the frozen factors' error (a
     step is accepted only if the true demands still hold) and for the rounding's losses."""
+    gts_per_slot: int | None = None
+    """Time shares only for the (GT, slot) pairs of ``relaxation.strongest_pairs`` at the start (these GTs
+    per slot, and ``slots_per_gt`` slots per GT, by the start's rates) and those the start already uses;
+    the other shares are 0. None: every pair (the full relaxation). Most of a subproblem's rows are per
+    pair, so on many GTs this restriction is what makes an iteration cheap."""
+    slots_per_gt: int | None = None
 
 
 @dataclass(frozen=True)
@@ -200,7 +206,9 @@ class ScaSubproblem:
     kJ, Mbit, Mbit/s, so every number the solver sees is O(1e-3 .. 1e3).
     """
 
-    def __init__(self, model: SystemModel, start: ContinuousPlan, share_scale: float, options: ScaOptions) -> None:
+    def __init__(self, model: SystemModel, start: ContinuousPlan, share_scale: float, options: ScaOptions,
+                 pairs: np.ndarray) -> None:
+        """``pairs``: ``[K, N]`` the (GT, slot) pairs that may get a time share."""
         sc = model.scenario
         g, fleet, rotor = sc.grid, sc.uavs, model.rotor
         n, j, k = start.slot_s.shape[0], sc.num_uavs, sc.num_gts
@@ -218,8 +226,10 @@ class ScaSubproblem:
         induced, induced_aux, climb = cp.Variable((n, j), nonneg=True), cp.Variable((n, j), nonneg=True), \
             cp.Variable((n, j), nonneg=True)
         sq, tangent = cp.Variable((n, j), nonneg=True), cp.Variable((n, j), nonneg=True)
-        self.tau = cp.Variable((k, n), nonneg=True, name="shares")
-        rho, bits = cp.Variable((k, n)), cp.Variable((k, n))
+        self.pair_gt, self.pair_slot = np.nonzero(pairs)                                  # [P] each, (k, n) order
+        m = len(self.pair_gt)
+        self.tau = cp.Variable(m, nonneg=True, name="shares")
+        rho, bits = cp.Variable(m), cp.Variable(m)
         self.shortfall = cp.Variable(k, nonneg=True)
 
         moves = [p - cp.vstack([start_scaled[None, :, a], p[:-1]]) for a, p in enumerate(self.pos)]
@@ -234,18 +244,20 @@ class ScaSubproblem:
         self.move_l = [cp.Parameter((n, j)) for _ in range(2)]
         self.slack_l = cp.Parameter((n, j), nonneg=True)
         self.slack_const = cp.Parameter((n, j))
-        nkj = n * k * j
-        self.coef_sq = cp.Parameter(nkj, nonpos=True)
-        self.coef_pos = [cp.Parameter(nkj) for _ in range(3)]
-        self.rate_const = cp.Parameter(k * n)
-        self.sum_l = cp.Parameter((k, n), nonneg=True)
-        self.sum_l_sq = cp.Parameter((k, n), nonneg=True)
+        self.coef_sq = cp.Parameter(m * j, nonpos=True)
+        self.coef_pos = [cp.Parameter(m * j) for _ in range(3)]
+        self.rate_const = cp.Parameter(m)
+        self.sum_l = cp.Parameter(m, nonneg=True)
+        self.sum_l_sq = cp.Parameter(m, nonneg=True)
         self.price = cp.Parameter(nonneg=True)
         self.shortfall_cap = cp.Parameter(k, nonneg=True)
 
-        # rate rows: flat (k, n) <- sum_j coef[(k, n, j)] * value[(n, j)]
-        repeat = sps.vstack([sps.identity(n * j, format="csr")] * k, format="csr")          # (k,n,j) <- (n,j)
-        collapse = sps.kron(sps.identity(k * n), np.ones((1, j)), format="csr")
+        # rate rows: pair p <- sum_j coef[(p, j)] * value[(n_p, j)]
+        ones = lambda rows, cols, shape: sps.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=shape)  # noqa: E731
+        repeat = ones(np.arange(m * j), (self.pair_slot[:, None] * j + np.arange(j)).reshape(-1), (m * j, n * j))
+        collapse = sps.kron(sps.identity(m), np.ones((1, j)), format="csr")
+        per_slot = ones(self.pair_slot, np.arange(m), (n, m))                              # slot <- its pairs
+        per_gt = ones(self.pair_gt, np.arange(m), (k, m))                                  # GT <- its pairs
         flat = lambda e: cp.vec(e, order="C")  # noqa: E731 - local shorthand
         rate_lb = self.rate_const + collapse @ (cp.multiply(self.coef_sq, repeat @ flat(sq)) + sum(
             cp.multiply(c, repeat @ flat(p)) for c, p in zip(self.coef_pos, self.pos, strict=True)))
@@ -271,10 +283,10 @@ class ScaSubproblem:
             tangent <= tangent_rhs,                                                          # parameters: linear rows
             _rotated_soc(induced_aux, tangent, np.ones((n, j))),                            # aux^2 <= tangent
             cp.SOC(flat(sq) + 1, cp.vstack([2 * flat(p) for p in self.pos] + [flat(sq) - 1]), axis=0),
-            cp.sum(self.tau, axis=0) <= t,
-            cp.vec(rho, order="C") <= rate_lb,
+            per_slot @ self.tau <= t,
+            rho <= rate_lb,
             bits <= (2 * cp.multiply(self.sum_l, s) - self.sum_l_sq) / 4 - cp.square(d) / 4,
-            cp.sum(bits, axis=1) + self.shortfall >= self.target,
+            per_gt @ bits + self.shortfall >= self.target,
         ]
         energy_kj = (rotor.P0_w * (j * cp.sum(t) + 3 * ell**2 / rotor.U_tip_mps**2 * cp.sum(upper))
                      + rotor.P1_w * cp.sum(induced)
@@ -308,15 +320,15 @@ class ScaSubproblem:
         sv = tangent.slope_v * ell**2 / 1e6
         wt = (tangent.gt_target_m - self.origin_m) / ell
         rt = (tangent.ris_target_m - self.origin_m) / ell
-        to_knj = lambda a: np.ascontiguousarray(np.moveaxis(a, 1, 0)).reshape(-1)  # noqa: E731 - [N,K,J] -> (k,n,j)
-        self.coef_sq.value = to_knj(-(su + sv))
+        kk, nn = self.pair_gt, self.pair_slot
+        per_pair = lambda a: a[nn, kk].reshape(-1)  # noqa: E731 - [N, K, J] -> (p, j), or [N, K] -> p
+        self.coef_sq.value = per_pair(-(su + sv))
         for a in range(3):
-            self.coef_pos[a].value = to_knj(2 * (su * wt[..., a] + sv * rt[..., a]))
+            self.coef_pos[a].value = per_pair(2 * (su * wt[..., a] + sv * rt[..., a]))
         const = tangent.rate_bps / 1e6 - (su * ((wt**2).sum(-1) - tangent.u / ell**2)
                                           + sv * ((rt**2).sum(-1) - tangent.v / ell**2)).sum(-1)   # [N, K]
-        self.rate_const.value = const.T.reshape(-1)
-        rate_mbps = tangent.rate_bps.T / 1e6                                                 # [K, N]
-        sums = self.c_share * plan.shares_s + rate_mbps / self.c_share
+        self.rate_const.value = per_pair(const)
+        sums = self.c_share * plan.shares_s[kk, nn] + per_pair(tangent.rate_bps / 1e6) / self.c_share
         self.sum_l.value = sums
         self.sum_l_sq.value = sums**2
 
@@ -339,16 +351,17 @@ class ScaSubproblem:
         ell = self.length_m
         pos = np.stack([p.value for p in self.pos], axis=-1) * ell + self.origin_m          # [N, J, 3]
         t = np.asarray(self.t.value, dtype=np.float64)
-        tau = np.maximum(np.asarray(self.tau.value, dtype=np.float64), 0.0)
+        tau = np.zeros((self.shape[2], self.shape[0]))
+        tau[self.pair_gt, self.pair_slot] = np.maximum(np.asarray(self.tau.value, dtype=np.float64), 0.0)
         over = tau.sum(axis=0) / t
         tau = tau / np.maximum(over, 1.0)
         return ContinuousPlan(np.concatenate([self.start_m[None], pos]), t, tau)
 
 
-def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | None = None,
-              target_bits: np.ndarray | None = None, start_links: LinkState | None = None) -> ScaResult:
-    """Run the SCA from ``start`` (feasible for the relaxation, e.g. a heuristic's plan) and return the last
-    accepted iterate.
+class ScaRun:
+    """The SCA from one start (feasible for the relaxation, e.g. a heuristic's plan), advanced a number of
+    iterations at a time (``advance``), so a caller can screen several starts for a few iterations and go on
+    with the best; ``result`` is the last accepted iterate.
 
     Args:
         model: the instance (float64).
@@ -358,66 +371,108 @@ def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | N
             ``options.demand_margin``.
         start_links: ``link_state`` of ``start``, if the caller has it.
     """
-    options = options or ScaOptions()
-    began = time.perf_counter()
-    plan = start
-    links = start_links if start_links is not None else link_state(model, start.positions_m[1:])
-    share_scale = math.sqrt(float(np.median(links.rates_bps.max(axis=1))) / 1e6 / float(start.slot_s.mean()))
-    sub = ScaSubproblem(model, start, share_scale, options)
-    score = relaxed_score(model, plan, links)
-    target = score.demand_bits * (1.0 + options.demand_margin) if target_bits is None else target_bits
-    feasible_tol = 1e-6 * (float(score.demand_bits.sum()) or 1.0)
-    phase = "feasibility" if _unmet(score, target).sum() > feasible_tol else "efficiency"
-    cap = np.zeros_like(score.demand_bits)              # shortfall a step may leave, against the true demands
-    sub_cap = np.zeros_like(score.demand_bits)          # the same inside the subproblems, against the targets
-    trust, status, history = options.trust_m, "max_iterations", []
-    tangent = RateTangent.at(model, plan.positions_m[1:], links)      # recomputed only when a step is accepted
-    for iteration in range(1, options.max_iterations + 1):
-        if time.perf_counter() - began > options.time_limit_s:
-            status = "time_limit"
-            break
-        sub.set_point(plan, tangent, trust)
+
+    def __init__(self, model: SystemModel, start: ContinuousPlan, options: ScaOptions | None = None,
+                 target_bits: np.ndarray | None = None, start_links: LinkState | None = None) -> None:
+        self.model, self.options = model, options or ScaOptions()
+        self.began = time.perf_counter()
+        self.plan = start
+        self.links = start_links if start_links is not None else link_state(model, start.positions_m[1:])
+        share_scale = math.sqrt(float(np.median(self.links.rates_bps.max(axis=1))) / 1e6
+                                / float(start.slot_s.mean()))
+        pairs = strongest_pairs(self.links.rates_bps.T, self.options.gts_per_slot, self.options.slots_per_gt)
+        self.sub = ScaSubproblem(model, start, share_scale, self.options, pairs | (start.shares_s > 0))
+        self.score = relaxed_score(model, start, self.links)
+        demand = self.score.demand_bits
+        self.target = demand * (1.0 + self.options.demand_margin) if target_bits is None else target_bits
+        self.feasible_tol = 1e-6 * (float(demand.sum()) or 1.0)
+        self.phase = "feasibility" if _unmet(self.score, self.target).sum() > self.feasible_tol else "efficiency"
+        self.cap = np.zeros_like(demand)          # shortfall a step may leave, against the true demands
+        self.sub_cap = np.zeros_like(demand)      # the same inside the subproblems, against the targets
+        self.trust = self.options.trust_m
+        self.status: str | None = None
+        """None while the run may go on; then its final status (see ``ScaResult.status``)."""
+        self.history: list[ScaIteration] = []
+        self.tangent = RateTangent.at(model, start.positions_m[1:], self.links)   # recomputed on acceptance
+
+    @property
+    def done(self) -> bool:
+        """Whether the run has stopped (converged, no step left, or a cap reached)."""
+        return self.status is not None
+
+    def advance(self, iterations: int) -> ScaRun:
+        """Solve up to ``iterations`` more subproblems (fewer if the run stops or ``options.max_iterations``
+        subproblems have been solved in all)."""
+        for _ in range(iterations):
+            if self.done:
+                break
+            if len(self.history) >= self.options.max_iterations:
+                self.status = "max_iterations"
+            elif time.perf_counter() - self.began > self.options.time_limit_s:
+                self.status = "time_limit"
+            else:
+                self._iterate()
+        return self
+
+    def result(self) -> ScaResult:
+        """The last accepted iterate, its exact relaxed score, the status and the log."""
+        status = self.status or "max_iterations"
+        if self.score.shortfall_bits.sum() > self.feasible_tol and status in ("converged", "trust_region"):
+            status = "demands_unmet"
+        return ScaResult(self.plan, self.score, status, self.links, list(self.history))
+
+    def _iterate(self) -> None:
+        """One subproblem: solve it, accept the step if the exact relaxed merit improves, adapt the trust
+        radius and the phase, and set ``status`` if the run has converged."""
+        model, options, score = self.model, self.options, self.score
+        self.sub.set_point(self.plan, self.tangent, self.trust)
         tic = time.perf_counter()
-        solve_status, value = sub.solve(phase, score.energy_per_bit_j * 1e3, target, sub_cap)
+        solve_status, value = self.sub.solve(self.phase, score.energy_per_bit_j * 1e3, self.target, self.sub_cap)
         solve_s = time.perf_counter() - tic
         accepted, improvement, step = False, 0.0, math.nan
         if solve_status in OK_STATUSES:
-            cand = sub.candidate()
-            step = float(np.abs(cand.positions_m - plan.positions_m).max())
+            cand = self.sub.candidate()
+            step = float(np.abs(cand.positions_m - self.plan.positions_m).max())
             cand_links = link_state(model, cand.positions_m[1:])
             cand_score = relaxed_score(model, cand, cand_links)
-            old, new = _merit(phase, score, target), _merit(phase, cand_score, target)
-            within_cap = bool((cand_score.shortfall_bits <= cap + feasible_tol).all())
-            if new < old and (phase == "feasibility" or within_cap):
+            old, new = _merit(self.phase, score, self.target), _merit(self.phase, cand_score, self.target)
+            within_cap = bool((cand_score.shortfall_bits <= self.cap + self.feasible_tol).all())
+            if new < old and (self.phase == "feasibility" or within_cap):
                 accepted, improvement = True, (old - new) / max(abs(old), 1e-300)
-                plan, links, score = cand, cand_links, cand_score
-                tangent = RateTangent.at(model, plan.positions_m[1:], links)
-        history.append(ScaIteration(iteration, phase, solve_status, accepted, value, score.energy_per_bit_j,
-                                    float(score.shortfall_bits.sum()), step, trust, solve_s))
+                self.plan, self.links, self.score = cand, cand_links, cand_score
+                self.tangent = RateTangent.at(model, cand.positions_m[1:], cand_links)
+        self.history.append(ScaIteration(len(self.history) + 1, self.phase, solve_status, accepted, value,
+                                         self.score.energy_per_bit_j, float(self.score.shortfall_bits.sum()), step,
+                                         self.trust, solve_s))
         log.info("SCA %3d %-11s %-17s %-8s objective %.6g  EPB %.6g J/bit  shortfall %.4g bit  step %.3g m  "
-                 "trust %.3g m  %.2f s", iteration, phase, solve_status, "accepted" if accepted else "rejected",
-                 value, score.energy_per_bit_j, score.shortfall_bits.sum(), step, trust, solve_s)
+                 "trust %.3g m  %.2f s", len(self.history), self.phase, solve_status,
+                 "accepted" if accepted else "rejected", value, self.score.energy_per_bit_j,
+                 self.score.shortfall_bits.sum(), step, self.trust, solve_s)
         if accepted:
-            trust = min(2.0 * trust, options.trust_max_m)
-            if phase == "feasibility" and _unmet(score, target).sum() <= feasible_tol:
-                phase = "efficiency"
-                continue
+            self.trust = min(2.0 * self.trust, options.trust_max_m)
+            if self.phase == "feasibility" and _unmet(self.score, self.target).sum() <= self.feasible_tol:
+                self.phase = "efficiency"
+                return
             if improvement >= options.tolerance:
-                continue
+                return
         else:
-            trust *= 0.5
-            if trust >= options.trust_min_m:
-                continue
+            self.trust *= 0.5
+            if self.trust >= options.trust_min_m:
+                return
         # converged (small accepted step) or no improving step inside the smallest trust region
-        if phase == "feasibility":
-            phase, cap, sub_cap = "efficiency", score.shortfall_bits.copy(), _unmet(score, target)
-            trust = options.trust_m
-            continue
-        status = "converged" if accepted else "trust_region"
-        break
-    if score.shortfall_bits.sum() > feasible_tol and status in ("converged", "trust_region"):
-        status = "demands_unmet"
-    return ScaResult(plan, score, status, links, history)
+        if self.phase == "feasibility":
+            self.phase, self.cap = "efficiency", self.score.shortfall_bits.copy()
+            self.sub_cap = _unmet(self.score, self.target)
+            self.trust = options.trust_m
+            return
+        self.status = "converged" if accepted else "trust_region"
+
+
+def solve_sca(model: SystemModel, start: ContinuousPlan, options: ScaOptions | None = None,
+              target_bits: np.ndarray | None = None, start_links: LinkState | None = None) -> ScaResult:
+    """Run the SCA from ``start`` until it stops (``ScaRun``'s arguments) and return the last accepted iterate."""
+    run = ScaRun(model, start, options, target_bits, start_links)
+    return run.advance(run.options.max_iterations).result()
 
 
 def _unmet(score: RelaxedScore, target_bits: np.ndarray) -> np.ndarray:

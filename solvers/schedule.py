@@ -33,15 +33,17 @@ import scipy.sparse as sps
 import torch
 
 from sagin_bench.env import Actions, BatchedEnv
+from sagin_bench.evaluate import relative_shortfall
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.kinematics import step_toward
 from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.plan import Plan
+from sagin_bench.results import feasibility_first_key
 from sagin_bench.scenario import Scenario
 from sagin_bench.system import SystemModel
 
 from .heuristics import PolicySolver
-from .relaxation import continuous_from_plan, link_state
+from .relaxation import continuous_from_plan, link_state, strongest_pairs
 
 SHORTFALL_WEIGHT = 1e3
 """W: the weight of the relative shortfall against the Dinkelbach objective scaled by the greedy plan's energy."""
@@ -93,15 +95,14 @@ class Played:
         return self.energy_j / total if total > 0 else float("inf")
 
     @property
-    def relative_shortfall(self) -> float:
-        """sum_k max(0, D_k - b_k) / sum_k D_k (M19)."""
-        total = float(self.demand_bits.sum()) or 1.0
-        return float(np.maximum(self.demand_bits - self.bits_per_gt, 0.0).sum()) / total
+    def c2_met(self) -> bool:
+        """Every GT's demand met (C2, the evaluator's exact test)."""
+        return bool((self.bits_per_gt >= self.demand_bits).all())
 
-    def rank(self) -> tuple[bool, float, float]:
-        """Feasibility first: C2 met, then the smaller relative shortfall, then the smaller energy per bit."""
-        met = bool((self.bits_per_gt >= self.demand_bits).all())
-        return (not met, self.relative_shortfall, self.energy_per_bit_j)
+    def rank(self) -> tuple[float, float, float]:
+        """The tables' feasibility-first key (``results.feasibility_first_key``; smaller is better)."""
+        return feasibility_first_key(float(self.c2_met), relative_shortfall(self.bits_per_gt, self.demand_bits),
+                                     self.energy_per_bit_j)
 
 
 def play(scenario: Scenario, policy: PolicySolver, solver: str) -> Played:
@@ -169,11 +170,7 @@ def schedule_milp(scenario: Scenario, model: SystemModel, greedy: Played, option
     k, n = scenario.num_gts, plan.num_slots
     rates = link_state(model, continuous_from_plan(model, plan).positions_m[1:]).rates_bps.T / 1e6   # [K, N] Mbit/s
     greedy_gts = scheduled_gt(torch.as_tensor(plan.votes), k).numpy()
-    candidates = np.zeros((k, n), dtype=bool)
-    top_gts = np.argsort(-rates, axis=0, kind="stable")[:options.gts_per_slot]          # [C, N]
-    candidates[top_gts, np.arange(n)[None]] = True
-    top_slots = np.argsort(-rates, axis=1, kind="stable")[:, :options.slots_per_gt]     # [K, S]
-    candidates[np.arange(k)[:, None], top_slots] = True
+    candidates = strongest_pairs(rates, options.gts_per_slot, options.slots_per_gt)
     candidates[greedy_gts, np.arange(n)] = True
     kk, nn = np.nonzero(candidates)
     t_lo = np.minimum(kinematic_minimum_s(model, plan), u.slot_max_s)
@@ -197,7 +194,7 @@ def schedule_milp(scenario: Scenario, model: SystemModel, greedy: Played, option
         if played.rank() < best.rank():
             best = played
         new_price = played.energy_per_bit_j * 1e6
-        if played.rank()[0] or abs(new_price - price) <= options.tolerance * price:
+        if not played.c2_met or abs(new_price - price) <= options.tolerance * price:
             break                               # C2 missed (a new price would not help), or Dinkelbach converged
         price = new_price
     status = ("greedy" if best is greedy else "milp") + (" (time_limit)" if stopped_by_time else "")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -13,8 +14,9 @@ from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.solver import load_solver
 from sagin_bench.system import SystemModel
 from solvers.heuristics import HoverSolver, PatrolSolver
-from solvers.relaxation import continuous_from_plan, link_state, relaxed_score
-from solvers.sca import RateTangent, ScaOptions, induced_slack, solve_sca, surrogate_induced_slack
+from solvers.oracle import ORACLE_BUDGETS, nlp_iteration_cap
+from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
+from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
 from solvers.schedule import ScheduleOptions, play, schedule_milp
 from solvers.starts import split_among_uavs, visiting_order
 
@@ -177,7 +179,7 @@ def test_the_schedule_milp_meets_demands_that_round_robin_misses() -> None:
     demands = [7 * t * float(rates[:, 0].min()), 2 * t * float(rates[:, 1].min())]
     sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
     greedy = play(sc, HoverSolver(), "hover")
-    assert greedy.rank()[0], "round robin must miss a demand here"
+    assert not greedy.c2_met, "round robin must miss a demand here"
     done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
     ev = evaluate(sc, done.played.plan)
     assert done.status.startswith("milp") and ev.feasible and ev.c2_satisfied_fraction == 1
@@ -191,3 +193,49 @@ def test_visiting_order_is_the_shortest_path_on_a_line_and_runs_go_to_the_neares
     assert order in ([0, 2, 4, 5, 3, 1], [1, 3, 5, 4, 2, 0])
     tours = split_among_uavs(order, points, np.array([[60.0, 0.0], [-5.0, 0.0]]))
     assert tours == [[1, 3, 5], [0, 2, 4]]
+
+
+def test_strongest_pairs_keeps_each_slots_best_gts_and_each_gts_best_slots() -> None:
+    rates = np.array([[5.0, 1.0, 0.0, 2.0],
+                      [4.0, 3.0, 1.0, 0.0],
+                      [0.0, 2.0, 6.0, 1.0]])                          # [K=3, N=4]
+    keep = strongest_pairs(rates, gts_per_slot=1, slots_per_gt=1)
+    expected = np.array([[1, 0, 0, 1],                                  # slot bests: GT 0, 1, 2, 0
+                         [1, 1, 0, 0],                                  # GT bests: slot 0, 0, 2
+                         [0, 0, 1, 0]], dtype=bool)
+    np.testing.assert_array_equal(keep, expected)
+    assert strongest_pairs(rates, None, None).all()
+
+
+def test_the_sca_resumed_in_pieces_is_the_sca_run_at_once(tiny) -> None:
+    sc, model, start = tiny
+    whole = ScaRun(model, start, ScaOptions(max_iterations=6)).advance(6).result()
+    pieces = ScaRun(model, start, ScaOptions(max_iterations=6)).advance(2).advance(1).advance(10).result()
+    np.testing.assert_array_equal(pieces.plan.positions_m, whole.plan.positions_m)
+    np.testing.assert_array_equal(pieces.plan.shares_s, whole.plan.shares_s)
+    assert pieces.status == whole.status and len(pieces.log) == len(whole.log) <= 6
+
+
+def test_restricted_pairs_leave_the_other_shares_at_zero_and_all_pairs_change_nothing(tiny) -> None:
+    sc, model, start = tiny
+    full = ScaRun(model, start, ScaOptions(max_iterations=3)).advance(3).result()
+    every = ScaRun(model, start, ScaOptions(max_iterations=3, gts_per_slot=sc.num_gts, slots_per_gt=1)
+                   ).advance(3).result()
+    np.testing.assert_allclose(every.plan.shares_s, full.plan.shares_s, rtol=1e-6, atol=1e-9)
+    hover = continuous_from_plan(model, HoverSolver().solve(sc, 0, "quick").plan)   # round robin: shares in
+    #                                                                                 every other slot per GT
+    run = ScaRun(model, hover, ScaOptions(max_iterations=3, gts_per_slot=1, slots_per_gt=1))
+    allowed = np.zeros_like(hover.shares_s, dtype=bool)
+    allowed[run.sub.pair_gt, run.sub.pair_slot] = True
+    assert not allowed.all() and (allowed >= (hover.shares_s > 0)).all()
+    assert (run.advance(3).result().plan.shares_s[~allowed] == 0).all()
+
+
+def test_ipopt_gets_fewer_iterations_on_larger_instances() -> None:
+    quick = ORACLE_BUDGETS["quick"]
+    paper = oracle_scenario().model_copy(update={"slots": 60})       # N J K = 60 * 2 * 2 = 240
+    assert nlp_iteration_cap(paper, quick) == quick.nlp_iterations
+    sizes = {"slots": 100, "uavs": paper.uavs.model_copy(update={"count": 10})}
+    big = paper.model_copy(update=sizes)                                 # N J K = 100 * 10 * 2 = 2000
+    assert big.slots * big.num_uavs * big.num_gts == 2000
+    assert nlp_iteration_cap(big, dataclasses.replace(quick, nlp_work=2000 * 42.0)) == 42
