@@ -52,6 +52,12 @@ class OracleBudget:
     nlp_work: float = math.inf
     """IPOPT iterations times N J K at most: an IPOPT iteration's cost grows with the instance, so large
     instances get proportionally fewer iterations (``nlp_iteration_cap``)."""
+    large_fleet_uavs: int | None = None
+    """Fleets of more UAVs than this screen each start for ``large_fleet_screen_iterations`` and go on to
+    ``large_fleet_sca_iterations``: a subproblem couples every UAV of a slot in each rate row, so its cost grows
+    about as J^2 (a ``swarm`` subproblem, J = 32, takes 25x a ``dense_gts`` one). None: no such rule."""
+    large_fleet_screen_iterations: int = 1
+    large_fleet_sca_iterations: int = 3
     gts_per_slot: int | None = None
     """The SCA's time shares only for the strongest (GT, slot) pairs (``ScaOptions.gts_per_slot``); None: all."""
     slots_per_gt: int | None = None
@@ -64,7 +70,7 @@ ORACLE_BUDGETS: dict[str, OracleBudget] = {
     "smoke": OracleBudget(screen_iterations=1, sca_iterations=1, nlp_iterations=10, tolerance=1e-3,
                           schedule=ScheduleOptions(dinkelbach_rounds=1, node_limit=1, mip_rel_gap=1e-2)),
     "quick": OracleBudget(screen_iterations=3, sca_iterations=6, nlp_iterations=300, nlp_work=1.08e6,
-                          tolerance=1e-3, gts_per_slot=8, slots_per_gt=12,
+                          tolerance=1e-3, large_fleet_uavs=16, gts_per_slot=8, slots_per_gt=12,
                           schedule=ScheduleOptions(dinkelbach_rounds=2, node_limit=50, mip_rel_gap=2e-3)),
     "full": OracleBudget(screen_iterations=40, sca_iterations=40, nlp_iterations=300, tolerance=1e-4,
                          safety_time_s=14400.0,
@@ -93,6 +99,13 @@ def relaxed_rank(score: RelaxedScore) -> tuple[float, float, float]:
     met = bool((score.bits >= score.demand_bits).all())
     return feasibility_first_key(float(met), relative_shortfall(score.bits, score.demand_bits),
                                  score.energy_per_bit_j)
+
+
+def sca_iterations(scenario: Scenario, limits: OracleBudget) -> tuple[int, int]:
+    """(SCA subproblems per start in the screening, subproblems of the chosen start in all) on ``scenario``."""
+    if limits.large_fleet_uavs is not None and scenario.num_uavs > limits.large_fleet_uavs:
+        return limits.large_fleet_screen_iterations, limits.large_fleet_sca_iterations
+    return limits.screen_iterations, limits.sca_iterations
 
 
 def nlp_iteration_cap(scenario: Scenario, limits: OracleBudget) -> int:
@@ -124,7 +137,8 @@ class OracleSolver:
 
         candidates: list[Candidate] = []
         runs: list[tuple[str, ScaRun]] = []
-        options = ScaOptions(max_iterations=limits.sca_iterations, tolerance=limits.tolerance,
+        screen, total = sca_iterations(scenario, limits)
+        options = ScaOptions(max_iterations=total, tolerance=limits.tolerance,
                              time_limit_s=limits.safety_time_s, gts_per_slot=limits.gts_per_slot,
                              slots_per_gt=limits.slots_per_gt)
         for start_cls in STARTS:
@@ -134,14 +148,21 @@ class OracleSolver:
             candidates.append(Candidate(start_cls.name, start_played, relaxed_score(model, start, start_links), start,
                                         "start", 0))
             run = ScaRun(model, start, options, target, start_links)
-            runs.append((start_cls.name, run.advance(limits.screen_iterations)))
+            runs.append((start_cls.name, run.advance(screen)))
         label, chosen = min(runs, key=lambda r: relaxed_rank(r[1].score))
-        chosen.advance(limits.sca_iterations - len(chosen.history))
+        chosen.advance(total - len(chosen.history))
         result = chosen.result()
         spent = sum(len(r.history) for _, r in runs)                 # subproblems solved, screening included
         best_sca = self._finish(scenario, model, f"{label}/sca", result.plan, result.score, result.status, spent,
                                 limits, left_s(), result.links)
         candidates.append(best_sca)
+        if not best_sca.played.c2_met:       # fall back: the other starts' screened iterates, rounded and scheduled
+            for other, run in runs:
+                if run is not chosen:
+                    screened = run.result()
+                    candidates.append(self._finish(scenario, model, f"{other}/sca", screened.plan, screened.score,
+                                                   screened.status, 0, limits, left_s(), screened.links))
+            best_sca = min(candidates[len(STARTS):], key=lambda c: c.played.rank())
         if self.polish_with_nlp:
             iterations = nlp_iteration_cap(scenario, limits)
             result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),

@@ -55,14 +55,20 @@ class ScaOptions:
     """Largest trust radius."""
     solver_tolerance: float = 1e-6
     """Clarabel's gap and feasibility tolerances (its 1e-8 default stalls on these problems)."""
+    solver_max_iterations: int = 50
+    """Clarabel's interior-point iterations per subproblem. A solve takes 30-40; on ``swarm`` the primal
+    residual stalls near 1e-6 and Clarabel's default 200 ended in a failure after a minute, where 50 end
+    ``optimal_inaccurate`` with the gap closed (a step is accepted only if the exact relaxed merit improves)."""
     demand_margin: float = 0.03
     """The subproblems deliver the demands raised by this fraction: room for the frozen factors' error (a
     step is accepted only if the true demands still hold) and for the rounding's losses."""
     gts_per_slot: int | None = None
     """Time shares only for the (GT, slot) pairs of ``relaxation.strongest_pairs`` at the start (these GTs
     per slot, and ``slots_per_gt`` slots per GT, by the start's rates) and those the start already uses;
-    the other shares are 0. None: every pair (the full relaxation). Most of a subproblem's rows are per
-    pair, so on many GTs this restriction is what makes an iteration cheap."""
+    the other shares are 0. Applied only where K >= 3 ``gts_per_slot`` (on ``deep_urban`` and ``no_ris``,
+    K = 18, restricting to 8 GTs per slot left 2-25x more of the demand unmet); None: every pair (the full
+    relaxation). Most of a subproblem's rows are per pair, so on many GTs this is what makes an iteration
+    cheap."""
     slots_per_gt: int | None = None
 
 
@@ -341,7 +347,8 @@ class ScaSubproblem:
         problem = self.feasibility if phase == "feasibility" else self.efficiency
         tol = self.options.solver_tolerance
         try:
-            problem.solve(solver=cp.CLARABEL, ignore_dpp=True, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
+            problem.solve(solver=cp.CLARABEL, ignore_dpp=True, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol,
+                          max_iter=self.options.solver_max_iterations)
         except cp.SolverError as exc:
             return f"solver_error: {exc}".splitlines()[0], math.nan
         return problem.status, float(problem.value) if problem.value is not None else math.nan
@@ -380,7 +387,9 @@ class ScaRun:
         self.links = start_links if start_links is not None else link_state(model, start.positions_m[1:])
         share_scale = math.sqrt(float(np.median(self.links.rates_bps.max(axis=1))) / 1e6
                                 / float(start.slot_s.mean()))
-        pairs = strongest_pairs(self.links.rates_bps.T, self.options.gts_per_slot, self.options.slots_per_gt)
+        per_slot = self.options.gts_per_slot
+        restrict = per_slot is not None and model.scenario.num_gts >= 3 * per_slot
+        pairs = strongest_pairs(self.links.rates_bps.T, per_slot if restrict else None, self.options.slots_per_gt)
         self.sub = ScaSubproblem(model, start, share_scale, self.options, pairs | (start.shares_s > 0))
         self.score = relaxed_score(model, start, self.links)
         demand = self.score.demand_bits
