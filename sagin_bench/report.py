@@ -114,7 +114,7 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
         "#", "solver", "solver family", "policy", "information", "runs", "C2-feasible runs (95 % CI)",
         "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
         "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
-        "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible", "solve time s"]
+        "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in agg[agg["rank"].notna()].itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
@@ -125,10 +125,26 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high),
             format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j),
             format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j), format_gap(r.gap_feasible_mean),
-            format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate),
-            f"{r.wall_time_mean_s:.2f}"]
+            format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+TIMING = "timing.md"
+"""The one generated page that depends on the machine: wall times (every other table is a function of the plans)."""
+
+
+def timing_page(agg: pd.DataFrame, header: str, commits: str) -> str:
+    """Markdown: per family and solver (rank order), the mean wall time of a job in seconds."""
+    lines = [header, "# Solve times\n",
+             "Mean wall time of one job (solve and evaluation), seconds, as the records measured it. Budgets are "
+             "iteration counts and tolerances, so the plans and every other table do not depend on the machine or "
+             "its load; these times do, and they are the only generated numbers a rerun changes. The records do not "
+             "say how loaded the machine was; docs/performance.md has timings measured with the load stated.\n",
+             "| family | solver | runs | mean wall time s |", "|---|---|---|---|"]
+    for r in agg[agg["rank"].notna()].itertuples():
+        lines.append(f"| {r.family} | `{r.solver}` | {r.runs} | {r.wall_time_mean_s:.2f} |")
+    return "\n".join(lines) + "\n\n" + commits
 
 
 def not_available(agg: pd.DataFrame) -> str:
@@ -485,10 +501,14 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "Each point is a solver: the share of demand it met (x; 1 means every GT got its D_k in every run) "
              "against its energy per bit over all runs (y), with 95 % bootstrap intervals over instances, coloured "
              "by solver family; the dashed line is the certified lower bound for C2-feasible plans.\n",
-             "## Every solver\n", COLUMNS + "\n", results_table(agg, with_family=True), commit_line(df)]
+             "## Every solver\n", COLUMNS + "\n", results_table(agg, with_family=True), commit_line(df),
+             f"Solve times (machine-dependent, so kept apart from these tables): [{TIMING}]({TIMING}).\n"]
     index += [note for note in (not_available(agg),) if note]
     path = docs / "index.md"
     path.write_text("\n".join(index), encoding="utf-8")
+    written.append(path)
+    path = docs / TIMING
+    path.write_text(timing_page(agg, header, commit_line(df)), encoding="utf-8")
     written.append(path)
     for family in families:
         rows = df[df["family"] == family]

@@ -66,7 +66,7 @@ class ScaOptions:
     """Time shares only for the (GT, slot) pairs of ``relaxation.strongest_pairs`` at the start (these GTs
     per slot, and ``slots_per_gt`` slots per GT, by the start's rates) and those the start already uses;
     the other shares are 0. Applied only where K >= 3 ``gts_per_slot`` (on ``deep_urban`` and ``no_ris``,
-    K = 18, restricting to 8 GTs per slot left 2-25x more of the demand unmet); None: every pair (the full
+    K = 18, restricting to 8 GTs per slot left 9-26x more of the demand unmet); None: every pair (the full
     relaxation). Most of a subproblem's rows are per pair, so on many GTs this is what makes an iteration
     cheap."""
     slots_per_gt: int | None = None

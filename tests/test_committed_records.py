@@ -3,7 +3,7 @@ tables (docs/results/) are exactly what the report makes of them."""
 
 from pathlib import Path
 
-from sagin_bench.report import FIGURES, TRADEOFF, write_reports
+from sagin_bench.report import FIGURES, TIMING, TRADEOFF, write_reports
 from sagin_bench.results import ResultStore, check_provenance, is_clean_commit
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,11 +24,11 @@ def test_committed_records_cover_five_instances_of_every_solver_and_family() -> 
 
 def test_committed_tables_match_the_committed_records(tmp_path) -> None:
     written = write_reports(ROOT / "results", tmp_path / "results", plots=False)
-    assert {p.name for p in written} >= {"index.md", "dense_gts.md", "paper.md"}
+    assert {p.name for p in written} >= {"index.md", TIMING, "dense_gts.md", "paper.md"}
     for path in written:
         committed = ROOT / "docs" / "results" / path.name
         assert committed.read_text() == path.read_text().replace(str(ROOT / "results"), "results"), path.name
     assert (ROOT / "docs" / "results" / TRADEOFF).exists()
-    for family_md in written[1:]:
+    for family_md in (p for p in written if p.name not in ("index.md", TIMING)):
         for name in (*(n for n, _ in FIGURES), TRADEOFF):
             assert (ROOT / "docs" / "results" / family_md.stem / name).exists()
