@@ -277,6 +277,14 @@ def feasibility_first_key(feasible_share: float, relative_shortfall: float,
             finite(energy_per_bit_j))
 
 
+def run_key(bits_per_gt: Sequence[float], demand_bits: Sequence[float],
+            energy_per_bit_j: float) -> tuple[float, float, float]:
+    """``feasibility_first_key`` of one run (or one candidate plan) from its ``[K]`` delivered bits and demands:
+    C2 met (every b_k >= D_k), its relative shortfall, its energy per bit."""
+    met = bool(np.all(np.asarray(bits_per_gt, dtype=float) >= np.asarray(demand_bits, dtype=float)))
+    return feasibility_first_key(float(met), relative_shortfall(bits_per_gt, demand_bits), energy_per_bit_j)
+
+
 # ---- provenance ---------------------------------------------------------------------------------------
 
 CLEAN_COMMIT_LENGTH = 40

@@ -23,8 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sagin_bench.evaluate import relative_shortfall
-from sagin_bench.results import feasibility_first_key
+from sagin_bench.results import run_key
 from sagin_bench.scenario import Scenario
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 from sagin_bench.system import SystemModel
@@ -93,14 +92,6 @@ class Candidate:
     iterations: int
 
 
-def relaxed_rank(score: RelaxedScore) -> tuple[float, float, float]:
-    """The feasibility-first key (``results.feasibility_first_key``) of a relaxed score, which picks the start
-    the SCA goes on with."""
-    met = bool((score.bits >= score.demand_bits).all())
-    return feasibility_first_key(float(met), relative_shortfall(score.bits, score.demand_bits),
-                                 score.energy_per_bit_j)
-
-
 def sca_iterations(scenario: Scenario, limits: OracleBudget) -> tuple[int, int]:
     """(SCA subproblems per start in the screening, subproblems of the chosen start in all) on ``scenario``."""
     if limits.large_fleet_uavs is not None and scenario.num_uavs > limits.large_fleet_uavs:
@@ -138,31 +129,33 @@ class OracleSolver:
         candidates: list[Candidate] = []
         runs: list[tuple[str, ScaRun]] = []
         screen, total = sca_iterations(scenario, limits)
-        options = ScaOptions(max_iterations=total, tolerance=limits.tolerance,
-                             time_limit_s=limits.safety_time_s, gts_per_slot=limits.gts_per_slot,
-                             slots_per_gt=limits.slots_per_gt)
         for start_cls in STARTS:
             start_played = play(scenario, start_cls(), self.name)
             start = continuous_from_plan(model, start_played.plan)
             start_links = link_state(model, start.positions_m[1:])
             candidates.append(Candidate(start_cls.name, start_played, relaxed_score(model, start, start_links), start,
                                         "start", 0))
+            options = ScaOptions(max_iterations=total, tolerance=limits.tolerance, time_limit_s=max(left_s(), 0.0),
+                                 gts_per_slot=limits.gts_per_slot, slots_per_gt=limits.slots_per_gt)
             run = ScaRun(model, start, options, target, start_links)
             runs.append((start_cls.name, run.advance(screen)))
-        label, chosen = min(runs, key=lambda r: relaxed_rank(r[1].score))
+        # the start the SCA goes on with: the best screened iterate under the feasibility-first rule (relaxed score)
+        label, chosen = min(runs, key=lambda r: run_key(r[1].score.bits, r[1].score.demand_bits,
+                                                        r[1].score.energy_per_bit_j))
         chosen.advance(total - len(chosen.history))
         result = chosen.result()
         spent = sum(len(r.history) for _, r in runs)                 # subproblems solved, screening included
         best_sca = self._finish(scenario, model, f"{label}/sca", result.plan, result.score, result.status, spent,
                                 limits, left_s(), result.links)
-        candidates.append(best_sca)
+        finished = [best_sca]
         if not best_sca.played.c2_met:       # fall back: the other starts' screened iterates, rounded and scheduled
             for other, run in runs:
                 if run is not chosen:
                     screened = run.result()
-                    candidates.append(self._finish(scenario, model, f"{other}/sca", screened.plan, screened.score,
-                                                   screened.status, 0, limits, left_s(), screened.links))
-            best_sca = min(candidates[len(STARTS):], key=lambda c: c.played.rank())
+                    finished.append(self._finish(scenario, model, f"{other}/sca", screened.plan, screened.score,
+                                                 screened.status, 0, limits, left_s(), screened.links))
+            best_sca = min(finished, key=lambda c: c.played.rank())
+        candidates += finished
         if self.polish_with_nlp:
             iterations = nlp_iteration_cap(scenario, limits)
             result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),

@@ -33,12 +33,11 @@ import scipy.sparse as sps
 import torch
 
 from sagin_bench.env import Actions, BatchedEnv
-from sagin_bench.evaluate import relative_shortfall
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.kinematics import step_toward
 from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.plan import Plan
-from sagin_bench.results import feasibility_first_key
+from sagin_bench.results import run_key
 from sagin_bench.scenario import Scenario
 from sagin_bench.system import SystemModel
 
@@ -100,9 +99,8 @@ class Played:
         return bool((self.bits_per_gt >= self.demand_bits).all())
 
     def rank(self) -> tuple[float, float, float]:
-        """The tables' feasibility-first key (``results.feasibility_first_key``; smaller is better)."""
-        return feasibility_first_key(float(self.c2_met), relative_shortfall(self.bits_per_gt, self.demand_bits),
-                                     self.energy_per_bit_j)
+        """The tables' feasibility-first key of this plan (``results.run_key``; smaller is better)."""
+        return run_key(self.bits_per_gt, self.demand_bits, self.energy_per_bit_j)
 
 
 def play(scenario: Scenario, policy: PolicySolver, solver: str) -> Played:

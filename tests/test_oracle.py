@@ -218,15 +218,17 @@ def test_the_sca_resumed_in_pieces_is_the_sca_run_at_once(tiny) -> None:
 
 def test_restricted_pairs_leave_the_other_shares_at_zero_and_all_pairs_change_nothing(tiny) -> None:
     sc, model, start = tiny
-    full = ScaRun(model, start, ScaOptions(max_iterations=3)).advance(3).result()
-    every = ScaRun(model, start, ScaOptions(max_iterations=3, gts_per_slot=sc.num_gts, slots_per_gt=1)
-                   ).advance(3).result()
-    np.testing.assert_allclose(every.plan.shares_s, full.plan.shares_s, rtol=1e-6, atol=1e-9)
     few = ScaRun(model, start, ScaOptions(max_iterations=1, gts_per_slot=1, slots_per_gt=1))
     assert len(few.sub.pair_gt) == sc.num_gts * sc.slots, "K = 2 < 3 x 1: no restriction"
     three = tiny_scenario(slots=10, gts={"positions_m": [[20.0, 10.0], [60.0, 70.0], [75.0, 20.0]],
                                          "demand_bits": [4e7, 4e7, 4e7]})
     model3 = SystemModel.build(three)
+    patrol = continuous_from_plan(model3, PatrolSolver().solve(three, 0, "quick").plan)
+    full = ScaRun(model3, patrol, ScaOptions(max_iterations=3)).advance(3).result()
+    every = ScaRun(model3, patrol, ScaOptions(max_iterations=3, gts_per_slot=1, slots_per_gt=three.slots))
+    assert len(every.sub.pair_gt) == three.num_gts * three.slots, "each GT's N best slots: every pair, restricted path"
+    every = every.advance(3).result()
+    np.testing.assert_allclose(every.plan.shares_s, full.plan.shares_s, rtol=1e-6, atol=1e-9)
     hover = continuous_from_plan(model3, HoverSolver().solve(three, 0, "quick").plan)   # round robin shares
     run = ScaRun(model3, hover, ScaOptions(max_iterations=3, gts_per_slot=1, slots_per_gt=1))
     allowed = np.zeros_like(hover.shares_s, dtype=bool)

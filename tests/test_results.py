@@ -16,6 +16,7 @@ from sagin_bench.results import (
     is_clean_commit,
     record_commits,
     relative_shortfall,
+    run_key,
 )
 from tests.synthetic_records import CLEAN, failed, frame, record
 
@@ -43,6 +44,12 @@ def test_relative_shortfall_by_hand() -> None:
     assert relative_shortfall([3.0, 9.0, 0.0, 0.0], [4.0, 2.0, 5.0, 0.0]) == pytest.approx((0.25 + 0 + 1 + 0) / 4)
     assert relative_shortfall([4.0, 2.0], [4.0, 2.0]) == 0.0
 
+
+def test_run_key_ranks_one_plan_by_c2_then_its_relative_shortfall_then_energy() -> None:
+    demand = [4.0, 2.0]
+    assert run_key([4.0, 2.0], demand, 3e-5) == (-1.0, 0.0, 3e-5)
+    assert run_key([3.0, 2.5], demand, 1e-6) == (0.0, pytest.approx(0.125), 1e-6)      # (1/4 + 0) / 2
+    assert run_key([0.0, 0.0], demand, math.nan) == (0.0, 1.0, math.inf)
 
 def test_feasibility_first_key_orders_runs_as_deb() -> None:
     feasible_costly = feasibility_first_key(1.0, 0.0, 9e-5)
