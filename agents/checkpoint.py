@@ -137,9 +137,11 @@ def policy_record(policy: Method, meta: dict[str, Any], half: bool = True) -> di
              for k, v in policy.state_dict().items()}
     s = policy.space
     return {"format": POLICY_FORMAT, "method": policy.name, "hidden": policy.hidden, "num_uavs": policy.num_uavs,
+            "shared": policy.shared,
             "obs_dim": policy.obs_dim, "num_ma": s.num_ma, "num_gts": s.num_gts, "phase_dim": s.phase_dim,
             "slot_min_s": s.slot_min_s, "slot_max_s": s.slot_max_s, "periodic_phases": s.periodic_phases,
-            "slot_choices": s.slot_choices, "mask_votes": s.mask_votes,
+            "slot_choices": s.slot_choices, "mask_votes": s.mask_votes, "gt_heads": s.gt_heads,
+            "grid_span": list(s.grid_span),
             "meta": dict(meta), "state": state}
 
 
@@ -150,7 +152,9 @@ def policy_from_record(record: dict[str, Any], source: str) -> Method:
     space = ActionSpace(num_ma=record["num_ma"], num_gts=record["num_gts"], phase_dim=record["phase_dim"],
                         slot_min_s=record["slot_min_s"], slot_max_s=record["slot_max_s"],
                         periodic_phases=record["periodic_phases"], slot_choices=record["slot_choices"],
-                        mask_votes=record["mask_votes"])
-    policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"])
+                        mask_votes=record["mask_votes"], gt_heads=record.get("gt_heads", False),
+                        grid_span=tuple(record.get("grid_span", (1, 1))))
+    policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"],
+                                       shared=bool(record.get("shared", False)))
     policy.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in record["state"].items()})
     return policy

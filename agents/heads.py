@@ -10,6 +10,13 @@ recommendation in the environment's RIS mode (M12: ``full`` M phases, ``gradient
   issue 5 never left their mean, 2 s on ``paper``).
 - The vote head can mask GTs whose demand is already met (``mask_votes``, extended observation only): their
   logits get ``MASKED_LOGIT`` unless every GT is met.
+- GT-scored heads (``gt_heads``, extended observation only): the vote logit of GT k is one small network of the
+  GT's own entries of the observation (offset, distance, remaining demand) and of the belief, with the same
+  weights for every k, so the vote is equivariant to the order of the GTs and carries over to instances whose
+  GTs lie elsewhere (the family policies are trained on fresh instances); the move heads add a linear map of
+  the offset toward the GT the vote points at (its probabilities' mean, detached). Without them the vote is a
+  linear map of the belief to K fixed indices, and "the nearest GT with unmet demand" (with random moves 11 %
+  lower energy per bit than a random vote on ``paper``) has to be learnt for every index.
 - The ``gradient`` slopes are Beta distributions on [0, 1] mapped affinely onto [-pi, pi]. The concentrations are
   1 + softplus(.), so every density is unimodal and bounded.
 - The ``full`` mode's M phases are a wrapped Gaussian: a latent angle x ~ N(mu_j(h), sigma_j^2) per element,
@@ -33,6 +40,7 @@ from torch import nn
 from torch.distributions import Beta
 
 from sagin_bench.env import Actions
+from sagin_bench.env.core import LOCAL_OBS
 
 from .layers import StackedLinear
 
@@ -40,6 +48,13 @@ UNIT_EPS = 1e-6
 """Beta samples are kept in [eps, 1 - eps] so their log-density stays finite in float32."""
 MASKED_LOGIT = -1e9
 """Logit of a masked vote: probability exactly 0 in float32, log-probability finite (entropy terms stay 0, not NaN)."""
+GT_FEATURES = 6
+"""Per-GT inputs of the GT-scored vote: normalised offset (2), its length, the offset in cells squashed by tanh (2)
+and the remaining-demand fraction."""
+GT_WIDTH = 16
+"""Hidden width of the GT-scored vote network."""
+TOWARD_FEATURES = 3
+"""Inputs of the move heads' toward-the-vote term: the squashed cell offset (2) and the normalised distance."""
 SIGMA_MIN, SIGMA_MAX, SIGMA_INIT = 0.01, math.pi, math.pi / 2
 """Bounds and initial value (rad) of the wrapped-Gaussian phase head's standard deviation. At pi the wrapped
 Gaussian is within 1 % of uniform on the circle (circular variance 1 - exp(-sigma^2 / 2) = 0.993)."""
@@ -63,6 +78,10 @@ class ActionSpace:
     """S, durations of the slot head, evenly spaced on [t_min, t_max] with both ends."""
     mask_votes: bool = False
     """Mask votes for GTs whose demand is met (needs the extended observation's remaining-demand fractions)."""
+    gt_heads: bool = False
+    """GT-scored vote and toward-the-vote move terms (needs the extended observation's GT entries)."""
+    grid_span: tuple[int, int] = (1, 1)
+    """(n_x - 1, n_y - 1): the extended observation's offsets times these are offsets in cells."""
 
     @property
     def categories(self) -> tuple[int, int, int, int, int]:
@@ -121,13 +140,6 @@ class HeadOutput:
         """``[J, B, F]`` the policy vector a UAV sends next slot (no gradient: a copy of this slot's policy)."""
         return torch.cat([torch.softmax(lg, dim=-1) for lg in self.logits], dim=-1).detach()
 
-    def mask_votes(self, remaining: torch.Tensor) -> None:
-        """Mask (in place) the votes of GTs whose demand is met, ``remaining [J, B, K]`` their unmet fractions;
-        where every GT is met nothing is masked."""
-        met = remaining <= 0.0
-        met = met & ~met.all(dim=-1, keepdim=True)
-        self.logits[3] = self.logits[3].masked_fill(met, MASKED_LOGIT)
-
 
 @dataclass
 class SampledAction:
@@ -165,24 +177,54 @@ class PolicyHeads(nn.Module):
         num_uavs: J.
         hidden: H, the belief width.
         space: the action space.
+        shared: one set of head weights for every UAV (the wrapped-Gaussian widths stay per UAV).
     """
 
-    def __init__(self, num_uavs: int, hidden: int, space: ActionSpace) -> None:
+    def __init__(self, num_uavs: int, hidden: int, space: ActionSpace, shared: bool = False) -> None:
         super().__init__()
         self.space = space
-        self.categorical = StackedLinear(num_uavs, hidden, space.onehot_dim, gain=0.01)
+        self.categorical = StackedLinear(num_uavs, hidden, space.onehot_dim, gain=0.01, shared=shared)
+        if space.gt_heads:
+            self.gt_features = StackedLinear(num_uavs, GT_FEATURES, GT_WIDTH, shared=shared)
+            self.gt_context = StackedLinear(num_uavs, hidden, GT_WIDTH, shared=shared)
+            self.gt_score = StackedLinear(num_uavs, GT_WIDTH, 1, gain=0.01, shared=shared)
+            self.toward = StackedLinear(num_uavs, TOWARD_FEATURES, 5 + 3, gain=0.01, shared=shared)
+        self.register_buffer("grid_span", torch.tensor(space.grid_span, dtype=torch.float32), persistent=False)
         if space.beta_dim:
-            self.continuous = StackedLinear(num_uavs, hidden, 2 * space.beta_dim, gain=0.01)
+            self.continuous = StackedLinear(num_uavs, hidden, 2 * space.beta_dim, gain=0.01, shared=shared)
         self.register_buffer("log_scale", torch.full((space.beta_dim,), math.log(2.0 * math.pi)), persistent=False)
         if space.angle_dim:
-            self.angle_mean = StackedLinear(num_uavs, hidden, space.angle_dim, gain=0.01)
+            self.angle_mean = StackedLinear(num_uavs, hidden, space.angle_dim, gain=0.01, shared=shared)
             share = (math.log(SIGMA_INIT) - math.log(SIGMA_MIN)) / (math.log(SIGMA_MAX) - math.log(SIGMA_MIN))
             self.angle_std_logit = nn.Parameter(torch.full((num_uavs, 1, space.angle_dim),
                                                            math.log(share / (1.0 - share))))
 
-    def forward(self, h: torch.Tensor) -> HeadOutput:
-        """``h [J, B, H]`` -> the policy."""
+    def forward(self, h: torch.Tensor, obs: torch.Tensor | None = None) -> HeadOutput:
+        """``h [J, B, H]`` and the extended observation ``obs [J, B, D]`` (its GT entries; needed only for
+        ``mask_votes`` and ``gt_heads``) -> the policy."""
         logits = list(self.categorical(h).split(self.space.categories, dim=-1))
+        if not (self.space.mask_votes or self.space.gt_heads):
+            return self._output(h, logits)
+        if obs is None:
+            raise ValueError("vote masking and GT-scored heads need the extended observation")
+        k = self.space.num_gts
+        offset = obs[..., LOCAL_OBS:LOCAL_OBS + 2 * k].unflatten(-1, (k, 2))        # [J, B, K, 2] of the area
+        remaining = obs[..., LOCAL_OBS + 2 * k:LOCAL_OBS + 3 * k]                     # [J, B, K]
+        if self.space.gt_heads:
+            logits[3] = self._gt_votes(h, offset, remaining)
+        if self.space.mask_votes:
+            met = remaining <= 0.0
+            logits[3] = logits[3].masked_fill(met & ~met.all(dim=-1, keepdim=True), MASKED_LOGIT)
+        if self.space.gt_heads:
+            target = (torch.softmax(logits[3], dim=-1).detach().unsqueeze(-1) * offset).sum(dim=-2)   # [J, B, 2]
+            toward = self.toward(torch.cat((torch.tanh(target * self.grid_span),
+                                            target.norm(dim=-1, keepdim=True)), dim=-1))
+            logits[0] = logits[0] + toward[..., :5]
+            logits[1] = logits[1] + toward[..., 5:]
+        return self._output(h, logits)
+
+    def _output(self, h: torch.Tensor, logits: list[torch.Tensor]) -> HeadOutput:
+        """The policy from the categorical logits and the continuous heads of ``h``."""
         if self.space.beta_dim:
             c1, c0 = (1.0 + F.softplus(self.continuous(h))).chunk(2, dim=-1)
         else:
@@ -194,6 +236,15 @@ class PolicyHeads(nn.Module):
         else:
             mean = log_std = h.new_zeros(h.shape[0], h.shape[1], 0)
         return HeadOutput(logits, c1, c0, mean, log_std)
+
+    def _gt_votes(self, h: torch.Tensor, offset: torch.Tensor, remaining: torch.Tensor) -> torch.Tensor:
+        """``[J, B, K]`` vote logits, each GT's from its own entries and the belief (weights shared over GTs)."""
+        j, b, k = remaining.shape
+        features = torch.cat((offset, offset.norm(dim=-1, keepdim=True), torch.tanh(offset * self.grid_span),
+                              remaining.unsqueeze(-1)), dim=-1)                       # [J, B, K, GT_FEATURES]
+        hidden = self.gt_features(features.reshape(j, b * k, GT_FEATURES)).view(j, b, k, GT_WIDTH)
+        hidden = torch.relu(hidden + self.gt_context(h).unsqueeze(2))
+        return self.gt_score(hidden.view(j, b * k, GT_WIDTH)).view(j, b, k)
 
     @staticmethod
     @torch.no_grad()

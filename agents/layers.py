@@ -1,8 +1,10 @@
 """Per-UAV layers with their weights stacked along a leading UAV axis and applied in one batched product.
 
-Every UAV j has its own weights (no sharing), held as ``[J, in, out]`` tensors; activations are laid out
-UAV-major, ``[J, B, features]``, so a layer is one ``baddbmm`` over all UAVs and copies at once: there is
-no Python loop over UAV modules (reference-work.md: a loop of nn.Modules was 2 to 18x slower).
+Every UAV j has its own weights, held as ``[J, in, out]`` tensors, or (``shared``) all UAVs use one set, held as
+``[1, in, out]`` and expanded over the UAV axis (parameter sharing: every UAV's experience trains the same
+weights, J times the samples per weight; each UAV still acts on its own observation and messages). Activations are
+laid out UAV-major, ``[J, B, features]``, so a layer is one ``baddbmm`` over all UAVs and copies at once: there is
+no Python loop over UAV modules (a loop of nn.Modules was 2 to 18x slower).
 """
 
 from __future__ import annotations
@@ -29,16 +31,25 @@ class StackedLinear(nn.Module):
         fan_in: input features.
         fan_out: output features.
         gain: orthogonal-initialisation gain (sqrt(2) before a ReLU, small for output heads).
+        shared: one set of weights for every UAV.
     """
 
-    def __init__(self, num_uavs: int, fan_in: int, fan_out: int, gain: float = math.sqrt(2.0)) -> None:
+    def __init__(self, num_uavs: int, fan_in: int, fan_out: int, gain: float = math.sqrt(2.0),
+                 shared: bool = False) -> None:
         super().__init__()
-        self.weight = nn.Parameter(_orthogonal_stack(num_uavs, fan_in, fan_out, gain))
-        self.bias = nn.Parameter(torch.zeros(num_uavs, 1, fan_out))
+        copies = 1 if shared else num_uavs
+        self.weight = nn.Parameter(_orthogonal_stack(copies, fan_in, fan_out, gain))
+        self.bias = nn.Parameter(torch.zeros(copies, 1, fan_out))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``[J, B, in]`` -> ``[J, B, out]``."""
-        return torch.baddbmm(self.bias, x, self.weight)
+        return _stacked_affine(self.bias, x, self.weight)
+
+
+def _stacked_affine(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """``bias + x @ weight`` per UAV, ``x [J, B, in]``; shared ``[1, ...]`` weights are expanded over the J UAVs."""
+    j = x.shape[0]
+    return torch.baddbmm(bias.expand(j, -1, -1), x, weight.expand(j, -1, -1))
 
 
 class StackedLSTMCell(nn.Module):
@@ -51,19 +62,21 @@ class StackedLSTMCell(nn.Module):
         num_uavs: J.
         input_size: features of the belief input x.
         hidden_size: H, the belief width.
+        shared: one set of weights for every UAV.
     """
 
-    def __init__(self, num_uavs: int, input_size: int, hidden_size: int) -> None:
+    def __init__(self, num_uavs: int, input_size: int, hidden_size: int, shared: bool = False) -> None:
         super().__init__()
         self.hidden_size = hidden_size
-        self.weight = nn.Parameter(_orthogonal_stack(num_uavs, input_size + hidden_size, 4 * hidden_size, 1.0))
-        bias = torch.zeros(num_uavs, 1, 4 * hidden_size)
+        copies = 1 if shared else num_uavs
+        self.weight = nn.Parameter(_orthogonal_stack(copies, input_size + hidden_size, 4 * hidden_size, 1.0))
+        bias = torch.zeros(copies, 1, 4 * hidden_size)
         bias[..., hidden_size:2 * hidden_size] = 1.0
         self.bias = nn.Parameter(bias)
 
     def forward(self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``x [J, B, in]``, ``h, c [J, B, H]`` -> new ``(h, c)``, each ``[J, B, H]``."""
-        gates = torch.baddbmm(self.bias, torch.cat((x, h), dim=-1), self.weight)
+        gates = _stacked_affine(self.bias, torch.cat((x, h), dim=-1), self.weight)
         i, f, g, o = gates.chunk(4, dim=-1)
         c_new = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
         return torch.sigmoid(o) * torch.tanh(c_new), c_new

@@ -31,8 +31,6 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from sagin_bench.env.core import LOCAL_OBS
-
 from .heads import ActionSpace, HeadOutput, PolicyHeads
 from .layers import StackedLinear, StackedLSTMCell, neighbour_mean
 
@@ -59,18 +57,20 @@ class Method(nn.Module, ABC):
         obs_dim: D, each UAV's observation length.
         space: the action space.
         hidden: H, encoder and LSTM width (64 in the paper's setting).
+        shared: one set of encoder, LSTM and actor weights for every UAV (parameter sharing); the critic heads stay
+            per UAV, since each is rescaled by its UAV's PopArt statistics.
     """
 
     name = "method"
     belief_input_size_factor = 1
     """The belief input's width in units of H."""
 
-    def __init__(self, num_uavs: int, obs_dim: int, space: ActionSpace, hidden: int = 64) -> None:
+    def __init__(self, num_uavs: int, obs_dim: int, space: ActionSpace, hidden: int = 64, shared: bool = False) -> None:
         super().__init__()
-        self.num_uavs, self.obs_dim, self.space, self.hidden = num_uavs, obs_dim, space, hidden
+        self.num_uavs, self.obs_dim, self.space, self.hidden, self.shared = num_uavs, obs_dim, space, hidden, shared
         self.build_encoders()
-        self.lstm = StackedLSTMCell(num_uavs, self.belief_input_size_factor * hidden, hidden)
-        self.actor = PolicyHeads(num_uavs, hidden, space)
+        self.lstm = StackedLSTMCell(num_uavs, self.belief_input_size_factor * hidden, hidden, shared=shared)
+        self.actor = PolicyHeads(num_uavs, hidden, space, shared=shared)
         self.critic = StackedLinear(num_uavs, hidden + space.onehot_dim, 1, gain=1.0)
         self.register_buffer("value_mean", torch.zeros(num_uavs, 1))
         """``[J, 1]`` PopArt mean mu_j of UAV j's return targets."""
@@ -103,17 +103,13 @@ class Method(nn.Module, ABC):
             carry: the previous slot's carry.
 
         Returns:
-            The policy (votes for met GTs masked when ``space.mask_votes``), and the new belief and cell state
-            h[n], c[n], each ``[J, B, H]``.
+            The policy (votes for met GTs masked when ``space.mask_votes``, GT-scored when ``space.gt_heads``), and
+            the new belief and cell state h[n], c[n], each ``[J, B, H]``.
         """
         local = obs.transpose(0, 1)
         x = self.belief_input(local, adj, carry)
         h, c = self.lstm(x, carry.h, carry.c)
-        out = self.actor(h)
-        if self.space.mask_votes:      # the extended observation ends with the K remaining-demand fractions
-            k = self.space.num_gts
-            out.mask_votes(local[..., LOCAL_OBS + 2 * k:LOCAL_OBS + 3 * k])
-        return out, h, c
+        return self.actor(h, local), h, c
 
     def value(self, h: torch.Tensor, adj: torch.Tensor, action_onehot: torch.Tensor) -> torch.Tensor:
         """Critic V_j(h_j[n], a_{N_j}[n]) ``[J, B]`` (neighbour one-hot actions averaged over N_j), in return units:
@@ -124,8 +120,12 @@ class Method(nn.Module, ABC):
     def after_update(self, consensus: torch.Tensor) -> None:  # noqa: B027 - only ConseNet acts here
         """Hook after each optimiser step; ``consensus [J, J]`` row-stochastic neighbourhood weights."""
 
+    def _linear(self, fan_in: int, fan_out: int, **kwargs: float) -> StackedLinear:
+        """An encoder layer, shared by the UAVs when the method is."""
+        return StackedLinear(self.num_uavs, fan_in, fan_out, shared=self.shared, **kwargs)
+
     def _state_encoder(self, with_neighbours: bool) -> StackedLinear:
-        return StackedLinear(self.num_uavs, (2 if with_neighbours else 1) * self.obs_dim, self.hidden)
+        return self._linear((2 if with_neighbours else 1) * self.obs_dim, self.hidden)
 
     @staticmethod
     def _with_neighbours(obs: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
@@ -149,7 +149,8 @@ class ConseNet(IA2C):
     """IA2C with consensus: after each update every UAV's LSTM and critic are averaged over its neighbourhood.
 
     All UAVs are averaged at once from the pre-update values (theta_j <- sum_i C[j, i] theta_i), never in
-    agent order in place (the reference implementation's defect, reference-work.md).
+    agent order in place (the reference implementation's defect). With shared weights the LSTM is one already,
+    and only the per-UAV critic heads are averaged.
     """
 
     name = "consenet"
@@ -157,6 +158,8 @@ class ConseNet(IA2C):
     def after_update(self, consensus: torch.Tensor) -> None:
         with torch.no_grad():
             for param in (*self.lstm.parameters(), *self.critic.parameters()):
+                if param.shape[0] != self.num_uavs:
+                    continue
                 param.copy_(torch.einsum("ji,i...->j...", consensus.to(param.dtype), param))
 
 
@@ -168,7 +171,7 @@ class FPrint(Method):
 
     def build_encoders(self) -> None:
         self.enc_state = self._state_encoder(with_neighbours=False)
-        self.enc_policy = StackedLinear(self.num_uavs, self.space.fingerprint_dim, self.hidden)
+        self.enc_policy = self._linear(self.space.fingerprint_dim, self.hidden)
 
     def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
         return torch.cat((torch.relu(self.enc_state(obs)),
@@ -182,7 +185,7 @@ class CommNet(Method):
 
     def build_encoders(self) -> None:
         self.enc_state = self._state_encoder(with_neighbours=True)
-        self.enc_belief = StackedLinear(self.num_uavs, self.hidden, self.hidden, gain=1.0)
+        self.enc_belief = self._linear(self.hidden, self.hidden, gain=1.0)
 
     def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
         return (torch.tanh(self.enc_state(self._with_neighbours(obs, adj)))
@@ -196,8 +199,8 @@ class DIAL(Method):
 
     def build_encoders(self) -> None:
         self.enc_state = self._state_encoder(with_neighbours=True)
-        self.enc_belief = StackedLinear(self.num_uavs, self.hidden, self.hidden)
-        self.enc_action = StackedLinear(self.num_uavs, self.space.onehot_dim, self.hidden, gain=1.0)
+        self.enc_belief = self._linear(self.hidden, self.hidden)
+        self.enc_action = self._linear(self.space.onehot_dim, self.hidden, gain=1.0)
 
     def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
         return (torch.relu(self.enc_state(self._with_neighbours(obs, adj)))
@@ -214,8 +217,8 @@ class NeurComm(Method):
 
     def build_encoders(self) -> None:
         self.enc_state = self._state_encoder(with_neighbours=True)
-        self.enc_policy = StackedLinear(self.num_uavs, self.space.fingerprint_dim, self.hidden)
-        self.enc_belief = StackedLinear(self.num_uavs, self.hidden, self.hidden)
+        self.enc_policy = self._linear(self.space.fingerprint_dim, self.hidden)
+        self.enc_belief = self._linear(self.hidden, self.hidden)
 
     def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
         return torch.cat((torch.relu(self.enc_state(self._with_neighbours(obs, adj))),

@@ -1,21 +1,26 @@
 """``python -m agents.retrain``: regenerate the committed family policies (``make retrain``).
 
-For each family and each of the six methods it runs the trainer's own command with the ``QUICK``
-configuration of ``agents.solver`` (fresh instances >= 1000 every episode, seed 0) and exports the float16 policy
-and its provenance JSON (command, git commit, seed, steps, the final multipliers) to
-``agents/checkpoints/FAMILY__METHOD.pt``. The budget is the same number of UAV-steps for every policy
-(``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV swarm is not 3x the others' cost), ``LONG`` times more
-for ``neurcomm`` on ``paper`` and ``dense_gts``, which are trained first.
+For each family and each of the six methods it runs the trainer's own command (``python -m agents.train``, one
+torch thread, ``--jobs`` of them at a time) with the ``QUICK`` configuration of ``agents.solver`` (fresh instances
+>= 1000 every episode, seed 0) and exports the float16 policy and its provenance JSON (command, git commit, seed,
+steps, the final multipliers) to ``agents/checkpoints/FAMILY__METHOD.pt``. The budget is the same number of
+UAV-steps for every policy (``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV swarm is not 3x the others'
+cost), ``LONG`` times more for ``neurcomm`` on ``paper`` and ``dense_gts``, which are trained first. A run's
+output goes to ``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones finish).
 
-    python -m agents.retrain [--families paper,...] [--methods neurcomm,...] [--runs out/retrain] [--skip-existing]
+    python -m agents.retrain [--families paper,...] [--methods neurcomm,...] [--runs out/retrain] [--jobs 2]
+        [--skip-existing]
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
+import subprocess
 import sys
+import time
 from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry
@@ -27,9 +32,9 @@ from .solver import QUICK, checkpoint_path
 
 COMMITTED_FAMILIES = ("paper", "dense_gts", "sparse_wide", "deep_urban", "swarm", "no_ris", "fixed_antenna")
 """Families with committed policies: every family of the benchmark."""
-UAV_STEPS = 300_000
+UAV_STEPS = 4_000_000
 """UAV-steps (env-steps x J) of each committed policy, sized from the measured throughput (docs/marl.md)."""
-LONG = {("paper", "neurcomm"): 8, ("dense_gts", "neurcomm"): 8}
+LONG = {("paper", "neurcomm"): 2, ("dense_gts", "neurcomm"): 2}
 """Policies trained this many times longer (the paper's method on the paper's family and the default job's)."""
 
 
@@ -47,6 +52,19 @@ def train_argv(family: str, method: str, runs: Path) -> list[str]:
                                      "--export", os.path.relpath(checkpoint_path(family, method))]
 
 
+def _run(family: str, method: str, runs: Path) -> tuple[int, float, str]:
+    """One training subprocess; returns its exit status, wall time and the last line of its output."""
+    folder = runs / f"{family}__{method}"
+    folder.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    with open(folder / "train.out", "w") as log:
+        status = subprocess.run([sys.executable, "-m", "agents.train", *train_argv(family, method, runs)],
+                                stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"},
+                                check=False).returncode
+    lines = (folder / "train.out").read_text().strip().splitlines()
+    return status, time.perf_counter() - start, lines[-1] if lines else ""
+
+
 def planned(families: Sequence[str], methods: Sequence[str]) -> list[tuple[str, str]]:
     """(family, method) pairs in training order: the ``LONG`` ones first, then family by family."""
     pairs = [(f, m) for f in families for m in methods]
@@ -59,20 +77,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--families", default=",".join(COMMITTED_FAMILIES))
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--runs", type=Path, default=Path("out/retrain"), help="training run folders")
+    p.add_argument("--jobs", type=int, default=2, help="training runs at a time (one torch thread each)")
     p.add_argument("--skip-existing", action="store_true", help="keep policies already in agents/checkpoints")
     args = p.parse_args(argv)
     methods = args.methods.split(",")
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise InputError("--methods", unknown[0], f"unknown method; known: {', '.join(METHODS)}")
-    for family, method in planned(args.families.split(","), methods):
-        if args.skip_existing and checkpoint_path(family, method).exists():
-            continue
-        print(f"retrain: {family} {method} ({budget_steps(family, method)} env-steps)", flush=True)
-        status = train.main(train_argv(family, method, args.runs))
-        if status:
-            return status
-    return 0
+    if args.jobs < 1:
+        raise InputError("--jobs", str(args.jobs), "must be >= 1")
+    todo = [p for p in planned(args.families.split(","), methods)
+            if not (args.skip_existing and checkpoint_path(*p).exists())]
+    failed = 0
+    with ThreadPoolExecutor(args.jobs) as pool:
+        running: dict[Future, tuple[str, str]] = {}
+        while (todo and not failed) or running:
+            while todo and not failed and len(running) < args.jobs:
+                family, method = todo.pop(0)
+                print(f"retrain: {family} {method} ({budget_steps(family, method)} env-steps)", flush=True)
+                running[pool.submit(_run, family, method, args.runs)] = (family, method)
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                family, method = running.pop(future)
+                status, seconds, last = future.result()
+                print(f"retrain: {family} {method} {'done' if status == 0 else 'FAILED'} in {seconds:.0f} s: {last}",
+                      flush=True)
+                failed = failed or status
+    return failed
 
 
 if __name__ == "__main__":

@@ -23,13 +23,17 @@ from .lagrangian import DemandMultipliers
 from .methods import Carry, Method
 
 
-def action_space(env: BatchedEnv, mask_votes: bool = False, slot_choices: int = 4) -> ActionSpace:
-    """The action space of ``env``'s scenario in its RIS mode (vote masking needs the extended observation)."""
+def action_space(env: BatchedEnv, mask_votes: bool = False, slot_choices: int = 4,
+                 gt_heads: bool = False) -> ActionSpace:
+    """The action space of ``env``'s scenario in its RIS mode (vote masking and GT-scored heads need the
+    extended observation)."""
     sc = env.scenario
+    extended = env.options.observation == "extended"
     return ActionSpace(num_ma=sc.num_ma_positions, num_gts=sc.num_gts, phase_dim=env.phase_dim,
                        slot_min_s=sc.uavs.slot_min_s, slot_max_s=sc.uavs.slot_max_s,
                        periodic_phases=env.options.ris_mode == "full", slot_choices=slot_choices,
-                       mask_votes=mask_votes and env.options.observation == "extended")
+                       mask_votes=mask_votes and extended, gt_heads=gt_heads and extended,
+                       grid_span=(max(sc.grid.nx - 1, 1), max(sc.grid.ny - 1, 1)) if gt_heads and extended else (1, 1))
 
 
 @dataclass

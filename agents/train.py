@@ -85,7 +85,7 @@ class TrainConfig:
     normalise_advantage: int = _opt(1, "1: advantages normalised per UAV over each rollout; 0: raw")
     popart_rate: float = _opt(0.01, "step of the critic's PopArt target statistics")
     entropy_beta: float = _opt(0.01, "entropy bonus weight beta (on the sum of the heads' entropies)")
-    lr_actor: float = _opt(1e-3, "Adam learning rate of encoders, LSTM and actor heads")
+    lr_actor: float = _opt(1e-2, "Adam learning rate of encoders, LSTM and actor heads")
     lr_critic: float = _opt(3e-3, "Adam learning rate of the critic head")
     value_coef: float = _opt(0.1, "weight of the critic loss in the summed loss")
     grad_clip: float = _opt(5.0, "global gradient-norm clip")
@@ -98,6 +98,8 @@ class TrainConfig:
                             OBSERVATION_MODES)
     slot_choices: int = _opt(4, "durations of the slot head, evenly spaced on [t_min, t_max]")
     mask_votes: int = _opt(1, "1: no votes for GTs whose demand is met (extended observation only)")
+    share_weights: int = _opt(1, "1: one set of encoder, LSTM and actor weights for every UAV; 0: per-UAV weights")
+    gt_heads: int = _opt(1, "1: GT-scored vote and toward-the-vote moves (extended observation only)")
     reward: str = _opt("paper", "M22 (paper) or demand_aware", REWARD_MODES)
     reward_scale: float = _opt(1e-7, "multiplies M22 (bits/J): 1e-7 gives rewards in 0.1 Mbit/J, O(0.1..3)")
     constraint: str = _opt("lagrangian", "C2 by per-GT Lagrange multipliers (lagrangian) or ignored (none)",
@@ -190,8 +192,9 @@ class TrainingError(RuntimeError):
 
 def build_policy(cfg: TrainConfig, env: BatchedEnv) -> Method:
     """The method ``cfg.method`` sized for ``env`` (its observation and action space)."""
-    space = action_space(env, bool(cfg.mask_votes), cfg.slot_choices)
-    return METHODS[cfg.method](env.num_uavs, env.obs_dim, space, cfg.hidden).to(env.device)
+    space = action_space(env, bool(cfg.mask_votes), cfg.slot_choices, bool(cfg.gt_heads))
+    return METHODS[cfg.method](env.num_uavs, env.obs_dim, space, cfg.hidden,
+                               shared=bool(cfg.share_weights)).to(env.device)
 
 
 class Trainer:

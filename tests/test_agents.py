@@ -223,3 +223,73 @@ def test_votes_for_met_gts_are_masked_unless_every_gt_is_met() -> None:
     assert bool((votes[:, :, 0] == 1).all())
     _, entropy = policy.actor.log_prob_and_entropy(out, policy.actor.sample(out))
     assert bool(torch.isfinite(entropy).all())
+
+
+def _extended_obs(k: int, generator: torch.Generator) -> torch.Tensor:
+    """``[B, J, 4 + 3K]`` an extended observation: local part, GT offsets in [-1, 1], remaining fractions (one 0)."""
+    local = torch.rand(B, J, 4, generator=generator, dtype=torch.float64)
+    offsets = 2.0 * torch.rand(B, J, 2 * k, generator=generator, dtype=torch.float64) - 1.0
+    remaining = torch.rand(B, 1, k, generator=generator, dtype=torch.float64).expand(B, J, k).clone()
+    remaining[..., 0] = 0.0
+    return torch.cat((local, offsets, remaining), dim=-1)
+
+
+def test_gt_scored_votes_follow_the_gts_when_their_order_is_permuted() -> None:
+    """The GT-scored vote uses the same weights for every GT: permuting the GTs' entries of the observation
+    permutes the vote logits the same way and leaves the move logits (toward the vote's mean offset) unchanged;
+    the met GT (remaining 0) is masked wherever it goes."""
+    k = 3
+    space = ActionSpace(num_ma=4, num_gts=k, phase_dim=0, slot_min_s=1.0, slot_max_s=3.0, mask_votes=True,
+                        gt_heads=True, grid_span=(9, 9))
+    torch.manual_seed(0)
+    heads = PolicyHeads(J, 8, space).double()
+    for p in heads.parameters():            # move the heads off their near-uniform start so the test can fail
+        p.data.normal_(0.0, 0.5)
+    obs = _extended_obs(k, torch.Generator().manual_seed(1)).transpose(0, 1)       # [J, B, D]
+    perm = torch.tensor([2, 0, 1])
+    offsets = obs[..., 4:4 + 2 * k].unflatten(-1, (k, 2))[..., perm, :].flatten(-2)
+    permuted = torch.cat((obs[..., :4], offsets, obs[..., 4 + 2 * k:][..., perm]), dim=-1)
+    h = torch.randn(J, B, 8, dtype=torch.float64)
+    out, out_p = heads(h, obs), heads(h, permuted)
+    torch.testing.assert_close(out_p.logits[3], out.logits[3][..., perm])
+    torch.testing.assert_close(out_p.logits[0], out.logits[0])
+    torch.testing.assert_close(out_p.logits[1], out.logits[1])
+    assert bool((torch.softmax(out.logits[3], -1)[..., 0] == 0).all())
+    assert float(out.logits[3][..., 1:].detach().std()) > 0.1          # the logits depend on the GTs' entries
+
+
+def test_shared_weights_give_every_uav_the_same_policy_of_its_own_inputs() -> None:
+    """Parameter sharing: as many encoder, LSTM and actor weights for J = 4 UAVs as for one; two UAVs with the same
+    observation and carry get the same policy, different observations different ones; the critic heads stay per
+    UAV (PopArt rescales each); one UAV's loss trains the shared weights; the policy file round-trips."""
+    from agents.checkpoint import policy_from_record, policy_record
+
+    torch.manual_seed(0)
+    shared = METHODS["neurcomm"](J, D, SPACE, hidden=8, shared=True).double()
+    single = METHODS["neurcomm"](1, D, SPACE, hidden=8).double()
+    count = lambda m: sum(p.numel() for n, p in m.named_parameters() if not n.startswith("critic"))  # noqa: E731
+    assert count(shared) == count(single)
+    assert shared.critic.weight.shape[0] == J
+    obs = torch.rand(B, J, D, dtype=torch.float64)
+    obs[:, 1] = obs[:, 0]
+    adj = torch.zeros(B, J, J, dtype=torch.bool)                    # no neighbours: the inputs are the UAV's own
+    out, h, _ = shared.step(obs, adj, shared.initial_carry(B))
+    torch.testing.assert_close(out.logits[0][0], out.logits[0][1])
+    assert not torch.allclose(out.logits[0][0], out.logits[0][2])
+    out.logits[0][3].sum().backward()
+    assert float(shared.lstm.weight.grad.abs().sum()) > 0
+    again = policy_from_record(policy_record(shared, {}, half=False), "p.pt").double()
+    assert again.shared
+    torch.testing.assert_close(again.step(obs, adj, again.initial_carry(B))[0].logits[0], out.logits[0].detach())
+
+
+def test_consensus_with_shared_weights_averages_only_the_critic_heads() -> None:
+    """With shared weights the LSTM is one set already; ConseNet's consensus then averages the per-UAV critics."""
+    torch.manual_seed(0)
+    policy = ConseNet(J, D, SPACE, hidden=8, shared=True).double()
+    lstm_before = policy.lstm.weight.detach().clone()
+    critic_before = policy.critic.weight.detach().clone()
+    weights = torch.full((J, J), 1.0 / J, dtype=torch.float64)
+    policy.after_update(weights)
+    torch.testing.assert_close(policy.lstm.weight.detach(), lstm_before)
+    torch.testing.assert_close(policy.critic.weight.detach(), critic_before.mean(0, keepdim=True).expand(J, -1, -1))
