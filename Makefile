@@ -33,9 +33,10 @@ results: $(STAMP)
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-4 --seeds 0-2 --jobs 2 --out results || exit 1; done
 	$(PY) -m sagin_bench.report --results results --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
 
-# the committed MARL family policies in agents/checkpoints (six methods x seven families, fresh training instances >= 1000)
+# the committed MARL family policies in agents/checkpoints (six methods x seven families, fresh training instances >= 1000),
+# two trainings at a time
 retrain: $(STAMP)
-	$(PY) -m agents.retrain
+	$(PY) -m agents.retrain --jobs 2
 
 # the committed TorchRL MAPPO policies in agents/checkpoints/mappo (python -m agents.mappo_train, one family at a
 # time; MAPPO_STEPS env-steps each on the training instances 1000, 1001, ...)

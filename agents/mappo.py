@@ -1,11 +1,19 @@
 """``mappo``: TorchRL's MAPPO (``ClipPPOLoss``, GAE, a centralised critic) as an off-the-shelf reference solver.
 
-The policy is TorchRL's standard multi-agent continuous actor: a parameter-shared ``MultiAgentMLP`` on each
-UAV's own ``extended`` observation, a ``NormalParamExtractor`` and a ``TanhNormal`` over the ``box`` action
-format of ``sagin_bench.env.spaces`` (the four choices as [0, 1] entries and the slot duration; the RIS
-is co-phased toward each UAV's vote, the ``aligned`` mode). Training is ``python -m agents.mappo_train``
-(``make mappo-policies``) on the family's training instances (numbers >= 1000); the committed policies are
-``agents/checkpoints/mappo/FAMILY.pt`` (float16) with their provenance in ``FAMILY.json``.
+The policy is a parameter-shared ``MultiAgentMLP`` on each UAV's own ``extended`` observation with one of two
+TorchRL output distributions (``MappoConfig.action_format``; the RIS is co-phased toward each UAV's vote, the
+``aligned`` mode):
+
+- ``multidiscrete`` (the committed policies): one categorical per entry of the ``multidiscrete`` action format of
+  ``sagin_bench.env.spaces`` (moves, MA, vote, and the slot duration binned with t_min among the bins),
+  ``IndependentCategoricals``;
+- ``box``: TorchRL's standard continuous actor, a ``NormalParamExtractor`` and a ``TanhNormal`` over the ``box``
+  format (the four choices as [0, 1] entries binned by the environment, and the slot duration). Measured on
+  ``paper``: one [0, 1] entry binned into K GTs learnt no vote (0.86 x random's energy per bit at best).
+
+Training is ``python -m agents.mappo_train`` (``make mappo-policies``) on the family's training instances (numbers
+>= 1000); the committed policies are ``agents/checkpoints/mappo/FAMILY.pt`` (float16) with their provenance in
+``FAMILY.json``.
 
 The solver plays the committed policy of the scenario's family stochastically (a sample of the TanhNormal
 per slot, from ``torch.manual_seed(seed)``; ``greedy=True`` takes its mode instead) and returns the episode
@@ -46,13 +54,56 @@ class MappoConfig:
     depth: int = 2
     num_cells: int = 64
     scale_floor: float = 0.05
-    """Least standard deviation of the TanhNormal's base Normal: keeps the policy from collapsing onto one choice
-    before it has learnt (the first runs' entropies fell below -1.5 nats per entry within 25 iterations)."""
+    """Least standard deviation of the TanhNormal's base Normal (``box``): keeps the policy from collapsing onto one
+    choice before it has learnt (the first runs' entropies fell below -1.5 nats per entry within 25 iterations)."""
+    action_format: str = "box"
+    """``box`` (TanhNormal) or ``multidiscrete`` (independent categoricals); policy files without it are ``box``."""
 
     def env_kwargs(self) -> dict[str, Any]:
-        """``SaginTorchRLEnv`` keyword arguments of this configuration (``box`` actions)."""
+        """``SaginTorchRLEnv`` keyword arguments of this configuration."""
         return {"ris_mode": self.ris_mode, "observation": self.observation, "reward": self.reward,
-                "reward_scale": self.reward_scale, "demand_bonus": self.demand_bonus, "action_format": "box"}
+                "reward_scale": self.reward_scale, "demand_bonus": self.demand_bonus,
+                "action_format": self.action_format}
+
+
+class IndependentCategoricals(torch.distributions.Distribution):
+    """One categorical per entry of a ``multidiscrete`` action, independent given the observation.
+
+    Args:
+        logits: ``[..., sum(nvec)]`` the entries' unnormalised log-probabilities, concatenated.
+        nvec: choices per entry (``ActionLayout.nvec``).
+
+    Samples, modes and ``log_prob``'s argument are ``[..., A]`` int64, A = len(nvec); ``log_prob`` and ``entropy``
+    are ``[...]`` sums over the entries.
+    """
+
+    arg_constraints: dict = {}
+
+    def __init__(self, logits: torch.Tensor, nvec: tuple[int, ...]) -> None:
+        self.parts = [torch.distributions.Categorical(logits=part, validate_args=False)
+                      for part in logits.split(list(nvec), dim=-1)]
+        super().__init__(logits.shape[:-1], torch.Size([len(nvec)]), validate_args=False)
+
+    def sample(self, sample_shape: torch.Size = torch.Size()) -> torch.Tensor:  # noqa: B008 - torch's signature
+        return torch.stack([p.sample(sample_shape) for p in self.parts], dim=-1)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        return torch.stack([p.log_prob(v) for p, v in zip(self.parts, value.unbind(-1), strict=True)]).sum(0)
+
+    def entropy(self) -> torch.Tensor:
+        return torch.stack([p.entropy() for p in self.parts]).sum(0)
+
+    def entry_entropies(self) -> torch.Tensor:
+        """``[..., A]`` each entry's entropy, nats."""
+        return torch.stack([p.entropy() for p in self.parts], dim=-1)
+
+    @property
+    def mode(self) -> torch.Tensor:
+        return torch.stack([p.logits.argmax(dim=-1) for p in self.parts], dim=-1)
+
+    @property
+    def deterministic_sample(self) -> torch.Tensor:
+        return self.mode
 
 
 class MappoPolicyError(InputError):
@@ -60,19 +111,28 @@ class MappoPolicyError(InputError):
 
 
 def build_actor(env: Any, cfg: MappoConfig) -> Any:
-    """The TorchRL ``ProbabilisticActor`` for ``env`` (a ``SaginTorchRLEnv``): obs ``[B, J, D]`` -> action
-    ``[B, J, A]`` sampled from a TanhNormal on the box bounds, log-probability at ``("agents", "action_log_prob")``."""
+    """The TorchRL ``ProbabilisticActor`` for ``env`` (a ``SaginTorchRLEnv`` in ``cfg.action_format``): obs
+    ``[B, J, D]`` -> action ``[B, J, A]`` (a TanhNormal on the box bounds, or independent categoricals),
+    log-probability at ``("agents", "action_log_prob")``."""
     from tensordict.nn import NormalParamExtractor, TensorDictModule
     from torchrl.modules import MultiAgentMLP, ProbabilisticActor, TanhNormal
 
     from sagin_bench.env.torchrl_env import GROUP
 
     spec = env.full_action_spec[GROUP, "action"]
-    net = nn.Sequential(
-        MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=2 * spec.shape[-1], n_agents=env.num_uavs,
-                      centralized=False, share_params=True, device=env.device, depth=cfg.depth,
-                      num_cells=cfg.num_cells, activation_class=nn.Tanh),
-        NormalParamExtractor(scale_lb=cfg.scale_floor))
+
+    def mlp(outputs: int) -> nn.Module:
+        return MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=outputs, n_agents=env.num_uavs,
+                             centralized=False, share_params=True, device=env.device, depth=cfg.depth,
+                             num_cells=cfg.num_cells, activation_class=nn.Tanh)
+
+    if cfg.action_format == "multidiscrete":
+        nvec = tuple(int(n) for n in env.layout.nvec())
+        module = TensorDictModule(mlp(sum(nvec)), in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "logits")])
+        return ProbabilisticActor(module, in_keys=[(GROUP, "logits")], out_keys=[(GROUP, "action")], spec=spec,
+                                  distribution_class=IndependentCategoricals, distribution_kwargs={"nvec": nvec},
+                                  return_log_prob=True, log_prob_key=(GROUP, "action_log_prob"))
+    net = nn.Sequential(mlp(2 * spec.shape[-1]), NormalParamExtractor(scale_lb=cfg.scale_floor))
     module = TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc"), (GROUP, "scale")])
     return ProbabilisticActor(module, in_keys=[(GROUP, "loc"), (GROUP, "scale")], out_keys=[(GROUP, "action")],
                               spec=spec, distribution_class=TanhNormal,

@@ -7,7 +7,8 @@ Each iteration collects one episode (N slots) of ``--num-envs`` copies of a fres
 advantages with TorchRL's centralised MAPPO critic (a ``MultiAgentMLP`` over every UAV's observation) and
 runs ``--epochs`` epochs of ``ClipPPOLoss`` minibatches. It logs one JSON line per iteration: env-steps,
 the episode's mean reward, energy per bit (µJ/bit) and C2-satisfied GT share from the env's own counters,
-the critic's explained variance and each action entry's entropy (the TanhNormal's base Normal, nats).
+the critic's explained variance and each action entry's entropy (nats; of the TanhNormal's base Normal in the
+``box`` format).
 
 The policy is written (float16, ``agents.mappo.policy_record``) to ``--out`` (default
 ``agents/checkpoints/mappo/FAMILY.pt``) with the provenance JSON beside it: commit, budget, seed, command,
@@ -32,7 +33,8 @@ from .checkpoint import save_atomic, write_json_atomic
 from .mappo import MappoConfig, build_actor, policy_path, policy_record
 
 LOSS = {"clip_epsilon": 0.2, "entropy_coeff": 1e-2, "normalize_advantage": True}
-"""``ClipPPOLoss`` settings (advantages normalised over the whole batch, every UAV together)."""
+"""``ClipPPOLoss`` settings (advantages normalised over the whole batch, every UAV together; ``--entropy-coeff``
+overrides the bonus)."""
 GAE = {"gamma": 0.99, "lmbda": 0.95}
 
 
@@ -59,8 +61,18 @@ def _episode_metrics(env) -> dict[str, float]:
             "c2_met_share": float(met)}
 
 
+def _entry_entropies(actor, td, cfg: MappoConfig) -> torch.Tensor:
+    """``[B, N, J, A]`` each action entry's entropy in the collected slots, nats (``box``: the base Normal's)."""
+    from sagin_bench.env.torchrl_env import GROUP
+
+    if cfg.action_format == "multidiscrete":
+        return actor.get_dist(td).entry_entropies()
+    return 0.5 * math.log(2 * math.pi * math.e) + td.get((GROUP, "scale")).log()
+
+
 def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int,
-          minibatch: int, lr: float, cfg: MappoConfig, log=print) -> tuple[object, object, dict]:
+          minibatch: int, lr: float, cfg: MappoConfig, log=print,
+          entropy_coeff: float = LOSS["entropy_coeff"]) -> tuple[object, object, dict]:
     """Train MAPPO on ``family``'s instances ``first_instance``, ``first_instance + 1``, ... (one per iteration; a
     ``Scenario`` is that one instance throughout); returns the actor, the last env and the final log line."""
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
@@ -74,7 +86,7 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
 
     env = make_env(first_instance)
     actor, critic = build_actor(env, cfg), _critic(env, cfg)
-    loss = ClipPPOLoss(actor, critic, **LOSS)
+    loss = ClipPPOLoss(actor, critic, **{**LOSS, "entropy_coeff": entropy_coeff})
     loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "action"), sample_log_prob=(GROUP, "action_log_prob"),
                   value=(GROUP, "state_value"), done=(GROUP, "done"), terminated=(GROUP, "terminated"))
     loss.make_value_estimator(ValueEstimators.GAE, **GAE)
@@ -93,7 +105,7 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
             loss.value_estimator(td, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
             target, value = td.get(loss.tensor_keys.value_target), td.get((GROUP, "state_value"))
             explained = float(1 - (target - value).var() / target.var().clamp_min(1e-12))
-            log_scale = td.get((GROUP, "scale")).log().reshape(-1, len(names)).mean(0)
+            entropy = _entry_entropies(actor, td, cfg).reshape(-1, len(names)).mean(0)
         flat = td.reshape(-1)
         for _ in range(epochs):
             for idx in torch.randperm(flat.shape[0]).split(minibatch):
@@ -105,7 +117,6 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
                 optim.step()
         done_steps += td.numel()
         iteration += 1
-        entropy = 0.5 * math.log(2 * math.pi * math.e) + log_scale
         line = {"iteration": iteration, "env_steps": done_steps, "instance": first_instance + iteration - 1,
                 "mean_reward": float(td.get(("next", GROUP, "reward")).mean()), **metrics,
                 "critic_explained_variance": explained,
@@ -128,11 +139,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="policy file (default agents/checkpoints/mappo/)")
     parser.add_argument("--quiet", action="store_true", help="log only every 10th iteration and the last")
+    parser.add_argument("--entropy-coeff", type=float, default=LOSS["entropy_coeff"], help="entropy bonus weight")
+    parser.add_argument("--action-format", choices=("box", "multidiscrete"), default="box",
+                        help="independent categoricals over the multidiscrete action, or a TanhNormal over the box one")
     args = parser.parse_args(argv)
     if args.first_instance < 1000:
         parser.error("--first-instance must be >= 1000: instances 0..999 are kept for scoring")
     torch.set_num_threads(args.threads)
-    cfg = MappoConfig()
+    cfg = MappoConfig(action_format=args.action_format)
     out = args.out or policy_path(args.family)
     lines: list[str] = []
 
@@ -142,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             print(line, flush=True)
 
     actor, env, last = train(args.family, args.steps, args.seed, args.num_envs, args.first_instance, args.epochs,
-                             args.minibatch, args.lr, cfg, log)
+                             args.minibatch, args.lr, cfg, log, args.entropy_coeff)
     if args.quiet:
         print(lines[-1], flush=True)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -151,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     iterations = last["iteration"]
     write_json_atomic({"family": args.family, "algorithm": "TorchRL ClipPPOLoss (MAPPO, centralised critic)",
                        "commit": git_commit(), "budget_env_steps": last["env_steps"], "seed": args.seed,
-                       "num_envs": args.num_envs, "loss": LOSS, "gae": GAE, "epochs": args.epochs,
+                       "num_envs": args.num_envs, "loss": {**LOSS, "entropy_coeff": args.entropy_coeff},
+                       "gae": GAE, "epochs": args.epochs,
                        "minibatch": args.minibatch, "lr": args.lr,
                        "training_instances": [args.first_instance, args.first_instance + iterations - 1],
                        "command": "python -m agents.mappo_train " + " ".join(sys.argv[1:] if argv is None else argv),

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -34,7 +35,7 @@ COMMITTED_FAMILIES = ("paper", "dense_gts", "sparse_wide", "deep_urban", "swarm"
 """Families with committed policies: every family of the benchmark."""
 UAV_STEPS = 4_000_000
 """UAV-steps (env-steps x J) of each committed policy, sized from the measured throughput (docs/marl.md)."""
-LONG = {("paper", "neurcomm"): 2, ("dense_gts", "neurcomm"): 2}
+LONG = {("paper", "neurcomm"): 2, ("dense_gts", "neurcomm"): 4}
 """Policies trained this many times longer (the paper's method on the paper's family and the default job's)."""
 
 
@@ -55,7 +56,8 @@ def train_argv(family: str, method: str, runs: Path) -> list[str]:
 def _run(family: str, method: str, runs: Path) -> tuple[int, float, str]:
     """One training subprocess; returns its exit status, wall time and the last line of its output."""
     folder = runs / f"{family}__{method}"
-    folder.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(folder, ignore_errors=True)       # a retrained policy starts from nothing, so does its run folder
+    folder.mkdir(parents=True)
     start = time.perf_counter()
     with open(folder / "train.out", "w") as log:
         status = subprocess.run([sys.executable, "-m", "agents.train", *train_argv(family, method, runs)],

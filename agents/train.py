@@ -468,6 +468,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         explicit_steps = any(a == "--steps" or a.startswith("--steps=") for a in (argv or sys.argv[1:]))
         trainer = Trainer.resume(args.out, args.steps if explicit_steps else None)
     else:
+        held = [n for n in ("checkpoint.pt", "log.csv") if args.out is not None and (args.out / n).exists()]
+        if held:
+            raise InputError("agents.train", "--out", f"{args.out} holds a run already ({held[0]}): "
+                             "--resume it, or choose another folder")
         cfg = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
         trainer = Trainer(cfg, args.out)
     try:

@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import cvxpy as cp
@@ -347,8 +348,12 @@ class ScaSubproblem:
         problem = self.feasibility if phase == "feasibility" else self.efficiency
         tol = self.options.solver_tolerance
         try:
-            problem.solve(solver=cp.CLARABEL, ignore_dpp=True, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol,
-                          max_iter=self.options.solver_max_iterations)
+            with warnings.catch_warnings():
+                # CVXPY warns "Solution may be inaccurate" with the status optimal_inaccurate, which is returned;
+                # the caller keeps a step only if the exact score improves, so the warning is noise on stderr
+                warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
+                problem.solve(solver=cp.CLARABEL, ignore_dpp=True, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol,
+                              max_iter=self.options.solver_max_iterations)
         except cp.SolverError as exc:
             return f"solver_error: {exc}".splitlines()[0], math.nan
         return problem.status, float(problem.value) if problem.value is not None else math.nan

@@ -698,6 +698,19 @@ def test_checkpoint_content_is_checked_against_the_config(tmp_path, capsys) -> N
         assert "\n" not in err and err.startswith(f"error: {out / 'checkpoint.pt'}: ") and message in err, (label, err)
 
 
+def test_a_fresh_run_into_a_run_folder_is_refused(tmp_path, capsys) -> None:
+    """Starting again in a folder that holds a run would append to its log: refused, --resume named."""
+    from agents.train import main as train_main
+
+    argv = ["--method", "ia2c", "--scenario", "paper", "--ris-mode", "aligned", "--num-envs", "1", "--rollout", "5",
+            "--hidden", "4", "--steps", "5", "--threads", "1", "--quiet", "--out", str(tmp_path / "run")]
+    assert train_main(argv) == 0
+    capsys.readouterr()
+    assert train_main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--out" in err and "holds a run already (checkpoint.pt)" in err and "--resume" in err
+
+
 @pytest.mark.parametrize(("argv", "message"), [
     (["--device", "bogus"], "--device: 'bogus' is not a torch device"),
     (["--device", "cuda:99"], "--device: cuda:99"),

@@ -63,3 +63,35 @@ def test_the_runner_records_a_missing_policy_as_a_failed_record(tmp_path, monkey
     record = run_job(Job("paper", 0, "mappo", 0, "quick"), False, "test")["record"]
     assert record["status"] == "failed"
     assert "MappoPolicyError" in record["error"] and "no committed MAPPO policy for family 'paper'" in record["error"]
+
+
+def test_independent_categoricals_against_scipy_by_hand() -> None:
+    """The multidiscrete actor's distribution: log-probability and entropy are the sums of the entries' own."""
+    import scipy.stats
+
+    torch.manual_seed(0)
+    logits = torch.randn(3, 2 + 4, dtype=torch.float64)
+    dist = mappo.IndependentCategoricals(logits, (2, 4))
+    value = torch.tensor([[0, 3], [1, 0], [1, 2]])
+    probs = [torch.softmax(part, -1).numpy() for part in logits.split([2, 4], -1)]
+    expected = [np.log(probs[0][i, v[0]]) + np.log(probs[1][i, v[1]]) for i, v in enumerate(value.tolist())]
+    np.testing.assert_allclose(dist.log_prob(value).numpy(), expected)
+    entropy = scipy.stats.entropy(probs[0], axis=-1) + scipy.stats.entropy(probs[1], axis=-1)
+    np.testing.assert_allclose(dist.entropy().numpy(), entropy)
+    assert dist.sample((5,)).shape == (5, 3, 2)
+    np.testing.assert_array_equal(dist.mode.numpy(), np.stack([p.argmax(-1) for p in probs], -1))
+
+
+def test_a_multidiscrete_policy_trains_and_plays(tmp_path, monkeypatch) -> None:
+    """The categorical actor over the multidiscrete format: two iterations of training log every entry's entropy
+    (at most log n), and the saved policy plays into a feasible plan through the solver."""
+    doc = tiny_doc(slots=6)
+    cfg = mappo.MappoConfig(action_format="multidiscrete")
+    actor, env, last = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
+                             log=lambda _: None)
+    nvec = env.layout.nvec()
+    assert all(0 < e <= np.log(n) + 1e-6 for e, n in zip(last["entropy"].values(), nvec, strict=True))
+    save_atomic(mappo.policy_record(actor, env, cfg), tmp_path / "tiny.pt")
+    monkeypatch.setattr(mappo, "POLICY_DIR", tmp_path)
+    sc = scenario_from_dict(doc, "tiny")
+    assert evaluate(sc, mappo.MappoSolver().solve(sc, 0, "quick").plan).feasible

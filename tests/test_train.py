@@ -207,3 +207,17 @@ def test_solver_without_a_fitting_policy_fails_and_says_so(tmp_path: Path, monke
                for p in plans)                                            # the seed draws the actions
     greedy = marl_solver.ConseNetSolver(greedy=True).solve(sc, 0, "quick")
     assert "greedy" in greedy.info.notes and marl_solver.ConseNetSolver.family == "marl"
+
+
+def test_retrain_runs_the_trainer_and_stops_at_the_first_failure(tmp_path, monkeypatch, capsys) -> None:
+    """``make retrain``'s driver: each policy is one trainer subprocess whose output lands in its run folder; a
+    failed one is reported and no further run starts (with one job at a time the second never runs)."""
+    from agents import retrain
+
+    monkeypatch.setattr(retrain, "train_argv", lambda family, method, runs: ["--method", method, "--steps", "-5",
+                                                                            "--out", str(runs / "x")])
+    assert retrain.main(["--families", "paper", "--methods", "ia2c,dial", "--jobs", "1", "--runs", str(tmp_path)]) != 0
+    out = capsys.readouterr().out
+    assert "retrain: paper ia2c FAILED" in out and "paper dial" not in out
+    assert [p.name for p in tmp_path.iterdir()] == ["paper__ia2c"]
+    assert "--steps: '-5' is not a whole number" in (tmp_path / "paper__ia2c" / "train.out").read_text()
