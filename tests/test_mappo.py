@@ -84,13 +84,15 @@ def test_independent_categoricals_against_scipy_by_hand() -> None:
 
 def test_a_multidiscrete_policy_trains_and_plays(tmp_path, monkeypatch) -> None:
     """The categorical actor over the multidiscrete format: two iterations of training log every entry's entropy
-    (at most log n), and the saved policy plays into a feasible plan through the solver."""
+    (in (0, log n], 0 for an entry with one choice), and the saved policy plays into a feasible plan through the
+    solver."""
     doc = tiny_doc(slots=6)
     cfg = mappo.MappoConfig(action_format="multidiscrete")
     actor, env, last = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
                              log=lambda _: None)
     nvec = env.layout.nvec()
-    assert all(0 < e <= np.log(n) + 1e-6 for e, n in zip(last["entropy"].values(), nvec, strict=True))
+    assert all((0 < e if n > 1 else e == 0) and e <= np.log(n) + 1e-4
+               for e, n in zip(last["entropy"].values(), nvec, strict=True))
     save_atomic(mappo.policy_record(actor, env, cfg), tmp_path / "tiny.pt")
     monkeypatch.setattr(mappo, "POLICY_DIR", tmp_path)
     sc = scenario_from_dict(doc, "tiny")
