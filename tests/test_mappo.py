@@ -91,7 +91,7 @@ def test_a_multidiscrete_policy_trains_and_plays(tmp_path, monkeypatch) -> None:
     actor, env, last = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
                              log=lambda _: None)
     nvec = env.layout.nvec()
-    assert all((0 < e if n > 1 else e == 0) and e <= np.log(n) + 1e-4
+    assert all((e > 0 if n > 1 else e == 0) and e <= np.log(n) + 1e-4
                for e, n in zip(last["entropy"].values(), nvec, strict=True))
     save_atomic(mappo.policy_record(actor, env, cfg), tmp_path / "tiny.pt")
     monkeypatch.setattr(mappo, "POLICY_DIR", tmp_path)
