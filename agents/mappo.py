@@ -4,18 +4,19 @@ The policy is a parameter-shared ``MultiAgentMLP`` on each UAV's own ``extended`
 TorchRL output distributions (``MappoConfig.action_format``; the RIS is co-phased toward each UAV's vote, the
 ``aligned`` mode):
 
-- ``multidiscrete`` (the committed policies): one categorical per entry of the ``multidiscrete`` action format of
+- ``box`` (the committed policies): TorchRL's standard continuous actor, a ``NormalParamExtractor`` and a
+  ``TanhNormal`` over the ``box`` format (the four choices as [0, 1] entries binned by the environment, and the
+  slot duration);
+- ``multidiscrete``: one categorical per entry of the ``multidiscrete`` action format of
   ``sagin_bench.env.spaces`` (moves, MA, vote, and the slot duration binned with t_min among the bins),
-  ``IndependentCategoricals``;
-- ``box``: TorchRL's standard continuous actor, a ``NormalParamExtractor`` and a ``TanhNormal`` over the ``box``
-  format (the four choices as [0, 1] entries binned by the environment, and the slot duration). Measured on
-  ``paper``: one [0, 1] entry binned into K GTs learnt no vote (0.86 x random's energy per bit at best).
+  ``IndependentCategoricals``. Measured on ``paper`` it did no better than the box actor (28.6-28.7 against
+  27.8 uJ/bit, docs/marl.md), so it is an option, not the committed policies.
 
 Training is ``python -m agents.mappo_train`` (``make mappo-policies``) on the family's training instances (numbers
 >= 1000); the committed policies are ``agents/checkpoints/mappo/FAMILY.pt`` (float16) with their provenance in
 ``FAMILY.json``.
 
-The solver plays the committed policy of the scenario's family stochastically (a sample of the TanhNormal
+The solver plays the committed policy of the scenario's family stochastically (a sample of the distribution
 per slot, from ``torch.manual_seed(seed)``; ``greedy=True`` takes its mode instead) and returns the episode
 recorded by the environment. With no policy that fits the instance it raises ``MappoPolicyError``, which the
 runner records as a failed record; it never plays an untrained network.
@@ -91,7 +92,7 @@ class IndependentCategoricals(torch.distributions.Distribution):
         return torch.stack([p.log_prob(v) for p, v in zip(self.parts, value.unbind(-1), strict=True)]).sum(0)
 
     def entropy(self) -> torch.Tensor:
-        return torch.stack([p.entropy() for p in self.parts]).sum(0)
+        return self.entry_entropies().sum(dim=-1)
 
     def entry_entropies(self) -> torch.Tensor:
         """``[..., A]`` each entry's entropy, nats."""

@@ -157,9 +157,8 @@ class ConseNet(IA2C):
 
     def after_update(self, consensus: torch.Tensor) -> None:
         with torch.no_grad():
-            for param in (*self.lstm.parameters(), *self.critic.parameters()):
-                if param.shape[0] != self.num_uavs:
-                    continue
+            averaged = () if self.shared else tuple(self.lstm.parameters())
+            for param in (*averaged, *self.critic.parameters()):
                 param.copy_(torch.einsum("ji,i...->j...", consensus.to(param.dtype), param))
 
 
