@@ -201,20 +201,23 @@ def read_summaries(out: Path, complete: bool = False) -> dict[str, dict[str, Any
     return {path.parent.name: read_summary(path, complete) for path in sorted(out.glob("*/summary.json"))}
 
 
-def is_finished(summary: dict[str, Any] | None, steps: int) -> bool:
-    """Whether ``summary`` is of a run finished with ``steps`` env-steps by the current code (every metric of
-    ``TRAINING_METRICS`` present)."""
-    return summary is not None and summary["steps"] == steps and set(TRAINING_METRICS) <= set(summary["final"])
+def is_finished(summary: dict[str, Any] | None, cfg: TrainConfig) -> bool:
+    """Whether ``summary`` is of a run of exactly ``cfg`` (its stored configuration equal field for field, so a
+    run of an older recipe is not taken for one of the current recipe) finished by the current code (every metric
+    of ``TRAINING_METRICS`` present)."""
+    return (summary is not None and summary["steps"] == cfg.steps and summary.get("config") == dataclasses.asdict(cfg)
+            and set(TRAINING_METRICS) <= set(summary["final"]))
 
 
-def strongest_baseline(summaries: dict[str, dict[str, Any]], steps: int) -> str | None:
+def strongest_baseline(summaries: dict[str, dict[str, Any]], base: TrainConfig) -> str | None:
     """The baseline with the highest mean over ``SEEDS`` of the final M23 reward (the objective the methods are
     trained on) on ``ALPHA_FAMILY`` at ``ALPHA`` (ties: the first in ``METHODS`` order), once every one of those
-    runs with ``steps`` is finished; else None."""
+    runs is finished with the configuration ``base`` gives it; else None."""
     means = {}
     for method in BASELINES:
-        runs = [summaries.get(ExperimentJob(ALPHA_FAMILY, method, ALPHA, s).label) for s in SEEDS]
-        if not all(is_finished(r, steps) for r in runs):
+        jobs = [ExperimentJob(ALPHA_FAMILY, method, ALPHA, s) for s in SEEDS]
+        runs = [summaries.get(j.label) for j in jobs]
+        if not all(is_finished(r, j.config(base)) for r, j in zip(runs, jobs, strict=True)):
             return None
         means[method] = sum(r["final"]["spatial_reward"] for r in runs) / len(runs)  # type: ignore[index]
     return max(BASELINES, key=lambda m: means[m])
@@ -254,12 +257,12 @@ def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Out
     cfg = job.config(base)
     summary_path = out / job.label / "summary.json"
     summary = read_summary(summary_path, complete=False) if summary_path.exists() else None
-    if is_finished(summary, cfg.steps):
+    if is_finished(summary, cfg):
         return "skipped"
-    stale = summary is not None and not is_finished(summary, summary["steps"])
+    stale = summary is not None and not is_finished(summary, dataclasses.replace(cfg, steps=summary["steps"]))
     run_dir = runs / job.label
     if stale and run_dir.exists():
-        shutil.rmtree(run_dir)                 # trained by older code (its log lacks columns): train afresh
+        shutil.rmtree(run_dir)                 # by older code or of another configuration: train afresh
     resume = (run_dir / "checkpoint.pt").exists()
     if resume and (field := _stored_config_differs(run_dir, cfg)):
         raise InputError(str(run_dir), field, "the checkpoint is of another configuration; remove the folder "
@@ -320,7 +323,7 @@ def run_experiment(base: TrainConfig, out: Path, runs: Path, workers: int, patte
         pending: dict[Future[Outcome], ExperimentJob] = {pool.submit(run_job, j, base, out, runs): j for j in first}
         try:
             while pending or baseline is None:
-                if baseline is None and (baseline := strongest_baseline(read_summaries(out), base.steps)):
+                if baseline is None and (baseline := strongest_baseline(read_summaries(out), base)):
                     second = select(alpha_jobs(baseline), patterns)
                     bar.total += len(second)
                     bar.refresh()

@@ -62,42 +62,47 @@ def test_the_job_list_has_the_required_shape() -> None:
     assert jobs[0].label == "paper__neurcomm__a0.9__s0"
 
 
-def _summary(job: ExperimentJob, steps: int, reward: float) -> dict[str, object]:
+def _summary(job: ExperimentJob, base: TrainConfig, reward: float) -> dict[str, object]:
     final = dict.fromkeys(TRAINING_METRICS, 0.0) | {"spatial_reward": reward}
-    return {"label": job.label, "steps": steps, "final": final}
+    return {"label": job.label, "steps": base.steps, "config": dataclasses.asdict(job.config(base)), "final": final}
 
 
 def test_the_strongest_baseline_is_the_best_mean_final_reward_once_all_its_runs_exist() -> None:
     runs = [ExperimentJob("paper", m, ALPHA, s) for m in BASELINES for s in SEEDS]
-    summaries = {j.label: _summary(j, 100, 1.0 + (j.method == "fprint") + 0.1 * j.seed) for j in runs}
-    assert strongest_baseline(summaries, 100) == "fprint"
-    assert strongest_baseline(summaries, 200) is None                      # another budget
+    base = dataclasses.replace(TINY, steps=100)
+    summaries = {j.label: _summary(j, base, 1.0 + (j.method == "fprint") + 0.1 * j.seed) for j in runs}
+    assert strongest_baseline(summaries, base) == "fprint"
+    assert strongest_baseline(summaries, dataclasses.replace(base, steps=200)) is None     # another budget
+    assert strongest_baseline(summaries, dataclasses.replace(base, lr_actor=1e-3)) is None  # another recipe
     del summaries[runs[0].label]
-    assert strongest_baseline(summaries, 100) is None                      # a run missing
+    assert strongest_baseline(summaries, base) is None                     # a run missing
     summaries[runs[0].label] = {"label": runs[0].label, "steps": 100, "final": {"mean_reward": 9.0}}
-    assert strongest_baseline(summaries, 100) is None                      # a run by older code
+    assert strongest_baseline(summaries, base) is None                     # a run by older code
 
 
 def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path) -> None:
     out, runs = tmp_path / "marl", tmp_path / "runs"
     finished, interrupted = ExperimentJob("paper", "ia2c", ALPHA, 0), ExperimentJob("paper", "neurcomm", ALPHA, 1)
     stale = ExperimentJob("paper", "dial", ALPHA, 0)                  # a summary by older code: a metric missing
-    for job, summary in ((finished, _summary(finished, TINY.steps, 0.0)),
-                         (stale, {"label": stale.label, "steps": TINY.steps, "final": {"mean_reward": 0.0}})):
+    recipe = ExperimentJob("paper", "fprint", ALPHA, 0)               # a summary of another recipe
+    for job, summary in ((finished, _summary(finished, TINY, 0.0)),
+                         (stale, {"label": stale.label, "steps": TINY.steps, "final": {"mean_reward": 0.0}}),
+                         (recipe, _summary(recipe, dataclasses.replace(TINY, lr_actor=1e-3), 0.0))):
         (out / job.label).mkdir(parents=True)
         (out / job.label / "summary.json").write_text(json.dumps(summary))
     Trainer(interrupted.config(dataclasses.replace(TINY, steps=60)), runs / interrupted.label).train()  # 1 of 3
-    patterns = [finished.label, interrupted.label, stale.label]
+    patterns = [finished.label, interrupted.label, stale.label, recipe.label]
     outcomes = run_experiment(TINY, out, runs, workers=1, patterns=patterns, progress=False)
-    assert outcomes == {"skipped": [finished.label], "trained": [stale.label], "resumed": [interrupted.label],
-                        "failed": []}
+    assert outcomes == {"skipped": [finished.label], "trained": sorted([stale.label, recipe.label]),
+                        "resumed": [interrupted.label], "failed": []}
     rows = read_log(out / interrupted.label / "log.csv")
     assert [(r["episode"], r["env_steps"]) for r in rows] == [("1", "60"), ("2", "120"), ("3", "180")]
     summary = json.loads((out / interrupted.label / "summary.json").read_text())
     assert (summary["env_steps"], summary["updates"], summary["config"]["seed"]) == (180, 3, 1)
     assert math.isfinite(summary["final"]["td_error"]) and not list(out.rglob("*.tmp"))
     assert sorted(run_experiment(TINY, out, runs, 1, patterns, progress=False)["skipped"]) == sorted(patterns)
-    with pytest.raises(InputError, match="hidden"):                   # a checkpoint of another configuration
+    (out / interrupted.label / "summary.json").unlink()              # a checkpoint of another configuration, and
+    with pytest.raises(InputError, match="hidden"):                   # no summary saying what trained it
         run_job(interrupted, dataclasses.replace(TINY, hidden=16, steps=240), out, runs)
 
 
@@ -128,7 +133,8 @@ def _write_synthetic(out: Path, best: str) -> None:
         rows = [{k: str(v) for k, v in r.items()} for r in rows]
         write_kept_log(rows, out / job.label / "log.csv")
         summary = {"label": job.label, **dataclasses.asdict(job), "steps": 2000, "env_steps": 2000, "updates": 20,
-                   "train_wall_time_s": 20.0, "config": dataclasses.asdict(job.config(TINY)),
+                   "train_wall_time_s": 20.0,
+                   "config": dataclasses.asdict(job.config(dataclasses.replace(TINY, steps=2000))),
                    "final": final_metrics(rows)}
         (out / job.label / "summary.json").write_text(json.dumps(summary))
 
