@@ -14,10 +14,12 @@ jobs start then.
 Each job is one ``python -m agents.train`` subprocess with 1 torch thread (``BASE``; ``--jobs`` of them at a
 time). Its run folder (checkpoint, full log) is ``RUNS/LABEL``; what is kept (and committed) is
 ``OUT/LABEL/log.csv`` (the per-episode log, at most ``MAX_LOG_ROWS`` rows, 6 significant digits) and
-``OUT/LABEL/summary.json`` (configuration, counters, final metrics), both written atomically, the summary
-last: a job with a summary for the same ``--steps`` is finished and skipped on a rerun; one with a checkpoint
-and no summary resumes with the trainer's ``--resume``; one without either starts afresh, and so does one whose
-summary lacks a metric of ``TRAINING_METRICS`` (written by older code).
+``OUT/LABEL/summary.json`` (configuration, counters, final training metrics, and the trained policy played
+stochastically on its instance with ``EVAL_SEEDS``, as the runner's solver plays it), both written atomically, the
+summary last: a job whose summary holds the same configuration (``--steps`` included) is finished and skipped on a
+rerun (scored first if its summary predates the stochastic score); one with a checkpoint and no summary resumes
+with the trainer's ``--resume``; one without either starts afresh, and so does one whose summary is of another
+configuration or lacks a metric of ``TRAINING_METRICS`` (written by older code).
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ from sagin_bench.strictjson import read_json
 
 from .checkpoint import write_json_atomic
 from .methods import METHODS
-from .train import LOG_COLUMNS, TrainConfig, config_argv
+from .train import LOG_COLUMNS, TrainConfig, Trainer, config_argv
 
 FAMILIES = ("paper", "dense_gts")
 """The families trained on (instance 0 of each)."""
@@ -73,6 +75,10 @@ FINAL_FRACTION = 0.1
 """"Final" training metrics are means over the last this fraction of a run's episodes (at least one)."""
 MAX_LOG_ROWS = 400
 """The kept log has at most this many episode rows (evenly spaced, first and last kept)."""
+EVAL_SEEDS = (0, 1, 2)
+"""Seeds of the trained policy's stochastic episodes on its instance (``Trainer.stochastic_score``: as the runner's
+solver plays it), whose scores a summary holds beside the greedy evaluation's."""
+SCORE_METRICS = ("stochastic_energy_per_bit_j", "stochastic_c2_satisfied_fraction", "stochastic_c2_feasible_fraction")
 
 
 @dataclass(frozen=True)
@@ -229,7 +235,7 @@ class JobFailed(RuntimeError):
     """A training subprocess failed; the message is one line."""
 
 
-Outcome = Literal["skipped", "trained", "resumed"]
+Outcome = Literal["skipped", "scored", "trained", "resumed"]
 
 _children: set[subprocess.Popen[bytes]] = set()
 _children_lock = threading.Lock()
@@ -247,6 +253,16 @@ def _stored_config_differs(run_dir: Path, cfg: TrainConfig) -> str | None:
     return None
 
 
+_score_lock = threading.Lock()
+
+
+def final_score(run_dir: Path) -> dict[str, float]:
+    """``SCORE_METRICS`` of the policy in ``run_dir/checkpoint.pt`` (``Trainer.stochastic_score`` with
+    ``EVAL_SEEDS``); one job at a time, since the episodes draw from torch's process-wide generator."""
+    with _score_lock:
+        return Trainer.resume(run_dir).stochastic_score(EVAL_SEEDS)
+
+
 def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Outcome:
     """Train ``job`` (or finish or skip it, see the module docstring) and write its kept log and summary.
 
@@ -257,10 +273,14 @@ def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Out
     cfg = job.config(base)
     summary_path = out / job.label / "summary.json"
     summary = read_summary(summary_path, complete=False) if summary_path.exists() else None
-    if is_finished(summary, cfg):
-        return "skipped"
-    stale = summary is not None and not is_finished(summary, dataclasses.replace(cfg, steps=summary["steps"]))
     run_dir = runs / job.label
+    if is_finished(summary, cfg):
+        if set(SCORE_METRICS) <= set(summary["final"]) or not (run_dir / "checkpoint.pt").exists():
+            return "skipped"
+        summary["final"] |= final_score(run_dir)                 # a summary written before the score existed
+        write_json_atomic(summary, summary_path)
+        return "scored"
+    stale = summary is not None and not is_finished(summary, dataclasses.replace(cfg, steps=summary["steps"]))
     if stale and run_dir.exists():
         shutil.rmtree(run_dir)                 # by older code or of another configuration: train afresh
     resume = (run_dir / "checkpoint.pt").exists()
@@ -293,7 +313,7 @@ def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Out
                "env_steps": int(last["env_steps"]), "updates": int(last["updates"]), "episodes": int(last["episode"]),
                "train_wall_time_s": round(float(last["wall_time_s"]), 1), "log_rows": len(rows),
                "log_rows_kept": kept, "git_commit": git_commit(), "config": dataclasses.asdict(cfg),
-               "final": final_metrics(rows)}
+               "final": final_metrics(rows) | final_score(run_dir)}
     write_json_atomic(summary, summary_path)
     return "resumed" if resume else "trained"
 
@@ -315,7 +335,7 @@ def run_experiment(base: TrainConfig, out: Path, runs: Path, workers: int, patte
                    progress: bool = True) -> dict[str, list[str]]:
     """Run (finish, skip) the selected jobs, ``workers`` at a time, and the strongest baseline's alpha jobs as soon
     as it is known; returns the labels by outcome, sorted (``failed``: one line each)."""
-    outcomes: dict[str, list[str]] = {"skipped": [], "trained": [], "resumed": [], "failed": []}
+    outcomes: dict[str, list[str]] = {"skipped": [], "scored": [], "trained": [], "resumed": [], "failed": []}
     first = select(comparison_jobs() + alpha_jobs(OURS), patterns)
     bar = tqdm(total=len(first), unit="job", disable=not progress, dynamic_ncols=True)
     baseline: str | None = None

@@ -38,9 +38,11 @@ from .experiment import (  # noqa: E402
     ALPHA_FAMILY,
     ALPHA_STUDY,
     BASELINES,
+    EVAL_SEEDS,
     FAMILIES,
     FINAL_FRACTION,
     OURS,
+    SCORE_METRICS,
     planned_jobs,
     read_log,
     read_summaries,
@@ -55,7 +57,8 @@ GRID_POINTS = 60
 SMOOTH_FRACTION = 0.05
 """Trailing-mean window of a seed's curve, as a fraction of its episodes (at least one)."""
 FINAL_COLUMNS = ("spatial_reward", "mean_reward", "mean_degree", "td_error", "advantage_error",
-                 "greedy_energy_per_bit_j", "greedy_c2_satisfied_fraction")
+                 "explained_variance", "train_c2_satisfied_fraction", "multiplier_mean",
+                 "greedy_energy_per_bit_j", "greedy_c2_satisfied_fraction", *SCORE_METRICS)
 CRITERIA: tuple[tuple[str, str, bool], ...] = (
     ("final M23 reward (the trained objective)", "spatial_reward", False),
     ("final local M22 reward", "mean_reward", False),
@@ -64,7 +67,7 @@ CRITERIA: tuple[tuple[str, str, bool], ...] = (
     ("final advantage-estimation error", "advantage_error", True),
 )
 """The claim's criteria: (name, column of ``standings``, whether lower is better)."""
-CONFIG_COLUMNS = ("instance", "num_envs", "rollout", "hidden", "ris_mode", "observation", "reward_scale")
+CONFIG_COLUMNS = ("instance", "num_envs", "rollout", "hidden", "ris_mode", "observation", "reward_scale", "constraint")
 """Training settings the report states (from each summary's configuration)."""
 COLOURS = dict(zip(METHODS, plt.get_cmap("tab10").colors, strict=False))
 
@@ -82,6 +85,7 @@ def load_runs(out: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
                          | {k: s["config"][k] for k in CONFIG_COLUMNS} | s["final"]
                          for s in summaries.values()])
     runs = runs[runs["steps"] == runs["steps"].mode().iloc[0]].reset_index(drop=True)
+    runs = runs.reindex(columns=list(dict.fromkeys([*runs.columns, *FINAL_COLUMNS])))  # NaN where a summary lacks one
     logs = []
     for r in runs.itertuples():
         log = pd.DataFrame(read_log(out / r.label / "log.csv")).replace("", math.nan).astype(float)
@@ -129,7 +133,9 @@ def standings(runs: pd.DataFrame, logs: pd.DataFrame) -> tuple[pd.DataFrame, flo
             row[col], row[col + "_low"], row[col + "_high"] = mean_ci(group[col])
         curve = curves[method]
         row["steps_to_level"] = float(curve["env_steps"][curve["mean"] >= level - 1e-12].iloc[0])
-        row["no_bits"] = int((~np.isfinite(group["greedy_energy_per_bit_j"])).sum())
+        for play in ("greedy", "stochastic"):
+            epb = group[f"{play}_energy_per_bit_j"]
+            row[f"no_bits_{play}"] = int((np.isinf(epb)).sum())
         rows[method] = row
     order = [m for m in METHODS if m in rows]
     return pd.DataFrame.from_dict(rows, orient="index").loc[order], level
@@ -252,7 +258,10 @@ def alpha_sentence(alpha: pd.DataFrame, baseline: str) -> str:
 
 TRAINING_COLUMNS = (("final M23 reward", "spatial_reward"), ("final M22 reward", "mean_reward"),
                     ("final neighbours", "mean_degree"), ("env-steps to the M23 level", "steps_to_level"),
-                    ("final TD error", "td_error"), ("final advantage error", "advantage_error"))
+                    ("final TD error", "td_error"), ("final advantage error", "advantage_error"),
+                    ("final explained variance", "explained_variance"),
+                    ("final C2 satisfied (training episodes)", "train_c2_satisfied_fraction"),
+                    ("final mean C2 multiplier", "multiplier_mean"))
 
 
 def training_table(table: pd.DataFrame) -> str:
@@ -286,16 +295,20 @@ def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame, explain: bool = T
 
 
 def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
-    """Greedy energy per bit (µJ/bit) and C2 satisfied of the trained methods beside the records' solvers."""
+    """Energy per bit (µJ/bit) and C2 satisfied of the trained methods, played stochastically (as the runner plays
+    them) and greedily, beside the records' solvers."""
     rows = []
     for m in table.index:
         r = table.loc[m]
-        note = f", {int(r['no_bits'])} without bits" if r["no_bits"] else ""
-        rows.append((r["greedy_energy_per_bit_j"], f"`{m}`", "trained here (greedy)", f"{int(r['seeds'])}{note}",
-                     (r["greedy_energy_per_bit_j"], r["greedy_energy_per_bit_j_low"],
-                      r["greedy_energy_per_bit_j_high"]),
-                     (r["greedy_c2_satisfied_fraction"], r["greedy_c2_satisfied_fraction_low"],
-                      r["greedy_c2_satisfied_fraction_high"])))
+        for play, source in (("stochastic", f"trained here (stochastic, {len(EVAL_SEEDS)} episodes per run)"),
+                             ("greedy", "trained here (greedy)")):
+            epb, c2 = f"{play}_energy_per_bit_j", f"{play}_c2_satisfied_fraction"
+            if not math.isfinite(r[epb]) and not math.isfinite(r[c2]):
+                continue                                          # summaries without this evaluation
+            note = f", {int(r[f'no_bits_{play}'])} without bits" if r[f"no_bits_{play}"] else ""
+            rows.append((r[epb], f"`{m}`", source, f"{int(r['seeds'])}{note}", (r[epb], r[epb + "_low"],
+                                                                                 r[epb + "_high"]),
+                         (r[c2], r[c2 + "_low"], r[c2 + "_high"])))
     for r in reference.itertuples():
         rows.append((r.epb[0], f"`{r.solver}`", f"records ({r.budget})", str(r.seeds), r.epb, r.c2))
     head = ["solver", "source", "seeds", "energy per bit µJ/bit (95 % CI)", "C2 satisfied (95 % CI)"]
@@ -309,7 +322,7 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
 
 def _draw(ax: plt.Axes, logs: pd.DataFrame, metric: str, methods: Sequence[str]) -> None:
     for m in methods:
-        if (logs["method"] == m).any():
+        if logs.loc[logs["method"] == m, metric].notna().any():
             b = band(logs[logs["method"] == m], metric)
             ax.plot(b["env_steps"], b["mean"], color=COLOURS[m], lw=1.3, label=m)
             ax.fill_between(b["env_steps"], b["low"], b["high"], color=COLOURS[m], alpha=0.2, lw=0)
@@ -317,11 +330,16 @@ def _draw(ax: plt.Axes, logs: pd.DataFrame, metric: str, methods: Sequence[str])
 
 LEARNING_PANELS = (("spatial_reward", "M23 reward per UAV and slot (trained)"),
                    ("mean_reward", "local M22 reward per UAV and slot"), ("mean_degree", "neighbours per UAV"))
+DIAGNOSTIC_PANELS = (("explained_variance", "critic's explained variance"), ("entropy", "policy entropy (all heads)"),
+                     ("train_c2_satisfied_fraction", "C2 satisfied (training episodes)"),
+                     ("multiplier_mean", "mean C2 multiplier"))
+"""The training diagnostics' figure: the critic's fit, exploration, and the C2 constraint with its multipliers."""
 
 
-def plot_learning(logs: pd.DataFrame, family: str, path: Path) -> None:
-    fig, axes = plt.subplots(1, len(LEARNING_PANELS), figsize=(11, 3.6), sharex=True)
-    for ax, (metric, label) in zip(axes, LEARNING_PANELS, strict=True):
+def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str]], path: Path) -> None:
+    """One panel per (log column, label) of ``panels``: each method's mean over seeds with its 95 % CI band."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.7 * len(panels), 3.6), sharex=True)
+    for ax, (metric, label) in zip(axes, panels, strict=True):
         _draw(ax, logs, metric, METHODS)
         ax.set(xlabel="env-steps (slots × copies)", ylabel=label)
     axes[0].legend(fontsize=7)
@@ -366,10 +384,14 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
             f"{len(runs)} of {planned} planned jobs finished (`make marl-experiments`, docs/marl.md). Each job: "
             f"{_num(steps, 'steps_to_level')} env-steps ({int(first['updates'])} updates of {int(first['rollout'])} "
             f"slots × {int(first['num_envs'])} copies), instance {int(first['instance'])}, H = {int(first['hidden'])}, "
-            f"`{first['ris_mode']}` RIS mode, `{first['observation']}` observation, 1 torch thread; training time "
+            f"`{first['ris_mode']}` RIS mode, `{first['observation']}` observation, C2 constraint "
+            f"`{first['constraint']}`, the trainer's other defaults (the recipe of docs/marl.md), 1 torch thread; "
+            "training time "
             f"{hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s per job). Final metrics are "
             f"means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes (the greedy ones: its last "
-            "evaluation); intervals are 95 % bootstrap CIs over seeds. Rewards are per UAV and slot, × "
+            "evaluation); the trained policy is also played stochastically on its instance, "
+            f"{len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run, as the runner plays it. "
+            "Intervals are 95 % bootstrap CIs over seeds. Rewards are per UAV and slot, × "
             f"{first['reward_scale']:g}: the local M22 reward (bits/J) and the M23 reward (the alpha-weighted sum "
             "over the UAVs the M21 graph connects, the reward the M24 returns discount and A2C maximises); TD and "
             "advantage errors are on M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
@@ -382,11 +404,16 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         fam_logs = logs[(logs["family"] == family) & (logs["alpha"] == ALPHA)]
         table, level = standings(runs[sel], fam_logs)
         tables[family] = (table, level)
-        plot_learning(fam_logs, family, figures / f"learning_{family}.png")
+        plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png")
+        plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png")
         sections += [f"## {family}\n", f"![{family}: learning curves](marl/learning_{family}.png)\n",
+                     f"![{family}: explained variance, entropy, C2 and its multipliers]"
+                     f"(marl/diagnostics_{family}.png)\n",
                      behaviour_sentence(runs[sel], fam_logs), training_table(table),
-                     f"Greedy policies after training beside the solvers of `{results}/records.parquet` on "
-                     f"{family} instance {int(first['instance'])} (best energy per bit first):\n",
+                     f"The trained policies beside the solvers of `{results}/records.parquet` on {family} "
+                     f"instance {int(first['instance'])}, the instance they were trained on (the committed family "
+                     "policies of the benchmark's tables are trained on other instances), best energy per bit "
+                     "first:\n",
                      energy_table(table, reference_solvers(results, family, int(first["instance"])))]
     alpha_table = None
     study = runs[(runs["family"] == ALPHA_FAMILY) & runs["alpha"].isin(ALPHA_STUDY)

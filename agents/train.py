@@ -359,6 +359,24 @@ class Trainer:
                 "greedy_energy_per_bit_j": ev.energy_per_bit_j if ev.energy_per_bit_j is not None else math.inf,
                 "greedy_c2_satisfied_fraction": ev.c2_satisfied_fraction}
 
+    def stochastic_score(self, seeds: Sequence[int]) -> dict[str, float]:
+        """The policy played as the runner's solver plays it: one episode drawn from it per seed of ``seeds``
+        (torch's generator seeded with the seed; the caller's generator state is kept) on the run's instance, each
+        scored by the evaluator. Returns the mean energy per bit (J/bit, over the episodes that delivered bits;
+        inf when none did), the mean C2 satisfied fraction and the fraction of C2-feasible episodes."""
+        energy, satisfied = [], []
+        with torch.random.fork_rng():
+            for seed in seeds:
+                torch.manual_seed(seed)
+                plan, _ = play_episode(self.policy, self.eval_env, greedy=False)
+                ev = evaluate(self.scenario, plan)
+                if ev.energy_per_bit_j is not None:
+                    energy.append(ev.energy_per_bit_j)
+                satisfied.append(ev.c2_satisfied_fraction)
+        return {"stochastic_energy_per_bit_j": float(np.mean(energy)) if energy else math.inf,
+                "stochastic_c2_satisfied_fraction": float(np.mean(satisfied)),
+                "stochastic_c2_feasible_fraction": float(np.mean([f == 1.0 for f in satisfied]))}
+
     def _episode_row(self, episode: EpisodeStats, stats: UpdateStats) -> dict[str, Any]:
         """A log row's training part: the finished episode and the update that ended it."""
         lam = self.multipliers.values if self.multipliers else torch.zeros(1, dtype=torch.float64)

@@ -19,6 +19,7 @@ from agents.experiment import (
     ALPHA,
     BASELINES,
     OURS,
+    SCORE_METRICS,
     SEEDS,
     TRAINING_METRICS,
     ExperimentJob,
@@ -28,6 +29,7 @@ from agents.experiment import (
     main,
     planned_jobs,
     read_log,
+    read_summary,
     run_experiment,
     run_job,
     strongest_baseline,
@@ -93,7 +95,7 @@ def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path
     Trainer(interrupted.config(dataclasses.replace(TINY, steps=60)), runs / interrupted.label).train()  # 1 of 3
     patterns = [finished.label, interrupted.label, stale.label, recipe.label]
     outcomes = run_experiment(TINY, out, runs, workers=1, patterns=patterns, progress=False)
-    assert outcomes == {"skipped": [finished.label], "trained": sorted([stale.label, recipe.label]),
+    assert outcomes == {"skipped": [finished.label], "scored": [], "trained": sorted([stale.label, recipe.label]),
                         "resumed": [interrupted.label], "failed": []}
     rows = read_log(out / interrupted.label / "log.csv")
     assert [(r["episode"], r["env_steps"]) for r in rows] == [("1", "60"), ("2", "120"), ("3", "180")]
@@ -101,6 +103,11 @@ def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path
     assert (summary["env_steps"], summary["updates"], summary["config"]["seed"]) == (180, 3, 1)
     assert math.isfinite(summary["final"]["td_error"]) and not list(out.rglob("*.tmp"))
     assert sorted(run_experiment(TINY, out, runs, 1, patterns, progress=False)["skipped"]) == sorted(patterns)
+    score = {k: summary["final"].pop(k) for k in SCORE_METRICS}        # the stochastic episodes' score: in range,
+    assert score["stochastic_energy_per_bit_j"] > 0 and all(0 <= score[k] <= 1 for k in SCORE_METRICS[1:])
+    (out / interrupted.label / "summary.json").write_text(json.dumps(summary))  # added to a summary without it,
+    assert run_job(interrupted, TINY, out, runs) == "scored"                  # the same again (seeded)
+    assert {k: read_summary(out / interrupted.label / "summary.json")["final"][k] for k in SCORE_METRICS} == score
     (out / interrupted.label / "summary.json").unlink()              # a checkpoint of another configuration, and
     with pytest.raises(InputError, match="hidden"):                   # no summary saying what trained it
         run_job(interrupted, dataclasses.replace(TINY, hidden=16, steps=240), out, runs)
@@ -135,7 +142,9 @@ def _write_synthetic(out: Path, best: str) -> None:
         summary = {"label": job.label, **dataclasses.asdict(job), "steps": 2000, "env_steps": 2000, "updates": 20,
                    "train_wall_time_s": 20.0,
                    "config": dataclasses.asdict(job.config(dataclasses.replace(TINY, steps=2000))),
-                   "final": final_metrics(rows)}
+                   "final": final_metrics(rows) | {"stochastic_energy_per_bit_j": 3e-5 / final,
+                                                   "stochastic_c2_satisfied_fraction": 0.5,
+                                                   "stochastic_c2_feasible_fraction": 0.0}}
         (out / job.label / "summary.json").write_text(json.dumps(summary))
 
 
@@ -150,11 +159,13 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
     _write_synthetic(tmp_path / "ours", OURS)
     written = experiment_report.write_report(tmp_path / "ours", results, tmp_path / "docs")
     names = {p.name for p in written}
-    assert {"marl.md", "learning_paper.png", "learning_dense_gts.png", "alpha_td_error.png",
+    assert {"marl.md", "learning_paper.png", "learning_dense_gts.png", "diagnostics_paper.png", "alpha_td_error.png",
             "alpha_advantage_error.png", "alpha_reward.png", "alpha_spatial_reward.png", "alpha_degree.png"} <= names
     text = (tmp_path / "docs" / "marl.md").read_text()
     assert "**Verdict: the claim holds here**" in text and "72 of 72 planned jobs" in text
     assert "**commnet**" in text and "| `hover` | records (quick) | 2 | 28.000 (28.000 – 28.000)" in text
+    assert "| `neurcomm` | trained here (stochastic, 3 episodes per run) | 5 | 15.000 (15.000 – 15.000) | 50" in text
+    assert "| `neurcomm` | trained here (greedy) | 5 | 10.000 (10.000 – 10.000) | 100" in text
     assert "at 3 of 3 alpha values" in text
     assert all(f"alpha = {a:g} (neurcomm and commnet): Over all" in text for a in (0.8, 0.9, 1.0))
 
