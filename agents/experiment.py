@@ -207,11 +207,21 @@ def read_summaries(out: Path, complete: bool = False) -> dict[str, dict[str, Any
     return {path.parent.name: read_summary(path, complete) for path in sorted(out.glob("*/summary.json"))}
 
 
+def config_difference(stored: dict[str, Any], cfg: TrainConfig) -> str | None:
+    """The first field of ``cfg`` but ``steps`` whose value ``stored`` (a configuration read from JSON) does not
+    hold, as ``"FIELD (THERE there, HERE here)"``; None when every one matches."""
+    for key, value in dataclasses.asdict(cfg).items():
+        if key != "steps" and stored.get(key) != value:
+            return f"{key} ({stored.get(key)!r} there, {value!r} here)"
+    return None
+
+
 def is_finished(summary: dict[str, Any] | None, cfg: TrainConfig) -> bool:
     """Whether ``summary`` is of a run of exactly ``cfg`` (its stored configuration equal field for field, so a
     run of an older recipe is not taken for one of the current recipe) finished by the current code (every metric
     of ``TRAINING_METRICS`` present)."""
-    return (summary is not None and summary["steps"] == cfg.steps and summary.get("config") == dataclasses.asdict(cfg)
+    return (summary is not None and summary["steps"] == cfg.steps
+            and config_difference(summary.get("config", {}), cfg) is None
             and set(TRAINING_METRICS) <= set(summary["final"]))
 
 
@@ -246,11 +256,7 @@ def _stored_config_differs(run_dir: Path, cfg: TrainConfig) -> str | None:
     path = run_dir / "config.json"
     if not path.exists():
         return "config.json (missing)"
-    stored = json.loads(path.read_text())
-    for key, value in dataclasses.asdict(cfg).items():
-        if key != "steps" and stored.get(key) != value:
-            return f"{key} ({stored.get(key)!r} there, {value!r} here)"
-    return None
+    return config_difference(json.loads(path.read_text()), cfg)
 
 
 _score_lock = threading.Lock()

@@ -135,7 +135,7 @@ def standings(runs: pd.DataFrame, logs: pd.DataFrame) -> tuple[pd.DataFrame, flo
         row["steps_to_level"] = float(curve["env_steps"][curve["mean"] >= level - 1e-12].iloc[0])
         for play in ("greedy", "stochastic"):
             epb = group[f"{play}_energy_per_bit_j"]
-            row[f"no_bits_{play}"] = int((np.isinf(epb)).sum())
+            row[f"no_bits_{play}"] = int(np.isinf(epb).sum())
         rows[method] = row
     order = [m for m in METHODS if m in rows]
     return pd.DataFrame.from_dict(rows, orient="index").loc[order], level
