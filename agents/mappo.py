@@ -37,6 +37,8 @@ from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 
+from .solver import greedy_variant
+
 POLICY_DIR = Path(__file__).resolve().parent / "checkpoints" / "mappo"
 """The committed MAPPO policies, one per family."""
 POLICY_FORMAT = "sagin-mappo-policy/1"
@@ -168,7 +170,8 @@ def load_actor(record: dict[str, Any], env: Any, source: str) -> Any:
 
 
 class MappoSolver:
-    """TorchRL MAPPO's committed family policy, played stochastically with the job's seed."""
+    """TorchRL MAPPO's committed family policy, played stochastically with the job's seed (``MappoGreedySolver``:
+    its mode)."""
 
     name = "mappo"
     family = "marl"
@@ -209,3 +212,6 @@ class MappoSolver:
         notes = f"TorchRL MAPPO policy {path.name} (see {path.with_suffix('.json').name}), {how}"
         return SolveResult(plan, SolveInfo(notes=notes, wall_time_s=time.perf_counter() - start,
                                            extra={"policy_source": "library"}))
+
+
+MappoGreedySolver = greedy_variant(MappoSolver)

@@ -57,20 +57,43 @@ def _fits(policy: Method, env: BatchedEnv) -> bool:
     return (policy.num_uavs, policy.obs_dim, policy.space) == (env.num_uavs, env.obs_dim, space)
 
 
+GREEDY_SUFFIX = "_greedy"
+"""Registry names ending in this play the policy's argmax (``greedy_variant``)."""
+
+
+def greedy_variant(cls: type) -> type:
+    """The greedy twin of a policy solver class: registered as ``cls.name + GREEDY_SUFFIX``, it plays the same
+    committed policy's argmax action, so the tables show both ways of playing a policy side by side. The
+    environment draws nothing, so a greedy episode of a committed policy does not depend on the seed: the twin is
+    unseeded (one run per instance; at the ``full`` budget it trains from seed 0)."""
+    return type(cls.__name__.removesuffix("Solver") + "GreedySolver", (cls,),
+                {"name": cls.name + GREEDY_SUFFIX, "greedy": True, "seeded": False, "__module__": cls.__module__,
+                 "__doc__": f"``{cls.__name__}``'s policy played greedily (argmax)."})
+
+
 class MarlSolver:
-    """A method as a ``Solver``; subclasses name the method.
+    """A method as a ``Solver``; subclasses name the method, ``greedy_variant`` makes its greedy twin.
 
     Args:
-        greedy: play the argmax action instead of drawing from the policy with the job's seed.
+        greedy: play the argmax action instead of drawing from the policy with the job's seed (default: the
+            class's ``greedy``).
     """
 
     name = "marl"
     family = "marl"
     information: Information = "decentralised"
-    family = "marl"
+    greedy = False
+    seeded = True
+    """The seed draws the episode (and the ``full`` budget's training)."""
 
-    def __init__(self, greedy: bool = False) -> None:
-        self.greedy = greedy
+    def __init__(self, greedy: bool | None = None) -> None:
+        if greedy is not None:
+            self.greedy = greedy
+
+    @property
+    def method(self) -> str:
+        """The method (``agents.methods.METHODS``) whose policy this solver plays."""
+        return self.name.removesuffix(GREEDY_SUFFIX)
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode on one torch thread (the runner parallelises over jobs; on a loaded 2-core machine two
@@ -88,9 +111,9 @@ class MarlSolver:
             torch.set_num_threads(threads)
 
     def _committed(self, scenario: Scenario, env: BatchedEnv) -> tuple[Method, str]:
-        path = checkpoint_path(scenario.family, self.name)
+        path = checkpoint_path(scenario.family, self.method)
         if not path.exists():
-            raise NoPolicyError(f"no committed {self.name} policy for family {scenario.family!r} ({path.name}; "
+            raise NoPolicyError(f"no committed {self.method} policy for family {scenario.family!r} ({path.name}; "
                                 "make retrain trains it); an untrained network is not scored")
         policy = policy_from_record(load(path), str(path))
         if not _fits(policy, env):
@@ -104,7 +127,7 @@ class MarlSolver:
         env = BatchedEnv(scenario, 1, cfg.env_options(record=True))
         iterations = 0
         if budget == "full":
-            cfg = dataclasses.replace(cfg, method=self.name, scenario=scenario.family, instance=scenario.instance,
+            cfg = dataclasses.replace(cfg, method=self.method, scenario=scenario.family, instance=scenario.instance,
                                       seed=seed)
             trainer = Trainer(cfg, None, scenario)
             trainer.train()
@@ -155,3 +178,11 @@ class CommNetSolver(MarlSolver):
     """CommNet: the neighbours' mean belief."""
 
     name = "commnet"
+
+
+NeurCommGreedySolver = greedy_variant(NeurCommSolver)
+IA2CGreedySolver = greedy_variant(IA2CSolver)
+ConseNetGreedySolver = greedy_variant(ConseNetSolver)
+FPrintGreedySolver = greedy_variant(FPrintSolver)
+DIALGreedySolver = greedy_variant(DIALSolver)
+CommNetGreedySolver = greedy_variant(CommNetSolver)

@@ -347,12 +347,12 @@ def summary_table(df: pd.DataFrame) -> str:
     """A plain-text table of ``aggregate(df)`` in its rank order (feasibility first: share of C2-feasible runs,
     mean relative shortfall, energy per bit over feasible runs), with the records' commit(s) below it."""
     agg = aggregate(df)
-    lines = [f"{'family':13s} {'#':>2s} {'solver':12s} {'solver fam.':11s} {'policy':23s} {'runs':>4s} {'C2 ok':>5s} "
+    lines = [f"{'family':13s} {'#':>2s} {'solver':15s} {'solver fam.':11s} {'policy':23s} {'runs':>4s} {'C2 ok':>5s} "
              f"{'short':>6s} {'EPB feas':>8s} {'EPB all uJ/bit [95% CI]':>27s} {'gap':>5s} {'time s':>7s}"]
     for r in agg.itertuples():
         rank = "-" if math.isnan(r.rank) else f"{int(r.rank)}"
         ci = f"{r.epb_mean_j * 1e6:8.3f} [{r.epb_ci_low_j * 1e6:7.3f}, {r.epb_ci_high_j * 1e6:7.3f}]"
-        lines.append(f"{r.family:13s} {rank:>2s} {r.solver:12s} {r.solver_family:11s} {r.policy:23s} "
+        lines.append(f"{r.family:13s} {rank:>2s} {r.solver:15s} {r.solver_family:11s} {r.policy:23s} "
                      f"{r.runs:4d} {r.feasible_share:5.2f} {100 * r.shortfall_mean:5.1f}% "
                      f"{r.epb_feasible_mean_j * 1e6:8.3f} {ci:>27s} {r.gap_feasible_mean:5.2f} "
                      f"{r.wall_time_mean_s:7.2f}")

@@ -23,6 +23,7 @@ from agents.train import LOG_COLUMNS, TrainConfig, Trainer, TrainingError, main
 from sagin_bench.env import BatchedEnv
 from sagin_bench.env.returns import spatially_discounted_rewards, spatiotemporal_returns
 from sagin_bench.evaluate import evaluate
+from sagin_bench.solver import load_solver
 from tests.conftest import tiny_scenario
 
 TINY = TrainConfig(method="neurcomm", scenario="tiny", num_envs=16, rollout=3, hidden=16, lr_actor=3e-3,
@@ -207,6 +208,12 @@ def test_solver_without_a_fitting_policy_fails_and_says_so(tmp_path: Path, monke
                for p in plans)                                            # the seed draws the actions
     greedy = marl_solver.ConseNetSolver(greedy=True).solve(sc, 0, "quick")
     assert "greedy" in greedy.info.notes and marl_solver.ConseNetSolver.family == "marl"
+    twin = load_solver("consenet_greedy")             # the registered greedy twin plays the same policy's argmax
+    assert (twin.method, twin.family, twin.seeded, marl_solver.ConseNetSolver.seeded) == ("consenet", "marl", False,
+                                                                                          True)
+    played = twin.solve(sc, 3, "quick").plan
+    assert played.solver == "consenet_greedy" and np.array_equal(played.cells, greedy.plan.cells)
+    assert np.array_equal(played.votes, greedy.plan.votes)
 
 
 def test_retrain_runs_the_trainer_and_stops_at_the_first_failure(tmp_path, monkeypatch, capsys) -> None:
