@@ -359,6 +359,8 @@ FIGURES: tuple[tuple[str, str], ...] = (
     ("ma.png", "Movable-antenna position chosen by each UAV over time (M8)"),
 )
 """The figures drawn per family, with their captions."""
+RIS_PANELS_PER_ROW = 7
+"""Solvers per row of the RIS-phase figure (one panel each)."""
 
 
 def family_traces(store: ResultStore, df: pd.DataFrame, family: str) -> tuple[int | None, dict[str, dict[str, Any]]]:
@@ -439,15 +441,18 @@ def plot_family(family: str, instance: int, traces: dict[str, dict[str, Any]], o
     axes[0, 0].set_title(f"{family}: GT votes (grey) and the scheduled GT (red)")
     save_figure(fig, out_dir / "votes.png")
 
-    fig, axes = plt.subplots(1, len(solvers), figsize=(2.3 * len(solvers), 2.6), squeeze=False,
-                             layout="constrained")
-    for ax, solver in zip(axes[0], solvers, strict=True):
+    rows, cols = -(-len(solvers) // RIS_PANELS_PER_ROW), min(len(solvers), RIS_PANELS_PER_ROW)
+    fig, axes = plt.subplots(rows, cols, figsize=(2.3 * cols, 2.3 * rows + 0.4), squeeze=False, layout="constrained")
+    for ax in axes.ravel()[len(solvers):]:
+        ax.set_axis_off()
+    for ax, solver in zip(axes.ravel(), solvers, strict=False):
         phases = np.asarray(traces[solver]["uav0_phases"]).reshape(sc.ris.rows, sc.ris.cols)
-        im = ax.imshow(phases.T, origin="lower", cmap="twilight", vmin=-math.pi, vmax=math.pi)
+        im = ax.imshow(phases.T, origin="lower", cmap="twilight", vmin=-math.pi, vmax=math.pi,
+                       interpolation="nearest")
         ax.set_title(solver, fontsize=8)
         ax.set_xticks([])
         ax.set_yticks([])
-    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="rad")
+    fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="rad")
     slot = next(iter(traces.values()))["phase_slot"]
     fig.suptitle(f"{family}: UAV 0's RIS phase recommendation at slot {slot} (x right, y up)", fontsize=9)
     save_figure(fig, out_dir / "ris_phases.png")
