@@ -26,6 +26,7 @@ import csv
 import dataclasses
 import json
 import math
+import os
 import random
 import shlex
 import sys
@@ -309,16 +310,22 @@ class Trainer:
     # ---- logging ----------------------------------------------------------------------------------
 
     def _truncate_log(self) -> None:
-        """Drop log rows written after the checkpoint (they will be written again)."""
+        """Drop log rows written after the checkpoint (they will be written again), by an atomic rewrite; a log
+        that ends at the checkpoint is left untouched."""
         path = self.out / "log.csv" if self.out else None
         if path is None or not path.exists():
             return
         with path.open() as f:
-            rows = [r for r in csv.DictReader(f) if int(r["episode"]) <= self.episodes]
-        with path.open("w", newline="") as f:
+            rows = list(csv.DictReader(f))
+        kept = [r for r in rows if int(r["episode"]) <= self.episodes]
+        if len(kept) == len(rows):
+            return
+        tmp = path.with_name(path.name + ".tmp")
+        with tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, LOG_COLUMNS)
             writer.writeheader()
-            writer.writerows(rows)
+            writer.writerows(kept)
+        os.replace(tmp, path)
 
     def _log(self, row: dict[str, Any]) -> None:
         if self.out is None:

@@ -131,7 +131,14 @@ def _run(out: Path, updates: int, fresh: bool = False) -> Trainer:
 def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fresh: bool) -> None:
     whole = _run(tmp_path / "whole", 6, fresh)       # rollouts of 5 (25) slots cut the 3 (60)-slot episodes mid-way
     _run(tmp_path / "parts", 3, fresh)
-    resumed = Trainer.resume(tmp_path / "parts", steps=whole.env_steps, scenario=None if fresh else tiny_scenario())
+    log = tmp_path / "parts" / "log.csv"
+    before = log.stat().st_mtime_ns
+    scenario = None if fresh else tiny_scenario()
+    Trainer.resume(tmp_path / "parts", scenario=scenario)   # a log that ends at the checkpoint is not rewritten
+    assert log.stat().st_mtime_ns == before
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join([*lines, lines[-1].replace(lines[-1].split(",")[0], "99", 1)]) + "\n")
+    resumed = Trainer.resume(tmp_path / "parts", steps=whole.env_steps, scenario=scenario)
     resumed.train()
     assert resumed.updates == whole.updates == 6
     assert torch.equal(resumed.multipliers.values, whole.multipliers.values)
