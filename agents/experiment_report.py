@@ -21,6 +21,7 @@ import math
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -74,10 +75,10 @@ COLOURS = dict(zip(METHODS, plt.get_cmap("tab10").colors, strict=False))
 
 # ---- data ------------------------------------------------------------------------------------------
 
-def load_runs(out: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The finished jobs in ``out`` of its most common ``steps`` budget: one row per job (its summary, the final
-    metrics flattened) and one row per kept log row (with the job's family, method, alpha, seed, label)."""
-    summaries = read_summaries(out, complete=True)
+def load_runs(out: Path, summaries: dict[str, dict[str, Any]]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The finished jobs of ``summaries`` (``read_summaries(out, complete=True)``) of their most common ``steps``
+    budget: one row per job (its summary, the final metrics flattened) and one row per kept log row in ``out``
+    (with the job's family, method, alpha, seed, label)."""
     if not summaries:
         raise InputError(str(out), "*/summary.json", "no finished job: run `python -m agents.experiment run` first")
     runs = pd.DataFrame([{k: s[k] for k in ("label", "family", "method", "alpha", "seed", "steps", "env_steps",
@@ -370,11 +371,11 @@ ALPHA_FIGURES = (("spatial_reward", "M23 reward", "alpha_spatial_reward.png"),
 
 def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     """Write ``docs/marl.md`` and ``docs/marl/*.png``; returns the paths written."""
-    runs, logs = load_runs(out)
+    summaries = read_summaries(out, complete=True)
+    runs, logs = load_runs(out, summaries)
     figures = docs / "marl"
     figures.mkdir(parents=True, exist_ok=True)
     steps = int(runs["steps"].iloc[0])
-    summaries = read_summaries(out, complete=True)
     base = TrainConfig(**summaries[runs["label"].iloc[0]]["config"])
     baseline = strongest_baseline(summaries, base)
     planned = len(planned_jobs(baseline or BASELINES[0]))

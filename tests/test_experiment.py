@@ -29,6 +29,7 @@ from agents.experiment import (
     main,
     planned_jobs,
     read_log,
+    read_summaries,
     read_summary,
     run_experiment,
     run_job,
@@ -170,7 +171,7 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
     assert all(f"alpha = {a:g} (neurcomm and commnet): Over all" in text for a in (0.8, 0.9, 1.0))
 
     _write_synthetic(tmp_path / "theirs", "commnet")                  # the same data, another method best
-    runs, logs = experiment_report.load_runs(tmp_path / "theirs")
+    runs, logs = experiment_report.load_runs(tmp_path / "theirs", read_summaries(tmp_path / "theirs", complete=True))
     tables = {f: experiment_report.standings(runs[(runs["family"] == f) & (runs["alpha"] == ALPHA)],
                                              logs[(logs["family"] == f) & (logs["alpha"] == ALPHA)])
               for f in ("paper", "dense_gts")}
