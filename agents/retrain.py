@@ -1,12 +1,13 @@
 """``python -m agents.retrain``: regenerate the committed family policies (``make retrain``).
 
-For each family and each of the six methods it runs the trainer's own command (``python -m agents.train``, one
-torch thread, ``--jobs`` of them at a time) with the ``QUICK`` configuration of ``agents.solver`` (fresh instances
->= 1000 every episode, seed 0) and exports the float16 policy and its provenance JSON (command, git commit, seed,
-steps, the final multipliers) to ``agents/checkpoints/FAMILY__METHOD.pt``. The budget is the same number of
-UAV-steps for every policy (``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV swarm is not 3x the others'
-cost), ``LONG`` times more for ``neurcomm`` on ``paper`` and ``dense_gts``, which are trained first. A run's
-output goes to ``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones finish).
+For each family and each of the six methods it runs the trainer's own command (``python -m agents.train``, one torch
+thread, ``--jobs`` of them at a time) with the ``QUICK`` configuration of ``agents.solver`` (fresh instances >= 1000
+every episode, seed 0) and exports the float16 policy (with the final multipliers in its metadata) and its
+provenance JSON (command, git commit, seed, steps, configuration) to ``agents/checkpoints/FAMILY__METHOD.pt``. The
+budget is the same number of UAV-steps for every policy (``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV
+swarm is not 3x the others' cost), ``LONG`` times more for ``neurcomm`` on ``paper`` and ``dense_gts``, which are
+trained first. A run's output goes to ``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones
+finish).
 
     python -m agents.retrain [--families paper,...] [--methods neurcomm,...] [--runs out/retrain] [--jobs 2]
         [--skip-existing]
