@@ -181,7 +181,8 @@ SUMMARY_TYPES: dict[str, type | tuple[type, ...]] = {
 def read_summary(path: Path, complete: bool = True) -> dict[str, Any]:
     """One job's summary.json, read strictly: a damaged or foreign file is an ``InputError`` naming it and the key.
 
-    ``complete``: every key of ``SUMMARY_TYPES`` and of the configuration must be there (what the report reads);
+    ``complete``: every key of ``SUMMARY_TYPES`` must be there (what the report reads; configuration fields it lacks
+    read as their defaults, ``with_defaults``);
     else only ``steps`` and ``final`` (what deciding to skip, resume or retrain reads: a summary written by older
     code, with fewer keys, is retrained)."""
     summary = read_json(path, InputError)
@@ -196,10 +197,16 @@ def read_summary(path: Path, complete: bool = True) -> dict[str, Any]:
             raise InputError(str(path), key, f"has the wrong type (got {summary[key]!r:.40})")
     if "label" in summary and summary["label"] != path.parent.name:
         raise InputError(str(path), "label", f"is {summary['label']!r} but the file is in {path.parent.name}/")
-    missing = [f.name for f in dataclasses.fields(TrainConfig) if f.name not in summary.get("config", {})]
-    if complete and missing:
-        raise InputError(str(path), f"config.{missing[0]}", "missing key")
+    if "config" in summary:
+        summary["config"] = with_defaults(summary["config"])
     return summary
+
+
+def with_defaults(config: dict[str, Any]) -> dict[str, Any]:
+    """A stored configuration with every ``TrainConfig`` field it lacks at its default: fields are added with the
+    default that keeps the recipe as it was, so a configuration written before a field existed still reads as
+    what it ran."""
+    return dataclasses.asdict(TrainConfig()) | config
 
 
 def read_summaries(out: Path, complete: bool = False) -> dict[str, dict[str, Any]]:
@@ -209,7 +216,9 @@ def read_summaries(out: Path, complete: bool = False) -> dict[str, dict[str, Any
 
 def config_difference(stored: dict[str, Any], cfg: TrainConfig) -> str | None:
     """The first field of ``cfg`` but ``steps`` whose value ``stored`` (a configuration read from JSON) does not
-    hold, as ``"FIELD (THERE there, HERE here)"``; None when every one matches."""
+    hold, as ``"FIELD (THERE there, HERE here)"``; None when every one matches (a field ``stored`` lacks holds its
+    default there, ``with_defaults``)."""
+    stored = with_defaults(stored)
     for key, value in dataclasses.asdict(cfg).items():
         if key != "steps" and stored.get(key) != value:
             return f"{key} ({stored.get(key)!r} there, {value!r} here)"

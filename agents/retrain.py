@@ -2,12 +2,12 @@
 
 For each family and each of the six methods it runs the trainer's own command (``python -m agents.train``, one torch
 thread, ``--jobs`` of them at a time) with the ``QUICK`` configuration of ``agents.solver`` (fresh instances >= 1000
-every episode, seed 0) and exports the float16 policy (with the final multipliers in its metadata) and its
-provenance JSON (command, git commit, seed, steps, configuration) to ``agents/checkpoints/FAMILY__METHOD.pt``. The
-budget is the same number of UAV-steps for every policy (``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV
-swarm is not 3x the others' cost), ``LONG`` times more for ``neurcomm`` on ``paper`` and ``dense_gts``, which are
-trained first. A run's output goes to ``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones
-finish).
+every episode, seed 0; ``FAMILY_CONFIG`` changes fields per family) and exports the float16 policy (with the final
+multipliers in its metadata) and its provenance JSON (command, git commit, seed, steps, configuration) to
+``agents/checkpoints/FAMILY__METHOD.pt``. The budget is the same number of UAV-steps for every policy
+(``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV swarm is not 3x the others' cost), ``LONG`` times more for
+``neurcomm`` on ``paper`` and ``dense_gts``, which are trained first. A run's output goes to
+``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones finish).
 
     python -m agents.retrain [--families paper,...] [--methods neurcomm,...] [--runs out/retrain] [--jobs 2]
         [--skip-existing]
@@ -38,6 +38,10 @@ UAV_STEPS = 4_000_000
 """UAV-steps (env-steps x J) of each committed policy, sized from the measured throughput (docs/marl.md)."""
 LONG = {("paper", "neurcomm"): 2, ("dense_gts", "neurcomm"): 4}
 """Policies trained this many times longer (the paper's method on the paper's family and the default job's)."""
+FAMILY_CONFIG: dict[str, dict[str, float]] = {"dense_gts": {"entropy_final": 0.0}}
+"""``TrainConfig`` fields a family's policies change from ``QUICK`` (from the probes in docs/marl.md): on
+``dense_gts`` the entropy bonus falls to 0 over the run, so the policy the runner draws from is nearly the greedy one
+whose C2 the multipliers were trained toward."""
 
 
 def budget_steps(family: str, method: str) -> int:
@@ -49,7 +53,8 @@ def budget_steps(family: str, method: str) -> int:
 
 def train_argv(family: str, method: str, runs: Path) -> list[str]:
     """The ``agents.train`` command line of one committed policy."""
-    cfg = dataclasses.replace(QUICK, method=method, scenario=family, steps=budget_steps(family, method))
+    cfg = dataclasses.replace(QUICK, method=method, scenario=family, steps=budget_steps(family, method),
+                              **FAMILY_CONFIG.get(family, {}))
     return train.config_argv(cfg) + ["--threads", "1", "--quiet", "--out", str(runs / f"{family}__{method}"),
                                      "--export", os.path.relpath(checkpoint_path(family, method))]
 

@@ -86,6 +86,8 @@ class TrainConfig:
     normalise_advantage: int = _opt(1, "1: advantages normalised per UAV over each rollout; 0: raw")
     popart_rate: float = _opt(0.01, "step of the critic's PopArt target statistics")
     entropy_beta: float = _opt(0.01, "entropy bonus weight beta (on the sum of the heads' entropies)")
+    entropy_final: float = _opt(1.0, "beta at the last update as a fraction of --entropy-beta, linear in env-steps "
+                                     "over --steps (1: constant)")
     lr_actor: float = _opt(1e-2, "Adam learning rate of encoders, LSTM and actor heads")
     lr_critic: float = _opt(3e-3, "Adam learning rate of the critic head")
     value_coef: float = _opt(0.1, "weight of the critic loss in the summed loss")
@@ -137,9 +139,9 @@ class TrainConfig:
             raise InputError("agents.train", "--rollout/--num-envs", f"a rollout of {self.rollout} slots x "
                              f"{self.num_envs} copies exceeds {MAX_ROLLOUT_SLOTS} slot-copies")
         _check_device(self.device)
-        for name in ("alpha", "gamma", "gae_lambda", "popart_rate"):
+        for name in ("alpha", "gamma", "gae_lambda", "popart_rate", "entropy_final"):
             if not 0.0 <= getattr(self, name) <= 1.0:
-                raise InputError("agents.train", f"--{name}", "must be in [0, 1]")
+                raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be in [0, 1]")
         for name in ("entropy_beta", "lr_actor", "lr_critic", "value_coef", "grad_clip", "reward_scale",
                      "lagrange_lr", "lagrange_init"):
             value = getattr(self, name)
@@ -152,8 +154,10 @@ class TrainConfig:
         return EnvOptions(ris_mode=self.ris_mode, observation=self.observation, reward=self.reward,  # type: ignore[arg-type]
                           reward_scale=self.reward_scale, record=record)
 
-    def loss_weights(self, grad_ratio: bool = False) -> LossWeights:
-        return LossWeights(self.gamma, self.alpha, self.entropy_beta, self.value_coef, self.grad_clip,
+    def loss_weights(self, grad_ratio: bool = False, env_steps: int = 0) -> LossWeights:
+        """The update's weights after ``env_steps`` of the run (beta annealed by ``entropy_final``)."""
+        beta = self.entropy_beta * (1.0 + (self.entropy_final - 1.0) * min(env_steps / max(self.steps, 1), 1.0))
+        return LossWeights(self.gamma, self.alpha, beta, self.value_coef, self.grad_clip,
                            self.gae_lambda, bool(self.normalise_advantage), self.popart_rate, grad_ratio)
 
 
@@ -416,7 +420,7 @@ class Trainer:
             rollout = self.collector.collect(cfg.rollout)
             measure = self.updates % cfg.grad_ratio_every == 0
             try:
-                stats = a2c_update(self.policy, self.optim, rollout, cfg.loss_weights(grad_ratio=measure))
+                stats = a2c_update(self.policy, self.optim, rollout, cfg.loss_weights(measure, self.env_steps))
             except NonFiniteLoss as err:
                 bar.close()
                 where = f"; the last good checkpoint is {self.out / 'checkpoint.pt'}" if self.out else ""

@@ -25,6 +25,7 @@ from agents.experiment import (
     ExperimentJob,
     alpha_jobs,
     comparison_jobs,
+    config_difference,
     final_metrics,
     main,
     planned_jobs,
@@ -81,6 +82,14 @@ def test_the_strongest_baseline_is_the_best_mean_final_reward_once_all_its_runs_
     assert strongest_baseline(summaries, base) is None                     # a run missing
     summaries[runs[0].label] = {"label": runs[0].label, "steps": 100, "final": {"mean_reward": 9.0}}
     assert strongest_baseline(summaries, base) is None                     # a run by older code
+
+
+def test_a_field_an_older_configuration_lacks_holds_its_default_there() -> None:
+    stored = dataclasses.asdict(TINY)
+    del stored["entropy_final"]                                  # written before the field existed
+    assert config_difference(stored, TINY) is None
+    assert config_difference(stored, dataclasses.replace(TINY, entropy_final=0.5)) == (
+        "entropy_final (1.0 there, 0.5 here)")
 
 
 def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path) -> None:

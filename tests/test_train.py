@@ -223,6 +223,21 @@ def test_solver_without_a_fitting_policy_fails_and_says_so(tmp_path: Path, monke
     assert np.array_equal(played.votes, greedy.plan.votes)
 
 
+def test_entropy_bonus_falls_linearly_to_its_final_fraction() -> None:
+    cfg = dataclasses.replace(TINY, entropy_beta=0.02, entropy_final=0.25, steps=1000)
+    assert [cfg.loss_weights(env_steps=n).entropy_beta for n in (0, 500, 1000, 4000)] == pytest.approx(
+        [0.02, 0.0125, 0.005, 0.005])
+    assert TINY.loss_weights(env_steps=10**6).entropy_beta == TINY.entropy_beta   # default 1: constant
+
+
+def test_retrain_commands_carry_the_family_settings(tmp_path) -> None:
+    from agents import retrain
+
+    dense, paper = (retrain.train_argv(f, "ia2c", tmp_path) for f in ("dense_gts", "paper"))
+    assert dense[dense.index("--entropy-final") + 1] == "0.0" and "--entropy-final" not in paper
+    assert dense[dense.index("--steps") + 1] == str(retrain.budget_steps("dense_gts", "ia2c"))
+
+
 def test_retrain_runs_the_trainer_and_stops_at_the_first_failure(tmp_path, monkeypatch, capsys) -> None:
     """``make retrain``'s driver: each policy is one trainer subprocess whose output lands in its run folder; a
     failed one is reported and no further run starts (with one job at a time the second never runs)."""
