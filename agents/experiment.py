@@ -49,7 +49,7 @@ from sagin_bench.strictjson import read_json
 
 from .checkpoint import write_json_atomic
 from .methods import METHODS
-from .train import LOG_COLUMNS, TrainConfig, Trainer, config_argv
+from .train import LOG_COLUMNS, TrainConfig, Trainer, config_argv, with_defaults
 
 FAMILIES = ("paper", "dense_gts")
 """The families trained on (instance 0 of each)."""
@@ -200,13 +200,6 @@ def read_summary(path: Path, complete: bool = True) -> dict[str, Any]:
     if "config" in summary:
         summary["config"] = with_defaults(summary["config"])
     return summary
-
-
-def with_defaults(config: dict[str, Any]) -> dict[str, Any]:
-    """A stored configuration with every ``TrainConfig`` field it lacks at its default: fields are added with the
-    default that keeps the recipe as it was, so a configuration written before a field existed still reads as
-    what it ran."""
-    return dataclasses.asdict(TrainConfig()) | config
 
 
 def read_summaries(out: Path, complete: bool = False) -> dict[str, dict[str, Any]]:

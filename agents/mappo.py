@@ -17,7 +17,7 @@ Training is ``python -m agents.mappo_train`` (``make mappo-policies``) on the fa
 ``FAMILY.json``.
 
 The solver plays the committed policy of the scenario's family stochastically (a sample of the distribution
-per slot, from ``torch.manual_seed(seed)``; ``greedy=True`` takes its mode instead) and returns the episode
+per slot, from ``torch.manual_seed(seed)``; its twin ``mappo_greedy`` takes its mode instead) and returns the episode
 recorded by the environment. With no policy that fits the instance it raises ``MappoPolicyError``, which the
 runner records as a failed record; it never plays an untrained network.
 """

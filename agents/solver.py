@@ -65,7 +65,8 @@ def greedy_variant(cls: type) -> type:
     """The greedy twin of a policy solver class: registered as ``cls.name + GREEDY_SUFFIX``, it plays the same
     committed policy's argmax action, so the tables show both ways of playing a policy side by side. The
     environment draws nothing, so a greedy episode of a committed policy does not depend on the seed: the twin is
-    unseeded (one run per instance; at the ``full`` budget it trains from seed 0)."""
+    unseeded, one run per instance with the sweep's first seed. At the ``full`` budget that one run repeats the
+    stochastic solver's training from that seed."""
     return type(cls.__name__.removesuffix("Solver") + "GreedySolver", (cls,),
                 {"name": cls.name + GREEDY_SUFFIX, "greedy": True, "seeded": False, "__module__": cls.__module__,
                  "__doc__": f"``{cls.__name__}``'s policy played greedily (argmax)."})

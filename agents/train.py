@@ -86,8 +86,8 @@ class TrainConfig:
     normalise_advantage: int = _opt(1, "1: advantages normalised per UAV over each rollout; 0: raw")
     popart_rate: float = _opt(0.01, "step of the critic's PopArt target statistics")
     entropy_beta: float = _opt(0.01, "entropy bonus weight beta (on the sum of the heads' entropies)")
-    entropy_final: float = _opt(1.0, "beta at the last update as a fraction of --entropy-beta, linear in env-steps "
-                                     "over --steps (1: constant)")
+    entropy_final: float = _opt(1.0, "beta at --steps env-steps as a fraction of --entropy-beta, falling linearly "
+                                     "from the start (1: constant)")
     lr_actor: float = _opt(1e-2, "Adam learning rate of encoders, LSTM and actor heads")
     lr_critic: float = _opt(3e-3, "Adam learning rate of the critic head")
     value_coef: float = _opt(0.1, "weight of the critic loss in the summed loss")
@@ -159,6 +159,13 @@ class TrainConfig:
         beta = self.entropy_beta * (1.0 + (self.entropy_final - 1.0) * min(env_steps / max(self.steps, 1), 1.0))
         return LossWeights(self.gamma, self.alpha, beta, self.value_coef, self.grad_clip,
                            self.gae_lambda, bool(self.normalise_advantage), self.popart_rate, grad_ratio)
+
+
+def with_defaults(config: dict[str, Any]) -> dict[str, Any]:
+    """A stored configuration with every ``TrainConfig`` field it lacks at its default: fields are added with the
+    default that keeps the recipe as it was, so a configuration written before a field existed still reads as
+    what it ran."""
+    return dataclasses.asdict(TrainConfig()) | config
 
 
 SIZE_LIMITS = {"hidden": 4096, "num_envs": 65_536, "rollout": 100_000, "threads": 1024}
@@ -293,16 +300,21 @@ class Trainer:
 
     @classmethod
     def resume(cls, out: Path, steps: int | None = None, scenario: Scenario | None = None) -> Trainer:
-        """Reopen the run in ``out`` (its saved configuration; ``steps`` may extend it; ``scenario`` as in
-        ``Trainer``)."""
+        """Reopen the run in ``out`` (its saved configuration, fields it lacks at their defaults; ``steps`` may
+        extend it unless the entropy bonus anneals over the run's steps; ``scenario`` as in ``Trainer``)."""
         source = str(out / "checkpoint.pt")
         state = load(out / "checkpoint.pt")
+        if isinstance(state.get("config"), dict):
+            state["config"] = with_defaults(state["config"])
         check_like(state.get("config"), dataclasses.asdict(TrainConfig()), source, "config")
         cfg = TrainConfig(**state["config"])
         try:
             cfg.check()
         except InputError as err:
             raise CheckpointError(source, f"config.{err.key.lstrip('-').replace('-', '_')}", err.message) from None
+        if steps is not None and steps != cfg.steps and cfg.entropy_final != 1.0:
+            raise InputError(source, "--steps", f"cannot move the end of a run whose entropy bonus anneals over its "
+                                                f"{cfg.steps} steps (--entropy-final {cfg.entropy_final})")
         if steps is not None:
             cfg = dataclasses.replace(cfg, steps=steps)
         trainer = cls(cfg, out, scenario)

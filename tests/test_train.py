@@ -15,13 +15,14 @@ import torch
 
 from agents import solver as marl_solver
 from agents.a2c import lambda_returns, update_value_statistics
-from agents.checkpoint import load, policy_from_record
+from agents.checkpoint import load, policy_from_record, save_atomic
 from agents.lagrangian import DemandMultipliers
 from agents.methods import METHODS
 from agents.rollout import Collector, action_space
 from agents.train import LOG_COLUMNS, TrainConfig, Trainer, TrainingError, main
 from sagin_bench.env import BatchedEnv
 from sagin_bench.env.returns import spatially_discounted_rewards, spatiotemporal_returns
+from sagin_bench.errors import InputError
 from sagin_bench.evaluate import evaluate
 from sagin_bench.solver import load_solver
 from tests.conftest import tiny_scenario
@@ -131,11 +132,14 @@ def _run(out: Path, updates: int, fresh: bool = False) -> Trainer:
 def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fresh: bool) -> None:
     whole = _run(tmp_path / "whole", 6, fresh)       # rollouts of 5 (25) slots cut the 3 (60)-slot episodes mid-way
     _run(tmp_path / "parts", 3, fresh)
+    state = load(tmp_path / "parts" / "checkpoint.pt")
+    del state["config"]["entropy_final"]               # a checkpoint written before the field existed
+    save_atomic(state, tmp_path / "parts" / "checkpoint.pt")
     log = tmp_path / "parts" / "log.csv"
-    before = log.stat().st_mtime_ns
+    before = (log.stat().st_ino, log.stat().st_mtime_ns)
     scenario = None if fresh else tiny_scenario()
     Trainer.resume(tmp_path / "parts", scenario=scenario)   # a log that ends at the checkpoint is not rewritten
-    assert log.stat().st_mtime_ns == before
+    assert (log.stat().st_ino, log.stat().st_mtime_ns) == before
     lines = log.read_text().splitlines()
     log.write_text("\n".join([*lines, lines[-1].replace(lines[-1].split(",")[0], "99", 1)]) + "\n")
     resumed = Trainer.resume(tmp_path / "parts", steps=whole.env_steps, scenario=scenario)
@@ -228,6 +232,21 @@ def test_entropy_bonus_falls_linearly_to_its_final_fraction() -> None:
     assert [cfg.loss_weights(env_steps=n).entropy_beta for n in (0, 500, 1000, 4000)] == pytest.approx(
         [0.02, 0.0125, 0.005, 0.005])
     assert TINY.loss_weights(env_steps=10**6).entropy_beta == TINY.entropy_beta   # default 1: constant
+
+
+def test_a_run_whose_entropy_bonus_anneals_uses_it_and_cannot_be_extended(tmp_path: Path, monkeypatch) -> None:
+    from agents import train as train_module
+
+    betas = []
+    update = train_module.a2c_update
+    monkeypatch.setattr(train_module, "a2c_update",
+                        lambda p, o, r, w: betas.append(w.entropy_beta) or update(p, o, r, w))
+    cfg = dataclasses.replace(TINY, method="ia2c", num_envs=2, steps=18, entropy_final=0.0)    # 3 updates of 6
+    Trainer(cfg, tmp_path, tiny_scenario()).train()
+    assert betas == pytest.approx([TINY.entropy_beta * f for f in (1, 2 / 3, 1 / 3)])
+    with pytest.raises(InputError, match="--steps: cannot move the end of a run whose entropy bonus anneals"):
+        Trainer.resume(tmp_path, steps=24, scenario=tiny_scenario())
+    assert Trainer.resume(tmp_path, steps=18, scenario=tiny_scenario()).env_steps == 18
 
 
 def test_retrain_commands_carry_the_family_settings(tmp_path) -> None:
