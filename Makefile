@@ -26,7 +26,8 @@ demo: $(STAMP)
 # the committed records in results/ and the tables and plots in docs/results/: every family, instances 0-4 x seeds
 # 0-2, quick budget, from a clean tree (the report refuses records of several or -dirty commits; ALLOW_DIRTY=1 to
 # try it out anyway). Records of another commit go first, so every record comes from this one; an interrupted run at
-# the same commit resumes. 35 minutes on 2 cores (measured 2026-12-15 at commit 2df9095; swarm 13 of them).
+# the same commit resumes. 43 minutes on 2 cores with the greedy twins (measured 2026-12-15 at commit 8483846, partly
+# beside other work; swarm 15 of them).
 results: $(STAMP)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
