@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
 import math
-import os
 import random
 import shlex
 import sys
@@ -58,6 +58,7 @@ from .checkpoint import (
     save_atomic,
     set_rng_states,
     write_json_atomic,
+    write_text_atomic,
 )
 from .lagrangian import DemandMultipliers
 from .methods import METHODS, Carry, Method
@@ -336,12 +337,11 @@ class Trainer:
         kept = [r for r in rows if int(r["episode"]) <= self.episodes]
         if len(kept) == len(rows):
             return
-        tmp = path.with_name(path.name + ".tmp")
-        with tmp.open("w", newline="") as f:
-            writer = csv.DictWriter(f, LOG_COLUMNS)
-            writer.writeheader()
-            writer.writerows(kept)
-        os.replace(tmp, path)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, LOG_COLUMNS)
+        writer.writeheader()
+        writer.writerows(kept)
+        write_text_atomic(text.getvalue(), path)
 
     def _log(self, row: dict[str, Any]) -> None:
         if self.out is None:

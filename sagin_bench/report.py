@@ -441,7 +441,7 @@ def plot_family(family: str, instance: int, traces: dict[str, dict[str, Any]], o
     axes[0, 0].set_title(f"{family}: GT votes (grey) and the scheduled GT (red)")
     save_figure(fig, out_dir / "votes.png")
 
-    rows, cols = -(-len(solvers) // RIS_PANELS_PER_ROW), min(len(solvers), RIS_PANELS_PER_ROW)
+    rows, cols = math.ceil(len(solvers) / RIS_PANELS_PER_ROW), min(len(solvers), RIS_PANELS_PER_ROW)
     fig, axes = plt.subplots(rows, cols, figsize=(2.3 * cols, 2.3 * rows + 0.4), squeeze=False, layout="constrained")
     for ax in axes.ravel()[len(solvers):]:
         ax.set_axis_off()
