@@ -21,6 +21,8 @@ descent on lambda (ascent on the violation):
 raising lambda_k while GT k is short and lowering it while it is over-served. Multipliers are either one per GT
 (``shared=False``: a fixed training instance, where GT k is one terminal) or one for all GTs (``shared=True``:
 fresh instances every episode, where GT indices do not name the same terminal twice; the mean violation drives it).
+With fresh instances the demands D_k are the current episode's instance's: ``set_demand`` switches them whenever the
+training moves to the next instance, so the bonus and the dual step never read another instance's demands.
 """
 
 from __future__ import annotations
@@ -45,6 +47,13 @@ class DemandMultipliers:
         self.demand = demand_bits.to(torch.float64)
         self.lr, self.shared = lr, shared
         self.values = torch.full((1 if shared else self.demand.numel(),), float(init), dtype=torch.float64)
+
+    def set_demand(self, demand_bits: torch.Tensor) -> None:
+        """Switch to another instance's ``[K']`` demands D_k (bits); only a shared multiplier can follow an instance
+        whose GTs are not the same terminals (per-GT multipliers name one instance's GTs)."""
+        if not self.shared and demand_bits.numel() != self.demand.numel():
+            raise ValueError("per-GT multipliers cannot follow an instance with another number of GTs")
+        self.demand = demand_bits.to(torch.float64)
 
     def _capped_fraction(self, bits: torch.Tensor) -> torch.Tensor:
         """``[..., K]`` min(b_k, D_k) / D_k (0 where D_k = 0)."""

@@ -102,6 +102,11 @@ def _advance(policy: Method, obs: torch.Tensor, adj: torch.Tensor, carry: Carry,
     return action, Carry(h, c, out.fingerprint(), onehot), policy.value(h, adj, onehot)
 
 
+def demand_bits(env: BatchedEnv) -> torch.Tensor:
+    """``[K]`` the demands D_k (bits, float64) of the instance ``env`` plays."""
+    return torch.as_tensor(env.scenario.gts.demand_bits, dtype=torch.float64)
+
+
 class Collector:
     """Keeps B copies of the environment and the method's carry running across rollouts.
 
@@ -130,7 +135,7 @@ class Collector:
     def _finish_episode(self) -> None:
         env, m = self.env, self.multipliers
         bits = env.bits_per_gt
-        demand = torch.as_tensor(env.scenario.gts.demand_bits, dtype=torch.float64, device=bits.device)
+        demand = demand_bits(env).to(bits.device)
         met = (bits >= demand).to(torch.float64).mean()
         penalty = float(m.penalty(bits).mean()) if m else 0.0
         violation = m.update(bits) if m else torch.zeros(demand.numel(), dtype=torch.float64)
@@ -139,7 +144,13 @@ class Collector:
         self.episode_reward.zero_()
         self.episode_index += 1
         if self.next_env is not None:
-            self.env = self.next_env(self.episode_index)
+            self.switch_to(self.next_env(self.episode_index))
+
+    def switch_to(self, env: BatchedEnv) -> None:
+        """Play ``env`` (another instance's copies) from its next episode on; the multipliers follow its demands."""
+        self.env = env
+        if self.multipliers is not None:
+            self.multipliers.set_demand(demand_bits(env))
 
     @torch.no_grad()
     def collect(self, steps: int) -> Rollout:

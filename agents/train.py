@@ -62,7 +62,7 @@ from .checkpoint import (
 )
 from .lagrangian import DemandMultipliers
 from .methods import METHODS, Carry, Method
-from .rollout import Collector, EpisodeStats, action_space, play_episode
+from .rollout import Collector, EpisodeStats, action_space, demand_bits, play_episode
 
 FRESH_INSTANCE_BASE = 1000
 """``--train-instances fresh``: episode e plays instance FRESH_INSTANCE_BASE + e (the scored instances are 0-4)."""
@@ -234,8 +234,7 @@ class Trainer:
         self.eval_env = BatchedEnv(self.scenario, 1, cfg.env_options(record=True), device=cfg.device)
         self.policy = build_policy(cfg, env)
         self.optim = optimiser(self.policy, cfg.lr_actor, cfg.lr_critic)
-        demand = torch.as_tensor(env.scenario.gts.demand_bits, dtype=torch.float64)
-        self.multipliers = (DemandMultipliers(demand, cfg.lagrange_lr, cfg.lagrange_init, shared=fresh)
+        self.multipliers = (DemandMultipliers(demand_bits(env), cfg.lagrange_lr, cfg.lagrange_init, shared=fresh)
                             if cfg.constraint == "lagrangian" else None)
         self.collector = Collector(env, self.policy, self.multipliers, self.training_env if fresh else None)
         self.env_steps = self.updates = self.episodes = 0
@@ -284,7 +283,7 @@ class Trainer:
         col = state["collector"]
         self.collector.episode_index = col["episode_index"]
         if self.cfg.train_instances == "fresh":
-            self.collector.env = self.training_env(col["episode_index"])
+            self.collector.switch_to(self.training_env(col["episode_index"]))
         if self.multipliers:
             self.multipliers.values = state["multipliers"].clone()
         e = state["env"]

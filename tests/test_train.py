@@ -128,6 +128,39 @@ def _run(out: Path, updates: int, fresh: bool = False) -> Trainer:
     return trainer
 
 
+def test_fresh_instances_switch_the_demands_the_bonus_and_the_dual_step_see() -> None:
+    """Every episode of a fresh-instance run plays another instance; the multipliers must use that instance's D_k
+    (before the fix they kept the first training instance's demands for the whole run)."""
+    cfg = dataclasses.replace(FRESH, scenario="deep_urban", steps=3 * 80 * 2, rollout=80)   # demands vary by instance
+    trainer = Trainer(cfg)
+    demands = []
+    seen = []
+    original_update = trainer.multipliers.update
+
+    def spy(bits: torch.Tensor) -> torch.Tensor:
+        seen.append(trainer.multipliers.demand.clone())     # what the dual step divides by
+        demands.append(torch.as_tensor(trainer.env.scenario.gts.demand_bits, dtype=torch.float64))
+        return original_update(bits)
+
+    trainer.multipliers.update = spy
+    trainer.train()
+    assert len(seen) == 3
+    assert not torch.equal(demands[0], demands[1])            # the instances' demands differ
+    for used, own in zip(seen, demands, strict=True):
+        torch.testing.assert_close(used, own)
+    now = torch.as_tensor(trainer.env.scenario.gts.demand_bits, dtype=torch.float64)
+    torch.testing.assert_close(trainer.multipliers.demand, now)   # the bonus of the next episode: its own demands
+    bits = torch.as_tensor(now).unsqueeze(0)                     # every demand exactly met ...
+    torch.testing.assert_close(trainer.multipliers.penalty(bits), torch.zeros(1, dtype=torch.float64))
+    torch.testing.assert_close(trainer.multipliers.violation(bits), torch.zeros(now.numel(), dtype=torch.float64))
+
+
+def test_per_gt_multipliers_refuse_an_instance_with_another_number_of_gts() -> None:
+    m = DemandMultipliers(torch.ones(3), 0.1, 1.0, shared=False)
+    with pytest.raises(ValueError, match="per-GT"):
+        m.set_demand(torch.ones(4))
+
+
 @pytest.mark.parametrize("fresh", [False, True])
 def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fresh: bool) -> None:
     whole = _run(tmp_path / "whole", 6, fresh)       # rollouts of 5 (25) slots cut the 3 (60)-slot episodes mid-way
