@@ -70,6 +70,16 @@ def _entry_entropies(actor, td, cfg: MappoConfig) -> torch.Tensor:
     return 0.5 * math.log(2 * math.pi * math.e) + td.get((GROUP, "scale")).log()
 
 
+def collect_episode(env, actor):
+    """One episode of every copy, ``[B, N]``, with actions SAMPLED from the policy (PPO is on-policy: TorchRL's
+    ``env.rollout`` plays a ``ProbabilisticActor``'s mode unless the exploration type is random, as its collectors
+    set it)."""
+    from tensordict.nn import InteractionType, set_interaction_type
+
+    with set_interaction_type(InteractionType.RANDOM):
+        return env.rollout(env.max_steps, actor, break_when_any_done=True)
+
+
 def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int,
           minibatch: int, lr: float, cfg: MappoConfig, log=print,
           entropy_coeff: float = LOSS["entropy_coeff"]) -> tuple[object, object, dict]:
@@ -97,7 +107,7 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
         if iteration:
             env = make_env(first_instance + iteration)
         with torch.no_grad():
-            td = env.rollout(env.max_steps, actor, break_when_any_done=True)     # [B, N]
+            td = collect_episode(env, actor)
             metrics = _episode_metrics(env)
             shape = td.get(("next", GROUP, "reward")).shape
             for key in ("done", "terminated"):

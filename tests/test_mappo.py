@@ -97,3 +97,23 @@ def test_a_multidiscrete_policy_trains_and_plays(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(mappo, "POLICY_DIR", tmp_path)
     sc = scenario_from_dict(doc, "tiny")
     assert evaluate(sc, mappo.MappoSolver().solve(sc, 0, "quick").plan).feasible
+
+
+@pytest.mark.parametrize("action_format", ["box", "multidiscrete"])
+def test_training_collects_sampled_actions_not_the_mode(action_format: str) -> None:
+    """On-policy PPO needs sampled actions: two seeds collect different actions, and copies of one instance differ
+    (before the fix ``env.rollout`` played the ProbabilisticActor's mode, identical across seeds and copies)."""
+    from agents.mappo_train import collect_episode
+    from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv
+
+    sc = scenario_from_dict(tiny_doc(slots=6), "tiny")
+    cfg = mappo.MappoConfig(action_format=action_format)
+    env = SaginTorchRLEnv(sc, 0, num_envs=4, record=False, **cfg.env_kwargs())
+    torch.manual_seed(0)
+    actor = mappo.build_actor(env, cfg)
+    actions = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        actions.append(collect_episode(env, actor).get((GROUP, "action")))
+    assert not torch.equal(actions[0], actions[1])
+    assert not torch.equal(actions[0][0], actions[0][1])        # the copies explore independently
