@@ -24,7 +24,7 @@ runner records as a failed record; it never plays an untrained network.
 
 from __future__ import annotations
 
-import time
+import functools
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -33,10 +33,9 @@ import torch
 from torch import nn
 
 from sagin_bench.errors import InputError
-from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
-from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 
+from .adapter import ActorSolver
 from .solver import greedy_variant
 
 POLICY_DIR = Path(__file__).resolve().parent / "checkpoints" / "mappo"
@@ -169,49 +168,38 @@ def load_actor(record: dict[str, Any], env: Any, source: str) -> Any:
     return actor
 
 
-class MappoSolver:
+class MappoSolver(ActorSolver):
     """TorchRL MAPPO's committed family policy, played stochastically with the job's seed (``MappoGreedySolver``:
-    its mode)."""
+    its mode) by ``agents.adapter``."""
 
     name = "mappo"
-    family = "marl"
-    information: Information = "decentralised"
-    greedy = False
+    policy_source = "library"
 
-    def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
-        """Every budget plays the committed policy (training is ``make mappo-policies``), on one torch thread."""
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
-            return self._solve(scenario, seed)
-        finally:
-            torch.set_num_threads(threads)
-
-    def _solve(self, scenario: Scenario, seed: int) -> SolveResult:
-        from tensordict.nn import InteractionType, set_interaction_type
-
-        from agents.checkpoint import load
-        from sagin_bench.env.torchrl_env import SaginTorchRLEnv
-
-        start = time.perf_counter()
+    def _record(self, scenario: Scenario) -> dict[str, Any]:
         path = policy_path(scenario.family)
         if not path.exists():
             raise MappoPolicyError(str(path), "<file>", f"no committed MAPPO policy for family {scenario.family!r} "
                                                         "(make mappo-policies)")
-        record = load(path)
-        cfg = MappoConfig(**record.get("config", {}))
-        env = SaginTorchRLEnv(scenario, num_envs=1, record=True, **{**cfg.env_kwargs(), "demand_bonus": 0.0})
-        actor = load_actor(record, env, str(path))
-        torch.manual_seed(seed)
-        mode = InteractionType.DETERMINISTIC if self.greedy else InteractionType.RANDOM
-        with torch.no_grad(), set_interaction_type(mode):
-            env.rollout(env.max_steps, actor, break_when_any_done=True)
-        plan = env.recorded_plan(0)
-        plan = Plan(**{**plan.__dict__, "solver": self.name})
-        how = "greedy (TanhNormal mode)" if self.greedy else f"stochastic, torch seed {seed}"
-        notes = f"TorchRL MAPPO policy {path.name} (see {path.with_suffix('.json').name}), {how}"
-        return SolveResult(plan, SolveInfo(notes=notes, wall_time_s=time.perf_counter() - start,
-                                           extra={"policy_source": "library"}))
+        return _load_record(str(path), path.stat().st_mtime_ns)
+
+    def env_kwargs(self, scenario: Scenario) -> dict[str, Any]:
+        """The policy's env options; no demand bonus (it shapes training rewards, not the plan)."""
+        return {**MappoConfig(**self._record(scenario).get("config", {})).env_kwargs(), "demand_bonus": 0.0}
+
+    def actor(self, scenario: Scenario, env: Any) -> Any:
+        return load_actor(self._record(scenario), env, str(policy_path(scenario.family)))
+
+    def describe(self, scenario: Scenario) -> str:
+        path = policy_path(scenario.family)
+        return f"TorchRL MAPPO policy {path.name} (see {path.with_suffix('.json').name})"
+
+
+@functools.lru_cache(maxsize=8)
+def _load_record(path: str, mtime_ns: int) -> dict[str, Any]:
+    """A policy file's record, read once per process and file version."""
+    from agents.checkpoint import load
+
+    return load(Path(path))
 
 
 MappoGreedySolver = greedy_variant(MappoSolver)

@@ -5,6 +5,13 @@ become the env's batch size B (one vectorised env, no per-copy processes). Actio
 (BenchMARL takes one continuous tensor per group), so any continuous-action BenchMARL algorithm runs: MAPPO,
 IPPO, MASAC, MADDPG, ISAC, IDDPG. The global state (``"state"``) goes to algorithms with a centralised critic.
 
+The benchmark's metrics are logged with every collected batch (``SaginTask.log_info``, BenchMARL's per-task hook)
+as ``collection/sagin/...``, means over the episodes that ended in the batch (nothing when none did): the energy
+per bit ``energy_per_bit_uj`` (M18, µJ/bit), the C2-satisfied share of GTs ``c2_satisfied_share`` (M19) and the
+share of C2-feasible episodes ``c2_feasible_share``. The ``EpisodeMetrics`` transform (``get_env_transforms``)
+writes them, episode so far, under ``METRICS`` after every step. They are the training episodes' (sampled
+actions); the evaluator scores a plan the same way.
+
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models import MlpConfig
@@ -17,14 +24,23 @@ IPPO, MASAC, MADDPG, ISAC, IDDPG. The global state (``"state"``) goes to algorit
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
+import torch
 from benchmarl.environments import TaskClass
-from torchrl.data import Composite
-from torchrl.envs import EnvBase
+from tensordict import TensorDictBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import EnvBase, Transform
 
 from .torchrl_env import GROUP, SaginTorchRLEnv
+
+METRICS = "sagin"
+"""The top-level key of ``EpisodeMetrics``' entries (and the ``collection/sagin/...`` names they are logged as)."""
+METRIC_NAMES = ("energy_per_bit_uj", "c2_satisfied_share", "c2_feasible")
+"""``[B, 1]`` float32 each, of the episode so far: fleet energy / delivered bits (M18, µJ/bit; inf before the
+first bit), the share of GTs whose demand is met (M19) and 1.0 when every GT's is (C2), else 0.0."""
 
 
 @dataclasses.dataclass
@@ -41,6 +57,40 @@ class SaginTaskConfig:
     reward_scale: float = 1e-6
     demand_bonus: float = 0.0
     infos: bool = False
+
+
+class EpisodeMetrics(Transform):
+    """Writes ``METRIC_NAMES`` under ``METRICS`` after every reset and step, from the base ``SaginTorchRLEnv``'s
+    running totals (``core.energy_per_uav_j``, ``core.bits_per_gt``): at an episode's last step they are the
+    episode's, as the evaluator scores its plan."""
+
+    def __init__(self) -> None:
+        super().__init__(in_keys=[], out_keys=[(METRICS, name) for name in METRIC_NAMES])
+
+    def _metrics(self, out: TensorDictBase) -> TensorDictBase:
+        env = self.parent.base_env
+        bits, energy = env.core.bits_per_gt, env.core.energy_per_uav_j          # [B, K] bits, [B, J] J
+        demand = torch.as_tensor(env.scenario.gts.demand_bits, dtype=bits.dtype, device=bits.device)
+        total = bits.sum(-1)
+        epb = torch.where(total > 0, energy.sum(-1) / total.clamp_min(1e-300) * 1e6, math.inf)
+        met = bits >= demand
+        values = {"energy_per_bit_uj": epb, "c2_satisfied_share": met.to(bits.dtype).mean(-1),
+                  "c2_feasible": met.all(-1).to(bits.dtype)}
+        for name in METRIC_NAMES:
+            out.set((METRICS, name), values[name].to(torch.float32).unsqueeze(-1))
+        return out
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._metrics(next_tensordict)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return self._metrics(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        shape, dev = observation_spec.shape, observation_spec.device
+        observation_spec[METRICS] = Composite({name: Unbounded((*shape, 1), dev, torch.float32)
+                                               for name in METRIC_NAMES}, shape=shape, device=dev)
+        return observation_spec
 
 
 class SaginTask(TaskClass):
@@ -82,6 +132,7 @@ class SaginTask(TaskClass):
     def observation_spec(self, env: EnvBase) -> Composite:
         spec = env.full_observation_spec_unbatched.clone()
         del spec["state"]
+        del spec[METRICS]
         if env.with_infos:
             del spec[GROUP, "info"]
         return spec
@@ -91,6 +142,7 @@ class SaginTask(TaskClass):
             return None
         spec = env.full_observation_spec_unbatched.clone()
         del spec["state"]
+        del spec[METRICS]
         del spec[GROUP, "observation"]
         return spec
 
@@ -102,6 +154,24 @@ class SaginTask(TaskClass):
 
     def action_mask_spec(self, env: EnvBase) -> Composite | None:
         return None
+
+    def get_env_transforms(self, env: EnvBase) -> list[Transform]:
+        return [EpisodeMetrics()]
+
+    @staticmethod
+    def log_info(batch: TensorDictBase) -> dict[str, float]:
+        """``collection/sagin/...``: means over the episodes that ended in ``batch`` of the energy per bit (over
+        those that delivered a bit, as the tables; NaN if none did), the C2-satisfied share and, as
+        ``c2_feasible_share``, the C2-feasible indicator. Empty when no episode ended."""
+        done = batch.get(("next", "done"))
+        if not bool(done.any()):
+            return {}
+        final = {name: batch.get(("next", METRICS, name))[done].double() for name in METRIC_NAMES}
+        epb = final["energy_per_bit_uj"]
+        epb = epb[torch.isfinite(epb)]
+        return {f"collection/{METRICS}/energy_per_bit_uj": float(epb.mean()) if epb.numel() else math.nan,
+                f"collection/{METRICS}/c2_satisfied_share": float(final["c2_satisfied_share"].mean()),
+                f"collection/{METRICS}/c2_feasible_share": float(final["c2_feasible"].mean())}
 
     @staticmethod
     def env_name() -> str:
