@@ -168,8 +168,9 @@ def test_the_benchmarl_and_adapter_snippets_run_at_a_tiny_size(tmp_path: Path, m
     exec(compile(code, "docs/marl.md:benchmarl", "exec"), namespace)
     experiment = namespace["experiment"]
     assert experiment.n_iters_performed == 1 and experiment.total_frames == 2 * 80
-    for logged in ("reward_episode_reward_mean", "sagin_energy_per_bit_uj"):      # a whole episode per batch
-        rows = next(tmp_path.rglob(f"collection_{logged}.csv")).read_text().split()
+    for logged in ("collection_reward_episode_reward_mean", "collection_sagin_energy_per_bit_uj",  # whole episodes
+                   "eval_sagin_energy_per_bit_uj", "eval_sagin_c2_feasible_share"):               # the callback's
+        rows = next(tmp_path.rglob(f"{logged}.csv")).read_text().split()
         assert len(rows) == 1 and math.isfinite(float(rows[0].split(",")[1]))
     exec(compile(_snippet("adapter"), "docs/marl.md:adapter", "exec"), namespace)
     printed = capsys.readouterr().out

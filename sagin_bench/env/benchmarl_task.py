@@ -10,7 +10,8 @@ as ``collection/sagin/...``, means over the episodes that ended in the batch (no
 per bit ``energy_per_bit_uj`` (M18, µJ/bit), the C2-satisfied share of GTs ``c2_satisfied_share`` (M19) and the
 share of C2-feasible episodes ``c2_feasible_share``. The ``EpisodeMetrics`` transform (``get_env_transforms``)
 writes them, episode so far, under ``METRICS`` after every step. They are the training episodes' (sampled
-actions); the evaluator scores a plan the same way.
+actions); the evaluator scores a plan the same way. ``EvaluationMetrics``, a BenchMARL callback, logs the same
+for the evaluation episodes as ``eval/sagin/...``.
 
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
@@ -30,6 +31,7 @@ from typing import Any
 
 import torch
 from benchmarl.environments import TaskClass
+from benchmarl.experiment.callback import Callback
 from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, Transform
@@ -91,6 +93,33 @@ class EpisodeMetrics(Transform):
         observation_spec[METRICS] = Composite({name: Unbounded((*shape, 1), dev, torch.float32)
                                                for name in METRIC_NAMES}, shape=shape, device=dev)
         return observation_spec
+
+
+def episode_means(rollouts: list[TensorDictBase], prefix: str) -> dict[str, float]:
+    """``PREFIX/sagin/NAME``: means over the episodes that end in ``rollouts`` (tensordicts with ``("next",
+    "done")`` and ``EpisodeMetrics``' entries) of the energy per bit (over those that delivered a bit, as the
+    tables; NaN if none did), the C2-satisfied share and, as ``c2_feasible_share``, the C2-feasible indicator.
+    Empty when no episode ends."""
+    final = {name: torch.cat([td.get(("next", METRICS, name))[td.get(("next", "done"))].double() for td in rollouts])
+             for name in METRIC_NAMES}
+    if not final["c2_feasible"].numel():
+        return {}
+    epb = final["energy_per_bit_uj"]
+    epb = epb[torch.isfinite(epb)]
+    return {f"{prefix}/{METRICS}/energy_per_bit_uj": float(epb.mean()) if epb.numel() else math.nan,
+            f"{prefix}/{METRICS}/c2_satisfied_share": float(final["c2_satisfied_share"].mean()),
+            f"{prefix}/{METRICS}/c2_feasible_share": float(final["c2_feasible"].mean())}
+
+
+class EvaluationMetrics(Callback):
+    """``eval/sagin/...``: ``episode_means`` of BenchMARL's evaluation episodes (deterministic actions by default,
+    ``evaluation_deterministic_actions``), logged at each evaluation. Pass ``callbacks=[EvaluationMetrics()]`` to
+    ``Experiment``; the collection metrics need nothing (``SaginTask.log_info``)."""
+
+    def on_evaluation_end(self, rollouts: list[TensorDictBase]) -> None:
+        means = episode_means(rollouts, "eval")
+        if means:
+            self.experiment.logger.log(means, step=self.experiment.n_iters_performed)
 
 
 class SaginTask(TaskClass):
@@ -160,18 +189,9 @@ class SaginTask(TaskClass):
 
     @staticmethod
     def log_info(batch: TensorDictBase) -> dict[str, float]:
-        """``collection/sagin/...``: means over the episodes that ended in ``batch`` of the energy per bit (over
-        those that delivered a bit, as the tables; NaN if none did), the C2-satisfied share and, as
-        ``c2_feasible_share``, the C2-feasible indicator. Empty when no episode ended."""
-        done = batch.get(("next", "done"))
-        if not bool(done.any()):
-            return {}
-        final = {name: batch.get(("next", METRICS, name))[done].double() for name in METRIC_NAMES}
-        epb = final["energy_per_bit_uj"]
-        epb = epb[torch.isfinite(epb)]
-        return {f"collection/{METRICS}/energy_per_bit_uj": float(epb.mean()) if epb.numel() else math.nan,
-                f"collection/{METRICS}/c2_satisfied_share": float(final["c2_satisfied_share"].mean()),
-                f"collection/{METRICS}/c2_feasible_share": float(final["c2_feasible"].mean())}
+        """``collection/sagin/...``: ``episode_means`` of the episodes that ended in ``batch``; empty when none
+        did."""
+        return episode_means([batch], "collection")
 
     @staticmethod
     def env_name() -> str:
