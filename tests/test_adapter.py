@@ -1,8 +1,12 @@
 """agents.adapter: any TorchRL actor and a BenchMARL checkpoint played into plans; the BenchMARL task's metrics."""
 
+import contextlib
+import io
 import json
 import math
+import os
 import re
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -159,20 +163,61 @@ SIZES = 'family, copies, iterations = "dense_gts", 32, 10'
 """The benchmarl snippet's sizes line, which the test replaces by a tiny run."""
 
 
-def test_the_benchmarl_and_adapter_snippets_run_at_a_tiny_size(tmp_path: Path, monkeypatch, capsys) -> None:
+@pytest.fixture(scope="module")
+def snippet_run(tmp_path_factory):
+    """The benchmarl snippet run at a tiny size (2 copies, 1 iteration on ``deep_urban``) in a temporary working
+    directory, then the adapter snippet after it: their namespace, the folder and what they printed."""
     code = _snippet("benchmarl")
     assert SIZES in code, "the benchmarl snippet's sizes line changed: update SIZES"
     code = code.replace(SIZES, 'family, copies, iterations = "deep_urban", 2, 1')
-    monkeypatch.chdir(tmp_path)                          # the run folder goes to the working directory
+    folder = tmp_path_factory.mktemp("snippet")
     namespace: dict = {}
-    exec(compile(code, "docs/marl.md:benchmarl", "exec"), namespace)
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(io.StringIO()) as out:
+        mp.chdir(folder)                                 # the run folder goes to the working directory
+        exec(compile(code, "docs/marl.md:benchmarl", "exec"), namespace)
+        exec(compile(_snippet("adapter"), "docs/marl.md:adapter", "exec"), namespace)
+    return namespace, folder, out.getvalue()
+
+
+def test_the_benchmarl_and_adapter_snippets_run_at_a_tiny_size(snippet_run) -> None:
+    namespace, folder, printed = snippet_run
     experiment = namespace["experiment"]
     assert experiment.n_iters_performed == 1 and experiment.total_frames == 2 * 80
     for logged in ("collection_reward_episode_reward_mean", "collection_sagin_energy_per_bit_uj",  # whole episodes
                    "eval_sagin_energy_per_bit_uj", "eval_sagin_c2_feasible_share"):               # the callback's
-        rows = next(tmp_path.rglob(f"{logged}.csv")).read_text().split()
+        rows = next(folder.rglob(f"{logged}.csv")).read_text().split()
         assert len(rows) == 1 and math.isfinite(float(rows[0].split(",")[1]))
-    exec(compile(_snippet("adapter"), "docs/marl.md:adapter", "exec"), namespace)
-    printed = capsys.readouterr().out
     assert re.search(r"^my_mappo: [0-9.]+ uJ/bit", printed, flags=re.M)
     assert re.search(r"^my_mappo_greedy: [0-9.]+ uJ/bit", printed, flags=re.M)
+
+
+def test_a_users_benchmarl_policy_gets_runner_rows(snippet_run, tmp_path, monkeypatch) -> None:
+    """The docs' recipe: a package declaring the checkpoint's solver and its greedy twin as entry points."""
+    from sagin_bench.results import ResultStore
+    from sagin_bench.run import main as run_main
+
+    checkpoint = snippet_run[0]["checkpoint"]
+    site = tmp_path / "site"
+    (site / "my_policies-0.1.dist-info").mkdir(parents=True)
+    (site / "my_policies-0.1.dist-info" / "METADATA").write_text("Metadata-Version: 2.1\nName: my-policies\n"
+                                                                 "Version: 0.1\n")
+    (site / "my_policies-0.1.dist-info" / "entry_points.txt").write_text(
+        "[sagin_bench.solvers]\nmy_mappo = my_policies:MyMappo\nmy_mappo_greedy = my_policies:MyMappoGreedy\n")
+    (site / "my_policies.py").write_text(textwrap.dedent(f"""
+        from agents.adapter import BenchmarlSolver, greedy_variant
+
+        class MyMappo(BenchmarlSolver):
+            name = "my_mappo"
+            checkpoints = {{"deep_urban": {str(checkpoint)!r}}}
+
+        MyMappoGreedy = greedy_variant(MyMappo)
+    """))
+    monkeypatch.syspath_prepend(str(site))
+    monkeypatch.setenv("PYTHONPATH", f"{site}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
+    assert run_main(["--scenario", "deep_urban", "--instances", "0", "--seeds", "0-1", "--solvers",
+                     "my_mappo,my_mappo_greedy", "--out", str(tmp_path / "r"), "--jobs", "1"]) == 0
+    df = ResultStore(tmp_path / "r").load()
+    assert sorted(df["solver"]) == ["my_mappo", "my_mappo", "my_mappo_greedy"]      # the greedy twin is unseeded
+    assert set(df["status"]) == {"ok"} and set(df["solver_family"]) == {"marl"}
+    assert set(df["solver_policy_source"]) == {"library"}
+    assert df["energy_per_bit_j"].gt(0).all()
