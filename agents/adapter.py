@@ -4,7 +4,8 @@ The actor is a ``TensorDictModule`` (a ``ProbabilisticActor`` or any module) rea
 "observation")``, and whatever else the env writes: ``"state"``, ``("agents", "info")`` with ``infos=True``) and
 writing ``("agents", "action")`` in the env's action format. ``play_actor`` plays one episode of one env copy:
 stochastic (tensordict's ``RANDOM`` interaction type: a sample per slot, from ``torch.manual_seed(seed)``) or greedy
-(``DETERMINISTIC``: a distribution's mode or deterministic sample, seed-independent for a stateless actor). The env
+(``DETERMINISTIC``: the distribution's ``deterministic_sample``, a categorical's mode, a ``TanhNormal``'s base mean
+squashed into the box; seed-independent for an actor that draws nothing else). The env
 records the episode, so the plan (sagin-plan/1) is feasible (C1, C3..C8) by construction; the evaluator alone
 scores it.
 
@@ -44,7 +45,7 @@ from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult, Solv
 
 from .solver import greedy_variant
 
-__all__ = ["ActorSolver", "BenchmarlPolicy", "BenchmarlSolver", "PolicyFitError", "greedy_variant",
+__all__ = ["ActorSolver", "BenchmarlPolicy", "BenchmarlSolver", "PolicyFitError", "check_fits", "greedy_variant",
            "load_benchmarl_policy", "play_actor"]
 
 
@@ -76,8 +77,8 @@ class ActorSolver:
     """A ``Solver`` that plays a TorchRL actor (``play_actor``) on one env copy of the instance.
 
     Subclasses set ``name`` and implement ``actor``; ``env_kwargs`` gives the ``SaginTorchRLEnv`` options the actor
-    was trained in (default: the env's defaults). ``greedy = True`` (``greedy_variant``) plays the mode. Every budget
-    plays the same policy, on one torch thread.
+    was trained in (default: the env's defaults). ``greedy = True`` (``greedy_variant``) plays its deterministic
+    action. Every budget plays the same policy, on one torch thread.
     """
 
     name: str = ""
@@ -113,7 +114,7 @@ class ActorSolver:
             plan = play_actor(self.actor(scenario, env), env, seed, self.greedy)
         finally:
             torch.set_num_threads(threads)
-        how = "greedy (the actor's mode)" if self.greedy else f"stochastic, torch seed {seed}"
+        how = "greedy (the actor's deterministic action)" if self.greedy else f"stochastic, torch seed {seed}"
         return SolveResult(Plan(**{**plan.__dict__, "solver": self.name}),
                            SolveInfo(notes=f"{self.describe(scenario)}, {how}", wall_time_s=time.perf_counter() - start,
                                      extra={"policy_source": self.policy_source}))

@@ -173,7 +173,6 @@ class MappoSolver(ActorSolver):
     its mode) by ``agents.adapter``."""
 
     name = "mappo"
-    policy_source = "library"
 
     def _record(self, scenario: Scenario) -> dict[str, Any]:
         path = policy_path(scenario.family)
