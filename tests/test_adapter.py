@@ -18,6 +18,7 @@ pytest.importorskip("benchmarl")
 from tensordict.nn import NormalParamExtractor, TensorDictModule  # noqa: E402
 from torch import nn  # noqa: E402
 from torchrl.envs import TransformedEnv  # noqa: E402
+from torchrl.envs.utils import check_env_specs  # noqa: E402
 from torchrl.modules import ProbabilisticActor, TanhNormal  # noqa: E402
 
 from agents.adapter import ActorSolver, BenchmarlSolver, PolicyFitError, greedy_variant, load_benchmarl_policy  # noqa: E402
@@ -77,6 +78,7 @@ def test_a_plain_actor_plays_stochastic_by_seed_and_greedy_independent_of_it() -
 def test_episode_metrics_are_the_evaluators_scores_and_log_info_averages_finished_episodes() -> None:
     sc = _tiny(gts={"demand_bits": [1.0e5, 4.0e7]})       # a demand some copies meet and some do not
     env = TransformedEnv(SaginTorchRLEnv(sc, num_envs=6, ris_mode="aligned", dtype=torch.float64), EpisodeMetrics())
+    check_env_specs(env, seed=0)
     torch.manual_seed(0)
     td = env.rollout(env.max_steps, break_when_any_done=True)
     final = td[:, -1]["next", METRICS]
