@@ -663,7 +663,8 @@ def test_report_does_not_draw_a_user_family_on_the_shipped_one(tmp_path, capsys)
     assert report_main(["--results", str(out), "--docs", str(tmp_path / "d"), "--allow-dirty"]) == 0
     assert "not of the shipped family" in capsys.readouterr().err
     assert "No figures" in (tmp_path / "d" / "paper.md").read_text()
-    assert [p.name for p in (tmp_path / "d" / "paper").iterdir()] == ["tradeoff.png"]  # no instance figures
+    # the figures of the records alone, no instance figures
+    assert sorted(p.name for p in (tmp_path / "d" / "paper").iterdir()) == ["profile.png", "tradeoff.png"]
 
 
 # ---- MARL training: checkpoints and flags ---------------------------------------------------------------

@@ -66,15 +66,17 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     docs = tmp_path / "docs"
     write_reports(_store(tmp_path / "r", _mixed_records()), docs, plots=False)
     index = (docs / "index.md").read_text()
-    board = index.split("## Leaderboard")[1].split("## The trade-off")[0]
+    board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
     rows = [line for line in board.splitlines() if line.startswith("| f |")]
     assert rows[0].startswith("| f | model-based | `oracle` |") and "| 3.00 |" in rows[0]     # gap 3e-5 / 1e-5
     assert rows[1].startswith("| f | heuristic | `tour` |")           # meets every demand: beats the cheap hover
     assert rows[2].startswith("| f | MARL | – | none with a known trained policy")   # `briefly` is untrained
     assert index.count("| g | MARL | – | none in these records |") == 1
-    assert "model-based wins with `oracle`" in board and "25.0 % less energy per bit" in board
-    assert "intervals overlap" not in board                             # both solvers are exactly repeatable
+    # two instances: the paired test cannot call 25 % less energy per bit a win
+    assert "ranked first `oracle`" in board and "wins" not in board.split("- **f**")[1].split("\n")[0]
+    assert "`tour`: no significant difference (energy per bit −25.0 %" in board
     assert "Not available" in index and "`mappo` (2 runs failed: RuntimeError: no trained policy fits" in index
+    assert "## Every solver" not in index                              # the full tables are on the family pages
     family = (docs / "f.md").read_text()
     table = [line for line in family.splitlines() if line.startswith("| ") and "`" in line]
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
@@ -82,6 +84,86 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     assert "| untrained |" in table[0] and "mappo" not in "".join(table)
     assert "relaxation's local optimum µJ/bit (not a bound)" in family and "| 29.000 |" in table[1]
     assert "not achieved" not in family and "achieves it" not in family
+
+
+def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
+    # six instances: the oracle at 3e-5 J/bit on each, tour at 4e-5 (every relative difference -0.25: interval
+    # [-0.25, -0.25], exact Wilcoxon p = 2 / 2^6 = 0.031); hover never meets every demand; random at 6e-5.
+    rows = []
+    for i in range(6):
+        rows += [record("oracle", i, epb=3e-5, solver_family="model-based"), record("tour", i, epb=4e-5),
+                 record("hover", i, epb=1e-5, shortfall=0.3), record("random", i, epb=6e-5)]
+    docs = tmp_path / "docs"
+    write_reports(_store(tmp_path / "r", rows), docs, plots=False)
+    index = (docs / "index.md").read_text()
+    assert ("against the top heuristic solver `tour`: `oracle` wins (energy per bit −25.0 %, 95 % CI −25.0 to "
+            "−25.0, p = 0.031, 6 instances where both are C2-feasible; above on 6, below on 0 of 6 instances)") in index
+    assert "| model-based vs heuristic | 1 | 0 | 0 | 0 | 6 / 0 / 0 |" in index
+    assert "vs MARL" not in index                                       # no MARL solver in these records
+    # normalised score: the oracle (6e-5 - 3e-5) / (6e-5 - 1e-5) = 0.6 on every instance, tour 0.4, hover 0 (never
+    # C2-feasible), random 0
+    assert "| model-based | `oracle` | 0.600 (0.600 – 0.600) | 6 | 1 |" in index
+    assert "| heuristic | `tour` | 0.400 (0.400 – 0.400) | 6 | 1 |" in index
+    assert "| f | model-based | `oracle` |" in index and "| 0.60 (0.60 – 0.60) |" in index
+
+
+def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
+    committed = _store(tmp_path / "committed", _mixed_records())
+    dirty = CLEAN[:-1] + "9-dirty"
+    mine = _store(tmp_path / "mine", [record(s, i, epb=e, git_commit=dirty) for i in (0, 1)
+                                      for s, e in (("mysolver", 2.5e-5), ("tour", 3.5e-5))])
+    docs = tmp_path / "docs"
+    assert main(["--results", str(committed), "--docs", str(docs), "--no-plots", "--also", str(mine)]) == 0
+    family = (docs / "f.md").read_text()
+    table = [line for line in family.splitlines() if line.startswith("| ") and "`" in line]
+    mark = f"(yours: {mine}, {dirty[:12]}-dirty)"
+    assert [line.split(" | ")[1] for line in table] == ["`briefly`", f"`mysolver` {mark}", "`oracle`",
+                                                        f"`tour` {mark}", "`tour`", "`hover`"]
+    assert f"all from commit {CLEAN[:12]}" in family and "Your records: 4, from " in family
+    index = (docs / "index.md").read_text()
+    board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
+    assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
+    yours = index.split("## Your records beside the committed ones")[1]
+    assert f"| f | 2 | `mysolver` {mark} | 100 % | 25.000 | 2.50 | against `oracle`: no significant difference" in yours
+    # the committed records' provenance check still applies
+    dirty_committed = _store(tmp_path / "dirty", [record("s", 0, git_commit=dirty)])
+    assert main(["--results", str(dirty_committed), "--docs", str(tmp_path / "d2"), "--no-plots",
+                 "--also", str(mine)]) == 2
+    assert "git_commit" in capsys.readouterr().err
+    assert main(["--results", str(committed), "--docs", str(tmp_path / "d3"), "--no-plots",
+                 "--also", str(tmp_path / "nothing")]) == 2
+    assert "no records" in capsys.readouterr().err
+
+
+def test_your_records_of_another_scenario_under_a_shipped_name_are_refused(tmp_path, capsys) -> None:
+    committed = _store(tmp_path / "committed", [record("tour", 0, family="paper")])
+    mine = _store(tmp_path / "mine", [record("mysolver", 0, family="paper", config_hash="not-the-shipped-one")])
+    assert main(["--results", str(committed), "--docs", str(tmp_path / "d"), "--no-plots", "--also", str(mine)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{mine / 'records.parquet'}: config_hash: family 'paper' instance 0" in err
+
+
+def test_readme_who_wins_table(tmp_path, capsys) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text("# x\n\nintro\n\n<!-- who-wins:start -->\nold\n<!-- who-wins:end -->\n\nrest\n")
+    results = _store(tmp_path / "r", _mixed_records())
+    docs = tmp_path / "docs"
+    assert main(["--results", str(results), "--docs", str(docs), "--no-plots", "--readme", str(readme)]) == 0
+    text = readme.read_text()
+    assert text.startswith("# x\n\nintro\n\n<!-- who-wins:start -->\n<!-- generated") and text.endswith(
+        "<!-- who-wins:end -->\n\nrest\n") and "old" not in text
+    rows = [line for line in text.splitlines() if line.startswith("| f |") or line.startswith("| g |")]
+    assert rows == ["| f | `oracle` 3.00 × | – | `tour` 4.00 × | no significant difference between model-based and "
+                    "heuristic |", "| g | – | – | `tour` 5.00 × | heuristic only |"]
+    assert "[details](docs/index.md)" in text
+    first = readme.read_bytes()
+    assert main(["--results", str(results), "--docs", str(docs), "--no-plots", "--readme", str(readme)]) == 0
+    assert readme.read_bytes() == first
+    bare = tmp_path / "BARE.md"
+    bare.write_text("no markers\n")
+    assert main(["--results", str(results), "--docs", str(docs), "--no-plots", "--readme", str(bare)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{bare}: <!-- who-wins:start -->" in err and bare.read_text() == "no markers\n"
 
 
 def test_a_second_report_changes_no_byte(tmp_path) -> None:
@@ -94,16 +176,3 @@ def test_a_second_report_changes_no_byte(tmp_path) -> None:
     assert files == sorted(p.relative_to(second) for p in second.rglob("*") if p.is_file())
     for name in files:
         assert (first / name).read_bytes() == (second / name).read_bytes(), name
-
-
-def test_margin_names_the_deciding_criterion_and_overlapping_intervals() -> None:
-    from sagin_bench.report import margin
-    from sagin_bench.results import aggregate
-    from tests.synthetic_records import frame
-
-    agg = aggregate(frame([record("a", 0, epb=2e-5), record("a", 1, epb=3e-5), record("a", 2, epb=2.5e-5),
-                           record("b", 0, epb=2.1e-5), record("b", 1, epb=3.1e-5), record("b", 2, epb=2.6e-5),
-                           record("c", 0, epb=1e-5, shortfall=0.2), record("c", 1, epb=1e-5, shortfall=0.1)]))
-    a, b, c = (next(agg[agg["solver"] == s].itertuples()) for s in "abc")
-    assert margin(a, b) == "3.8 % less energy per bit (25.000 vs 26.000 µJ/bit) — the 95 % intervals overlap"
-    assert margin(a, c).startswith("100 points more C2-feasible runs (100 % vs 0 %)")
