@@ -284,7 +284,8 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         ax.scatter(*sc.ris.position_m[:2], marker="s", color="tab:purple", zorder=3)
         ax.plot(xy[:, 0], xy[:, 1], color=colour(solver), lw=1.3)
         ax.plot(*xy[0], marker="o", color=colour(solver), markersize=5)
-        ax.set(aspect="equal", xlim=(0, g.nx * g.cell_m), ylim=(0, g.ny * g.cell_m))
+        pad = 0.02 * max(g.nx, g.ny) * g.cell_m        # a path along the grid's edge stays visible
+        ax.set(aspect="equal", xlim=(-pad, g.nx * g.cell_m + pad), ylim=(-pad, g.ny * g.cell_m + pad))
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=8)
         ax.tick_params(labelsize=7)
     fig.supxlabel("x (m)", fontsize=8)
