@@ -456,11 +456,11 @@ def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, index_link: s
                  if c.winner is None]
         loses = [family_name(o) for o, c in zip(tops["solver_family"].iloc[1:], comparisons, strict=True)
                  if c.winner == c.b]
-        parts = ([f"{first} beats {' and '.join(beats)}"] if beats else []) + (
-            [f"no significant difference between {first} and {' or '.join(level)}"] if level else []) + (
-            [f"{first} ranks first but loses to {' and '.join(loses)} paired"] if loses else [])
+        parts = [f"{first} beats {' and '.join(beats)}" if beats else f"{first} ranks first"] + (
+            [f"no significant difference from {' or '.join(level)}"] if level else []) + (
+            [f"loses to {' and '.join(loses)} paired"] if loses else [])
         lines.append(f"| {family} | " + " | ".join(_leader_cell(tops, f) for f in SOLVER_FAMILIES) + " | "
-                     + ("; ".join(parts) or f"{first} only") + " |")
+                     + ("; ".join(parts) if len(tops) > 1 else f"{first} only") + " |")
     n = int(table["instance"].nunique()) if not table.empty else 0
     lines.append(f"\nGap: energy per bit over the certified lower bound, over the C2-feasible runs (1.00 would be "
                  f"provably optimal). Verdicts: paired tests over {n} instances per family, a win only where the "

@@ -93,8 +93,10 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     for i in range(6):
         rows += [record("oracle", i, epb=3e-5, solver_family="model-based"), record("tour", i, epb=4e-5),
                  record("hover", i, epb=1e-5, shortfall=0.3), record("random", i, epb=6e-5)]
-    docs = tmp_path / "docs"
-    write_reports(_store(tmp_path / "r", rows), docs, plots=False)
+    docs, readme = tmp_path / "docs", tmp_path / "README.md"
+    readme.write_text("<!-- who-wins:start --><!-- who-wins:end -->\n")
+    write_reports(_store(tmp_path / "r", rows), docs, plots=False, readme=readme)
+    assert "| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based beats heuristic |" in readme.read_text()
     index = (docs / "index.md").read_text()
     assert ("against the top heuristic solver `tour`: `oracle` wins (energy per bit −25.0 %, 95 % CI −25.0 to "
             "−25.0, p = 0.031, 6 instances where both are C2-feasible; above on 6, below on 0 of 6 instances)") in index
@@ -153,8 +155,8 @@ def test_readme_who_wins_table(tmp_path, capsys) -> None:
     assert text.startswith("# x\n\nintro\n\n<!-- who-wins:start -->\n<!-- generated") and text.endswith(
         "<!-- who-wins:end -->\n\nrest\n") and "old" not in text
     rows = [line for line in text.splitlines() if line.startswith("| f |") or line.startswith("| g |")]
-    assert rows == ["| f | `oracle` 3.00 × | – | `tour` 4.00 × | no significant difference between model-based and "
-                    "heuristic |", "| g | – | – | `tour` 5.00 × | heuristic only |"]
+    assert rows == ["| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based ranks first; no significant difference "
+                    "from heuristic |", "| g | – | – | `tour` 5.00 × | heuristic only |"]
     assert "[details](docs/index.md)" in text
     first = readme.read_bytes()
     assert main(["--results", str(results), "--docs", str(docs), "--no-plots", "--readme", str(readme)]) == 0
