@@ -113,7 +113,8 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     committed = _store(tmp_path / "committed", _mixed_records())
     dirty = CLEAN[:-1] + "9-dirty"
     mine = _store(tmp_path / "mine", [record(s, i, epb=e, git_commit=dirty) for i in (0, 1)
-                                      for s, e in (("mysolver", 2.5e-5), ("tour", 3.5e-5))])
+                                      for s, e in (("mysolver", 2.5e-5), ("tour", 3.5e-5))]
+                  + [record("mysolver", 0, family="h", git_commit=dirty)])   # a family the committed rows lack
     docs = tmp_path / "docs"
     assert main(["--results", str(committed), "--docs", str(docs), "--no-plots", "--also", str(mine)]) == 0
     family = (docs / "f.md").read_text()
@@ -122,6 +123,8 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     assert [line.split(" | ")[1] for line in table] == ["`briefly`", f"`mysolver` {mark}", "`oracle`",
                                                         f"`tour` {mark}", "`tour`", "`hover`"]
     assert f"all from commit {CLEAN[:12]}" in family and "Your records: 4, from " in family
+    own = (docs / "h.md").read_text()
+    assert f"| 1 | `mysolver` {mark} |" in own and "no solver has a successful run with a known policy" in own
     index = (docs / "index.md").read_text()
     board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
     assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
