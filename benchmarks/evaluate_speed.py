@@ -46,7 +46,7 @@ def random_walk_plan(sc: Scenario, seed: int) -> Plan:
 
 def time_case(sc: Scenario, repeats: int) -> dict[str, object]:
     plan = random_walk_plan(sc, 0)
-    assert evaluate(sc, plan).feasible
+    assert evaluate(sc, plan).other_constraints_met
     model = SystemModel.build(sc)
     out: dict[str, object] = {"J": sc.num_uavs, "K": sc.num_gts, "N": sc.num_slots, "M": sc.num_ris_elements}
     for label, kwargs in (("cold", {}), ("prebuilt_model", {"model": model})):

@@ -82,7 +82,9 @@ def config_hash(scenario: Scenario, solver: str, budget: str) -> str:
 def evaluation_columns(ev: Evaluation, demand_bits: Sequence[float]) -> dict[str, Any]:
     """The evaluator's metrics as flat record columns (violation counts by constraint; ``undefined_metrics`` names
     the metrics that overflowed float64, and why, as JSON: such a run is never feasible); ``demand_bits`` is the
-    scenario's ``[K]`` demands D_k (bits), for the relative shortfall."""
+    scenario's ``[K]`` demands D_k (bits), for the relative shortfall. ``c2_feasible`` (C2 met),
+    ``other_constraints_met`` (no violation of C1, C3-C8 or the final position) and ``feasible`` (all of C1-C8)
+    are the evaluator's three verdicts."""
     num_gts = len(demand_bits)
     counts = {f"violations_{code}": 0 for code in CONSTRAINT_CODES}
     for v in ev.violations:
@@ -95,7 +97,8 @@ def evaluation_columns(ev: Evaluation, demand_bits: Sequence[float]) -> dict[str
         "c2_satisfied_gts": round(ev.c2_satisfied_fraction * num_gts), "c2_feasible": ev.c2_satisfied_fraction == 1.0,
         "c2_shortfall_bits": ev.c2_shortfall_bits,
         "c2_relative_shortfall": relative_shortfall(ev.bits_per_gt, demand_bits), "mission_time_s": ev.mission_time_s,
-        "feasible": ev.feasible, "violations": len(ev.violations), **counts,
+        "other_constraints_met": ev.other_constraints_met, "feasible": ev.feasible,
+        "violations": len(ev.violations), **counts,
         "undefined_metrics": json.dumps(ev.undefined) if ev.undefined else "",
     }
 
@@ -146,7 +149,7 @@ class ResultStore:
         except (OSError, ValueError, pa.ArrowException) as err:
             raise RecordsError(str(self.parquet), "<file>", f"not a records table ({_reason(err)})") from None
         _check_columns(df, str(self.parquet))
-        return df
+        return upgrade_columns(df)
 
     def done_keys(self) -> set[tuple[Any, ...]]:
         """Keys (``KEY_COLUMNS``) of the jobs recorded successfully; failed jobs are run again."""
@@ -222,6 +225,23 @@ class ResultStore:
         if not isinstance(trace, dict):
             raise RecordsError(str(path), "<file>", "not a trace (a JSON object)")
         return trace
+
+
+def upgrade_columns(df: pd.DataFrame) -> pd.DataFrame:
+    """Records written before the verdicts were renamed, in today's names: their ``feasible`` column meant what
+    ``other_constraints_met`` means now (no violation of C1, C3-C8 or the final position), so it is renamed and
+    ``feasible`` becomes ``c2_feasible and other_constraints_met`` (all of C1-C8; empty where either is, as for
+    failed jobs). Records in today's names are returned as they are."""
+    if "other_constraints_met" in df or "feasible" not in df:
+        return df
+    df = df.rename(columns={"feasible": "other_constraints_met"})
+    other = df["other_constraints_met"].astype("boolean")
+    c2 = df["c2_feasible"].astype("boolean") if "c2_feasible" in df else pd.Series(pd.NA, df.index, dtype="boolean")
+    both = other & c2
+    both[other.isna() | c2.isna()] = pd.NA
+    df.insert(df.columns.get_loc("other_constraints_met") + 1, "feasible",
+              both if both.isna().any() else both.astype(bool))
+    return df
 
 
 def _check_columns(df: pd.DataFrame, source: str) -> None:
@@ -386,7 +406,9 @@ def _shortfalls(df: pd.DataFrame) -> pd.Series:
 def run_metrics(df: pd.DataFrame) -> pd.DataFrame:
     """One row per record with the metrics the tables use, failed records included as what they delivered:
     C2-infeasible, relative shortfall 1, no energy per bit. Columns: family, solver, instance, seed, ok,
-    c2_feasible, shortfall, epb_j, gap, bound_j, relaxed_epb_j, c2_satisfied, feasible, wall_time_s."""
+    c2_feasible, shortfall, epb_j, gap, bound_j, relaxed_epb_j, c2_satisfied, other_constraints_met (records in
+    the old names read through ``upgrade_columns``), wall_time_s."""
+    df = upgrade_columns(df)
     ok = (df["status"] == "ok").to_numpy()
     runs = df[["family", "solver", "instance", "seed"]].copy()
     runs["ok"] = ok
@@ -394,7 +416,8 @@ def run_metrics(df: pd.DataFrame) -> pd.DataFrame:
     runs["shortfall"] = np.where(ok, _shortfalls(df), 1.0)
     for name, column in (("epb_j", "energy_per_bit_j"), ("gap", "optimality_gap"), ("bound_j", "epb_lower_bound_j"),
                          ("relaxed_epb_j", "solver_relaxed_energy_per_bit_j"),
-                         ("c2_satisfied", "c2_satisfied_fraction"), ("feasible", "feasible")):
+                         ("c2_satisfied", "c2_satisfied_fraction"),
+                         ("other_constraints_met", "other_constraints_met")):
         runs[name] = np.where(ok, _column(df, name=column), math.nan)
     runs["wall_time_s"] = _column(df, "wall_time_s")
     return runs
@@ -446,7 +469,8 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
     ``gap_feasible_mean`` (energy per bit over the instance's certified lower bound, ``sagin_bench.bound``, over
     the feasible runs), ``bound_mean_j``, ``relaxed_epb_mean_j`` (the energy per bit of the local optimum a
     solver's relaxation reached, ``solver_relaxed_energy_per_bit_j``: neither a bound nor an achieved score),
-    ``c2_satisfied_mean``, ``feasible_rate`` (no violation of C1, C3-C8), ``wall_time_mean_s``; ``solver_family``
+    ``c2_satisfied_mean``, ``feasible_rate`` (share of runs with ``other_constraints_met``: no violation of C1,
+    C3-C8; C2 is ``feasible_share``), ``wall_time_mean_s``; ``solver_family``
     (recorded, else the registered solver's), ``policy`` and ``policy_trained`` (``_policy``), ``commits``
     (``record_commits``), the first ``error`` of its failed runs, and counts ``runs``, ``failed``, ``no_bits``
     (successful runs that delivered no bit), ``instances``."""
@@ -483,7 +507,7 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
             "epb_mean_j": epb[0], "epb_ci_low_j": epb[1], "epb_ci_high_j": epb[2],
             "gap_feasible_mean": mean("gap", feasible_runs), "bound_mean_j": mean("bound_j"),
             "relaxed_epb_mean_j": mean("relaxed_epb_j"), "c2_satisfied_mean": mean("c2_satisfied"),
-            "feasible_rate": mean("feasible"), "wall_time_mean_s": float(r["wall_time_s"].mean()),
+            "feasible_rate": mean("other_constraints_met"), "wall_time_mean_s": float(r["wall_time_s"].mean()),
             "commits": ", ".join(short_commit(c) for c in record_commits(group)),
             "error": errors[0] if errors else "",
         })

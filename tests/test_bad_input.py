@@ -299,7 +299,7 @@ def test_any_well_formed_plan_is_scored_or_refused_never_garbage(cells, levels, 
         assert any(c == (0, 0) and h == 0 for c, h in zip(cells, levels, strict=True))
         return
     assert np.isfinite(ev.energy_j) and np.isfinite(ev.bits_per_gt).all()
-    assert ev.feasible == _expected_feasible(plan.cells, plan.levels, plan.slot_s, plan.phases)
+    assert ev.other_constraints_met == _expected_feasible(plan.cells, plan.levels, plan.slot_s, plan.phases)
 
 
 @pytest.mark.parametrize(("level", "cell", "what"), [(0, [0, 0], "the scheduled GT"), (50, [5, 5], None)])
@@ -428,7 +428,7 @@ def test_evaluator_never_calls_a_non_finite_score_feasible(slot, phase, move, le
     finite = all(np.isfinite(numbers)) and all(x is None or np.isfinite(x)
                                                for x in (ev.energy_per_bit_j, ev.energy_per_useful_bit_j))
     assert finite == (not ev.undefined)
-    if ev.feasible:
+    if ev.other_constraints_met:
         assert finite and np.isfinite(slot).all()
 
 
@@ -441,6 +441,7 @@ def test_infinite_result_is_null_with_the_reason(tiny_files, tmp_path, capsys) -
     assert evaluate_main(["--scenario", str(scenario_path), "--plan", str(plan_path), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["energy_j"] is None and result["mission_time_s"] is None and result["feasible"] is False
+    assert result["other_constraints_met"] is False
     assert "overflows" in result["undefined"]["energy_j"] and "mission_time_s" in result["undefined"]
 
 

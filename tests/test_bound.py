@@ -94,7 +94,7 @@ def test_no_plan_beats_the_bound(family: str) -> None:
             plan.slot_s[:] = np.random.default_rng(seed).uniform(sc.uavs.slot_min_s, sc.uavs.slot_max_s,
                                                                  sc.num_slots)
             ev = evaluate(sc, plan)
-            if not ev.feasible:                 # a random walk can break a family's own rules (sparse_wide)
+            if not ev.other_constraints_met:    # a random walk can break a family's own rules (sparse_wide)
                 continue
             assert ev.energy_per_bit_j >= bound.demand_free_energy_per_bit_j
             met = _with_demands(sc, np.asarray(ev.bits_per_gt) * (1 - 1e-9))

@@ -43,7 +43,7 @@ def test_replayed_plan_equals_environment_totals(family: str, mode: str) -> None
     run_episode(env)
     for copy in range(2):
         ev = evaluate(env.scenario, env.recorded_plan(copy))
-        assert ev.feasible, ev.violations[:3]
+        assert ev.other_constraints_met, ev.violations[:3]
         assert ev.energy_j == pytest.approx(float(env.energy_per_uav_j[copy].sum()), rel=1e-9)
         np.testing.assert_allclose(ev.energy_per_uav_j, env.energy_per_uav_j[copy].numpy(), rtol=1e-9)
         np.testing.assert_allclose(ev.bits_per_gt, env.bits_per_gt[copy].numpy(), rtol=1e-9, atol=1e-6)
@@ -251,7 +251,7 @@ def test_float32_slot_at_an_unrepresentable_t_max_stays_inside_c6() -> None:
             a["hor"] = np.int64(4)
         pz.step(acts)
     ev = evaluate(sc, pz.recorded_plan())
-    assert ev.feasible, ev.violations
+    assert ev.other_constraints_met, ev.violations
     assert max(pz.recorded_plan().slot_s) == 2.7
 
 

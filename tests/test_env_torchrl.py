@@ -50,7 +50,7 @@ def test_rollout_plan_scores_equal_to_the_env_totals(mode: str, action_format: s
     assert td.shape == (3, env.max_steps) and bool(td["next", "done"][:, -1].all())
     for copy in range(3):
         ev = evaluate(env.scenario, env.recorded_plan(copy))
-        assert ev.feasible, ev.violations[:3]
+        assert ev.other_constraints_met, ev.violations[:3]
         np.testing.assert_allclose(ev.energy_per_uav_j, env.core.energy_per_uav_j[copy].numpy(), rtol=1e-9)
         np.testing.assert_allclose(ev.bits_per_gt, env.core.bits_per_gt[copy].numpy(), rtol=1e-9, atol=1e-6)
     rewards = td["next", GROUP, "reward"]

@@ -44,7 +44,8 @@ def test_hand_worked_plan() -> None:
     assert ev.c2_satisfied_fraction == 0.0
     assert ev.c2_shortfall_bits == pytest.approx(3.0e8 - bits)
     assert ev.mission_time_s == 3.0
-    assert ev.feasible and ev.violations == []
+    assert ev.other_constraints_met and ev.violations == []
+    assert not ev.c2_feasible and not ev.feasible     # C2 is part of feasible, and no demand is met
 
 
 def test_bits_count_once_per_gt_and_useful_bits_cap_at_demand() -> None:
@@ -76,7 +77,7 @@ def test_speed_limits_c3_c4() -> None:
     assert _codes(ev) == [("C3", 0, 1), ("C4", 0, 2)]
     assert ev.violations[0].amount == pytest.approx(5.0)   # 10 m/s against 5 m/s
     assert ev.violations[1].amount == pytest.approx(1.0)   # 2 m/s against 1 m/s
-    assert not ev.feasible
+    assert not ev.other_constraints_met and not ev.feasible
 
 
 def test_grid_level_and_step_rules_c5() -> None:
@@ -133,7 +134,7 @@ def test_kinematic_rounding_is_not_a_violation() -> None:
     plan = Plan(cells=np.array([[[0, 0]], [[1, 0]], [[2, 0]]]), levels=np.full((3, 1), 50),
                 slot_s=np.array([3.0, t]), ma=np.zeros((2, 1), np.int64), votes=np.zeros((2, 1), np.int64),
                 phases=np.zeros((2, 1, 4)))
-    assert evaluate(sc, plan).feasible
+    assert evaluate(sc, plan).other_constraints_met
 
 
 @pytest.mark.parametrize(("field", "value", "key"), [

@@ -150,7 +150,7 @@ def test_a_failing_subproblem_is_a_status_not_a_crash(tiny, monkeypatch) -> None
     assert all(it.status.startswith("solver_error: clarabel exploded") for it in result.log)
     np.testing.assert_array_equal(result.plan.positions_m, start.positions_m)
     solved = load_solver("sca_oracle").solve(sc, 0, "smoke")
-    assert evaluate(sc, solved.plan).feasible and "patrol/sca: max_iterations" in solved.info.notes
+    assert evaluate(sc, solved.plan).other_constraints_met and "patrol/sca: max_iterations" in solved.info.notes
 
 
 def test_the_same_budget_gives_the_same_plan_whatever_the_clock(monkeypatch) -> None:

@@ -12,8 +12,8 @@ from sagin_bench.scenario import load_scenario
 from tests.conftest import hover_plan, tiny_doc, tiny_scenario
 
 RESULT_KEYS = ["energy_j", "energy_per_uav_j", "bits_per_gt", "energy_per_bit_j", "energy_per_useful_bit_j",
-               "c2_satisfied_fraction", "c2_shortfall_bits", "mission_time_s", "feasible", "violations",
-               "undefined"]
+               "c2_satisfied_fraction", "c2_shortfall_bits", "mission_time_s", "c2_feasible", "other_constraints_met",
+               "feasible", "violations", "undefined"]
 
 
 @pytest.mark.parametrize("suffix", [".json", ".npz"])
@@ -41,7 +41,7 @@ def test_evaluate_cli_json_has_exactly_the_documented_keys(tmp_path, capsys) -> 
     assert evaluate_main(["--scenario", str(scenario_path), "--plan", str(plan_path), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert list(doc) == RESULT_KEYS
-    assert doc["feasible"] is False
+    assert doc["feasible"] is False and doc["other_constraints_met"] is False
     assert doc["violations"] == [{"constraint": "final", "uav": 1, "slot": 3, "amount": 10.0}]
     assert len(doc["energy_per_uav_j"]) == 2 and len(doc["bits_per_gt"]) == 2
 
@@ -52,6 +52,6 @@ def test_evaluate_cli_summary_on_a_family(tmp_path, capsys) -> None:
     save_plan(hover_plan(sc), plan_path)
     assert evaluate_main(["--scenario", "paper", "--instance", "0", "--plan", str(plan_path)]) == 0
     out = capsys.readouterr().out
-    assert "energy per bit" in out and "6 GTs satisfied" in out and "feasible          yes" in out
+    assert "energy per bit" in out and "6 GTs satisfied" in out and "C1, C3-C8 met     yes" in out
     # hovering 10 UAVs for 60 slots of 2 s at P(0, 0) = 168.4842 W: 202,181.1 J
     assert "energy            202,181.1 J over 120.0 s" in out

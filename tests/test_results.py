@@ -159,3 +159,33 @@ def test_prepare_regeneration_keeps_only_records_of_this_commit(tmp_path) -> Non
     prepare_regeneration(tmp_path, "f" * 40)                        # a new commit: start afresh
     assert store.load().empty and not store.csv.exists() and not store.traces.exists()
     prepare_regeneration(tmp_path, "unknown", allow_dirty=True)     # told to: no refusal
+
+
+def test_records_in_the_old_verdict_names_load_in_the_new_ones_and_give_the_same_tables(tmp_path) -> None:
+    """Before the rename, ``feasible`` meant C1, C3-C8 only: the store renames it ``other_constraints_met`` and
+    derives ``feasible`` (all of C1-C8); the committed records aggregate the same in either spelling."""
+    from pathlib import Path
+
+    import pandas as pd
+
+    from sagin_bench.results import ResultStore, upgrade_columns
+
+    old = frame([record("a", 0, shortfall=0.0), record("a", 1, shortfall=0.3), record("b", 0, feasible=False),
+                 failed("b", 1)])
+    (tmp_path / "old").mkdir()
+    old.to_parquet(tmp_path / "old" / "records.parquet", index=False)
+    loaded = ResultStore(tmp_path / "old").load()
+    assert "other_constraints_met" in loaded
+    assert loaded["other_constraints_met"].tolist()[:3] == [True, True, False]
+    assert loaded["feasible"].tolist()[:3] == [True, False, False]          # C2 missed on a/1, C5 broken on b/0
+    assert pd.isna(loaded["feasible"].iloc[3]) and pd.isna(loaded["other_constraints_met"].iloc[3])   # failed
+    assert upgrade_columns(loaded) is loaded                                  # today's names stay as they are
+
+    committed = ResultStore(Path(__file__).resolve().parent.parent / "results").load()
+    as_old = committed.drop(columns="feasible").rename(columns={"other_constraints_met": "feasible"})
+    (tmp_path / "committed").mkdir()
+    as_old.to_parquet(tmp_path / "committed" / "records.parquet", index=False)
+    again = ResultStore(tmp_path / "committed").load()
+    pd.testing.assert_frame_equal(again[committed.columns], committed)
+    assert (committed["feasible"] == (committed["c2_feasible"] & committed["other_constraints_met"])).all()
+    pd.testing.assert_frame_equal(aggregate(as_old), aggregate(committed))

@@ -41,8 +41,8 @@ def test_records_resume_and_csv_twin(tmp_path, capsys) -> None:
     df = store.load()
     assert len(df) == 4 and set(df["status"]) == {"ok"}
     assert df[list(KEY_COLUMNS)].drop_duplicates().shape[0] == 4
-    for column in ("energy_per_bit_j", "c2_satisfied_fraction", "feasible", "violations_C3", "git_commit",
-                   "package_version", "config_hash", "wall_time_s", "solver_status", "information"):
+    for column in ("energy_per_bit_j", "c2_satisfied_fraction", "other_constraints_met", "feasible", "violations_C3",
+                   "git_commit", "package_version", "config_hash", "wall_time_s", "solver_status", "information"):
         assert column in df.columns
     csv = pd.read_csv(store.csv)
     assert len(csv) == 4 and list(csv.columns) == list(df.columns)
@@ -165,7 +165,7 @@ def test_known_bad_plan_is_recorded_as_infeasible() -> None:
     plan.cells[10:, 3] = plan.cells[10:, 3] + np.array([2, 0])   # two cells in slot 10: C5 (20 m in 3 s is no C3)
     ev = evaluate(sc, plan)
     cols = evaluation_columns(ev, sc.gts.demand_bits)
-    assert not cols["feasible"]
+    assert not cols["other_constraints_met"] and not cols["feasible"]
     assert cols["c2_relative_shortfall"] == relative_shortfall(ev.bits_per_gt, sc.gts.demand_bits)
     assert (cols["c2_relative_shortfall"] == 0) == cols["c2_feasible"]
     assert (cols["violations_C6"], cols["violations_C5"], cols["violations_C3"], cols["violations"]) == (1, 1, 0, 2)

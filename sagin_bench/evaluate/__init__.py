@@ -5,7 +5,9 @@ and phases it is given, through the same ``SystemModel`` the environment uses, a
 violated constraint. Any ``Plan`` it is given, loaded or built in memory, is validated first
 (``check_plan``: NaN or infinity never reaches the physics). A metric that overflows float64 (an
 absurd but finite duration or speed) is reported as undefined, never as a number, and such a plan is
-never feasible. See docs/formats.md for the result format.
+never feasible. Three verdicts, each named for what it checks: ``c2_feasible`` (every GT's demand met, C2),
+``other_constraints_met`` (no violation of C1, C3..C8 or the required final position, M20) and ``feasible``
+(both: all of C1..C8). See docs/formats.md for the result format.
 """
 
 from __future__ import annotations
@@ -47,7 +49,12 @@ class Evaluation:
     c2_satisfied_fraction: float
     c2_shortfall_bits: float
     mission_time_s: float
+    c2_feasible: bool
+    """Every GT's demand met (C2: ``c2_satisfied_fraction == 1``)."""
+    other_constraints_met: bool
+    """No violation of C1, C3..C8 or the required final position, and every metric finite."""
     feasible: bool
+    """All of C1..C8: ``c2_feasible and other_constraints_met``."""
     violations: list[Violation]
     slot_energy_j: np.ndarray
     """``[N, J]`` energy per UAV and slot (M7), J; not part of the JSON result."""
@@ -70,7 +77,8 @@ class Evaluation:
             "bits_per_gt": self.bits_per_gt, "energy_per_bit_j": self.energy_per_bit_j,
             "energy_per_useful_bit_j": self.energy_per_useful_bit_j,
             "c2_satisfied_fraction": self.c2_satisfied_fraction, "c2_shortfall_bits": self.c2_shortfall_bits,
-            "mission_time_s": self.mission_time_s, "feasible": self.feasible,
+            "mission_time_s": self.mission_time_s, "c2_feasible": self.c2_feasible,
+            "other_constraints_met": self.other_constraints_met, "feasible": self.feasible,
             "violations": [v.to_json_dict() for v in self.violations],
         }
 
@@ -154,16 +162,19 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     violations = check_constraints(scenario, plan, v_h.numpy(), v_v.numpy())
     demand = np.asarray(scenario.gts.demand_bits)
     total_energy = float(energy.sum())
+    c2_satisfied = float((bits >= demand).mean())
     ev = Evaluation(
         energy_j=total_energy,
         energy_per_uav_j=energy.sum(dim=0).tolist(),
         bits_per_gt=bits.tolist(),
         energy_per_bit_j=_ratio(total_energy, float(bits.sum())),                    # M18
         energy_per_useful_bit_j=_ratio(total_energy, float(np.minimum(bits, demand).sum())),  # M18b
-        c2_satisfied_fraction=float((bits >= demand).mean()),                       # M19
+        c2_satisfied_fraction=c2_satisfied,                                          # M19
         c2_shortfall_bits=float(np.maximum(demand - bits, 0.0).sum()),
         mission_time_s=float(t.sum()),
-        feasible=not violations,
+        c2_feasible=c2_satisfied == 1.0,                                              # C2
+        other_constraints_met=not violations,
+        feasible=c2_satisfied == 1.0 and not violations,
         violations=violations,
         slot_energy_j=energy.numpy(),
         served_gt=served.numpy(),
@@ -172,7 +183,8 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     undefined = _non_finite(ev._raw_dict())
     if not undefined:
         return ev
-    return dataclasses.replace(ev, feasible=False, undefined=undefined)   # a non-finite score is never feasible
+    # a non-finite score is never feasible
+    return dataclasses.replace(ev, other_constraints_met=False, feasible=False, undefined=undefined)
 
 
 def relative_shortfall(bits_per_gt: Sequence[float], demand_bits: Sequence[float]) -> float:

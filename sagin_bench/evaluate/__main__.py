@@ -24,8 +24,10 @@ def summary(ev: Evaluation, scenario_label: str, plan_label: str) -> str:
         f"  energy per bit    {epb}   (useful bits: {eub})",
         f"  demand (C2)       {round(ev.c2_satisfied_fraction * k)}/{k} GTs satisfied, "
         f"shortfall {ev.c2_shortfall_bits:,.0f} bits",
-        f"  feasible          {'yes' if ev.feasible else 'no'}"
-        + ("" if ev.feasible else f"  ({len(ev.violations)} violations)"),
+        f"  C2 feasible       {'yes' if ev.c2_feasible else 'no'}",
+        f"  C1, C3-C8 met     {'yes' if ev.other_constraints_met else 'no'}"
+        + ("" if ev.other_constraints_met else f"  ({len(ev.violations)} violations)"),
+        f"  feasible (C1-C8)  {'yes' if ev.feasible else 'no'}",
     ]
     counts = Counter(v.constraint for v in ev.violations)
     for code, count in sorted(counts.items()):
