@@ -34,7 +34,7 @@ from sagin_bench.errors import InputError  # noqa: E402
 from sagin_bench.report import format_pct, format_uj, save_figure  # noqa: E402
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
-from .experiment import (  # noqa: E402
+from .experiment_jobs import (  # noqa: E402
     ALPHA,
     ALPHA_FAMILY,
     ALPHA_STUDY,

@@ -1,9 +1,10 @@
 """The committed MARL experiments (results/marl/) are the whole planned job list, trained by one clean commit with
-the current recipe (``agents.experiment.BASE``), and docs/results/marl.md is exactly what the report makes of them."""
+the current recipe (``agents.experiment_jobs.BASE``), and docs/results/marl.md is exactly what the report makes of
+them."""
 
 from pathlib import Path
 
-from agents.experiment import BASE, SCORE_METRICS, is_finished, planned_jobs, read_summaries, strongest_baseline
+from agents.experiment_jobs import BASE, SCORE_METRICS, is_finished, planned_jobs, read_summaries, strongest_baseline
 from agents.experiment_report import write_report
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -15,7 +15,8 @@ import pytest
 import torch
 
 from agents import experiment_report
-from agents.experiment import (
+from agents.experiment import main, run_experiment, run_job, write_kept_log
+from agents.experiment_jobs import (
     ALPHA,
     BASELINES,
     OURS,
@@ -27,15 +28,11 @@ from agents.experiment import (
     comparison_jobs,
     config_difference,
     final_metrics,
-    main,
     planned_jobs,
     read_log,
     read_summaries,
     read_summary,
-    run_experiment,
-    run_job,
     strongest_baseline,
-    write_kept_log,
 )
 from agents.methods import METHODS
 from agents.train import LOG_COLUMNS, TrainConfig, Trainer
