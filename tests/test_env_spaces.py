@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from sagin_bench.env import ActionError, Actions, BatchedEnv, EnvOptions
-from sagin_bench.env.spaces import ActionLayout
+from sagin_bench.env.actions import ActionLayout
 from sagin_bench.scenario import load_scenario
 from tests.conftest import tiny_scenario
 

@@ -2,9 +2,9 @@
 
 ``BatchedEnv`` steps B copies of one scenario instance at once (training, benchmarks);
 ``parallel_env`` wraps it with B = 1 in the PettingZoo Parallel API (outside MARL libraries).
-``graph`` holds M21 and ``returns`` M23 and M24; ``spaces`` the observation bounds and the action formats (dict,
-box, multidiscrete), ``infos`` the numeric per-agent infos. ``torchrl_env`` (TorchRL ``EnvBase`` over
-``BatchedEnv``) and ``benchmarl_task`` (a BenchMARL task) need the ``rl`` extra and are imported on their own.
+``graph`` holds M21 and ``returns`` M23 and M24; ``actions`` the action formats (dict, box, multidiscrete),
+``spaces`` the observation bounds, ``infos`` the numeric per-agent infos. ``torchrl_env`` (TorchRL ``EnvBase``
+over ``BatchedEnv``) and ``benchmarl_task`` (a BenchMARL task) need the ``rl`` extra and are imported on their own.
 """
 
 from .core import ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError, StepResult

@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 import torch
@@ -24,25 +24,17 @@ from ..physics.scheduling import scheduled_gt
 from ..plan import Plan
 from ..scenario import Scenario
 from ..system import SystemModel, UavLinks
+from .actions import ACTION_FORMATS, ActionError, ActionFormat, ActionLayout, Actions
 from .graph import adjacency, hop_distances
-
-if TYPE_CHECKING:
-    from .spaces import ActionLayout
 
 RisMode = Literal["full", "gradient", "aligned"]
 ObservationMode = Literal["local", "extended"]
 RewardMode = Literal["paper", "demand_aware"]
-ActionFormat = Literal["dict", "box", "multidiscrete"]
 RIS_MODES: tuple[str, ...] = ("full", "gradient", "aligned")
 OBSERVATION_MODES: tuple[str, ...] = ("local", "extended")
 REWARD_MODES: tuple[str, ...] = ("paper", "demand_aware")
-ACTION_FORMATS: tuple[str, ...] = ("dict", "box", "multidiscrete")
 LOCAL_OBS = 4
 """Local observation: own cell x, cell y, level (each normalised to [0, 1]) and the slot index n / N."""
-
-
-class ActionError(ValueError):
-    """An action of the wrong shape, dtype or range; the message names the agent and the key."""
 
 
 class EpisodeOverError(RuntimeError):
@@ -67,7 +59,7 @@ class EnvOptions:
     record: bool = True
     """Keep every decision of the episode so it can be returned as a plan (``recorded_plan``)."""
     action_format: ActionFormat = "dict"
-    """How a flat action passed to ``step`` is read (``sagin_bench.env.spaces``): ``dict`` (``step`` takes
+    """How a flat action passed to ``step`` is read (``sagin_bench.env.actions``): ``dict`` (``step`` takes
     ``Actions``), ``box`` (one float vector per UAV) or ``multidiscrete`` (one integer vector per UAV)."""
     action_bins: int = 9
     """Values per continuous entry in the ``multidiscrete`` format."""
@@ -81,25 +73,6 @@ class EnvOptions:
             raise ValueError(f"action_bins must be >= 2, got {self.action_bins}")
         if not (math.isfinite(self.reward_scale) and self.reward_scale > 0):
             raise ValueError(f"reward_scale must be a positive number, got {self.reward_scale}")
-
-
-@dataclass(frozen=True)
-class Actions:
-    """One slot's decisions of every UAV in every copy (B copies, J UAVs)."""
-
-    hor: torch.Tensor
-    """``[B, J]`` int64 horizontal move, index into ``HOR_MOVES`` (north, south, east, west, hover)."""
-    ver: torch.Tensor
-    """``[B, J]`` int64 vertical move, index into ``VER_MOVES`` (ascend, descend, stay)."""
-    ma: torch.Tensor
-    """``[B, J]`` int64 MA position, 0..Q-1."""
-    vote: torch.Tensor
-    """``[B, J]`` int64 GT vote, 0..K-1."""
-    slot: torch.Tensor
-    """``[B, J]`` float proposed slot duration, seconds, in [t_min, t_max]."""
-    phase: torch.Tensor
-    """``[B, J, P]`` float RIS recommendation, radians in [-pi, pi]: P = M phases (``full``), 2 slopes
-    (``gradient``), 0 (``aligned``)."""
 
 
 @dataclass(frozen=True)
@@ -199,9 +172,11 @@ class BatchedEnv:
 
     @functools.cached_property
     def action_layout(self) -> ActionLayout:
-        """The ``ActionLayout`` of ``options.action_format``: spaces, and flat actions to and from ``Actions``."""
-        from .spaces import ActionLayout  # spaces builds on this module
-        return ActionLayout.of(self)
+        """The ``ActionLayout`` of ``options.action_format`` and ``action_bins``: spaces, and flat actions to and from
+        ``Actions``."""
+        sc = self.scenario
+        return ActionLayout(self.options.action_format, (5, 3, sc.num_ma_positions, sc.num_gts),
+                            (sc.uavs.slot_min_s, sc.uavs.slot_max_s), self.phase_dim, self.options.action_bins)
 
     @property
     def obs_dim(self) -> int:

@@ -11,9 +11,10 @@ from pettingzoo import ParallelEnv
 
 from ..plan import Plan
 from ..scenario import Scenario, load_scenario
+from .actions import DEFAULT_BINS, DISCRETE_KEYS
 from .core import ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError
 from .infos import graph_infos
-from .spaces import DEFAULT_BINS, DISCRETE_KEYS, observation_bounds
+from .spaces import observation_bounds
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
@@ -27,7 +28,7 @@ class SaginParallelEnv(ParallelEnv):
     **Agents.** ``uav_0 .. uav_{J-1}``, all acting every slot; the episode is N slots, after which every
     agent terminates (no truncation) and ``agents`` is empty.
 
-    **Actions** (one per agent; ``action_format`` picks the form, ``sagin_bench.env.spaces``). ``dict``
+    **Actions** (one per agent; ``action_format`` picks the form, ``sagin_bench.env.actions``). ``dict``
     (default, ``gymnasium.spaces.Dict``):
 
     ======== ============================================ ==========================================

@@ -35,9 +35,10 @@ from torchrl.envs import EnvBase
 
 from ..plan import Plan
 from ..scenario import Scenario, load_scenario
+from .actions import DEFAULT_BINS, DISCRETE_KEYS
 from .core import Actions, BatchedEnv, EnvOptions
 from .infos import graph_infos, unreachable_hops
-from .spaces import DEFAULT_BINS, DISCRETE_KEYS, observation_bounds
+from .spaces import observation_bounds
 
 GROUP = "agents"
 """The one agent group's key."""
