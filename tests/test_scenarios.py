@@ -8,7 +8,7 @@ import pytest
 
 from sagin_bench.scenario import family_names, load_family, load_scenario, make_instance, save_scenario_file
 from sagin_bench.scenario.model import load_scenario_file
-from sagin_bench.scenario.stats import graph_degree, link_budget
+from sagin_bench.scenario_stats import graph_degree, link_budget
 
 FAMILIES = ["deep_urban", "dense_gts", "fixed_antenna", "no_ris", "paper", "sparse_wide", "swarm"]
 

@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "show":
         print(json.dumps(sc.to_json_dict(), indent=2) if args.json else _show_text(sc))
         return 0
-    from .stats import scenario_stats
+    from ..scenario_stats import scenario_stats  # above the scenario package: it builds on the system model
 
     stats = scenario_stats(sc)
     print(json.dumps(stats, indent=2) if args.json else _stats_text(stats))

@@ -2,7 +2,9 @@
 
 These are the numbers docs/scenarios.md quotes to justify each family's parameters (RIS size,
 demands, R_comm). They come from the shared physics through ``SystemModel``, so they are the
-figures the evaluator itself would produce for the same geometry.
+figures the evaluator itself would produce for the same geometry. It sits above ``sagin_bench.scenario``
+(it builds on the system model and the communication graph, which build on scenarios);
+``python -m sagin_bench.scenario stats`` prints it.
 """
 
 from __future__ import annotations
@@ -12,12 +14,12 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ..env.graph import adjacency
-from ..physics.kinematics import apply_moves, nearest_cells, step_toward
-from ..physics.link import direct_gain, rate_bps
-from ..physics.ris import Reflection, aligned_slopes_rad
-from ..system import SystemModel
-from .model import Scenario
+from .env.graph import adjacency
+from .physics.kinematics import apply_moves, nearest_cells, step_toward
+from .physics.link import direct_gain, rate_bps
+from .physics.ris import Reflection, aligned_slopes_rad
+from .scenario import Scenario
+from .system import SystemModel
 
 
 @dataclass(frozen=True)
