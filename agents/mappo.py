@@ -35,9 +35,11 @@ from torch import nn
 from sagin_bench.errors import InputError
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
+from sagin_bench.scenario.splits import TRAINING_FIRST
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
+from sagin_bench.strictjson import read_json
 
-from .solver import greedy_variant
+from .solver import TrainedSpan, greedy_variant, refuse_trained_instance
 
 POLICY_DIR = Path(__file__).resolve().parent / "checkpoints" / "mappo"
 """The committed MAPPO policies, one per family."""
@@ -169,6 +171,18 @@ def load_actor(record: dict[str, Any], env: Any, source: str) -> Any:
     return actor
 
 
+def mappo_trained_span(path: Path) -> TrainedSpan:
+    """The training instances the provenance beside a policy file names (``training_instances``, ``[first, last]``,
+    of ``FAMILY.json``: the ``.pt`` does not record them), or the training set (``TRAINING_FIRST`` and up, where
+    ``agents.mappo_train`` starts) when there is no such provenance."""
+    provenance = path.with_suffix(".json")
+    doc = read_json(provenance, InputError) if provenance.exists() else {}
+    span = doc.get("training_instances") if isinstance(doc, dict) else None
+    if isinstance(span, list) and len(span) == 2 and all(type(v) is int for v in span):
+        return span[0], span[1]
+    return TRAINING_FIRST, None
+
+
 class MappoSolver:
     """TorchRL MAPPO's committed family policy, played stochastically with the job's seed (``MappoGreedySolver``:
     its mode)."""
@@ -198,6 +212,7 @@ class MappoSolver:
         if not path.exists():
             raise MappoPolicyError(str(path), "<file>", f"no committed MAPPO policy for family {scenario.family!r} "
                                                         "(make mappo-policies)")
+        refuse_trained_instance(mappo_trained_span(path), scenario, f"MAPPO policy mappo/{path.name}")
         record = load(path)
         cfg = MappoConfig(**record.get("config", {}))
         env = SaginTorchRLEnv(scenario, num_envs=1, record=True, **{**cfg.env_kwargs(), "demand_bonus": 0.0})

@@ -25,6 +25,7 @@ import torch
 from sagin_bench.env import BatchedEnv
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
+from sagin_bench.scenario.splits import TRAINING_FIRST
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 
 from .checkpoint import load, policy_from_record
@@ -46,6 +47,36 @@ FULL = TrainConfig(steps=1_000_000, eval_every=10)
 
 class NoPolicyError(RuntimeError):
     """No committed policy fits the instance at the quick or smoke budget (the runner records a failed record)."""
+
+
+class TrainedInstanceError(RuntimeError):
+    """A learned solver was asked to score an instance its policy trained on (the runner records a failed record)."""
+
+
+TrainedSpan = tuple[int, int | None]
+"""The instances a policy trained on: ``(first, last)``, inclusive, ``last`` None for every instance from ``first``."""
+
+
+def trained_span(meta: dict[str, object]) -> TrainedSpan:
+    """The training instances a committed policy's metadata names: ``train_instances`` ``fresh`` is the training
+    set (a fresh instance >= ``TRAINING_FIRST`` per episode), ``fixed`` the one ``instance``; metadata without
+    ``train_instances`` (older files) counts as the training set."""
+    instance = meta.get("instance")
+    if meta.get("train_instances") == "fixed" and isinstance(instance, int):
+        return instance, instance
+    return TRAINING_FIRST, None
+
+
+def refuse_trained_instance(span: TrainedSpan, scenario: Scenario, policy: str) -> None:
+    """Raise ``TrainedInstanceError`` when ``scenario``'s instance lies in ``span``: a policy is never scored on an
+    instance it trained on."""
+    first, last = span
+    i = scenario.instance
+    if first <= i and (last is None or i <= last):
+        trained = f"{first} and up" if last is None else (f"{first}" if first == last else f"{first}-{last}")
+        raise TrainedInstanceError(f"{policy} trained on {scenario.family} instances {trained}: instance {i} is one "
+                                   "of them; score it on the test or validation instances "
+                                   "(sagin_bench/scenario/splits.py)")
 
 
 def checkpoint_path(family: str, method: str) -> Path:
@@ -102,6 +133,7 @@ class MarlSolver:
 
         Raises:
             NoPolicyError: quick or smoke budget and no committed policy fits the instance.
+            TrainedInstanceError: quick or smoke budget and the committed policy trained on the instance.
         """
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
@@ -116,7 +148,9 @@ class MarlSolver:
         if not path.exists():
             raise NoPolicyError(f"no committed {self.method} policy for family {scenario.family!r} ({path.name}; "
                                 "make retrain trains it); an untrained network is not scored")
-        policy = policy_from_record(load(path), str(path))
+        record = load(path)
+        refuse_trained_instance(trained_span(record.get("meta", {})), scenario, f"policy {path.name}")
+        policy = policy_from_record(record, str(path))
         if not _fits(policy, env):
             raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}'s sizes (J, K, Q, "
                                 "observation or slot bounds); an untrained network is not scored")

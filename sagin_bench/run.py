@@ -1,8 +1,9 @@
 """``python -m sagin_bench.run``: score solvers on a scenario family, one record per (instance, solver, seed).
 
-    python -m sagin_bench.run --scenario dense_gts [--solvers a,b] [--instances 0-4] [--seeds 0-2]
-        [--budget smoke|quick|full] [--out DIR] [--save-plans] [--jobs N] [--executor local|ray]
+    python -m sagin_bench.run --scenario dense_gts [--solvers a,b] [--instances 0-4 | --split test|validation]
+        [--seeds 0-2] [--budget smoke|quick|full] [--out DIR] [--save-plans] [--jobs N] [--executor local|ray]
         [--job-timeout SECONDS]
+    python -m sagin_bench.run --list-solvers
 
 Solvers come from the entry-point group ``sagin_bench.solvers``; each plan is scored by
 ``sagin_bench.evaluate`` alone. Records are appended to ``DIR/records.parquet`` (and ``records.csv``)
@@ -28,6 +29,7 @@ import sys
 import threading
 import time
 from collections.abc import Iterator, Sequence
+from importlib.metadata import entry_points
 from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_ready
 from pathlib import Path
@@ -52,7 +54,8 @@ from .results import (
     trace_of,
 )
 from .scenario import family_names, load_scenario
-from .solver import BUDGETS, available_solvers, load_solver, solver_family
+from .scenario.splits import SPLITS, split_instances
+from .solver import BUDGETS, ENTRY_POINT_GROUP, available_solvers, load_solver, solver_family
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -343,6 +346,45 @@ def _seeded(solver: str) -> bool:
         return True
 
 
+def solver_listing() -> str:
+    """One line per registered solver: name, solver family, information, and where it is registered (the entry
+    point's ``module:Class`` and the distribution declaring it)."""
+    lines = [f"{'solver':15s} {'solver family':13s} {'information':13s} registered as"]
+    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        try:
+            cls = ep.load()
+            family, information = solver_family(cls), str(getattr(cls, "information", "?"))
+        except Exception as err:  # noqa: BLE001 - a broken plug-in is listed with why it does not load
+            family, information = "unknown", f"does not load ({type(err).__name__})"
+        dist = f" ({ep.dist.name} {ep.dist.version})" if ep.dist is not None else ""
+        lines.append(f"{ep.name:15s} {family:13s} {information:13s} {ep.value}{dist}")
+    return "\n".join(lines)
+
+
+def default_jobs() -> int:
+    """The cores this process may run on (``os.sched_getaffinity``; ``os.cpu_count`` where it does not exist)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+def _interval(mean: float, low: float, high: float) -> str:
+    """``mean [low, high]`` in uJ/bit, or the mean alone with ``n=1`` when there is no interval (one instance)."""
+    if math.isnan(low) or math.isnan(high):
+        return f"{mean * 1e6:8.3f} (n=1)" if math.isfinite(mean) else f"{mean * 1e6:8.3f}"
+    return f"{mean * 1e6:8.3f} [{low * 1e6:7.3f}, {high * 1e6:7.3f}]"
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` with each flag's default, except where there is none to show (None, a switch that is off)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default in (None, False) or action.default is argparse.SUPPRESS:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def summary_table(df: pd.DataFrame) -> str:
     """A plain-text table of ``aggregate(df)`` in its rank order (feasibility first: share of C2-feasible runs,
     mean relative shortfall, energy per bit over feasible runs), with the records' commit(s) below it."""
@@ -351,7 +393,7 @@ def summary_table(df: pd.DataFrame) -> str:
              f"{'short':>6s} {'EPB feas':>8s} {'EPB all uJ/bit [95% CI]':>27s} {'gap':>5s} {'time s':>7s}"]
     for r in agg.itertuples():
         rank = "-" if math.isnan(r.rank) else f"{int(r.rank)}"
-        ci = f"{r.epb_mean_j * 1e6:8.3f} [{r.epb_ci_low_j * 1e6:7.3f}, {r.epb_ci_high_j * 1e6:7.3f}]"
+        ci = _interval(r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)
         lines.append(f"{r.family:13s} {rank:>2s} {r.solver:15s} {r.solver_family:11s} {r.policy:23s} "
                      f"{r.runs:4d} {r.feasible_share:5.2f} {100 * r.shortfall_mean:5.1f}% "
                      f"{r.epb_feasible_mean_j * 1e6:8.3f} {ci:>27s} {r.gap_feasible_mean:5.2f} "
@@ -363,17 +405,26 @@ def summary_table(df: pd.DataFrame) -> str:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input, 130 when interrupted)."""
-    p = ArgumentParser(prog="python -m sagin_bench.run", description=__doc__.splitlines()[0])
-    p.add_argument("--scenario", required=True, help=f"family: {', '.join(family_names())} (or a family TOML)")
+    p = ArgumentParser(prog="python -m sagin_bench.run", description=__doc__.splitlines()[0],
+                       formatter_class=_HelpFormatter)
+    p.add_argument("--scenario", help=f"family: {', '.join(family_names())} (or a family TOML); required but with "
+                   "--list-solvers")
+    p.add_argument("--list-solvers", action="store_true",
+                   help="print every registered solver (name, solver family, information, entry point) and exit")
     p.add_argument("--solvers", default=None, help="comma-separated registered solvers (default: all)")
-    p.add_argument("--instances", default="0-4")
-    p.add_argument("--seeds", default="0-2")
+    p.add_argument("--instances", default=None,
+                   help="instances, like 0-4 or 0,2,5 (default 0-4; sagin_bench/scenario/splits.py)")
+    p.add_argument("--split", default=None, choices=sorted(SPLITS),
+                   help="sweep a whole instance set instead of --instances: test (0-19, the tables) or validation "
+                   "(100-199, selection only)")
+    p.add_argument("--seeds", default="0-2", help="seeds, like 0-2 (a solver that ignores its seed runs the first)")
     p.add_argument("--budget", default="quick", help=f"one of {', '.join(BUDGETS)}")
     p.add_argument("--out", default="out/results",
                    help="results directory (records.parquet, records.csv, traces/); the committed records are "
                    "in results/ (make results)")
     p.add_argument("--save-plans", action="store_true", help="store every plan as DIR/plans/*.npz")
-    p.add_argument("--jobs", type=cli_int, default=1, help="worker processes (local executor)")
+    p.add_argument("--jobs", type=cli_int, default=default_jobs(),
+                   help="worker processes (local executor); the default is the number of cores this process may use")
     p.add_argument("--executor", default="local", help="local | ray")
     p.add_argument("--job-timeout", type=_seconds, default=None,
                    help="seconds one job may run before it is stopped and recorded as failed (0: no limit; default "
@@ -381,6 +432,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--traces", default="first", help="plot traces to keep: first (each solver's first instance "
                    "and seed of this sweep, what the report draws), all, or none")
     args = p.parse_args(argv)
+    if args.list_solvers:
+        print(solver_listing())
+        return 0
+    if args.scenario is None:
+        p.error("the following arguments are required: --scenario")
+    if args.split is not None and args.instances is not None:
+        raise RunError("--split", args.split, "give --split or --instances, not both")
 
     family = args.scenario
     if not Path(family).suffix == ".toml" and family not in family_names():
@@ -399,7 +457,9 @@ def main(argv: list[str] | None = None) -> int:
         raise RunError("--traces", args.traces, "must be first, all or none")
     if args.jobs < 1:
         raise RunError("--jobs", str(args.jobs), "must be >= 1")
-    instances, seeds = parse_range(args.instances, "--instances"), parse_range(args.seeds, "--seeds")
+    instances = (split_instances(args.split) if args.split is not None
+                 else parse_range(args.instances or "0-4", "--instances"))
+    seeds = parse_range(args.seeds, "--seeds")
     timeout_s = DEFAULT_JOB_TIMEOUT_S[args.budget] if args.job_timeout is None else args.job_timeout
     store = ResultStore(args.out)
     try:

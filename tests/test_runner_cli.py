@@ -1,0 +1,82 @@
+"""The runner's command line: instance sets (--split), --list-solvers, --help with defaults, the default --jobs,
+the summary for one instance, and learned solvers refusing their training instances."""
+
+import os
+
+import pytest
+
+from agents.mappo import POLICY_DIR, mappo_trained_span
+from agents.solver import TrainedInstanceError, refuse_trained_instance, trained_span
+from sagin_bench import run as run_module
+from sagin_bench.results import ResultStore
+from sagin_bench.run import main as run_main
+from sagin_bench.scenario import load_scenario, splits
+from tests.synthetic_records import frame, record
+
+
+def test_the_three_instance_sets_are_disjoint_and_as_documented() -> None:
+    assert splits.split_instances("test") == list(range(20))
+    assert splits.split_instances("validation") == list(range(100, 200))
+    assert not set(splits.TEST) & set(splits.VALIDATION)
+    assert [splits.split_of(i) for i in (0, 19, 20, 100, 199, 999, 1000, 5000)] == [
+        "test", "test", "none", "validation", "validation", "none", "training", "training"]
+
+
+def test_split_sweeps_its_instances_and_excludes_instances(tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.setitem(splits.SPLITS, "validation", range(100, 102))
+    assert run_main(["--scenario", "paper", "--split", "validation", "--solvers", "hover", "--seeds", "0",
+                     "--jobs", "1", "--budget", "smoke", "--out", str(tmp_path)]) == 0
+    assert sorted(ResultStore(tmp_path).load()["instance"]) == [100, 101]
+    capsys.readouterr()
+    assert run_main(["--scenario", "paper", "--split", "test", "--instances", "0", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "give --split or --instances, not both" in err
+
+
+def test_list_solvers_names_family_information_and_entry_point(capsys) -> None:
+    assert run_main(["--list-solvers"]) == 0
+    rows = {line.split()[0]: line.split() for line in capsys.readouterr().out.splitlines()[1:]}
+    assert rows["hover"][1:4] == ["heuristic", "centralised", "solvers.heuristics:HoverSolver"]
+    assert rows["neurcomm"][1:4] == ["marl", "decentralised", "agents.solver:NeurCommSolver"]
+    assert rows["sca_oracle"][1] == "model-based"
+
+
+def test_help_shows_defaults_and_jobs_default_to_the_usable_cores(capsys) -> None:
+    with pytest.raises(SystemExit):
+        run_main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: quick)" in text and "(default: 0-2)" in text and "(default: out/results)" in text
+    assert f"(default: {len(os.sched_getaffinity(0))})" in text
+    assert "(default: None)" not in text and "(default: False)" not in text
+    assert run_module.default_jobs() == len(os.sched_getaffinity(0))
+
+
+def test_summary_of_one_instance_prints_no_nan_interval() -> None:
+    table = run_module.summary_table(frame([record("hover", epb=2e-5)]))
+    assert "nan" not in table and "20.000 (n=1)" in table
+    two = run_module.summary_table(frame([record("hover", 0, epb=2e-5), record("hover", 1, epb=3e-5)]))
+    assert "(n=1)" not in two and "25.000 [" in two
+
+
+def test_learned_solvers_know_their_training_instances() -> None:
+    assert trained_span({"train_instances": "fresh", "instance": 900}) == (1000, None)
+    assert trained_span({"train_instances": "fixed", "instance": 3}) == (3, 3)
+    assert trained_span({}) == (1000, None)                       # older files: the whole training set
+    assert mappo_trained_span(POLICY_DIR / "paper.pt") == (1000, 1052)   # from paper.json's provenance
+    sc = load_scenario("paper", 3)
+    with pytest.raises(TrainedInstanceError, match="trained on paper instances 3: instance 3 is one of them"):
+        refuse_trained_instance((3, 3), sc, "policy x.pt")
+    refuse_trained_instance((1000, None), sc, "policy x.pt")      # instance 3 is not a training instance
+    refuse_trained_instance((1000, 1052), load_scenario("paper", 1053), "policy x.pt")
+
+
+def test_learned_solvers_refuse_their_training_instances_as_one_line_failed_records(tmp_path, capsys) -> None:
+    assert run_main(["--scenario", "paper", "--instances", "1000", "--seeds", "0", "--jobs", "1",
+                     "--solvers", "neurcomm_greedy,mappo_greedy", "--out", str(tmp_path)]) == 0
+    df = ResultStore(tmp_path).load().set_index("solver")
+    assert set(df["status"]) == {"failed"}
+    assert df.loc["neurcomm_greedy", "error"] == (
+        "TrainedInstanceError: policy paper__neurcomm.pt trained on paper instances 1000 and up: instance 1000 is "
+        "one of them; score it on the test or validation instances (sagin_bench/scenario/splits.py)")
+    assert "MAPPO policy mappo/paper.pt trained on paper instances 1000-1052" in df.loc["mappo_greedy", "error"]
+    assert all("\n" not in e for e in df["error"])
