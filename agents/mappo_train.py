@@ -28,6 +28,7 @@ import torch
 
 from sagin_bench.run import git_commit
 from sagin_bench.scenario import Scenario
+from sagin_bench.scenario.splits import TRAINING_FIRST
 
 from .checkpoint import save_atomic, write_json_atomic
 from .mappo import MappoConfig, build_actor, policy_path, policy_record
@@ -132,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=300_000, help="env-steps (slots x copies) to train")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--num-envs", type=int, default=32)
-    parser.add_argument("--first-instance", type=int, default=1000, help="first training instance (>= 1000)")
+    parser.add_argument("--first-instance", type=int, default=TRAINING_FIRST,
+                        help=f"first training instance (>= {TRAINING_FIRST})")
     parser.add_argument("--epochs", type=int, default=6)
     parser.add_argument("--minibatch", type=int, default=480, help="minibatch, in env-steps")
     parser.add_argument("--lr", type=float, default=3e-4)
@@ -143,8 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--action-format", choices=("box", "multidiscrete"), default="box",
                         help="independent categoricals over the multidiscrete action, or a TanhNormal over the box one")
     args = parser.parse_args(argv)
-    if args.first_instance < 1000:
-        parser.error("--first-instance must be >= 1000: instances 0..999 are kept for scoring")
+    if args.first_instance < TRAINING_FIRST:
+        parser.error(f"--first-instance must be >= {TRAINING_FIRST}: the lower instances are the test and "
+                     "validation sets (sagin_bench/scenario/splits.py)")
     torch.set_num_threads(args.threads)
     cfg = MappoConfig(action_format=args.action_format)
     out = args.out or policy_path(args.family)

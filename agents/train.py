@@ -46,6 +46,7 @@ from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
 from sagin_bench.evaluate import evaluate
 from sagin_bench.run import git_commit
 from sagin_bench.scenario import Scenario, load_scenario
+from sagin_bench.scenario.splits import TRAINING_FIRST
 
 from .a2c import LossWeights, NonFiniteLoss, UpdateStats, a2c_update, optimiser
 from .checkpoint import (
@@ -64,8 +65,9 @@ from .lagrangian import DemandMultipliers
 from .methods import METHODS, Carry, Method
 from .rollout import Collector, EpisodeStats, action_space, play_episode
 
-FRESH_INSTANCE_BASE = 1000
-"""``--train-instances fresh``: episode e plays instance FRESH_INSTANCE_BASE + e (the scored instances are 0-4)."""
+FRESH_INSTANCE_BASE = TRAINING_FIRST
+"""``--train-instances fresh``: episode e plays instance FRESH_INSTANCE_BASE + e, a training instance
+(sagin_bench/scenario/splits.py)."""
 CONSTRAINTS = ("lagrangian", "none")
 TRAIN_INSTANCES = ("fixed", "fresh")
 
