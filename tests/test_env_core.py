@@ -172,7 +172,7 @@ def test_step_after_the_episode_is_refused() -> None:
 
 
 def test_parallel_env_refuses_bad_agent_actions() -> None:
-    pz = parallel_env(tiny_scenario(), ris_mode="gradient")
+    pz = parallel_env(tiny_scenario(), ris_mode="gradient", action_format="dict")
     pz.reset(seed=0)
     acts = {a: pz.action_space(a).sample() for a in pz.agents}
     for bad, message in ((dict(acts["uav_1"], vote=0.5), "uav_1: vote: must be an integer scalar"),
@@ -196,7 +196,7 @@ def test_observation_ignores_non_neighbours() -> None:
     for observation in ("local", "extended"):
         obs0 = None
         for far_move in range(5):
-            pz = parallel_env(sc, observation=observation, dtype="float64")
+            pz = parallel_env(sc, observation=observation, action_format="dict", dtype="float64")
             _, infos = pz.reset(seed=0)
             # numeric infos: a bool mask and the finite unreachable sentinel J = 3
             assert infos["uav_0"]["neighbours"].tolist() == [False, True, False]
@@ -242,7 +242,7 @@ def test_float32_default_and_device_spelling() -> None:
 def test_float32_slot_at_an_unrepresentable_t_max_stays_inside_c6() -> None:
     """t_max = 2.7 is 2.70000005 in float32; the Box allows it, and the recorded plan must still satisfy C6."""
     sc = tiny_scenario(uavs={"slot_max_s": 2.7})
-    pz = parallel_env(sc)
+    pz = parallel_env(sc, action_format="dict")
     pz.reset(seed=0)
     while pz.agents:
         acts = {a: pz.action_space(a).sample() for a in pz.agents}

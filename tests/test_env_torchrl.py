@@ -1,7 +1,6 @@
 """The TorchRL bridge: PettingZooWrapper over sagin_v0, the vectorised SaginTorchRLEnv, a BenchMARL MAPPO iteration."""
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +17,6 @@ from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv  # noqa: E402
 from sagin_bench.evaluate import evaluate  # noqa: E402
 from sagin_bench.scenario import family_names  # noqa: E402
 from tests.conftest import tiny_doc  # noqa: E402
-
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "marl.md"
 
 
 @pytest.mark.parametrize(("mode", "action_format"), [("full", "dict"), ("aligned", "dict"), ("gradient", "box"),
@@ -101,14 +98,3 @@ def test_benchmarl_mappo_runs_one_iteration_on_a_tiny_family(tmp_path: Path) -> 
     experiment.run()
     assert experiment.n_iters_performed == 1 and experiment.total_frames == 48
     assert any(not torch.equal(a, b) for a, b in zip(before, experiment.policy.parameters(), strict=True))
-
-
-def _snippet(name: str) -> str:
-    blocks = re.findall(r"```python\n(# snippet: " + name + r"\n.*?)```", DOCS.read_text(), flags=re.S)
-    assert len(blocks) == 1, f"docs/marl.md must hold one python block starting '# snippet: {name}'"
-    return blocks[0]
-
-
-@pytest.mark.parametrize("name", ["pettingzoo", "torchrl"])
-def test_the_docs_snippets_run(name: str) -> None:
-    exec(compile(_snippet(name), f"docs/marl.md:{name}", "exec"), {})

@@ -24,6 +24,7 @@ from benchmarl.environments import TaskClass
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
+from . import defaults
 from .torchrl_env import GROUP, SaginTorchRLEnv
 
 
@@ -31,12 +32,12 @@ from .torchrl_env import GROUP, SaginTorchRLEnv
 class SaginTaskConfig:
     """A task's configuration: the instance and the env options (``SaginTorchRLEnv``'s arguments)."""
 
-    instance: int = 1000
-    """The family instance trained on (>= 1000 keeps clear of the scored instances 0..4)."""
+    instance: int = defaults.INSTANCE
+    """The family instance trained on (the first training instance, ``sagin_bench.env.defaults``)."""
     scenario: str | None = None
     """A family TOML or sagin-scenario/1 JSON path to use instead of the family named by the task's name."""
-    ris_mode: str = "gradient"
-    observation: str = "extended"
+    ris_mode: str = defaults.RIS_MODE
+    observation: str = defaults.OBSERVATION
     reward: str = "paper"
     reward_scale: float = 1e-6
     demand_bonus: float = 0.0

@@ -11,6 +11,7 @@ from pettingzoo import ParallelEnv
 
 from ..plan import Plan
 from ..scenario import Scenario, load_scenario
+from . import defaults
 from .actions import DEFAULT_BINS, DISCRETE_KEYS
 from .core import ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError
 from .infos import graph_infos
@@ -22,14 +23,16 @@ _DTYPES = {"float32": torch.float32, "float64": torch.float64}
 class SaginParallelEnv(ParallelEnv):
     """UAVs with movable antennas and a shared RIS serve ground terminals (GTs) at the least energy per bit.
 
-    ``sagin_bench.env.parallel_env(scenario="paper", instance=0, **options)``; version ``sagin_v0``.
+    ``sagin_bench.sagin_v0.parallel_env(scenario="paper", instance=1000, **options)`` (the defaults of
+    ``sagin_bench.env.defaults``: a training instance, ``aligned`` RIS, ``extended`` observation, ``box`` actions);
+    version ``sagin_v0``.
     A thin wrapper over ``BatchedEnv`` with one copy: the physics is the evaluator's (``SystemModel``).
 
     **Agents.** ``uav_0 .. uav_{J-1}``, all acting every slot; the episode is N slots, after which every
     agent terminates (no truncation) and ``agents`` is empty.
 
     **Actions** (one per agent; ``action_format`` picks the form, ``sagin_bench.env.actions``). ``dict``
-    (default, ``gymnasium.spaces.Dict``):
+    (``gymnasium.spaces.Dict``):
 
     ======== ============================================ ==========================================
     key      space                                        meaning
@@ -45,13 +48,13 @@ class SaginParallelEnv(ParallelEnv):
                                                           absent in ``aligned`` (co-phased toward the vote)
     ======== ============================================ ==========================================
 
-    ``box``: one ``Box`` of 4 + 1 + P floats (hor, ver, ma, vote in [0, 1], each selecting
+    ``box`` (default): one ``Box`` of 4 + 1 + P floats (hor, ver, ma, vote in [0, 1], each selecting
     ``min(floor(x n), n - 1)``; then slot and phase as above). ``multidiscrete``: one ``MultiDiscrete`` of the
     same entries, the continuous ones binned into ``action_bins`` evenly spaced values, bounds included.
 
     **Observations** (``Box``, float32, finite and tight bounds): own cell x / (n_x - 1), cell y / (n_y - 1),
     (level - h_min) / (h_max - h_min) and slot index n / N, each in [0, 1]; with ``observation="extended"``
-    also each GT's position relative to the UAV (divided by the area's side, 2K values, each within
+    (default) also each GT's position relative to the UAV (divided by the area's side, 2K values, each within
     [(g - side) / side, g / side] for the GT's coordinate g) and each GT's remaining-demand fraction (K values
     in [0, 1]). The local observation depends on nothing but the UAV's own
     state; the extended one adds what the GTs broadcast, and remaining demand reflects every UAV's past
@@ -81,9 +84,10 @@ class SaginParallelEnv(ParallelEnv):
 
     metadata = {"name": "sagin_v0", "render_modes": [], "is_parallelizable": True}
 
-    def __init__(self, scenario: str | Scenario = "paper", instance: int = 0, ris_mode: str = "full",
-                 observation: str = "local", reward: str = "paper", reward_scale: float = 1e-6,
-                 action_format: str = "dict", action_bins: int = DEFAULT_BINS, dtype: str = "float32",
+    def __init__(self, scenario: str | Scenario = defaults.SCENARIO, instance: int = defaults.INSTANCE,
+                 ris_mode: str = defaults.RIS_MODE, observation: str = defaults.OBSERVATION, reward: str = "paper",
+                 reward_scale: float = 1e-6, action_format: str = defaults.ACTION_FORMAT,
+                 action_bins: int = DEFAULT_BINS, dtype: str = "float32",
                  device: str = "cpu") -> None:
         if dtype not in _DTYPES:
             raise ValueError(f"dtype must be one of {tuple(_DTYPES)}, got {dtype!r}")
@@ -241,6 +245,7 @@ def _floats(agent: str, key: str, value: Any, space: gym.spaces.Box) -> np.ndarr
     return arr
 
 
-def parallel_env(scenario: str | Scenario = "paper", instance: int = 0, **options: Any) -> SaginParallelEnv:
+def parallel_env(scenario: str | Scenario = defaults.SCENARIO, instance: int = defaults.INSTANCE,
+                 **options: Any) -> SaginParallelEnv:
     """The PettingZoo ParallelEnv ``sagin_v0`` on a family instance (see ``SaginParallelEnv``)."""
     return SaginParallelEnv(scenario, instance, **options)

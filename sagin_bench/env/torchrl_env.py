@@ -4,7 +4,7 @@ Needs the ``rl`` extra (``pip install 'sagin-bench[rl]'``: torchrl, tensordict);
 ``sagin_bench.env`` does not import this module, so the core works without TorchRL.
 
     from sagin_bench.env.torchrl_env import SaginTorchRLEnv
-    env = SaginTorchRLEnv("paper", instance=1000, num_envs=64, action_format="box")
+    env = SaginTorchRLEnv("paper", instance=1000, num_envs=64)   # aligned RIS, extended obs, box actions
     td = env.rollout(env.max_steps, policy)          # one episode of every copy; env.recorded_plan(i)
 
 Keys (one agent group, ``agents``, of the J UAVs; leading dims [B, J]):
@@ -35,6 +35,7 @@ from torchrl.envs import EnvBase
 
 from ..plan import Plan
 from ..scenario import Scenario, load_scenario
+from . import defaults
 from .actions import DEFAULT_BINS, DISCRETE_KEYS
 from .core import Actions, BatchedEnv, EnvOptions
 from .infos import graph_infos, unreachable_hops
@@ -49,9 +50,11 @@ class SaginTorchRLEnv(EnvBase):
 
     Args:
         scenario: family name, family TOML or sagin-scenario/1 JSON path, or a ``Scenario``.
-        instance: the family's instance number (ignored for a ``Scenario``); train on >= 1000, score on 0..4.
+        instance: the family's instance number (ignored for a ``Scenario``; default the first training instance,
+            1000: train on >= 1000, ``sagin_bench.scenario.splits``).
         num_envs: B, the copies stepped together.
-        ris_mode, observation, reward, reward_scale: as ``EnvOptions``.
+        ris_mode, observation, reward, reward_scale: as ``EnvOptions`` (defaults ``aligned``, ``extended``:
+            ``sagin_bench.env.defaults``).
         action_format: ``box`` (default: one float vector per UAV), ``multidiscrete`` or ``dict``.
         action_bins: values per continuous entry in the ``multidiscrete`` format.
         demand_bonus: w >= 0, the weight of the demand-share bonus (0: the ``reward`` option alone).
@@ -65,9 +68,10 @@ class SaginTorchRLEnv(EnvBase):
 
     batch_locked = True
 
-    def __init__(self, scenario: str | Scenario = "paper", instance: int = 0, num_envs: int = 64,
-                 ris_mode: str = "gradient", observation: str = "extended", reward: str = "paper",
-                 reward_scale: float = 1e-6, action_format: str = "box", action_bins: int = DEFAULT_BINS,
+    def __init__(self, scenario: str | Scenario = defaults.SCENARIO, instance: int = defaults.INSTANCE,
+                 num_envs: int = 64, ris_mode: str = defaults.RIS_MODE, observation: str = defaults.OBSERVATION,
+                 reward: str = "paper", reward_scale: float = 1e-6, action_format: str = defaults.ACTION_FORMAT,
+                 action_bins: int = DEFAULT_BINS,
                  demand_bonus: float = 0.0, infos: bool = False, record: bool = True,
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
         if not demand_bonus >= 0:
