@@ -18,10 +18,12 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# resumable: records of another commit (or none) are dropped first, those of this commit kept, the rest run
 demo: $(STAMP)
 	$(PY) -m sagin_bench.scenario list
-	rm -rf out/demo
-	$(PY) -m sagin_bench.run --scenario dense_gts --jobs 2 --out out/demo
+	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
+	prepare_regeneration("out/demo", git_commit(), allow_dirty=True)'
+	$(PY) -m sagin_bench.run --scenario dense_gts --out out/demo
 
 # the committed records in results/ and the tables and plots in docs/results/: every family, instances 0-4 x seeds
 # 0-2, quick budget, from a clean tree (the report refuses records of several or -dirty commits; ALLOW_DIRTY=1 to

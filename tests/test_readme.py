@@ -1,0 +1,63 @@
+"""The README fits two screens and its claims hold: the who-wins block names the leaderboard's solvers, its links
+resolve, `make demo` resumes instead of deleting, and LICENSE and CITATION.cff match pyproject.toml."""
+
+import re
+import tomllib
+from pathlib import Path
+
+import yaml
+
+from sagin_bench.scenario import family_names
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+
+
+def test_readme_fits_two_screens() -> None:
+    assert len(README.splitlines()) <= 120
+    prose = re.sub(r"```.*?```", "", README, flags=re.S)
+    prose = "\n".join(line for line in prose.splitlines() if not line.startswith("|"))      # tables are not prose
+    for paragraph in re.split(r"\n\s*\n", prose):
+        assert len(paragraph.split()) <= 150, paragraph[:80]
+
+
+def test_readme_links_resolve() -> None:
+    for target in re.findall(r"\]\(([^)#]+)\)", README):
+        assert (ROOT / target).exists(), target
+
+
+def _leaderboard() -> dict[tuple[str, str], str]:
+    """(family, solver family) -> top solver, from the generated docs/results/index.md."""
+    index = (ROOT / "docs" / "results" / "index.md").read_text()
+    rows = re.findall(r"^\| (\w+) \| (model-based|MARL|heuristic) \| `(\w+)` \|", index, flags=re.M)
+    return {(family, kind): solver for family, kind, solver in rows}
+
+
+def test_who_wins_block_names_each_familys_top_solvers() -> None:
+    block = README.split("<!-- who-wins:start -->")[1].split("<!-- who-wins:end -->")[0]
+    rows = re.findall(r"^\| (\w+) \| `(\w+)`[^|]*\| `(\w+)`[^|]*\| `(\w+)`[^|]*\|$", block, flags=re.M)
+    assert sorted(r[0] for r in rows) == sorted(family_names())
+    board = _leaderboard()
+    for family, *tops in rows:
+        assert tops == [board[(family, kind)] for kind in ("model-based", "MARL", "heuristic")], family
+
+
+def test_make_demo_resumes_instead_of_deleting() -> None:
+    makefile = (ROOT / "Makefile").read_text()
+    recipe = makefile.split("\ndemo:")[1].split("\n\n")[0]
+    assert "rm " not in recipe and "prepare_regeneration(\"out/demo\"" in recipe
+    assert "--scenario dense_gts --out out/demo" in recipe
+
+
+def test_license_and_citation_match_pyproject() -> None:
+    assert PYPROJECT["license"] == "MIT" and (ROOT / "LICENSE").read_text().startswith("MIT License")
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    assert cff["cff-version"] == "1.2.0"
+    assert {"message", "title", "authors"} <= set(cff) and all(a.get("name") or a.get("family-names")
+                                                               for a in cff["authors"])
+    assert cff["version"] == PYPROJECT["version"] and cff["license"] == PYPROJECT["license"]
+    allowed = {"abstract", "authors", "cff-version", "commit", "contact", "date-released", "doi", "identifiers",
+               "keywords", "license", "license-url", "message", "preferred-citation", "references", "repository",
+               "repository-artifact", "repository-code", "title", "type", "url", "version"}
+    assert set(cff) <= allowed and cff["type"] in ("software", "dataset")
