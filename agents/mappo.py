@@ -8,7 +8,7 @@ TorchRL output distributions (``MappoConfig.action_format``; the RIS is co-phase
   ``TanhNormal`` over the ``box`` format (the four choices as [0, 1] entries binned by the environment, and the
   slot duration);
 - ``multidiscrete``: one categorical per entry of the ``multidiscrete`` action format of
-  ``sagin_bench.env.spaces`` (moves, MA, vote, and the slot duration binned with t_min among the bins),
+  ``sagin_bench.env.actions`` (moves, MA, vote, and the slot duration binned with t_min among the bins),
   ``IndependentCategoricals``. Measured on ``paper`` it did no better than the box actor (28.6-28.7 against
   27.8 uJ/bit, docs/marl.md), so it is an option, not the committed policies.
 
