@@ -197,9 +197,11 @@ def test_cli_trains_exports_and_the_policy_file_loads(tmp_path: Path, capsys) ->
 
 
 def test_solver_without_a_fitting_policy_fails_and_says_so(tmp_path: Path, monkeypatch) -> None:
-    """Quick budget: no committed policy, or one of other sizes, is an error (the runner's failed record), never
-    an untrained network's plan; a fitting one is played from the job's seed (same seed, same plan) or greedily."""
-    sc = tiny_scenario()
+    """Quick budget: no committed policy, one of other sizes, or one trained on the very instance is an error (the
+    runner's failed record), never an untrained network's plan or a score on training data; a fitting one is played
+    from the job's seed (same seed, same plan) or greedily."""
+    trained_on = tiny_scenario()                       # the policies below train on instance 0 (fixed)
+    sc = tiny_scenario(instance=1)                     # and are scored on instance 1, the same layout
     monkeypatch.setattr(marl_solver, "CHECKPOINTS", tmp_path)
     with pytest.raises(marl_solver.NoPolicyError, match="no committed consenet policy for family 'tiny'"):
         marl_solver.ConseNetSolver().solve(sc, 0, "quick")
@@ -208,8 +210,10 @@ def test_solver_without_a_fitting_policy_fails_and_says_so(tmp_path: Path, monke
     other.export(tmp_path / "tiny__consenet.pt", "test")
     with pytest.raises(marl_solver.NoPolicyError, match="does not fit"):
         marl_solver.ConseNetSolver().solve(sc, 0, "smoke")
-    fitting = Trainer(dataclasses.replace(TINY, method="consenet", steps=3, num_envs=1, hidden=4), None, sc)
+    fitting = Trainer(dataclasses.replace(TINY, method="consenet", steps=3, num_envs=1, hidden=4), None, trained_on)
     fitting.export(tmp_path / "tiny__consenet.pt", "test")
+    with pytest.raises(marl_solver.TrainedInstanceError, match="trained on tiny instances 0: instance 0"):
+        marl_solver.ConseNetSolver().solve(trained_on, 0, "quick")
     first, again = (marl_solver.ConseNetSolver().solve(sc, 0, "quick") for _ in range(2))
     assert first.info.extra["policy_source"] == "trained_family" and "seed 0" in first.info.notes
     assert evaluate(sc, first.plan).other_constraints_met and first.plan.solver == "consenet"
