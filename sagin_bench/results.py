@@ -94,7 +94,7 @@ def evaluation_columns(ev: Evaluation, demand_bits: Sequence[float]) -> dict[str
         "bits_per_gt": json.dumps(ev.bits_per_gt), "energy_per_bit_j": _nan_if_none(ev.energy_per_bit_j),
         "energy_per_useful_bit_j": _nan_if_none(ev.energy_per_useful_bit_j),
         "bits_total": float(sum(ev.bits_per_gt)), "c2_satisfied_fraction": ev.c2_satisfied_fraction,
-        "c2_satisfied_gts": round(ev.c2_satisfied_fraction * num_gts), "c2_feasible": ev.c2_satisfied_fraction == 1.0,
+        "c2_satisfied_gts": round(ev.c2_satisfied_fraction * num_gts), "c2_feasible": ev.c2_feasible,
         "c2_shortfall_bits": ev.c2_shortfall_bits,
         "c2_relative_shortfall": relative_shortfall(ev.bits_per_gt, demand_bits), "mission_time_s": ev.mission_time_s,
         "other_constraints_met": ev.other_constraints_met, "feasible": ev.feasible,
