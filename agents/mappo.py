@@ -8,7 +8,7 @@ TorchRL output distributions (``MappoConfig.action_format``; the RIS is co-phase
   ``TanhNormal`` over the ``box`` format (the four choices as [0, 1] entries binned by the environment, and the
   slot duration);
 - ``multidiscrete``: one categorical per entry of the ``multidiscrete`` action format of
-  ``sagin_bench.env.spaces`` (moves, MA, vote, and the slot duration binned with t_min among the bins),
+  ``sagin_bench.env.actions`` (moves, MA, vote, and the slot duration binned with t_min among the bins),
   ``IndependentCategoricals``. Measured on ``paper`` it did no better than the box actor (28.6-28.7 against
   27.8 uJ/bit, docs/marl.md), so it is an option, not the committed policies.
 
@@ -34,9 +34,11 @@ from torch import nn
 
 from sagin_bench.errors import InputError
 from sagin_bench.scenario import Scenario
+from sagin_bench.scenario.splits import TRAINING_FIRST
+from sagin_bench.strictjson import read_json
 
 from .adapter import ActorSolver
-from .solver import greedy_variant
+from .solver import TrainedSpan, greedy_variant, refuse_trained_instance
 
 POLICY_DIR = Path(__file__).resolve().parent / "checkpoints" / "mappo"
 """The committed MAPPO policies, one per family."""
@@ -168,6 +170,18 @@ def load_actor(record: dict[str, Any], env: Any, source: str) -> Any:
     return actor
 
 
+def mappo_trained_span(path: Path) -> TrainedSpan:
+    """The training instances the provenance beside a policy file names (``training_instances``, ``[first, last]``,
+    of ``FAMILY.json``: the ``.pt`` does not record them), or the training set (``TRAINING_FIRST`` and up, where
+    ``agents.mappo_train`` starts) when there is no such provenance."""
+    provenance = path.with_suffix(".json")
+    doc = read_json(provenance, InputError) if provenance.exists() else {}
+    span = doc.get("training_instances") if isinstance(doc, dict) else None
+    if isinstance(span, list) and len(span) == 2 and all(type(v) is int for v in span):
+        return span[0], span[1]
+    return TRAINING_FIRST, None
+
+
 class MappoSolver(ActorSolver):
     """TorchRL MAPPO's committed family policy, played stochastically with the job's seed (``MappoGreedySolver``:
     its mode) by ``agents.adapter``."""
@@ -179,6 +193,7 @@ class MappoSolver(ActorSolver):
         if not path.exists():
             raise MappoPolicyError(str(path), "<file>", f"no committed MAPPO policy for family {scenario.family!r} "
                                                         "(make mappo-policies)")
+        refuse_trained_instance(mappo_trained_span(path), scenario, f"MAPPO policy mappo/{path.name}")
         return _load_record(str(path), path.stat().st_mtime_ns)
 
     def env_kwargs(self, scenario: Scenario) -> dict[str, Any]:
