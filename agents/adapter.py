@@ -5,9 +5,8 @@ The actor is a ``TensorDictModule`` (a ``ProbabilisticActor`` or any module) rea
 writing ``("agents", "action")`` in the env's action format. ``play_actor`` plays one episode of one env copy:
 stochastic (tensordict's ``RANDOM`` interaction type: a sample per slot, from ``torch.manual_seed(seed)``) or greedy
 (``DETERMINISTIC``: the distribution's ``deterministic_sample``, a categorical's mode, a ``TanhNormal``'s base mean
-squashed into the box; seed-independent for an actor that draws nothing else). The env
-records the episode, so the plan (sagin-plan/1) is feasible (C1, C3..C8) by construction; the evaluator alone
-scores it.
+squashed into the box; seed-independent for an actor that draws nothing else). The env records the episode, so the
+plan (sagin-plan/1) meets C1 and C3..C8 by construction (``other_constraints_met``); the evaluator alone scores it.
 
 ``ActorSolver`` makes a ``Solver`` of it: a subclass names itself and says which actor to play and in which env
 options; ``greedy_variant`` makes its greedy twin. ``BenchmarlSolver`` does this for BenchMARL experiments'

@@ -71,7 +71,7 @@ def test_a_plain_actor_plays_stochastic_by_seed_and_greedy_independent_of_it() -
     assert not _same(greedy[0].plan, stochastic[0].plan)
     for result, name in ((stochastic[0], "plain_actor"), (greedy[0], "plain_actor_greedy")):
         assert result.plan.solver == name and result.info.extra["policy_source"] == "library"
-        assert evaluate(sc, result.plan).feasible
+        assert evaluate(sc, result.plan).other_constraints_met
     assert "greedy" in greedy[0].info.notes and "torch seed 1" in stochastic[1].info.notes
 
 
@@ -140,7 +140,7 @@ def test_a_benchmarl_checkpoint_plays_into_scored_plans(tmp_path: Path) -> None:
     assert not _same(*stochastic) and _same(*greedy)
     for plan in (*stochastic, *greedy):
         score = evaluate(sc, plan)
-        assert score.feasible and score.energy_per_bit_j > 0
+        assert score.other_constraints_met and score.energy_per_bit_j > 0
 
     with pytest.raises(PolicyFitError, match="no BenchMARL checkpoint for family 'other'"):
         Mine().solve(scenario_from_dict(tiny_doc(slots=SLOTS, family="other"), "other"), 0, "quick")
