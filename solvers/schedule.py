@@ -1,24 +1,39 @@
-"""The exact schedule step: with a rounded plan's trajectory fixed, a MILP chooses each slot's GT and duration.
+"""The exact schedule step: with a rounded plan's trajectory fixed, MILPs choose each slot's GT and duration.
 
 With the cells and levels fixed, GT k's rate in slot n, r_k[n], is known (M8..M15 at the slot-end
 positions, with the best MA and the fleet's common co-phased profile toward k, as the rounding plays it),
 and so is every UAV's move; the energy of slot n is a convex function E_n(t) of its duration (M5..M7:
-the perspective t P(d / t) of the convex power curve, plus the climb energy). The MILP, per Dinkelbach
-price lambda (J/Mbit):
+the perspective t P(d / t) of the convex power curve, plus the climb energy). Feasibility comes first:
 
-    min  sum_n e_n - lambda sum_{k,n} r_k[n] y_k[n]  +  W sum_k sigma_k / sum_k D_k
+**Stage 1 (the worst GT's share).** Over every (GT, slot) pair, with every slot at t_max (more time only adds
+bits),
+
+    max z  s.t.  sum_k x_k[n] = 1,   sum_n r_k[n] t_max x_k[n] >= z (1 + margin) D_k,   x binary,
+
+warm-started from the greedy schedule. z >= 1 proves that this trajectory can meet every demand (C2) and the
+stage-1 schedule is such a plan; z < 1 at HiGHS's optimum proves it cannot.
+
+**Stage 2 (energy per bit).** Per Dinkelbach price lambda (J/Mbit), warm-started from the last C2-feasible
+schedule (stage 1's first):
+
+    min  sum_n e_n - lambda sum_{k,n} r_k[n] y_k[n]  +  W sum_k sigma_k / (K D_k)
     s.t. sum_k x_k[n] = 1,   t_kin[n] x_k[n] <= y_k[n] <= t_max x_k[n],   t[n] = sum_k y_k[n],   x binary,
          e_n >= the secants of E_n on a grid of durations (its piecewise-linear interpolant),
          t_kin[n] <= t[n] <= t_max,   sum_n r_k[n] y_k[n] + sigma_k >= (1 + margin) D_k,   sigma >= 0,
 
 where t_kin[n] is the kinematic minimum (M4) and y_k[n] the time GT k gets (all of t[n] for the scheduled
-GT). HiGHS's relative gap is taken against the greedy plan's energy (a constant 1 is added to the
-scaled objective, whose Dinkelbach value is near 0). W makes the relative shortfall come first.
-Candidates x_k[n] are restricted to each slot's best-rate GTs, each GT's best-rate slots and the greedy
-schedule's choice. Each schedule is played through the environment (``ReplayPolicy``), which measures
-what the evaluator will score; the greedy schedule is kept unless a MILP schedule is better under the
-feasibility-first rule (SciPy's HiGHS takes no incumbent, so this is the warm start). lambda is then the
-played plan's energy per bit.
+GT). When stage 1 reached every demand, sigma = 0: every demand is a hard constraint. Otherwise the penalty
+W sigma_k / (K D_k) is the ranking's mean relative shortfall (``results.run_key``), weighted to come first.
+HiGHS's relative gap is taken against the greedy plan's energy (a constant 1 is added to the scaled objective,
+whose Dinkelbach value is near 0).
+
+Speed-ups, dropped whenever they lose C2: stage 2 first restricts x_k[n] to each slot's best-rate GTs, each
+GT's best-rate slots and the warm start's and the greedy schedule's pairs, and (``fix_integral_lp``) fixes the
+x the LP relaxation already makes 0/1; if that MILP finds no schedule, or its schedule misses a demand, the
+round is solved again over every pair without fixing. Each schedule is played through the environment
+(``ReplayPolicy``), which measures what the evaluator will score; the best played plan under the ranking's
+key (``Played.rank``: C2 met, then the mean relative shortfall, then energy per bit), the greedy one included,
+is kept. lambda is then the played plan's energy per bit.
 """
 
 from __future__ import annotations
@@ -27,8 +42,8 @@ import dataclasses
 import time
 from dataclasses import dataclass
 
+import highspy
 import numpy as np
-import scipy.optimize as so
 import scipy.sparse as sps
 import torch
 
@@ -45,7 +60,8 @@ from .heuristics import PolicySolver
 from .relaxation import continuous_from_plan, link_state, strongest_pairs
 
 SHORTFALL_WEIGHT = 1e3
-"""W: the weight of the relative shortfall against the Dinkelbach objective scaled by the greedy plan's energy."""
+"""W: the weight of the mean relative shortfall against the Dinkelbach objective scaled by the greedy plan's
+energy."""
 
 
 @dataclass(frozen=True)
@@ -64,15 +80,15 @@ class ScheduleOptions:
     """Safety net per MILP, seconds (a hit is reported in the status)."""
     demand_margin: float = 1e-4
     """Demands raised by this fraction in the MILP: room for the evaluator's exact C2 test."""
-    gts_per_slot: int = 8
-    """Candidate GTs per slot (those of the best rates)."""
-    slots_per_gt: int = 12
-    """Candidate slots per GT (those of its best rates)."""
+    gts_per_slot: int | None = 8
+    """Stage 2's candidate GTs per slot (those of the best rates; None: every pair, no restriction)."""
+    slots_per_gt: int | None = 12
+    """Stage 2's candidate slots per GT (those of its best rates)."""
     energy_points: int = 12
     """Durations at which each slot's energy is interpolated."""
     fix_integral_lp: bool = True
-    """Solve the LP relaxation first and fix the x it already makes 0/1 (exact in the other slots only: the
-    MILP is then a restriction, much faster; the plan is still played and ranked against the greedy one)."""
+    """Solve stage 2's LP relaxation first and fix the x it already makes 0/1 (exact in the other slots only: the
+    MILP is then a restriction, much faster; dropped in a round where it loses C2)."""
 
 
 @dataclass(frozen=True)
@@ -155,66 +171,155 @@ class Scheduled:
 
     played: Played
     status: str
-    """``greedy`` (no MILP schedule was better), ``milp`` or ``milp (time_limit)`` (the safety net was hit)."""
+    """``greedy`` (no MILP schedule was better), ``share`` (stage 1's schedule), ``milp`` (a stage-2 schedule),
+    each followed by `` (time_limit)`` when the safety net was hit."""
     milps: int
-    """MILPs solved."""
+    """MILPs solved (LP relaxations not counted)."""
+    worst_share: float
+    """Stage 1's optimum z: the largest worst share of (1 + margin) D_k any schedule on this trajectory reaches
+    (nan when stage 1 found no schedule); >= 1 proves C2 reachable on it."""
+
+
+@dataclass(frozen=True)
+class _Instance:
+    """What every MILP of one trajectory shares: rates, duration grid, slot energies and demands."""
+
+    rates: np.ndarray
+    """``[K, N]`` Mbit/s."""
+    grid: np.ndarray
+    """``[N, G]`` durations from t_kin[n] to t_max, seconds."""
+    energy: np.ndarray
+    """``[N, G]`` the fleet's slot energy at those durations, J."""
+    demand_mbit: np.ndarray
+    """``[K]`` (1 + margin) D_k, Mbit."""
+    energy_scale_j: float
+    """The greedy plan's energy, J (the objective's scale)."""
+
+    @property
+    def t_max(self) -> float:
+        return float(self.grid[0, -1])
 
 
 def schedule_milp(scenario: Scenario, model: SystemModel, greedy: Played, options: ScheduleOptions,
                   solver: str) -> Scheduled:
-    """Re-schedule ``greedy``'s trajectory by the MILP of the module docstring; the best played plan wins."""
+    """Re-schedule ``greedy``'s trajectory by the two stages of the module docstring; the best played plan wins."""
     plan = greedy.plan
     u = scenario.uavs
     k, n = scenario.num_gts, plan.num_slots
     rates = link_state(model, continuous_from_plan(model, plan).positions_m[1:]).rates_bps.T / 1e6   # [K, N] Mbit/s
-    greedy_gts = scheduled_gt(torch.as_tensor(plan.votes), k).numpy()
-    candidates = strongest_pairs(rates, options.gts_per_slot, options.slots_per_gt)
-    candidates[greedy_gts, np.arange(n)] = True
-    kk, nn = np.nonzero(candidates)
     t_lo = np.minimum(kinematic_minimum_s(model, plan), u.slot_max_s)
     grid = t_lo[:, None] + (u.slot_max_s - t_lo)[:, None] * np.linspace(0.0, 1.0, options.energy_points)[None]
-    energy = slot_energy_curve_j(model, plan, grid)                                     # [N, G]
-    best, milps, stopped_by_time = greedy, 0, False
-    price = greedy.energy_per_bit_j * 1e6 if np.isfinite(greedy.energy_per_bit_j) else 0.0   # J/Mbit
-    began = time.perf_counter()
-    for _ in range(options.dinkelbach_rounds):
-        left = options.time_limit_s - (time.perf_counter() - began)
-        if left <= 0:
-            stopped_by_time = True
+    inst = _Instance(rates, grid, slot_energy_curve_j(model, plan, grid),
+                     greedy.demand_bits / 1e6 * (1 + options.demand_margin), max(greedy.energy_j, 1e-9))
+    greedy_gts = scheduled_gt(torch.as_tensor(plan.votes), k).numpy()
+    deadline = time.perf_counter() + options.time_limit_s
+
+    def replay(gts: np.ndarray, slot_s: np.ndarray) -> Played:
+        return play(scenario, ReplayPolicy(plan.cells, plan.levels, gts, slot_s), solver)
+
+    best, best_label, milps = greedy, "greedy", 0
+    share_gts, worst_share, hit_time = _max_worst_share(inst, greedy_gts, options, deadline)     # stage 1
+    milps += 1
+    warm: tuple[np.ndarray, np.ndarray] | None = None
+    if share_gts is not None:
+        share_slots = np.full(n, inst.t_max)
+        share = replay(share_gts, share_slots)
+        if share.rank() < best.rank():
+            best, best_label = share, "share"
+        if worst_share >= 1.0 and share.c2_met:
+            warm = (share_gts, share_slots)
+    hard = warm is not None
+    restricted = strongest_pairs(rates, options.gts_per_slot, options.slots_per_gt)
+    restricted[greedy_gts, np.arange(n)] = True
+    if share_gts is not None:
+        restricted[share_gts, np.arange(n)] = True
+    may_restrict = not restricted.all() or options.fix_integral_lp
+    price = best.energy_per_bit_j * 1e6 if np.isfinite(best.energy_per_bit_j) else 0.0     # J/Mbit
+    for _ in range(options.dinkelbach_rounds):                                             # stage 2
+        played = None
+        for speed_ups in ((True, False) if may_restrict else (False,)):
+            if time.perf_counter() >= deadline:
+                hit_time = True
+                break
+            pairs = restricted | (_pairs_of(warm[0], k) if warm is not None else False) if speed_ups else None
+            choice = _solve(inst, pairs, price, hard, warm, options, speed_ups and options.fix_integral_lp,
+                            deadline - time.perf_counter())
+            milps += 1
+            if choice is None:
+                continue                        # no schedule found: drop the speed-ups
+            gts, slot_s, hit = choice
+            hit_time = hit_time or hit
+            played = replay(gts, slot_s)
+            if played.rank() < best.rank():
+                best, best_label = played, "milp"
+            if played.c2_met or not hard:
+                break                           # else the speed-ups lost C2: the round again over every pair
+        if played is None:
             break
-        choice = _solve(rates, kk, nn, grid, energy, greedy, price, options, left)
-        milps += 1
-        if choice is None:
-            break
-        gts, slot_s, hit_time = choice
-        stopped_by_time = stopped_by_time or hit_time
-        played = play(scenario, ReplayPolicy(plan.cells, plan.levels, gts, slot_s), solver)
-        if played.rank() < best.rank():
-            best = played
         new_price = played.energy_per_bit_j * 1e6
-        if not played.c2_met or abs(new_price - price) <= options.tolerance * price:
-            break                               # C2 missed (a new price would not help), or Dinkelbach converged
+        if not (played.c2_met or not hard) or abs(new_price - price) <= options.tolerance * price:
+            break                               # C2 lost even over every pair, or Dinkelbach converged
+        if played.c2_met:
+            warm = (gts, slot_s)
         price = new_price
-    status = ("greedy" if best is greedy else "milp") + (" (time_limit)" if stopped_by_time else "")
-    return Scheduled(best, status, milps)
+    return Scheduled(best, best_label + (" (time_limit)" if hit_time else ""), milps, worst_share)
 
 
-def _solve(rates: np.ndarray, kk: np.ndarray, nn: np.ndarray, grid: np.ndarray, energy: np.ndarray, greedy: Played,
-           price: float, options: ScheduleOptions, time_limit_s: float) -> tuple[np.ndarray, np.ndarray, bool] | None:
-    """One MILP at Dinkelbach price ``price`` (J/Mbit); the schedule ``[N]`` and durations ``[N]``, and whether
-    HiGHS stopped on the safety net, or None when it found no solution."""
+def _pairs_of(gts: np.ndarray, k: int) -> np.ndarray:
+    """``[K, N]`` the pairs a schedule ``gts`` ``[N]`` uses."""
+    pairs = np.zeros((k, len(gts)), dtype=bool)
+    pairs[gts, np.arange(len(gts))] = True
+    return pairs
+
+
+def _max_worst_share(inst: _Instance, greedy_gts: np.ndarray, options: ScheduleOptions,
+                     deadline: float) -> tuple[np.ndarray | None, float, bool]:
+    """Stage 1 over every (GT, slot) pair: the schedule ``[N]`` of the largest worst share z, z, and whether the
+    safety net stopped HiGHS (None and nan when it found no schedule)."""
+    k, n = inst.rates.shape
+    nv = k * n + 1                                             # x [K, N] (k-major), z
+    iz = k * n
+    cols = np.arange(k * n)
+    gain = (inst.rates * inst.t_max / np.maximum(inst.demand_mbit, 1e-12)[:, None]).reshape(-1)   # share of D_k
+    one_gt = sps.csr_matrix((np.ones(k * n), (cols % n, cols)), shape=(n, nv))
+    share = sps.csr_matrix((np.concatenate([gain, -np.ones(k)]), (np.concatenate([cols // n, np.arange(k)]),
+                                                                   np.concatenate([cols, np.full(k, iz)]))),
+                           shape=(k, nv))
+    cost = np.zeros(nv)
+    cost[iz] = -1.0
+    initial = np.zeros(nv)
+    initial[greedy_gts * n + np.arange(n)] = 1.0
+    demanding = inst.demand_mbit > 0
+    initial[iz] = float((share @ initial)[demanding].min()) if demanding.any() else 0.0
+    upper = np.ones(nv)
+    upper[iz] = np.inf if demanding.any() else 0.0
+    x, hit = _highs(cost, sps.vstack([one_gt, share], format="csr"), np.concatenate([np.ones(n), np.zeros(k)]),
+                    np.concatenate([np.ones(n), np.full(k, np.inf)]), np.zeros(nv), upper,
+                    np.r_[np.ones(k * n), 0.0], options, deadline - time.perf_counter(), initial)
+    if x is None:
+        return None, float("nan"), hit
+    gts = x[:iz].reshape(k, n).argmax(axis=0)
+    return gts, float((share @ np.r_[_pairs_of(gts, k).reshape(-1), 0.0])[demanding].min(initial=np.inf)), hit
+
+
+def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
+           warm: tuple[np.ndarray, np.ndarray] | None, options: ScheduleOptions, fix_integral_lp: bool,
+           time_limit_s: float) -> tuple[np.ndarray, np.ndarray, bool] | None:
+    """One stage-2 MILP at Dinkelbach price ``price`` (J/Mbit) over the ``pairs`` ``[K, N]`` (None: all): the
+    schedule ``[N]`` and durations ``[N]``, and whether HiGHS stopped on the safety net, or None when it found no
+    solution. ``hard``: every demand a constraint (sigma = 0); ``warm``: a schedule and durations to start from."""
+    rates, grid, energy = inst.rates, inst.grid, inst.energy
     k, n = rates.shape
+    kk, nn = np.nonzero(pairs if pairs is not None else np.ones((k, n), dtype=bool))
     c, g = len(kk), grid.shape[1]
-    t_max = float(grid[0, -1])
+    t_max = inst.t_max
     ix, iy, it, ie, isg, one = 0, c, 2 * c, 2 * c + n, 2 * c + 2 * n, 2 * c + 2 * n + k
     nv = one + 1
     r = rates[kk, nn]
-    scale = max(greedy.energy_j, 1e-9)
-    total_demand = float(greedy.demand_bits.sum()) / 1e6 or 1.0
     cost = np.zeros(nv)
-    cost[iy:iy + c] = -price * r / scale
-    cost[ie:ie + n] = 1.0 / scale
-    cost[isg:one] = SHORTFALL_WEIGHT / total_demand
+    cost[iy:iy + c] = -price * r / inst.energy_scale_j
+    cost[ie:ie + n] = 1.0 / inst.energy_scale_j
+    cost[isg:one] = SHORTFALL_WEIGHT / (k * np.maximum(inst.demand_mbit, 1e-12))
     cost[one] = 1.0         # a constant 1 (the variable is fixed): the Dinkelbach value is near 0, so HiGHS's
     #                         relative gap is taken against 1, i.e. against the greedy plan's energy
     cols = np.arange(c)
@@ -238,7 +343,7 @@ def _solve(rates: np.ndarray, kk: np.ndarray, nn: np.ndarray, grid: np.ndarray, 
         np.concatenate([iy + cols, it + slots]), n, np.zeros(n), np.zeros(n))                  # t = sum y
     gts = np.arange(k)
     add(np.concatenate([r, np.ones(k)]), np.concatenate([kk, gts]), np.concatenate([iy + cols, isg + gts]), k,
-        greedy.demand_bits / 1e6 * (1 + options.demand_margin), np.full(k, np.inf))           # demands
+        inst.demand_mbit, np.full(k, np.inf))                                                  # demands
     slope = np.diff(energy, axis=1) / np.maximum(np.diff(grid, axis=1), 1e-12)                 # [N, G-1] secants
     intercept = energy[:, :-1] - slope * grid[:, :-1]
     line_rows = np.arange(n * (g - 1))
@@ -247,31 +352,78 @@ def _solve(rates: np.ndarray, kk: np.ndarray, nn: np.ndarray, grid: np.ndarray, 
         np.concatenate([ie + line_slot, it + line_slot]), n * (g - 1), intercept.reshape(-1),
         np.full(n * (g - 1), np.inf))                                                          # e >= secant
     lower = np.concatenate([np.zeros(2 * c), grid[:, 0], np.full(n, -np.inf), np.zeros(k), [1.0]])
-    upper = np.concatenate([np.ones(c), np.full(c, t_max), np.full(n, t_max), np.full(n, np.inf), np.full(k, np.inf),
-                            [1.0]])
-    matrix = so.LinearConstraint(sps.vstack(rows, format="csr"), np.concatenate(lo), np.concatenate(hi))
-    if options.fix_integral_lp:
+    upper = np.concatenate([np.ones(c), np.full(c, t_max), np.full(n, t_max), np.full(n, np.inf),
+                            np.zeros(k) if hard else np.full(k, np.inf), [1.0]])
+    matrix = sps.vstack(rows, format="csr")
+    row_lo, row_hi = np.concatenate(lo), np.concatenate(hi)
+    initial = None
+    if warm is not None:
+        w_gts, w_slot = warm
+        chosen = kk == w_gts[nn]
+        if chosen.sum() == n:               # the warm schedule uses only candidate pairs
+            initial = np.zeros(nv)
+            initial[ix:ix + c] = chosen
+            initial[iy:iy + c] = chosen * w_slot[nn]
+            initial[it:it + n] = w_slot
+            initial[ie:ie + n] = (intercept + slope * w_slot[:, None]).max(axis=1)
+            initial[isg:one] = np.maximum(inst.demand_mbit - np.bincount(kk, r * initial[iy:iy + c], k), 0.0)
+            initial[one] = 1.0
+    if fix_integral_lp:
         # the LP relaxation couples the slots only through the K demand rows, so at a vertex most slots'
         # x are already 0/1: fix those, and branch on the others
-        relaxed = so.milp(cost, constraints=matrix, bounds=so.Bounds(lower, upper),
-                          options={"time_limit": time_limit_s, "presolve": True})
-        if relaxed.x is not None:
-            x_lp = relaxed.x[ix:ix + c]
+        relaxed, _ = _highs(cost, matrix, row_lo, row_hi, lower, upper, None, options, time_limit_s, None)
+        if relaxed is not None:
+            x_lp = relaxed[ix:ix + c]
             fractional_slots = np.unique(nn[np.abs(x_lp - np.round(x_lp)) > 1e-6])
             fixed = ~np.isin(nn, fractional_slots)
             lower[ix:ix + c] = np.where(fixed, np.round(x_lp), 0.0)
             upper[ix:ix + c] = np.where(fixed, np.round(x_lp), 1.0)
     integrality = np.zeros(nv)
     integrality[ix:ix + c] = 1
-    result = so.milp(cost, constraints=matrix, integrality=integrality, bounds=so.Bounds(lower, upper),
-                     options={"node_limit": options.node_limit, "mip_rel_gap": options.mip_rel_gap,
-                              "time_limit": time_limit_s, "presolve": True})
-    if result.x is None:
+    x_all, hit = _highs(cost, matrix, row_lo, row_hi, lower, upper, integrality, options, time_limit_s, initial)
+    if x_all is None:
         return None
-    x = result.x[ix:ix + c]
+    x = x_all[ix:ix + c]
     order = np.lexsort((-x, nn))                # per slot, the candidate of largest x (x is 0/1 up to 1e-6)
     first = order[np.r_[True, nn[order][1:] != nn[order][:-1]]]
     gts_out = np.zeros(n, dtype=np.int64)
     gts_out[nn[first]] = kk[first]
-    slot_s = np.clip(result.x[it:it + n], grid[:, 0], t_max)
-    return gts_out, slot_s, "time limit" in str(result.message).lower()
+    slot_s = np.clip(x_all[it:it + n], grid[:, 0], t_max)
+    return gts_out, slot_s, hit
+
+
+def _highs(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.ndarray, row_hi: np.ndarray, lower: np.ndarray,
+           upper: np.ndarray, integrality: np.ndarray | None, options: ScheduleOptions, time_limit_s: float,
+           initial: np.ndarray | None) -> tuple[np.ndarray | None, bool]:
+    """min cost x s.t. row_lo <= matrix x <= row_hi, lower <= x <= upper (x_i integer where ``integrality`` is 1;
+    None: the LP relaxation) by HiGHS, from the feasible point ``initial`` if given: (x or None when no solution
+    was found, whether the time limit stopped it)."""
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("time_limit", max(float(time_limit_s), 1e-3))
+    h.setOptionValue("presolve", "on")
+    if integrality is not None:
+        h.setOptionValue("mip_max_nodes", int(options.node_limit))
+        h.setOptionValue("mip_rel_gap", float(options.mip_rel_gap))
+    a = matrix.tocsc()
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = a.shape[1], a.shape[0]
+    lp.col_cost_, lp.col_lower_, lp.col_upper_ = cost, lower, upper
+    lp.row_lower_, lp.row_upper_ = row_lo, row_hi
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.start_, lp.a_matrix_.index_, lp.a_matrix_.value_ = a.indptr, a.indices, a.data
+    if integrality is not None:
+        lp.integrality_ = [highspy.HighsVarType.kInteger if i else highspy.HighsVarType.kContinuous
+                           for i in integrality]
+    h.passModel(lp)
+    if initial is not None:
+        solution = highspy.HighsSolution()
+        solution.col_value = list(initial)
+        solution.value_valid = True
+        h.setSolution(solution)
+    h.run()
+    status = h.getModelStatus()
+    hit = status == highspy.HighsModelStatus.kTimeLimit
+    if h.getInfo().primal_solution_status != 2:          # 2: a feasible solution
+        return None, hit
+    return np.asarray(h.getSolution().col_value), hit

@@ -11,6 +11,7 @@ import torch
 
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
+from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.solver import load_solver
 from sagin_bench.system import SystemModel
 from solvers.heuristics import HoverSolver, PatrolSolver
@@ -182,9 +183,48 @@ def test_the_schedule_milp_meets_demands_that_round_robin_misses() -> None:
     assert not greedy.c2_met, "round robin must miss a demand here"
     done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
     ev = evaluate(sc, done.played.plan)
-    assert done.status.startswith("milp") and ev.feasible and ev.c2_satisfied_fraction == 1
+    assert done.status.split()[0] in ("milp", "share") and ev.feasible and ev.c2_satisfied_fraction == 1
     np.testing.assert_array_equal(done.played.plan.cells, greedy.plan.cells)        # the trajectory is kept
     np.testing.assert_allclose(ev.bits_per_gt, done.played.bits_per_gt, rtol=1e-9)
+
+
+def test_the_feasibility_first_schedule_meets_demands_the_restricted_milp_cannot() -> None:
+    """Hovering, GT 1's rate is below GT 0's in every slot, so a schedule restricted to each slot's best GT and
+    each GT's best slot (plus round robin's pairs) can give GT 1 at most 6 of the 10 slots; its demand takes 6.5.
+    Stage 1 over every pair reaches it (worst share >= 1), and stage 2 keeps every demand met."""
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    hover = play(sc, HoverSolver(), "hover")
+    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps      # [N, K]
+    assert (rates[:, 1] < rates[:, 0]).all()
+    t = sc.uavs.slot_max_s
+    demands = [2 * t * float(rates[:, 0].min()), 6.5 * t * float(rates[:, 1].min())]
+    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
+    greedy = play(sc, HoverSolver(), "hover")
+    restricted = ScheduleOptions(gts_per_slot=1, slots_per_gt=1)
+    done = schedule_milp(sc, model, greedy, restricted, "hover")
+    ev = evaluate(sc, done.played.plan)
+    assert ev.feasible and ev.c2_satisfied_fraction == 1, done.status
+    assert done.worst_share >= 1.0
+    assert (scheduled_gt(torch.as_tensor(done.played.plan.votes), 2).numpy() == 1).sum() >= 7
+
+
+def test_stage_one_proves_a_trajectory_cannot_meet_the_demands_and_the_shortfall_is_ranked() -> None:
+    """Demands of 6 and 6 slots in 10: no schedule meets both (worst share < 1), and the plan kept is the one of
+    least mean relative shortfall that the ranking's key prefers, never worse than round robin."""
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    hover = play(sc, HoverSolver(), "hover")
+    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps
+    t = sc.uavs.slot_max_s
+    demands = [6 * t * float(rates[:, 0].max()), 6 * t * float(rates[:, 1].max())]
+    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
+    greedy = play(sc, HoverSolver(), "hover")
+    done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
+    assert done.worst_share < 1.0 and not done.played.c2_met
+    assert done.played.rank() <= greedy.rank()
+    shortfall = np.maximum(np.asarray(demands) - done.played.bits_per_gt, 0) / np.asarray(demands)
+    assert shortfall.mean() == pytest.approx(1 - 10 / 12, rel=2e-2)     # 10 slots of the 12 wanted, all at t_max
 
 
 def test_visiting_order_is_the_shortest_path_on_a_line_and_runs_go_to_the_nearest_uav() -> None:
