@@ -24,7 +24,7 @@ import scipy.optimize as so
 import scipy.sparse as sps
 import torch
 
-from .physics.blockage import los_probability
+from .physics.blockage import elevation_deg, los_probability
 from .physics.energy import propulsion_power_w
 from .scenario import Scenario
 
@@ -74,23 +74,38 @@ def slot_energy_minorant(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     least energy J t P(V, W) a slot of duration t in [t_min, t_max] can cost the fleet.
 
     In a slot every UAV moves one cell or none (M3), so V = l_s / t or 0 (and 0 if l_s / t > V_max^h, C3), and
-    W only adds (M6). f(t) = J t min(P(0, 0), P(l_s / t, 0)) is sampled at ``DURATION_POINTS`` durations; with
-    L >= |f'| (``_duration_slope``), every sample lowered by L h / 2 (h the spacing) lies below f between its
-    neighbours, so the lower convex hull of the lowered samples is below f on [t_min, t_max]. The line
-    J P_min t (the speed-free bound) is added: it is below f too.
+    W only adds (M6): f(t) = J t P(0, 0) on [t_min, t*) and J t min(P(0, 0), P(l_s / t, 0)) on [t*, t_max],
+    t* = l_s / V_max^h. f jumps down at t* (where a move becomes allowed), so it is not Lipschitz; each piece is,
+    with constant L (``_duration_slope``). Each piece is sampled at ``DURATION_POINTS`` durations, its closed
+    ends included (piece 1 at t* by its left limit J t* P(0, 0)), and every sample lowered by L h / 2 (h that
+    piece's spacing). On a segment [t_i, t_i+1] of one piece, the chord of the lowered samples is at most f:
+    f(t) >= f(t_i) - L (t - t_i) and f(t) >= f(t_i+1) - L (t_i+1 - t), and their chord weights give
+    f(t) >= chord(t) + L h / 2 - 2 L (t - t_i)(t_i+1 - t) / h >= chord(t). At t* the smaller of the two lowered
+    samples is kept (the other lies above it). The lower convex hull of the samples is below every such chord,
+    hence below f on [t_min, t_max]. The line J P_min t (the speed-free bound) is added: it is below f too.
     """
     u, g, j = scenario.uavs, scenario.grid, scenario.num_uavs
     rotor = u.rotor.params()
-    t = np.linspace(u.slot_min_s, u.slot_max_s, DURATION_POINTS)
-    speed = g.cell_m / t
-    moving = propulsion_power_w(torch.as_tensor(np.minimum(speed, u.vmax_h_mps)), torch.zeros(len(t),
-                                dtype=torch.float64), rotor).numpy()
     hover = float(propulsion_power_w(torch.zeros(1, dtype=torch.float64), torch.zeros(1, dtype=torch.float64),
                                      rotor)[0])
-    power = np.where(speed <= u.vmax_h_mps, np.minimum(moving, hover), hover)
-    f = j * t * power
-    spacing = float(t[1] - t[0]) if len(t) > 1 else 0.0
-    lowered = f - _duration_slope(scenario) * spacing / 2
+    slope = _duration_slope(scenario)
+    t_star = g.cell_m / u.vmax_h_mps
+    times: list[np.ndarray] = []
+    values: list[np.ndarray] = []
+    if t_star > u.slot_min_s:                                   # piece 1: no move fits, hover
+        t = np.linspace(u.slot_min_s, min(t_star, u.slot_max_s), DURATION_POINTS)
+        times.append(t)
+        values.append(j * t * hover - slope * _spacing(t) / 2)
+    if t_star <= u.slot_max_s:                                  # piece 2: hover or move one cell
+        t = np.linspace(max(t_star, u.slot_min_s), u.slot_max_s, DURATION_POINTS)
+        moving = propulsion_power_w(torch.as_tensor(np.minimum(g.cell_m / t, u.vmax_h_mps)),
+                                    torch.zeros(len(t), dtype=torch.float64), rotor).numpy()
+        times.append(t)
+        values.append(j * t * np.minimum(moving, hover) - slope * _spacing(t) / 2)
+    t_all, v_all = np.concatenate(times), np.concatenate(values)
+    order = np.lexsort((v_all, t_all))                          # by duration, then value
+    first = np.r_[True, np.diff(t_all[order]) > 0]               # one sample per duration: the smaller at t*
+    t, lowered = t_all[order][first], v_all[order][first]
     hull = _lower_hull(t, lowered)
     a = lowered[hull[:-1]] - (lowered[hull[1:]] - lowered[hull[:-1]]) / (t[hull[1:]] - t[hull[:-1]]) * t[hull[:-1]]
     b = (lowered[hull[1:]] - lowered[hull[:-1]]) / (t[hull[1:]] - t[hull[:-1]])
@@ -100,6 +115,11 @@ def slot_energy_minorant(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     a, b = a[keep], b[keep]                  # some edges' lines: their maximum is still below the hull
     p_min = min_propulsion_power_w(scenario)
     return np.append(a, 0.0), np.append(b, j * p_min)
+
+
+def _spacing(t: np.ndarray) -> float:
+    """The spacing of the uniform samples ``t`` (0 for a single one)."""
+    return float(t[1] - t[0]) if len(t) > 1 else 0.0
 
 
 def _duration_slope(scenario: Scenario) -> float:
@@ -124,20 +144,20 @@ def _lower_hull(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.asarray(hull)
 
 
-def least_distance_m(scenario: Scenario, points_m: np.ndarray) -> np.ndarray:
-    """``[N, J, P]`` a lower bound on the distance from each point (``[P, 3]``, metres) to UAV j's antenna at the
-    end of slot n (n = 1..N).
+def reachable_geometry_m(scenario: Scenario, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower bounds on where UAV j's antenna can be at the end of slot n (n = 1..N), seen from each point
+    (``[P, 3]``, metres): (``[N, J, P]`` least horizontal distance, ``[N, J]`` lowest and highest centre height).
 
     After n moves UAV j's centre lies within the L1 diamond of radius n cells around its start cell, on the
     grid, and within n levels of its start level, in range (M1..M3); the antenna adds one of the MA offsets
-    (M8). The horizontal distance to that region is at least the larger of the distances to the grid-clipped
-    box and to the diamond (a square after a 45-degree rotation; both contain it), and the vertical gap adds
-    in quadrature. The least over the Q offsets is taken.
+    (M8) and is at the centre's height. The horizontal distance to that region is at least the larger of the
+    distances to the grid-clipped box and to the diamond (a square after a 45-degree rotation; both contain it);
+    the least over the Q offsets is taken.
     """
     g, u, n_slots = scenario.grid, scenario.uavs, scenario.num_slots
     n = np.arange(1, n_slots + 1, dtype=np.float64)[:, None, None, None]                 # [N, 1, 1, 1]
     start = np.asarray(u.start_cells, dtype=np.float64)[None, :, None, None, :]          # [1, J, 1, 1, 2]
-    level = np.asarray(u.start_levels, dtype=np.float64)[None, :, None, None]            # [1, J, 1, 1]
+    level = np.asarray(u.start_levels, dtype=np.float64)[None, :]                        # [1, J]
     offsets = np.asarray(scenario.antenna.offsets_m, dtype=np.float64)                   # [Q, 2]
     pts = np.asarray(points_m, dtype=np.float64)
     rel = (pts[None, :, :2] - offsets[:, None, :]) / g.cell_m                            # [Q, P, 2] in cells
@@ -149,29 +169,46 @@ def least_distance_m(scenario: Scenario, points_m: np.ndarray) -> np.ndarray:
     a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
     half = n / math.sqrt(2)
     diamond = np.hypot(np.maximum(np.abs(a) - half, 0.0), np.maximum(np.abs(b) - half, 0.0))
-    horizontal = np.maximum(np.hypot(box_x, box_y), diamond) * g.cell_m                  # [N, J, Q, P]
-    z_lo = np.maximum(level - n, g.level_min) * g.level_m
-    z_hi = np.minimum(level + n, g.level_max) * g.level_m
-    z = pts[None, None, None, :, 2]
-    dz = np.maximum(np.maximum(z_lo - z, z - z_hi), 0.0)
-    return np.hypot(horizontal, dz).min(axis=2)
+    horizontal = (np.maximum(np.hypot(box_x, box_y), diamond) * g.cell_m).min(axis=2)    # [N, J, P]
+    slots = n[:, :, 0, 0]                                                                # [N, 1]
+    z_lo = np.maximum(level - slots, g.level_min) * g.level_m
+    z_hi = np.minimum(level + slots, g.level_max) * g.level_m
+    return horizontal, z_lo, z_hi
+
+
+def least_distance_m(scenario: Scenario, points_m: np.ndarray) -> np.ndarray:
+    """``[N, J, P]`` a lower bound on the distance from each point (``[P, 3]``, metres) to UAV j's antenna at the
+    end of slot n (n = 1..N): the least horizontal distance (``reachable_geometry_m``) and the least vertical gap
+    to the reachable heights, in quadrature (the vertical gap does not depend on the MA offset)."""
+    horizontal, z_lo, z_hi = reachable_geometry_m(scenario, points_m)
+    z = np.asarray(points_m, dtype=np.float64)[None, None, :, 2]
+    dz = np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0)
+    return np.hypot(horizontal, dz)
 
 
 def max_rates_bps(scenario: Scenario) -> np.ndarray:
     """``[K, N]`` rbar_k[n] >= the rate (M15) GT k can get at the end of slot n from any reachable fleet position.
 
-    M14's per-UAV term (1 - p) xi / d^2 + p |h|^2 is linear in p, with 1 - p = P_LoS <= P_LoS(90 deg) (M9 grows
-    with elevation), so it is at most max(P_LoS(90) D + (1 - P_LoS(90)) C, C) with D = xi / d_min^2 at the least
-    antenna-GT distance and C = (a_RIS M xi / (d_ur,min d_rg))^2 (|theta_bar| <= 1, M12, M13) at the least
-    antenna-RIS distance, both over the positions reachable by slot n (``least_distance_m``).
+    M14's per-UAV term (1 - p) xi / d^2 + p |h|^2 is linear in p, with 1 - p = P_LoS(theta) (M9), so it is at
+    most max(P D + (1 - P) C, C) for any P >= P_LoS, D >= xi / d^2 and C >= |h|^2. P: M9 grows with the
+    elevation theta = atan2(H, rho), which grows with the antenna height H and falls with the horizontal
+    distance rho, so P = P_LoS(atan2(H_max, rho_min)) with the highest reachable height and the least reachable
+    horizontal distance by slot n (``reachable_geometry_m``; the steepest elevation the UAV can reach then).
+    D = xi / d_min^2 at the least antenna-GT distance and C = (a_RIS M xi / (d_ur,min d_rg))^2 (|theta_bar| <= 1,
+    M12, M13) at the least antenna-RIS distance, over the same reachable positions (``least_distance_m``).
     """
     sc, radio, ris = scenario, scenario.radio, scenario.ris
     r_pos = np.asarray(ris.position_m, dtype=np.float64)
     gts = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
-    d = least_distance_m(sc, np.concatenate([gts, r_pos[None]]))                        # [N, J, K + 1]
+    points = np.concatenate([gts, r_pos[None]])
+    horizontal, z_lo, z_hi = reachable_geometry_m(sc, points)
+    z = points[None, None, :, 2]
+    d = np.hypot(horizontal, np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N, J, K+1]
     d_gt, d_ur = d[..., :-1], d[..., -1:]
     d_rg = np.linalg.norm(gts - r_pos, axis=1)                                           # [K]
-    p_los_max = float(los_probability(torch.tensor(90.0, dtype=torch.float64), radio.los_a, radio.los_b))
+    steepest = elevation_deg(torch.as_tensor(np.broadcast_to(z_hi[..., None], horizontal[..., :-1].shape).copy()),
+                             torch.as_tensor(horizontal[..., :-1]))                     # [N, J, K] degrees
+    p_los_max = los_probability(steepest, radio.los_a, radio.los_b).numpy()
     with np.errstate(divide="ignore"):
         direct = radio.xi / d_gt ** 2
         coherent = (ris.amplitude * sc.num_ris_elements * radio.xi / (d_ur * d_rg)) ** 2

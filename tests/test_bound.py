@@ -1,8 +1,10 @@
 """The certified lower bounds on energy per bit are never beaten, by random feasible plans or by any solver."""
 
 import math
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -61,11 +63,17 @@ def test_rate_bound_by_hand_on_a_tiny_scenario() -> None:
     assert p10 / rate * (1 - 1e-3) < b.energy_per_bit_j <= p10 / rate
 
 
-def test_slot_energy_minorant_is_below_the_least_slot_energy_and_close_to_it() -> None:
-    sc = load_scenario("paper")
+@pytest.mark.parametrize("family", ["paper", "sparse_wide"])
+def test_slot_energy_minorant_is_below_the_least_slot_energy_and_close_to_it(family: str) -> None:
+    """On ``paper`` a move fits every slot (t* = l_s / V_max = t_min); on ``sparse_wide`` t* = 2 s lies inside
+    [1, 3] s, where the least slot energy jumps down (hovering gives way to a move): sampled on both sides too."""
+    sc = load_scenario(family)
     a, b = slot_energy_minorant(sc)
     u = sc.uavs
+    t_star = sc.grid.cell_m / u.vmax_h_mps
     t = np.linspace(u.slot_min_s, u.slot_max_s, 10_007)
+    t = np.sort(np.concatenate([t, np.clip(t_star + np.array([-1e-9, -1e-6, 0.0, 1e-9, 1e-6]), u.slot_min_s,
+                                                            u.slot_max_s)]))
     rotor = u.rotor.params()
     zero = torch.zeros(len(t), dtype=torch.float64)
     moving = propulsion_power_w(torch.as_tensor(sc.grid.cell_m / t), zero, rotor).numpy()
@@ -73,7 +81,33 @@ def test_slot_energy_minorant_is_below_the_least_slot_energy_and_close_to_it() -
     least = sc.num_uavs * t * np.where(sc.grid.cell_m / t <= u.vmax_h_mps, np.minimum(moving, hover), hover)
     psi = (a[:, None] + b[:, None] * t[None]).max(axis=0)
     assert np.all(psi <= least)
-    assert np.all(psi >= least * 0.99)
+    moving = t >= t_star              # before t*, no convex minorant can follow the jump: close after it only
+    assert np.all(psi[moving] >= least[moving] * 0.99)
+
+
+def test_rate_bound_takes_the_steepest_reachable_elevation() -> None:
+    """The GT 50 m east of the UAV's start, at 100 m (one level): after n moves the antenna is at least 50 - 10 n m
+    away horizontally, so slot n's LoS probability is M9's at atan2(100, 50 - 10 n), not at 90 degrees."""
+    sc = tiny_scenario(slots=3, ris={"amplitude": 0.0}, gts={"positions_m": [[50.0, 0.0]], "demand_bits": [1.0]},
+                       uavs={"count": 1, "start_cells": [[0, 0]], "start_levels": [50]},
+                       grid={"level_min": 50, "level_max": 50})
+    rates = max_rates_bps(sc)[0]
+    for n in (1, 2, 3):
+        rho = 50.0 - 10.0 * n
+        p_los = 1 / (1 + 9.61 * math.exp(-0.16 * (math.degrees(math.atan2(100.0, rho)) - 9.61)))
+        rate = 2e6 * math.log2(1 + p_los * 10**0.3 / (rho**2 + 100.0**2) * 0.5 / (2e6 * 10**-19.9))
+        assert rates[n - 1] == pytest.approx(rate, rel=1e-12)
+
+
+def test_no_committed_c2_feasible_record_is_below_the_bound() -> None:
+    """Every C2-feasible plan the committed records scored (results/records.parquet) costs at least the bound."""
+    records = pd.read_parquet(Path(__file__).parents[1] / "results" / "records.parquet")
+    met = records[(records["status"] == "ok") & records["feasible"] & (records["c2_satisfied_fraction"] == 1.0)]
+    assert len(met) > 0
+    for (family, instance), rows in met.groupby(["family", "instance"]):
+        bound = energy_per_bit_bound(load_scenario(family, int(instance))).energy_per_bit_j
+        cheapest = rows["energy_per_bit_j"].min()
+        assert cheapest >= bound, (family, instance, cheapest, bound)
 
 
 def _with_demands(sc: Scenario, demands: np.ndarray) -> Scenario:
