@@ -38,6 +38,7 @@ from .results import (  # noqa: E402
     record_commits,
     short_commit,
 )
+from .satisfiability import satisfiability_line  # noqa: E402
 from .scenario import family_names, load_scenario  # noqa: E402
 from .solver import SOLVER_FAMILIES  # noqa: E402
 
@@ -533,6 +534,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
                 f"{rows['instance'].nunique()} instances × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n",
                 verdict(agg, family).removeprefix("- ") + "\n",
+                satisfiability_line(rows),
                 RULE + "\n", COLUMNS + "\n",
                 results_table(fam, with_family=False), commit_line(rows)]
         text += [note for note in (not_available(fam),) if note]

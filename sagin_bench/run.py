@@ -37,7 +37,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from . import __version__
-from .bound import energy_per_bit_bound
+from .bound import EnergyPerBitBound, energy_per_bit_bound
 from .errors import MAX_CLI_INT, ArgumentParser, InputError, cli_entry, cli_int, parse_cli_int
 from .evaluate import evaluate
 from .plan import save_plan
@@ -51,7 +51,7 @@ from .results import (
     short_commit,
     trace_of,
 )
-from .scenario import family_names, load_scenario
+from .scenario import Scenario, family_names, load_scenario
 from .solver import BUDGETS, available_solvers, load_solver, solver_family
 
 REPO = Path(__file__).resolve().parent.parent
@@ -112,9 +112,24 @@ def failed_outcome(job: Job, config: str, commit: str, error: str, wall_time_s: 
     return {"record": record, "trace": None, "plan": None}
 
 
+_BOUNDS: dict[str, EnergyPerBitBound] = {}
+"""This process's certified bounds by instance (its scenario's JSON): one LP per instance, not per job."""
+
+
+def instance_bound(scenario: Scenario) -> EnergyPerBitBound:
+    """``energy_per_bit_bound(scenario)``, computed once per instance in this process."""
+    key = scenario.model_dump_json()
+    if key not in _BOUNDS:
+        _BOUNDS[key] = energy_per_bit_bound(scenario)
+    return _BOUNDS[key]
+
+
 def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
     """Solve, score and describe one job. Never raises for a solver's failure: anything the solver or the
     scoring throws (even ``SystemExit``) becomes a failed record; only ``KeyboardInterrupt`` propagates."""
+    import torch
+
+    torch.set_num_threads(1)    # one torch thread per job in every executor (the Ray and local workers alike)
     scenario = load_scenario(job.source or job.family, job.instance)
     config = config_hash(scenario, job.solver, job.budget)
     start = time.perf_counter()
@@ -129,11 +144,13 @@ def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
         raise
     except BaseException as err:  # noqa: BLE001 - a solver's failure is the record, not the sweep's end
         return failed_outcome(job, config, commit, f"{type(err).__name__}: {err}", time.perf_counter() - start)
-    bound = energy_per_bit_bound(scenario).energy_per_bit_j
+    bounds = instance_bound(scenario)
+    bound = bounds.energy_per_bit_j
     epb = ev.energy_per_bit_j
     record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
               "information": solver.information, "solver_family": solver_family(solver), "status": "ok", "error": "",
               "epb_lower_bound_j": bound, "optimality_gap": math.nan if epb is None else epb / bound,
+              "bound_demands_meetable": bounds.demands_meetable,
               "wall_time_s": time.perf_counter() - start, "solver_wall_time_s": result.info.wall_time_s,
               "solver_status": result.info.status,
               "iterations": result.info.iterations, "notes": result.info.notes,
@@ -230,7 +247,7 @@ def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
               timeout_s: float) -> Iterator[tuple[Job, dict[str, Any]]]:
     """Run ``jobs`` on ``workers`` processes, yielding (job, outcome) as each finishes. A job past ``timeout_s``
     (0: no limit) or whose worker dies becomes a failed record; its worker is replaced and the sweep goes on."""
-    threads = 1 if workers > 1 else 0
+    threads = 1                 # one torch thread per job at every --jobs (torch's default oversubscribes a core)
     ctx = multiprocessing.get_context("spawn")
     queue = collections.deque(jobs)
     pool: list[_Worker] = []

@@ -29,8 +29,9 @@ whose Dinkelbach value is near 0).
 
 Speed-ups, dropped whenever they lose C2: stage 2 first restricts x_k[n] to each slot's best-rate GTs, each
 GT's best-rate slots and the warm start's and the greedy schedule's pairs, and (``fix_integral_lp``) fixes the
-x the LP relaxation already makes 0/1; if that MILP finds no schedule, or its schedule misses a demand, the
-round is solved again over every pair without fixing. Each schedule is played through the environment
+x the LP relaxation already makes 0/1 in the slots where it keeps the warm schedule's GT (so the warm schedule
+stays feasible and HiGHS returns it or better); if that MILP finds no schedule, or its schedule misses a demand,
+the round is solved again over every pair without fixing. Each schedule is played through the environment
 (``ReplayPolicy``), which measures what the evaluator will score; the best played plan under the ranking's
 key (``Played.rank``: C2 met, then the mean relative shortfall, then energy per bit), the greedy one included,
 is kept. lambda is then the played plan's energy per bit.
@@ -374,8 +375,10 @@ def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
         relaxed, _ = _highs(cost, matrix, row_lo, row_hi, lower, upper, None, options, time_limit_s, None)
         if relaxed is not None:
             x_lp = relaxed[ix:ix + c]
-            fractional_slots = np.unique(nn[np.abs(x_lp - np.round(x_lp)) > 1e-6])
-            fixed = ~np.isin(nn, fractional_slots)
+            free_slots = nn[np.abs(x_lp - np.round(x_lp)) > 1e-6]
+            if initial is not None:         # and the slots where the LP leaves the warm schedule: it stays feasible
+                free_slots = np.r_[free_slots, nn[(np.round(x_lp) == 1) & (initial[ix:ix + c] == 0)]]
+            fixed = ~np.isin(nn, free_slots)
             lower[ix:ix + c] = np.where(fixed, np.round(x_lp), 0.0)
             upper[ix:ix + c] = np.where(fixed, np.round(x_lp), 1.0)
     integrality = np.zeros(nv)
