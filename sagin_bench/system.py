@@ -12,9 +12,8 @@ from dataclasses import dataclass
 import torch
 
 from .physics.antenna import antenna_positions_m
-from .physics.blockage import elevation_deg, los_probability
+from .physics.blockage import direct_link_geometry
 from .physics.energy import RotorParams
-from .physics.geometry import norm
 from .physics.kinematics import uav_positions_m
 from .physics.link import gt_gain, rate_bps
 from .physics.ris import ArrayLink, Reflection, RisGeometry, cascaded_amplitude, ris_link
@@ -99,11 +98,8 @@ class SystemModel:
         """
         sc = self.scenario
         radio = sc.radio
-        antenna = uavs.antenna_m
-        delta = antenna - self.gt_m[served_gt].unsqueeze(-2)
-        horizontal = norm(delta[..., :2])
-        distance = norm(delta)
-        p_los = los_probability(elevation_deg(antenna[..., 2], horizontal), radio.los_a, radio.los_b)  # M9
+        p_los, distance = direct_link_geometry(uavs.antenna_m, self.gt_m[served_gt].unsqueeze(-2), radio.los_a,
+                                               radio.los_b)                                            # M9
         h = cascaded_amplitude(self.g_rg.select(served_gt), reflection, uavs.g_ur, sc.ris.amplitude)  # M13
         return ServedLink(p_los, distance, h)
 

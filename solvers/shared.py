@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from sagin_bench.physics.blockage import elevation_deg, los_probability
+from sagin_bench.physics.blockage import direct_link_geometry, elevation_deg, los_probability
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.link import direct_gain
 from sagin_bench.physics.ris import Reflection, aligned_slopes_rad, wrap_phase_rad
@@ -61,12 +61,13 @@ def best_ma(model: SystemModel, centres_m: torch.Tensor, served: torch.Tensor) -
     ma = torch.arange(q).view(q, *([1] * len(batch))).expand(q, *batch)
     fleet = model.uav_links(centres_m.unsqueeze(0).expand(q, *centres_m.shape), ma)
     served_q = served.unsqueeze(0).expand(q, *served.shape)
-    slopes = aligned_slopes_rad(fleet.g_ur, model.g_rg.select(served_q.unsqueeze(-1)))
-    link = model.served_link(fleet, Reflection.from_slopes(slopes), served_q)
     sc = model.scenario
+    # only M9's geometry and the channels' moduli enter: no reflection and no cascade (M13) per offset
+    p_los, distance = direct_link_geometry(fleet.antenna_m, model.gt_m[served_q].unsqueeze(-2), sc.radio.los_a,
+                                           sc.radio.los_b)
     coherent = (sc.ris.amplitude * sc.num_ris_elements * fleet.g_ur.scale
                 * model.g_rg.scale[served_q].unsqueeze(-1)).square()
-    gain = direct_gain(link.p_los, link.distance_m, sc.radio.xi) + (1.0 - link.p_los) * coherent
+    gain = direct_gain(p_los, distance, sc.radio.xi) + (1.0 - p_los) * coherent
     return gain.argmax(dim=0)
 
 

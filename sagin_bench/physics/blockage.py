@@ -6,6 +6,8 @@ import math
 
 import torch
 
+from .geometry import norm
+
 
 def elevation_deg(height_m: torch.Tensor, horizontal_m: torch.Tensor) -> torch.Tensor:
     """M9: elevation angle of a UAV seen from a GT, in DEGREES.
@@ -36,3 +38,17 @@ def los_probability(elevation_deg_: torch.Tensor, a: float, b: float) -> torch.T
         ``[...]`` P_LoS in (0, 1).
     """
     return torch.sigmoid(b * (elevation_deg_ - a) - math.log(a))
+
+
+def direct_link_geometry(antenna_m: torch.Tensor, gt_m: torch.Tensor, a: float, b: float) -> tuple[torch.Tensor,
+                                                                                                  torch.Tensor]:
+    """M9 for antennas seen from GTs: (P_LoS, the antenna-GT distance in metres), each ``[...]``.
+
+    Args:
+        antenna_m: ``[..., 3]`` antenna positions (their height is above the flat ground).
+        gt_m: ``[..., 3]`` GT positions on the ground (broadcast against ``antenna_m``).
+        a, b: environment constants of ``los_probability``.
+    """
+    delta = antenna_m - gt_m
+    horizontal = norm(delta[..., :2])
+    return los_probability(elevation_deg(antenna_m[..., 2], horizontal), a, b), norm(delta)
