@@ -17,9 +17,16 @@ a local optimum of a restricted model (docs/oracle.md), neither a bound nor a sc
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
+import os
+import pickle
+import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -92,6 +99,79 @@ class Candidate:
     iterations: int
 
 
+@dataclass(frozen=True)
+class ScaStage:
+    """What ``sca_oracle`` computes and ``nlp_oracle`` starts from: every candidate so far and the best SCA one."""
+
+    candidates: tuple[Candidate, ...]
+    best: Candidate
+
+
+CACHE_ENV = "SAGIN_BENCH_ORACLE_CACHE"
+"""A folder (e.g. in the run's output folder) where the SCA stage is kept between jobs; unset: this process only."""
+
+
+def code_version() -> str:
+    """A hash of every source file the SCA stage runs (``sagin_bench`` and ``solvers``): a cached stage is
+    reused only by the same code."""
+    digest = hashlib.sha256()
+    for package in (Path(__file__).parent, Path(__file__).parents[1] / "sagin_bench"):
+        for source in sorted(package.rglob("*.py")):
+            digest.update(str(source.relative_to(package.parent)).encode())
+            digest.update(source.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+class ScaStageCache:
+    """The SCA stage by (instance, budget, code version): in memory, and in ``CACHE_ENV``'s folder if set (one
+    pickle per key, written to a temporary file and renamed, so a reader never sees half a file). A stage the
+    wall-time safety net stopped is not kept (it depends on the clock)."""
+
+    def __init__(self) -> None:
+        self._memory: dict[str, ScaStage] = {}
+        self._version = code_version()
+
+    def key(self, scenario: Scenario, budget: str) -> str:
+        text = f"{scenario.model_dump_json()}|{budget}|{ORACLE_BUDGETS[budget]!r}|{self._version}"
+        return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+    def _path(self, key: str) -> Path | None:
+        folder = os.environ.get(CACHE_ENV)
+        return Path(folder) / f"sca_stage_{key}.pkl" if folder else None
+
+    def load(self, scenario: Scenario, budget: str) -> ScaStage | None:
+        key = self.key(scenario, budget)
+        if key in self._memory:
+            return self._memory[key]
+        path = self._path(key)
+        if path is None or not path.is_file():
+            return None
+        with path.open("rb") as handle:
+            stage = pickle.load(handle)  # noqa: S301 - written by this code, keyed by its own hash
+        self._memory[key] = stage
+        return stage
+
+    def store(self, scenario: Scenario, budget: str, stage: ScaStage) -> None:
+        if any("time" in c.status.lower() for c in stage.candidates):
+            return
+        key = self.key(scenario, budget)
+        self._memory[key] = stage
+        path = self._path(key)
+        if path is None:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile("wb", dir=path.parent, prefix=path.name, suffix=".tmp",
+                                         delete=False) as handle:
+            pickle.dump(stage, handle)
+        os.replace(handle.name, path)
+
+
+@functools.cache
+def sca_stage_cache() -> ScaStageCache:
+    """This process's ``ScaStageCache``."""
+    return ScaStageCache()
+
+
 def sca_iterations(scenario: Scenario, limits: OracleBudget) -> tuple[int, int]:
     """(SCA subproblems per start in the screening, subproblems of the chosen start in all) on ``scenario``."""
     if limits.large_fleet_uavs is not None and scenario.num_uavs > limits.large_fleet_uavs:
@@ -126,6 +206,40 @@ class OracleSolver:
         def left_s() -> float:
             return limits.safety_time_s - (time.perf_counter() - began)
 
+        stage = sca_stage_cache().load(scenario, budget)
+        cached = stage is not None
+        if stage is None:
+            stage = self._sca_stage(scenario, model, limits, target, left_s)
+            sca_stage_cache().store(scenario, budget, stage)
+        candidates, best_sca = list(stage.candidates), stage.best
+        if self.polish_with_nlp:
+            iterations = nlp_iteration_cap(scenario, limits)
+            result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),
+                               min(limits.tolerance, 1e-6))
+            candidates.append(self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score,
+                                           result.status, result.iterations, limits, left_s(), None))
+        best = min(candidates, key=lambda c: c.played.rank())
+        stopped_by_time = left_s() <= 0 or any("time" in c.status.lower() for c in candidates)
+        relaxed = best.relaxed
+        extra: dict[str, float | int | str] = {
+            "relaxed_energy_per_bit_j": relaxed.energy_per_bit_j,
+            "relaxed_energy_per_useful_bit_j": relaxed.energy_per_useful_bit_j,
+            "relaxed_energy_j": relaxed.energy_j,
+            "relaxed_shortfall_bits": float(relaxed.shortfall_bits.sum()),
+            "start": best.label, "stopped_by_time": int(stopped_by_time), "sca_stage_cached": int(cached)}
+        tried = "; ".join(f"{c.label}: {c.status}, C2 {'met' if c.played.c2_met else 'missed'}, "
+                          f"{c.played.energy_per_bit_j * 1e6:.2f} uJ/bit" for c in candidates)
+        notes = (f"{self.name}: best of {len(candidates)} candidates is {best.label} ({tried}); relaxed objective "
+                 f"in solver_relaxed_* (a local optimum of a restricted model, neither a bound nor a score)")
+        status = best.status + ("; stopped by the wall-time safety net" if stopped_by_time else "")
+        return SolveResult(best.played.plan, SolveInfo(status=status, wall_time_s=time.perf_counter() - began,
+                                                       iterations=sum(c.iterations for c in candidates),
+                                                       notes=notes, extra=extra))
+
+    def _sca_stage(self, scenario: Scenario, model: SystemModel, limits: OracleBudget, target: np.ndarray,
+                   left_s: Callable[[], float]) -> ScaStage:
+        """The starts, their SCA screening, the chosen start's SCA, rounding and schedule (and the fallback over
+        the other starts when it misses C2): what both oracles share."""
         candidates: list[Candidate] = []
         runs: list[tuple[str, ScaRun]] = []
         screen, total = sca_iterations(scenario, limits)
@@ -156,29 +270,7 @@ class OracleSolver:
                                                  screened.status, 0, limits, left_s(), screened.links))
             best_sca = min(finished, key=lambda c: c.played.rank())
         candidates += finished
-        if self.polish_with_nlp:
-            iterations = nlp_iteration_cap(scenario, limits)
-            result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),
-                               min(limits.tolerance, 1e-6))
-            candidates.append(self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score,
-                                           result.status, result.iterations, limits, left_s(), None))
-        best = min(candidates, key=lambda c: c.played.rank())
-        stopped_by_time = left_s() <= 0 or any("time" in c.status.lower() for c in candidates)
-        relaxed = best.relaxed
-        extra: dict[str, float | int | str] = {
-            "relaxed_energy_per_bit_j": relaxed.energy_per_bit_j,
-            "relaxed_energy_per_useful_bit_j": relaxed.energy_per_useful_bit_j,
-            "relaxed_energy_j": relaxed.energy_j,
-            "relaxed_shortfall_bits": float(relaxed.shortfall_bits.sum()),
-            "start": best.label, "stopped_by_time": int(stopped_by_time)}
-        tried = "; ".join(f"{c.label}: {c.status}, C2 {'met' if c.played.c2_met else 'missed'}, "
-                          f"{c.played.energy_per_bit_j * 1e6:.2f} uJ/bit" for c in candidates)
-        notes = (f"{self.name}: best of {len(candidates)} candidates is {best.label} ({tried}); relaxed objective "
-                 f"in solver_relaxed_* (a local optimum of a restricted model, neither a bound nor a score)")
-        status = best.status + ("; stopped by the wall-time safety net" if stopped_by_time else "")
-        return SolveResult(best.played.plan, SolveInfo(status=status, wall_time_s=time.perf_counter() - began,
-                                                       iterations=sum(c.iterations for c in candidates),
-                                                       notes=notes, extra=extra))
+        return ScaStage(tuple(candidates), best_sca)
 
     def _finish(self, scenario: Scenario, model: SystemModel, label: str, point: ContinuousPlan,
                 score: RelaxedScore, status: str, iterations: int, limits: OracleBudget, left_s: float,

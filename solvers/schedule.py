@@ -10,8 +10,10 @@ bits),
 
     max z  s.t.  sum_k x_k[n] = 1,   sum_n r_k[n] t_max x_k[n] >= z (1 + margin) D_k,   x binary,
 
-warm-started from the greedy schedule. z >= 1 proves that this trajectory can meet every demand (C2) and the
-stage-1 schedule is such a plan; z < 1 at HiGHS's optimum proves it cannot.
+warm-started from the greedy schedule improved by a local search of moves and swaps (``raise_worst_share``),
+whose search also polishes HiGHS's answer (its node cap leaves it short). z >= 1 proves that this trajectory
+can meet every demand (C2) and the stage-1 schedule is such a plan; z < 1 at HiGHS's proven optimum would prove
+it cannot (under a node cap it is only the best found).
 
 **Stage 2 (energy per bit).** Per Dinkelbach price lambda (J/Mbit), warm-started from the last C2-feasible
 schedule (stage 1's first):
@@ -275,32 +277,98 @@ def _pairs_of(gts: np.ndarray, k: int) -> np.ndarray:
 
 def _max_worst_share(inst: _Instance, greedy_gts: np.ndarray, options: ScheduleOptions,
                      deadline: float) -> tuple[np.ndarray | None, float, bool]:
-    """Stage 1 over every (GT, slot) pair: the schedule ``[N]`` of the largest worst share z, z, and whether the
-    safety net stopped HiGHS (None and nan when it found no schedule)."""
-    k, n = inst.rates.shape
-    nv = k * n + 1                                             # x [K, N] (k-major), z
+    """Stage 1 over every (GT, slot) pair: the schedule ``[N]`` of the largest worst share z found, z, and whether
+    the safety net stopped HiGHS. The greedy schedule is first improved by local search (``raise_worst_share``),
+    HiGHS starts from that, and its answer is improved by the same search (HiGHS's node cap leaves it short on
+    instances of 18 GTs and 80 slots; the search's moves and swaps close it in milliseconds)."""
+    demanding = np.nonzero(inst.demand_mbit > 0)[0]            # a GT without demand never limits z
+    if len(demanding) == 0:
+        return greedy_gts, float("inf"), False
+    gain = inst.rates[demanding] * inst.t_max / inst.demand_mbit[demanding, None]       # [K', N] share of D_k
+    k, n = gain.shape
+    # the greedy schedule on the demanding GTs (a slot given to another GT goes to the first demanding one)
+    position = np.searchsorted(demanding, greedy_gts)
+    greedy_sub = np.where(demanding[np.minimum(position, k - 1)] == greedy_gts, position, 0)
+    start, reached = raise_worst_share(gain, greedy_sub)
+    if reached >= 1.0:                                         # every demand reached: C2 proven on this trajectory
+        return demanding[start], reached, False
+    nv = k * n + 1                                             # x [K', N] (k-major), z
     iz = k * n
     cols = np.arange(k * n)
-    gain = (inst.rates * inst.t_max / np.maximum(inst.demand_mbit, 1e-12)[:, None]).reshape(-1)   # share of D_k
     one_gt = sps.csr_matrix((np.ones(k * n), (cols % n, cols)), shape=(n, nv))
-    share = sps.csr_matrix((np.concatenate([gain, -np.ones(k)]), (np.concatenate([cols // n, np.arange(k)]),
-                                                                   np.concatenate([cols, np.full(k, iz)]))),
+    share = sps.csr_matrix((np.concatenate([gain.reshape(-1), -np.ones(k)]),
+                            (np.concatenate([cols // n, np.arange(k)]), np.concatenate([cols, np.full(k, iz)]))),
                            shape=(k, nv))
     cost = np.zeros(nv)
     cost[iz] = -1.0
     initial = np.zeros(nv)
-    initial[greedy_gts * n + np.arange(n)] = 1.0
-    demanding = inst.demand_mbit > 0
-    initial[iz] = float((share @ initial)[demanding].min()) if demanding.any() else 0.0
-    upper = np.ones(nv)
-    upper[iz] = np.inf if demanding.any() else 0.0
+    initial[start * n + np.arange(n)] = 1.0
+    initial[iz] = _worst_share(gain, start)
     x, hit = _highs(cost, sps.vstack([one_gt, share], format="csr"), np.concatenate([np.ones(n), np.zeros(k)]),
-                    np.concatenate([np.ones(n), np.full(k, np.inf)]), np.zeros(nv), upper,
+                    np.concatenate([np.ones(n), np.full(k, np.inf)]), np.zeros(nv), np.r_[np.ones(k * n), np.inf],
                     np.r_[np.ones(k * n), 0.0], options, deadline - time.perf_counter(), initial)
-    if x is None:
-        return None, float("nan"), hit
-    gts = x[:iz].reshape(k, n).argmax(axis=0)
-    return gts, float((share @ np.r_[_pairs_of(gts, k).reshape(-1), 0.0])[demanding].min(initial=np.inf)), hit
+    found = start if x is None else x[:iz].reshape(k, n).argmax(axis=0)
+    gts, worst = raise_worst_share(gain, found)
+    if _worst_share(gain, start) > worst:
+        gts, worst = start, _worst_share(gain, start)
+    return demanding[gts], worst, hit
+
+
+def _worst_share(gain: np.ndarray, gts: np.ndarray) -> float:
+    """min_k sum_{n: gts[n] = k} gain[k, n] (``gain`` ``[K, N]``, ``gts`` ``[N]``)."""
+    return float(np.bincount(gts, gain[gts, np.arange(len(gts))], minlength=gain.shape[0]).min())
+
+
+def _min_except(share: np.ndarray, a: np.ndarray | int, b: np.ndarray | int) -> np.ndarray:
+    """min of ``share`` ``[K]`` over the GTs other than ``a`` and ``b`` (broadcast arrays of indices)."""
+    out = np.full(np.broadcast(np.asarray(a), np.asarray(b)).shape, np.inf)
+    for index in np.argsort(share, kind="stable")[:3][::-1]:       # the smallest share not excluded wins
+        out = np.where((np.asarray(a) != index) & (np.asarray(b) != index), share[index], out)
+    return out
+
+
+def raise_worst_share(gain: np.ndarray, gts: np.ndarray, target: float = np.inf,
+                      max_steps: int = 100_000) -> tuple[np.ndarray, float]:
+    """Local search on the worst share min_k sum_{n: gts[n] = k} gain[k, n]: at each step the best of every move
+    of one slot to the worst GT and every swap of one of its slots with another GT's, while that raises the
+    worst share and it is below ``target``. Returns the schedule ``[N]`` and its worst share (``gain`` ``[K, N]``,
+    any units, -inf where a pair is not allowed; ``gts`` ``[N]``)."""
+    k, n = gain.shape
+    gts = np.asarray(gts, dtype=np.int64).copy()
+    slots = np.arange(n)
+    share = np.bincount(gts, gain[gts, slots], minlength=k).astype(np.float64)
+    for _ in range(max_steps):
+        worst = int(np.argmin(share))
+        current = share[worst]
+        if current >= target:
+            break
+        donor = gts
+        move = np.minimum(np.minimum(_min_except(share, worst, donor), share[worst] + gain[worst]),
+                          share[donor] - gain[donor, slots])                                    # [N]
+        move[donor == worst] = -np.inf
+        mine, theirs = np.nonzero(gts == worst)[0], np.nonzero(gts != worst)[0]
+        best_swap, swap = -np.inf, (0, 0)
+        if len(mine) and len(theirs):
+            other = gts[theirs][:, None]                                                         # [A, 1]
+            to_worst = share[worst] + gain[worst, theirs][:, None] - gain[worst, mine][None]      # [A, B]
+            to_other = share[other] - gain[other, theirs[:, None]] + gain[other, mine[None]]      # [A, B]
+            value = np.minimum(np.minimum(_min_except(share, worst, other), to_worst), to_other)
+            i, j = np.unravel_index(np.argmax(value), value.shape)
+            best_swap, swap = float(value[i, j]), (int(theirs[i]), int(mine[j]))
+        m = int(np.argmax(move))
+        if max(move[m], best_swap) <= current + 1e-12 * abs(current):
+            break
+        if move[m] >= best_swap:
+            share[gts[m]] -= gain[gts[m], m]
+            share[worst] += gain[worst, m]
+            gts[m] = worst
+        else:
+            a, b = swap
+            other_gt = gts[a]
+            share[other_gt] += gain[other_gt, b] - gain[other_gt, a]
+            share[worst] += gain[worst, a] - gain[worst, b]
+            gts[a], gts[b] = worst, other_gt
+    return gts, float(share.min())
 
 
 def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
@@ -357,22 +425,17 @@ def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
                             np.zeros(k) if hard else np.full(k, np.inf), [1.0]])
     matrix = sps.vstack(rows, format="csr")
     row_lo, row_hi = np.concatenate(lo), np.concatenate(hi)
-    initial = None
-    if warm is not None:
-        w_gts, w_slot = warm
-        chosen = kk == w_gts[nn]
-        if chosen.sum() == n:               # the warm schedule uses only candidate pairs
-            initial = np.zeros(nv)
-            initial[ix:ix + c] = chosen
-            initial[iy:iy + c] = chosen * w_slot[nn]
-            initial[it:it + n] = w_slot
-            initial[ie:ie + n] = (intercept + slope * w_slot[:, None]).max(axis=1)
-            initial[isg:one] = np.maximum(inst.demand_mbit - np.bincount(kk, r * initial[iy:iy + c], k), 0.0)
-            initial[one] = 1.0
+    initial = None if warm is None else _warm_point(inst, kk, nn, intercept, slope, r, warm[0], warm[1], nv)
     if fix_integral_lp:
         # the LP relaxation couples the slots only through the K demand rows, so at a vertex most slots'
         # x are already 0/1: fix those, and branch on the others
         relaxed, _ = _highs(cost, matrix, row_lo, row_hi, lower, upper, None, options, time_limit_s, None)
+        if relaxed is not None and hard:
+            # a warm start near the LP's vertex: its per-slot largest x, repaired by the worst-share search over
+            # the candidate pairs until every demand is reached (every slot at t_max)
+            repaired = _repair_toward(inst, kk, nn, relaxed[ix:ix + c])
+            if repaired is not None:
+                initial = _warm_point(inst, kk, nn, intercept, slope, r, repaired, np.full(n, t_max), nv)
         if relaxed is not None:
             x_lp = relaxed[ix:ix + c]
             free_slots = nn[np.abs(x_lp - np.round(x_lp)) > 1e-6]
@@ -393,6 +456,42 @@ def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
     gts_out[nn[first]] = kk[first]
     slot_s = np.clip(x_all[it:it + n], grid[:, 0], t_max)
     return gts_out, slot_s, hit
+
+
+def _warm_point(inst: _Instance, kk: np.ndarray, nn: np.ndarray, intercept: np.ndarray, slope: np.ndarray,
+                r: np.ndarray, gts: np.ndarray, slot_s: np.ndarray, nv: int) -> np.ndarray | None:
+    """Stage 2's variables for the schedule ``gts`` ``[N]`` and durations ``slot_s`` ``[N]`` (None when it uses
+    a pair that is not a candidate)."""
+    k, n = inst.rates.shape
+    c = len(kk)
+    ix, iy, it, ie, isg = 0, c, 2 * c, 2 * c + n, 2 * c + 2 * n
+    chosen = kk == gts[nn]
+    if chosen.sum() != n:
+        return None
+    point = np.zeros(nv)
+    point[ix:ix + c] = chosen
+    point[iy:iy + c] = chosen * slot_s[nn]
+    point[it:it + n] = slot_s
+    point[ie:ie + n] = (intercept + slope * slot_s[:, None]).max(axis=1)
+    point[isg:isg + k] = np.maximum(inst.demand_mbit - np.bincount(kk, r * point[iy:iy + c], k), 0.0)
+    point[-1] = 1.0
+    return point
+
+
+def _repair_toward(inst: _Instance, kk: np.ndarray, nn: np.ndarray, x_lp: np.ndarray) -> np.ndarray | None:
+    """The schedule ``[N]`` of the largest LP x per slot over the candidate pairs, changed by ``raise_worst_share``
+    (candidate pairs only, every slot at t_max) until every demand is reached; None if it is not reached."""
+    k, n = inst.rates.shape
+    demanding = inst.demand_mbit > 0
+    gain = np.full((k, n), -np.inf)
+    gain[kk, nn] = inst.rates[kk, nn] * inst.t_max / np.where(demanding, inst.demand_mbit, 1.0)[kk]
+    gain[~demanding] = np.where(np.isfinite(gain[~demanding]), 1e30, -np.inf)       # never the worst
+    order = np.lexsort((-x_lp, nn))
+    first = order[np.r_[True, nn[order][1:] != nn[order][:-1]]]
+    start = np.zeros(n, dtype=np.int64)
+    start[nn[first]] = kk[first]
+    gts, worst = raise_worst_share(gain, start, target=1.0)
+    return gts if worst >= 1.0 else None
 
 
 def _highs(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.ndarray, row_hi: np.ndarray, lower: np.ndarray,

@@ -15,10 +15,10 @@ from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.solver import load_solver
 from sagin_bench.system import SystemModel
 from solvers.heuristics import HoverSolver, PatrolSolver
-from solvers.oracle import ORACLE_BUDGETS, nlp_iteration_cap
+from solvers.oracle import CACHE_ENV, ORACLE_BUDGETS, nlp_iteration_cap, sca_stage_cache
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
 from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
-from solvers.schedule import ScheduleOptions, play, schedule_milp
+from solvers.schedule import ScheduleOptions, play, raise_worst_share, schedule_milp
 from solvers.starts import split_among_uavs, visiting_order
 
 from .conftest import tiny_scenario
@@ -162,6 +162,7 @@ def test_the_same_budget_gives_the_same_plan_whatever_the_clock(monkeypatch) -> 
     ticks = iter(range(10**9))
     real = time.perf_counter
     monkeypatch.setattr(time, "perf_counter", lambda: real() + 20.0 * next(ticks))
+    sca_stage_cache.cache_clear()                      # solve again, not from the SCA stage kept in memory
     loaded = load_solver("sca_oracle").solve(sc, 0, "smoke")
     for name in ("cells", "levels", "slot_s", "votes", "ma", "phases"):
         np.testing.assert_array_equal(getattr(loaded.plan, name), getattr(calm.plan, name))
@@ -285,3 +286,39 @@ def test_ipopt_gets_fewer_iterations_on_larger_instances() -> None:
     big = paper.model_copy(update=sizes)                                 # N J K = 100 * 10 * 2 = 2000
     assert big.slots * big.num_uavs * big.num_gts == 2000
     assert nlp_iteration_cap(big, dataclasses.replace(quick, nlp_work=2000 * 42.0)) == 42
+
+
+def test_nlp_oracle_reuses_the_sca_stage_of_sca_oracle_in_memory_and_on_disk(tmp_path, monkeypatch) -> None:
+    """nlp_oracle after sca_oracle on the same instance and budget does not solve the SCA stage again (in this
+    process, or from the cache folder in a fresh process), and returns the plan it returns without the cache."""
+    sc = oracle_scenario()
+    sca_stage_cache.cache_clear()
+    fresh = load_solver("nlp_oracle").solve(sc, 0, "smoke")
+    assert fresh.info.extra["sca_stage_cached"] == 0
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    sca_stage_cache.cache_clear()
+    sca = load_solver("sca_oracle").solve(sc, 0, "smoke")
+    assert sca.info.extra["sca_stage_cached"] == 0 and len(list(tmp_path.glob("sca_stage_*.pkl"))) == 1
+    sca_stage_cache.cache_clear()                      # a fresh process: only the folder is left
+    reused = load_solver("nlp_oracle").solve(sc, 0, "smoke")
+    assert reused.info.extra["sca_stage_cached"] == 1
+    for name in ("cells", "levels", "slot_s", "votes", "ma", "phases"):
+        np.testing.assert_array_equal(getattr(reused.plan, name), getattr(fresh.plan, name))
+    assert not list(tmp_path.glob("*.tmp"))
+    sca_stage_cache.cache_clear()
+
+
+def test_the_worst_share_search_swaps_where_no_single_move_helps_and_never_lowers_it() -> None:
+    """Two GTs each on the other's good slot: moving either slot empties a GT, the swap triples both shares."""
+    gts, worst = raise_worst_share(np.array([[3.0, 1.0], [1.0, 3.0]]), np.array([1, 0]))
+    assert gts.tolist() == [0, 1] and worst == 3.0
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        gain = rng.uniform(0.0, 1.0, (4, 15))
+        start = rng.integers(0, 4, 15)
+        before = np.bincount(start, gain[start, np.arange(15)], minlength=4).min()
+        gts, worst = raise_worst_share(gain, start)
+        assert worst >= before
+        assert worst == pytest.approx(np.bincount(gts, gain[gts, np.arange(15)], minlength=4).min(), rel=1e-12)
+    _, capped = raise_worst_share(np.array([[3.0, 1.0], [1.0, 3.0]]), np.array([1, 0]), target=1.0)
+    assert capped == 1.0                                 # already at the target: nothing changes
