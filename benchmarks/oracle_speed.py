@@ -10,7 +10,12 @@ the 1-minute load average before and after it: the budgets are iteration counts,
 depend on the load, but the time does.
 
     python benchmarks/oracle_speed.py --json [--budget quick] [--solvers sca_oracle,nlp_oracle]
-        [--cases all | paper,dense_gts:0,dense_gts:1,...]
+        [--cases all | paper,dense_gts:0,dense_gts:1,...] [--baseline BEFORE.json]
+
+``--baseline`` takes this benchmark's JSON from an earlier commit (before a change) and adds to each row of the
+same case, solver and budget its ``before_wall_time_s``, ``before_energy_per_bit_j``, ``before_c2_satisfied_fraction``
+and ``speedup`` (before over after). The oracles run in one process, as the runner's worker does, so
+``nlp_oracle`` after ``sca_oracle`` reuses its SCA stage (``solvers.oracle.ScaStageCache``).
 
 Goals (issue 13, 2-core CPU, ``sca_oracle``): a ``paper`` instance in <= 5 s, a ``dense_gts`` one in <= 30 s.
 """
@@ -23,6 +28,7 @@ import os
 import platform
 import sys
 import time
+from pathlib import Path
 
 import torch
 
@@ -91,7 +97,15 @@ def main() -> None:
     p.add_argument("--budget", default="quick")
     p.add_argument("--solvers", default=",".join(SOLVERS))
     p.add_argument("--cases", default="all", help="comma-separated case names, or all")
+    p.add_argument("--baseline", type=Path, help="this benchmark's --json output from before a change")
     args = p.parse_args()
+    before = {}
+    if args.baseline is not None:
+        try:
+            rows_before = json.loads(args.baseline.read_text())["results"]
+            before = {(r["case"], r["solver"], r["budget"]): r for r in rows_before}
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            p.error(f"--baseline: {args.baseline}: not this benchmark's JSON ({err})")
     torch.set_num_threads(1)
     chosen = cases()
     if args.cases != "all":
@@ -104,7 +118,13 @@ def main() -> None:
     rows = []
     for name, scenario in chosen.items():
         for solver in args.solvers.split(","):
-            rows.append(run_case(name, scenario, solver, args.budget))
+            row = run_case(name, scenario, solver, args.budget)
+            old = before.get((name, solver, args.budget))
+            if old is not None:
+                row.update(before_wall_time_s=old["wall_time_s"], before_energy_per_bit_j=old["energy_per_bit_j"],
+                           before_c2_satisfied_fraction=old["c2_satisfied_fraction"],
+                           speedup=round(old["wall_time_s"] / max(row["wall_time_s"], 1e-9), 2))
+            rows.append(row)
             print(json.dumps(rows[-1]), file=sys.stderr if args.json else sys.stdout, flush=True)
     if args.json:
         print(json.dumps({"benchmark": "oracle_speed", "machine": platform.processor() or platform.machine(),
