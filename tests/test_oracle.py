@@ -28,6 +28,15 @@ AGREEMENT = 0.10
 """SCA and IPOPT are local methods on a nonconvex problem; their relaxed energies per bit agree within 10 %."""
 
 
+@pytest.fixture(autouse=True)
+def _fresh_sca_stage_cache():
+    """Every test solves its own SCA stage: a stage kept in memory by another test (one with a failing solver
+    monkeypatched in, say) is not reused."""
+    sca_stage_cache.cache_clear()
+    yield
+    sca_stage_cache.cache_clear()
+
+
 def oracle_scenario():
     """2 UAVs, 2 GTs, 10 slots; demands that take several slots (so scheduling and flight matter) but that
     the heuristics can meet."""
