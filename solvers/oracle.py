@@ -9,6 +9,10 @@ from that SCA answer, and rounds and schedules that too. Every candidate (the st
 played through the environment; the best under the feasibility-first rule (C2 met, then the smaller
 relative shortfall, then energy per bit) is returned, and the runner scores it with the evaluator.
 
+The SCA stage (everything before IPOPT) is kept by instance, budget and code version (``ScaStageCache``: in
+memory, and in the folder ``$SAGIN_BENCH_ORACLE_CACHE`` names, if set), so ``nlp_oracle`` after ``sca_oracle``
+on the same instance and budget does not solve it again (``extra["sca_stage_cached"]``).
+
 Budgets are iteration counts and tolerances, so a solve does not depend on the machine's load; one
 wall-time cap per solve is kept as a safety net, and a solve that hits it says so (status and
 ``extra["stopped_by_time"]``). The relaxed objective travels in ``SolveInfo.extra`` under ``relaxed_*``:
