@@ -56,6 +56,7 @@ from .results import (
     run_metrics,
     short_commit,
 )
+from .satisfiability import satisfiability_line
 from .scenario import family_names, load_scenario
 from .solver import SOLVER_FAMILIES
 
@@ -657,6 +658,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
                 f"{rows['instance'].nunique()} instances × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
                 verdict(agg, table, family).removeprefix("- ") + "\n",
+                satisfiability_line(rows) if not rows.empty else "",
                 RULE + " Verdicts are paired, as [the index](index.md) says.\n", COLUMNS + "\n",
                 results_table(fam, with_family=False), commit_line(rows) if not rows.empty else ""]
         if not fam_yours.empty:

@@ -11,13 +11,14 @@ import torch
 
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
+from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.solver import load_solver
 from sagin_bench.system import SystemModel
 from solvers.heuristics import HoverSolver, PatrolSolver
-from solvers.oracle import ORACLE_BUDGETS, nlp_iteration_cap
+from solvers.oracle import CACHE_ENV, ORACLE_BUDGETS, nlp_iteration_cap, sca_stage_cache
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
 from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
-from solvers.schedule import ScheduleOptions, play, schedule_milp
+from solvers.schedule import ScheduleOptions, play, raise_worst_share, schedule_milp
 from solvers.starts import split_among_uavs, visiting_order
 
 from .conftest import tiny_scenario
@@ -25,6 +26,15 @@ from .conftest import tiny_scenario
 HEURISTICS = ("random", "hover", "nearest_gt", "tour", "patrol")
 AGREEMENT = 0.10
 """SCA and IPOPT are local methods on a nonconvex problem; their relaxed energies per bit agree within 10 %."""
+
+
+@pytest.fixture(autouse=True)
+def _fresh_sca_stage_cache():
+    """Every test solves its own SCA stage: a stage kept in memory by another test (one with a failing solver
+    monkeypatched in, say) is not reused."""
+    sca_stage_cache.cache_clear()
+    yield
+    sca_stage_cache.cache_clear()
 
 
 def oracle_scenario():
@@ -161,6 +171,7 @@ def test_the_same_budget_gives_the_same_plan_whatever_the_clock(monkeypatch) -> 
     ticks = iter(range(10**9))
     real = time.perf_counter
     monkeypatch.setattr(time, "perf_counter", lambda: real() + 20.0 * next(ticks))
+    sca_stage_cache.cache_clear()                      # solve again, not from the SCA stage kept in memory
     loaded = load_solver("sca_oracle").solve(sc, 0, "smoke")
     for name in ("cells", "levels", "slot_s", "votes", "ma", "phases"):
         np.testing.assert_array_equal(getattr(loaded.plan, name), getattr(calm.plan, name))
@@ -182,9 +193,48 @@ def test_the_schedule_milp_meets_demands_that_round_robin_misses() -> None:
     assert not greedy.c2_met, "round robin must miss a demand here"
     done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
     ev = evaluate(sc, done.played.plan)
-    assert done.status.startswith("milp") and ev.feasible and ev.c2_satisfied_fraction == 1
+    assert done.status.split()[0] in ("milp", "share") and ev.feasible and ev.c2_satisfied_fraction == 1
     np.testing.assert_array_equal(done.played.plan.cells, greedy.plan.cells)        # the trajectory is kept
     np.testing.assert_allclose(ev.bits_per_gt, done.played.bits_per_gt, rtol=1e-9)
+
+
+def test_the_feasibility_first_schedule_meets_demands_the_restricted_milp_cannot() -> None:
+    """Hovering, GT 1's rate is below GT 0's in every slot, so a schedule restricted to each slot's best GT and
+    each GT's best slot (plus round robin's pairs) can give GT 1 at most 6 of the 10 slots; its demand takes 6.5.
+    Stage 1 over every pair reaches it (worst share >= 1), and stage 2 keeps every demand met."""
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    hover = play(sc, HoverSolver(), "hover")
+    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps      # [N, K]
+    assert (rates[:, 1] < rates[:, 0]).all()
+    t = sc.uavs.slot_max_s
+    demands = [2 * t * float(rates[:, 0].min()), 6.5 * t * float(rates[:, 1].min())]
+    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
+    greedy = play(sc, HoverSolver(), "hover")
+    restricted = ScheduleOptions(gts_per_slot=1, slots_per_gt=1)
+    done = schedule_milp(sc, model, greedy, restricted, "hover")
+    ev = evaluate(sc, done.played.plan)
+    assert ev.feasible and ev.c2_satisfied_fraction == 1, done.status
+    assert done.worst_share >= 1.0
+    assert (scheduled_gt(torch.as_tensor(done.played.plan.votes), 2).numpy() == 1).sum() >= 7
+
+
+def test_stage_one_proves_a_trajectory_cannot_meet_the_demands_and_the_shortfall_is_ranked() -> None:
+    """Demands of 6 and 6 slots in 10: no schedule meets both (worst share < 1), and the plan kept is the one of
+    least mean relative shortfall that the ranking's key prefers, never worse than round robin."""
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    hover = play(sc, HoverSolver(), "hover")
+    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps
+    t = sc.uavs.slot_max_s
+    demands = [6 * t * float(rates[:, 0].max()), 6 * t * float(rates[:, 1].max())]
+    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
+    greedy = play(sc, HoverSolver(), "hover")
+    done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
+    assert done.worst_share < 1.0 and not done.played.c2_met
+    assert done.played.rank() <= greedy.rank()
+    shortfall = np.maximum(np.asarray(demands) - done.played.bits_per_gt, 0) / np.asarray(demands)
+    assert shortfall.mean() == pytest.approx(1 - 10 / 12, rel=2e-2)     # 10 slots of the 12 wanted, all at t_max
 
 
 def test_visiting_order_is_the_shortest_path_on_a_line_and_runs_go_to_the_nearest_uav() -> None:
@@ -245,3 +295,39 @@ def test_ipopt_gets_fewer_iterations_on_larger_instances() -> None:
     big = paper.model_copy(update=sizes)                                 # N J K = 100 * 10 * 2 = 2000
     assert big.slots * big.num_uavs * big.num_gts == 2000
     assert nlp_iteration_cap(big, dataclasses.replace(quick, nlp_work=2000 * 42.0)) == 42
+
+
+def test_nlp_oracle_reuses_the_sca_stage_of_sca_oracle_in_memory_and_on_disk(tmp_path, monkeypatch) -> None:
+    """nlp_oracle after sca_oracle on the same instance and budget does not solve the SCA stage again (in this
+    process, or from the cache folder in a fresh process), and returns the plan it returns without the cache."""
+    sc = oracle_scenario()
+    sca_stage_cache.cache_clear()
+    fresh = load_solver("nlp_oracle").solve(sc, 0, "smoke")
+    assert fresh.info.extra["sca_stage_cached"] == 0
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    sca_stage_cache.cache_clear()
+    sca = load_solver("sca_oracle").solve(sc, 0, "smoke")
+    assert sca.info.extra["sca_stage_cached"] == 0 and len(list(tmp_path.glob("sca_stage_*.pkl"))) == 1
+    sca_stage_cache.cache_clear()                      # a fresh process: only the folder is left
+    reused = load_solver("nlp_oracle").solve(sc, 0, "smoke")
+    assert reused.info.extra["sca_stage_cached"] == 1
+    for name in ("cells", "levels", "slot_s", "votes", "ma", "phases"):
+        np.testing.assert_array_equal(getattr(reused.plan, name), getattr(fresh.plan, name))
+    assert not list(tmp_path.glob("*.tmp"))
+    sca_stage_cache.cache_clear()
+
+
+def test_the_worst_share_search_swaps_where_no_single_move_helps_and_never_lowers_it() -> None:
+    """Two GTs each on the other's good slot: moving either slot empties a GT, the swap triples both shares."""
+    gts, worst = raise_worst_share(np.array([[3.0, 1.0], [1.0, 3.0]]), np.array([1, 0]))
+    assert gts.tolist() == [0, 1] and worst == 3.0
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        gain = rng.uniform(0.0, 1.0, (4, 15))
+        start = rng.integers(0, 4, 15)
+        before = np.bincount(start, gain[start, np.arange(15)], minlength=4).min()
+        gts, worst = raise_worst_share(gain, start)
+        assert worst >= before
+        assert worst == pytest.approx(np.bincount(gts, gain[gts, np.arange(15)], minlength=4).min(), rel=1e-12)
+    _, capped = raise_worst_share(np.array([[3.0, 1.0], [1.0, 3.0]]), np.array([1, 0]), target=1.0)
+    assert capped == 1.0                                 # already at the target: nothing changes
