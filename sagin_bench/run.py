@@ -55,7 +55,7 @@ from .results import (
 )
 from .scenario import Scenario, family_names, load_scenario
 from .scenario.splits import SPLITS, split_instances
-from .solver import BUDGETS, ENTRY_POINT_GROUP, available_solvers, load_solver, solver_family
+from .solver import BUDGETS, ENTRY_POINT_GROUP, WORK_DIR_ENV, available_solvers, load_solver, solver_family
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -486,6 +486,7 @@ def main(argv: list[str] | None = None) -> int:
         probe.unlink()
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
+    os.environ.setdefault(WORK_DIR_ENV, str(store.directory / ".work"))   # solvers' shared work (git-ignored)
 
     scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
     name = scenarios[instances[0]].family

@@ -22,6 +22,11 @@ from .plan import Plan
 from .scenario import Scenario
 
 ENTRY_POINT_GROUP = "sagin_bench.solvers"
+
+WORK_DIR_ENV = "SAGIN_BENCH_WORK_DIR"
+"""The environment variable naming a folder where a solver may keep work that a later job of the same run can
+reuse (e.g. a shared optimisation stage). The runner sets it to ``OUT/.work`` unless it is set already; unset, a
+solver keeps such work in its own process only."""
 BUDGETS: tuple[str, ...] = ("smoke", "quick", "full")
 """``smoke``: the least work that still runs a solver end to end (tests, CI); ``quick``: the tables' default;
 ``full``: a solver's best effort. Solvers without a notion of effort treat all three alike."""

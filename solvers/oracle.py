@@ -10,8 +10,9 @@ played through the environment; the best under the feasibility-first rule (C2 me
 relative shortfall, then energy per bit) is returned, and the runner scores it with the evaluator.
 
 The SCA stage (everything before IPOPT) is kept by instance, budget and code version (``ScaStageCache``: in
-memory, and in the folder ``$SAGIN_BENCH_ORACLE_CACHE`` names, if set), so ``nlp_oracle`` after ``sca_oracle``
-on the same instance and budget does not solve it again (``extra["sca_stage_cached"]``).
+memory, and under the run's work folder, ``$SAGIN_BENCH_WORK_DIR``, which the runner sets), so ``nlp_oracle`` after
+``sca_oracle`` on the same instance and budget does not solve it again (``extra["sca_stage_cached"]``). A job that
+needs a stage another process is computing waits for it (a file lock per key) instead of solving it twice.
 
 Budgets are iteration counts and tolerances, so a solve does not depend on the machine's load; one
 wall-time cap per solve is kept as a safety net, and a solve that hits it says so (status and
@@ -21,6 +22,8 @@ a local optimum of a restricted model (docs/oracle.md), neither a bound nor a sc
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import functools
 import hashlib
 import math
@@ -28,7 +31,7 @@ import os
 import pickle
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,7 +39,7 @@ import numpy as np
 
 from sagin_bench.results import run_key
 from sagin_bench.scenario import Scenario
-from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
+from sagin_bench.solver import WORK_DIR_ENV, Budget, Information, SolveInfo, SolveResult
 from sagin_bench.system import SystemModel
 
 from .nlp import solve_nlp
@@ -111,8 +114,8 @@ class ScaStage:
     best: Candidate
 
 
-CACHE_ENV = "SAGIN_BENCH_ORACLE_CACHE"
-"""A folder (e.g. in the run's output folder) where the SCA stage is kept between jobs; unset: this process only."""
+CACHE_SUBDIR = "sca_stage"
+"""The SCA stages' folder under the run's work folder (``sagin_bench.solver.WORK_DIR_ENV``)."""
 
 
 def code_version() -> str:
@@ -127,9 +130,10 @@ def code_version() -> str:
 
 
 class ScaStageCache:
-    """The SCA stage by (instance, budget, code version): in memory, and in ``CACHE_ENV``'s folder if set (one
-    pickle per key, written to a temporary file and renamed, so a reader never sees half a file). A stage the
-    wall-time safety net stopped is not kept (it depends on the clock)."""
+    """The SCA stage by (instance, budget, code version): in memory, and in the run's work folder if set (one
+    pickle per key, written to a temporary file and renamed, so a reader never sees half a file; ``claim`` holds
+    the key's lock file while a process looks the stage up and computes it). A stage the wall-time safety net
+    stopped is not kept (it depends on the clock)."""
 
     def __init__(self) -> None:
         self._memory: dict[str, ScaStage] = {}
@@ -140,8 +144,24 @@ class ScaStageCache:
         return hashlib.sha256(text.encode()).hexdigest()[:32]
 
     def _path(self, key: str) -> Path | None:
-        folder = os.environ.get(CACHE_ENV)
-        return Path(folder) / f"sca_stage_{key}.pkl" if folder else None
+        folder = os.environ.get(WORK_DIR_ENV)
+        return Path(folder) / CACHE_SUBDIR / f"sca_stage_{key}.pkl" if folder else None
+
+    @contextlib.contextmanager
+    def claim(self, scenario: Scenario, budget: str) -> Iterator[None]:
+        """Hold the key's lock (``fcntl.flock`` on ``KEY.lock`` beside the stage; released when the holder exits or
+        dies): a second process that needs the same stage blocks here until the first has stored it."""
+        path = self._path(self.key(scenario, budget))
+        if path is None:
+            yield
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.with_suffix(".lock").open("a") as handle:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
     def load(self, scenario: Scenario, budget: str) -> ScaStage | None:
         key = self.key(scenario, budget)
@@ -210,11 +230,16 @@ class OracleSolver:
         def left_s() -> float:
             return limits.safety_time_s - (time.perf_counter() - began)
 
-        stage = sca_stage_cache().load(scenario, budget)
-        cached = stage is not None
-        if stage is None:
-            stage = self._sca_stage(scenario, model, limits, target, left_s)
-            sca_stage_cache().store(scenario, budget, stage)
+        cache = sca_stage_cache()
+        waited = time.perf_counter()
+        with cache.claim(scenario, budget):
+            waited = time.perf_counter() - waited       # another job computing the same stage: not this job's work
+            began += waited
+            stage = cache.load(scenario, budget)
+            cached = stage is not None
+            if stage is None:
+                stage = self._sca_stage(scenario, model, limits, target, left_s)
+                cache.store(scenario, budget, stage)
         candidates, best_sca = list(stage.candidates), stage.best
         if self.polish_with_nlp:
             iterations = nlp_iteration_cap(scenario, limits)
@@ -230,7 +255,8 @@ class OracleSolver:
             "relaxed_energy_per_useful_bit_j": relaxed.energy_per_useful_bit_j,
             "relaxed_energy_j": relaxed.energy_j,
             "relaxed_shortfall_bits": float(relaxed.shortfall_bits.sum()),
-            "start": best.label, "stopped_by_time": int(stopped_by_time), "sca_stage_cached": int(cached)}
+            "start": best.label, "stopped_by_time": int(stopped_by_time), "sca_stage_cached": int(cached),
+            "sca_stage_wait_s": round(waited, 3)}
         tried = "; ".join(f"{c.label}: {c.status}, C2 {'met' if c.played.c2_met else 'missed'}, "
                           f"{c.played.energy_per_bit_j * 1e6:.2f} uJ/bit" for c in candidates)
         notes = (f"{self.name}: best of {len(candidates)} candidates is {best.label} ({tried}); relaxed objective "

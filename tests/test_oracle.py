@@ -12,10 +12,10 @@ import torch
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.scheduling import scheduled_gt
-from sagin_bench.solver import load_solver
+from sagin_bench.solver import WORK_DIR_ENV, load_solver
 from sagin_bench.system import SystemModel
 from solvers.heuristics import HoverSolver, PatrolSolver
-from solvers.oracle import CACHE_ENV, ORACLE_BUDGETS, nlp_iteration_cap, sca_stage_cache
+from solvers.oracle import ORACLE_BUDGETS, nlp_iteration_cap, sca_stage_cache
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
 from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
 from solvers.schedule import ScheduleOptions, play, raise_worst_share, schedule_milp
@@ -304,16 +304,35 @@ def test_nlp_oracle_reuses_the_sca_stage_of_sca_oracle_in_memory_and_on_disk(tmp
     sca_stage_cache.cache_clear()
     fresh = load_solver("nlp_oracle").solve(sc, 0, "smoke")
     assert fresh.info.extra["sca_stage_cached"] == 0
-    monkeypatch.setenv(CACHE_ENV, str(tmp_path))
+    monkeypatch.setenv(WORK_DIR_ENV, str(tmp_path))
     sca_stage_cache.cache_clear()
     sca = load_solver("sca_oracle").solve(sc, 0, "smoke")
-    assert sca.info.extra["sca_stage_cached"] == 0 and len(list(tmp_path.glob("sca_stage_*.pkl"))) == 1
+    assert sca.info.extra["sca_stage_cached"] == 0 and len(list(tmp_path.glob("sca_stage/sca_stage_*.pkl"))) == 1
     sca_stage_cache.cache_clear()                      # a fresh process: only the folder is left
     reused = load_solver("nlp_oracle").solve(sc, 0, "smoke")
     assert reused.info.extra["sca_stage_cached"] == 1
     for name in ("cells", "levels", "slot_s", "votes", "ma", "phases"):
         np.testing.assert_array_equal(getattr(reused.plan, name), getattr(fresh.plan, name))
-    assert not list(tmp_path.glob("*.tmp"))
+    assert not list(tmp_path.glob("sca_stage/*.tmp"))
+    sca_stage_cache.cache_clear()
+
+
+def test_a_job_needing_a_stage_another_job_is_computing_waits_for_it(tmp_path, monkeypatch) -> None:
+    """The claim on a stage's key is exclusive across open files (as across worker processes): a second claimant
+    blocks until the first releases it, and then finds the stored stage instead of solving it again."""
+    import threading
+
+    monkeypatch.setenv(WORK_DIR_ENV, str(tmp_path))
+    sc, cache = oracle_scenario(), sca_stage_cache()
+    order: list[str] = []
+    with cache.claim(sc, "smoke"):
+        second = threading.Thread(target=lambda: (cache.claim(sc, "smoke").__enter__(), order.append("second")))
+        second.start()
+        second.join(timeout=0.5)
+        assert second.is_alive() and order == []                 # blocked while the first holds the key
+        order.append("first")
+    second.join(timeout=5)
+    assert order == ["first", "second"]
     sca_stage_cache.cache_clear()
 
 
