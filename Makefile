@@ -37,13 +37,13 @@ results: $(STAMP)
 # the committed MARL family policies in agents/checkpoints (six methods x seven families, fresh training instances >= 1000),
 # two trainings at a time
 retrain: $(STAMP)
-	$(PY) -m agents.retrain --jobs 2
+	$(PY) -m agents.retrain --jobs 2 --write-committed
 
 # the committed TorchRL MAPPO policies in agents/checkpoints/mappo (python -m agents.mappo_train, one family at a
 # time; MAPPO_STEPS env-steps each on the training instances 1000, 1001, ...)
 MAPPO_STEPS ?= 100000
 mappo-policies: $(STAMP)
-	for f in $(FAMILIES); do OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet || exit 1; done
+	for f in $(FAMILIES); do OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet --write-committed || exit 1; done
 
 # issue 5's experiments (agents/experiment.py, docs/marl.md): 72 training jobs, 2 at a time; rerun to resume
 marl-experiments: $(STAMP)

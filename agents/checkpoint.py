@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,49 @@ POLICY_FORMAT = "sagin-marl-policy/2"
 
 class CheckpointError(InputError):
     """A checkpoint that cannot be read or does not fit what it is loaded for."""
+
+
+COMMITTED_DIR = Path(__file__).resolve().parent / "checkpoints"
+"""The committed policies (``make retrain``, ``make mappo-policies``): a trainer writes here only when told to."""
+WRITE_COMMITTED = "--write-committed"
+"""The trainers' flag that lets them replace files under ``COMMITTED_DIR``."""
+
+
+def is_committed(path: Path) -> bool:
+    """Whether ``path`` (after following symlinks) is ``COMMITTED_DIR`` or lies under it."""
+    resolved = path.resolve()
+    return resolved == COMMITTED_DIR or COMMITTED_DIR in resolved.parents
+
+
+def check_output(path: Path, prog: str, flag: str, write_committed: bool, folder: bool = False,
+                 siblings: tuple[str, ...] = ()) -> Path:
+    """Refuse, before any training, an output a run could not write at its end or must not overwrite.
+
+    ``path`` is a folder (``folder``) or a ``.pt`` file, with the files named ``path.with_suffix(s)`` for ``s`` in
+    ``siblings`` beside it; the nearest existing ancestor must be a writable folder, nothing in the way may be a
+    folder where a file goes (or the reverse), and nothing may be under ``agents/checkpoints`` without
+    ``write_committed``. Returns ``path``; else an ``InputError`` naming ``flag``."""
+    if is_committed(path) and not write_committed:
+        raise InputError(prog, flag, f"{path} is under the committed agents/checkpoints/: pass {WRITE_COMMITTED} to "
+                         "replace committed policies (make retrain and make mappo-policies do), or write elsewhere")
+    if folder:
+        if path.exists() and not path.is_dir():
+            raise InputError(prog, flag, f"{path} exists and is not a folder")
+        parent = path
+    else:
+        if path.suffix != ".pt":
+            raise InputError(prog, flag, f"{path}: a policy file's name must end in .pt")
+        for target in (path, *(path.with_suffix(s) for s in siblings)):
+            if target.is_dir():
+                raise InputError(prog, flag, f"{target} is a folder, not a file it can write")
+        parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise InputError(prog, flag, f"{parent} is not a folder, so {path} cannot be written")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(prog, flag, f"{parent} is not writable, so {path} cannot be written")
+    return path
 
 
 def save_atomic(obj: dict[str, Any], path: Path) -> None:
@@ -55,7 +99,9 @@ def write_json_atomic(obj: dict[str, Any], path: Path) -> None:
 def load(path: Path) -> dict[str, Any]:
     """Load a checkpoint or policy file with ``weights_only=True``; unreadable files are a ``CheckpointError``."""
     try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():     # torch's warnings about a bad file come before the error: one line only
+            warnings.simplefilter("ignore")
+            data = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise CheckpointError(str(path), "<file>", "no such file") from None
     except Exception as err:  # noqa: BLE001 - any unpickling failure is a bad file, reported in one line
@@ -150,10 +196,45 @@ def policy_record(policy: Method, meta: dict[str, Any], half: bool = True) -> di
             "meta": dict(meta), "state": state}
 
 
-def policy_from_record(record: dict[str, Any], source: str) -> Method:
-    """Rebuild the method a policy file describes (float32 weights)."""
+POLICY_FIELDS: dict[str, type] = {"format": str, "method": str, "hidden": int, "num_uavs": int, "shared": bool,
+                                   "obs_dim": int, "num_ma": int, "num_gts": int, "phase_dim": int,
+                                   "slot_min_s": float, "slot_max_s": float, "periodic_phases": bool,
+                                   "slot_choices": int, "mask_votes": bool, "gt_heads": bool, "grid_span": list,
+                                   "meta": dict, "state": dict}
+"""A policy file's keys and their types (``gt_heads``, ``grid_span`` and ``shared`` may be missing in older files)."""
+OPTIONAL_POLICY_FIELDS = frozenset({"gt_heads", "grid_span", "shared"})
+POLICY_LIMITS = {"hidden": 4096, "num_uavs": 1024, "obs_dim": 300_004, "num_ma": 4096, "num_gts": 100_000,
+                 "phase_dim": 2**20, "slot_choices": 4096}
+"""Largest sizes a policy file may declare (the scenario maxima; ``hidden`` as ``agents.train``'s)."""
+
+
+def check_policy_fields(record: dict[str, Any], source: str) -> None:
+    """A policy file's keys, types and sizes (``POLICY_FIELDS``, ``POLICY_LIMITS``), before anything is built."""
     if record.get("format") != POLICY_FORMAT or record.get("method") not in METHODS:
         raise CheckpointError(source, "format", f"expected {POLICY_FORMAT} with a known method")
+    for key, kind in POLICY_FIELDS.items():
+        if key not in record:
+            if key in OPTIONAL_POLICY_FIELDS:
+                continue
+            raise CheckpointError(source, key, "missing key")
+        value = record[key]
+        want: type | tuple[type, ...] = (int, float) if kind is float else ((list, tuple) if kind is list else kind)
+        if (isinstance(value, bool) and kind is not bool) or not isinstance(value, want):
+            raise CheckpointError(source, key, f"must be {kind_name(kind)} (got {value!r:.40})")
+        if key in POLICY_LIMITS and not 1 <= value <= POLICY_LIMITS[key] and not (key == "phase_dim" and value == 0):
+            raise CheckpointError(source, key, f"{value} is outside [1, {POLICY_LIMITS[key]}]")
+    unknown = [k for k in record if k not in POLICY_FIELDS]
+    if unknown:
+        raise CheckpointError(source, str(unknown[0])[:60], "unknown key")
+    span = record.get("grid_span", (1, 1))
+    if len(span) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in span):
+        raise CheckpointError(source, "grid_span", f"must be two integers >= 1 (got {span!r:.40})")
+
+
+def policy_from_record(record: dict[str, Any], source: str) -> Method:
+    """Rebuild the method a policy file describes (float32 weights); the file is checked key by key first
+    (``check_policy_fields``, then its ``state`` against the built method's with ``check_like``)."""
+    check_policy_fields(record, source)
     space = ActionSpace(num_ma=record["num_ma"], num_gts=record["num_gts"], phase_dim=record["phase_dim"],
                         slot_min_s=record["slot_min_s"], slot_max_s=record["slot_max_s"],
                         periodic_phases=record["periodic_phases"], slot_choices=record["slot_choices"],
@@ -161,5 +242,8 @@ def policy_from_record(record: dict[str, Any], source: str) -> Method:
                         grid_span=tuple(record.get("grid_span", (1, 1))))
     policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"],
                                        shared=bool(record.get("shared", False)))
+    stored = {k: v.float() if isinstance(v, torch.Tensor) and v.is_floating_point() else v
+              for k, v in record["state"].items()}            # float16 (committed files) or float32
+    check_like(stored, policy_record(policy, {}, half=False)["state"], source, "state")
     policy.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in record["state"].items()})
     return policy

@@ -24,6 +24,7 @@ runner records as a failed record; it never plays an untrained network.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -147,23 +148,85 @@ def policy_path(family: str) -> Path:
     return POLICY_DIR / f"{family}.pt"
 
 
+def _half(state: dict[str, Any]) -> dict[str, Any]:
+    """A state dict with its floating tensors in float16, on the CPU (how policy files store weights)."""
+    return {k: v.detach().to(torch.float16).cpu() if torch.is_tensor(v) and v.is_floating_point() else v
+            for k, v in state.items()}
+
+
 def policy_record(actor: Any, env: Any, cfg: MappoConfig) -> dict[str, Any]:
     """A policy file's content: the actor's weights in float16 and the sizes and options they were built for."""
     return {"format": POLICY_FORMAT, "config": asdict(cfg), "num_uavs": env.num_uavs, "obs_dim": env.core.obs_dim,
-            "action_width": env.layout.width,
-            "weights": {k: v.detach().to(torch.float16).cpu() if torch.is_tensor(v) and v.is_floating_point() else v
-                        for k, v in actor.state_dict().items()}}
+            "action_width": env.layout.width, "weights": _half(actor.state_dict())}
+
+
+RECORD_KEYS = ("format", "config", "num_uavs", "obs_dim", "action_width", "weights")
+CONFIG_CHOICES = {"ris_mode": ("full", "gradient", "aligned"), "observation": ("local", "extended"),
+                  "reward": ("paper", "demand_aware"), "action_format": ("box", "multidiscrete")}
+CONFIG_RANGES = {"depth": (1, 16), "num_cells": (1, 4096)}
+"""Network sizes a policy file may ask for (beyond them its weights could not be a committed policy's)."""
+
+
+def policy_config(record: object, source: str) -> MappoConfig:
+    """The ``MappoConfig`` of a policy file, checked key by key before anything is built: the file's keys
+    (``RECORD_KEYS``, no other), the config's fields (each of its default's type; ``action_format`` may be
+    missing in older files, meaning ``box``), choices and sizes. Else a ``MappoPolicyError`` naming the key."""
+    from .checkpoint import kind_name
+
+    if not isinstance(record, dict):
+        raise MappoPolicyError(source, "<file>", "not a policy dictionary")
+    if record.get("format") != POLICY_FORMAT:
+        raise MappoPolicyError(source, "format", f"expected {POLICY_FORMAT}, got {record.get('format')!r:.60}")
+    for key in RECORD_KEYS:
+        if key not in record:
+            raise MappoPolicyError(source, key, "missing key")
+    for key in record:
+        if key not in RECORD_KEYS:
+            raise MappoPolicyError(source, str(key)[:60], "unknown key")
+    config = record["config"]
+    if not isinstance(config, dict):
+        raise MappoPolicyError(source, "config", f"must be a table (got {type(config).__name__})")
+    defaults = asdict(MappoConfig())
+    for key, value in config.items():
+        if key not in defaults:
+            raise MappoPolicyError(source, f"config.{str(key)[:60]}", "unknown key")
+        want = (int, float) if type(defaults[key]) is float else type(defaults[key])
+        if isinstance(value, bool) or not isinstance(value, want):
+            raise MappoPolicyError(source, f"config.{key}", f"must be {kind_name(type(defaults[key]))} "
+                                   f"(got {value!r:.40})")
+        if key in CONFIG_CHOICES and value not in CONFIG_CHOICES[key]:
+            raise MappoPolicyError(source, f"config.{key}", f"must be one of {', '.join(CONFIG_CHOICES[key])}")
+        if key in CONFIG_RANGES and not CONFIG_RANGES[key][0] <= value <= CONFIG_RANGES[key][1]:
+            raise MappoPolicyError(source, f"config.{key}", f"{value} is outside {list(CONFIG_RANGES[key])}")
+        if isinstance(value, float) and not (math.isfinite(value) and value >= 0):
+            raise MappoPolicyError(source, f"config.{key}", f"must be a finite number >= 0 (got {value!r})")
+    missing = [k for k in defaults if k not in config and k != "action_format"]
+    if missing:
+        raise MappoPolicyError(source, f"config.{missing[0]}", "missing key")
+    for key in ("num_uavs", "obs_dim", "action_width"):
+        if isinstance(record[key], bool) or not isinstance(record[key], int):
+            raise MappoPolicyError(source, key, f"must be an integer (got {record[key]!r:.40})")
+    if not isinstance(record["weights"], dict):
+        raise MappoPolicyError(source, "weights", f"must be a table (got {type(record['weights']).__name__})")
+    return MappoConfig(**config)
 
 
 def load_actor(record: dict[str, Any], env: Any, source: str) -> Any:
-    """The actor of a policy file for ``env``; ``MappoPolicyError`` when its sizes do not fit."""
-    if record.get("format") != POLICY_FORMAT:
-        raise MappoPolicyError(source, "format", f"expected {POLICY_FORMAT}, got {record.get('format')!r}")
+    """The actor of a policy file for ``env``; ``MappoPolicyError`` when the file is malformed (``policy_config``),
+    its sizes do not fit, or its weights are not, key by key, those of the actor its config builds (``check_like``:
+    every key, no other, float16 tensors of the right shapes)."""
+    from .checkpoint import CheckpointError, check_like
+
+    cfg = policy_config(record, source)
     want = {"num_uavs": env.num_uavs, "obs_dim": env.core.obs_dim, "action_width": env.layout.width}
     for key, value in want.items():
-        if record.get(key) != value:
-            raise MappoPolicyError(source, key, f"the policy has {record.get(key)}, the instance needs {value}")
-    actor = build_actor(env, MappoConfig(**record["config"]))
+        if record[key] != value:
+            raise MappoPolicyError(source, key, f"the policy has {record[key]}, the instance needs {value}")
+    actor = build_actor(env, cfg)
+    try:
+        check_like(record["weights"], _half(actor.state_dict()), source, "weights")
+    except CheckpointError as err:
+        raise MappoPolicyError(err.source, err.key, err.message) from None
     actor.load_state_dict({k: v.to(torch.float32) if torch.is_tensor(v) and v.is_floating_point() else v
                            for k, v in record["weights"].items()})
     return actor
@@ -198,8 +261,11 @@ class MappoSolver:
         if not path.exists():
             raise MappoPolicyError(str(path), "<file>", f"no committed MAPPO policy for family {scenario.family!r} "
                                                         "(make mappo-policies)")
-        record = load(path)
-        cfg = MappoConfig(**record.get("config", {}))
+        try:
+            record = load(path)
+        except InputError as err:
+            raise MappoPolicyError(err.source, err.key, err.message) from None
+        cfg = policy_config(record, str(path))
         env = SaginTorchRLEnv(scenario, num_envs=1, record=True, **{**cfg.env_kwargs(), "demand_bonus": 0.0})
         actor = load_actor(record, env, str(path))
         torch.manual_seed(seed)

@@ -1,6 +1,7 @@
 """``python -m agents.mappo_train``: TorchRL MAPPO on a family's training instances, exported as the ``mappo`` policy.
 
     python -m agents.mappo_train --family paper --steps 300000 --seed 0 [--num-envs 64] [--out FILE.pt]
+        [--write-committed]
 
 Each iteration collects one episode (N slots) of ``--num-envs`` copies of a fresh training instance
 (``--first-instance`` + iteration: 1000, 1001, ...; the scored instances 0..4 are never used), computes GAE
@@ -10,9 +11,12 @@ the episode's mean reward, energy per bit (µJ/bit) and C2-satisfied GT share fr
 the critic's explained variance and each action entry's entropy (nats; of the TanhNormal's base Normal in the
 ``box`` format).
 
-The policy is written (float16, ``agents.mappo.policy_record``) to ``--out`` (default
-``agents/checkpoints/mappo/FAMILY.pt``) with the provenance JSON beside it: commit, budget, seed, command,
-training instances, throughput and the final log line; the whole log goes to ``FAMILY.log.jsonl`` beside it.
+The policy is written (float16, ``agents.mappo.policy_record``) to ``--out`` (default ``out/mappo/FAMILY.pt``;
+the committed ``agents/checkpoints/mappo/FAMILY.pt`` only with ``--write-committed``, which ``make mappo-policies``
+passes) with the provenance JSON beside it: commit, budget, seed, command, training instances, throughput and the
+final log line; the whole log goes to ``FAMILY.log.jsonl`` beside it. Every flag and the output path are checked
+before training (one line, exit 2), and the three files are written only at the end, each to a temporary name
+then renamed: a run that fails leaves any earlier files as they were.
 """
 
 from __future__ import annotations
@@ -26,11 +30,15 @@ from pathlib import Path
 
 import torch
 
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
 from sagin_bench.run import git_commit
-from sagin_bench.scenario import Scenario
+from sagin_bench.scenario import Scenario, family_names, load_family, load_scenario
 
-from .checkpoint import save_atomic, write_json_atomic
+from .checkpoint import WRITE_COMMITTED, check_output, save_atomic, write_json_atomic, write_text_atomic
 from .mappo import MappoConfig, build_actor, policy_path, policy_record
+
+DEFAULT_OUT = Path("out/mappo")
+"""Where a run's policy goes unless ``--out`` says otherwise (the committed ones need ``--write-committed``)."""
 
 LOSS = {"clip_epsilon": 0.2, "entropy_coeff": 1e-2, "normalize_advantage": True}
 """``ClipPPOLoss`` settings (advantages normalised over the whole batch, every UAV together; ``--entropy-coeff``
@@ -126,28 +134,70 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
     return actor, env, line
 
 
+MAX_EPOCHS = 1000
+"""Most PPO epochs per iteration a run may ask for."""
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    """Refuse, before any training, every flag out of range (one line naming the flag)."""
+    from sagin_bench.scenario.model import MAX_INSTANCE
+
+    from .train import MAX_ROLLOUT_SLOTS, SIZE_LIMITS
+
+    bounds = {"--steps": (args.steps, 1, 2**40), "--num-envs": (args.num_envs, 1, SIZE_LIMITS["num_envs"]),
+              "--first-instance": (args.first_instance, 1000, MAX_INSTANCE), "--epochs": (args.epochs, 1, MAX_EPOCHS),
+              "--minibatch": (args.minibatch, 1, MAX_ROLLOUT_SLOTS), "--threads": (args.threads, 1,
+                                                                                  SIZE_LIMITS["threads"])}
+    for flag, (value, low, high) in bounds.items():
+        if not low <= value <= high:
+            why = " (instances 0..999 are kept for scoring)" if flag == "--first-instance" else ""
+            raise InputError(PROG, flag, f"{value} is outside [{low}, {high}]{why}")
+    if not (math.isfinite(args.lr) and args.lr > 0):
+        raise InputError(PROG, "--lr", f"{args.lr} must be a finite number > 0")
+    if not (math.isfinite(args.entropy_coeff) and args.entropy_coeff >= 0):
+        raise InputError(PROG, "--entropy-coeff", f"{args.entropy_coeff} must be a finite number >= 0")
+
+
+PROG = "python -m agents.mappo_train"
+SIBLINGS = (".json", ".log.jsonl")
+"""The provenance and the log written beside a policy file."""
+
+
+@cli_entry
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--family", required=True)
-    parser.add_argument("--steps", type=int, default=300_000, help="env-steps (slots x copies) to train")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--num-envs", type=int, default=32)
-    parser.add_argument("--first-instance", type=int, default=1000, help="first training instance (>= 1000)")
-    parser.add_argument("--epochs", type=int, default=6)
-    parser.add_argument("--minibatch", type=int, default=480, help="minibatch, in env-steps")
+    parser = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    parser.add_argument("--family", required=True, help="family name or family TOML")
+    parser.add_argument("--steps", type=cli_int, default=300_000, help="env-steps (slots x copies) to train")
+    parser.add_argument("--seed", type=cli_int, default=0)
+    parser.add_argument("--num-envs", type=cli_int, default=32)
+    parser.add_argument("--first-instance", type=cli_int, default=1000, help="first training instance (>= 1000)")
+    parser.add_argument("--epochs", type=cli_int, default=6)
+    parser.add_argument("--minibatch", type=cli_int, default=480, help="minibatch, in env-steps")
     parser.add_argument("--lr", type=float, default=3e-4)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=None, help="policy file (default agents/checkpoints/mappo/)")
+    parser.add_argument("--threads", type=cli_int, default=1)
+    parser.add_argument("--out", type=Path, default=None,
+                        help=f"policy file (default out/mappo/FAMILY.pt; with {WRITE_COMMITTED}, the committed "
+                        "agents/checkpoints/mappo/FAMILY.pt)")
+    parser.add_argument(WRITE_COMMITTED, action="store_true",
+                        help="allow writing under agents/checkpoints (make mappo-policies)")
     parser.add_argument("--quiet", action="store_true", help="log only every 10th iteration and the last")
     parser.add_argument("--entropy-coeff", type=float, default=LOSS["entropy_coeff"], help="entropy bonus weight")
     parser.add_argument("--action-format", choices=("box", "multidiscrete"), default="box",
                         help="independent categoricals over the multidiscrete action, or a TanhNormal over the box one")
     args = parser.parse_args(argv)
-    if args.first_instance < 1000:
-        parser.error("--first-instance must be >= 1000: instances 0..999 are kept for scoring")
-    torch.set_num_threads(args.threads)
+    _check_args(args)
+    name = load_family(args.family).spec.name           # a bad name or TOML is refused here, in one line
+    if args.out is None and args.write_committed and args.family not in family_names():
+        raise InputError(PROG, "--family", f"{args.family}: committed policies are for the shipped families only "
+                         f"({', '.join(family_names())}); give --out")
+    out = args.out or (policy_path(name) if args.write_committed else DEFAULT_OUT / f"{name}.pt")
+    check_output(out, PROG, "--out", args.write_committed, siblings=SIBLINGS)
     cfg = MappoConfig(action_format=args.action_format)
-    out = args.out or policy_path(args.family)
+    from sagin_bench.env.torchrl_env import SaginTorchRLEnv
+
+    SaginTorchRLEnv.check_memory(load_scenario(args.family, args.first_instance), args.num_envs, cfg.env_kwargs(),
+                                "--num-envs")
+    torch.set_num_threads(args.threads)
     lines: list[str] = []
 
     def log(line: str) -> None:
@@ -159,19 +209,19 @@ def main(argv: list[str] | None = None) -> int:
                              args.minibatch, args.lr, cfg, log, args.entropy_coeff)
     if args.quiet:
         print(lines[-1], flush=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    (out.with_suffix(".log.jsonl")).write_text("\n".join(lines) + "\n")
-    save_atomic(policy_record(actor, env, cfg), out)
     iterations = last["iteration"]
-    write_json_atomic({"family": args.family, "algorithm": "TorchRL ClipPPOLoss (MAPPO, centralised critic)",
-                       "commit": git_commit(), "budget_env_steps": last["env_steps"], "seed": args.seed,
-                       "num_envs": args.num_envs, "loss": {**LOSS, "entropy_coeff": args.entropy_coeff},
-                       "gae": GAE, "epochs": args.epochs,
-                       "minibatch": args.minibatch, "lr": args.lr,
-                       "training_instances": [args.first_instance, args.first_instance + iterations - 1],
-                       "command": "python -m agents.mappo_train " + " ".join(sys.argv[1:] if argv is None else argv),
-                       "config": policy_record(actor, env, cfg)["config"], "final": last},
-                      out.with_suffix(".json"))
+    record = policy_record(actor, env, cfg)
+    provenance = {"family": name, "algorithm": "TorchRL ClipPPOLoss (MAPPO, centralised critic)",
+                  "commit": git_commit(), "budget_env_steps": last["env_steps"], "seed": args.seed,
+                  "num_envs": args.num_envs, "loss": {**LOSS, "entropy_coeff": args.entropy_coeff},
+                  "gae": GAE, "epochs": args.epochs, "minibatch": args.minibatch, "lr": args.lr,
+                  "training_instances": [args.first_instance, args.first_instance + iterations - 1],
+                  "command": "python -m agents.mappo_train " + " ".join(sys.argv[1:] if argv is None else argv),
+                  "config": record["config"], "final": last}
+    out.parent.mkdir(parents=True, exist_ok=True)   # only now, after training: each file replaced whole, or kept
+    write_text_atomic("\n".join(lines) + "\n", out.with_suffix(".log.jsonl"))
+    save_atomic(record, out)
+    write_json_atomic(provenance, out.with_suffix(".json"))
     return 0
 
 

@@ -4,13 +4,14 @@ For each family and each of the six methods it runs the trainer's own command (`
 thread, ``--jobs`` of them at a time) with the ``QUICK`` configuration of ``agents.solver`` (fresh instances >= 1000
 every episode, seed 0; ``FAMILY_CONFIG`` changes fields per family) and exports the float16 policy (with the final
 multipliers in its metadata) and its provenance JSON (command, git commit, seed, steps, configuration) to
-``agents/checkpoints/FAMILY__METHOD.pt``. The budget is the same number of UAV-steps for every policy
+``agents/checkpoints/FAMILY__METHOD.pt`` with ``--write-committed`` (``make retrain`` passes it), else to
+``RUNS/policies/FAMILY__METHOD.pt``. The budget is the same number of UAV-steps for every policy
 (``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV swarm is not 3x the others' cost), ``LONG`` times more for
 ``neurcomm`` on ``paper`` and ``dense_gts``, which are trained first. A run's output goes to
 ``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones finish).
 
     python -m agents.retrain [--families paper,...] [--methods neurcomm,...] [--runs out/retrain] [--jobs 2]
-        [--skip-existing]
+        [--skip-existing] [--write-committed]
 """
 
 from __future__ import annotations
@@ -25,10 +26,11 @@ from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
 
-from sagin_bench.errors import ArgumentParser, InputError, cli_entry
-from sagin_bench.scenario import load_scenario
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
+from sagin_bench.scenario import family_names, load_scenario
 
 from . import train
+from .checkpoint import WRITE_COMMITTED, check_output
 from .methods import METHODS
 from .solver import QUICK, checkpoint_path
 
@@ -51,26 +53,48 @@ def budget_steps(family: str, method: str) -> int:
     return max(per_update, steps // per_update * per_update)
 
 
-def train_argv(family: str, method: str, runs: Path) -> list[str]:
-    """The ``agents.train`` command line of one committed policy."""
+def export_path(family: str, method: str, runs: Path, write_committed: bool) -> Path:
+    """Where a policy goes: the committed ``agents/checkpoints/FAMILY__METHOD.pt`` with ``--write-committed``,
+    else ``RUNS/policies/FAMILY__METHOD.pt``."""
+    return checkpoint_path(family, method) if write_committed else runs / "policies" / f"{family}__{method}.pt"
+
+
+def train_argv(family: str, method: str, runs: Path, write_committed: bool = False) -> list[str]:
+    """The ``agents.train`` command line of one committed policy (exported where ``export_path`` says)."""
     cfg = dataclasses.replace(QUICK, method=method, scenario=family, steps=budget_steps(family, method),
                               **FAMILY_CONFIG.get(family, {}))
+    export = os.path.relpath(export_path(family, method, runs, write_committed))
     return train.config_argv(cfg) + ["--threads", "1", "--quiet", "--out", str(runs / f"{family}__{method}"),
-                                     "--export", os.path.relpath(checkpoint_path(family, method))]
+                                     "--export", export] + ([WRITE_COMMITTED] if write_committed else [])
 
 
-def _run(family: str, method: str, runs: Path) -> tuple[int, float, str]:
+def _run(family: str, method: str, runs: Path, write_committed: bool) -> tuple[int, float, str]:
     """One training subprocess; returns its exit status, wall time and the last line of its output."""
     folder = runs / f"{family}__{method}"
     shutil.rmtree(folder, ignore_errors=True)       # a retrained policy starts from nothing, so does its run folder
     folder.mkdir(parents=True)
     start = time.perf_counter()
     with open(folder / "train.out", "w") as log:
-        status = subprocess.run([sys.executable, "-m", "agents.train", *train_argv(family, method, runs)],
+        status = subprocess.run([sys.executable, "-m", "agents.train",
+                                 *train_argv(family, method, runs, write_committed)],
                                 stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"},
                                 check=False).returncode
     lines = (folder / "train.out").read_text().strip().splitlines()
     return status, time.perf_counter() - start, lines[-1] if lines else ""
+
+
+PROG = "python -m agents.retrain"
+MAX_JOBS = 256
+"""Most training subprocesses at a time."""
+
+
+def _names(text: str, flag: str, known: Sequence[str]) -> list[str]:
+    """A comma-separated list of known names, each once; an empty or unknown entry is an ``InputError``."""
+    names = [n.strip() for n in text.split(",")]
+    for name in names:
+        if name not in known:
+            raise InputError(PROG, flag, f"{name!r} is not one of {', '.join(known)}")
+    return list(dict.fromkeys(names))
 
 
 def planned(families: Sequence[str], methods: Sequence[str]) -> list[tuple[str, str]]:
@@ -81,21 +105,22 @@ def planned(families: Sequence[str], methods: Sequence[str]) -> list[tuple[str, 
 
 @cli_entry
 def main(argv: Sequence[str] | None = None) -> int:
-    p = ArgumentParser(prog="python -m agents.retrain", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--families", default=",".join(COMMITTED_FAMILIES))
     p.add_argument("--methods", default=",".join(METHODS))
     p.add_argument("--runs", type=Path, default=Path("out/retrain"), help="training run folders")
-    p.add_argument("--jobs", type=int, default=2, help="training runs at a time (one torch thread each)")
-    p.add_argument("--skip-existing", action="store_true", help="keep policies already in agents/checkpoints")
+    p.add_argument("--jobs", type=cli_int, default=2, help="training runs at a time (one torch thread each)")
+    p.add_argument("--skip-existing", action="store_true", help="keep policies already exported")
+    p.add_argument(WRITE_COMMITTED, action="store_true", help="export to the committed agents/checkpoints/ "
+                   "(make retrain); without it the policies go to RUNS/policies/")
     args = p.parse_args(argv)
-    methods = args.methods.split(",")
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown:
-        raise InputError("--methods", unknown[0], f"unknown method; known: {', '.join(METHODS)}")
-    if args.jobs < 1:
-        raise InputError("--jobs", str(args.jobs), "must be >= 1")
-    todo = [p for p in planned(args.families.split(","), methods)
-            if not (args.skip_existing and checkpoint_path(*p).exists())]
+    families, methods = _names(args.families, "--families", family_names()), _names(args.methods, "--methods",
+                                                                                     list(METHODS))
+    if not 1 <= args.jobs <= MAX_JOBS:
+        raise InputError(PROG, "--jobs", f"{args.jobs} is outside [1, {MAX_JOBS}]")
+    check_output(args.runs, PROG, "--runs", False, folder=True)     # run folders are emptied: never committed ones
+    todo = [p for p in planned(families, methods)
+            if not (args.skip_existing and export_path(*p, args.runs, args.write_committed).exists())]
     failed = 0
     with ThreadPoolExecutor(args.jobs) as pool:
         running: dict[Future, tuple[str, str]] = {}
@@ -103,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             while todo and not failed and len(running) < args.jobs:
                 family, method = todo.pop(0)
                 print(f"retrain: {family} {method} ({budget_steps(family, method)} env-steps)", flush=True)
-                running[pool.submit(_run, family, method, args.runs)] = (family, method)
+                running[pool.submit(_run, family, method, args.runs, args.write_committed)] = (family, method)
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 family, method = running.pop(future)

@@ -27,7 +27,7 @@ from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 
-from .checkpoint import load, policy_from_record
+from .checkpoint import check_policy_fields, load, policy_from_record
 from .methods import Method
 from .rollout import action_space, play_episode
 from .train import TrainConfig, Trainer
@@ -116,7 +116,13 @@ class MarlSolver:
         if not path.exists():
             raise NoPolicyError(f"no committed {self.method} policy for family {scenario.family!r} ({path.name}; "
                                 "make retrain trains it); an untrained network is not scored")
-        policy = policy_from_record(load(path), str(path))
+        record = load(path)
+        check_policy_fields(record, str(path))
+        if (record["num_uavs"], record["obs_dim"]) != (env.num_uavs, env.obs_dim):   # refused before it is built
+            raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}: it is for "
+                                f"{record['num_uavs']} UAVs and {record['obs_dim']} observation entries, the instance "
+                                f"has {env.num_uavs} and {env.obs_dim}; an untrained network is not scored")
+        policy = policy_from_record(record, str(path))
         if not _fits(policy, env):
             raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}'s sizes (J, K, Q, "
                                 "observation or slot bounds); an untrained network is not scored")

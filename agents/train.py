@@ -18,6 +18,8 @@ from its update the mean M23 reward, the mean neighbour count |N_j|, TD error, a
 entropy; and the greedy policy's energy per bit and C2 from ``sagin_bench.evaluate``) and, when the optional
 ``tensorboard`` package is installed, ``tb/``.
 A NaN or infinite loss stops the run with one line on stderr (exit 1); the last checkpoint is kept.
+``--out`` and ``--export`` are checked before training (a folder and a ``.pt`` file that can be written); neither
+may be under the committed ``agents/checkpoints/`` without ``--write-committed`` (``make retrain`` passes it).
 """
 
 from __future__ import annotations
@@ -49,8 +51,10 @@ from sagin_bench.scenario import Scenario, load_scenario
 
 from .a2c import LossWeights, NonFiniteLoss, UpdateStats, a2c_update, optimiser
 from .checkpoint import (
+    WRITE_COMMITTED,
     CheckpointError,
     check_like,
+    check_output,
     kind_name,
     load,
     policy_record,
@@ -488,8 +492,11 @@ def config_argv(cfg: TrainConfig) -> list[str]:
     return argv
 
 
+PROG = "python -m agents.train"
+
+
 def _parser() -> ArgumentParser:
-    p = ArgumentParser(prog="python -m agents.train", description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     for f in fields(TrainConfig):
         p.add_argument("--" + f.name.replace("_", "-"), type=cli_int if type(f.default) is int else type(f.default),
                        default=f.default,
@@ -498,6 +505,8 @@ def _parser() -> ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--export", type=Path, default=None, help="write the final policy (float16) and provenance here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(WRITE_COMMITTED, action="store_true",
+                   help="allow --out or --export under agents/checkpoints (make retrain)")
     return p
 
 
@@ -505,6 +514,9 @@ def _parser() -> ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     command = "python -m agents.train " + shlex.join(sys.argv[1:] if argv is None else list(argv))
+    check_output(args.out, PROG, "--out", args.write_committed, folder=True)
+    if args.export is not None:
+        check_output(args.export, PROG, "--export", args.write_committed, siblings=(".json",))
     if args.resume:
         explicit_steps = any(a == "--steps" or a.startswith("--steps=") for a in (argv or sys.argv[1:]))
         trainer = Trainer.resume(args.out, args.steps if explicit_steps else None)

@@ -262,8 +262,8 @@ def test_retrain_runs_the_trainer_and_stops_at_the_first_failure(tmp_path, monke
     failed one is reported and no further run starts (with one job at a time the second never runs)."""
     from agents import retrain
 
-    monkeypatch.setattr(retrain, "train_argv", lambda family, method, runs: ["--method", method, "--steps", "-5",
-                                                                            "--out", str(runs / "x")])
+    monkeypatch.setattr(retrain, "train_argv", lambda family, method, runs, committed: ["--method", method, "--steps",
+                                                                                       "-5", "--out", str(runs / "x")])
     assert retrain.main(["--families", "paper", "--methods", "ia2c,dial", "--jobs", "1", "--runs", str(tmp_path)]) != 0
     out = capsys.readouterr().out
     assert "retrain: paper ia2c FAILED" in out and "paper dial" not in out

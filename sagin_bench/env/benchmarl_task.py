@@ -24,6 +24,9 @@ from benchmarl.environments import TaskClass
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
 
+from ..errors import InputError
+from ..scenario import load_scenario
+from .limits import check_number
 from .torchrl_env import GROUP, SaginTorchRLEnv
 
 
@@ -43,6 +46,32 @@ class SaginTaskConfig:
     infos: bool = False
 
 
+def check_task_config(name: object, config: object) -> SaginTaskConfig:
+    """``SaginTask``'s arguments as a checked ``SaginTaskConfig``: unknown keys, values of the wrong type, and the
+    scenario the name (or ``config["scenario"]``) and ``instance`` give are refused with one-line ``InputError``s
+    (``load_scenario``'s), before BenchMARL builds anything."""
+    source = "SaginTask"
+    if not isinstance(name, str):
+        raise InputError(source, "name", f"must be a family name (got {type(name).__name__})")
+    if config is None:
+        config = {}
+    if not isinstance(config, dict):
+        raise InputError(source, "config", f"must be a dict of SaginTaskConfig fields (got {type(config).__name__})")
+    fields = {f.name: f for f in dataclasses.fields(SaginTaskConfig)}
+    for key, value in config.items():
+        if key not in fields:
+            raise InputError(source, f"config.{key}", f"unknown key; known: {', '.join(fields)}")
+        default = fields[key].default
+        kinds = (str, type(None)) if key == "scenario" else ((int, float) if type(default) is float else type(default))
+        if isinstance(value, bool) != isinstance(default, bool) or not isinstance(value, kinds):
+            raise InputError(source, f"config.{key}", f"must be a {type(default).__name__} (got {value!r:.40})")
+    cfg = SaginTaskConfig(**config)
+    check_number(cfg.reward_scale, source, "config.reward_scale")
+    check_number(cfg.demand_bonus, source, "config.demand_bonus")
+    load_scenario(cfg.scenario or name, cfg.instance)
+    return cfg
+
+
 class SaginTask(TaskClass):
     """``sagin_v0`` on one family.
 
@@ -52,7 +81,7 @@ class SaginTask(TaskClass):
     """
 
     def __init__(self, name: str = "paper", config: dict[str, Any] | None = None) -> None:
-        super().__init__(name, dataclasses.asdict(SaginTaskConfig(**(config or {}))))
+        super().__init__(name, dataclasses.asdict(check_task_config(name, config)))
 
     def get_env_fun(self, num_envs: int, continuous_actions: bool, seed: int | None,
                     device: Any) -> Callable[[], EnvBase]:

@@ -10,9 +10,10 @@ import torch
 from pettingzoo import ParallelEnv
 
 from ..plan import Plan
-from ..scenario import Scenario, load_scenario
+from ..scenario import Scenario
 from .core import ActionError, Actions, BatchedEnv, EnvOptions, EpisodeOverError
 from .infos import graph_infos
+from .limits import MAX_ACTION_BINS, check_batch, check_device, check_integer, check_number, resolve_scenario
 from .spaces import DEFAULT_BINS, DISCRETE_KEYS, observation_bounds
 
 _DTYPES = {"float32": torch.float32, "float64": torch.float64}
@@ -84,9 +85,14 @@ class SaginParallelEnv(ParallelEnv):
                  observation: str = "local", reward: str = "paper", reward_scale: float = 1e-6,
                  action_format: str = "dict", action_bins: int = DEFAULT_BINS, dtype: str = "float32",
                  device: str = "cpu") -> None:
-        if dtype not in _DTYPES:
+        if not isinstance(dtype, str) or dtype not in _DTYPES:
             raise ValueError(f"dtype must be one of {tuple(_DTYPES)}, got {dtype!r}")
-        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, instance)
+        source = "parallel_env"
+        check_number(reward_scale, source, "reward_scale")
+        check_integer(action_bins, source, "action_bins", 2, MAX_ACTION_BINS)
+        dev = check_device(device, source)
+        sc = resolve_scenario(scenario, instance, source)
+        check_batch(sc, 1, source, ris_mode, observation, dev)
         options = EnvOptions(ris_mode=ris_mode, observation=observation, reward=reward,  # type: ignore[arg-type]
                              reward_scale=reward_scale, action_format=action_format,  # type: ignore[arg-type]
                              action_bins=action_bins)

@@ -28,15 +28,18 @@ Every copy runs in lockstep, so a reset always resets them all; a partial ``_res
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, MultiCategorical, Unbounded
 from torchrl.envs import EnvBase
 
 from ..plan import Plan
-from ..scenario import Scenario, load_scenario
+from ..scenario import Scenario
 from .core import Actions, BatchedEnv, EnvOptions
 from .infos import graph_infos, unreachable_hops
+from .limits import MAX_ACTION_BINS, check_batch, check_device, check_integer, check_number, resolve_scenario
 from .spaces import DEFAULT_BINS, DISCRETE_KEYS, observation_bounds
 
 GROUP = "agents"
@@ -64,14 +67,26 @@ class SaginTorchRLEnv(EnvBase):
 
     batch_locked = True
 
+    @staticmethod
+    def check_memory(scenario: Scenario, num_envs: int, env_kwargs: dict[str, Any], key: str = "num_envs") -> None:
+        """Refuse, before building it, a batch of ``num_envs`` copies whose memory exceeds this machine's
+        (``limits.batch_bytes``); ``key`` names the argument or flag in the message."""
+        check_batch(scenario, num_envs, "SaginTorchRLEnv", env_kwargs.get("ris_mode", "gradient"),
+                    env_kwargs.get("observation", "extended"), check_device(env_kwargs.get("device", "cpu"),
+                                                                            "SaginTorchRLEnv"), key)
+
     def __init__(self, scenario: str | Scenario = "paper", instance: int = 0, num_envs: int = 64,
                  ris_mode: str = "gradient", observation: str = "extended", reward: str = "paper",
                  reward_scale: float = 1e-6, action_format: str = "box", action_bins: int = DEFAULT_BINS,
                  demand_bonus: float = 0.0, infos: bool = False, record: bool = True,
                  dtype: torch.dtype = torch.float32, device: str | torch.device = "cpu") -> None:
-        if not demand_bonus >= 0:
-            raise ValueError(f"demand_bonus must be >= 0, got {demand_bonus}")
-        sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, instance)
+        source = "SaginTorchRLEnv"
+        check_number(demand_bonus, source, "demand_bonus")
+        check_number(reward_scale, source, "reward_scale")
+        check_integer(action_bins, source, "action_bins", 2, MAX_ACTION_BINS)
+        dev = check_device(device, source)
+        sc = resolve_scenario(scenario, instance, source)
+        check_batch(sc, num_envs, source, ris_mode, observation, dev)
         options = EnvOptions(ris_mode=ris_mode, observation=observation, reward=reward,  # type: ignore[arg-type]
                              reward_scale=reward_scale, record=record, action_format=action_format,  # type: ignore[arg-type]
                              action_bins=action_bins)
