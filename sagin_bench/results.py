@@ -139,13 +139,17 @@ class ResultStore:
     def load(self) -> pd.DataFrame:
         """All records (an empty frame if there are none yet); a table the runner did not write is a
         ``RecordsError`` naming ``records.parquet``."""
-        if not self.parquet.exists():
+        if not os.path.lexists(self.parquet):
             return pd.DataFrame()
+        if not self.parquet.is_file():
+            raise RecordsError(str(self.parquet), "<file>", "not a records table (not a regular file: a folder, a "
+                               "broken link or a device)")
         try:
             df = pd.read_parquet(self.parquet)
         except (OSError, ValueError, pa.ArrowException) as err:
             raise RecordsError(str(self.parquet), "<file>", f"not a records table ({_reason(err)})") from None
         _check_columns(df, str(self.parquet))
+        check_record_values(df, str(self.parquet))
         return df
 
     def done_keys(self) -> set[tuple[Any, ...]]:
@@ -234,6 +238,117 @@ def _check_columns(df: pd.DataFrame, source: str) -> None:
         bad = ~names.str.fullmatch(NAME_PATTERN)
         if bad.any():
             raise RecordsError(source, column, f"{names[bad].iloc[0]!r} is not a name (it would name files)")
+
+
+STATUSES = ("ok", "failed")
+INTEGER_COLUMNS = ("instance", "seed")
+NUMBER_COLUMNS = ("epb_lower_bound_j", "optimality_gap", "wall_time_s", "solver_wall_time_s", "energy_j",
+                  "energy_per_bit_j", "energy_per_useful_bit_j", "bits_total", "c2_satisfied_fraction",
+                  "c2_shortfall_bits", "c2_relative_shortfall", "mission_time_s", "iterations",
+                  "solver_relaxed_energy_per_bit_j")
+"""Columns that must hold numbers (NaN where a record has none) wherever a records table has them."""
+BOOLEAN_COLUMNS = ("c2_feasible", "feasible")
+RELATIVE_TOLERANCE = 1e-9
+"""How far a stored ratio may be from the ratio of the stored columns (float64 rounding of the same division)."""
+
+
+def _first_bad(df: pd.DataFrame, mask: Any, column: str) -> str:
+    row = int(np.flatnonzero(np.asarray(mask))[0])
+    return f"row {row} ({df['solver'].iloc[row]!s:.40}, instance {df['instance'].iloc[row]!s:.20}): {column} = " \
+           f"{df[column].iloc[row]!r:.40}"
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Element-wise: both NaN, or both finite and equal to ``RELATIVE_TOLERANCE``."""
+    with np.errstate(invalid="ignore"):
+        return (np.isnan(a) & np.isnan(b)) | (np.isfinite(a) & np.isfinite(b)
+                                              & (np.abs(a - b) <= RELATIVE_TOLERANCE * np.abs(b)))
+
+
+def check_record_values(df: pd.DataFrame, source: str) -> None:
+    """Refuse a records table whose values the runner could not have written (``RecordsError``, one line naming the
+    column and the first bad row), instead of ranking from it:
+
+    - ``status`` is ``ok`` or ``failed``; ``instance`` and ``seed`` are integers >= 0; ``NUMBER_COLUMNS`` hold
+      numbers, ``BOOLEAN_COLUMNS`` booleans (no strings in either);
+    - on an ok record whose metrics are all defined (``undefined_metrics`` empty): energy ``energy_j`` and
+      ``bits_total`` are finite and >= 0, ``energy_per_bit_j`` is ``energy_j / bits_total`` (NaN when no bit was
+      delivered), ``c2_satisfied_fraction`` is in [0, 1] and ``c2_feasible`` says whether it is 1;
+    - ``optimality_gap`` is ``energy_per_bit_j / epb_lower_bound_j`` (a stale gap would rank by another energy).
+
+    A check runs only where the table has the columns it needs (older records lack some)."""
+    if df.empty:
+        return
+    status = df["status"]
+    bad = ~status.isin(STATUSES)
+    if bad.any():
+        raise RecordsError(source, "status", f"{_first_bad(df, bad, 'status')}: must be one of {', '.join(STATUSES)}")
+    for column in INTEGER_COLUMNS:
+        if not pd.api.types.is_integer_dtype(df[column]) or pd.api.types.is_bool_dtype(df[column]):
+            values = pd.to_numeric(df[column], errors="coerce")
+            whole = values.notna() & (values == values.round())
+            raise RecordsError(source, column, f"{_first_bad(df, ~whole if (~whole).any() else whole, column)}: "
+                               f"must hold integers (the column is {df[column].dtype})")
+        if (df[column] < 0).any():
+            raise RecordsError(source, column, f"{_first_bad(df, df[column] < 0, column)}: must be >= 0")
+    for column in NUMBER_COLUMNS:
+        if column in df and (not pd.api.types.is_numeric_dtype(df[column]) or pd.api.types.is_bool_dtype(df[column])):
+            if df[column].isna().all():
+                continue                    # a column no record filled (pandas gives it no number type)
+            values = pd.to_numeric(df[column], errors="coerce")
+            bad = values.isna() & df[column].notna()
+            raise RecordsError(source, column, f"{_first_bad(df, bad if bad.any() else df[column].notna(), column)}"
+                               f": must hold numbers (the column is {df[column].dtype})")
+    for column in BOOLEAN_COLUMNS:
+        if column in df:
+            ok_values = df.loc[status == "ok", column]
+            if not pd.api.types.is_bool_dtype(ok_values) and not ok_values.map(lambda v: isinstance(v, (bool,
+                                                                                         np.bool_))).all():
+                raise RecordsError(source, column, f"must hold booleans on ok records (the column is "
+                                   f"{df[column].dtype})")
+    ok = (status == "ok").to_numpy()
+    defined = ok & ((df["undefined_metrics"].fillna("") == "").to_numpy() if "undefined_metrics" in df else True)
+
+    def number(column: str) -> np.ndarray:
+        return df[column].to_numpy(dtype=float, na_value=np.nan)
+
+    if {"energy_j", "bits_total"} <= set(df):
+        energy, bits = number("energy_j"), number("bits_total")
+        for column, values in (("energy_j", energy), ("bits_total", bits)):
+            bad = defined & ~(np.isfinite(values) & (values >= 0))
+            if bad.any():
+                raise RecordsError(source, column, f"{_first_bad(df, bad, column)}: an ok record's must be a finite "
+                                   "number >= 0 (undefined_metrics is empty)")
+        if "energy_per_bit_j" in df:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                want = np.where(bits > 0, energy / np.where(bits > 0, bits, 1.0), np.nan)
+            bad = defined & ~_close(number("energy_per_bit_j"), want)
+            if bad.any():
+                raise RecordsError(source, "energy_per_bit_j", f"{_first_bad(df, bad, 'energy_per_bit_j')}: is not "
+                                   "energy_j / bits_total of its record (NaN only when no bit was delivered)")
+    if "c2_satisfied_fraction" in df:
+        share = number("c2_satisfied_fraction")
+        bad = defined & ~((share >= 0) & (share <= 1))
+        if bad.any():
+            raise RecordsError(source, "c2_satisfied_fraction",
+                               f"{_first_bad(df, bad, 'c2_satisfied_fraction')}: must be in [0, 1]")
+        if "c2_feasible" in df:
+            bad = defined & (df["c2_feasible"].to_numpy() != (share == 1.0))
+            if bad.any():
+                raise RecordsError(source, "c2_feasible", f"{_first_bad(df, bad, 'c2_feasible')}: must say whether "
+                                   "c2_satisfied_fraction is 1")
+    if {"optimality_gap", "energy_per_bit_j", "epb_lower_bound_j"} <= set(df):
+        bound = number("epb_lower_bound_j")
+        bad = ok & ~(np.isfinite(bound) & (bound > 0))
+        if bad.any():
+            raise RecordsError(source, "epb_lower_bound_j", f"{_first_bad(df, bad, 'epb_lower_bound_j')}: an ok "
+                               "record's bound must be a finite number > 0")
+        with np.errstate(divide="ignore", invalid="ignore"):
+            want = number("energy_per_bit_j") / np.where(ok, bound, 1.0)
+        bad = defined & ~_close(number("optimality_gap"), np.where(np.isfinite(want), want, np.nan))
+        if bad.any():
+            raise RecordsError(source, "optimality_gap", f"{_first_bad(df, bad, 'optimality_gap')}: is not "
+                               "energy_per_bit_j / epb_lower_bound_j of its record (a stale gap)")
 
 
 def _tmp(path: Path) -> Path:

@@ -324,14 +324,20 @@ def _terminate(signum: int, frame: object) -> None:
     raise Terminated
 
 
+MAX_JOB_TIMEOUT_S = 7 * 86400.0
+"""Longest ``--job-timeout``: 7 days, far above every budget's default and well inside what the pool's wait can be
+given (the OS timers hold at most 2^31 ms, ~24.8 days)."""
+
+
 def _seconds(text: str) -> float:
-    """``argparse`` type of ``--job-timeout``: a finite number of seconds >= 0."""
+    """``argparse`` type of ``--job-timeout``: a number of seconds in [0, ``MAX_JOB_TIMEOUT_S``] (0: no limit)."""
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a finite number of seconds >= 0")
+    if not (math.isfinite(value) and 0 <= value <= MAX_JOB_TIMEOUT_S):
+        raise argparse.ArgumentTypeError(f"{text} must be a number of seconds in [0, {MAX_JOB_TIMEOUT_S:g}] "
+                                         "(0: no limit)")
     return value
 
 
