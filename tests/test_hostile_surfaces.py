@@ -253,3 +253,59 @@ def test_retrain_exports_outside_the_committed_folder_unless_told(tmp_path) -> N
     committed = retrain.train_argv("paper", "ia2c", tmp_path, write_committed=True)
     assert Path(committed[committed.index("--export") + 1]).resolve() == COMMITTED_DIR / "paper__ia2c.pt"
     assert "--write-committed" in committed
+
+
+# ---- 8. the documented maxima --------------------------------------------------------------------------------
+
+MAXIMA_TOML = """format = "sagin-family/1"
+name = "maxima"
+description = "every per-key maximum at once"
+base = "swarm"
+slots = 100000
+[uavs]
+count = 1024
+[uavs.start]
+cell = [0, 0]
+level = 30
+spacing_cells = 0
+columns = 1024
+[gts]
+count = 100000
+[ris]
+rows = 1024
+cols = 1024
+[antenna]
+points_per_side = 64
+"""
+
+
+def test_a_family_at_every_per_key_maximum_is_refused_with_its_size(tmp_path, capsys) -> None:
+    from sagin_bench.scenario.__main__ import main as scenario_main
+
+    path = tmp_path / "maxima.toml"
+    path.write_text(MAXIMA_TOML)
+    err = _one_line_refusal(capsys, scenario_main(["show", str(path)]), f"{path}: <sizes>: one job would need about")
+    assert "GB and" in err and "s accepted" in err
+    _one_line_refusal(capsys, run_main(["--scenario", str(path), "--solvers", "hover", "--out", str(tmp_path / "r")]),
+                      "<sizes>")
+    _one_line_refusal(capsys, mappo_train.main(["--family", str(path), "--steps", "10"]), "<sizes>")
+
+
+def test_the_size_estimate_is_printed_and_every_shipped_family_is_within_it(capsys) -> None:
+    from sagin_bench.scenario import family_names
+    from sagin_bench.scenario.__main__ import main as scenario_main
+    from sagin_bench.scenario.model import scenario_job_size
+    from sagin_bench.scenario.size import MAX_JOB_BYTES, MAX_JOB_SECONDS, job_size
+
+    assert scenario_main(["show", "swarm"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.strip().startswith("size"))
+    assert "GB and" in line and "s per job" in line
+    for family in family_names():
+        size = scenario_job_size(load_scenario(family, 0))
+        assert size.memory_bytes <= MAX_JOB_BYTES and size.seconds <= MAX_JOB_SECONDS, family
+    # the estimate grows with each size it depends on
+    base = job_size(32, 24, 100, 256, 9)
+    for grown in (job_size(64, 24, 100, 256, 9), job_size(32, 48, 100, 256, 9), job_size(32, 24, 200, 256, 9)):
+        assert grown.memory_bytes > base.memory_bytes and grown.seconds > base.seconds
+    assert job_size(32, 24, 100, 1024, 9).memory_bytes > base.memory_bytes
+    assert job_size(32, 24, 100, 256, 36).memory_bytes > base.memory_bytes

@@ -7,11 +7,13 @@ import sys
 
 from ..errors import ArgumentParser, cli_entry, cli_int
 from . import family_names, load_family, load_scenario
-from .model import Scenario
+from .model import Scenario, scenario_job_size
+from .size import MAX_JOB_BYTES, MAX_JOB_SECONDS
 
 
 def _show_text(sc: Scenario) -> str:
     g, u, r = sc.grid, sc.uavs, sc.ris
+    size = scenario_job_size(sc)
     demand = sc.gts.demand_bits
     return "\n".join([
         f"{sc.family} instance {sc.instance}: J = {u.count} UAVs, K = {sc.num_gts} GTs, N = {sc.slots} slots",
@@ -22,6 +24,8 @@ def _show_text(sc: Scenario) -> str:
         f"LoS a = {sc.radio.los_a}, b = {sc.radio.los_b}",
         f"  demands   {min(demand):,.0f} .. {max(demand):,.0f} bits",
         f"  R_comm    {sc.comm_radius_m} m",
+        f"  size      {size.text()} (estimate for the costliest solver, the oracles; accepted up to "
+        f"{MAX_JOB_BYTES / 1e9:.3g} GB and {MAX_JOB_SECONDS:g} s)",
         "  (--json prints the complete sagin-scenario/1 document)",
     ])
 

@@ -36,6 +36,7 @@ from .model import (
     UavCount,
     check_grid,
 )
+from .size import JobSize, check_job_size, job_size
 
 FAMILY_FORMAT = "sagin-family/1"
 MAX_AREA_SIDE_M = 1e7
@@ -142,6 +143,12 @@ class Family:
     """Root of the ``base`` chain: an ablation draws the same instances as the family it ablates."""
 
 
+def family_job_size(spec: FamilySpec) -> JobSize:
+    """``size.job_size`` of the family's instances (every instance of a family has the same sizes)."""
+    return job_size(spec.uavs.count, spec.gts.count, spec.slots, spec.ris.rows * spec.ris.cols,
+                    spec.antenna.points_per_side ** 2)
+
+
 def family_names() -> list[str]:
     """Names of the families shipped with the package, sorted."""
     return sorted(p.stem for p in FAMILY_DIR.glob("*.toml"))
@@ -234,7 +241,9 @@ def family_from_dict(raw: dict[str, Any], source: str, stream: str) -> Family:
 
 
 def _check_family(spec: FamilySpec, source: str) -> None:
-    """Rules of the generator keys (the resolved instance is checked again as a whole)."""
+    """Rules of the generator keys (the resolved instance is checked again as a whole); the job size first, so an
+    instance too large to run is refused before anything of its size is drawn."""
+    check_job_size(family_job_size(spec), source, "<sizes>")
     d = spec.gts.demand
     if d.low_bits > d.high_bits:
         raise ScenarioError(source, "gts.demand.low_bits", f"{d.low_bits} > high_bits {d.high_bits}")

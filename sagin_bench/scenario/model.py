@@ -22,6 +22,7 @@ from ..errors import ScenarioError, validate_model
 from ..physics.energy import RotorParams, propulsion_power_w
 from ..physics.ris import RisGeometry
 from ..strictjson import read_json
+from .size import JobSize, check_job_size, job_size
 
 SCENARIO_FORMAT = "sagin-scenario/1"
 
@@ -307,7 +308,14 @@ def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: 
 
 def scenario_from_dict(data: object, source: str) -> Scenario:
     """Validate a sagin-scenario/1 document (types, then consistency)."""
-    return check_consistency(validate_model(Scenario, data, source, ScenarioError), source)
+    sc = check_consistency(validate_model(Scenario, data, source, ScenarioError), source)
+    check_job_size(scenario_job_size(sc), source, "<sizes>")
+    return sc
+
+
+def scenario_job_size(sc: Scenario) -> JobSize:
+    """``size.job_size`` of an instance."""
+    return job_size(sc.num_uavs, sc.num_gts, sc.num_slots, sc.num_ris_elements, sc.num_ma_positions)
 
 
 def load_scenario_file(path: str | Path) -> Scenario:
