@@ -64,7 +64,7 @@ def check_task_config(name: object, config: object) -> SaginTaskConfig:
         default = fields[key].default
         kinds = (str, type(None)) if key == "scenario" else ((int, float) if type(default) is float else type(default))
         if isinstance(value, bool) != isinstance(default, bool) or not isinstance(value, kinds):
-            raise InputError(source, f"config.{key}", f"must be a {type(default).__name__} (got {value!r:.40})")
+            raise InputError(source, f"config.{key}", f"must be of type {type(default).__name__} (got {value!r:.40})")
     cfg = SaginTaskConfig(**config)
     check_number(cfg.reward_scale, source, "config.reward_scale")
     check_number(cfg.demand_bonus, source, "config.demand_bonus")
