@@ -181,10 +181,28 @@ def test_a_bad_policy_file_gives_one_line_and_no_warning(tmp_path, monkeypatch) 
     sc = scenario_from_dict(tiny_doc(slots=6), "tiny")
     for content in (b"", b"not a torch file", b"PK\x03\x04garbage"):
         (tmp_path / "tiny.pt").write_bytes(content)
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             with pytest.raises(mappo.MappoPolicyError, match=r"tiny.pt: <file>: not a readable checkpoint"):
                 mappo.MappoSolver().solve(sc, 0, "quick")
+        assert not [w for w in caught if issubclass(w.category, UserWarning)], content
+
+
+def test_torchs_warning_about_a_bad_file_is_not_printed_before_the_error(tmp_path, monkeypatch) -> None:
+    """torch may warn about a file before it fails to read it: the one-line error is all the user sees."""
+    from agents import checkpoint
+
+    def warn_then_fail(*args, **kwargs):
+        warnings.warn("a storage of an unknown kind", UserWarning, stacklevel=2)
+        raise RuntimeError("bad file")
+
+    monkeypatch.setattr(checkpoint.torch, "load", warn_then_fail)
+    (tmp_path / "c.pt").write_bytes(b"x")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(checkpoint.CheckpointError, match=r"c.pt: <file>: not a readable checkpoint"):
+            load(tmp_path / "c.pt")
+    assert not caught
 
 
 # ---- 6. library constructors ---------------------------------------------------------------------------------
