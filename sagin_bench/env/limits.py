@@ -7,6 +7,7 @@ machine's, with the estimate in the message, before anything is allocated.
 
 from __future__ import annotations
 
+import math
 import os
 
 import torch
@@ -16,6 +17,8 @@ from ..scenario import Scenario
 
 MAX_NUM_ENVS = 65_536
 """Most copies one batched environment may step (``agents.train --num-envs`` has the same bound)."""
+MAX_NUMBER = 1.7976931348623157e308
+"""Largest magnitude a number argument may have (float64's: a larger integer is no float)."""
 MAX_ACTION_BINS = 4096
 """Most values per continuous entry of the ``multidiscrete`` action format."""
 
@@ -31,8 +34,8 @@ def check_integer(value: object, source: str, key: str, low: int, high: int) -> 
 
 def check_number(value: object, source: str, key: str, low: float = 0.0) -> float:
     """``value`` must be a finite real number (not a bool) ``>= low``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not float(value) == float(value) \
-            or abs(float(value)) == float("inf"):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(
+            value if isinstance(value, float) else 0.0) or abs(value) > MAX_NUMBER:
         raise InputError(source, key, f"must be a finite number (got {value!r:.40})")
     if value < low:
         raise InputError(source, key, f"must be >= {low:g} (got {value})")
@@ -83,7 +86,7 @@ def check_batch(scenario: Scenario, num_envs: object, source: str, ris_mode: str
                 device: torch.device, key: str = "num_envs") -> int:
     """``num_envs`` in ``[1, MAX_NUM_ENVS]`` whose ``batch_bytes`` fits ``device``'s memory; else an ``InputError``
     with the estimate."""
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int) or not 1 <= num_envs <= 2**53:
         return check_integer(num_envs, source, key, 1, MAX_NUM_ENVS)
     b = num_envs
     need, have = batch_bytes(scenario, b, ris_mode, observation), machine_bytes(device)
