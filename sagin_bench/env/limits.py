@@ -28,7 +28,7 @@ def check_integer(value: object, source: str, key: str, low: int, high: int) -> 
     if isinstance(value, bool) or not isinstance(value, int):
         raise InputError(source, key, f"must be an integer (got {value!r:.40})")
     if not low <= value <= high:
-        raise InputError(source, key, f"must be in [{low}, {high}] (got {value})")
+        raise InputError(source, key, f"must be in [{low}, {high}] (got {str(value)[:40]})")
     return value
 
 
