@@ -24,7 +24,7 @@ def _show_text(sc: Scenario) -> str:
         f"LoS a = {sc.radio.los_a}, b = {sc.radio.los_b}",
         f"  demands   {min(demand):,.0f} .. {max(demand):,.0f} bits",
         f"  R_comm    {sc.comm_radius_m} m",
-        f"  size      {size.text()} (estimate for the costliest solver, the oracles; accepted up to "
+        f"  size      {size.text()} per job (estimate for the costliest solver, the oracles; accepted up to "
         f"{MAX_JOB_BYTES / 1e9:.3g} GB and {MAX_JOB_SECONDS:g} s)",
         "  (--json prints the complete sagin-scenario/1 document)",
     ])

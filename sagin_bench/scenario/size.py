@@ -48,8 +48,8 @@ class JobSize:
     seconds: float
 
     def text(self) -> str:
-        """``about 2.5 GB and 550 s per job``."""
-        return f"about {self.memory_bytes / 1e9:.3g} GB and {self.seconds:.3g} s per job"
+        """``about 2.5 GB and 550 s``."""
+        return f"about {self.memory_bytes / 1e9:.3g} GB and {self.seconds:.3g} s"
 
 
 def job_size(uavs: int, gts: int, slots: int, ris_elements: int, ma_positions: int) -> JobSize:
