@@ -28,7 +28,7 @@ from sagin_bench.scenario import Scenario
 from sagin_bench.scenario.splits import TRAINING_FIRST
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 
-from .checkpoint import load, policy_from_record
+from .checkpoint import check_policy_fields, load, policy_from_record
 from .methods import Method
 from .rollout import action_space, play_episode
 from .train import TrainConfig, Trainer
@@ -149,7 +149,12 @@ class MarlSolver:
             raise NoPolicyError(f"no committed {self.method} policy for family {scenario.family!r} ({path.name}; "
                                 "make retrain trains it); an untrained network is not scored")
         record = load(path)
+        check_policy_fields(record, str(path))
         refuse_trained_instance(trained_span(record.get("meta", {})), scenario, f"policy {path.name}")
+        if (record["num_uavs"], record["obs_dim"]) != (env.num_uavs, env.obs_dim):   # refused before it is built
+            raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}: it is for "
+                                f"{record['num_uavs']} UAVs and {record['obs_dim']} observation entries, the instance "
+                                f"has {env.num_uavs} and {env.obs_dim}; an untrained network is not scored")
         policy = policy_from_record(record, str(path))
         if not _fits(policy, env):
             raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}'s sizes (J, K, Q, "
