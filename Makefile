@@ -34,7 +34,7 @@ results: $(STAMP)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-4 --seeds 0-2 --jobs 2 --out results || exit 1; done
-	$(PY) -m sagin_bench.report --results results --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
+	$(PY) -m sagin_bench.report --results results --docs docs/results --readme README.md $(if $(ALLOW_DIRTY),--allow-dirty)
 
 # the committed MARL family policies in agents/checkpoints (six methods x seven families, fresh training instances >= 1000),
 # two trainings at a time

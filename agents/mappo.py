@@ -24,7 +24,6 @@ runner records as a failed record; it never plays an untrained network.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -257,7 +256,7 @@ class MappoSolver(ActorSolver):
             raise MappoPolicyError(str(path), "<file>", f"no committed MAPPO policy for family {scenario.family!r} "
                                                         "(make mappo-policies)")
         refuse_trained_instance(mappo_trained_span(path), scenario, f"MAPPO policy mappo/{path.name}")
-        return _load_record(str(path), path.stat().st_mtime_ns)
+        return _load_record(path)
 
     def env_kwargs(self, scenario: Scenario) -> dict[str, Any]:
         """The policy's env options; no demand bonus (it shapes training rewards, not the plan)."""
@@ -272,14 +271,13 @@ class MappoSolver(ActorSolver):
         return f"TorchRL MAPPO policy {path.name} (see {path.with_suffix('.json').name})"
 
 
-@functools.lru_cache(maxsize=8)
-def _load_record(path: str, mtime_ns: int) -> dict[str, Any]:
-    """A policy file's record, read once per process and file version (a file torch cannot read: a
-    ``MappoPolicyError``)."""
+def _load_record(path: Path) -> dict[str, Any]:
+    """A policy file's record (a file torch cannot read: a ``MappoPolicyError``). Read at every use, not cached: a
+    file rewritten within the file system's timestamp resolution would otherwise be served stale."""
     from agents.checkpoint import load
 
     try:
-        return load(Path(path))
+        return load(path)
     except InputError as err:
         raise MappoPolicyError(err.source, err.key, err.message) from None
 

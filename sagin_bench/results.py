@@ -152,9 +152,8 @@ class ResultStore:
         except (OSError, ValueError, pa.ArrowException) as err:
             raise RecordsError(str(self.parquet), "<file>", f"not a records table ({_reason(err)})") from None
         _check_columns(df, str(self.parquet))
-        df = upgrade_columns(df)
-        check_record_values(df, str(self.parquet))
-        return df
+        check_record_values(df, str(self.parquet))     # before the upgrade, which relies on booleans
+        return upgrade_columns(df)
 
     def done_keys(self) -> set[tuple[Any, ...]]:
         """Keys (``KEY_COLUMNS``) of the jobs recorded successfully; failed jobs are run again."""
@@ -268,7 +267,7 @@ NUMBER_COLUMNS = ("epb_lower_bound_j", "optimality_gap", "wall_time_s", "solver_
                   "c2_shortfall_bits", "c2_relative_shortfall", "mission_time_s", "iterations",
                   "solver_relaxed_energy_per_bit_j")
 """Columns that must hold numbers (NaN where a record has none) wherever a records table has them."""
-BOOLEAN_COLUMNS = ("c2_feasible", "feasible")
+BOOLEAN_COLUMNS = ("c2_feasible", "other_constraints_met", "feasible")
 RELATIVE_TOLERANCE = 1e-9
 """How far a stored ratio may be from the ratio of the stored columns (float64 rounding of the same division)."""
 

@@ -492,7 +492,6 @@ def main(argv: list[str] | None = None) -> int:
         probe.unlink()
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
-    os.environ.setdefault(WORK_DIR_ENV, str(store.directory / ".work"))   # solvers' shared work (git-ignored)
 
     scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
     name = scenarios[instances[0]].family
@@ -517,6 +516,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{name}: {len(jobs)} jobs to run, {skipped} already recorded in {store.parquet}", file=sys.stderr)
     finished = 0
     previous = signal.signal(signal.SIGTERM, _terminate)
+    previous_work = os.environ.get(WORK_DIR_ENV)
+    os.environ[WORK_DIR_ENV] = previous_work or str(store.directory / ".work")   # solvers' shared work, git-ignored;
+    # the spawned (or Ray's) workers inherit it, and the caller's environment is restored after the sweep
     try:
         for job, outcome in tqdm(execute(jobs, args.executor, args.jobs, args.save_plans, commit, timeout_s),
                                  total=len(jobs), desc=name, unit="job", file=sys.stderr, disable=not jobs):
@@ -533,6 +535,10 @@ def main(argv: list[str] | None = None) -> int:
         return 143 if isinstance(err, Terminated) else 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if previous_work is None:
+            del os.environ[WORK_DIR_ENV]
+        else:
+            os.environ[WORK_DIR_ENV] = previous_work
     df = store.load()
     mine = df[(df["family"] == name) & (df["budget"] == args.budget) & df["solver"].isin(solvers)
               & df["instance"].isin(instances) & df["seed"].isin(seeds)]

@@ -237,3 +237,18 @@ def test_summary_ranks_feasibility_first_and_names_the_commits() -> None:
     assert [line.split()[2] for line in lines[1:4]] == ["meets", "cheap", "broken"]
     assert [line.split()[1] for line in lines[1:4]] == ["1", "2", "-"]          # a solver that never ran: unranked
     assert lines[-1] == f"records from commit(s) {CLEAN[:12]}"
+
+
+def test_the_sweep_gives_solvers_a_work_folder_and_restores_the_callers_environment(tmp_path, monkeypatch) -> None:
+    """Jobs see ``SAGIN_BENCH_WORK_DIR`` (OUT/.work unless the caller set one); the caller's environment is the same
+    after the sweep (a leaked folder would let later solves in the process read another run's work)."""
+    from sagin_bench.solver import WORK_DIR_ENV
+
+    monkeypatch.delenv(WORK_DIR_ENV, raising=False)
+    assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "hover",
+                     "--out", str(tmp_path / "r")]) == 0
+    assert WORK_DIR_ENV not in os.environ
+    monkeypatch.setenv(WORK_DIR_ENV, str(tmp_path / "mine"))
+    assert run_main(["--scenario", "paper", "--instances", "1", "--seeds", "0", "--solvers", "hover",
+                     "--out", str(tmp_path / "r")]) == 0
+    assert os.environ[WORK_DIR_ENV] == str(tmp_path / "mine")
