@@ -44,6 +44,7 @@ from tqdm import tqdm
 
 from sagin_bench.env import BatchedEnv, EnvOptions
 from sagin_bench.env.core import OBSERVATION_MODES, REWARD_MODES, RIS_MODES
+from sagin_bench.env.limits import check_device
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
 from sagin_bench.evaluate import evaluate
 from sagin_bench.run import git_commit
@@ -145,7 +146,7 @@ class TrainConfig:
         if self.rollout * self.num_envs > MAX_ROLLOUT_SLOTS:
             raise InputError("agents.train", "--rollout/--num-envs", f"a rollout of {self.rollout} slots x "
                              f"{self.num_envs} copies exceeds {MAX_ROLLOUT_SLOTS} slot-copies")
-        _check_device(self.device)
+        check_device(self.device, "agents.train", "--device")
         for name in ("alpha", "gamma", "gae_lambda", "popart_rate", "entropy_final"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be in [0, 1]")
@@ -179,22 +180,6 @@ SIZE_LIMITS = {"hidden": 4096, "num_envs": 65_536, "rollout": 100_000, "threads"
 """Largest network width, batch, rollout and thread count a run may ask for (beyond them memory runs out first)."""
 MAX_ROLLOUT_SLOTS = 2**24
 """Most slot-copies (rollout x num_envs) one rollout buffer may hold."""
-
-
-def _check_device(device: str) -> None:
-    """``device`` must name a torch device this process has: cpu, or cuda[:i] with CUDA present."""
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, ValueError):
-        raise InputError("agents.train", "--device", f"{device!r} is not a torch device (cpu, cuda, cuda:1)") from None
-    if dev.type == "cuda":
-        if not torch.cuda.is_available():
-            raise InputError("agents.train", "--device", f"{device}: this torch has no CUDA device "
-                             "(torch.cuda.is_available() is False)")
-        if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise InputError("agents.train", "--device", f"{device}: only {torch.cuda.device_count()} CUDA devices")
-    elif dev.type != "cpu":
-        raise InputError("agents.train", "--device", f"{device}: must be cpu or cuda[:index]")
 
 
 HEADS = ("move_h", "move_v", "ma", "vote", "slot", "ris")

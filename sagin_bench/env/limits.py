@@ -42,19 +42,20 @@ def check_number(value: object, source: str, key: str, low: float = 0.0) -> floa
     return float(value)
 
 
-def check_device(device: object, source: str) -> torch.device:
-    """``device`` must name a torch device this process has (cpu, or cuda[:i] with CUDA present)."""
+def check_device(device: object, source: str, key: str = "device") -> torch.device:
+    """``device`` must name a torch device this process has (cpu, or cuda[:i] with CUDA present); ``key`` names the
+    argument or flag in the one-line error."""
     try:
         dev = torch.device(device)  # type: ignore[arg-type]
     except (RuntimeError, TypeError, ValueError):
-        raise InputError(source, "device", f"{device!r:.40} is not a torch device (cpu, cuda, cuda:1)") from None
+        raise InputError(source, key, f"{device!r:.40} is not a torch device (cpu, cuda, cuda:1)") from None
     if dev.type == "cuda":
         if not torch.cuda.is_available():
-            raise InputError(source, "device", f"{device}: this torch has no CUDA device")
+            raise InputError(source, key, f"{device}: this torch has no CUDA device")
         if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise InputError(source, "device", f"{device}: only {torch.cuda.device_count()} CUDA devices")
+            raise InputError(source, key, f"{device}: only {torch.cuda.device_count()} CUDA devices")
     elif dev.type != "cpu":
-        raise InputError(source, "device", f"{device}: must be cpu or cuda[:index]")
+        raise InputError(source, key, f"{device}: must be cpu or cuda[:index]")
     return dev
 
 
