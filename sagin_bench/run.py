@@ -23,6 +23,7 @@ import dataclasses
 import math
 import multiprocessing
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -519,6 +520,7 @@ def main(argv: list[str] | None = None) -> int:
     previous_work = os.environ.get(WORK_DIR_ENV)
     os.environ[WORK_DIR_ENV] = previous_work or str(store.directory / ".work")   # solvers' shared work, git-ignored;
     # the spawned (or Ray's) workers inherit it, and the caller's environment is restored after the sweep
+    Path(os.environ[WORK_DIR_ENV]).mkdir(parents=True, exist_ok=True)
     try:
         for job, outcome in tqdm(execute(jobs, args.executor, args.jobs, args.save_plans, commit, timeout_s),
                                  total=len(jobs), desc=name, unit="job", file=sys.stderr, disable=not jobs):
@@ -532,7 +534,10 @@ def main(argv: list[str] | None = None) -> int:
             finished += 1
     except KeyboardInterrupt as err:
         print(f"interrupted: {finished} finished records kept in {store.parquet}", file=sys.stderr)
-        return 143 if isinstance(err, Terminated) else 130
+        return 143 if isinstance(err, Terminated) else 130   # the work folder stays: a rerun resumes with it
+    else:
+        if previous_work is None:                       # this sweep's own work folder: done with (it can be GBs)
+            shutil.rmtree(os.environ[WORK_DIR_ENV], ignore_errors=True)
     finally:
         signal.signal(signal.SIGTERM, previous)
         if previous_work is None:

@@ -248,6 +248,7 @@ def test_the_sweep_gives_solvers_a_work_folder_and_restores_the_callers_environm
     assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "hover",
                      "--out", str(tmp_path / "r")]) == 0
     assert WORK_DIR_ENV not in os.environ
+    assert not (tmp_path / "r" / ".work").exists()          # the sweep's own work folder is removed when it ends
     monkeypatch.setenv(WORK_DIR_ENV, str(tmp_path / "mine"))
     assert run_main(["--scenario", "paper", "--instances", "1", "--seeds", "0", "--solvers", "hover",
                      "--out", str(tmp_path / "r")]) == 0
