@@ -36,7 +36,8 @@ def _leaderboard() -> dict[tuple[str, str], str]:
 
 def test_who_wins_block_names_each_familys_top_solvers() -> None:
     block = README.split("<!-- who-wins:start -->")[1].split("<!-- who-wins:end -->")[0]
-    rows = re.findall(r"^\| (\w+) \| `(\w+)`[^|]*\| `(\w+)`[^|]*\| `(\w+)`[^|]*\|$", block, flags=re.M)
+    # family, then the top model-based, MARL and heuristic solvers (the paired verdict column follows)
+    rows = re.findall(r"^\| (\w+) \| `(\w+)`[^|]*\| `(\w+)`[^|]*\| `(\w+)`[^|]*\|", block, flags=re.M)
     assert sorted(r[0] for r in rows) == sorted(family_names())
     board = _leaderboard()
     for family, *tops in rows:
