@@ -25,6 +25,7 @@ scores it beside the committed solvers.
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import functools
 import io
@@ -72,7 +73,7 @@ def play_actor(actor: Any, env: Any, seed: int, greedy: bool) -> Plan:
     return env.recorded_plan(0)
 
 
-class ActorSolver:
+class ActorSolver(abc.ABC):
     """A ``Solver`` that plays a TorchRL actor (``play_actor``) on one env copy of the instance.
 
     Subclasses set ``name`` and implement ``actor``; ``env_kwargs`` gives the ``SaginTorchRLEnv`` options the actor
@@ -93,10 +94,10 @@ class ActorSolver:
         """``SaginTorchRLEnv`` keyword arguments the actor acts in (not ``num_envs`` or ``record``)."""
         return {}
 
+    @abc.abstractmethod
     def actor(self, scenario: Scenario, env: Any) -> Any:
         """The actor to play on ``env`` (built with ``env_kwargs(scenario)``); raise ``PolicyFitError`` when there
         is none for the instance."""
-        raise NotImplementedError(f"{type(self).__name__} must implement actor(scenario, env)")
 
     def describe(self, scenario: Scenario) -> str:
         """Where the policy comes from, for ``SolveInfo.notes``."""
