@@ -1,4 +1,4 @@
-"""C2 as a constraint: per-GT Lagrange multipliers on the relative demand shortfall (primal-dual, RCPO style).
+"""C2 as a constraint: Lagrange multipliers on the relative demand shortfall (primal-dual, RCPO style).
 
 Problem P1 asks for the least energy per bit subject to every GT's demand (C2). The A2C methods maximise the M24
 return of the M22 rewards; with multipliers lambda_k >= 0 on the constraints g_k = 1 - b_k / D_k <= 0 (b_k the
@@ -14,13 +14,25 @@ penalty splits over slots: the primal step is A2C on the shaped local reward
 
 the same demand term for every UAV (the fleet serves the GT together; its J copies sum to J times the fleet's
 term, which is why L carries the factor J). The dual step, after every finished episode, is projected gradient
-descent on lambda (ascent on the violation):
+ascent on the violation. Two forms:
 
-    lambda_k <- clip(lambda_k + eta * mean_copies clip(1 - b_k / D_k, -1, 1), 0, lambda_max),
+- one multiplier per GT (``shared=False``: a fixed training instance, where GT k is one terminal):
 
-raising lambda_k while GT k is short and lowering it while it is over-served. Multipliers are either one per GT
-(``shared=False``: a fixed training instance, where GT k is one terminal) or one for all GTs (``shared=True``:
-fresh instances every episode, where GT indices do not name the same terminal twice; the mean violation drives it).
+      lambda_k <- clip(lambda_k + eta * mean_copies clip(1 - b_k / D_k, -1, 1), 0, lambda_max),
+
+  raising lambda_k while GT k is short and lowering it while GT k is over-served (its constraint is slack);
+- one multiplier for all GTs (``shared=True``: fresh instances every episode, where GT k of one instance is not
+  GT k of the next). Its constraint must mean the same on every instance and must not let one GT's surplus pay for
+  another's shortfall, so it is the mean relative shortfall s = mean_k max(0, 1 - b_k / D_k) in [0, 1] (a fraction
+  of each GT's own demand, whatever the instance's demands are) held at or below a tolerance delta
+  (``target``): the penalty lambda * sum_k (1 - min(b_k, D_k) / D_k) = lambda K s is the bonus above with one
+  lambda, and the dual step is
+
+      lambda <- clip(lambda + eta * (mean_copies s - delta), 0, lambda_max).
+
+  Over-serving a GT leaves s unchanged (its term is 0); lambda falls only while the fleet meets the demands to
+  within delta on average, and rises otherwise.
+
 With fresh instances the demands D_k are the current episode's instance's: ``set_demand`` switches them whenever the
 training moves to the next instance, so the bonus and the dual step never read another instance's demands.
 """
@@ -40,12 +52,18 @@ class DemandMultipliers:
         demand_bits: ``[K]`` D_k.
         lr: eta, the dual step per finished episode.
         init: lambda's initial value.
-        shared: one multiplier for all GTs.
+        shared: one multiplier for all GTs, on the mean relative shortfall.
+        target: delta, the mean relative shortfall (a fraction in [0, 1)) the shared multiplier tolerates; unused by
+            per-GT multipliers.
     """
 
-    def __init__(self, demand_bits: torch.Tensor, lr: float, init: float, shared: bool) -> None:
+    def __init__(self, demand_bits: torch.Tensor, lr: float, init: float, shared: bool, target: float = 0.0) -> None:
+        if not 0.0 <= target < 1.0:
+            raise ValueError(f"DemandMultipliers: target must be in [0, 1) (got {target!r})")
+        if not (lr >= 0.0 and 0.0 <= init <= LAMBDA_MAX):
+            raise ValueError(f"DemandMultipliers: lr must be >= 0 and init in [0, {LAMBDA_MAX}] (got {lr!r}, {init!r})")
         self.demand = demand_bits.to(torch.float64)
-        self.lr, self.shared = lr, shared
+        self.lr, self.shared, self.target = lr, shared, target
         self.values = torch.full((1 if shared else self.demand.numel(),), float(init), dtype=torch.float64)
 
     def set_demand(self, demand_bits: torch.Tensor) -> None:
@@ -75,15 +93,22 @@ class DemandMultipliers:
         g = torch.where(d > 0, 1.0 - bits / d.clamp_min(1e-300), torch.zeros_like(bits)).clamp(-1.0, 1.0)
         return g.mean(dim=0).cpu()
 
+    def _shortfalls(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[..., K]`` max(0, 1 - b_k / D_k) = 1 - min(b_k, D_k) / D_k (0 where D_k = 0)."""
+        short = 1.0 - self._capped_fraction(bits)
+        return torch.where(self.demand.to(bits.device) > 0, short, torch.zeros_like(short))
+
+    def shortfall(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[B]`` each copy's mean relative shortfall s = mean_k max(0, 1 - b_k / D_k), ``bits [B, K]``."""
+        return self._shortfalls(bits).mean(dim=-1)
+
     def update(self, bits: torch.Tensor) -> torch.Tensor:
         """The dual step after an episode whose copies delivered ``bits [B, K]``; returns its ``[K]`` violation."""
         g = self.violation(bits)
-        step = g.mean(dim=0, keepdim=True) if self.shared else g
+        step = (self.shortfall(bits).mean() - self.target).reshape(1).cpu() if self.shared else g
         self.values = (self.values + self.lr * step).clamp(0.0, LAMBDA_MAX)
         return g
 
     def penalty(self, bits: torch.Tensor) -> torch.Tensor:
         """``[B]`` sum_k lambda_k (1 - min(b_k, D_k) / D_k): the episode's Lagrangian penalty per UAV and fleet term."""
-        short = 1.0 - self._capped_fraction(bits)
-        short = torch.where(self.demand.to(bits.device) > 0, short, torch.zeros_like(short))
-        return (short * self.values.to(bits.device)).sum(dim=-1)
+        return (self._shortfalls(bits) * self.values.to(bits.device)).sum(dim=-1)

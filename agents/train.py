@@ -66,7 +66,7 @@ from .checkpoint import (
     write_json_atomic,
     write_text_atomic,
 )
-from .lagrangian import DemandMultipliers
+from .lagrangian import LAMBDA_MAX, DemandMultipliers
 from .methods import METHODS, Carry, Method
 from .rollout import Collector, EpisodeStats, action_space, demand_bits, play_episode
 
@@ -116,7 +116,9 @@ class TrainConfig:
     constraint: str = _opt("lagrangian", "C2 by per-GT Lagrange multipliers (lagrangian) or ignored (none)",
                            CONSTRAINTS)
     lagrange_lr: float = _opt(0.05, "dual step of the multipliers per finished episode")
-    lagrange_init: float = _opt(1.0, "initial multipliers")
+    lagrange_init: float = _opt(1.0, "initial multipliers (at most 100, the multipliers' cap)")
+    lagrange_target: float = _opt(0.02, "mean relative demand shortfall the shared multiplier of fresh instances "
+                                        "tolerates (delta in [0, 1))")
     train_instances: str = _opt("fixed", "fixed: --instance; fresh: a new instance every episode (>= 1000)",
                                 TRAIN_INSTANCES)
     seed: int = _opt(0, "seed of torch, numpy and random")
@@ -155,6 +157,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be a finite number >= 0")
+        if self.lagrange_init > LAMBDA_MAX:
+            raise InputError("agents.train", "--lagrange-init", f"must be <= {LAMBDA_MAX:g}, the multipliers' cap")
+        if not 0.0 <= self.lagrange_target < 1.0:
+            raise InputError("agents.train", "--lagrange-target", "must be in [0, 1)")
         if self.instance < 0 or self.threads < 0:
             raise InputError("agents.train", "--instance/--threads", "must be >= 0")
 
@@ -172,7 +178,8 @@ class TrainConfig:
 def with_defaults(config: dict[str, Any]) -> dict[str, Any]:
     """A stored configuration with every ``TrainConfig`` field it lacks at its default: fields are added with the
     default that keeps the recipe as it was, so a configuration written before a field existed still reads as
-    what it ran."""
+    what it ran (``lagrange_target`` is the exception: no value of it gives the shared multiplier's former dual
+    rule, so ``Trainer.resume`` refuses such a fresh-instance run; per-GT multipliers never read it)."""
     return dataclasses.asdict(TrainConfig()) | config
 
 
@@ -225,7 +232,8 @@ class Trainer:
         self.eval_env = BatchedEnv(self.scenario, 1, cfg.env_options(record=True), device=cfg.device)
         self.policy = build_policy(cfg, env)
         self.optim = optimiser(self.policy, cfg.lr_actor, cfg.lr_critic)
-        self.multipliers = (DemandMultipliers(demand_bits(env), cfg.lagrange_lr, cfg.lagrange_init, shared=fresh)
+        self.multipliers = (DemandMultipliers(demand_bits(env), cfg.lagrange_lr, cfg.lagrange_init, shared=fresh,
+                                              target=cfg.lagrange_target)
                             if cfg.constraint == "lagrangian" else None)
         self.collector = Collector(env, self.policy, self.multipliers, self.training_env if fresh else None)
         self.env_steps = self.updates = self.episodes = 0
@@ -296,7 +304,12 @@ class Trainer:
         source = str(out / "checkpoint.pt")
         state = load(out / "checkpoint.pt")
         if isinstance(state.get("config"), dict):
-            state["config"] = with_defaults(state["config"])
+            stored = state["config"]
+            if (stored.get("train_instances") == "fresh" and stored.get("constraint", "lagrangian") == "lagrangian"
+                    and "lagrange_target" not in stored):
+                raise CheckpointError(source, "config.lagrange_target", "a fresh-instance run from before the shared "
+                                      "multiplier's tolerance: its dual rule no longer exists, train it anew")
+            state["config"] = with_defaults(stored)
         check_like(state.get("config"), dataclasses.asdict(TrainConfig()), source, "config")
         cfg = TrainConfig(**state["config"])
         try:

@@ -15,7 +15,7 @@ import torch
 
 from agents import solver as marl_solver
 from agents.a2c import lambda_returns, update_value_statistics
-from agents.checkpoint import load, policy_from_record, save_atomic
+from agents.checkpoint import CheckpointError, load, policy_from_record, save_atomic
 from agents.lagrangian import DemandMultipliers
 from agents.methods import METHODS
 from agents.rollout import Collector, action_space
@@ -82,12 +82,31 @@ def test_multiplier_update_bonus_and_penalty_by_hand() -> None:
     # a slot taking copy 0 from (0, 3) to (1, 5) bits: 1 * (0.5 - 0) + 0.95 * (1 - 0.75) = 0.7375
     before, after = torch.tensor([[0.0, 3.0]], dtype=torch.float64), torch.tensor([[1.0, 5.0]], dtype=torch.float64)
     torch.testing.assert_close(m.bonus(before, after), torch.tensor([0.7375], dtype=torch.float64))
-    shared = DemandMultipliers(torch.tensor([2.0, 4.0]), lr=0.1, init=1.0, shared=True)
+    # shared: mean relative shortfall s = (mean(0.5, 0), mean(0, 0)) = (0.25, 0); step 0.1 * (0.125 - 0.02)
+    shared = DemandMultipliers(torch.tensor([2.0, 4.0]), lr=0.1, init=1.0, shared=True, target=0.02)
+    torch.testing.assert_close(shared.shortfall(bits), torch.tensor([0.25, 0.0], dtype=torch.float64))
     shared.update(bits)
-    torch.testing.assert_close(shared.values, torch.tensor([0.975], dtype=torch.float64))
+    torch.testing.assert_close(shared.values, torch.tensor([1.0105], dtype=torch.float64))
     low = DemandMultipliers(torch.tensor([2.0, 4.0]), lr=10.0, init=1.0, shared=False)
     low.update(bits)
     assert low.values.tolist() == [1.0, 0.0]                                # projected onto lambda >= 0
+
+
+def test_over_serving_one_gt_cannot_lower_the_shared_multiplier_while_another_is_short() -> None:
+    """The flaw of the earlier shared step, mean_k clip(1 - b_k / D_k, -1, 1): a GT served nothing (+1) and one
+    served twice its demand (-1) cancelled, so the fleet could lower lambda by over-serving the GTs it reaches."""
+    m = DemandMultipliers(torch.tensor([4.0, 4.0]), lr=0.1, init=1.0, shared=True, target=0.02)
+    m.update(torch.tensor([[0.0, 8.0]], dtype=torch.float64))       # GT 0 short by all, GT 1 served twice
+    torch.testing.assert_close(m.values, torch.tensor([1.048], dtype=torch.float64))   # 1 + 0.1 (0.5 - 0.02)
+    surplus = DemandMultipliers(torch.tensor([4.0, 4.0]), lr=0.1, init=1.0, shared=True, target=0.02)
+    surplus.update(torch.tensor([[0.0, 400.0]], dtype=torch.float64))   # any surplus: the same step
+    torch.testing.assert_close(surplus.values, m.values)
+    met = DemandMultipliers(torch.tensor([4.0, 4.0]), lr=0.1, init=1.0, shared=True, target=0.02)
+    met.update(torch.tensor([[3.96, 4.0], [4.0, 9.0]], dtype=torch.float64))   # s = 0.005, 0: within delta
+    torch.testing.assert_close(met.values, torch.tensor([1.0 + 0.1 * (0.0025 - 0.02)], dtype=torch.float64))
+    assert met.values.item() < 1.0                                   # lambda falls once demands are met to delta
+    with pytest.raises(ValueError, match="target must be in"):
+        DemandMultipliers(torch.ones(2), 0.1, 1.0, shared=True, target=1.0)
 
 
 def lagrangian(trainer: Trainer, copies: int = 512) -> float:
@@ -115,7 +134,7 @@ def test_a_short_run_raises_the_lagrangian_and_the_critic_explains_the_returns()
 
 
 FRESH = dataclasses.replace(TINY, method="dial", scenario="paper", rollout=25, num_envs=2, hidden=4,
-                            train_instances="fresh", instance=900, lagrange_lr=0.5, grad_ratio_every=2)
+                            train_instances="fresh", instance=100, lagrange_lr=0.5, grad_ratio_every=2)
 """Fresh ``paper`` instances every 60-slot episode, rollouts of 25 slots, shared moving multipliers."""
 
 
@@ -191,6 +210,17 @@ def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fre
     assert rows(tmp_path / "whole")[0]["explained_variance"] != "" and rows(tmp_path / "whole")[0]["grad_ratio"] != ""
     saved = load(tmp_path / "parts" / "checkpoint.pt")   # weights_only=True
     assert saved["counters"]["updates"] == 6 and not list((tmp_path / "parts").glob("*.tmp"))
+
+
+def test_resume_refuses_a_fresh_instance_run_from_before_the_shared_tolerance(tmp_path: Path) -> None:
+    """Such a run's shared multiplier followed a dual rule that no longer exists: resuming it would silently change
+    its recipe mid-run."""
+    _run(tmp_path / "old", 1, fresh=True)
+    state = load(tmp_path / "old" / "checkpoint.pt")
+    del state["config"]["lagrange_target"]
+    save_atomic(state, tmp_path / "old" / "checkpoint.pt")
+    with pytest.raises(CheckpointError, match="lagrange_target"):
+        Trainer.resume(tmp_path / "old")
 
 
 def test_a_non_finite_loss_stops_and_keeps_the_last_checkpoint(tmp_path: Path) -> None:
