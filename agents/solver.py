@@ -35,11 +35,11 @@ from .train import TrainConfig, Trainer
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 """The committed family policies."""
-QUICK = TrainConfig(hidden=32, alpha=0.0, num_envs=32, train_instances="fresh", instance=900, steps=240_000,
+QUICK = TrainConfig(hidden=32, alpha=0.0, num_envs=32, train_instances="fresh", instance=100, steps=240_000,
                     eval_every=10)
 """The committed family policies' configuration (``make retrain``, which sets the steps per family): H = 32,
 alpha = 0 (each UAV's own M22 reward: its own energy is credited to it, and no M23 incentive to cluster), fresh
-instances >= 1000 every episode, greedy evaluation on instance 900 (not scored either), aligned RIS, extended
+instances >= 1000 every episode, greedy evaluation on validation instance 100 (never tabulated), aligned RIS, extended
 observation, shared weights, GT-scored heads, C2 multipliers."""
 FULL = TrainConfig(steps=1_000_000, eval_every=10)
 """The full budget's training run on the instance (H = 64, 1M env-steps)."""
