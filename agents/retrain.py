@@ -41,7 +41,8 @@ UAV_STEPS = 4_000_000
 LONG = {("paper", "neurcomm"): 2, ("dense_gts", "neurcomm"): 4}
 """Policies trained this many times longer (the paper's method on the paper's family and the default job's)."""
 FAMILY_CONFIG: dict[str, dict[str, float]] = {"dense_gts": {"entropy_final": 0.0}}
-"""``TrainConfig`` fields a family's policies change from ``QUICK`` (from the probes in docs/marl.md): on
+"""``TrainConfig`` fields a family's policies change from ``QUICK`` (chosen by the probes in docs/marl.md, on the
+validation instances 100-119): on
 ``dense_gts`` the entropy bonus falls to 0 over the run, so the policy the runner draws from is nearly the greedy one
 whose C2 the multipliers were trained toward."""
 
