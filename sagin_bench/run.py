@@ -1,6 +1,7 @@
 """``python -m sagin_bench.run``: score solvers on a scenario family, one record per (instance, solver, seed).
 
-    python -m sagin_bench.run --scenario dense_gts [--solvers a,b] [--instances 0-4 | --split test|validation]
+    python -m sagin_bench.run --scenario dense_gts [--solvers a,b] [--solver-families marl,heuristic]
+        [--instances 0-4 | --split test|validation]
         [--seeds 0-2] [--budget smoke|quick|full] [--out DIR] [--save-plans] [--jobs N] [--executor local|ray]
         [--job-timeout SECONDS]
     python -m sagin_bench.run --list-solvers
@@ -54,9 +55,18 @@ from .results import (
     short_commit,
     trace_of,
 )
-from .scenario import Scenario, family_names, load_scenario
-from .scenario.splits import SPLITS, split_instances
-from .solver import BUDGETS, ENTRY_POINT_GROUP, WORK_DIR_ENV, available_solvers, load_solver, solver_family
+from .scenario import Scenario, family_names, load_family, load_scenario
+from .scenario.splits import SPLITS, sweep_instances
+from .solver import (
+    BUDGETS,
+    ENTRY_POINT_GROUP,
+    SOLVER_FAMILIES,
+    WORK_DIR_ENV,
+    available_solvers,
+    load_solver,
+    registered_family,
+    solver_family,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -362,6 +372,22 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _queue_priority(solver: str) -> int:
+    """A solver's ``queue_priority`` (0 when it declares none or fails to load)."""
+    try:
+        return int(getattr(load_solver(solver), "queue_priority", 0))
+    except Exception:  # noqa: BLE001 - the failure is recorded per job by run_job
+        return 0
+
+
+def queue_order(jobs: Sequence[Job], priorities: dict[str, int]) -> list[Job]:
+    """``jobs`` in the order the workers take them: by the solvers' ``priorities`` (higher first; a solver not
+    named counts 0), otherwise in the given order (a stable sort). The longest jobs start first so the workers
+    finish together, and a job that reuses another's cached work runs after it instead of waiting on its lock
+    (``sagin_bench.solver.Solver``, ``queue_priority``)."""
+    return sorted(jobs, key=lambda job: -priorities.get(job.solver, 0))
+
+
 def _seeded(solver: str) -> bool:
     """Whether a solver uses its seed (a solver that fails to load counts as seeded: its jobs fail one by one)."""
     try:
@@ -436,11 +462,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--list-solvers", action="store_true",
                    help="print every registered solver (name, solver family, information, entry point) and exit")
     p.add_argument("--solvers", default=None, help="comma-separated registered solvers (default: all)")
+    p.add_argument("--solver-families", default=None, help="comma-separated solver families: only the named (or "
+                   f"all registered) solvers of these ({', '.join(SOLVER_FAMILIES)})")
     p.add_argument("--instances", default=None,
                    help="instances, like 0-4 or 0,2,5 (default 0-4; sagin_bench/scenario/splits.py)")
     p.add_argument("--split", default=None, choices=sorted(SPLITS),
-                   help="sweep a whole instance set instead of --instances: test (0-19, the tables) or validation "
-                   "(100-199, selection only)")
+                   help="sweep an instance set instead of --instances: test (0-19, the tables; the first 10 for a "
+                   "family whose oracle needs over a minute per instance) or validation (100-119 of 100-199, "
+                   "selection only); sagin_bench/scenario/splits.py")
     p.add_argument("--seeds", default="0-2", help="seeds, like 0-2 (a solver that ignores its seed runs the first)")
     p.add_argument("--budget", default="quick", help=f"one of {', '.join(BUDGETS)}")
     p.add_argument("--out", default="out/results",
@@ -473,6 +502,13 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [s for s in solvers if s not in registered]
     if unknown or not solvers:
         raise RunError("--solvers", ",".join(unknown) or "''", f"unknown solver; registered: {', '.join(registered)}")
+    if args.solver_families is not None:
+        kinds = [f.strip() for f in args.solver_families.split(",") if f.strip()]
+        if not kinds or any(f not in SOLVER_FAMILIES for f in kinds):
+            raise RunError("--solver-families", args.solver_families, f"must name some of {', '.join(SOLVER_FAMILIES)}")
+        solvers = [s for s in solvers if registered_family(s) in kinds]
+        if not solvers:
+            raise RunError("--solver-families", args.solver_families, "no solver of these families is selected")
     if args.budget not in BUDGETS:
         raise RunError("--budget", args.budget, f"must be one of {', '.join(BUDGETS)}")
     if args.executor not in ("local", "ray"):
@@ -481,7 +517,7 @@ def main(argv: list[str] | None = None) -> int:
         raise RunError("--traces", args.traces, "must be first, all or none")
     if args.jobs < 1:
         raise RunError("--jobs", str(args.jobs), "must be >= 1")
-    instances = (split_instances(args.split) if args.split is not None
+    instances = (sweep_instances(args.split, load_family(family).spec.name) if args.split is not None
                  else parse_range(args.instances or "0-4", "--instances"))
     seeds = parse_range(args.seeds, "--seeds")
     timeout_s = DEFAULT_JOB_TIMEOUT_S[args.budget] if args.job_timeout is None else args.job_timeout
@@ -513,6 +549,7 @@ def main(argv: list[str] | None = None) -> int:
                            or (args.save_plans and not (store.plans / f"{job.label}.npz").exists()))
                 if (*job.key, h) not in done or missing:   # not yet (successfully) recorded, or outputs lost
                     jobs.append(job)
+    jobs = queue_order(jobs, {s: _queue_priority(s) for s in solvers})
     skipped = len(instances) * sum(len(v) for v in solver_seeds.values()) - len(jobs)
     print(f"{name}: {len(jobs)} jobs to run, {skipped} already recorded in {store.parquet}", file=sys.stderr)
     finished = 0

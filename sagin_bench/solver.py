@@ -74,6 +74,10 @@ class Solver(Protocol):
     observation and its neighbours' messages."""
 
     # Optional: ``seeded = False`` on a solver that ignores its seed; the runner then runs one seed per instance.
+    # Optional: ``queue_priority: int`` (default 0), where the runner queues the solver's jobs: higher first
+    # (``sagin_bench.run.queue_order``). ``nlp_oracle`` (the longest job) is 2; ``sca_oracle`` is -1: its work is
+    # the first stage of ``nlp_oracle``, which stores it in the sweep's work folder, so queued last it reads it
+    # instead of holding a worker idle while it waits for it. A scheduling hint only: records do not depend on it.
     # Optional: ``family: SolverFamily`` (one of ``SOLVER_FAMILIES``), recorded as column ``solver_family``;
     # the tables compare the best solver of each family.
 

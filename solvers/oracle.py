@@ -214,6 +214,8 @@ class OracleSolver:
     """Starts, SCA, rounding, schedule MILP (and IPOPT for ``nlp_oracle``): the shared driver of the two oracles."""
 
     name = "sca_oracle"
+    queue_priority = -1
+    """After every other job of a sweep: ``nlp_oracle``'s jobs have stored its SCA stage by then."""
     family = "model-based"
     information: Information = "centralised"
     seeded = False
@@ -327,3 +329,5 @@ class NlpOracleSolver(OracleSolver):
 
     name = "nlp_oracle"
     polish_with_nlp = True
+    queue_priority = 2
+    """First in a sweep: the longest job, and the one that computes the SCA stage ``sca_oracle`` reuses."""

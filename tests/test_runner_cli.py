@@ -8,7 +8,7 @@ import pytest
 from agents.mappo import POLICY_DIR, mappo_trained_span
 from agents.solver import TrainedInstanceError, refuse_trained_instance, trained_span
 from sagin_bench import run as run_module
-from sagin_bench.results import ResultStore
+from sagin_bench.results import Job, ResultStore
 from sagin_bench.run import main as run_main
 from sagin_bench.scenario import load_scenario, splits
 from tests.synthetic_records import frame, record
@@ -18,19 +18,39 @@ def test_the_three_instance_sets_are_disjoint_and_as_documented() -> None:
     assert splits.split_instances("test") == list(range(20))
     assert splits.split_instances("validation") == list(range(100, 200))
     assert not set(splits.TEST) & set(splits.VALIDATION)
+    assert not set(splits.REVERSAL) & (set(splits.TEST) | set(splits.VALIDATION))
+    # a sweep: every test instance, the first 10 for swarm (its oracle takes minutes), the first 20 validation ones
+    assert splits.sweep_instances("test", "paper") == list(range(20))
+    assert splits.sweep_instances("test", "swarm") == list(range(10))
+    assert splits.sweep_instances("validation", "swarm") == list(range(100, 120))
     assert [splits.split_of(i) for i in (0, 19, 20, 100, 199, 999, 1000, 5000)] == [
         "test", "test", "none", "validation", "validation", "none", "training", "training"]
 
 
 def test_split_sweeps_its_instances_and_excludes_instances(tmp_path, monkeypatch, capsys) -> None:
-    monkeypatch.setitem(splits.SPLITS, "validation", range(100, 102))
-    assert run_main(["--scenario", "paper", "--split", "validation", "--solvers", "hover", "--seeds", "0",
-                     "--jobs", "1", "--budget", "smoke", "--out", str(tmp_path)]) == 0
-    assert sorted(ResultStore(tmp_path).load()["instance"]) == [100, 101]
+    monkeypatch.setattr(splits, "VALIDATION_SWEEP", 2)
+    assert run_main(["--scenario", "paper", "--split", "validation", "--solver-families", "heuristic,marl",
+                     "--solvers", "hover,sca_oracle", "--seeds", "0", "--jobs", "1", "--budget", "smoke",
+                     "--out", str(tmp_path)]) == 0
+    df = ResultStore(tmp_path).load()
+    assert sorted(df["instance"]) == [100, 101] and set(df["solver"]) == {"hover"}   # the oracle is model-based
     capsys.readouterr()
     assert run_main(["--scenario", "paper", "--split", "test", "--instances", "0", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "give --split or --instances, not both" in err
+    assert run_main(["--scenario", "paper", "--solver-families", "oracles", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--solver-families: oracles: must name some of model-based, marl, heuristic" in err
+
+
+def test_the_queue_starts_the_longest_jobs_and_puts_the_stage_reuser_last() -> None:
+    # nlp_oracle (the longest job, which stores the SCA stage) first; sca_oracle, which reads that stage, last
+    names = ("sca_oracle", "hover", "nlp_oracle")
+    jobs = [Job("paper", i, s, 0, "quick") for i in (0, 1) for s in names]
+    order = run_module.queue_order(jobs, {s: run_module._queue_priority(s) for s in names})
+    assert [(j.solver, j.instance) for j in order] == [("nlp_oracle", 0), ("nlp_oracle", 1), ("hover", 0),
+                                                       ("hover", 1), ("sca_oracle", 0), ("sca_oracle", 1)]
+    assert run_module._queue_priority("no_such_solver") == 0
 
 
 def test_list_solvers_names_family_information_and_entry_point(capsys) -> None:
