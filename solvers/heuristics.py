@@ -116,6 +116,8 @@ class HoverSolver(PolicySolver):
 
     name = "hover"
     description = "hover at the start, round-robin votes, aligned phases, best MA"
+    seeded = False
+    """Draws nothing from its ``rng``: one run per instance (``sagin_bench.solver.Solver``)."""
 
     def act(self, env: BatchedEnv, rng: np.random.Generator) -> Actions:
         j, k = env.num_uavs, env.scenario.num_gts
@@ -141,6 +143,8 @@ class NearestGtSolver(PolicySolver):
 
     name = "nearest_gt"
     description = "each UAV flies to and serves the nearest GT with unmet demand"
+    seeded = False
+    """Draws nothing from its ``rng``: one run per instance."""
 
     def act(self, env: BatchedEnv, rng: np.random.Generator) -> Actions:
         model = env.model

@@ -52,6 +52,16 @@ def test_same_seed_gives_an_identical_record(solver: str) -> None:
     assert other["energy_j"] != a["energy_j"]        # the seed matters: random actions, k-means seeding
 
 
+@pytest.mark.parametrize("solver", ["hover", "nearest_gt"])
+def test_a_heuristic_that_ignores_its_seed_says_so_and_plays_one_plan(solver: str) -> None:
+    # ``seeded = False``: the runner runs it once per instance, so the plan must not depend on the seed
+    sc = load_scenario("dense_gts", 0)
+    plans = [load_solver(solver).solve(sc, seed, "quick").plan for seed in (0, 7)]
+    assert load_solver(solver).seeded is False
+    for field in ("cells", "levels", "slot_s", "ma", "votes", "phases"):
+        assert np.array_equal(getattr(plans[0], field), getattr(plans[1], field)), field
+
+
 def test_heuristics_beat_random_and_patrol_beats_hover_on_energy_per_bit() -> None:
     sc = load_scenario("dense_gts", 0)
     epb = {n: evaluate(sc, load_solver(n).solve(sc, 0, "quick").plan).energy_per_bit_j for n in HEURISTICS}
