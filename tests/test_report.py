@@ -181,3 +181,18 @@ def test_a_second_report_changes_no_byte(tmp_path) -> None:
     assert files == sorted(p.relative_to(second) for p in second.rglob("*") if p.is_file())
     for name in files:
         assert (first / name).read_bytes() == (second / name).read_bytes(), name
+
+
+def test_a_family_that_sweeps_fewer_test_instances_says_so(tmp_path) -> None:
+    # swarm sweeps the first 10 test instances (splits.SHORT_TEST), every other family all 20
+    rows = [record(s, i, epb=e, family=family, solver_family=k) for family, n in (("f", 20), ("swarm", 10))
+            for i in range(n) for s, e, k in (("oracle", 3e-5, "model-based"), ("tour", 4e-5, "heuristic"))]
+    docs = tmp_path / "docs"
+    write_reports(_store(tmp_path / "r", rows), docs, plots=False)
+    reason = "(of the 20: its oracle needs over a minute per instance, `sagin_bench/scenario/splits.py`)"
+    assert f"20 test instances per family (swarm: 10 test instances {reason}) × up to 1 seeds" in (
+        docs / "index.md").read_text()
+    assert f"10 test instances {reason} × 1 seeds" in (docs / "swarm.md").read_text()
+    assert "20 test instances × 1 seeds" in (docs / "f.md").read_text()
+    write_reports(_store(tmp_path / "other", [record("tour", i) for i in (0, 25)]), tmp_path / "d2", plots=False)
+    assert "2 instances × 1 seeds" in (tmp_path / "d2" / "f.md").read_text()     # not all of the test set
