@@ -8,8 +8,10 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
+VALIDATION_DIR := results/validation
+REVERSAL_DIR := out/reversal
 
-.PHONY: demo test bench results retrain mappo-policies marl-experiments clean
+.PHONY: demo test bench results validation reversal-check retrain mappo-policies marl-experiments clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,16 +27,33 @@ demo: $(STAMP)
 	prepare_regeneration("out/demo", git_commit(), allow_dirty=True)'
 	$(PY) -m sagin_bench.run --scenario dense_gts --out out/demo
 
-# the committed records in results/ and the tables and plots in docs/results/: every family, instances 0-4 x seeds
-# 0-2, quick budget, from a clean tree (the report refuses records of several or -dirty commits; ALLOW_DIRTY=1 to
-# try it out anyway). Records of another commit go first, so every record comes from this one; an interrupted run at
-# the same commit resumes. 43 minutes on 2 cores with the greedy twins (measured 2026-12-15 at commit 8483846, partly
-# beside other work; swarm 15 of them).
-results: $(STAMP)
+# the committed records in results/ and the tables and plots in docs/results/: every family on its test instances
+# (--split test: 0-19, the first 10 for a family whose oracle needs over a minute per instance; the counts are in
+# sagin_bench/scenario/splits.py alone) x seeds 0-2, quick budget, from a clean tree (the report refuses records of
+# several or -dirty commits; ALLOW_DIRTY=1 to try it out anyway). Records of another commit go first, so every record
+# comes from this one; an interrupted run at the same commit resumes. The best learned solver and heuristic per family
+# are chosen on the validation records (make validation, results/validation), which run first. Estimated 110 minutes
+# on 2 cores, validation 22 of them (python benchmarks/results_time.py: the job times of the records of 2026-12-15
+# replayed; 120 if two oracle jobs side by side run 14 % slower, as docs/performance.md measured); not yet measured.
+results: $(STAMP) validation
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
-	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --instances 0-4 --seeds 0-2 --jobs 2 --out results || exit 1; done
-	$(PY) -m sagin_bench.report --results results --docs docs/results --readme README.md $(if $(ALLOW_DIRTY),--allow-dirty)
+	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split test --seeds 0-2 --jobs 2 --out results || exit 1; done
+	$(PY) -m sagin_bench.report --results results --validation $(VALIDATION_DIR) --docs docs/results --readme README.md $(if $(ALLOW_DIRTY),--allow-dirty)
+
+# the validation records in results/validation (committed like results/): the learned solvers and the heuristics on
+# validation instances 100-119 x seeds 0-2 (no oracle: they are not chosen between), from which the report chooses
+# each family's best learned solver and best heuristic, so the tables never choose on the instances they score.
+validation: $(STAMP)
+	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
+	prepare_regeneration("$(VALIDATION_DIR)", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
+	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split validation --solver-families marl,heuristic --seeds 0-2 --jobs 2 --traces none --out $(VALIDATION_DIR) || exit 1; done
+
+# do the verdicts of the tables hold on fresh instances? paper and dense_gts on instances 20-39 (of no set; each
+# family's representatives, seeds 0-2) into out/reversal (not committed), then how many of the committed records'
+# paired verdicts change there (sagin_bench/reversal.py). About 17 minutes on 2 cores, nearly all nlp_oracle.
+reversal-check: $(STAMP)
+	$(PY) -m sagin_bench.reversal --run --jobs 2 --results results --validation $(VALIDATION_DIR) --check $(REVERSAL_DIR) --json $(REVERSAL_DIR)/reversal.json
 
 # the committed MARL family policies in agents/checkpoints (six methods x seven families, fresh training instances >= 1000),
 # two trainings at a time
