@@ -2,6 +2,7 @@
 the summary for one instance, and learned solvers refusing their training instances."""
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -100,3 +101,13 @@ def test_learned_solvers_refuse_their_training_instances_as_one_line_failed_reco
         "one of them; score it on the test or validation instances (sagin_bench/scenario/splits.py)")
     assert "MAPPO policy mappo/paper.pt trained on paper instances 1000-1052" in df.loc["mappo_greedy", "error"]
     assert all("\n" not in e for e in df["error"])
+
+
+def test_make_results_and_make_validation_sweep_the_sets_by_name() -> None:
+    # the counts live in splits.py alone: the Makefile names the sets, never instance ranges
+    makefile = (Path(__file__).resolve().parent.parent / "Makefile").read_text()
+    results = makefile.split("\nresults:")[1].split("\n\n")[0]
+    validation = makefile.split("\nvalidation:")[1].split("\n\n")[0]
+    assert results.startswith(" $(STAMP) validation")
+    assert "--split test" in results and "--instances" not in results and "--validation $(VALIDATION_DIR)" in results
+    assert "--split validation --solver-families marl,heuristic" in validation and "--instances" not in validation
