@@ -20,8 +20,8 @@ from sagin_bench.run import parse_range
 
 
 def _sweep(out, *extra: str) -> int:
-    return run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0-1", "--solvers", "hover,random",
-                     "--out", str(out), *extra])
+    return run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0-1", "--solvers", "tour,random",
+                     "--out", str(out), *extra])     # two seeded solvers x two seeds: 4 jobs
 
 
 def test_parse_range() -> None:
@@ -36,7 +36,7 @@ def test_parse_range() -> None:
 def test_records_resume_and_csv_twin(tmp_path, capsys) -> None:
     assert _sweep(tmp_path, "--jobs", "2") == 0
     out = capsys.readouterr()
-    assert "hover" in out.out and "EPB" in out.out                        # the summary table
+    assert "tour" in out.out and "EPB" in out.out                         # the summary table
     store = ResultStore(tmp_path)
     df = store.load()
     assert len(df) == 4 and set(df["status"]) == {"ok"}
@@ -120,7 +120,7 @@ def test_saved_plans_can_be_rescored(tmp_path, capsys) -> None:
 
 def test_killed_and_restarted_sweep_has_one_record_per_job(tmp_path) -> None:
     cmd = [sys.executable, "-m", "sagin_bench.run", "--scenario", "dense_gts", "--instances", "0-1", "--seeds",
-           "0-1", "--solvers", "hover,tour", "--out", str(tmp_path)]
+           "0-1", "--solvers", "random,tour", "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     store = ResultStore(tmp_path)
     deadline = time.time() + 120
