@@ -181,12 +181,15 @@ class ResultStore:
         if not df.empty:
             _atomic(self.csv, lambda p: df.to_csv(p, index=False))
 
-    def append(self, records: Iterable[dict[str, Any]]) -> None:
+    def append(self, records: Iterable[dict[str, Any]], csv: bool = True) -> None:
         """Add records, replacing any earlier record of the same job, and rewrite both files atomically.
 
         Both files are written in full to temporary names before either is renamed, the parquet table last (its
         rename is the commit): a table that cannot be written (say, a number parquet cannot hold) leaves both
-        files as they were.
+        files as they were. ``csv=False`` writes the parquet table only and removes the CSV twin until ``repair``
+        rewrites it: a sweep appends each job's record so and repairs when it ends, since rewriting a CSV of
+        thousands of records for every job (0.3 s at 6,000 records, measured on the loaded 2-core machine) costs a
+        5,000-job sweep many minutes.
         """
         new = pd.DataFrame(list(records))
         if new.empty:
@@ -198,9 +201,13 @@ class ResultStore:
         df = df.sort_values(list(JOB_COLUMNS[:4]), kind="stable").reset_index(drop=True)
         csv_tmp, parquet_tmp = _tmp(self.csv), _tmp(self.parquet)
         try:
-            df.to_csv(csv_tmp, index=False)
+            if csv:
+                df.to_csv(csv_tmp, index=False)
             df.to_parquet(parquet_tmp, index=False)
-            os.replace(csv_tmp, self.csv)
+            if csv:
+                os.replace(csv_tmp, self.csv)
+            else:
+                self.csv.unlink(missing_ok=True)        # missing, not stale: repair() rewrites it
             os.replace(parquet_tmp, self.parquet)
         finally:
             csv_tmp.unlink(missing_ok=True)

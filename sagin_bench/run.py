@@ -567,7 +567,7 @@ def main(argv: list[str] | None = None) -> int:
             if outcome["plan"] is not None:
                 store.plans.mkdir(parents=True, exist_ok=True)
                 save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
-            store.append([outcome["record"]])        # last: the record is the commit of the job
+            store.append([outcome["record"]], csv=False)   # last: the record is the commit of the job
             finished += 1
     except KeyboardInterrupt as err:
         print(f"interrupted: {finished} finished records kept in {store.parquet}", file=sys.stderr)
@@ -576,6 +576,7 @@ def main(argv: list[str] | None = None) -> int:
         if previous_work is None:                       # this sweep's own work folder: done with (it can be GBs)
             shutil.rmtree(os.environ[WORK_DIR_ENV], ignore_errors=True)
     finally:
+        store.repair()                              # the CSV twin, once per sweep (append(csv=False) above)
         signal.signal(signal.SIGTERM, previous)
         if previous_work is None:
             del os.environ[WORK_DIR_ENV]

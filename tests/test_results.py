@@ -5,10 +5,12 @@ import json
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from sagin_bench.results import (
     ProvenanceError,
+    ResultStore,
     aggregate,
     bootstrap_ci,
     check_provenance,
@@ -189,3 +191,14 @@ def test_records_in_the_old_verdict_names_load_in_the_new_ones_and_give_the_same
     pd.testing.assert_frame_equal(again[committed.columns], committed)
     assert (committed["feasible"] == (committed["c2_feasible"] & committed["other_constraints_met"])).all()
     pd.testing.assert_frame_equal(aggregate(as_old), aggregate(committed))
+
+
+def test_an_append_without_the_csv_removes_the_twin_until_repair_rewrites_it(tmp_path) -> None:
+    # the runner appends each job's record so; a stale CSV twin must never be left beside the parquet table
+    store = ResultStore(tmp_path)
+    store.append([record("tour", 0), record("tour", 1)])
+    store.append([{**store.load().iloc[0].to_dict(), **record("tour", 0, epb=9e-5)}], csv=False)   # replaces one
+    assert not store.csv.exists() and len(store.load()) == 2
+    store.repair()
+    twin = pd.read_csv(store.csv)
+    assert list(twin["instance"]) == [0, 1] and list(twin["energy_per_bit_j"]) == [9e-5, 2e-5]
