@@ -621,12 +621,13 @@ def load_validation(directory: Path, committed: pd.DataFrame, allow_dirty: bool)
     return df
 
 
-def validation_text(validation: pd.DataFrame) -> str:
-    """``validation instances 100-119 (20 per family)``: what the choices were made on."""
+def validation_text(validation: pd.DataFrame, directory: Path) -> str:
+    """``validation instances 100-119 (20 per family, `results/validation`)``: what the choices were made on, and
+    where (``directory``, the validation records folder)."""
     inst = sorted(set(int(i) for i in validation["instance"]))
     per = sorted(set(validation.groupby("family")["instance"].nunique()))
     return (f"validation instances {inst[0]}–{inst[-1]} ({' or '.join(map(str, per))} per family, "
-            f"`{VALIDATION_RECORDS}`)")
+            f"`{directory}`)")
 
 
 VALIDATION_RECORDS = "results/validation"
@@ -667,7 +668,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
     if validation is not None:
         held_out = load_validation(validation, committed, allow_dirty)
         agg = mark_choices(agg, validation_choices(held_out, agg[~agg["yours"].astype(bool)]))
-        chosen_text = validation_text(held_out)
+        chosen_text = validation_text(held_out, validation)
     table = per_instance(run_metrics(df))
     runs = _eligible_runs(committed, agg)
     scores = normalised_scores(runs)

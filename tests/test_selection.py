@@ -48,7 +48,7 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     assert "| f | heuristic | `patrol` (chosen on validation) |" in board
     assert "| f | model-based | `oracle` |" in board and "| 6 | " in board                # instances column
     assert "against the top MARL solver `a`" in board and "`b`" not in board
-    assert "validation instances 100–103 (4 per family" in board
+    assert f"validation instances 100–103 (4 per family, `{validation}`)" in board      # the folder given
     family = (tmp_path / "docs" / "f.md").read_text()
     assert ("best learned (chosen on validation): `a`; best heuristic (chosen on validation): `patrol`. Chosen on "
             "validation instances 100–103") in family
