@@ -350,7 +350,7 @@ def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
     chosen = tops[tops.get("chosen_on", pd.Series("", index=tops.index)) == CHOSEN_ON_VALIDATION]
     if chosen.empty:
         return ("Each solver family's representative is this table's first-ranked of it (no validation records "
-                "were given).\n")
+                + ("of this family" if validation_text else "were given") + ").\n")
     names = "; ".join(f"best {'learned' if r.solver_family in LEARNED_FAMILIES else family_name(r.solver_family)} "
                       f"(chosen on validation): `{r.solver}`" for r in chosen.itertuples())
     rest = [family_name(f) for f in tops["solver_family"] if f not in set(chosen["solver_family"])]

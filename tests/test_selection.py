@@ -37,9 +37,11 @@ def _board(docs: Path) -> str:
 
 
 def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path) -> None:
-    results = _store(tmp_path / "r", _rows(range(6), TEST_EPB))
+    # family g has test records only: its representatives stay the test table's first-ranked
+    results = _store(tmp_path / "r", _rows(range(6), TEST_EPB) + [record("tour", i, family="g") for i in range(6)])
     validation = _store(tmp_path / "v", _rows(range(100, 104), VALIDATION_EPB, oracle=False))
     write_reports(results, tmp_path / "plain", plots=False)
+    assert "(no validation records were given)" in (tmp_path / "plain" / "f.md").read_text()
     plain = _board(tmp_path / "plain")
     assert "| f | MARL | `b` |" in plain and "| f | heuristic | `tour` |" in plain        # test's first-ranked
     write_reports(results, tmp_path / "docs", plots=False, validation=validation)
@@ -53,6 +55,7 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     assert ("best learned (chosen on validation): `a`; best heuristic (chosen on validation): `patrol`. Chosen on "
             "validation instances 100–103") in family
     assert "the model-based representative is this table's first-ranked (not run on validation)" in family
+    assert "(no validation records of this family)" in (tmp_path / "docs" / "g.md").read_text()
     table = [line.split(" | ")[1] for line in family.splitlines() if line.startswith("| ") and "`" in line]
     assert table == ["`oracle`", "`b`", "`a`", "`tour`", "`patrol`"]       # the table itself still ranks on test
 
