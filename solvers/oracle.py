@@ -214,8 +214,6 @@ class OracleSolver:
     """Starts, SCA, rounding, schedule MILP (and IPOPT for ``nlp_oracle``): the shared driver of the two oracles."""
 
     name = "sca_oracle"
-    queue_priority = -1
-    """After every other job of a sweep: ``nlp_oracle``'s jobs have stored its SCA stage by then."""
     family = "model-based"
     information: Information = "centralised"
     seeded = False
@@ -321,6 +319,8 @@ class ScaOracleSolver(OracleSolver):
     """SCA of the relaxation in CVXPY with Clarabel (``sca``), from every start."""
 
     name = "sca_oracle"
+    queue_priority = -1
+    """After every other job of a sweep: ``nlp_oracle``'s jobs have stored its SCA stage by then."""
 
 
 class NlpOracleSolver(OracleSolver):
