@@ -319,6 +319,8 @@ class ScaOracleSolver(OracleSolver):
     """SCA of the relaxation in CVXPY with Clarabel (``sca``), from every start."""
 
     name = "sca_oracle"
+    queue_priority = -1
+    """After every other job of a sweep: ``nlp_oracle``'s jobs have stored its SCA stage by then."""
 
 
 class NlpOracleSolver(OracleSolver):
@@ -327,3 +329,5 @@ class NlpOracleSolver(OracleSolver):
 
     name = "nlp_oracle"
     polish_with_nlp = True
+    queue_priority = 2
+    """First in a sweep: the longest job, and the one that computes the SCA stage ``sca_oracle`` reuses."""
