@@ -15,6 +15,7 @@ def _show_text(sc: Scenario) -> str:
     g, u, r = sc.grid, sc.uavs, sc.ris
     size = scenario_job_size(sc)
     demand = sc.gts.demand_bits
+    over = size.memory_bytes > MAX_JOB_BYTES or size.seconds > MAX_JOB_SECONDS   # its family's job_size_cap: oracles
     return "\n".join([
         f"{sc.family} instance {sc.instance}: J = {u.count} UAVs, K = {sc.num_gts} GTs, N = {sc.slots} slots",
         f"  grid      {g.nx} x {g.ny} cells of {g.cell_m} m, levels {g.level_min}..{g.level_max} x {g.level_m} m",
@@ -25,7 +26,8 @@ def _show_text(sc: Scenario) -> str:
         f"  demands   {min(demand):,.0f} .. {max(demand):,.0f} bits",
         f"  R_comm    {sc.comm_radius_m} m",
         f"  size      {size.text()} per job (estimate for the costliest solver, the oracles; accepted up to "
-        f"{MAX_JOB_BYTES / 1e9:.3g} GB and {MAX_JOB_SECONDS:g} s)",
+        f"{MAX_JOB_BYTES / 1e9:.3g} GB and {MAX_JOB_SECONDS:g} s" + ("; over them: the oracles refuse it beyond "
+                                                                     "the memory cap)" if over else ")"),
         "  (--json prints the complete sagin-scenario/1 document)",
     ])
 

@@ -131,6 +131,10 @@ class FamilySpec(StrictModel):
     ris: RisSpec
     antenna: AntennaSpec
     radio: RadioSpec
+    job_size_cap: Literal["family", "oracles"] = "family"
+    """``family``: a family whose estimated job (``size``) exceeds the cap is refused when it is read; ``oracles``:
+    it loads (for the bound, the heuristics and the policies, which need a fraction of it) and the oracles refuse
+    each job of it that exceeds the cap (the scaling series, ``scenarios/scaling``)."""
 
 
 @dataclass(frozen=True)
@@ -243,7 +247,8 @@ def family_from_dict(raw: dict[str, Any], source: str, stream: str) -> Family:
 def _check_family(spec: FamilySpec, source: str) -> None:
     """Rules of the generator keys (the resolved instance is checked again as a whole); the job size first, so an
     instance too large to run is refused before anything of its size is drawn."""
-    check_job_size(family_job_size(spec), source, "<sizes>")
+    if spec.job_size_cap == "family":
+        check_job_size(family_job_size(spec), source, "<sizes>")
     d = spec.gts.demand
     if d.low_bits > d.high_bits:
         raise ScenarioError(source, "gts.demand.low_bits", f"{d.low_bits} > high_bits {d.high_bits}")

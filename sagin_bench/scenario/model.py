@@ -306,10 +306,12 @@ def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: 
                      "(distance 0): move the RIS off the reachable cell centres and levels")
 
 
-def scenario_from_dict(data: object, source: str) -> Scenario:
-    """Validate a sagin-scenario/1 document (types, then consistency)."""
+def scenario_from_dict(data: object, source: str, check_size: bool = True) -> Scenario:
+    """Validate a sagin-scenario/1 document (types, then consistency, then the job size unless ``check_size`` is
+    false: an instance of a family whose ``job_size_cap`` is ``oracles``, whose oracles check it per job)."""
     sc = check_consistency(validate_model(Scenario, data, source, ScenarioError), source)
-    check_job_size(scenario_job_size(sc), source, "<sizes>")
+    if check_size:
+        check_job_size(scenario_job_size(sc), source, "<sizes>")
     return sc
 
 
