@@ -23,9 +23,11 @@ a local optimum of a restricted model (docs/oracle.md), neither a bound nor a sc
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import fcntl
 import functools
 import hashlib
+import json
 import math
 import os
 import pickle
@@ -37,8 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sagin_bench.evaluate import relative_shortfall
 from sagin_bench.results import run_key
 from sagin_bench.scenario import Scenario
+from sagin_bench.scenario.model import scenario_job_size
+from sagin_bench.scenario.size import MAX_JOB_BYTES
 from sagin_bench.solver import WORK_DIR_ENV, Budget, Information, SolveInfo, SolveResult
 from sagin_bench.system import SystemModel
 
@@ -104,6 +109,9 @@ class Candidate:
     status: str
     """The optimiser's and the schedule step's statuses."""
     iterations: int
+    elapsed_s: float = 0.0
+    """Seconds from the start of the SCA stage that led to it (in whichever job computed the stage) to this
+    candidate's plan being played: with the job's setup time, a point of the anytime curve (``anytime_trace``)."""
 
 
 @dataclass(frozen=True)
@@ -112,6 +120,8 @@ class ScaStage:
 
     candidates: tuple[Candidate, ...]
     best: Candidate
+    seconds: float
+    """Wall time the stage took to compute (in whichever job computed it), s."""
 
 
 CACHE_SUBDIR = "sca_stage"
@@ -209,6 +219,27 @@ def nlp_iteration_cap(scenario: Scenario, limits: OracleBudget) -> int:
     size = scenario.slots * scenario.num_uavs * scenario.num_gts
     return int(max(1, min(limits.nlp_iterations, limits.nlp_work // size)))
 
+ANYTIME_FORMAT = "sagin-anytime/1"
+
+
+def anytime_trace(candidates: list[Candidate], setup_s: float, total_s: float) -> str:
+    """The oracle's anytime curve as JSON (``SolveInfo.extra["anytime"]``, record column ``solver_anytime``,
+    docs/formats.md): every candidate's ``[setup_s + elapsed_s, c2_met, relative shortfall, energy per bit J/bit]``
+    in time order, as the environment scored it, and the solve's ``setup_s + total_s`` (``elapsed_s`` and
+    ``total_s`` count from the SCA stage's start, ``setup_s`` is the job's time before it, s); the best plan by time
+    T is the best under the feasibility-first rule of the points at or before T."""
+    points = sorted(([round(setup_s + c.elapsed_s, 3), int(c.played.c2_met),
+                      round(relative_shortfall(c.played.bits_per_gt, c.played.demand_bits), 6),
+                      c.played.energy_per_bit_j if math.isfinite(c.played.energy_per_bit_j) else None]
+                     for c in candidates), key=lambda p: p[0])
+    return json.dumps({"format": ANYTIME_FORMAT, "total_s": round(setup_s + total_s, 3), "points": points},
+                      separators=(",", ":"))
+
+
+class OracleSizeError(RuntimeError):
+    """The instance's estimated oracle job exceeds the size cap (a family with ``job_size_cap = "oracles"``, whose
+    larger instances load for the other solvers): the oracle refuses it before allocating anything."""
+
 
 class OracleSolver:
     """Starts, SCA, rounding, schedule MILP (and IPOPT for ``nlp_oracle``): the shared driver of the two oracles."""
@@ -221,6 +252,11 @@ class OracleSolver:
     polish_with_nlp = False
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+        """Raises ``OracleSizeError`` when the instance's estimated job memory exceeds ``MAX_JOB_BYTES``."""
+        size = scenario_job_size(scenario)
+        if size.memory_bytes > MAX_JOB_BYTES:
+            raise OracleSizeError(f"did not start: one {self.name} job on this instance would need {size.text()} "
+                                  f"(sagin_bench/scenario/size.py), more than the {MAX_JOB_BYTES / 1e9:.3g} GB cap")
         began = time.perf_counter()
         limits = ORACLE_BUDGETS[budget]
         model = SystemModel.build(scenario)
@@ -232,21 +268,29 @@ class OracleSolver:
 
         cache = sca_stage_cache()
         waited = time.perf_counter()
+        setup_s = waited - began           # the anytime clock: this setup, the stage's own time, what follows it
         with cache.claim(scenario, budget):
             waited = time.perf_counter() - waited       # another job computing the same stage: not this job's work
             began += waited
             stage = cache.load(scenario, budget)
             cached = stage is not None
             if stage is None:
-                stage = self._sca_stage(scenario, model, limits, target, left_s)
+                computing = time.perf_counter()
+                stage = self._sca_stage(scenario, model, limits, target, left_s, computing)
                 cache.store(scenario, budget, stage)
+        stage_done = time.perf_counter()
+
+        def elapsed_s() -> float:        # since the stage began: a cached stage counts the time it took to compute
+            return stage.seconds + time.perf_counter() - stage_done
+
         candidates, best_sca = list(stage.candidates), stage.best
         if self.polish_with_nlp:
             iterations = nlp_iteration_cap(scenario, limits)
             result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),
                                min(limits.tolerance, 1e-6))
-            candidates.append(self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score,
-                                           result.status, result.iterations, limits, left_s(), None))
+            candidates.append(dataclasses.replace(
+                self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score, result.status,
+                             result.iterations, limits, left_s(), None), elapsed_s=elapsed_s()))
         best = min(candidates, key=lambda c: c.played.rank())
         stopped_by_time = left_s() <= 0 or any("time" in c.status.lower() for c in candidates)
         relaxed = best.relaxed
@@ -261,15 +305,17 @@ class OracleSolver:
                           f"{c.played.energy_per_bit_j * 1e6:.2f} uJ/bit" for c in candidates)
         notes = (f"{self.name}: best of {len(candidates)} candidates is {best.label} ({tried}); relaxed objective "
                  f"in solver_relaxed_* (a local optimum of a restricted model, neither a bound nor a score)")
+        extra["anytime"] = anytime_trace(candidates, setup_s, elapsed_s())
         status = best.status + ("; stopped by the wall-time safety net" if stopped_by_time else "")
         return SolveResult(best.played.plan, SolveInfo(status=status, wall_time_s=time.perf_counter() - began,
                                                        iterations=sum(c.iterations for c in candidates),
                                                        notes=notes, extra=extra))
 
     def _sca_stage(self, scenario: Scenario, model: SystemModel, limits: OracleBudget, target: np.ndarray,
-                   left_s: Callable[[], float]) -> ScaStage:
+                   left_s: Callable[[], float], began: float) -> ScaStage:
         """The starts, their SCA screening, the chosen start's SCA, rounding and schedule (and the fallback over
-        the other starts when it misses C2): what both oracles share."""
+        the other starts when it misses C2): what both oracles share. ``began``: ``time.perf_counter()`` when the
+        stage started (for ``ScaStage.seconds``)."""
         candidates: list[Candidate] = []
         runs: list[tuple[str, ScaRun]] = []
         screen, total = sca_iterations(scenario, limits)
@@ -278,7 +324,7 @@ class OracleSolver:
             start = continuous_from_plan(model, start_played.plan)
             start_links = link_state(model, start.positions_m[1:])
             candidates.append(Candidate(start_cls.name, start_played, relaxed_score(model, start, start_links), start,
-                                        "start", 0))
+                                        "start", 0, time.perf_counter() - began))
             options = ScaOptions(max_iterations=total, tolerance=limits.tolerance, time_limit_s=max(left_s(), 0.0),
                                  gts_per_slot=limits.gts_per_slot, slots_per_gt=limits.slots_per_gt)
             run = ScaRun(model, start, options, target, start_links)
@@ -289,18 +335,20 @@ class OracleSolver:
         chosen.advance(total - len(chosen.history))
         result = chosen.result()
         spent = sum(len(r.history) for _, r in runs)                 # subproblems solved, screening included
-        best_sca = self._finish(scenario, model, f"{label}/sca", result.plan, result.score, result.status, spent,
-                                limits, left_s(), result.links)
+        best_sca = dataclasses.replace(self._finish(scenario, model, f"{label}/sca", result.plan, result.score,
+                                                    result.status, spent, limits, left_s(), result.links),
+                                       elapsed_s=time.perf_counter() - began)
         finished = [best_sca]
         if not best_sca.played.c2_met:       # fall back: the other starts' screened iterates, rounded and scheduled
             for other, run in runs:
                 if run is not chosen:
                     screened = run.result()
-                    finished.append(self._finish(scenario, model, f"{other}/sca", screened.plan, screened.score,
-                                                 screened.status, 0, limits, left_s(), screened.links))
+                    finished.append(dataclasses.replace(
+                        self._finish(scenario, model, f"{other}/sca", screened.plan, screened.score, screened.status,
+                                     0, limits, left_s(), screened.links), elapsed_s=time.perf_counter() - began))
             best_sca = min(finished, key=lambda c: c.played.rank())
         candidates += finished
-        return ScaStage(tuple(candidates), best_sca)
+        return ScaStage(tuple(candidates), best_sca, time.perf_counter() - began)
 
     def _finish(self, scenario: Scenario, model: SystemModel, label: str, point: ContinuousPlan,
                 score: RelaxedScore, status: str, iterations: int, limits: OracleBudget, left_s: float,
