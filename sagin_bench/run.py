@@ -317,24 +317,50 @@ def execute(jobs: Sequence[Job], executor: str, workers: int, keep_plans: bool, 
     """Run jobs on a local process pool or through Ray; yields (job, outcome) as each finishes.
 
     Plans travel back to this process with the outcome, so ``--save-plans`` writes them here even when
-    Ray runs the jobs on other machines. ``timeout_s`` (seconds per job, 0: none) applies to the local pool;
-    under Ray, the cluster's own limits apply.
+    Ray runs the jobs on other machines. ``timeout_s`` (seconds per job, 0: none) applies to both executors.
     """
     if executor == "ray":
-        import ray
-
-        ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False)  # RAY_ADDRESS picks a cluster
-        remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
-        pending = {remote.remote(job, keep_plans, commit): job for job in jobs}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            job = pending.pop(done[0])
-            try:
-                yield job, ray.get(done[0])
-            except ray.exceptions.RayError as err:   # the worker died: the job fails, the sweep goes on
-                yield job, failed_outcome(job, "", commit, f"worker died: {type(err).__name__}")
+        yield from _ray_run(jobs, keep_plans, commit, timeout_s)
         return
     yield from _pool_run(jobs, workers, keep_plans, commit, timeout_s)
+
+
+def _ray_run(jobs: Sequence[Job], keep_plans: bool, commit: str,
+             timeout_s: float) -> Iterator[tuple[Job, dict[str, Any]]]:
+    """Run ``jobs`` as Ray tasks of one CPU each (``run_job`` sets one torch thread) on the cluster ``RAY_ADDRESS``
+    names (``ray start --head`` on the first machine, ``ray start --address HEAD:6379`` on the others; a local one
+    when unset). At most as many jobs are in flight as the cluster has CPUs, so a job's time counts from its
+    submission; a job past ``timeout_s`` (0: no limit) is cancelled (its worker killed) and becomes a failed record,
+    like a task whose worker died, and the sweep goes on."""
+    import ray
+
+    env = {"OMP_NUM_THREADS": "1", **({WORK_DIR_ENV: os.environ[WORK_DIR_ENV]} if WORK_DIR_ENV in os.environ else {})}
+    ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": env})
+    slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
+    remote = ray.remote(num_cpus=1, max_retries=0)(run_job)
+    queue = collections.deque(jobs)
+    pending: dict[Any, tuple[Job, float]] = {}
+    while queue or pending:
+        while queue and len(pending) < slots:
+            job = queue.popleft()
+            pending[remote.remote(job, keep_plans, commit)] = (job, time.monotonic())
+        limit = timeout_s if timeout_s > 0 else math.inf
+        wait_s = min(started + limit for _, started in pending.values()) - time.monotonic()
+        done, _ = ray.wait(list(pending), num_returns=1, timeout=None if math.isinf(wait_s) else max(wait_s, 0.0))
+        for ref in done:
+            job, started = pending.pop(ref)
+            try:
+                yield job, ray.get(ref)
+            except ray.exceptions.RayError as err:   # the worker died: the job fails, the sweep goes on
+                yield job, failed_outcome(job, "", commit, f"worker died: {type(err).__name__}",
+                                          time.monotonic() - started)
+        for ref, (job, started) in list(pending.items()):
+            if time.monotonic() - started >= limit:
+                ray.cancel(ref, force=True)
+                del pending[ref]
+                yield job, failed_outcome(job, "", commit, f"timed out after {timeout_s:g} s (--job-timeout); the "
+                                          "solver was stopped", time.monotonic() - started)
 
 
 class Terminated(KeyboardInterrupt):
@@ -452,7 +478,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--executor", default="local", help="local | ray")
     p.add_argument("--job-timeout", type=_seconds, default=None,
                    help="seconds one job may run before it is stopped and recorded as failed (0: no limit; default "
-                   + ", ".join(f"{b} {t:g}" for b, t in DEFAULT_JOB_TIMEOUT_S.items()) + "; local executor)")
+                   + ", ".join(f"{b} {t:g}" for b, t in DEFAULT_JOB_TIMEOUT_S.items()) + ")")
     p.add_argument("--traces", default="first", help="plot traces to keep: first (each solver's first instance "
                    "and seed of this sweep, what the report draws), all, or none")
     args = p.parse_args(argv)
@@ -495,6 +521,7 @@ def main(argv: list[str] | None = None) -> int:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
 
     scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
+    source = str(Path(family).resolve()) if Path(family).suffix == ".toml" else family   # any worker's directory
     name = scenarios[instances[0]].family
     store.repair()
     done = store.done_keys()
@@ -506,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
         for solver in solvers:
             h = config_hash(scenario, solver, args.budget)
             for seed in solver_seeds[solver]:
-                job = Job(name, instance, solver, seed, args.budget, source=family)
+                job = Job(name, instance, solver, seed, args.budget, source=source)
                 wants_trace = args.traces == "all" or (args.traces == "first" and (instance, seed) == (
                     instances[0], seeds[0]))
                 missing = ((wants_trace and not store.has_trace(job))
