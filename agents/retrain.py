@@ -68,15 +68,15 @@ def train_argv(family: str, method: str, runs: Path, write_committed: bool = Fal
                                      "--export", export] + ([WRITE_COMMITTED] if write_committed else [])
 
 
-def _run(family: str, method: str, runs: Path, write_committed: bool) -> tuple[int, float, str]:
-    """One training subprocess; returns its exit status, wall time and the last line of its output."""
-    folder = runs / f"{family}__{method}"
+def run_training(folder: Path, argv: Sequence[str]) -> tuple[int, float, str]:
+    """One ``agents.train`` subprocess with ``argv`` (one OpenMP thread), its output in ``folder/train.out`` (the
+    folder emptied first); returns its exit status, wall time (s) and the last line of its output (the trainer's
+    JSON summary when it succeeded)."""
     shutil.rmtree(folder, ignore_errors=True)       # a retrained policy starts from nothing, so does its run folder
     folder.mkdir(parents=True)
     start = time.perf_counter()
     with open(folder / "train.out", "w") as log:
-        status = subprocess.run([sys.executable, "-m", "agents.train",
-                                 *train_argv(family, method, runs, write_committed)],
+        status = subprocess.run([sys.executable, "-m", "agents.train", *argv],
                                 stdout=log, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"},
                                 check=False).returncode
     lines = (folder / "train.out").read_text().strip().splitlines()
@@ -128,7 +128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             while todo and not failed and len(running) < args.jobs:
                 family, method = todo.pop(0)
                 print(f"retrain: {family} {method} ({budget_steps(family, method)} env-steps)", flush=True)
-                running[pool.submit(_run, family, method, args.runs, args.write_committed)] = (family, method)
+                running[pool.submit(run_training, args.runs / f"{family}__{method}",
+                                    train_argv(family, method, args.runs, args.write_committed))] = (family, method)
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 family, method = running.pop(future)

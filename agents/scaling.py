@@ -1,0 +1,203 @@
+"""``python -m agents.scaling``: the scaling sweep of issue 27 (``make scaling``): one policy per size, then the
+runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling series).
+
+    python -m agents.scaling [--sizes 4,8,16,32,64,128] [--methods neurcomm] [--out results/scaling]
+        [--runs out/scaling] [--instances 0-4] [--seeds 0] [--budget quick] [--executor local|ray] [--jobs 2]
+        [--job-timeout 1800] [--uav-steps 800000] [--device cpu] [--write-committed | --skip-training]
+
+1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): per size J and method, one
+   ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread, ``--jobs`` at a time) with the
+   committed policies' ``QUICK`` configuration on the member ``scale_jJ`` (fresh training instances >= 1000 every
+   episode, never the scored ones), ``training_steps(J)`` env-steps (``--uav-steps`` UAV-steps, at least
+   ``MIN_UPDATES`` updates), exported where the runner's learned solvers read it
+   (``agents/checkpoints/scale_jJ__METHOD.pt``). Its compute (env-steps, UAV-steps, wall time, device, threads) is a
+   row of ``OUT/training.csv`` (``TRAINING_COLUMNS``), which the report amortises. A policy whose provenance holds
+   the same configuration and has its row is kept (a rerun resumes).
+2. Records: per size, smallest first, ``python -m sagin_bench.run`` on ``scenarios/scaling/scale_jJ.toml`` with the
+   heuristics, the oracles and each method with its greedy twin, into ``OUT`` (one store for all sizes: the family
+   names differ), ``--executor`` ``local`` or ``ray`` (``RAY_ADDRESS``: a cluster of several machines,
+   docs/usage.md). A job past ``--job-timeout`` and an oracle refusing a size over its cap (``OracleSizeError``)
+   are failed records: the report's "did not finish".
+
+Then ``python -m sagin_bench.scaling_report`` writes docs/results/scaling.md from ``OUT``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pandas as pd
+
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
+from sagin_bench.run import git_commit
+from sagin_bench.run import main as run_main
+from sagin_bench.scaling_report import TRAINING_COLUMNS, TRAINING_FILE
+from sagin_bench.scenario.scaling import SIZES, family_name, member_path
+from sagin_bench.solver import available_solvers, registered_family
+
+from . import train
+from .checkpoint import WRITE_COMMITTED
+from .methods import METHODS
+from .retrain import run_training
+from .solver import GREEDY_SUFFIX, QUICK, checkpoint_path
+
+PROG = "python -m agents.scaling"
+UAV_STEPS = 800_000
+"""UAV-steps (env-steps x J) of each size's policy: a fifth of a committed family policy's (agents.retrain), the
+same experience per UAV at every size."""
+MIN_UPDATES = 20
+"""Fewest A2C updates of a policy (the largest sizes: 20 rollouts of ``QUICK.rollout`` x ``QUICK.num_envs``)."""
+DEFAULT_METHODS = ("neurcomm",)
+DEFAULT_JOB_TIMEOUT_S = 1800.0
+"""Seconds a job may run (the runner's quick-budget default): beyond it the job is a did-not-finish record."""
+
+
+def training_steps(uavs: int, uav_steps: int = UAV_STEPS) -> int:
+    """Env-steps of the policy for J = ``uavs``: ``uav_steps / J`` in whole rollouts, at least ``MIN_UPDATES``."""
+    per_update = QUICK.rollout * QUICK.num_envs
+    return max(MIN_UPDATES, uav_steps // uavs // per_update) * per_update
+
+
+def training_config(uavs: int, method: str, uav_steps: int, device: str) -> train.TrainConfig:
+    """``QUICK`` on the member of J = ``uavs`` (its TOML's path from here: from the repository root, as ``make``
+    runs it, ``scenarios/scaling/scale_jJ.toml``), ``training_steps`` env-steps, one thread."""
+    return dataclasses.replace(QUICK, method=method, scenario=os.path.relpath(member_path(uavs)),
+                               steps=training_steps(uavs, uav_steps), device=device, threads=1)
+
+
+def sweep_solvers(methods: Sequence[str]) -> list[str]:
+    """Every registered heuristic and oracle, then each method and its greedy twin."""
+    fixed = [s for s in available_solvers() if registered_family(s) in ("heuristic", "model-based")]
+    return fixed + [name for m in methods for name in (m, m + GREEDY_SUFFIX)]
+
+
+def _trained(cfg: train.TrainConfig, rows: pd.DataFrame, family: str) -> bool:
+    """Whether ``cfg``'s policy is exported (its provenance of the same configuration) and has its training row."""
+    provenance = checkpoint_path(family, cfg.method).with_suffix(".json")
+    if not provenance.is_file() or rows[(rows["family"] == family) & (rows["method"] == cfg.method)].empty:
+        return False
+    return json.loads(provenance.read_text(encoding="utf-8")).get("config") == dataclasses.asdict(cfg)
+
+
+def read_training(out: Path) -> pd.DataFrame:
+    """``OUT/training.csv`` (empty with ``TRAINING_COLUMNS`` when absent)."""
+    path = out / TRAINING_FILE
+    return pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(TRAINING_COLUMNS))
+
+
+def write_training(out: Path, rows: pd.DataFrame) -> None:
+    """Write ``OUT/training.csv`` atomically, one row per (family, method), sorted by size."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = rows.drop_duplicates(["family", "method"], keep="last").sort_values(["uavs", "method"], kind="stable")
+    tmp = out / f".{TRAINING_FILE}.tmp"
+    rows[list(TRAINING_COLUMNS)].to_csv(tmp, index=False)
+    os.replace(tmp, out / TRAINING_FILE)
+
+
+def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: Path, jobs: int, uav_steps: int,
+                device: str) -> int:
+    """Train the policies of ``sizes`` x ``methods`` not yet trained (``_trained``), ``jobs`` at a time, recording
+    each in ``OUT/training.csv``; returns 1 when a training failed (the others finish), else 0."""
+    rows = read_training(out)
+    todo = [(j, m, training_config(j, m, uav_steps, device)) for j in sizes for m in methods]
+    todo = [(j, m, cfg) for j, m, cfg in todo if not _trained(cfg, rows, family_name(j))]
+
+    def one(item: tuple[int, str, train.TrainConfig]) -> tuple[int, str, int, float, str]:
+        uavs, method, cfg = item
+        family = family_name(uavs)
+        policy = os.path.relpath(checkpoint_path(family, method))
+        print(f"scaling: training {family} {method} ({cfg.steps} env-steps, {cfg.steps * uavs} UAV-steps)",
+              flush=True)
+        argv = [*train.config_argv(cfg), "--quiet", "--out", str(runs / f"{family}__{method}"), "--export", policy,
+                WRITE_COMMITTED]
+        return (uavs, method, *run_training(runs / f"{family}__{method}", argv))
+
+    failed = 0
+    with ThreadPoolExecutor(jobs) as pool:
+        for uavs, method, status, seconds, last in pool.map(one, todo):
+            family = family_name(uavs)
+            print(f"scaling: {family} {method} {'trained' if status == 0 else 'FAILED'} in {seconds:.0f} s: {last}",
+                  flush=True)
+            try:
+                summary = json.loads(last) if status == 0 else None
+            except ValueError:
+                summary = None
+            if summary is None:
+                failed = 1
+                continue
+            row = {"family": family, "uavs": uavs, "method": method, "env_steps": summary["env_steps"],
+                   "uav_steps": summary["env_steps"] * uavs, "updates": summary["updates"],
+                   "episodes": summary["episodes"], "wall_time_s": summary["wall_time_s"], "device": device,
+                   "threads": 1, "git_commit": git_commit(), "policy": os.path.relpath(checkpoint_path(family,
+                                                                                                    method))}
+            rows = pd.concat([rows, pd.DataFrame([row])], ignore_index=True)
+            write_training(out, rows)
+    return failed
+
+
+def sweep_argv(uavs: int, solvers: Sequence[str], args: argparse.Namespace) -> list[str]:
+    """The runner's command line for the member of J = ``uavs`` (``args``: this command's parsed flags)."""
+    a = vars(args)
+    return ["--scenario", str(member_path(uavs)), "--instances", a["instances"], "--seeds", a["seeds"],
+            "--solvers", ",".join(solvers), "--budget", a["budget"], "--out", str(a["out"]), "--jobs",
+            str(a["jobs"]), "--executor", a["executor"], "--job-timeout", f"{a['job_timeout']:g}", "--traces", "none"]
+
+
+def _list(text: str, flag: str, known: Sequence[object], kind: type = str) -> list:
+    """A comma-separated list of known values (each once, in the given order); else an ``InputError``."""
+    values = []
+    for item in text.split(","):
+        try:
+            value = kind(item.strip())
+        except ValueError:
+            value = None
+        if value not in known:
+            raise InputError(PROG, flag, f"{item.strip()!r} is not one of {', '.join(map(str, known))}")
+        values.append(value)
+    return list(dict.fromkeys(values))
+
+
+@cli_entry
+def main(argv: Sequence[str] | None = None) -> int:
+    p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default=",".join(map(str, SIZES)), help="fleet sizes J of the series")
+    p.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="learned methods: one policy per size each")
+    p.add_argument("--out", type=Path, default=Path("results/scaling"), help="records and training.csv")
+    p.add_argument("--runs", type=Path, default=Path("out/scaling"), help="training run folders")
+    p.add_argument("--instances", default="0-4", help="test instances scored per size")
+    p.add_argument("--seeds", default="0", help="seeds of the seeded solvers")
+    p.add_argument("--budget", default="quick", help="the runner's budget")
+    p.add_argument("--executor", default="local", help="local | ray (RAY_ADDRESS: a cluster)")
+    p.add_argument("--jobs", type=cli_int, default=2, help="local jobs (and trainings) at a time")
+    p.add_argument("--job-timeout", type=float, default=DEFAULT_JOB_TIMEOUT_S, help="seconds per job (0: none)")
+    p.add_argument("--uav-steps", type=cli_int, default=UAV_STEPS, help="UAV-steps of each policy")
+    p.add_argument("--device", default="cpu", help="torch device of the trainings (cpu, cuda)")
+    p.add_argument("--skip-training", action="store_true", help="use the policies already in agents/checkpoints")
+    p.add_argument(WRITE_COMMITTED, action="store_true", help="train and export the per-size policies to "
+                   "agents/checkpoints/scale_jJ__METHOD.pt, where the runner reads them (make scaling)")
+    args = p.parse_args(argv)
+    sizes = _list(args.sizes, "--sizes", SIZES, int)
+    methods = _list(args.methods, "--methods", list(METHODS))
+    if not 1 <= args.jobs <= 256:
+        raise InputError(PROG, "--jobs", f"{args.jobs} is outside [1, 256]")
+    if not (args.job_timeout >= 0):
+        raise InputError(PROG, "--job-timeout", f"{args.job_timeout} must be a number of seconds >= 0")
+    if not (args.skip_training or args.write_committed):
+        raise InputError(PROG, WRITE_COMMITTED, "training exports each size's policy to agents/checkpoints/, where "
+                         f"the runner reads it: pass {WRITE_COMMITTED}, or --skip-training to use those there")
+    if not args.skip_training and train_sizes(sizes, methods, args.out, args.runs, args.jobs, args.uav_steps,
+                                              args.device):
+        return 1
+    solvers = sweep_solvers(methods)
+    return max(run_main(sweep_argv(j, solvers, args)) for j in sizes)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
