@@ -3,7 +3,8 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
 
     python -m agents.scaling [--sizes 4,8,16,32,64,128] [--methods neurcomm] [--out results/scaling]
         [--runs out/scaling] [--instances 0-4] [--seeds 0] [--budget quick] [--executor local|ray] [--jobs 2]
-        [--job-timeout 1800] [--uav-steps 800000] [--device cpu] [--write-committed | --skip-training]
+        [--job-timeout 1800] [--uav-steps 800000] [--device cpu] [--solvers a,b]
+        [--write-committed | --skip-training]
 
 1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): per size J and method, one
    ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread, ``--jobs`` at a time) with the
@@ -66,8 +67,9 @@ def training_steps(uavs: int, uav_steps: int = UAV_STEPS) -> int:
 
 
 def training_config(uavs: int, method: str, uav_steps: int, device: str) -> train.TrainConfig:
-    """``QUICK`` on the member of J = ``uavs`` (its TOML's path from here: from the repository root, as ``make``
-    runs it, ``scenarios/scaling/scale_jJ.toml``), ``training_steps`` env-steps, one thread."""
+    """``QUICK`` on the member of J = ``uavs`` (its TOML's path relative to here, as the package names it:
+    ``sagin_bench/families/scaling/scale_jJ.toml`` from the repository root), ``training_steps`` env-steps, one
+    thread."""
     return dataclasses.replace(QUICK, method=method, scenario=os.path.relpath(member_path(uavs)),
                                steps=training_steps(uavs, uav_steps), device=device, threads=1)
 
@@ -171,6 +173,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--methods", default=",".join(DEFAULT_METHODS), help="learned methods: one policy per size each")
     p.add_argument("--out", type=Path, default=Path("results/scaling"), help="records and training.csv")
     p.add_argument("--runs", type=Path, default=Path("out/scaling"), help="training run folders")
+    p.add_argument("--solvers", default=None, help="the runner's solvers (default: every heuristic and oracle, "
+                   "and each method with its greedy twin)")
     p.add_argument("--instances", default="0-4", help="test instances scored per size")
     p.add_argument("--seeds", default="0", help="seeds of the seeded solvers")
     p.add_argument("--budget", default="quick", help="the runner's budget")
@@ -195,7 +199,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.skip_training and train_sizes(sizes, methods, args.out, args.runs, args.jobs, args.uav_steps,
                                               args.device):
         return 1
-    solvers = sweep_solvers(methods)
+    solvers = args.solvers.split(",") if args.solvers else sweep_solvers(methods)   # the runner checks the names
     return max(run_main(sweep_argv(j, solvers, args)) for j in sizes)
 
 

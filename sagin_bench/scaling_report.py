@@ -214,15 +214,17 @@ def best_of(table: pd.DataFrame, kinds: Sequence[str], amortised: bool | None = 
 
 
 def overtaking_sizes(table: pd.DataFrame, amortised: bool) -> list[int]:
-    """Sizes J at which the best learned row ranks strictly above the best oracle (an oracle without a plan by
-    the budget ranks as C2 missed with shortfall 1)."""
+    """Sizes J recorded for both at which the best learned row ranks strictly above the best oracle (an oracle
+    without a plan by the budget, or that did not finish, ranks as C2 missed with shortfall 1)."""
     learned, oracles = best_of(table, [LEARNED], amortised), best_of(table, [ORACLES])
-    return [j for j in learned.index if j not in oracles.index or _key(learned.loc[j]) < _key(oracles.loc[j])]
+    return [j for j in learned.index if j in oracles.index and _key(learned.loc[j]) < _key(oracles.loc[j])]
 
 
 def overtake_sentence(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
     """What the records support about where learned solvers rank above the oracles, budget by budget."""
     parts = []
+    if all(best_of(t, [ORACLES]).empty for t in tables.values()):
+        return "No oracle was recorded, so the records say nothing about learned solvers overtaking the oracles.\n"
     for budget, table in tables.items():
         for amortised in (False, True):
             if best_of(table, [LEARNED], amortised).empty:
