@@ -2,6 +2,7 @@
 # make test : build .venv from nothing and run the test suite
 # make bench: speed benchmarks (JSON on stdout)
 # make marl-experiments: the MARL training experiments (hours on 2 cores, resumable; docs/marl.md), then docs/results/marl.md
+# make scaling: the scaling study, 4 to 128 UAVs (policies, records, docs/results/scaling.md; resumable; docs/usage.md)
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
@@ -9,7 +10,7 @@ STAMP  := $(VENV)/.installed
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
 
-.PHONY: demo test bench results retrain mappo-policies marl-experiments clean
+.PHONY: demo test bench results retrain mappo-policies marl-experiments scaling clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +52,17 @@ mappo-policies: $(STAMP)
 marl-experiments: $(STAMP)
 	$(PY) -m agents.experiment run --out results/marl --jobs 2
 	$(PY) -m agents.experiment report --out results/marl --docs docs/results
+
+# issue 27's scaling study (docs/usage.md): one neurcomm policy per size J = 4 ... 128 (agents/checkpoints/scale_jJ__*,
+# fresh training instances), the records of every size in results/scaling (test instances 0-4, quick budget),
+# then docs/results/scaling.md. Records of another commit go first; a rerun at the same commit resumes, and a policy
+# of the same configuration is kept. SCALING_FLAGS adds flags of python -m agents.scaling, e.g.
+# SCALING_FLAGS='--executor ray' with RAY_ADDRESS naming a cluster (ray start --head; ray start --address on the rest).
+scaling: $(STAMP)
+	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
+	prepare_regeneration("results/scaling", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
+	$(PY) -m agents.scaling --out results/scaling --write-committed $(SCALING_FLAGS)
+	$(PY) -m sagin_bench.scaling_report --results results/scaling --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
 
 test: $(STAMP)
 	$(PY) -m pytest
