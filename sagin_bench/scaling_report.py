@@ -264,9 +264,10 @@ def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for r in agg.sort_values(["uavs", "rank"], na_position="last").itertuples():
         cost = costs.get((r.uavs, r.solver), math.nan)
-        if r.failed == r.runs:
+        if r.failed == r.runs:         # how long a stopped run ran; a refused or crashed one has no cost to show
+            ran = f"≥ {cost:.3g}" if "timed out" in str(r.error) else "–"
             lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs} | "
-                         f"{_finished_text(r)} | – | – | ≥ {cost:.3g} |")
+                         f"{_finished_text(r)} | – | – | {ran} |")
             continue
         failed = f" ({r.failed} failed)" if r.failed else ""
         lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs}{failed} | "
@@ -432,8 +433,8 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "## Training compute\n", training_table(training, amortise),
             "## Quality against size\n",
             "Per size, the solvers in rank order (feasibility first, as every table of the benchmark). A failed run "
-            "counts as C2-infeasible; a size where every run failed did not finish, the time shown is how long "
-            "it ran before it was stopped.\n",
+            "counts as C2-infeasible; a size where every run failed did not finish (for a run stopped at the job "
+            "timeout, the time shown is how long it ran).\n",
             quality_table(agg, costs), f"![Quality against size]({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
             f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, per solver family the best solver's "

@@ -43,12 +43,16 @@ def _anytime(points: list[list[float]], total_s: float) -> str:
 
 def _records() -> list[dict]:
     """J = 4, 8, 16. sca_oracle: at 4 a plan of gap 1.5 at 0.5 s, 1.2 at 5 s; at 8 gap 1.6 at 2 s, 1.2 at 20 s;
-    refuses 16. patrol: gap 1.4 in 0.1 J/4 s. neurcomm: gap 1.6 at 4, 1.3 at 8 and 16, 0.05 s inference."""
+    refuses 16. patrol: gap 1.4 in 0.1 J/4 s. tour: gap 1.5 in 3 s, timed out at 16. neurcomm: gap 1.6 at 4,
+    1.3 at 8 and 16, 0.05 s inference."""
     rows = []
     for j in (4, 8, 16):
         fam = {"family": f"scale_j{j}"}
         for i in (0, 1):
             rows.append(record("patrol", i, epb=1.4e-5, solver_wall_time_s=0.1 * j / 4, **fam))
+            rows.append(failed("tour", i, error="timed out after 1800 s (--job-timeout); the solver was stopped",
+                               wall_time_s=1800.0, **fam) if j == 16 else
+                        record("tour", i, epb=1.5e-5, solver_wall_time_s=3.0, **fam))
             rows.append(record("neurcomm", i, epb=1.6e-5 if j == 4 else 1.3e-5, solver_wall_time_s=0.05,
                                solver_family="marl", **fam))
             if j == 16:
@@ -95,11 +99,13 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "at 1 s, on inference time: from J = 8 on" in page
     assert "at 1 s, with training amortised: at J = 8 only" in page
     assert "at 100 s, on inference time: from J = 16 on" in page
-    assert "did not finish (refused: over the size cap)" in page
+    assert "| 16 | sca_oracle | model-based | 2 | did not finish (refused: over the size cap) | – | – | – |" in page
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["patrol"]        # 0.1, 0.2, 0.4 s
     assert fit_rows["sca_oracle"].split(" | ")[2] == "2.00, 2 sizes" and fit_rows["sca_oracle"].endswith("| dnf |")
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
+    assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
+    assert "| 16 | tour | heuristic | 2 | did not finish (timed out) | – | – | ≥ 1.8e+03 |" in page
     assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100 % C2, gap 1.40 | neurcomm: 100 % C2, gap 1.30 | "
             "neurcomm + training: 100 % C2, gap 1.30 |") in page
     assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100 % C2, gap 1.40 |" in page
