@@ -13,7 +13,7 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
    ``MIN_UPDATES`` updates), exported where the runner's learned solvers read it
    (``agents/checkpoints/scale_jJ__METHOD.pt``). Its compute (env-steps, UAV-steps, wall time, device, threads) is a
    row of ``OUT/training.csv`` (``TRAINING_COLUMNS``), which the report amortises. A policy whose provenance holds
-   the same configuration and has its row is kept (a rerun resumes).
+   the same configuration and whose row is of this commit is kept (a rerun at the same commit resumes).
 2. Records: per size, smallest first, ``python -m sagin_bench.run`` on ``scenarios/scaling/scale_jJ.toml`` with the
    heuristics, the oracles and each method with its greedy twin, into ``OUT`` (one store for all sizes: the family
    names differ), ``--executor`` ``local`` or ``ray`` (``RAY_ADDRESS``: a cluster of several machines,
@@ -80,10 +80,13 @@ def sweep_solvers(methods: Sequence[str]) -> list[str]:
     return fixed + [name for m in methods for name in (m, m + GREEDY_SUFFIX)]
 
 
-def _trained(cfg: train.TrainConfig, rows: pd.DataFrame, family: str) -> bool:
-    """Whether ``cfg``'s policy is exported (its provenance of the same configuration) and has its training row."""
+def _trained(cfg: train.TrainConfig, rows: pd.DataFrame, family: str, commit: str) -> bool:
+    """Whether ``cfg``'s policy is exported (its provenance of the same configuration) and has its training row,
+    trained at ``commit`` (a policy of another commit is trained again, as the runner redoes other commits'
+    records)."""
     provenance = checkpoint_path(family, cfg.method).with_suffix(".json")
-    if not provenance.is_file() or rows[(rows["family"] == family) & (rows["method"] == cfg.method)].empty:
+    row = rows[(rows["family"] == family) & (rows["method"] == cfg.method) & (rows["git_commit"] == commit)]
+    if not provenance.is_file() or row.empty:
         return False
     return json.loads(provenance.read_text(encoding="utf-8")).get("config") == dataclasses.asdict(cfg)
 
@@ -109,7 +112,8 @@ def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: P
     each in ``OUT/training.csv``; returns 1 when a training failed (the others finish), else 0."""
     rows = read_training(out)
     todo = [(j, m, training_config(j, m, uav_steps, device)) for j in sizes for m in methods]
-    todo = [(j, m, cfg) for j, m, cfg in todo if not _trained(cfg, rows, family_name(j))]
+    commit = git_commit()
+    todo = [(j, m, cfg) for j, m, cfg in todo if not _trained(cfg, rows, family_name(j), commit)]
 
     def one(item: tuple[int, str, train.TrainConfig]) -> tuple[int, str, int, float, str]:
         uavs, method, cfg = item
@@ -137,7 +141,7 @@ def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: P
             row = {"family": family, "uavs": uavs, "method": method, "env_steps": summary["env_steps"],
                    "uav_steps": summary["env_steps"] * uavs, "updates": summary["updates"],
                    "episodes": summary["episodes"], "wall_time_s": summary["wall_time_s"], "device": device,
-                   "threads": 1, "git_commit": git_commit(), "policy": os.path.relpath(checkpoint_path(family,
+                   "threads": 1, "git_commit": commit, "policy": os.path.relpath(checkpoint_path(family,
                                                                                                     method))}
             rows = pd.concat([rows, pd.DataFrame([row])], ignore_index=True)
             write_training(out, rows)

@@ -28,15 +28,17 @@ def test_every_size_gets_the_same_uav_steps_in_whole_rollouts_and_at_least_min_u
                                threads=QUICK.threads) == QUICK
 
 
-def test_a_policy_is_kept_only_with_its_configuration_and_its_training_row(tmp_path, monkeypatch) -> None:
+def test_a_policy_is_kept_only_with_its_configuration_and_training_row_of_this_commit(tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(scaling, "checkpoint_path", lambda family, method: tmp_path / f"{family}__{method}.pt")
     cfg = scaling.training_config(4, "neurcomm", 10**6, "cpu")
-    row = pd.DataFrame([dict.fromkeys(TRAINING_COLUMNS, 0) | {"family": "scale_j4", "method": "neurcomm"}])
-    assert not scaling._trained(cfg, row, "scale_j4")                            # nothing exported yet
+    row = pd.DataFrame([dict.fromkeys(TRAINING_COLUMNS, 0) | {"family": "scale_j4", "method": "neurcomm",
+                                                              "git_commit": "c1"}])
+    assert not scaling._trained(cfg, row, "scale_j4", "c1")                      # nothing exported yet
     (tmp_path / "scale_j4__neurcomm.json").write_text(json.dumps({"config": dataclasses.asdict(cfg)}))
-    assert scaling._trained(cfg, row, "scale_j4")
-    assert not scaling._trained(cfg, row.iloc[:0], "scale_j4")                   # its compute was not recorded
-    assert not scaling._trained(dataclasses.replace(cfg, steps=cfg.steps * 2), row, "scale_j4")
+    assert scaling._trained(cfg, row, "scale_j4", "c1")
+    assert not scaling._trained(cfg, row, "scale_j4", "c2")                      # trained at another commit
+    assert not scaling._trained(cfg, row.iloc[:0], "scale_j4", "c1")             # its compute was not recorded
+    assert not scaling._trained(dataclasses.replace(cfg, steps=cfg.steps * 2), row, "scale_j4", "c1")
 
 
 def test_the_runner_is_asked_for_the_member_with_the_sweep_flags() -> None:
