@@ -57,6 +57,8 @@ BUDGETS_S = (1.0, 10.0, 100.0)
 AMORTISE_INSTANCES = 1000
 """Instances a policy's training time is spread over in the amortised rows (``--amortise``)."""
 FAMILY_RE = re.compile(r"^scale_j(\d+)$")
+ANYTIME_FORMAT = "sagin-anytime/1"
+"""``solver_anytime``'s format (``solvers.oracle.ANYTIME_FORMAT``; sagin_bench does not import the solvers)."""
 LEARNED = "marl"
 ORACLES = "model-based"
 AMORTISED = " + training"
@@ -117,7 +119,17 @@ def format_fit(fit: PowerLaw | None) -> str:
 # ---- records -> costs, outcomes -------------------------------------------------------------------------
 
 def _anytime(text: object) -> dict | None:
-    return json.loads(text) if isinstance(text, str) and text else None
+    """A record's ``solver_anytime`` (sagin-anytime/1, docs/formats.md), None where it has none; an
+    ``InputError`` naming the column for a value that is not one."""
+    if not (isinstance(text, str) and text):
+        return None
+    try:
+        trace = json.loads(text)
+        if trace["format"] == ANYTIME_FORMAT and all(len(p) == 4 for p in trace["points"]):
+            return {"total_s": float(trace["total_s"]), "points": trace["points"]}
+    except (ValueError, KeyError, TypeError):
+        pass
+    raise InputError("<records>", "solver_anytime", f"{text[:60]!r} is not a {ANYTIME_FORMAT} curve")
 
 
 def solve_seconds(df: pd.DataFrame) -> pd.Series:
@@ -136,7 +148,8 @@ def _solver_families(df: pd.DataFrame) -> dict[str, str]:
     """Each solver's family: recorded on its successful runs, else the registered one."""
     recorded = df[df["status"] == "ok"].groupby("solver")["solver_family"].first() if "solver_family" in df \
         else pd.Series(dtype=str)
-    return {s: str(recorded.get(s) or registered_family(s)) for s in df["solver"].unique()}
+    return {s: v if isinstance(v := recorded.get(s), str) and v else registered_family(s)
+            for s in df["solver"].unique()}
 
 
 def prepared(df: pd.DataFrame, training: pd.DataFrame) -> pd.DataFrame:

@@ -8,13 +8,14 @@ import math
 import numpy as np
 import pytest
 
+from sagin_bench import scaling_report
 from sagin_bench.errors import ScenarioError
 from sagin_bench.scenario import load_family, load_scenario, make_instance
 from sagin_bench.scenario.family import family_from_dict, family_job_size
 from sagin_bench.scenario.scaling import SIZES, main, member_path, tiling
 from sagin_bench.scenario.size import MAX_JOB_BYTES
 from sagin_bench.solver import WORK_DIR_ENV, load_solver
-from solvers.oracle import OracleSizeError, sca_stage_cache
+from solvers.oracle import ANYTIME_FORMAT, OracleSizeError, sca_stage_cache
 
 from .test_oracle import oracle_scenario
 
@@ -64,7 +65,7 @@ def test_the_largest_member_loads_and_only_the_oracles_refuse_it() -> None:
 
 def _points(result) -> list[list]:
     trace = json.loads(result.info.extra["anytime"])
-    assert trace["format"] == "sagin-anytime/1"
+    assert trace["format"] == ANYTIME_FORMAT == scaling_report.ANYTIME_FORMAT     # what the report reads
     times = [p[0] for p in trace["points"]]
     assert times == sorted(times) and 0 < times[-1] <= trace["total_s"]
     return trace

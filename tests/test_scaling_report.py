@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sagin_bench.errors import InputError
 from sagin_bench.results import ResultStore
 from sagin_bench.scaling_report import (
     TRAINING_COLUMNS,
@@ -110,3 +111,11 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
             "neurcomm + training: 100 % C2, gap 1.30 |") in page
     assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100 % C2, gap 1.40 |" in page
     assert "all from commit" in page
+
+
+def test_a_record_whose_anytime_curve_is_not_one_is_refused_naming_the_column(tmp_path) -> None:
+    rows = _records()
+    first = next(i for i, r in enumerate(rows) if "solver_anytime" in r)
+    rows[first] = {**rows[first], "solver_anytime": '{"format": "other"}'}
+    with pytest.raises(InputError, match="solver_anytime"):
+        prepared(pd.DataFrame(rows), _training())
