@@ -38,7 +38,7 @@ from scipy import stats
 
 from .errors import ArgumentParser, InputError, cli_entry, cli_int
 from .figures import REPORT_DPI, save_figure, style_of
-from .report import commit_line, family_name, format_gap, format_pct, format_uj, plural
+from .report import commit_line, family_name, format_gap, format_pct, format_pct1, format_uj, plural
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .solver import registered_family
 
@@ -234,25 +234,28 @@ def overtaking_sizes(table: pd.DataFrame, amortised: bool) -> list[int]:
 
 
 def overtake_sentence(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
-    """What the records support about where learned solvers rank above the oracles, budget by budget."""
+    """What the records support about where learned solvers rank above the oracles, budget by budget (an
+    infinite budget: each solver's final plan)."""
     parts = []
     if all(best_of(t, [ORACLES]).empty for t in tables.values()):
         return "No oracle was recorded, so the records say nothing about learned solvers overtaking the oracles.\n"
     for budget, table in tables.items():
-        for amortised in (False, True):
+        for amortised in (False, True) if math.isfinite(budget) else (False,):
             if best_of(table, [LEARNED], amortised).empty:
                 continue
             won = overtaking_sizes(table, amortised)
-            what = "with training amortised" if amortised else "on inference time"
+            what = ("with training amortised" if amortised else "on inference time") if math.isfinite(budget) \
+                else "each solver's final plan"
+            when = f"at {budget:g} s" if math.isfinite(budget) else "without a time limit"
             above = next((j for j in sizes if all(k in won for k in sizes if k >= j)), None)
             if not won:
-                parts.append(f"at {budget:g} s, {what}: at no size")
+                parts.append(f"{when}, {what}: at no size")
             elif above is not None:
-                parts.append(f"at {budget:g} s, {what}: from J = {above} on" + (
+                parts.append(f"{when}, {what}: from J = {above} on" + (
                     f" (and at J = {', '.join(map(str, sorted(set(won) - {k for k in sizes if k >= above})))})"
                     if set(won) - {k for k in sizes if k >= above} else ""))
             else:
-                parts.append(f"at {budget:g} s, {what}: at J = {', '.join(map(str, won))} only")
+                parts.append(f"{when}, {what}: at J = {', '.join(map(str, won))} only")
     if not parts:
         return "No learned solver was recorded, so the records say nothing about learned solvers overtaking.\n"
     return ("Where a learned solver ranks above the best oracle (feasibility first, then the gap; an oracle "
@@ -271,21 +274,23 @@ def _finished_text(r: pd.Series) -> str:
 
 
 def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
-    """Markdown: per size and solver (rank order within a size) C2-feasible share, energy per bit and gap over
-    the feasible runs, seconds per instance; "did not finish" where every run failed."""
-    lines = ["| J | solver | solver family | runs | C2-feasible | energy per bit µJ/bit | gap | s per instance |",
-             "|---|---|---|---|---|---|---|---|"]
+    """Markdown: per size and solver (rank order within a size) C2-feasible share, mean relative shortfall,
+    energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit, seconds per
+    instance; "did not finish" where every run failed."""
+    lines = ["| J | solver | solver family | runs | C2-feasible | shortfall | energy per bit µJ/bit, C2-feasible "
+             "runs | gap | energy per bit µJ/bit, all runs | s per instance |", "|---" * 10 + "|"]
     for r in agg.sort_values(["uavs", "rank"], na_position="last").itertuples():
         cost = costs.get((r.uavs, r.solver), math.nan)
         if r.failed == r.runs:         # how long a stopped run ran; a refused or crashed one has no cost to show
             ran = f"≥ {cost:.3g}" if "timed out" in str(r.error) else "–"
             lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs} | "
-                         f"{_finished_text(r)} | – | – | {ran} |")
+                         f"{_finished_text(r)} | – | – | – | – | {ran} |")
             continue
         failed = f" ({r.failed} failed)" if r.failed else ""
         lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs}{failed} | "
-                     f"{format_pct(r.feasible_share)} | {format_uj(r.epb_feasible_mean_j)} | "
-                     f"{format_gap(r.gap_feasible_mean)} | {cost:.3g} |")
+                     f"{format_pct(r.feasible_share)} | {format_pct1(r.shortfall_mean)} | "
+                     f"{format_uj(r.epb_feasible_mean_j)} | {format_gap(r.gap_feasible_mean)} | "
+                     f"{format_uj(r.epb_mean_j)} | {cost:.3g} |")
     return "\n".join(lines) + "\n"
 
 
@@ -304,13 +309,15 @@ def training_series(training: pd.DataFrame) -> dict[str, pd.Series]:
             for m, g in training.groupby("method")}
 
 
-def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[str, str]) -> tuple[str, dict]:
-    """Markdown: per solver the fitted exponent of its cost and the cost at every size; and the fits."""
+def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[str, str],
+              recorded: set[tuple[str, int]]) -> tuple[str, dict]:
+    """Markdown: per solver the fitted exponent of its cost and the cost at every size (``dnf`` where a run of a
+    ``recorded`` (solver, J) failed, ``–`` where it has no records); and the fits."""
     fits = {s: fit_power_law(v.index, v.to_numpy()) for s, v in series.items()}
     head = "| solver | solver family | exponent (95 % CI), fit | " + " | ".join(f"J = {j}" for j in sizes) + " |"
     lines = [head, "|---|---|---|" + "---|" * len(sizes)]
     for s, v in sorted(series.items(), key=lambda kv: (kinds.get(kv[0].split()[0], ""), kv[0])):
-        cells = [f"{v[j]:.3g}" if j in v.index else "dnf" for j in sizes]
+        cells = [f"{v[j]:.3g}" if j in v.index else "dnf" if (s, j) in recorded else "–" for j in sizes]
         lines.append(f"| {s} | {family_name(kinds.get(s.split()[0], ''))} | {format_fit(fits[s])} | "
                      + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n", fits
@@ -318,7 +325,7 @@ def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[st
 
 def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
     """Markdown: per budget and size the best solver of each solver family (learned twice: inference only, and
-    with training amortised): its C2-feasible share and gap."""
+    with training amortised): its C2-feasible share, mean relative shortfall and gap."""
     columns = [("model-based", [ORACLES], None), ("heuristic", ["heuristic"], None),
                ("MARL, inference", [LEARNED], False), ("MARL, + training", [LEARNED], True)]
     lines = ["| budget per instance | J | " + " | ".join(c[0] for c in columns) + " |",
@@ -337,8 +344,8 @@ def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str
                 elif r["planned"] == 0:
                     cells.append(f"{r['solver']}: no plan by then")
                 else:
-                    cells.append(f"{r['solver']}: {format_pct(r['feasible_share'])} C2, gap "
-                                 f"{format_gap(r['gap_mean'])}")
+                    cells.append(f"{r['solver']}: {format_pct(r['feasible_share'])} C2, shortfall "
+                                 f"{format_pct1(r['shortfall_mean'])}, gap {format_gap(r['gap_mean'])}")
             lines.append(f"| {budget:g} s | {j} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -421,7 +428,9 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     agg["uavs"] = agg["family"].map(size_of)
     costs = runs.groupby(["uavs", "solver"])["seconds"].mean().to_dict()
     series = cost_series(runs) | training_series(training)
-    fit_text, fits = fit_table(series, sizes, kinds | {f"{m} training": LEARNED for m in training["method"]})
+    recorded = set(zip(runs["solver"], runs["uavs"], strict=True))
+    fit_text, fits = fit_table(series, sizes, kinds | {f"{m} training": LEARNED for m in training["method"]},
+                               recorded)
     tables = {b: at_budget(runs, b, amortise) for b in BUDGETS_S}
     header = HEADER.format(results=results)
     if plots:
@@ -435,7 +444,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "area growing with J (the GT density, the demand per UAV and dense_gts's physics kept), "
             f"{plural(len(instances), 'test instance')} per size ({', '.join(map(str, instances))}), budget "
             f"{', '.join(sorted(df['budget'].unique()))}. Regenerate with `make scaling`.\n",
-            overtake_sentence(tables, sizes),
+            overtake_sentence(tables | {math.inf: at_budget(runs, math.inf, amortise)}, sizes),
             "## Cost against size\n",
             "Seconds per instance: an oracle's own clock over its whole solve (its SCA stage counted even where "
             "another job had cached it), a heuristic's solve, a learned solver's inference; a policy's training "
@@ -451,7 +460,8 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             quality_table(agg, costs), f"![Quality against size]({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
             f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, per solver family the best solver's "
-            "C2-feasible share and gap: an oracle plays the best plan its anytime curve had by then, any other "
+            "C2-feasible share, mean relative shortfall and gap (over the runs C2-feasible by then): "
+            "an oracle plays the best plan its anytime curve had by then, any other "
             "solver its plan if it finished by then, and without a plan a run is C2-infeasible with shortfall 1. "
             f"Learned solvers twice: on their inference time, and with their policy's training time spread over "
             f"{amortise} instances.\n", budget_table(tables, sizes),

@@ -100,16 +100,19 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "at 1 s, on inference time: from J = 8 on" in page
     assert "at 1 s, with training amortised: at J = 8 only" in page
     assert "at 100 s, on inference time: from J = 16 on" in page
-    assert "| 16 | sca_oracle | model-based | 2 | did not finish (refused: over the size cap) | – | – | – |" in page
+    assert "without a time limit, each solver's final plan: from J = 16 on." in page
+    assert ("| 16 | sca_oracle | model-based | 2 | did not finish (refused: over the size cap) | – | – | – | – | – |"
+            in page)
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["patrol"]        # 0.1, 0.2, 0.4 s
     assert fit_rows["sca_oracle"].split(" | ")[2] == "2.00, 2 sizes" and fit_rows["sca_oracle"].endswith("| dnf |")
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
-    assert "| 16 | tour | heuristic | 2 | did not finish (timed out) | – | – | ≥ 1.8e+03 |" in page
-    assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100 % C2, gap 1.40 | neurcomm: 100 % C2, gap 1.30 | "
-            "neurcomm + training: 100 % C2, gap 1.30 |") in page
-    assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100 % C2, gap 1.40 |" in page
+    assert "| 16 | tour | heuristic | 2 | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
+    assert "| 8 | neurcomm | MARL | 2 | 100 % | 0.0 % | 13.000 | 1.30 | 13.000 | 0.05 |" in page
+    assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100 % C2, shortfall 0.0 %, gap 1.40 | neurcomm: "
+            "100 % C2, shortfall 0.0 %, gap 1.30 | neurcomm + training: 100 % C2, shortfall 0.0 %, gap 1.30 |") in page
+    assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100 % C2, shortfall 0.0 %, gap 1.40 |" in page
     assert "all from commit" in page
 
 
