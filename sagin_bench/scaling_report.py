@@ -258,8 +258,8 @@ def overtake_sentence(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -
                 parts.append(f"{when}, {what}: at J = {', '.join(map(str, won))} only")
     if not parts:
         return "No learned solver was recorded, so the records say nothing about learned solvers overtaking.\n"
-    return ("Where a learned solver ranks above the best oracle (feasibility first, then the gap; an oracle "
-            "without a plan by the budget counts as none): " + "; ".join(parts) + ".\n")
+    return ("Where a learned solver ranks above the best oracle (feasibility first, then the shortfall, then the "
+            "gap; an oracle without a plan by the budget counts as none): " + "; ".join(parts) + ".\n")
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
