@@ -31,6 +31,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -364,6 +365,17 @@ def training_table(training: pd.DataFrame, amortise: int) -> str:
 
 # ---- figures --------------------------------------------------------------------------------------------
 
+def _size_axis(ax: Any, sizes: Sequence[int]) -> None:
+    """A log-scaled J axis labelled at the series' sizes only."""
+    from matplotlib.ticker import NullFormatter, NullLocator, ScalarFormatter
+
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(sorted(sizes))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
 def plot_cost(series: dict[str, pd.Series], fits: dict[str, PowerLaw | None], kinds: dict[str, str],
               path: Path) -> None:
     """Seconds per instance against J, log-log, one line per solver (training dashed), with its fitted law."""
@@ -380,29 +392,29 @@ def plot_cost(series: dict[str, pd.Series], fits: dict[str, PowerLaw | None], ki
         if fit is not None:
             x = np.array([v.index.min(), v.index.max()], dtype=float)
             ax.plot(x, fit.prefactor * x ** fit.exponent, color=colour, linewidth=0.6, alpha=0.6)
-    ax.set(xscale="log", yscale="log", xlabel="UAVs J", ylabel="seconds per instance (training: per policy)",
+    ax.set(yscale="log", xlabel="UAVs J", ylabel="seconds per instance (training: per policy)",
            title="Cost against size (thin lines: fitted power laws)")
-    ax.set_xticks(sorted({j for v in series.values() for j in v.index}))
-    ax.get_xaxis().set_major_formatter(plt.matplotlib.ticker.ScalarFormatter())
+    _size_axis(ax, {j for v in series.values() for j in v.index})
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
     save_figure(fig, path, REPORT_DPI)
 
 
 def plot_quality(agg: pd.DataFrame, path: Path) -> None:
-    """C2-feasible share and gap (feasible runs) against J, one line per solver."""
+    """C2-feasible share and mean relative shortfall against J, one line per solver over the sizes where some
+    run finished (the gap, defined on the C2-feasible runs only, is in the table)."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, (solver, g) in enumerate(agg.sort_values("uavs").groupby("solver")):
+    finished = agg[agg["failed"] < agg["runs"]]             # a size that did not finish is left out of its line
+    for i, (solver, g) in enumerate(finished.sort_values("uavs").groupby("solver")):
         colour, marker = cycle[i % len(cycle)], style_of(str(g["solver_family"].iloc[0]))[1]
         axes[0].plot(g["uavs"], 100 * g["feasible_share"], marker=marker, color=colour, label=solver)
-        axes[1].plot(g["uavs"], g["gap_feasible_mean"], marker=marker, color=colour, label=solver)
-    axes[0].set(xscale="log", xlabel="UAVs J", ylabel="C2-feasible runs (%)", ylim=(-5, 105))
-    axes[1].set(xscale="log", xlabel="UAVs J", ylabel="gap: energy per bit / certified bound (C2-feasible runs)")
+        axes[1].plot(g["uavs"], 100 * g["shortfall_mean"], marker=marker, color=colour, label=solver)
+    axes[0].set(xlabel="UAVs J", ylabel="C2-feasible runs (%)", ylim=(-5, 105))
+    axes[1].set(xlabel="UAVs J", ylabel="mean relative shortfall (%)", ylim=(-5, 105))
     for ax in axes:
-        ax.set_xticks(sorted(agg["uavs"].unique()))
-        ax.get_xaxis().set_major_formatter(plt.matplotlib.ticker.ScalarFormatter())
+        _size_axis(ax, set(agg["uavs"]))
     axes[1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
     save_figure(fig, path, REPORT_DPI)
 
@@ -457,7 +469,8 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "Per size, the solvers in rank order (feasibility first, as every table of the benchmark). A failed run "
             "counts as C2-infeasible; a size where every run failed did not finish (for a run stopped at the job "
             "timeout, the time shown is how long it ran).\n",
-            quality_table(agg, costs), f"![Quality against size]({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
+            quality_table(agg, costs), f"![C2-feasible share and shortfall against size, the sizes that finished]"
+            f"({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
             f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, per solver family the best solver's "
             "C2-feasible share, mean relative shortfall and gap (over the runs C2-feasible by then): "
