@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
 
-.PHONY: demo test bench results retrain mappo-policies marl-experiments scaling clean
+.PHONY: demo test bench results retrain mappo-policies marl-experiments clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -58,6 +58,7 @@ marl-experiments: $(STAMP)
 # then docs/results/scaling.md. Records of another commit go first; a rerun at the same commit resumes (its policies
 # of the same configuration kept). SCALING_FLAGS adds flags of python -m agents.scaling, e.g.
 # SCALING_FLAGS='--executor ray' with RAY_ADDRESS naming a cluster (ray start --head; ray start --address on the rest).
+.PHONY: scaling
 scaling: $(STAMP)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results/scaling", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
