@@ -53,6 +53,13 @@ GT_FEATURES = 6
 and the remaining-demand fraction."""
 GT_WIDTH = 16
 """Hidden width of the GT-scored vote network."""
+
+
+def mask_met_votes(vote: torch.Tensor, remaining: torch.Tensor) -> torch.Tensor:
+    """``vote [..., K]`` logits with ``MASKED_LOGIT`` for every GT whose remaining-demand fraction ``remaining
+    [..., K]`` is 0, unless every GT's is (then nothing is masked: some GT must be voted for)."""
+    met = remaining <= 0.0
+    return vote.masked_fill(met & ~met.all(dim=-1, keepdim=True), MASKED_LOGIT)
 TOWARD_FEATURES = 3
 """Inputs of the move heads' toward-the-vote term: the squashed cell offset (2) and the normalised distance."""
 SIGMA_MIN, SIGMA_MAX, SIGMA_INIT = 0.01, math.pi, math.pi / 2
@@ -213,8 +220,7 @@ class PolicyHeads(nn.Module):
         if self.space.gt_heads:
             logits[3] = self._gt_votes(h, offset, remaining)
         if self.space.mask_votes:
-            met = remaining <= 0.0
-            logits[3] = logits[3].masked_fill(met & ~met.all(dim=-1, keepdim=True), MASKED_LOGIT)
+            logits[3] = mask_met_votes(logits[3], remaining)
         if self.space.gt_heads:
             target = (torch.softmax(logits[3], dim=-1).detach().unsqueeze(-1) * offset).sum(dim=-2)   # [J, B, 2]
             toward = self.toward(torch.cat((torch.tanh(target * self.grid_span),

@@ -32,12 +32,14 @@ from typing import Any
 import torch
 from torch import nn
 
+from sagin_bench.env.core import LOCAL_OBS
 from sagin_bench.errors import InputError
 from sagin_bench.scenario import Scenario
 from sagin_bench.scenario.splits import TRAINING_FIRST
 from sagin_bench.strictjson import read_json
 
 from .adapter import ActorSolver
+from .heads import mask_met_votes
 from .solver import TrainedSpan, greedy_variant, refuse_trained_instance
 
 POLICY_DIR = Path(__file__).resolve().parent / "checkpoints" / "mappo"
@@ -62,6 +64,10 @@ class MappoConfig:
     choice before it has learnt (the first runs' entropies fell below -1.5 nats per entry within 25 iterations)."""
     action_format: str = "box"
     """``box`` (TanhNormal) or ``multidiscrete`` (independent categoricals); policy files without it are ``box``."""
+    mask_votes: bool = False
+    """``multidiscrete`` only: the vote's categorical gives no probability to a GT whose demand is met (unless every
+    GT's is), read from the extended observation's remaining-demand fractions (``VoteMask``); policy files without
+    it have no mask."""
 
     def env_kwargs(self) -> dict[str, Any]:
         """``SaginTorchRLEnv`` keyword arguments of this configuration."""
@@ -110,6 +116,28 @@ class IndependentCategoricals(torch.distributions.Distribution):
         return self.mode
 
 
+class VoteMask(nn.Module):
+    """The vote entry's logits masked for every GT whose remaining demand is 0, unless every GT's is
+    (``agents.heads.mask_met_votes``, as the in-house heads' ``mask_votes``).
+
+    Args:
+        net: observation ``[..., D]`` -> logits ``[..., sum(nvec)]`` (hor, ver, ma, vote, slot, ... concatenated).
+        nvec: choices per entry (``ActionLayout.nvec``; the vote is the fourth entry, K choices).
+
+    The observation must be the ``extended`` one: its entries ``LOCAL_OBS + 2K .. LOCAL_OBS + 3K`` are the GTs'
+    remaining-demand fractions (``BatchedEnv.observe``).
+    """
+
+    def __init__(self, net: nn.Module, nvec: tuple[int, ...]) -> None:
+        super().__init__()
+        self.net, self.num_gts, self.vote_start = net, nvec[3], sum(nvec[:3])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        logits, k, v = self.net(obs), self.num_gts, self.vote_start
+        vote = mask_met_votes(logits[..., v:v + k], obs[..., LOCAL_OBS + 2 * k:LOCAL_OBS + 3 * k])
+        return torch.cat([logits[..., :v], vote, logits[..., v + k:]], dim=-1)
+
+
 class MappoPolicyError(InputError):
     """No committed MAPPO policy fits the instance (missing file or other sizes)."""
 
@@ -130,9 +158,12 @@ def build_actor(env: Any, cfg: MappoConfig) -> Any:
                              centralized=False, share_params=True, device=env.device, depth=cfg.depth,
                              num_cells=cfg.num_cells, activation_class=nn.Tanh)
 
+    if cfg.mask_votes and (cfg.action_format != "multidiscrete" or cfg.observation != "extended"):
+        raise ValueError("mask_votes needs the multidiscrete action format and the extended observation")
     if cfg.action_format == "multidiscrete":
         nvec = tuple(int(n) for n in env.layout.nvec())
-        module = TensorDictModule(mlp(sum(nvec)), in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "logits")])
+        net = VoteMask(mlp(sum(nvec)), nvec) if cfg.mask_votes else mlp(sum(nvec))
+        module = TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "logits")])
         return ProbabilisticActor(module, in_keys=[(GROUP, "logits")], out_keys=[(GROUP, "action")], spec=spec,
                                   distribution_class=IndependentCategoricals, distribution_kwargs={"nvec": nvec},
                                   return_log_prob=True, log_prob_key=(GROUP, "action_log_prob"))
@@ -163,14 +194,16 @@ def policy_record(actor: Any, env: Any, cfg: MappoConfig) -> dict[str, Any]:
 RECORD_KEYS = ("format", "config", "num_uavs", "obs_dim", "action_width", "weights")
 CONFIG_CHOICES = {"ris_mode": ("full", "gradient", "aligned"), "observation": ("local", "extended"),
                   "reward": ("paper", "demand_aware"), "action_format": ("box", "multidiscrete")}
+OPTIONAL_CONFIG = ("action_format", "mask_votes")
+"""Config fields later than the first policy files: missing means their default (``box``, no mask)."""
 CONFIG_RANGES = {"depth": (1, 16), "num_cells": (1, 4096)}
 """Network sizes a policy file may ask for (beyond them its weights could not be a committed policy's)."""
 
 
 def policy_config(record: object, source: str) -> MappoConfig:
     """The ``MappoConfig`` of a policy file, checked key by key before anything is built: the file's keys
-    (``RECORD_KEYS``, no other), the config's fields (each of its default's type; ``action_format`` may be
-    missing in older files, meaning ``box``), choices and sizes. Else a ``MappoPolicyError`` naming the key."""
+    (``RECORD_KEYS``, no other), the config's fields (each of its default's type; ``OPTIONAL_CONFIG`` may be
+    missing in older files, meaning their defaults), choices and sizes. Else a ``MappoPolicyError`` naming the key."""
     from .checkpoint import kind_name
 
     if not isinstance(record, dict):
@@ -191,7 +224,7 @@ def policy_config(record: object, source: str) -> MappoConfig:
         if key not in defaults:
             raise MappoPolicyError(source, f"config.{str(key)[:60]}", "unknown key")
         want = (int, float) if type(defaults[key]) is float else type(defaults[key])
-        if isinstance(value, bool) or not isinstance(value, want):
+        if isinstance(value, bool) != (want is bool) or not isinstance(value, want):
             raise MappoPolicyError(source, f"config.{key}", f"must be {kind_name(type(defaults[key]))} "
                                    f"(got {value!r:.40})")
         if key in CONFIG_CHOICES and value not in CONFIG_CHOICES[key]:
@@ -200,9 +233,13 @@ def policy_config(record: object, source: str) -> MappoConfig:
             raise MappoPolicyError(source, f"config.{key}", f"{value} is outside {list(CONFIG_RANGES[key])}")
         if isinstance(value, float) and not (math.isfinite(value) and value >= 0):
             raise MappoPolicyError(source, f"config.{key}", f"must be a finite number >= 0 (got {value!r})")
-    missing = [k for k in defaults if k not in config and k != "action_format"]
+    missing = [k for k in defaults if k not in config and k not in OPTIONAL_CONFIG]
     if missing:
         raise MappoPolicyError(source, f"config.{missing[0]}", "missing key")
+    if config.get("mask_votes") and (config.get("action_format") != "multidiscrete"
+                                     or config["observation"] != "extended"):
+        raise MappoPolicyError(source, "config.mask_votes", "needs the multidiscrete action format and the extended "
+                                                            "observation")
     for key in ("num_uavs", "obs_dim", "action_width"):
         if isinstance(record[key], bool) or not isinstance(record[key], int):
             raise MappoPolicyError(source, key, f"must be an integer (got {record[key]!r:.40})")

@@ -47,7 +47,45 @@ overrides the bonus)."""
 GAE = {"gamma": 0.99, "lmbda": 0.95}
 
 
-def _critic(env, cfg: MappoConfig):
+class ValueNorm(torch.nn.Module):
+    """A running normaliser of the value targets (MAPPO's value normalisation, Yu et al. 2022): the critic network
+    predicts a normalised value v, this module returns ``v * std + mean`` (the value GAE and the loss read), and the
+    trainer divides the critic's L2 loss by ``var`` so it is the squared error in normalised units. ``mean`` and
+    ``var`` are debiased exponential moving averages over the iterations' targets (weight ``beta`` on the past).
+    Disabled, it is the identity (mean 0, var 1).
+
+    The statistics are plain tensors, not buffers: TorchRL's value estimator calls the critic under ``vmap`` with its
+    parameters and buffers swapped in, where they would be copies that ``update`` does not reach.
+
+    Args:
+        enabled: whether it normalises.
+        beta: weight of the past in the moving averages, in [0, 1).
+    """
+
+    def __init__(self, enabled: bool, beta: float = 0.95) -> None:
+        super().__init__()
+        if not 0.0 <= beta < 1.0:
+            raise ValueError(f"ValueNorm: beta must be in [0, 1), got {beta}")
+        self.enabled, self.beta = enabled, beta
+        self._moments = (0.0, 0.0, 0.0)                # weighted sums of 1, x and x^2
+        self.mean, self.var = torch.zeros(()), torch.ones(())
+
+    def update(self, targets: torch.Tensor) -> None:
+        """Fold one iteration's value targets (any shape) into the averages."""
+        if not self.enabled:
+            return
+        b, x = self.beta, targets.detach().double()
+        weight, first, second = (b * m + (1 - b) * float(v)
+                                 for m, v in zip(self._moments, (1.0, x.mean(), x.square().mean()), strict=True))
+        self._moments = (weight, first, second)
+        mean = first / weight
+        self.mean, self.var = torch.tensor(mean), torch.tensor(max(second / weight - mean ** 2, 1e-8))
+
+    def forward(self, normalised: torch.Tensor) -> torch.Tensor:
+        return normalised * self.var.sqrt() + self.mean if self.enabled else normalised
+
+
+def _critic(env, cfg: MappoConfig, norm: ValueNorm):
     from tensordict.nn import TensorDictModule
     from torch import nn
     from torchrl.modules import MultiAgentMLP
@@ -57,7 +95,8 @@ def _critic(env, cfg: MappoConfig):
     net = MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=1, n_agents=env.num_uavs, centralized=True,
                         share_params=True, device=env.device, depth=cfg.depth, num_cells=cfg.num_cells,
                         activation_class=nn.Tanh)
-    return TensorDictModule(net, in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "state_value")])
+    return TensorDictModule(nn.Sequential(net, norm), in_keys=[(GROUP, "observation")],
+                            out_keys=[(GROUP, "state_value")])
 
 
 def _episode_metrics(env) -> dict[str, float]:
@@ -91,9 +130,11 @@ def collect_episode(env, actor):
 
 def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int,
           minibatch: int, lr: float, cfg: MappoConfig, log=print,
-          entropy_coeff: float = LOSS["entropy_coeff"]) -> tuple[object, object, dict]:
+          entropy_coeff: float = LOSS["entropy_coeff"], value_norm: bool = False) -> tuple[object, object, dict]:
     """Train MAPPO on ``family``'s instances ``first_instance``, ``first_instance + 1``, ... (one per iteration; a
-    ``Scenario`` is that one instance throughout); returns the actor, the last env and the final log line."""
+    ``Scenario`` is that one instance throughout); returns the actor, the last env and the final log line.
+    ``value_norm``: normalise the value targets (``ValueNorm``, with an L2 critic loss; else TorchRL's default
+    smooth-L1 loss on the raw values)."""
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
     from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv
@@ -104,8 +145,10 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
         return SaginTorchRLEnv(family, instance, num_envs=num_envs, record=False, **cfg.env_kwargs())
 
     env = make_env(first_instance)
-    actor, critic = build_actor(env, cfg), _critic(env, cfg)
-    loss = ClipPPOLoss(actor, critic, **{**LOSS, "entropy_coeff": entropy_coeff})
+    norm = ValueNorm(value_norm)
+    actor, critic = build_actor(env, cfg), _critic(env, cfg, norm)
+    loss = ClipPPOLoss(actor, critic, **{**LOSS, "entropy_coeff": entropy_coeff},
+                       **({"loss_critic_type": "l2"} if value_norm else {}))
     loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "action"), sample_log_prob=(GROUP, "action_log_prob"),
                   value=(GROUP, "state_value"), done=(GROUP, "done"), terminated=(GROUP, "terminated"))
     loss.make_value_estimator(ValueEstimators.GAE, **GAE)
@@ -124,12 +167,13 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
             loss.value_estimator(td, params=loss.critic_network_params, target_params=loss.target_critic_network_params)
             target, value = td.get(loss.tensor_keys.value_target), td.get((GROUP, "state_value"))
             explained = float(1 - (target - value).var() / target.var().clamp_min(1e-12))
+            norm.update(target)
             entropy = _entry_entropies(actor, td, cfg).reshape(-1, len(names)).mean(0)
         flat = td.reshape(-1)
         for _ in range(epochs):
             for idx in torch.randperm(flat.shape[0]).split(minibatch):
                 out = loss(flat[idx])
-                total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+                total = out["loss_objective"] + out["loss_critic"] / norm.var + out["loss_entropy"]
                 optim.zero_grad()
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(loss.parameters(), 1.0)
@@ -198,6 +242,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--entropy-coeff", type=float, default=LOSS["entropy_coeff"], help="entropy bonus weight")
     parser.add_argument("--action-format", choices=("box", "multidiscrete"), default="box",
                         help="independent categoricals over the multidiscrete action, or a TanhNormal over the box one")
+    parser.add_argument("--mask-votes", action="store_true",
+                        help="no vote for a GT whose demand is met (multidiscrete only)")
+    parser.add_argument("--value-norm", action="store_true", help="normalise the value targets (running mean/std)")
     args = parser.parse_args(argv)
     _check_args(args)
     name = load_family(args.family).spec.name           # a bad name or TOML is refused here, in one line
@@ -206,7 +253,9 @@ def main(argv: list[str] | None = None) -> int:
                          f"({', '.join(family_names())}); give --out")
     out = args.out or (policy_path(name) if args.write_committed else DEFAULT_OUT / f"{name}.pt")
     check_output(out, PROG, "--out", args.write_committed, siblings=SIBLINGS)
-    cfg = MappoConfig(action_format=args.action_format)
+    if args.mask_votes and args.action_format != "multidiscrete":
+        raise InputError(PROG, "--mask-votes", "needs --action-format multidiscrete")
+    cfg = MappoConfig(action_format=args.action_format, mask_votes=args.mask_votes)
     from sagin_bench.env.torchrl_env import SaginTorchRLEnv
 
     SaginTorchRLEnv.check_memory(load_scenario(args.family, args.first_instance), args.num_envs, cfg.env_kwargs(),
@@ -220,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
             print(line, flush=True)
 
     actor, env, last = train(args.family, args.steps, args.seed, args.num_envs, args.first_instance, args.epochs,
-                             args.minibatch, args.lr, cfg, log, args.entropy_coeff)
+                             args.minibatch, args.lr, cfg, log, args.entropy_coeff,
+                             args.value_norm)
     if args.quiet:
         print(lines[-1], flush=True)
     iterations = last["iteration"]
@@ -228,6 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     provenance = {"family": name, "algorithm": "TorchRL ClipPPOLoss (MAPPO, centralised critic)",
                   "commit": git_commit(), "budget_env_steps": last["env_steps"], "seed": args.seed,
                   "num_envs": args.num_envs, "loss": {**LOSS, "entropy_coeff": args.entropy_coeff},
+                  "value_norm": args.value_norm,
                   "gae": GAE, "epochs": args.epochs, "minibatch": args.minibatch, "lr": args.lr,
                   "training_instances": [args.first_instance, args.first_instance + iterations - 1],
                   "command": "python -m agents.mappo_train " + " ".join(sys.argv[1:] if argv is None else argv),

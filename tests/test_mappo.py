@@ -117,3 +117,65 @@ def test_training_collects_sampled_actions_not_the_mode(action_format: str) -> N
         actions.append(collect_episode(env, actor).get((GROUP, "action")))
     assert not torch.equal(actions[0], actions[1])
     assert not torch.equal(actions[0][0], actions[0][1])        # the copies explore independently
+
+
+def test_the_vote_mask_gives_no_probability_to_met_gts() -> None:
+    """``VoteMask``: a GT whose remaining demand is 0 gets probability 0 unless every GT's is; other entries and
+    other GTs keep their logits."""
+    from sagin_bench.env.core import LOCAL_OBS
+
+    nvec, k = (5, 3, 2, 3, 9), 3
+    logits = torch.randn(4, sum(nvec))
+    obs = torch.zeros(4, LOCAL_OBS + 3 * k)
+    obs[:, LOCAL_OBS + 2 * k:] = torch.tensor([[0.5, 0.0, 1.0], [0.0, 0.0, 0.2], [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    masked = mappo.VoteMask(lambda _: logits, nvec)(obs)
+    vote = mappo.IndependentCategoricals(masked, nvec).parts[3].probs
+    assert torch.equal(vote == 0, torch.tensor([[False, True, False], [True, True, False], [False] * 3, [False] * 3]))
+    assert torch.allclose(vote[2:], torch.softmax(logits[2:, 10:13], -1))        # all met, or none: untouched
+    keep = torch.ones(sum(nvec), dtype=torch.bool)
+    keep[10:13] = False
+    assert torch.equal(masked[:, keep], logits[:, keep])
+
+
+def test_value_norm_tracks_the_targets_and_is_the_identity_when_off() -> None:
+    from agents.mappo_train import ValueNorm
+
+    torch.manual_seed(0)
+    norm = ValueNorm(True, beta=0.5)
+    for _ in range(20):
+        norm.update(50.0 + 10.0 * torch.randn(4000))
+    assert abs(float(norm.mean) - 50.0) < 1.0 and abs(float(norm.var.sqrt()) - 10.0) < 0.5
+    assert torch.allclose(norm(torch.tensor([0.0, 1.0])), norm.mean + torch.tensor([0.0, 1.0]) * norm.var.sqrt())
+    off = ValueNorm(False)
+    off.update(torch.full((5,), 7.0))
+    assert torch.equal(off(torch.tensor([2.0])), torch.tensor([2.0])) and float(off.var) == 1.0
+
+
+def test_greedy_plays_the_categorical_mode_and_stochastic_samples() -> None:
+    """The solver's two interaction types on the masked categorical actor: greedy (``DETERMINISTIC``) is each entry's
+    argmax, for every seed; stochastic (``RANDOM``) draws, so two seeds differ and a seed repeats."""
+    from tensordict.nn import InteractionType, set_interaction_type
+
+    from agents.adapter import play_actor
+    from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv
+
+    sc = scenario_from_dict(tiny_doc(slots=6), "tiny")
+    cfg = mappo.MappoConfig(action_format="multidiscrete", mask_votes=True)
+    env = SaginTorchRLEnv(sc, num_envs=1, record=True, **cfg.env_kwargs())
+    torch.manual_seed(0)
+    actor = mappo.build_actor(env, cfg)
+    with torch.no_grad(), set_interaction_type(InteractionType.DETERMINISTIC):
+        td = actor(env.reset())
+    nvec = tuple(int(n) for n in env.layout.nvec())
+    parts = td.get((GROUP, "logits")).split(list(nvec), dim=-1)
+    assert torch.equal(td.get((GROUP, "action")), torch.stack([p.argmax(-1) for p in parts], dim=-1))
+
+    def decisions(seed: int, greedy: bool) -> np.ndarray:
+        plan = play_actor(actor, env, seed, greedy)
+        return np.concatenate([plan.cells.ravel(), plan.slot_s, plan.ma.ravel(), plan.votes.ravel()])
+
+    greedy = [decisions(seed, True) for seed in (0, 1)]
+    sampled = [decisions(seed, False) for seed in (0, 1, 0)]
+    np.testing.assert_array_equal(greedy[0], greedy[1])
+    np.testing.assert_array_equal(sampled[0], sampled[2])
+    assert not np.array_equal(sampled[0], sampled[1])
