@@ -42,8 +42,9 @@ retrain: $(STAMP)
 	$(PY) -m agents.retrain --jobs 2 --write-committed
 
 # the committed TorchRL MAPPO policies in agents/checkpoints/mappo (python -m agents.mappo_train, one family at a
-# time; MAPPO_STEPS env-steps each on the training instances 1000, 1001, ...)
-MAPPO_STEPS ?= 100000
+# time, its default recipe; MAPPO_STEPS env-steps each on the training instances 1000, 1001, ...: about 51 min for
+# all seven on one loaded core, docs/marl.md)
+MAPPO_STEPS ?= 300000
 mappo-policies: $(STAMP)
 	for f in $(FAMILIES); do OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet --write-committed || exit 1; done
 

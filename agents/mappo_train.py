@@ -1,15 +1,17 @@
 """``python -m agents.mappo_train``: TorchRL MAPPO on a family's training instances, exported as the ``mappo`` policy.
 
     python -m agents.mappo_train --family paper --steps 300000 --seed 0 [--num-envs 64] [--out FILE.pt]
-        [--write-committed]
+        [--write-committed] [--action-format multidiscrete|box] [--no-mask-votes] [--no-value-norm]
 
 Each iteration collects one episode (N slots) of ``--num-envs`` copies of a fresh training instance
-(``--first-instance`` + iteration: 1000, 1001, ...; the scored instances 0..4 are never used), computes GAE
-advantages with TorchRL's centralised MAPPO critic (a ``MultiAgentMLP`` over every UAV's observation) and
-runs ``--epochs`` epochs of ``ClipPPOLoss`` minibatches. It logs one JSON line per iteration: env-steps,
-the episode's mean reward, energy per bit (µJ/bit) and C2-satisfied GT share from the env's own counters,
-the critic's explained variance and each action entry's entropy (nats; of the TanhNormal's base Normal in the
-``box`` format).
+(``--first-instance`` + iteration: 1000, 1001, ...; the validation and test instances below 1000 are never
+used), computes GAE advantages with TorchRL's centralised MAPPO critic (a ``MultiAgentMLP`` over every UAV's
+observation) and runs ``--epochs`` epochs of ``ClipPPOLoss`` minibatches, on actions sampled from the policy
+(``collect_episode``) and, by default, value targets normalised by ``ValueNorm``. The defaults are the recipe of
+docs/marl.md (categorical heads over the ``multidiscrete`` format with a masked vote, ``RECIPE``). It logs one
+JSON line per iteration: env-steps, the episode's mean reward, energy per bit (µJ/bit) and C2-satisfied GT share
+from the env's own counters, the critic's explained variance and each action entry's entropy (nats; of the
+TanhNormal's base Normal in the ``box`` format).
 
 The policy is written (float16, ``agents.mappo.policy_record``) to ``--out`` (default ``out/mappo/FAMILY.pt``;
 the committed ``agents/checkpoints/mappo/FAMILY.pt`` only with ``--write-committed``, which ``make mappo-policies``
@@ -45,6 +47,9 @@ LOSS = {"clip_epsilon": 0.2, "entropy_coeff": 1e-2, "normalize_advantage": True}
 """``ClipPPOLoss`` settings (advantages normalised over the whole batch, every UAV together; ``--entropy-coeff``
 overrides the bonus)."""
 GAE = {"gamma": 0.99, "lmbda": 0.95}
+RECIPE = {"epochs": 10, "minibatch": 1500, "lr": 7e-4}
+"""The trainer's optimisation defaults (docs/marl.md, "The MAPPO recipe": each departure from BenchMARL's MAPPO
+defaults with its measured reason)."""
 
 
 class ValueNorm(torch.nn.Module):
@@ -130,7 +135,7 @@ def collect_episode(env, actor):
 
 def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int,
           minibatch: int, lr: float, cfg: MappoConfig, log=print,
-          entropy_coeff: float = LOSS["entropy_coeff"], value_norm: bool = False) -> tuple[object, object, dict]:
+          entropy_coeff: float = LOSS["entropy_coeff"], value_norm: bool = True) -> tuple[object, object, dict]:
     """Train MAPPO on ``family``'s instances ``first_instance``, ``first_instance + 1``, ... (one per iteration; a
     ``Scenario`` is that one instance throughout); returns the actor, the last env and the final log line.
     ``value_norm``: normalise the value targets (``ValueNorm``, with an L2 critic loss; else TorchRL's default
@@ -223,15 +228,16 @@ SIBLINGS = (".json", ".log.jsonl")
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--family", required=True, help="family name or family TOML")
-    parser.add_argument("--steps", type=cli_int, default=300_000, help="env-steps (slots x copies) to train")
+    parser.add_argument("--steps", type=cli_int, default=300_000, help="env-steps (slots x copies) to train "
+                        "(make mappo-policies' MAPPO_STEPS)")
     parser.add_argument("--seed", type=cli_int, default=0)
     parser.add_argument("--num-envs", type=cli_int, default=32)
     parser.add_argument("--first-instance", type=cli_int, default=TRAINING_FIRST,
                         help=f"first training instance (>= {TRAINING_FIRST}: the lower ones are the test and "
                         "validation sets)")
-    parser.add_argument("--epochs", type=cli_int, default=6)
-    parser.add_argument("--minibatch", type=cli_int, default=480, help="minibatch, in env-steps")
-    parser.add_argument("--lr", type=float, default=3e-4)
+    parser.add_argument("--epochs", type=cli_int, default=RECIPE["epochs"])
+    parser.add_argument("--minibatch", type=cli_int, default=RECIPE["minibatch"], help="minibatch, in env-steps")
+    parser.add_argument("--lr", type=float, default=RECIPE["lr"])
     parser.add_argument("--threads", type=cli_int, default=1)
     parser.add_argument("--out", type=Path, default=None,
                         help=f"policy file (default out/mappo/FAMILY.pt; with {WRITE_COMMITTED}, the committed "
@@ -240,11 +246,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="allow writing under agents/checkpoints (make mappo-policies)")
     parser.add_argument("--quiet", action="store_true", help="log only every 10th iteration and the last")
     parser.add_argument("--entropy-coeff", type=float, default=LOSS["entropy_coeff"], help="entropy bonus weight")
-    parser.add_argument("--action-format", choices=("box", "multidiscrete"), default="box",
+    parser.add_argument("--action-format", choices=("box", "multidiscrete"), default="multidiscrete",
                         help="independent categoricals over the multidiscrete action, or a TanhNormal over the box one")
-    parser.add_argument("--mask-votes", action="store_true",
-                        help="no vote for a GT whose demand is met (multidiscrete only)")
-    parser.add_argument("--value-norm", action="store_true", help="normalise the value targets (running mean/std)")
+    parser.add_argument("--mask-votes", action=argparse.BooleanOptionalAction, default=None,
+                        help="no vote for a GT whose demand is met (multidiscrete only; its default)")
+    parser.add_argument("--value-norm", action=argparse.BooleanOptionalAction, default=True,
+                        help="normalise the value targets (running mean/std, ValueNorm)")
     args = parser.parse_args(argv)
     _check_args(args)
     name = load_family(args.family).spec.name           # a bad name or TOML is refused here, in one line
@@ -255,7 +262,8 @@ def main(argv: list[str] | None = None) -> int:
     check_output(out, PROG, "--out", args.write_committed, siblings=SIBLINGS)
     if args.mask_votes and args.action_format != "multidiscrete":
         raise InputError(PROG, "--mask-votes", "needs --action-format multidiscrete")
-    cfg = MappoConfig(action_format=args.action_format, mask_votes=args.mask_votes)
+    mask = args.action_format == "multidiscrete" if args.mask_votes is None else args.mask_votes
+    cfg = MappoConfig(action_format=args.action_format, mask_votes=mask)
     from sagin_bench.env.torchrl_env import SaginTorchRLEnv
 
     SaginTorchRLEnv.check_memory(load_scenario(args.family, args.first_instance), args.num_envs, cfg.env_kwargs(),

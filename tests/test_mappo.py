@@ -179,3 +179,24 @@ def test_greedy_plays_the_categorical_mode_and_stochastic_samples() -> None:
     np.testing.assert_array_equal(greedy[0], greedy[1])
     np.testing.assert_array_equal(sampled[0], sampled[2])
     assert not np.array_equal(sampled[0], sampled[1])
+
+
+@pytest.mark.parametrize(("flags", "want"), [([], ("multidiscrete", True, True)),
+                                             (["--action-format", "box", "--no-value-norm"], ("box", False, False)),
+                                             (["--no-mask-votes"], ("multidiscrete", False, True))])
+def test_the_trainers_defaults_are_the_recipe(flags, want, tmp_path, monkeypatch) -> None:
+    """``python -m agents.mappo_train`` trains the recipe of docs/marl.md unless told otherwise: masked categoricals
+    over the multidiscrete format, value normalisation, ``RECIPE``'s epochs, minibatch and learning rate."""
+    from agents import mappo_train
+
+    seen = {}
+
+    def record(family, steps, seed, num_envs, first_instance, epochs, minibatch, lr, cfg, log, entropy, value_norm):
+        seen.update(cfg=cfg, value_norm=value_norm, recipe={"epochs": epochs, "minibatch": minibatch, "lr": lr})
+        raise RuntimeError("recorded")
+
+    monkeypatch.setattr(mappo_train, "train", record)
+    with pytest.raises(RuntimeError, match="recorded"):
+        mappo_train.main(["--family", "paper", "--steps", "10", "--out", str(tmp_path / "p.pt"), *flags])
+    assert (seen["cfg"].action_format, seen["cfg"].mask_votes, seen["value_norm"]) == want
+    assert seen["recipe"] == mappo_train.RECIPE
