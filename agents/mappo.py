@@ -4,22 +4,23 @@ The policy is a parameter-shared ``MultiAgentMLP`` on each UAV's own ``extended`
 TorchRL output distributions (``MappoConfig.action_format``; the RIS is co-phased toward each UAV's vote, the
 ``aligned`` mode):
 
-- ``box`` (the committed policies): TorchRL's standard continuous actor, a ``NormalParamExtractor`` and a
-  ``TanhNormal`` over the ``box`` format (the four choices as [0, 1] entries binned by the environment, and the
-  slot duration);
-- ``multidiscrete``: one categorical per entry of the ``multidiscrete`` action format of
-  ``sagin_bench.env.actions`` (moves, MA, vote, and the slot duration binned with t_min among the bins),
-  ``IndependentCategoricals``. Measured on ``paper`` it did no better than the box actor (28.6-28.7 against
-  27.8 uJ/bit, docs/marl.md), so it is an option, not the committed policies.
+- ``multidiscrete`` (what ``agents.mappo_train`` trains by default): one categorical per entry of the
+  ``multidiscrete`` action format of ``sagin_bench.env.actions`` (moves, MA, vote, and the slot duration binned
+  with t_min among the bins), ``IndependentCategoricals``, with the vote masked (``mask_votes``, ``VoteMask``) for
+  the GTs whose demand is met;
+- ``box`` (the policies committed before issue 23; files without ``action_format`` are ``box``): TorchRL's standard
+  continuous actor, a ``NormalParamExtractor`` and a ``TanhNormal`` over the ``box`` format (the four choices as
+  [0, 1] entries binned by the environment, and the slot duration).
 
 Training is ``python -m agents.mappo_train`` (``make mappo-policies``) on the family's training instances (numbers
 >= 1000); the committed policies are ``agents/checkpoints/mappo/FAMILY.pt`` (float16) with their provenance in
-``FAMILY.json``.
+``FAMILY.json``. docs/marl.md gives the recipe beside BenchMARL's MAPPO defaults and why it departs from them.
 
 The solver plays the committed policy of the scenario's family stochastically (a sample of the distribution
-per slot, from ``torch.manual_seed(seed)``; its twin ``mappo_greedy`` takes its mode instead) and returns the episode
-recorded by the environment. With no policy that fits the instance it raises ``MappoPolicyError``, which the
-runner records as a failed record; it never plays an untrained network.
+per slot, from ``torch.manual_seed(seed)``; its twin ``mappo_greedy`` plays the distribution's deterministic action,
+each categorical's argmax) and returns the episode recorded by the environment. With no policy that fits the
+instance it raises ``MappoPolicyError``, which the runner records as a failed record; it never plays an untrained
+network, nor a policy on an instance it trained on.
 """
 
 from __future__ import annotations
