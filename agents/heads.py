@@ -53,6 +53,11 @@ GT_FEATURES = 6
 and the remaining-demand fraction."""
 GT_WIDTH = 16
 """Hidden width of the GT-scored vote network."""
+TOWARD_FEATURES = 3
+"""Inputs of the move heads' toward-the-vote term: the squashed cell offset (2) and the normalised distance."""
+SIGMA_MIN, SIGMA_MAX, SIGMA_INIT = 0.01, math.pi, math.pi / 2
+"""Bounds and initial value (rad) of the wrapped-Gaussian phase head's standard deviation. At pi the wrapped
+Gaussian is within 1 % of uniform on the circle (circular variance 1 - exp(-sigma^2 / 2) = 0.993)."""
 
 
 def mask_met_votes(vote: torch.Tensor, remaining: torch.Tensor) -> torch.Tensor:
@@ -60,11 +65,6 @@ def mask_met_votes(vote: torch.Tensor, remaining: torch.Tensor) -> torch.Tensor:
     [..., K]`` is 0, unless every GT's is (then nothing is masked: some GT must be voted for)."""
     met = remaining <= 0.0
     return vote.masked_fill(met & ~met.all(dim=-1, keepdim=True), MASKED_LOGIT)
-TOWARD_FEATURES = 3
-"""Inputs of the move heads' toward-the-vote term: the squashed cell offset (2) and the normalised distance."""
-SIGMA_MIN, SIGMA_MAX, SIGMA_INIT = 0.01, math.pi, math.pi / 2
-"""Bounds and initial value (rad) of the wrapped-Gaussian phase head's standard deviation. At pi the wrapped
-Gaussian is within 1 % of uniform on the circle (circular variance 1 - exp(-sigma^2 / 2) = 0.993)."""
 
 
 @dataclass(frozen=True)
