@@ -60,6 +60,13 @@ SIGMA_MIN, SIGMA_MAX, SIGMA_INIT = 0.01, math.pi, math.pi / 2
 Gaussian is within 1 % of uniform on the circle (circular variance 1 - exp(-sigma^2 / 2) = 0.993)."""
 
 
+def mask_met_votes(vote: torch.Tensor, remaining: torch.Tensor) -> torch.Tensor:
+    """``vote [..., K]`` logits with ``MASKED_LOGIT`` for every GT whose remaining-demand fraction ``remaining
+    [..., K]`` is 0, unless every GT's is (then nothing is masked: some GT must be voted for)."""
+    met = remaining <= 0.0
+    return vote.masked_fill(met & ~met.all(dim=-1, keepdim=True), MASKED_LOGIT)
+
+
 @dataclass(frozen=True)
 class ActionSpace:
     """Sizes and bounds of one scenario's action in one RIS mode."""
@@ -213,8 +220,7 @@ class PolicyHeads(nn.Module):
         if self.space.gt_heads:
             logits[3] = self._gt_votes(h, offset, remaining)
         if self.space.mask_votes:
-            met = remaining <= 0.0
-            logits[3] = logits[3].masked_fill(met & ~met.all(dim=-1, keepdim=True), MASKED_LOGIT)
+            logits[3] = mask_met_votes(logits[3], remaining)
         if self.space.gt_heads:
             target = (torch.softmax(logits[3], dim=-1).detach().unsqueeze(-1) * offset).sum(dim=-2)   # [J, B, 2]
             toward = self.toward(torch.cat((torch.tanh(target * self.grid_span),
