@@ -528,10 +528,7 @@ def load_yours(directory: Path, committed_families: set[str]) -> pd.DataFrame:
     says so), else an ``InputError`` naming the folder's table: a family TOML reusing a shipped name is not
     comparable with the committed rows."""
     store = ResultStore(directory)
-    df = store.load()
-    if df.empty:
-        raise InputError(str(store.parquet), "<records>", "no records: run `python -m sagin_bench.run --out "
-                         f"{directory}` first")
+    df = store.load_some("records", f"python -m sagin_bench.run --out {directory}")
     ok = df[(df["status"] == "ok") & df["family"].isin(committed_families & set(family_names()))]
     scenarios: dict[tuple[str, int], Any] = {}
     for r in ok.drop_duplicates(["family", "instance", "solver", "budget", "config_hash"]).itertuples():
@@ -614,9 +611,7 @@ def load_validation(directory: Path, committed: pd.DataFrame, allow_dirty: bool)
     """The validation records in ``directory`` (``make validation``), checked by
     ``sagin_bench.selection.check_validation_records``; an ``InputError`` when there are none."""
     store = ResultStore(directory)
-    df = store.load()
-    if df.empty:
-        raise InputError(str(store.parquet), "<records>", "no validation records: run `make validation` first")
+    df = store.load_some("validation records", "make validation")
     check_validation_records(df, committed, str(store.parquet), allow_dirty)
     return df
 
@@ -653,9 +648,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
     who-wins markers receive the README table (``write_readme_table``). ``validation``: the validation records
     folder; each family's learned and heuristic representative is then chosen on it (``sagin_bench.selection``)."""
     store = ResultStore(results)
-    committed = store.load()
-    if committed.empty:
-        raise InputError(str(store.parquet), "<records>", "no records: run `python -m sagin_bench.run` first")
+    committed = store.load_some("records", "python -m sagin_bench.run")
     if not allow_dirty:
         check_provenance(committed, str(store.parquet))
     committed = committed.assign(yours=False, source="", label=committed["solver"])

@@ -155,6 +155,14 @@ class ResultStore:
         check_record_values(df, str(self.parquet))     # before the upgrade, which relies on booleans
         return upgrade_columns(df)
 
+    def load_some(self, what: str, command: str) -> pd.DataFrame:
+        """``load``, but no records is an ``InputError`` naming ``records.parquet``: "no WHAT: run `COMMAND`
+        first" (a report's input)."""
+        df = self.load()
+        if df.empty:
+            raise InputError(str(self.parquet), "<records>", f"no {what}: run `{command}` first")
+        return df
+
     def done_keys(self) -> set[tuple[Any, ...]]:
         """Keys (``KEY_COLUMNS``) of the jobs recorded successfully; failed jobs are run again."""
         df = self.load()

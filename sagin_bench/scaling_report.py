@@ -426,9 +426,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     """Write ``DOCS/scaling.md`` (and with ``plots`` its figures) from the records in ``results``; returns its
     path. Refuses records of several or ``-dirty`` commits unless ``allow_dirty`` (``ProvenanceError``)."""
     store = ResultStore(results)
-    df = store.load()
-    if df.empty:
-        raise InputError(str(store.parquet), "<records>", "no records: run `python -m agents.scaling` first")
+    df = store.load_some("records", "python -m agents.scaling")
     if not allow_dirty:
         check_provenance(df, str(store.parquet))
     training_path = results / TRAINING_FILE
