@@ -15,7 +15,7 @@ there are none, ``layers.neighbour_mean``; S_V = (S_i, mean_N S)):
 - ``consenet``: relu(W S_i), and after every update each UAV's LSTM and critic become the mean over
   itself and its neighbours, all UAVs simultaneously
 - ``fprint``:   concat(relu(W S_i), relu(W' mean_N pi[n-1]))
-- ``commnet``:  tanh(W S_V) + W' mean_N h[n-1]
+- ``commnet``:  relu(W S_V) + W' mean_N h[n-1]  (the reference implementation's form; tanh there saturated the LSTM)
 - ``dial``:     relu(W S_V) + relu(W' mean_N h[n-1]) + W'' onehot(A_i[n-1])
 - ``neurcomm``: concat(relu(W S_V), relu(W' mean_N pi[n-1]), relu(W'' mean_N h[n-1]))  (the paper's "Ours")
 
@@ -178,7 +178,7 @@ class FPrint(Method):
 
 
 class CommNet(Method):
-    """CommNet: tanh-encoded neighbourhood state plus a linear map of the neighbours' mean belief."""
+    """CommNet: ReLU-encoded neighbourhood state plus a linear map of the neighbours' mean belief."""
 
     name = "commnet"
 
@@ -187,7 +187,7 @@ class CommNet(Method):
         self.enc_belief = self._linear(self.hidden, self.hidden, gain=1.0)
 
     def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
-        return (torch.tanh(self.enc_state(self._with_neighbours(obs, adj)))
+        return (torch.relu(self.enc_state(self._with_neighbours(obs, adj)))
                 + self.enc_belief(neighbour_mean(adj, carry.h)))
 
 

@@ -76,6 +76,20 @@ def test_shapes_ranges_and_an_isolated_uav(name: str) -> None:
     assert bool(torch.isfinite(h_alone).all())
 
 
+def test_commnet_belief_input_is_the_reference_form_with_an_unsquashed_state_term() -> None:
+    """x = relu(W S_V) + W' mean_N h[n-1] (the reference implementation's CommNet). The paper's tanh(W S_V) capped
+    the state term at 1 while the linear belief term grew about 4 x larger, so every LSTM unit saturated and the
+    critic's explained variance stayed 0.00 on every family (docs/marl.md)."""
+    policy = build("commnet")
+    obs, adj = 3.0 * torch.rand(J, B, D, dtype=torch.float64), chain()    # [J, B, D]: belief_input's layout
+    carry = policy.initial_carry(B)
+    carry = Carry(torch.randn_like(carry.h), carry.c, carry.fingerprint, carry.last_action)
+    state = policy.enc_state(policy._with_neighbours(obs, adj))
+    expected = torch.relu(state) + policy.enc_belief(neighbour_mean(adj, carry.h))
+    assert torch.allclose(policy.belief_input(obs, adj, carry), expected)
+    assert float(torch.relu(state).max()) > 1.0            # the state term is not capped at 1, as tanh capped it
+
+
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_proposition_2_first_influence_of_a_state_on_a_belief(name: str) -> None:
     """Perturb UAV 0's state at slot tau; UAV j (d_j0 = j hops on the path) first changes at tau + d - 1
