@@ -1,6 +1,7 @@
 """The runner's command line: instance sets (--split), --list-solvers, --help with defaults, the default --jobs,
 the summary for one instance, and learned solvers refusing their training instances."""
 
+import json
 import os
 from pathlib import Path
 
@@ -79,11 +80,19 @@ def test_summary_of_one_instance_prints_no_nan_interval() -> None:
     assert "(n=1)" not in two and "25.000 [" in two
 
 
+def _committed_mappo_span(family: str) -> tuple[int, int]:
+    """The first and last training instance that the committed MAPPO policy's provenance JSON lists."""
+    first, last = json.loads((POLICY_DIR / f"{family}.json").read_text())["training_instances"]
+    return first, last
+
+
 def test_learned_solvers_know_their_training_instances() -> None:
     assert trained_span({"train_instances": "fresh", "instance": 900}) == (1000, None)
     assert trained_span({"train_instances": "fixed", "instance": 3}) == (3, 3)
     assert trained_span({}) == (1000, None)                       # older files: the whole training set
-    assert mappo_trained_span(POLICY_DIR / "paper.pt") == (1000, 1052)   # from paper.json's provenance
+    first, last = _committed_mappo_span("paper")
+    assert first == splits.TRAINING_FIRST < last                  # fresh training instances from the first one
+    assert mappo_trained_span(POLICY_DIR / "paper.pt") == (first, last)
     sc = load_scenario("paper", 3)
     with pytest.raises(TrainedInstanceError, match="trained on paper instances 3: instance 3 is one of them"):
         refuse_trained_instance((3, 3), sc, "policy x.pt")
@@ -99,7 +108,9 @@ def test_learned_solvers_refuse_their_training_instances_as_one_line_failed_reco
     assert df.loc["neurcomm_greedy", "error"] == (
         "TrainedInstanceError: policy paper__neurcomm.pt trained on paper instances 1000 and up: instance 1000 is "
         "one of them; score it on the test or validation instances (sagin_bench/scenario/splits.py)")
-    assert "MAPPO policy mappo/paper.pt trained on paper instances 1000-1052" in df.loc["mappo_greedy", "error"]
+    first, last = _committed_mappo_span("paper")
+    assert f"MAPPO policy mappo/paper.pt trained on paper instances {first}-{last}: instance 1000 is one of them" in \
+        df.loc["mappo_greedy", "error"]
     assert all("\n" not in e for e in df["error"])
 
 
