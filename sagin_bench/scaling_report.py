@@ -126,11 +126,13 @@ def _anytime(text: object) -> dict | None:
         return None
     try:
         trace = json.loads(text)
-        if trace["format"] == ANYTIME_FORMAT and all(len(p) == 4 for p in trace["points"]):
-            return {"total_s": float(trace["total_s"]), "points": trace["points"]}
+        valid = trace["format"] == ANYTIME_FORMAT and all(len(p) == 4 for p in trace["points"])
+        curve = {"total_s": float(trace["total_s"]), "points": trace["points"]} if valid else None
     except (ValueError, KeyError, TypeError):
-        pass
-    raise InputError("<records>", "solver_anytime", f"{text[:60]!r} is not a {ANYTIME_FORMAT} curve")
+        curve = None
+    if curve is None:
+        raise InputError("<records>", "solver_anytime", f"{text[:60]!r} is not a {ANYTIME_FORMAT} curve")
+    return curve
 
 
 def solve_seconds(df: pd.DataFrame) -> pd.Series:
