@@ -158,8 +158,8 @@ def test_readme_who_wins_table(tmp_path, capsys) -> None:
     assert text.startswith("# x\n\nintro\n\n<!-- who-wins:start -->\n<!-- generated") and text.endswith(
         "<!-- who-wins:end -->\n\nrest\n") and "old" not in text
     rows = [line for line in text.splitlines() if line.startswith("| f |") or line.startswith("| g |")]
-    assert rows == ["| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based ranks first; no significant difference "
-                    "from heuristic |", "| g | – | – | `tour` 5.00 × | heuristic only |"]
+    assert rows == ["| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based ≈ heuristic |",
+                    "| g | – | – | `tour` 5.00 × | heuristic only |"]
     assert "[details](docs/index.md)" in text
     first = readme.read_bytes()
     assert main(["--results", str(results), "--docs", str(docs), "--no-plots", "--readme", str(readme)]) == 0
