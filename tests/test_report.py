@@ -96,7 +96,7 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     docs, readme = tmp_path / "docs", tmp_path / "README.md"
     readme.write_text("<!-- who-wins:start --><!-- who-wins:end -->\n")
     write_reports(_store(tmp_path / "r", rows), docs, plots=False, readme=readme)
-    assert "| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based beats heuristic |" in readme.read_text()
+    assert "| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based > heuristic |" in readme.read_text()
     index = (docs / "index.md").read_text()
     assert ("against the top heuristic solver `tour`: `oracle` wins (energy per bit −25.0 %, 95 % CI −25.0 to "
             "−25.0, p = 0.031, 6 instances where both are C2-feasible; above on 6, below on 0 of 6 instances)") in index
