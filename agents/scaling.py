@@ -3,7 +3,7 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
 
     python -m agents.scaling [--sizes 4,8,16,32,64,128] [--methods neurcomm] [--out results/scaling]
         [--runs out/scaling] [--instances 0-4] [--seeds 0] [--budget quick] [--executor local|ray] [--jobs 2]
-        [--job-timeout 1800] [--uav-steps 800000] [--device cpu] [--solvers a,b]
+        [--job-timeout 600] [--uav-steps 800000] [--device cpu] [--solvers a,b]
         [--write-committed | --skip-training]
 
 1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): per size J and method, one
@@ -56,8 +56,10 @@ same experience per UAV at every size."""
 MIN_UPDATES = 20
 """Fewest A2C updates of a policy (the largest sizes: 20 rollouts of ``QUICK.rollout`` x ``QUICK.num_envs``)."""
 DEFAULT_METHODS = ("neurcomm",)
-DEFAULT_JOB_TIMEOUT_S = 1800.0
-"""Seconds a job may run (the runner's quick-budget default): beyond it the job is a did-not-finish record."""
+DEFAULT_JOB_TIMEOUT_S = 600.0
+"""Seconds a job may run: beyond it the job is a did-not-finish record. Ten minutes, the limit by which issue 27
+measures where the oracles stop finishing; the runner's quick-budget default, 1800 s, would spend most of the sweep
+on the oracles at 16 UAVs, which need about that long on a loaded machine (docs/usage.md)."""
 
 
 def training_steps(uavs: int, uav_steps: int = UAV_STEPS) -> int:
