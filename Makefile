@@ -33,9 +33,8 @@ demo: $(STAMP)
 # sagin_bench/scenario/splits.py alone) x seeds 0-2, quick budget, from a clean tree (the report refuses records of
 # several or -dirty commits; ALLOW_DIRTY=1 to try it out anyway). Records of another commit go first, so every record
 # comes from this one; an interrupted run at the same commit resumes. The best learned solver and heuristic per family
-# are chosen on the validation records (make validation, results/validation), which run first. Estimated 110 minutes
-# on 2 cores, validation 22 of them (python benchmarks/results_time.py: the job times of the records of 2026-12-15
-# replayed; 120 if two oracle jobs side by side run 14 % slower, as docs/performance.md measured); not yet measured.
+# are chosen on the validation records (make validation, results/validation), which run first. Measured 114 minutes
+# on 2 cores at 8de0076 (validation 23 of them; docs/performance.md), estimated 110 (python benchmarks/results_time.py).
 results: $(STAMP) validation
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'

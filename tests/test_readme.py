@@ -28,9 +28,10 @@ def test_readme_links_resolve() -> None:
 
 
 def _leaderboard() -> dict[tuple[str, str], str]:
-    """(family, solver family) -> top solver, from the generated docs/results/index.md."""
+    """(family, solver family) -> top solver, from the generated docs/results/index.md (a solver chosen on the
+    validation records carries a note after its name)."""
     index = (ROOT / "docs" / "results" / "index.md").read_text()
-    rows = re.findall(r"^\| (\w+) \| (model-based|MARL|heuristic) \| `(\w+)` \|", index, flags=re.M)
+    rows = re.findall(r"^\| (\w+) \| (model-based|MARL|heuristic) \| `(\w+)`[^|]*\|", index, flags=re.M)
     return {(family, kind): solver for family, kind, solver in rows}
 
 
