@@ -96,9 +96,10 @@ def parse_range(text: str, flag: str) -> list[int]:
     return sorted(values)
 
 
-GENERATED_PATHS = ("results", "docs/results", "agents/checkpoints")
-"""Committed outputs of the project's own commands (``make results``, ``make marl-experiments``, ``make retrain``).
-A change there is what a run writes, not the code it ran, so it does not make a commit ``-dirty``."""
+GENERATED_PATHS = ("results", "docs/results", "agents/checkpoints", "README.md")
+"""Committed outputs of the project's own commands (``make results``, ``make marl-experiments``, ``make retrain``;
+``make results`` rewrites the README's who-wins block). A change there is what a run writes, not the code it ran,
+so it does not make a commit ``-dirty`` (``make reversal-check`` after ``make results`` records the same commit)."""
 
 
 def git_commit() -> str:

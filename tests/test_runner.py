@@ -212,7 +212,7 @@ def test_argument_errors_are_one_line(args, message, capsys) -> None:
 def test_git_commit_is_dirty_for_code_changes_but_not_for_generated_outputs(tmp_path: Path,
                                                                              monkeypatch: pytest.MonkeyPatch) -> None:
     repo = tmp_path / "repo"
-    for path in ("sagin_bench/x.py", "results/r.csv", "agents/checkpoints/p.json"):
+    for path in ("sagin_bench/x.py", "results/r.csv", "agents/checkpoints/p.json", "README.md"):
         (repo / path).parent.mkdir(parents=True, exist_ok=True)
         (repo / path).write_text("0\n")
     git = lambda *a: subprocess.run(["git", *a], cwd=repo, check=True, capture_output=True)  # noqa: E731
@@ -224,6 +224,7 @@ def test_git_commit_is_dirty_for_code_changes_but_not_for_generated_outputs(tmp_
     assert len(head) == 40
     (repo / "results/r.csv").write_text("1\n")
     (repo / "agents/checkpoints/p.json").write_text("1\n")
+    (repo / "README.md").write_text("1\n")                          # make results' who-wins block
     assert run_module.git_commit() == head                          # a run's outputs changed: still clean
     (repo / "sagin_bench/x.py").write_text("1\n")
     assert run_module.git_commit() == head + "-dirty"
