@@ -155,22 +155,24 @@ def reachable_geometry_m(scenario: Scenario, points_m: np.ndarray) -> tuple[np.n
     the least over the Q offsets is taken.
     """
     g, u, n_slots = scenario.grid, scenario.uavs, scenario.num_slots
-    n = np.arange(1, n_slots + 1, dtype=np.float64)[:, None, None, None]                 # [N, 1, 1, 1]
-    start = np.asarray(u.start_cells, dtype=np.float64)[None, :, None, None, :]          # [1, J, 1, 1, 2]
+    n = np.arange(1, n_slots + 1, dtype=np.float64)[:, None, None]                       # [N, 1, 1] moves
+    start = np.asarray(u.start_cells, dtype=np.float64)                                  # [J, 2] cells
     level = np.asarray(u.start_levels, dtype=np.float64)[None, :]                        # [1, J]
     offsets = np.asarray(scenario.antenna.offsets_m, dtype=np.float64)                   # [Q, 2]
     pts = np.asarray(points_m, dtype=np.float64)
-    rel = (pts[None, :, :2] - offsets[:, None, :]) / g.cell_m                            # [Q, P, 2] in cells
-    p = rel[None, None]                                                                  # [1, 1, Q, P, 2]
-    sx, sy = start[..., 0], start[..., 1]
-    px, py = p[..., 0], p[..., 1]
-    box_x = np.maximum(np.maximum(np.maximum(sx - n, 0.0) - px, px - np.minimum(sx + n, g.nx - 1)), 0.0)
-    box_y = np.maximum(np.maximum(np.maximum(sy - n, 0.0) - py, py - np.minimum(sy + n, g.ny - 1)), 0.0)
-    a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
+    sx, sy = start[None, :, 0, None], start[None, :, 1, None]                            # [1, J, 1] each
+    x_lo, x_hi = np.maximum(sx - n, 0.0), np.minimum(sx + n, g.nx - 1)                   # [N, J, 1] the box
+    y_lo, y_hi = np.maximum(sy - n, 0.0), np.minimum(sy + n, g.ny - 1)
     half = n / math.sqrt(2)
-    diamond = np.hypot(np.maximum(np.abs(a) - half, 0.0), np.maximum(np.abs(b) - half, 0.0))
-    horizontal = (np.maximum(np.hypot(box_x, box_y), diamond) * g.cell_m).min(axis=2)    # [N, J, P]
-    slots = n[:, :, 0, 0]                                                                # [N, 1]
+    horizontal = np.full((n_slots, len(start), len(pts)), np.inf)                        # [N, J, P]
+    for offset in offsets:                   # one MA offset at a time: [N, J, P] temporaries, not [N, J, Q, P]
+        px, py = ((pts[:, :2] - offset) / g.cell_m).T[:, None, None, :]                  # [1, 1, P] cells each
+        box_x = np.maximum(np.maximum(x_lo - px, px - x_hi), 0.0)
+        box_y = np.maximum(np.maximum(y_lo - py, py - y_hi), 0.0)
+        a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
+        diamond = np.hypot(np.maximum(np.abs(a) - half, 0.0), np.maximum(np.abs(b) - half, 0.0))
+        np.minimum(horizontal, np.maximum(np.hypot(box_x, box_y), diamond) * g.cell_m, out=horizontal)
+    slots = n[:, :, 0]                                                                   # [N, 1]
     z_lo = np.maximum(level - slots, g.level_min) * g.level_m
     z_hi = np.minimum(level + slots, g.level_max) * g.level_m
     return horizontal, z_lo, z_hi
