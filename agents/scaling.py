@@ -7,7 +7,7 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
         [--write-committed | --skip-training]
 
 1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): per size J and method, one
-   ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread, ``--jobs`` at a time) with the
+   ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread, ``--jobs`` at a time, the largest size first) with the
    committed policies' ``QUICK`` configuration on the member ``scale_jJ`` (fresh training instances >= 1000 every
    episode, never the scored ones), ``training_steps(J)`` env-steps (``--uav-steps`` UAV-steps, at least
    ``MIN_UPDATES`` updates), exported where the runner's learned solvers read it
@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import fcntl
 import json
 import os
 import sys
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 import pandas as pd
@@ -99,21 +100,28 @@ def read_training(out: Path) -> pd.DataFrame:
     return pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(TRAINING_COLUMNS))
 
 
-def write_training(out: Path, rows: pd.DataFrame) -> None:
-    """Write ``OUT/training.csv`` atomically, one row per (family, method), sorted by size."""
+def write_training(out: Path, row: dict[str, object]) -> None:
+    """Add ``row`` (``TRAINING_COLUMNS``) to ``OUT/training.csv`` as it is on disk now, replacing an older row of
+    its (family, method), and write it atomically, sorted by size, under a lock (``OUT/.training.csv.lock``):
+    rows another process writes meanwhile stay."""
     out.mkdir(parents=True, exist_ok=True)
-    rows = rows.drop_duplicates(["family", "method"], keep="last").sort_values(["uavs", "method"], kind="stable")
-    tmp = out / f".{TRAINING_FILE}.tmp"
-    rows[list(TRAINING_COLUMNS)].to_csv(tmp, index=False)
-    os.replace(tmp, out / TRAINING_FILE)
+    with open(out / f".{TRAINING_FILE}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        rows = pd.concat([read_training(out), pd.DataFrame([row])], ignore_index=True)
+        rows = rows.drop_duplicates(["family", "method"], keep="last").sort_values(["uavs", "method"],
+                                                                                  kind="stable")
+        tmp = out / f".{TRAINING_FILE}.tmp"
+        rows[list(TRAINING_COLUMNS)].to_csv(tmp, index=False)
+        os.replace(tmp, out / TRAINING_FILE)
 
 
 def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: Path, jobs: int, uav_steps: int,
                 device: str) -> int:
-    """Train the policies of ``sizes`` x ``methods`` not yet trained (``_trained``), ``jobs`` at a time, recording
-    each in ``OUT/training.csv``; returns 1 when a training failed (the others finish), else 0."""
+    """Train the policies of ``sizes`` x ``methods`` not yet trained (``_trained``), ``jobs`` at a time, the largest
+    size first (it takes longest: the others run beside it), recording each in ``OUT/training.csv`` as soon as it
+    ends; returns 1 when a training failed (the others finish), else 0."""
     rows = read_training(out)
-    todo = [(j, m, training_config(j, m, uav_steps, device)) for j in sizes for m in methods]
+    todo = [(j, m, training_config(j, m, uav_steps, device)) for j in sorted(sizes, reverse=True) for m in methods]
     commit = git_commit()
     todo = [(j, m, cfg) for j, m, cfg in todo if not _trained(cfg, rows, family_name(j), commit)]
 
@@ -129,7 +137,8 @@ def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: P
 
     failed = 0
     with ThreadPoolExecutor(jobs) as pool:
-        for uavs, method, status, seconds, last in pool.map(one, todo):
+        for done in as_completed([pool.submit(one, item) for item in todo]):
+            uavs, method, status, seconds, last = done.result()
             family = family_name(uavs)
             print(f"scaling: {family} {method} {'trained' if status == 0 else 'FAILED'} in {seconds:.0f} s: {last}",
                   flush=True)
@@ -140,13 +149,11 @@ def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: P
             if summary is None:
                 failed = 1
                 continue
-            row = {"family": family, "uavs": uavs, "method": method, "env_steps": summary["env_steps"],
-                   "uav_steps": summary["env_steps"] * uavs, "updates": summary["updates"],
-                   "episodes": summary["episodes"], "wall_time_s": summary["wall_time_s"], "device": device,
-                   "threads": 1, "git_commit": commit, "policy": os.path.relpath(checkpoint_path(family,
-                                                                                                    method))}
-            rows = pd.concat([rows, pd.DataFrame([row])], ignore_index=True)
-            write_training(out, rows)
+            write_training(out, {"family": family, "uavs": uavs, "method": method,
+                                 "env_steps": summary["env_steps"], "uav_steps": summary["env_steps"] * uavs,
+                                 "updates": summary["updates"], "episodes": summary["episodes"],
+                                 "wall_time_s": summary["wall_time_s"], "device": device, "threads": 1,
+                                 "git_commit": commit, "policy": os.path.relpath(checkpoint_path(family, method))})
     return failed
 
 

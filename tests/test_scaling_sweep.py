@@ -1,5 +1,5 @@
 """The scaling sweep's driver (issue 27, ``python -m agents.scaling``): the per-size training budget, the resume
-rule of its policies, the runner's command line and bad input (no training or solver runs here)."""
+rule of its policies, the training order and its rows, the runner's command line and bad input (no training or solver runs here)."""
 
 from __future__ import annotations
 
@@ -39,6 +39,26 @@ def test_a_policy_is_kept_only_with_its_configuration_and_training_row_of_this_c
     assert not scaling._trained(cfg, row, "scale_j4", "c2")                      # trained at another commit
     assert not scaling._trained(cfg, row.iloc[:0], "scale_j4", "c1")             # its compute was not recorded
     assert not scaling._trained(dataclasses.replace(cfg, steps=cfg.steps * 2), row, "scale_j4", "c1")
+
+
+def test_the_largest_size_trains_first_and_each_row_joins_what_is_on_disk(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(scaling, "checkpoint_path", lambda family, method: tmp_path / f"{family}__{method}.pt")
+    order = []
+
+    def fake_training(folder, argv):
+        order.append(folder.name)
+        if folder.name == "scale_j8__neurcomm":        # another process adds its row meanwhile: it must stay
+            scaling.write_training(tmp_path, dict.fromkeys(TRAINING_COLUMNS, 0) | {
+                "family": "scale_j64", "uavs": 64, "method": "neurcomm", "git_commit": "other"})
+            return 1, 2.0, "Traceback: failed"
+        return 0, 1.0, json.dumps({"env_steps": 640, "updates": 1, "episodes": 1, "wall_time_s": 0.5})
+
+    monkeypatch.setattr(scaling, "run_training", fake_training)
+    assert scaling.train_sizes([4, 16, 8], ["neurcomm"], tmp_path, tmp_path / "runs", 1, 10**4, "cpu") == 1
+    assert order == ["scale_j16__neurcomm", "scale_j8__neurcomm", "scale_j4__neurcomm"]
+    rows = scaling.read_training(tmp_path)
+    assert rows["family"].tolist() == ["scale_j4", "scale_j16", "scale_j64"]          # j8 failed: no row
+    assert rows.set_index("family").loc["scale_j16", "uav_steps"] == 640 * 16
 
 
 def test_the_runner_is_asked_for_the_member_with_the_sweep_flags() -> None:
