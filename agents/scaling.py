@@ -4,16 +4,18 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
     python -m agents.scaling [--sizes 4,8,16,32,64,128] [--methods neurcomm] [--out results/scaling]
         [--runs out/scaling] [--instances 0-4] [--seeds 0] [--budget quick] [--executor local|ray] [--jobs 2]
         [--job-timeout 600] [--uav-steps 800000] [--device cpu] [--solvers a,b]
-        [--write-committed | --skip-training]
+        [--write-committed [--train-only] | --skip-training]
 
-1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): per size J and method, one
-   ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread, ``--jobs`` at a time, the largest size first) with the
-   committed policies' ``QUICK`` configuration on the member ``scale_jJ`` (fresh training instances >= 1000 every
-   episode, never the scored ones), ``training_steps(J)`` env-steps (``--uav-steps`` UAV-steps, at least
-   ``MIN_UPDATES`` updates), exported where the runner's learned solvers read it
-   (``agents/checkpoints/scale_jJ__METHOD.pt``). Its compute (env-steps, UAV-steps, wall time, device, threads) is a
-   row of ``OUT/training.csv`` (``TRAINING_COLUMNS``), which the report amortises. A policy whose provenance holds
-   the same configuration and whose row is of this commit is kept (a rerun at the same commit resumes).
+1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): per size J and method,
+   the largest size first, one ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread,
+   ``--jobs`` at a time) with the committed policies' ``QUICK`` configuration on the member ``scale_jJ`` (fresh
+   training instances >= 1000 every episode, never the scored ones), ``training_steps(J)`` env-steps
+   (``--uav-steps`` UAV-steps, at least ``MIN_UPDATES`` updates), exported where the runner's learned solvers read
+   it (``agents/checkpoints/scale_jJ__METHOD.pt``). Its compute (env-steps, UAV-steps, wall time, device, threads)
+   is a row of ``OUT/training.csv`` (``TRAINING_COLUMNS``), which the report amortises. A policy whose provenance
+   holds the same configuration and whose row is of this commit is kept (a rerun at the same commit resumes).
+   ``--train-only`` stops here: the largest size can train in one process while another records the rest
+   (``--sizes 4,...,64 --skip-training`` once their policies are in).
 2. Records: per size, smallest first, ``python -m sagin_bench.run`` on ``scenarios/scaling/scale_jJ.toml`` with the
    heuristics, the oracles and each method with its greedy twin, into ``OUT`` (one store for all sizes: the family
    names differ), ``--executor`` ``local`` or ``ray`` (``RAY_ADDRESS``: a cluster of several machines,
@@ -197,6 +199,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--uav-steps", type=cli_int, default=UAV_STEPS, help="UAV-steps of each policy")
     p.add_argument("--device", default="cpu", help="torch device of the trainings (cpu, cuda)")
     p.add_argument("--skip-training", action="store_true", help="use the policies already in agents/checkpoints")
+    p.add_argument("--train-only", action="store_true", help="train (with --write-committed) and record nothing: "
+                   "e.g. the largest size's policy beside a run recording the others with --skip-training")
     p.add_argument(WRITE_COMMITTED, action="store_true", help="train and export the per-size policies to "
                    "agents/checkpoints/scale_jJ__METHOD.pt, where the runner reads them (make scaling)")
     args = p.parse_args(argv)
@@ -206,12 +210,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise InputError(PROG, "--jobs", f"{args.jobs} is outside [1, 256]")
     if not (args.job_timeout >= 0):
         raise InputError(PROG, "--job-timeout", f"{args.job_timeout} must be a number of seconds >= 0")
+    if args.train_only and (args.skip_training or not args.write_committed):
+        raise InputError(PROG, "--train-only", f"trains and exports, so it needs {WRITE_COMMITTED} and not "
+                         "--skip-training")
     if not (args.skip_training or args.write_committed):
         raise InputError(PROG, WRITE_COMMITTED, "training exports each size's policy to agents/checkpoints/, where "
                          f"the runner reads it: pass {WRITE_COMMITTED}, or --skip-training to use those there")
     if not args.skip_training and train_sizes(sizes, methods, args.out, args.runs, args.jobs, args.uav_steps,
                                               args.device):
         return 1
+    if args.train_only:
+        return 0
     solvers = args.solvers.split(",") if args.solvers else sweep_solvers(methods)   # the runner checks the names
     return max(run_main(sweep_argv(j, solvers, args)) for j in sizes)
 

@@ -1,5 +1,6 @@
 """The scaling sweep's driver (issue 27, ``python -m agents.scaling``): the per-size training budget, the resume
-rule of its policies, the training order and its rows, the runner's command line and bad input (no training or solver runs here)."""
+rule of its policies, the training order and its rows, the runner's command line and bad input (no training or
+solver runs here)."""
 
 from __future__ import annotations
 
@@ -77,6 +78,8 @@ def test_the_runner_is_asked_for_the_member_with_the_sweep_flags() -> None:
     (["--sizes", "3", "--skip-training"], "--sizes"),
     (["--methods", "nope", "--skip-training"], "--methods"),
     (["--jobs", "0", "--skip-training"], "--jobs"),
+    (["--train-only", "--skip-training"], "--train-only"),
+    (["--train-only"], "--train-only"),
 ])
 def test_bad_input_is_one_line_naming_the_flag(argv, flag, capsys) -> None:
     assert scaling.main(argv) == 2
