@@ -73,7 +73,7 @@ marl-experiments: $(STAMP)
 	$(PY) -m agents.experiment report --out results/marl --docs docs/results
 
 # issue 27's scaling study (docs/usage.md): one neurcomm policy per size J = 4 ... 128 (agents/checkpoints/scale_jJ__*,
-# fresh training instances), the records of every size in results/scaling (test instances 0-4, quick budget),
+# fresh training instances), the records of every size in results/scaling (test instances 0-5, quick budget),
 # then docs/results/scaling.md. Records of another commit go first; a rerun at the same commit resumes (its policies
 # of the same configuration kept). SCALING_FLAGS adds flags of python -m agents.scaling, e.g.
 # SCALING_FLAGS='--executor ray' with RAY_ADDRESS naming a cluster (ray start --head; ray start --address on the rest).

@@ -2,7 +2,7 @@
 runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling series).
 
     python -m agents.scaling [--sizes 4,8,16,32,64,128] [--methods neurcomm] [--out results/scaling]
-        [--runs out/scaling] [--instances 0-4] [--seeds 0] [--budget quick] [--executor local|ray] [--jobs 2]
+        [--runs out/scaling] [--instances 0-5] [--seeds 0] [--budget quick] [--executor local|ray] [--jobs 2]
         [--job-timeout 600] [--uav-steps 800000] [--device cpu] [--solvers a,b]
         [--write-committed [--train-only] | --skip-training]
 
@@ -59,6 +59,10 @@ same experience per UAV at every size."""
 MIN_UPDATES = 20
 """Fewest A2C updates of a policy (the largest sizes: 20 rollouts of ``QUICK.rollout`` x ``QUICK.num_envs``)."""
 DEFAULT_METHODS = ("neurcomm",)
+DEFAULT_INSTANCES = "0-5"
+"""Test instances scored per size: six, the fewest at which the paired comparison of the report (a Wilcoxon
+signed-rank test at 0.05, ``sagin_bench.paired``) can find a difference at all (with five, its smallest two-sided
+p is 2 / 2^5 = 0.0625)."""
 DEFAULT_JOB_TIMEOUT_S = 600.0
 """Seconds a job may run: beyond it the job is a did-not-finish record. Ten minutes, the limit by which issue 27
 measures where the oracles stop finishing; the runner's quick-budget default, 1800 s, would spend most of the sweep
@@ -190,7 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--runs", type=Path, default=Path("out/scaling"), help="training run folders")
     p.add_argument("--solvers", default=None, help="the runner's solvers (default: every heuristic and oracle, "
                    "and each method with its greedy twin)")
-    p.add_argument("--instances", default="0-4", help="test instances scored per size")
+    p.add_argument("--instances", default=DEFAULT_INSTANCES, help="test instances scored per size")
     p.add_argument("--seeds", default="0", help="seeds of the seeded solvers")
     p.add_argument("--budget", default="quick", help="the runner's budget")
     p.add_argument("--executor", default="local", help="local | ray (RAY_ADDRESS: a cluster)")
