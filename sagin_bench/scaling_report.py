@@ -18,8 +18,9 @@ Reads the records of ``python -m agents.scaling`` (families ``scale_jJ``, one st
   from its anytime curve, another solver's plan if it finished by then, nothing (C2 missed, shortfall 1)
   otherwise; learned solvers once on their inference time and once with their policy's training time amortised
   over ``--amortise`` instances;
-- the sentence the records support about where, if anywhere, a learned solver ranks above the best oracle
-  (``overtake_sentence``), by the benchmark's feasibility-first rule.
+- the best learned solver against the best oracle at each budget and size, paired by instance with the
+  benchmark's verdict rule (``crossovers``, ``sagin_bench.paired``), and the sentence those verdicts support about
+  where, if anywhere, a learned solver beats the oracles (``overtake_sentence``).
 """
 
 from __future__ import annotations
@@ -39,7 +40,8 @@ from scipy import stats
 
 from .errors import ArgumentParser, InputError, cli_entry, cli_int
 from .figures import REPORT_DPI, save_figure, style_of
-from .report import commit_line, family_name, format_gap, format_pct, format_pct1, format_uj, plural
+from .paired import Comparison, compare
+from .report import commit_line, comparison_text, family_name, format_gap, format_pct, format_pct1, format_uj, plural
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .solver import registered_family
 
@@ -187,12 +189,13 @@ def _outcome_by(row: pd.Series, budget_s: float, cost_s: float) -> tuple[float, 
     return 1.0, float(bool(row["c2_feasible"])), float(row["c2_relative_shortfall"]), epb
 
 
-def at_budget(runs: pd.DataFrame, budget_s: float, amortise: int) -> pd.DataFrame:
-    """Per (J, solver) at ``budget_s`` seconds per instance: ``planned`` (share of runs with a plan by then),
-    ``finished`` (whether any run succeeded at all), ``feasible_share``, ``shortfall_mean``,
-    ``gap_mean`` (energy per bit over the instance's bound, over the runs C2-feasible by then) as means over
-    instances of the means over seeds; learned solvers also as ``SOLVER + training`` with the policy's training
-    time / ``amortise`` added to each run's cost."""
+def instance_outcomes(runs: pd.DataFrame, budget_s: float, amortise: int) -> pd.DataFrame:
+    """Per (J, solver, instance) at ``budget_s`` seconds per instance, means over seeds: ``planned`` (share of runs
+    with a plan by then), ``finished`` (share that succeeded at all), ``c2_feasible_share``, ``shortfall``
+    (relative; 1 without a plan), ``epb_feasible_j`` (over the runs C2-feasible by then, NaN when none) and
+    ``epb_j`` (over the runs with a plan), J/bit, ``gap`` (``epb_feasible_j`` over the instance's bound); learned
+    solvers also as ``SOLVER + training`` with the policy's training time / ``amortise`` added to each run's
+    cost. The rows ``sagin_bench.paired.compare`` takes."""
     bounds = runs[runs["status"] == "ok"].groupby(["uavs", "instance"])["epb_lower_bound_j"].first()
     variants = [runs.assign(cost=runs["seconds"])]
     learned = runs[(runs["kind"] == LEARNED) & runs["training_s"].notna()]
@@ -201,15 +204,31 @@ def at_budget(runs: pd.DataFrame, budget_s: float, amortise: int) -> pd.DataFram
                                        cost=learned["seconds"] + learned["training_s"] / amortise))
     rows = pd.concat(variants, ignore_index=True)
     got = [_outcome_by(r, budget_s, r["cost"]) for _, r in rows.iterrows()]
-    rows["planned"], rows["c2"], rows["shortfall"], rows["epb"] = (np.array([g[i] for g in got], dtype=float)
-                                                                   for i in range(4))
-    rows["finished"] = rows["status"] == "ok"
-    rows["bound"] = [bounds.get((j, i), math.nan) for j, i in zip(rows["uavs"], rows["instance"], strict=True)]
-    rows["gap"] = np.where(rows["c2"] == 1.0, rows["epb"] / rows["bound"], math.nan)
-    per = rows.groupby(["uavs", "solver", "kind", "instance"])[["planned", "finished", "c2", "shortfall", "gap"]]
-    out = per.mean().groupby(["uavs", "solver", "kind"]).mean().reset_index()
+    rows["planned"], rows["c2_feasible_share"], rows["shortfall"], rows["epb_j"] = (
+        np.array([g[i] for g in got], dtype=float) for i in range(4))
+    rows["finished"] = (rows["status"] == "ok").astype(float)
+    rows["epb_feasible_j"] = rows["epb_j"].where(rows["c2_feasible_share"] == 1.0)
+    columns = ["planned", "finished", "c2_feasible_share", "shortfall", "epb_feasible_j", "epb_j"]
+    out = rows.groupby(["uavs", "solver", "kind", "instance"])[columns].mean().reset_index()
+    out["gap"] = out["epb_feasible_j"] / [bounds.get((j, i), math.nan)
+                                          for j, i in zip(out["uavs"], out["instance"], strict=True)]
+    return out
+
+
+def summarise(outcomes: pd.DataFrame) -> pd.DataFrame:
+    """Per (J, solver) the means over instances of ``instance_outcomes``: ``planned``, ``finished`` (whether any
+    run succeeded at all), ``feasible_share``, ``shortfall_mean`` and ``gap_mean`` (over the instances with a run
+    C2-feasible by then)."""
+    out = outcomes.groupby(["uavs", "solver", "kind"])[["planned", "finished", "c2_feasible_share", "shortfall",
+                                                        "gap"]].mean().reset_index()
     out["finished"] = out["finished"] > 0
-    return out.rename(columns={"c2": "feasible_share", "shortfall": "shortfall_mean", "gap": "gap_mean"})
+    return out.rename(columns={"c2_feasible_share": "feasible_share", "shortfall": "shortfall_mean",
+                               "gap": "gap_mean"})
+
+
+def at_budget(runs: pd.DataFrame, budget_s: float, amortise: int) -> pd.DataFrame:
+    """``summarise`` of the ``instance_outcomes`` at ``budget_s`` seconds per instance."""
+    return summarise(instance_outcomes(runs, budget_s, amortise))
 
 
 def _key(row: pd.Series) -> tuple[float, float, float]:
@@ -229,40 +248,73 @@ def best_of(table: pd.DataFrame, kinds: Sequence[str], amortised: bool | None = 
     return rows.groupby("uavs").head(1).drop(columns="_k").set_index("uavs")
 
 
-def overtaking_sizes(table: pd.DataFrame, amortised: bool) -> list[int]:
-    """Sizes J recorded for both at which the best learned row ranks strictly above the best oracle (an oracle
-    without a plan by the budget, or that did not finish, ranks as C2 missed with shortfall 1)."""
+def crossovers(outcomes: pd.DataFrame, amortised: bool) -> dict[int, Comparison]:
+    """Per size J recorded for both: the best learned solver (with or without its training ``amortised``) against
+    the best oracle at one budget, paired by instance (``sagin_bench.paired.compare`` on ``instance_outcomes``:
+    the benchmark's verdict rule, a 95 % bootstrap interval excluding 0 and Wilcoxon p < 0.05); the best of each
+    by ``best_of`` on the means over instances."""
+    table = summarise(outcomes)
     learned, oracles = best_of(table, [LEARNED], amortised), best_of(table, [ORACLES])
-    return [j for j in learned.index if j in oracles.index and _key(learned.loc[j]) < _key(oracles.loc[j])]
+    return {int(j): compare(outcomes[outcomes["uavs"] == j], learned.loc[j, "solver"], oracles.loc[j, "solver"])
+            for j in learned.index if j in oracles.index}
 
 
-def overtake_sentence(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
-    """What the records support about where learned solvers rank above the oracles, budget by budget (an
-    infinite budget: each solver's final plan)."""
-    parts = []
-    if all(best_of(t, [ORACLES]).empty for t in tables.values()):
+def overtaking_sizes(outcomes: pd.DataFrame, amortised: bool) -> list[int]:
+    """Sizes J at which the best learned solver wins the paired comparison against the best oracle (``crossovers``;
+    an oracle without a plan by the budget, or that did not finish, has C2 missed with shortfall 1)."""
+    return [j for j, c in crossovers(outcomes, amortised).items() if c.winner == c.a]
+
+
+def _sizes_text(sizes: Sequence[int], every: Sequence[int]) -> str:
+    """``from J = 32 on``, ``at J = 8, 16`` or ``at J = 4 and from J = 32 on`` for ``sizes`` among ``every``."""
+    if not sizes:
+        return "at no size"
+    above = next((j for j in every if all(k in sizes for k in every if k >= j)), None)
+    if above is None:
+        return f"at J = {', '.join(map(str, sizes))}"
+    below = sorted(set(sizes) - {k for k in every if k >= above})
+    return (f"at J = {', '.join(map(str, below))} and " if below else "") + f"from J = {above} on"
+
+
+def overtake_sentence(outcomes: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
+    """What the records support about where learned solvers beat the oracles, budget by budget (an infinite
+    budget: each solver's final plan), by the paired verdicts of ``crossovers``."""
+    if all(o[o["kind"] == ORACLES].empty for o in outcomes.values()):
         return "No oracle was recorded, so the records say nothing about learned solvers overtaking the oracles.\n"
-    for budget, table in tables.items():
+    parts = []
+    for budget, per in outcomes.items():
         for amortised in (False, True) if math.isfinite(budget) else (False,):
-            if best_of(table, [LEARNED], amortised).empty:
+            found = crossovers(per, amortised)
+            if not found:
                 continue
-            won = overtaking_sizes(table, amortised)
+            won = [j for j, c in found.items() if c.winner == c.a]
+            lost = [j for j, c in found.items() if c.winner == c.b]
             what = ("with training amortised" if amortised else "on inference time") if math.isfinite(budget) \
                 else "each solver's final plan"
             when = f"at {budget:g} s" if math.isfinite(budget) else "without a time limit"
-            above = next((j for j in sizes if all(k in won for k in sizes if k >= j)), None)
-            if not won:
-                parts.append(f"{when}, {what}: at no size")
-            elif above is not None:
-                parts.append(f"{when}, {what}: from J = {above} on" + (
-                    f" (and at J = {', '.join(map(str, sorted(set(won) - {k for k in sizes if k >= above})))})"
-                    if set(won) - {k for k in sizes if k >= above} else ""))
-            else:
-                parts.append(f"{when}, {what}: at J = {', '.join(map(str, won))} only")
+            text = f"{when}, {what}: the learned solver wins {_sizes_text(won, sizes)}"
+            if lost:
+                text += f", the oracle {_sizes_text(lost, sizes)}"
+            parts.append(text)
     if not parts:
         return "No learned solver was recorded, so the records say nothing about learned solvers overtaking.\n"
-    return ("Where a learned solver ranks above the best oracle (feasibility first, then the shortfall, then the "
-            "gap; an oracle without a plan by the budget counts as none): " + "; ".join(parts) + ".\n")
+    return ("Where the best learned solver beats the best oracle, paired by instance (the benchmark's verdict rule: "
+            "the first of C2-feasible share, relative shortfall and energy per bit whose 95 % bootstrap interval "
+            "excludes 0 with Wilcoxon p < 0.05; an oracle without a plan by the budget counts as none; elsewhere "
+            "no significant difference): " + "; ".join(parts) + ".\n")
+
+
+def crossover_table(outcomes: dict[float, pd.DataFrame]) -> str:
+    """Markdown: per budget, cost basis and size the paired comparison of the best learned solver against the best
+    oracle (``crossovers``), as the main tables write a verdict."""
+    lines = ["| budget per instance | learned cost | J | verdict, learned − oracle |", "|---|---|---|---|"]
+    for budget, per in outcomes.items():
+        for amortised in (False, True) if math.isfinite(budget) else (False,):
+            basis = "final plans" if not math.isfinite(budget) else "+ training" if amortised else "inference"
+            for j, c in crossovers(per, amortised).items():
+                lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | "
+                             f"{c.a} against {c.b}: {comparison_text(c, c.a, c.b)} |")
+    return "\n".join(lines) + "\n" if len(lines) > 2 else "No size has both a learned solver and an oracle.\n"
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
@@ -443,7 +495,8 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     recorded = set(zip(runs["solver"], runs["uavs"], strict=True))
     fit_text, fits = fit_table(series, sizes, kinds | {f"{m} training": LEARNED for m in training["method"]},
                                recorded)
-    tables = {b: at_budget(runs, b, amortise) for b in BUDGETS_S}
+    outcomes = {b: instance_outcomes(runs, b, amortise) for b in (*BUDGETS_S, math.inf)}
+    tables = {b: summarise(outcomes[b]) for b in BUDGETS_S}
     header = HEADER.format(results=results)
     if plots:
         (docs / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
@@ -456,7 +509,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "area growing with J (the GT density, the demand per UAV and dense_gts's physics kept), "
             f"{plural(len(instances), 'test instance')} per size ({', '.join(map(str, instances))}), budget "
             f"{', '.join(sorted(df['budget'].unique()))}. Regenerate with `make scaling`.\n",
-            overtake_sentence(tables | {math.inf: at_budget(runs, math.inf, amortise)}, sizes),
+            overtake_sentence(outcomes, sizes),
             "## Cost against size\n",
             "Seconds per instance: an oracle's own clock over its whole solve (its SCA stage counted even where "
             "another job had cached it), a heuristic's solve, a learned solver's inference; a policy's training "
@@ -478,6 +531,14 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "solver its plan if it finished by then, and without a plan a run is C2-infeasible with shortfall 1. "
             f"Learned solvers twice: on their inference time, and with their policy's training time spread over "
             f"{amortise} instances.\n", budget_table(tables, sizes),
+            "## The best learned solver against the best oracle, paired by instance\n",
+            "At each budget (and without one: each solver's final plan) and size, the best learned solver against "
+            "the best oracle of the table above, instance by instance as every verdict of the benchmark "
+            "(sagin_bench.paired): the differences learned − oracle in C2-feasible share and relative shortfall "
+            "(points) and in energy per bit (%, where both are C2-feasible), each with its 95 % paired bootstrap "
+            "interval and Wilcoxon p; the first whose interval excludes 0 with p < 0.05 decides. With n instances "
+            "the smallest two-sided Wilcoxon p is 2 / 2^n, so six are the fewest that can decide.\n",
+            crossover_table(outcomes),
             commit_line(df)]
     docs.mkdir(parents=True, exist_ok=True)
     path = docs / PAGE

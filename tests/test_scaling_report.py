@@ -1,5 +1,5 @@
 """The scaling study's page (issue 27) on hand-made records: the exponent fit, quality at equal budgets from the
-oracles' anytime curves, did-not-finish sizes, amortised training and the overtaking sentence."""
+oracles' anytime curves, did-not-finish sizes, amortised training, the paired crossover and the sentence it supports."""
 
 from __future__ import annotations
 
@@ -16,7 +16,9 @@ from sagin_bench.scaling_report import (
     TRAINING_COLUMNS,
     TRAINING_FILE,
     at_budget,
+    crossovers,
     fit_power_law,
+    instance_outcomes,
     overtaking_sizes,
     prepared,
     write_scaling_report,
@@ -49,7 +51,7 @@ def _records() -> list[dict]:
     rows = []
     for j in (4, 8, 16):
         fam = {"family": f"scale_j{j}"}
-        for i in (0, 1):
+        for i in range(6):
             rows.append(record("patrol", i, epb=1.4e-5, solver_wall_time_s=0.1 * j / 4, **fam))
             rows.append(failed("tour", i, error="timed out after 1800 s (--job-timeout); the solver was stopped",
                                wall_time_s=1800.0, **fam) if j == 16 else
@@ -86,9 +88,19 @@ def test_quality_at_a_budget_takes_the_oracles_best_plan_by_then_and_amortises_t
     assert one.loc[(16, "neurcomm + training"), "feasible_share"] == 0.0        # 1.6 s + 0.05 s > 1 s
     hundred = at_budget(runs, 100.0, 1000).set_index(["uavs", "solver"])
     assert hundred.loc[(8, "sca_oracle"), "gap_mean"] == pytest.approx(1.2)
-    assert overtaking_sizes(at_budget(runs, 1.0, 1000), amortised=False) == [8, 16]
-    assert overtaking_sizes(at_budget(runs, 1.0, 1000), amortised=True) == [8]
-    assert overtaking_sizes(at_budget(runs, 100.0, 1000), amortised=False) == [16]
+    assert overtaking_sizes(instance_outcomes(runs, 1.0, 1000), amortised=False) == [8, 16]
+    assert overtaking_sizes(instance_outcomes(runs, 1.0, 1000), amortised=True) == [8]
+    assert overtaking_sizes(instance_outcomes(runs, 100.0, 1000), amortised=False) == [16]
+
+
+def test_the_crossover_is_a_paired_verdict_that_needs_six_instances_to_decide() -> None:
+    runs = prepared(pd.DataFrame(_records()), _training())
+    six = crossovers(instance_outcomes(runs, 1.0, 1000), amortised=True)
+    assert six[4].winner == "sca_oracle" and six[4].deciding.criterion == "energy_per_bit"     # gap 1.5 vs 1.6
+    assert six[8].winner == "neurcomm + training" and six[8].deciding.criterion == "c2_feasible_share"
+    assert six[16].winner is None and six[16].equal == 6          # neither has a plan by 1 s: nothing to tell
+    five = crossovers(instance_outcomes(runs[runs["instance"] < 5], 1.0, 1000), amortised=True)
+    assert five[8].better == 5 and five[8].winner is None        # 5 of 5 the same way: Wilcoxon p = 0.0625
 
 
 def test_the_page_from_synthetic_records(tmp_path) -> None:
@@ -97,19 +109,23 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     _training().to_csv(results / TRAINING_FILE, index=False)
     page = write_scaling_report(results, docs).read_text(encoding="utf-8")
     assert (docs / "scaling" / "cost.png").stat().st_size > 1000 and (docs / "scaling" / "quality.png").is_file()
-    assert "at 1 s, on inference time: from J = 8 on" in page
-    assert "at 1 s, with training amortised: at J = 8 only" in page
-    assert "at 100 s, on inference time: from J = 16 on" in page
-    assert "without a time limit, each solver's final plan: from J = 16 on." in page
-    assert ("| 16 | sca_oracle | model-based | 2 | did not finish (refused: over the size cap) | – | – | – | – | – |"
+    assert "at 1 s, on inference time: the learned solver wins from J = 8 on, the oracle at J = 4;" in page
+    assert "at 1 s, with training amortised: the learned solver wins at J = 8, the oracle at J = 4;" in page
+    assert "at 10 s, on inference time: the learned solver wins from J = 8 on, the oracle at J = 4;" in page
+    assert "at 100 s, on inference time: the learned solver wins from J = 16 on, the oracle at J = 4, 8;" in page
+    assert ("without a time limit, each solver's final plan: the learned solver wins from J = 16 on, the oracle at "
+            "J = 4, 8.") in page
+    assert ("| 1 s | inference | 8 | neurcomm against sca_oracle: neurcomm wins (C2-feasible share +100.0 points, "
+            "95 % CI +100.0 to +100.0, p = 0.031, 6 instances; above on 6, below on 0 of 6 instances) |") in page
+    assert ("| 16 | sca_oracle | model-based | 6 | did not finish (refused: over the size cap) | – | – | – | – | – |"
             in page)
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["patrol"]        # 0.1, 0.2, 0.4 s
     assert fit_rows["sca_oracle"].split(" | ")[2] == "2.00, 2 sizes" and fit_rows["sca_oracle"].endswith("| dnf |")
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
-    assert "| 16 | tour | heuristic | 2 | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
-    assert "| 8 | neurcomm | MARL | 2 | 100 % | 0.0 % | 13.000 | 1.30 | 13.000 | 0.05 |" in page
+    assert "| 16 | tour | heuristic | 6 | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
+    assert "| 8 | neurcomm | MARL | 6 | 100 % | 0.0 % | 13.000 | 1.30 | 13.000 | 0.05 |" in page
     assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100 % C2, shortfall 0.0 %, gap 1.40 | neurcomm: "
             "100 % C2, shortfall 0.0 %, gap 1.30 | neurcomm + training: 100 % C2, shortfall 0.0 %, gap 1.30 |") in page
     assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100 % C2, shortfall 0.0 %, gap 1.40 |" in page
