@@ -276,26 +276,32 @@ def _sizes_text(sizes: Sequence[int], every: Sequence[int]) -> str:
     return (f"at J = {', '.join(map(str, below))} and " if below else "") + f"from J = {above} on"
 
 
-def overtake_sentence(outcomes: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
-    """What the records support about where learned solvers beat the oracles, budget by budget (an infinite
-    budget: each solver's final plan), by the paired verdicts of ``crossovers``."""
-    if all(o[o["kind"] == ORACLES].empty for o in outcomes.values()):
+def all_crossovers(outcomes: dict[float, pd.DataFrame]) -> dict[tuple[float, bool], dict[int, Comparison]]:
+    """``crossovers`` per (budget, amortised), once each (an infinite budget: each solver's final plan, inference
+    only)."""
+    return {(budget, amortised): crossovers(per, amortised) for budget, per in outcomes.items()
+            for amortised in ((False, True) if math.isfinite(budget) else (False,))}
+
+
+def overtake_sentence(found_by: dict[tuple[float, bool], dict[int, Comparison]], oracles: bool,
+                      sizes: Sequence[int]) -> str:
+    """What the records support about where learned solvers beat the oracles, budget by budget, by the paired
+    verdicts of ``all_crossovers``; ``oracles``: whether any oracle was recorded."""
+    if not oracles:
         return "No oracle was recorded, so the records say nothing about learned solvers overtaking the oracles.\n"
     parts = []
-    for budget, per in outcomes.items():
-        for amortised in (False, True) if math.isfinite(budget) else (False,):
-            found = crossovers(per, amortised)
-            if not found:
-                continue
-            won = [j for j, c in found.items() if c.winner == c.a]
-            lost = [j for j, c in found.items() if c.winner == c.b]
-            what = ("with training amortised" if amortised else "on inference time") if math.isfinite(budget) \
-                else "each solver's final plan"
-            when = f"at {budget:g} s" if math.isfinite(budget) else "without a time limit"
-            text = f"{when}, {what}: the learned solver wins {_sizes_text(won, sizes)}"
-            if lost:
-                text += f", the oracle {_sizes_text(lost, sizes)}"
-            parts.append(text)
+    for (budget, amortised), found in found_by.items():
+        if not found:
+            continue
+        won = [j for j, c in found.items() if c.winner == c.a]
+        lost = [j for j, c in found.items() if c.winner == c.b]
+        what = ("with training amortised" if amortised else "on inference time") if math.isfinite(budget) \
+            else "each solver's final plan"
+        when = f"at {budget:g} s" if math.isfinite(budget) else "without a time limit"
+        text = f"{when}, {what}: the learned solver wins {_sizes_text(won, sizes)}"
+        if lost:
+            text += f", the oracle {_sizes_text(lost, sizes)}"
+        parts.append(text)
     if not parts:
         return "No learned solver was recorded, so the records say nothing about learned solvers overtaking.\n"
     return ("Where the best learned solver beats the best oracle, paired by instance (the benchmark's verdict rule: "
@@ -304,16 +310,15 @@ def overtake_sentence(outcomes: dict[float, pd.DataFrame], sizes: Sequence[int])
             "no significant difference): " + "; ".join(parts) + ".\n")
 
 
-def crossover_table(outcomes: dict[float, pd.DataFrame]) -> str:
+def crossover_table(found_by: dict[tuple[float, bool], dict[int, Comparison]]) -> str:
     """Markdown: per budget, cost basis and size the paired comparison of the best learned solver against the best
-    oracle (``crossovers``), as the main tables write a verdict."""
+    oracle (``all_crossovers``), as the main tables write a verdict."""
     lines = ["| budget per instance | learned cost | J | verdict, learned − oracle |", "|---|---|---|---|"]
-    for budget, per in outcomes.items():
-        for amortised in (False, True) if math.isfinite(budget) else (False,):
-            basis = "final plans" if not math.isfinite(budget) else "+ training" if amortised else "inference"
-            for j, c in crossovers(per, amortised).items():
-                lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | "
-                             f"{c.a} against {c.b}: {comparison_text(c, c.a, c.b)} |")
+    for (budget, amortised), found in found_by.items():
+        basis = "final plans" if not math.isfinite(budget) else "+ training" if amortised else "inference"
+        for j, c in found.items():
+            lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | "
+                         f"{c.a} against {c.b}: {comparison_text(c, c.a, c.b)} |")
     return "\n".join(lines) + "\n" if len(lines) > 2 else "No size has both a learned solver and an oracle.\n"
 
 
@@ -497,6 +502,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
                                recorded)
     outcomes = {b: instance_outcomes(runs, b, amortise) for b in (*BUDGETS_S, math.inf)}
     tables = {b: summarise(outcomes[b]) for b in BUDGETS_S}
+    found_by = all_crossovers(outcomes)
     header = HEADER.format(results=results)
     if plots:
         (docs / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
@@ -509,7 +515,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "area growing with J (the GT density, the demand per UAV and dense_gts's physics kept), "
             f"{plural(len(instances), 'test instance')} per size ({', '.join(map(str, instances))}), budget "
             f"{', '.join(sorted(df['budget'].unique()))}. Regenerate with `make scaling`.\n",
-            overtake_sentence(outcomes, sizes),
+            overtake_sentence(found_by, not runs[runs["kind"] == ORACLES].empty, sizes),
             "## Cost against size\n",
             "Seconds per instance: an oracle's own clock over its whole solve (its SCA stage counted even where "
             "another job had cached it), a heuristic's solve, a learned solver's inference; a policy's training "
@@ -538,7 +544,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "(points) and in energy per bit (%, where both are C2-feasible), each with its 95 % paired bootstrap "
             "interval and Wilcoxon p; the first whose interval excludes 0 with p < 0.05 decides. With n instances "
             "the smallest two-sided Wilcoxon p is 2 / 2^n, so six are the fewest that can decide.\n",
-            crossover_table(outcomes),
+            crossover_table(found_by),
             commit_line(df)]
     docs.mkdir(parents=True, exist_ok=True)
     path = docs / PAGE
