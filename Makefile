@@ -91,6 +91,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/evaluate_speed.py --json
 	$(PY) benchmarks/env_throughput.py --json
 	$(PY) benchmarks/train_throughput.py --json
+	$(PY) benchmarks/bound_speed.py --json
 	$(PY) benchmarks/oracle_speed.py --json
 
 clean:

@@ -1,0 +1,71 @@
+"""Time the certified energy-per-bit lower bound (``sagin_bench.bound``) over the scaling series, J = 4 to 128.
+
+For each size of ``scenarios/scaling`` and each of ``--instances`` test instances, the wall time of
+``energy_per_bit_bound`` (building its linear program and solving it, in one process on one torch thread),
+the bound (J/bit) and whether it finds the demands meetable. The instance is loaded before the clock starts.
+Each size carries the 1-minute load average before and after it: the bound's value does not depend on the load,
+its time does.
+
+    python benchmarks/bound_speed.py --json [--sizes 4,8,16,32,64,128] [--instances 3]
+
+Goal (issue 27): the bound in under 10 s per instance at J = 128 on the 2-core CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import torch
+
+from sagin_bench.bound import energy_per_bit_bound
+from sagin_bench.scenario import load_scenario
+from sagin_bench.scenario.scaling import SIZES, family_name, member_path
+
+TARGET_S = 10.0
+"""Seconds per instance at the largest size (issue 27)."""
+
+
+def time_size(uavs: int, instances: int) -> dict[str, object]:
+    """The bound on instances 0 .. ``instances`` - 1 of ``scale_jJ``: seconds, J/bit and meetability each."""
+    load_before = os.getloadavg()[0]
+    seconds, values, meetable = [], [], []
+    for instance in range(instances):
+        scenario = load_scenario(str(member_path(uavs)), instance)
+        began = time.perf_counter()
+        bound = energy_per_bit_bound(scenario)
+        seconds.append(round(time.perf_counter() - began, 3))
+        values.append(bound.energy_per_bit_j)
+        meetable.append(bound.demands_meetable)
+    return {"J": uavs, "family": family_name(uavs), "seconds": seconds, "max_s": max(seconds),
+            "energy_per_bit_j": values, "demands_meetable": meetable,
+            "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="fleet sizes J, comma-separated")
+    parser.add_argument("--instances", type=int, default=3, help="test instances per size (0, 1, ...)")
+    parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
+    args = parser.parse_args()
+    try:
+        sizes = [int(s) for s in args.sizes.split(",")]
+    except ValueError:
+        parser.error(f"--sizes: {args.sizes!r} is not a comma-separated list of integers")
+    if unknown := sorted(set(sizes) - set(SIZES)):
+        parser.error(f"--sizes: {unknown} are not sizes of the series ({', '.join(map(str, SIZES))})")
+    if args.instances < 1:
+        parser.error(f"--instances: must be at least 1 (got {args.instances})")
+    torch.set_num_threads(1)
+    rows = [time_size(j, args.instances) for j in sizes]
+    largest = max(rows, key=lambda r: r["J"])
+    print(json.dumps({"benchmark": "bound_speed", "machine": platform.processor() or platform.machine(),
+                      "cpus": os.cpu_count(), "target_s": TARGET_S, "sizes": rows,
+                      "largest_meets_target": largest["max_s"] < TARGET_S}, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,25 @@
+"""The bound's timing benchmark over the scaling series (benchmarks/bound_speed.py): what it times and refuses."""
+
+import subprocess
+import sys
+
+from benchmarks.bound_speed import time_size
+from sagin_bench.bound import energy_per_bit_bound
+from sagin_bench.scenario import load_scenario
+from sagin_bench.scenario.scaling import member_path
+
+
+def test_times_the_bound_of_each_instance():
+    row = time_size(4, 2)
+    assert row["family"] == "scale_j4" and len(row["seconds"]) == 2 and row["max_s"] == max(row["seconds"]) > 0
+    for instance, value in enumerate(row["energy_per_bit_j"]):
+        assert value == energy_per_bit_bound(load_scenario(str(member_path(4)), instance)).energy_per_bit_j
+    assert row["energy_per_bit_j"][0] != row["energy_per_bit_j"][1]
+    assert row["demands_meetable"] == [True, True]  # J = 4: demand ratio 0.41 (docs/scenarios.md)
+
+
+def test_refuses_a_size_outside_the_series():
+    done = subprocess.run([sys.executable, "benchmarks/bound_speed.py", "--sizes", "4,5", "--json"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and "--sizes: [5] are not sizes of the series" in done.stderr
+    assert "Traceback" not in done.stderr
