@@ -20,7 +20,8 @@ Reads the records of ``python -m agents.scaling`` (families ``scale_jJ``, one st
   over ``--amortise`` instances;
 - the best learned solver against the best oracle at each budget and size, paired by instance with the
   benchmark's verdict rule (``crossovers``, ``sagin_bench.paired``), and the sentence those verdicts support about
-  where, if anywhere, a learned solver beats the oracles (``overtake_sentence``).
+  where, if anywhere, a learned solver beats the oracles (``overtake_sentence``; its wins over an oracle that had
+  no plan by then said apart); the same on final plans against the best heuristic.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ ANYTIME_FORMAT = "sagin-anytime/1"
 """``solver_anytime``'s format (``solvers.oracle.ANYTIME_FORMAT``; sagin_bench does not import the solvers)."""
 LEARNED = "marl"
 ORACLES = "model-based"
+HEURISTICS = "heuristic"
 AMORTISED = " + training"
 """Suffix of a learned solver's row whose cost includes its policy's amortised training time."""
 
@@ -248,21 +250,28 @@ def best_of(table: pd.DataFrame, kinds: Sequence[str], amortised: bool | None = 
     return rows.groupby("uavs").head(1).drop(columns="_k").set_index("uavs")
 
 
-def crossovers(outcomes: pd.DataFrame, amortised: bool) -> dict[int, Comparison]:
+def crossovers(outcomes: pd.DataFrame, amortised: bool, against: str = ORACLES) -> dict[int, Comparison]:
     """Per size J recorded for both: the best learned solver (with or without its training ``amortised``) against
-    the best oracle at one budget, paired by instance (``sagin_bench.paired.compare`` on ``instance_outcomes``:
-    the benchmark's verdict rule, a 95 % bootstrap interval excluding 0 and Wilcoxon p < 0.05); the best of each
-    by ``best_of`` on the means over instances."""
+    the best solver of the family ``against`` (the oracles, or the heuristics) at one budget, paired by instance
+    (``sagin_bench.paired.compare`` on ``instance_outcomes``: the benchmark's verdict rule, a 95 % bootstrap
+    interval excluding 0 and Wilcoxon p < 0.05); the best of each by ``best_of`` on the means over instances."""
     table = summarise(outcomes)
-    learned, oracles = best_of(table, [LEARNED], amortised), best_of(table, [ORACLES])
-    return {int(j): compare(outcomes[outcomes["uavs"] == j], learned.loc[j, "solver"], oracles.loc[j, "solver"])
-            for j in learned.index if j in oracles.index}
+    learned, opponents = best_of(table, [LEARNED], amortised), best_of(table, [against])
+    return {int(j): compare(outcomes[outcomes["uavs"] == j], learned.loc[j, "solver"], opponents.loc[j, "solver"])
+            for j in learned.index if j in opponents.index}
 
 
 def overtaking_sizes(outcomes: pd.DataFrame, amortised: bool) -> list[int]:
     """Sizes J at which the best learned solver wins the paired comparison against the best oracle (``crossovers``;
     an oracle without a plan by the budget, or that did not finish, has C2 missed with shortfall 1)."""
     return [j for j, c in crossovers(outcomes, amortised).items() if c.winner == c.a]
+
+
+def without_plan(outcomes: pd.DataFrame, found: dict[int, Comparison]) -> set[int]:
+    """The sizes J of ``found`` at which the opponent (``Comparison.b``) had no plan on any instance by the budget
+    of ``outcomes`` (it did not finish, was refused, or its first plan came later)."""
+    return {j for j, c in found.items()
+            if outcomes.loc[(outcomes["uavs"] == j) & (outcomes["solver"] == c.b), "planned"].max() == 0}
 
 
 def _sizes_text(sizes: Sequence[int], every: Sequence[int]) -> str:
@@ -276,50 +285,69 @@ def _sizes_text(sizes: Sequence[int], every: Sequence[int]) -> str:
     return (f"at J = {', '.join(map(str, below))} and " if below else "") + f"from J = {above} on"
 
 
-def all_crossovers(outcomes: dict[float, pd.DataFrame]) -> dict[tuple[float, bool], dict[int, Comparison]]:
-    """``crossovers`` per (budget, amortised), once each (an infinite budget: each solver's final plan, inference
-    only)."""
-    return {(budget, amortised): crossovers(per, amortised) for budget, per in outcomes.items()
+def _article(noun: str) -> str:
+    return "an" if noun[0] in "aeiou" else "a"
+
+
+Verdicts = dict[tuple[float, bool], dict[int, Comparison]]
+"""Paired verdicts per (budget s, training amortised) and size J (``all_crossovers``)."""
+
+
+def all_crossovers(outcomes: dict[float, pd.DataFrame], against: str = ORACLES,
+                   budgets: Sequence[float] | None = None) -> Verdicts:
+    """``crossovers`` against the family ``against`` per (budget, amortised), once each, at ``budgets`` (default
+    every budget of ``outcomes``; an infinite budget: each solver's final plan, inference only)."""
+    chosen = outcomes if budgets is None else {b: outcomes[b] for b in budgets}
+    return {(budget, amortised): crossovers(per, amortised, against) for budget, per in chosen.items()
             for amortised in ((False, True) if math.isfinite(budget) else (False,))}
 
 
-def overtake_sentence(found_by: dict[tuple[float, bool], dict[int, Comparison]], oracles: bool,
-                      sizes: Sequence[int]) -> str:
-    """What the records support about where learned solvers beat the oracles, budget by budget, by the paired
-    verdicts of ``all_crossovers``; ``oracles``: whether any oracle was recorded."""
-    if not oracles:
-        return "No oracle was recorded, so the records say nothing about learned solvers overtaking the oracles.\n"
+def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], sizes: Sequence[int],
+                      opponent: str = "oracle") -> str:
+    """What the records support about where learned solvers beat the best ``opponent`` (its family's best solver),
+    budget by budget, by the paired verdicts ``found_by`` of ``all_crossovers``; the wins over an opponent that
+    had no plan by then (``without_plan``) said apart from the wins over its plan."""
+    article = _article(opponent)
     parts = []
     for (budget, amortised), found in found_by.items():
         if not found:
             continue
-        won = [j for j, c in found.items() if c.winner == c.a]
+        planless = without_plan(outcomes[budget], found)
+        won = [j for j, c in found.items() if c.winner == c.a and j not in planless]
+        won_free = [j for j, c in found.items() if c.winner == c.a and j in planless]
         lost = [j for j, c in found.items() if c.winner == c.b]
         what = ("with training amortised" if amortised else "on inference time") if math.isfinite(budget) \
             else "each solver's final plan"
         when = f"at {budget:g} s" if math.isfinite(budget) else "without a time limit"
-        text = f"{when}, {what}: the learned solver wins {_sizes_text(won, sizes)}"
+        text = f"{when}, {what}: the learned solver wins "
+        if won_free:
+            text += (f"{_sizes_text(won, sizes)} over the {opponent}'s plan and " if won else "only where the "
+                     f"{opponent} had no plan, ") + (f"{_sizes_text(won_free, sizes)} where the {opponent} had none"
+                                                     if won else _sizes_text(won_free, sizes))
+        else:
+            text += _sizes_text(won, sizes)
         if lost:
-            text += f", the oracle {_sizes_text(lost, sizes)}"
+            text += f", the {opponent} {_sizes_text(lost, sizes)}"
         parts.append(text)
     if not parts:
-        return "No learned solver was recorded, so the records say nothing about learned solvers overtaking.\n"
-    return ("Where the best learned solver beats the best oracle, paired by instance (the benchmark's verdict rule: "
-            "the first of C2-feasible share, relative shortfall and energy per bit whose 95 % bootstrap interval "
-            "excludes 0 with Wilcoxon p < 0.05; an oracle without a plan by the budget counts as none; elsewhere "
-            "no significant difference): " + "; ".join(parts) + ".\n")
+        return f"No size has both a learned solver and {article} {opponent} recorded: the records cannot tell.\n"
+    return (f"Where the best learned solver beats the best {opponent}, paired by instance (the benchmark's verdict "
+            "rule: the first of C2-feasible share, relative shortfall and energy per bit whose 95 % bootstrap "
+            f"interval excludes 0 with Wilcoxon p < 0.05; {article} {opponent} without a plan by the budget counts as "
+            "C2 missed with shortfall 1; elsewhere no significant difference): " + "; ".join(parts) + ".\n")
 
 
-def crossover_table(found_by: dict[tuple[float, bool], dict[int, Comparison]]) -> str:
+def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
     """Markdown: per budget, cost basis and size the paired comparison of the best learned solver against the best
-    oracle (``all_crossovers``), as the main tables write a verdict."""
-    lines = ["| budget per instance | learned cost | J | verdict, learned − oracle |", "|---|---|---|---|"]
+    ``opponent`` (``all_crossovers``), as the main tables write a verdict."""
+    lines = [f"| budget per instance | learned cost | J | verdict, learned − {opponent} |", "|---|---|---|---|"]
     for (budget, amortised), found in found_by.items():
         basis = "final plans" if not math.isfinite(budget) else "+ training" if amortised else "inference"
         for j, c in found.items():
             lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | "
                          f"{c.a} against {c.b}: {comparison_text(c, c.a, c.b)} |")
-    return "\n".join(lines) + "\n" if len(lines) > 2 else "No size has both a learned solver and an oracle.\n"
+    return "\n".join(lines) + "\n" if len(lines) > 2 else \
+        f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
@@ -386,7 +414,7 @@ def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[st
 def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
     """Markdown: per budget and size the best solver of each solver family (learned twice: inference only, and
     with training amortised): its C2-feasible share, mean relative shortfall and gap."""
-    columns = [("model-based", [ORACLES], None), ("heuristic", ["heuristic"], None),
+    columns = [("model-based", [ORACLES], None), ("heuristic", [HEURISTICS], None),
                ("MARL, inference", [LEARNED], False), ("MARL, + training", [LEARNED], True)]
     lines = ["| budget per instance | J | " + " | ".join(c[0] for c in columns) + " |",
              "|---|---|" + "---|" * len(columns)]
@@ -503,6 +531,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     outcomes = {b: instance_outcomes(runs, b, amortise) for b in (*BUDGETS_S, math.inf)}
     tables = {b: summarise(outcomes[b]) for b in BUDGETS_S}
     found_by = all_crossovers(outcomes)
+    versus_heuristics = all_crossovers(outcomes, HEURISTICS, budgets=(math.inf,))
     header = HEADER.format(results=results)
     if plots:
         (docs / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
@@ -515,7 +544,8 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "area growing with J (the GT density, the demand per UAV and dense_gts's physics kept), "
             f"{plural(len(instances), 'test instance')} per size ({', '.join(map(str, instances))}), budget "
             f"{', '.join(sorted(df['budget'].unique()))}. Regenerate with `make scaling`.\n",
-            overtake_sentence(found_by, not runs[runs["kind"] == ORACLES].empty, sizes),
+            overtake_sentence(found_by, outcomes, sizes),
+            overtake_sentence(versus_heuristics, outcomes, sizes, "heuristic"),
             "## Cost against size\n",
             "Seconds per instance: an oracle's own clock over its whole solve (its SCA stage counted even where "
             "another job had cached it), a heuristic's solve, a learned solver's inference; a policy's training "
@@ -545,6 +575,11 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "interval and Wilcoxon p; the first whose interval excludes 0 with p < 0.05 decides. With n instances "
             "the smallest two-sided Wilcoxon p is 2 / 2^n, so six are the fewest that can decide.\n",
             crossover_table(found_by),
+            "## The best learned solver against the best heuristic, paired by instance\n",
+            "The same verdict on each solver's final plan against the best heuristic of each size (no training, "
+            "a plan in seconds at every size), the baseline a learned solver has to beat where the oracles have no "
+            "plan.\n",
+            crossover_table(versus_heuristics, "heuristic"),
             commit_line(df)]
     docs.mkdir(parents=True, exist_ok=True)
     path = docs / PAGE
