@@ -320,10 +320,11 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
             else "each solver's final plan"
         when = f"at {budget:g} s" if math.isfinite(budget) else "without a time limit"
         text = f"{when}, {what}: the learned solver wins "
-        if won_free:
-            text += (f"{_sizes_text(won, sizes)} over the {opponent}'s plan and " if won else "only where the "
-                     f"{opponent} had no plan, ") + (f"{_sizes_text(won_free, sizes)} where the {opponent} had none"
-                                                     if won else _sizes_text(won_free, sizes))
+        if won and won_free:
+            text += (f"{_sizes_text(won, sizes)} over the {opponent}'s plan and {_sizes_text(won_free, sizes)} where "
+                     f"the {opponent} had none")
+        elif won_free:
+            text += f"only where the {opponent} had no plan, {_sizes_text(won_free, sizes)}"
         else:
             text += _sizes_text(won, sizes)
         if lost:
