@@ -68,6 +68,8 @@ ORACLES = "model-based"
 HEURISTICS = "heuristic"
 AMORTISED = " + training"
 """Suffix of a learned solver's row whose cost includes its policy's amortised training time."""
+QUALITY_DODGE = 0.04
+"""Sideways offset between solvers in the quality figure, in doublings of J (log2 units)."""
 
 
 def size_of(family: str) -> int:
@@ -489,16 +491,20 @@ def plot_cost(series: dict[str, pd.Series], fits: dict[str, PowerLaw | None], ki
 
 def plot_quality(agg: pd.DataFrame, path: Path) -> None:
     """C2-feasible share and mean relative shortfall against J, one line per solver over the sizes where some
-    run finished (the gap, defined on the C2-feasible runs only, is in the table)."""
+    run finished (the gap, defined on the C2-feasible runs only, is in the table). Each solver's points are nudged
+    sideways by ``QUALITY_DODGE`` of a doubling per solver, so that solvers with equal values (many sit at 0 or
+    100 % C2-feasible) stay visible side by side."""
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     finished = agg[agg["failed"] < agg["runs"]]             # a size that did not finish is left out of its line
-    for i, (solver, g) in enumerate(finished.sort_values("uavs").groupby("solver")):
+    solvers = finished.sort_values("uavs").groupby("solver")
+    for i, (solver, g) in enumerate(solvers):
         colour, marker = cycle[i % len(cycle)], style_of(str(g["solver_family"].iloc[0]))[1]
-        axes[0].plot(g["uavs"], 100 * g["feasible_share"], marker=marker, color=colour, label=solver)
-        axes[1].plot(g["uavs"], 100 * g["shortfall_mean"], marker=marker, color=colour, label=solver)
+        x = g["uavs"] * 2.0 ** (QUALITY_DODGE * (i - (len(solvers) - 1) / 2))
+        axes[0].plot(x, 100 * g["feasible_share"], marker=marker, color=colour, label=solver)
+        axes[1].plot(x, 100 * g["shortfall_mean"], marker=marker, color=colour, label=solver)
     axes[0].set(xlabel="UAVs J", ylabel="C2-feasible runs (%)", ylim=(-5, 105))
     axes[1].set(xlabel="UAVs J", ylabel="mean relative shortfall (%)", ylim=(-5, 105))
     for ax in axes:
