@@ -12,12 +12,16 @@ depend on the load, but the time does.
     python benchmarks/oracle_speed.py --json [--budget quick] [--solvers sca_oracle,nlp_oracle]
         [--cases all | paper,dense_gts:0,dense_gts:1,...] [--baseline BEFORE.json]
 
+Each oracle runs alone (the SCA stage cache is cleared first), so ``nlp_oracle``'s time includes the stage it
+shares with ``sca_oracle`` in a sweep. ``cpu_time_s`` is the process's CPU time (one torch and BLAS thread): on a
+loaded machine it is the steadier figure; ``wall_time_s`` is what the goals name, on an idle one.
+
 ``--baseline`` takes this benchmark's JSON from an earlier commit (before a change) and adds to each row of the
 same case, solver and budget its ``before_wall_time_s``, ``before_energy_per_bit_j``, ``before_c2_satisfied_fraction``
-and ``speedup`` (before over after). The oracles run in one process, as the runner's worker does, so
-``nlp_oracle`` after ``sca_oracle`` reuses its SCA stage (``solvers.oracle.ScaStageCache``).
+and ``speedup`` (before over after).
 
-Goals (issue 13, 2-core CPU, ``sca_oracle``): a ``paper`` instance in <= 5 s, a ``dense_gts`` one in <= 30 s.
+Goals (issue 34, 2 idle cores, each oracle alone): ``nlp_oracle`` <= 15 s and ``sca_oracle`` <= 5 s on a
+``dense_gts`` instance, <= 60 s on a ``swarm`` one.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from sagin_bench.bound import energy_per_bit_bound
 from sagin_bench.evaluate import evaluate
 from sagin_bench.scenario import Scenario, load_scenario, scenario_from_dict
 from sagin_bench.solver import load_solver
+from solvers.oracle import sca_stage_cache
 
 SOLVERS = ("sca_oracle", "nlp_oracle")
 
@@ -71,16 +76,18 @@ def cases() -> dict[str, Scenario]:
 
 def run_case(name: str, scenario: Scenario, solver: str, budget: str) -> dict:
     """One oracle on one instance: wall time, iterations, status, score and gap."""
+    sca_stage_cache.cache_clear()            # each oracle alone: its SCA stage computed, not read from a cache
     load_before = os.getloadavg()[0]
-    began = time.perf_counter()
+    began, cpu_began = time.perf_counter(), time.process_time()
     result = load_solver(solver).solve(scenario, 0, budget)  # type: ignore[arg-type]
-    wall = time.perf_counter() - began
+    wall, cpu = time.perf_counter() - began, time.process_time() - cpu_began
     ev = evaluate(scenario, result.plan)
     bounds = energy_per_bit_bound(scenario)
     bound = bounds.energy_per_bit_j
     epb = ev.energy_per_bit_j
     return {"case": name, "solver": solver, "budget": budget, "N": scenario.num_slots, "J": scenario.num_uavs,
-            "K": scenario.num_gts, "wall_time_s": round(wall, 2), "iterations": result.info.iterations,
+            "K": scenario.num_gts, "wall_time_s": round(wall, 2), "cpu_time_s": round(cpu, 2),
+            "sca_stage_s": result.info.extra.get("sca_stage_s"), "iterations": result.info.iterations,
             "status": result.info.status, "start": result.info.extra.get("start"),
             "stopped_by_time": result.info.extra.get("stopped_by_time"),
             "energy_per_bit_j": epb, "c2_satisfied_fraction": ev.c2_satisfied_fraction,
@@ -124,6 +131,9 @@ def main() -> None:
                 row.update(before_wall_time_s=old["wall_time_s"], before_energy_per_bit_j=old["energy_per_bit_j"],
                            before_c2_satisfied_fraction=old["c2_satisfied_fraction"],
                            speedup=round(old["wall_time_s"] / max(row["wall_time_s"], 1e-9), 2))
+                if old.get("cpu_time_s") is not None:
+                    row.update(before_cpu_time_s=old["cpu_time_s"],
+                               cpu_speedup=round(old["cpu_time_s"] / max(row["cpu_time_s"], 1e-9), 2))
             rows.append(row)
             print(json.dumps(rows[-1]), file=sys.stderr if args.json else sys.stdout, flush=True)
     if args.json:

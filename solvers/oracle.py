@@ -70,6 +70,14 @@ class OracleBudget:
     nlp_work: float = math.inf
     """IPOPT iterations times N J K at most: an IPOPT iteration's cost grows with the instance, so large
     instances get proportionally fewer iterations (``nlp_iteration_cap``)."""
+    nlp_tolerance: float = 1e-6
+    """IPOPT's ``tol``; it also stops after 5 iterations in a row within 100 times this (``acceptable_tol``)."""
+    nlp_hessian: str = "limited-memory"
+    """IPOPT's Hessian: ``limited-memory`` (L-BFGS) or ``exact`` (docs/performance.md has both measured)."""
+    schedule_skip_ratio: float = 1.10
+    """The schedule MILP is skipped for IPOPT's answer when its greedy rounding's energy per bit is over this
+    multiple of the SCA plan's: no schedule step gained more than 7.2 % over its greedy rounding on the eight
+    trajectories measured, so such a plan cannot win."""
     large_fleet_uavs: int | None = None
     """Fleets of more UAVs than this screen each start for ``large_fleet_screen_iterations`` and go on to
     ``large_fleet_sca_iterations``: a subproblem couples every UAV of a slot in each rate row, so its cost grows
@@ -94,6 +102,14 @@ ORACLE_BUDGETS: dict[str, OracleBudget] = {
                          safety_time_s=14400.0,
                          schedule=ScheduleOptions(dinkelbach_rounds=6, node_limit=2000, mip_rel_gap=1e-4)),
 }
+
+
+WARM_START = {"warm_start_init_point": "yes", "bound_push": 1e-6, "bound_frac": 1e-6,
+              "warm_start_bound_push": 1e-6, "warm_start_bound_frac": 1e-6,
+              "warm_start_slack_bound_push": 1e-6, "warm_start_slack_bound_frac": 1e-6}
+"""IPOPT's options that keep its first iterate at the SCA's answer: its default pushes the start 1e-2 into the
+bounds' interior, which on ``dense_gts`` 0 costs the first 30 iterations (relaxed 45.1 uJ/bit after them, from the
+SCA's 38.1; with these 38.05)."""
 
 
 @dataclass(frozen=True)
@@ -287,10 +303,11 @@ class OracleSolver:
         if self.polish_with_nlp:
             iterations = nlp_iteration_cap(scenario, limits)
             result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),
-                               min(limits.tolerance, 1e-6))
+                               limits.nlp_tolerance, limits.nlp_hessian, 100 * limits.nlp_tolerance,
+                               warm=WARM_START)
             candidates.append(dataclasses.replace(
                 self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score, result.status,
-                             result.iterations, limits, left_s(), None), elapsed_s=elapsed_s()))
+                             result.iterations, limits, left_s(), None, best_sca.played), elapsed_s=elapsed_s()))
         best = min(candidates, key=lambda c: c.played.rank())
         stopped_by_time = left_s() <= 0 or any("time" in c.status.lower() for c in candidates)
         relaxed = best.relaxed
@@ -306,8 +323,12 @@ class OracleSolver:
         notes = (f"{self.name}: best of {len(candidates)} candidates is {best.label} ({tried}); relaxed objective "
                  f"in solver_relaxed_* (a local optimum of a restricted model, neither a bound nor a score)")
         extra["anytime"] = anytime_trace(candidates, setup_s, elapsed_s())
+        wall_s = time.perf_counter() - began
+        # what this solve would have cost alone: a stage read from the cache counts the time it took to compute
+        extra["sca_stage_s"] = round(stage.seconds, 3)
+        extra["alone_s"] = round(wall_s + (stage.seconds if cached else 0.0), 3)
         status = best.status + ("; stopped by the wall-time safety net" if stopped_by_time else "")
-        return SolveResult(best.played.plan, SolveInfo(status=status, wall_time_s=time.perf_counter() - began,
+        return SolveResult(best.played.plan, SolveInfo(status=status, wall_time_s=wall_s,
                                                        iterations=sum(c.iterations for c in candidates),
                                                        notes=notes, extra=extra))
 
@@ -352,11 +373,17 @@ class OracleSolver:
 
     def _finish(self, scenario: Scenario, model: SystemModel, label: str, point: ContinuousPlan,
                 score: RelaxedScore, status: str, iterations: int, limits: OracleBudget, left_s: float,
-                links: LinkState | None) -> Candidate:
+                links: LinkState | None, incumbent: Played | None = None) -> Candidate:
         """Round ``point``'s moves (greedy schedule), then re-schedule them with the MILP (``links``: the
-        point's ``link_state`` if known)."""
+        point's ``link_state`` if known), unless the rounding's energy per bit is over
+        ``limits.schedule_skip_ratio`` times the ``incumbent``'s."""
         links = links if links is not None else link_state(model, point.positions_m[1:])
         greedy = round_plan(scenario, point, point.shares_s * links.rates_bps.T, self.name)
+        if incumbent is not None:
+            ratio = greedy.energy_per_bit_j / incumbent.energy_per_bit_j
+            if ratio > limits.schedule_skip_ratio:
+                return Candidate(label, greedy, score, point, f"{status}, schedule skipped (rounding {ratio:.3g} x "
+                                 f"the incumbent's energy per bit)", iterations)
         options = ScheduleOptions(**{**limits.schedule.__dict__,
                                      "time_limit_s": min(limits.schedule.time_limit_s, max(left_s, 1.0))})
         scheduled = schedule_milp(scenario, model, greedy, options, self.name)

@@ -60,6 +60,10 @@ class ScaOptions:
     """Clarabel's interior-point iterations per subproblem. A solve takes 30-40; on ``swarm`` the primal
     residual stalls near 1e-6 and Clarabel's default 200 ended in a failure after a minute, where 50 end
     ``optimal_inaccurate`` with the gap closed (a step is accepted only if the exact relaxed merit improves)."""
+    direct_solve_method: str = "qdldl"
+    """Clarabel's linear-system solver: ``qdldl`` (single-threaded) gives the same iterates as the default on
+    ``dense_gts`` and an SCA iteration 3.6x faster on the J = 16 scaling member and 4.4x on ``swarm``, where the
+    default chose the multithreaded ``faer`` that competes with the runner's other worker."""
     demand_margin: float = 0.03
     """The subproblems deliver the demands raised by this fraction: room for the frozen factors' error (a
     step is accepted only if the true demands still hold) and for the rounding's losses."""
@@ -353,7 +357,8 @@ class ScaSubproblem:
                 # the caller keeps a step only if the exact score improves, so the warning is noise on stderr
                 warnings.filterwarnings("ignore", message="Solution may be inaccurate", category=UserWarning)
                 problem.solve(solver=cp.CLARABEL, ignore_dpp=True, tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol,
-                              max_iter=self.options.solver_max_iterations)
+                              max_iter=self.options.solver_max_iterations,
+                              direct_solve_method=self.options.direct_solve_method)
         except cp.SolverError as exc:
             return f"solver_error: {exc}".splitlines()[0], math.nan
         return problem.status, float(problem.value) if problem.value is not None else math.nan

@@ -31,7 +31,9 @@ whose Dinkelbach value is near 0).
 
 Speed-ups, dropped whenever they lose C2: stage 2 first restricts x_k[n] to each slot's best-rate GTs, each
 GT's best-rate slots and the warm start's and the greedy schedule's pairs, and (``fix_integral_lp``) fixes the
-x the LP relaxation already makes 0/1 in the slots where it keeps the warm schedule's GT (so the warm schedule
+x the LP relaxation already makes 0/1. First in every slot, branching only where the LP is fractional; that
+schedule is kept if its objective is within the MIP gap of the LP's bound (``lp-completed``: no MILP could gain
+more than the gap). Else only in the slots where the LP keeps the warm schedule's GT (so the warm schedule
 stays feasible and HiGHS returns it or better); if that MILP finds no schedule, or its schedule misses a demand,
 the round is solved again over every pair without fixing. Each schedule is played through the environment
 (``ReplayPolicy``), which measures what the evaluator will score; the best played plan under the ranking's
@@ -175,6 +177,7 @@ class Scheduled:
     played: Played
     status: str
     """``greedy`` (no MILP schedule was better), ``share`` (stage 1's schedule), ``milp`` (a stage-2 schedule),
+    ``lp-completed`` (a stage-2 schedule certified within the MIP gap by the LP relaxation),
     each followed by `` (time_limit)`` when the safety net was hit."""
     milps: int
     """MILPs solved (LP relaxations not counted)."""
@@ -250,11 +253,11 @@ def schedule_milp(scenario: Scenario, model: SystemModel, greedy: Played, option
             milps += 1
             if choice is None:
                 continue                        # no schedule found: drop the speed-ups
-            gts, slot_s, hit = choice
+            gts, slot_s, hit, how = choice
             hit_time = hit_time or hit
             played = replay(gts, slot_s)
             if played.rank() < best.rank():
-                best, best_label = played, "milp"
+                best, best_label = played, how
             if played.c2_met or not hard:
                 break                           # else the speed-ups lost C2: the round again over every pair
         if played is None:
@@ -373,10 +376,12 @@ def raise_worst_share(gain: np.ndarray, gts: np.ndarray, target: float = np.inf,
 
 def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
            warm: tuple[np.ndarray, np.ndarray] | None, options: ScheduleOptions, fix_integral_lp: bool,
-           time_limit_s: float) -> tuple[np.ndarray, np.ndarray, bool] | None:
+           time_limit_s: float) -> tuple[np.ndarray, np.ndarray, bool, str] | None:
     """One stage-2 MILP at Dinkelbach price ``price`` (J/Mbit) over the ``pairs`` ``[K, N]`` (None: all): the
-    schedule ``[N]`` and durations ``[N]``, and whether HiGHS stopped on the safety net, or None when it found no
-    solution. ``hard``: every demand a constraint (sigma = 0); ``warm``: a schedule and durations to start from."""
+    schedule ``[N]`` and durations ``[N]``, whether HiGHS stopped on the safety net, and how the schedule was found
+    (``milp``, or ``lp-completed`` where the MILP over the LP relaxation's fractional slots alone is within
+    ``options.mip_rel_gap`` of the LP's bound, ``_certified_completion``), or None when no solution was found.
+    ``hard``: every demand a constraint (sigma = 0); ``warm``: a schedule and durations to start from."""
     rates, grid, energy = inst.rates, inst.grid, inst.energy
     k, n = rates.shape
     kk, nn = np.nonzero(pairs if pairs is not None else np.ones((k, n), dtype=bool))
@@ -430,6 +435,12 @@ def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
         # the LP relaxation couples the slots only through the K demand rows, so at a vertex most slots'
         # x are already 0/1: fix those, and branch on the others
         relaxed, _ = _highs(cost, matrix, row_lo, row_hi, lower, upper, None, options, time_limit_s, None)
+        if relaxed is not None:
+            certified = _certified_completion(cost, matrix, row_lo, row_hi, lower, upper, nn, relaxed[ix:ix + c],
+                                              float(cost @ relaxed), options, time_limit_s)
+            if certified is not None:
+                return (_largest_per_slot(kk, nn, certified[ix:ix + c], n),
+                        np.clip(certified[it:it + n], grid[:, 0], t_max), False, "lp-completed")
         if relaxed is not None and hard:
             # a warm start near the LP's vertex: its per-slot largest x, repaired by the worst-share search over
             # the candidate pairs until every demand is reached (every slot at t_max)
@@ -449,13 +460,43 @@ def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
     x_all, hit = _highs(cost, matrix, row_lo, row_hi, lower, upper, integrality, options, time_limit_s, initial)
     if x_all is None:
         return None
-    x = x_all[ix:ix + c]
-    order = np.lexsort((-x, nn))                # per slot, the candidate of largest x (x is 0/1 up to 1e-6)
-    first = order[np.r_[True, nn[order][1:] != nn[order][:-1]]]
-    gts_out = np.zeros(n, dtype=np.int64)
-    gts_out[nn[first]] = kk[first]
+    gts_out = _largest_per_slot(kk, nn, x_all[ix:ix + c], n)      # x is 0/1 up to 1e-6
     slot_s = np.clip(x_all[it:it + n], grid[:, 0], t_max)
-    return gts_out, slot_s, hit
+    return gts_out, slot_s, hit, "milp"
+
+
+def _largest_per_slot(kk: np.ndarray, nn: np.ndarray, x: np.ndarray, n: int) -> np.ndarray:
+    """``[N]`` per slot, the candidate pair's GT of largest ``x`` ``[C]`` (pairs ``kk``, ``nn``)."""
+    order = np.lexsort((-x, nn))
+    first = order[np.r_[True, nn[order][1:] != nn[order][:-1]]]
+    gts = np.zeros(n, dtype=np.int64)
+    gts[nn[first]] = kk[first]
+    return gts
+
+
+def _certified_completion(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.ndarray, row_hi: np.ndarray,
+                          lower: np.ndarray, upper: np.ndarray, nn: np.ndarray, x_lp: np.ndarray, lp_bound: float,
+                          options: ScheduleOptions, time_limit_s: float) -> np.ndarray | None:
+    """Stage 2's MILP with every slot whose LP x (``x_lp`` ``[C]``, the first C variables, pairs' slots ``nn``) is
+    already 0/1 fixed to it, branching only in the slots the LP leaves fractional: its solution if its objective is
+    within ``options.mip_rel_gap`` of ``lp_bound``, the LP relaxation's optimum over the same pairs (so within the
+    gap HiGHS is asked to close of the unrestricted MILP's optimum); else None.
+
+    The relaxation couples the slots only through the K demand rows, so its vertex leaves few slots fractional
+    (30 of 100 on ``dense_gts`` 0): this MILP is small, where the one that also frees every slot the warm
+    schedule differs in took seconds at its root."""
+    c = len(nn)
+    free = np.isin(nn, nn[np.abs(x_lp - np.round(x_lp)) > 1e-6])
+    fixed_lower, fixed_upper = lower.copy(), upper.copy()
+    fixed_lower[:c] = np.where(free, 0.0, np.round(x_lp))
+    fixed_upper[:c] = np.where(free, 1.0, np.round(x_lp))
+    integrality = np.zeros(len(cost))
+    integrality[:c] = 1
+    x, _ = _highs(cost, matrix, row_lo, row_hi, fixed_lower, fixed_upper, integrality, options, time_limit_s, None)
+    if x is None:
+        return None
+    value = float(cost @ x)
+    return x if value - lp_bound <= options.mip_rel_gap * max(abs(value), 1e-12) else None
 
 
 def _warm_point(inst: _Instance, kk: np.ndarray, nn: np.ndarray, intercept: np.ndarray, slope: np.ndarray,
@@ -486,11 +527,7 @@ def _repair_toward(inst: _Instance, kk: np.ndarray, nn: np.ndarray, x_lp: np.nda
     gain = np.full((k, n), -np.inf)
     gain[kk, nn] = inst.rates[kk, nn] * inst.t_max / np.where(demanding, inst.demand_mbit, 1.0)[kk]
     gain[~demanding] = np.where(np.isfinite(gain[~demanding]), 1e30, -np.inf)       # never the worst
-    order = np.lexsort((-x_lp, nn))
-    first = order[np.r_[True, nn[order][1:] != nn[order][:-1]]]
-    start = np.zeros(n, dtype=np.int64)
-    start[nn[first]] = kk[first]
-    gts, worst = raise_worst_share(gain, start, target=1.0)
+    gts, worst = raise_worst_share(gain, _largest_per_slot(kk, nn, x_lp, n), target=1.0)
     return gts if worst >= 1.0 else None
 
 

@@ -193,7 +193,7 @@ def test_the_schedule_milp_meets_demands_that_round_robin_misses() -> None:
     assert not greedy.c2_met, "round robin must miss a demand here"
     done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
     ev = evaluate(sc, done.played.plan)
-    assert done.status.split()[0] in ("milp", "share") and ev.feasible and ev.c2_satisfied_fraction == 1
+    assert done.status.split()[0] in ("milp", "lp-completed", "share") and ev.feasible and ev.c2_satisfied_fraction == 1
     np.testing.assert_array_equal(done.played.plan.cells, greedy.plan.cells)        # the trajectory is kept
     np.testing.assert_allclose(ev.bits_per_gt, done.played.bits_per_gt, rtol=1e-9)
 
@@ -350,3 +350,23 @@ def test_the_worst_share_search_swaps_where_no_single_move_helps_and_never_lower
         assert worst == pytest.approx(np.bincount(gts, gain[gts, np.arange(15)], minlength=4).min(), rel=1e-12)
     _, capped = raise_worst_share(np.array([[3.0, 1.0], [1.0, 3.0]]), np.array([1, 0]), target=1.0)
     assert capped == 1.0                                 # already at the target: nothing changes
+
+
+def test_the_lp_completed_schedule_matches_the_exact_milp_within_its_gap() -> None:
+    """Stage 2's fast path (branching only in the slots the LP leaves fractional, certified against the LP's bound)
+    plays within the MIP gap of the exact MILP over every pair (no restriction, no fixing, gap 0): the speed-up
+    costs no more than the gap HiGHS is asked to close."""
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    hover = play(sc, HoverSolver(), "hover")
+    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps
+    t = sc.uavs.slot_max_s
+    demands = [4 * t * float(rates[:, 0].min()), 3.5 * t * float(rates[:, 1].min())]
+    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
+    greedy = play(sc, HoverSolver(), "hover")
+    fast = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
+    exact = schedule_milp(sc, model, greedy, ScheduleOptions(fix_integral_lp=False, gts_per_slot=None,
+                                                              slots_per_gt=None, mip_rel_gap=0.0, node_limit=10**6),
+                          "hover")
+    assert fast.played.c2_met and exact.played.c2_met
+    assert fast.played.energy_per_bit_j <= exact.played.energy_per_bit_j * (1 + ScheduleOptions().mip_rel_gap)
