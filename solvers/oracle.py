@@ -72,8 +72,10 @@ class OracleBudget:
     instances get proportionally fewer iterations (``nlp_iteration_cap``)."""
     nlp_tolerance: float = 1e-6
     """IPOPT's ``tol``; it also stops after 5 iterations in a row within 100 times this (``acceptable_tol``)."""
-    nlp_hessian: str = "limited-memory"
-    """IPOPT's Hessian: ``limited-memory`` (L-BFGS) or ``exact`` (docs/performance.md has both measured)."""
+    nlp_hessian: str = "auto"
+    """IPOPT's Hessian: ``exact``, ``limited-memory`` (L-BFGS, from ``WARM_START``), or ``auto``: exact where
+    ``nlp_work`` does not cap the iterations (small instances: there it beat the SCA's plan on ``paper`` 19 of 20
+    times), else limited-memory (an iteration a third of an exact one on ``dense_gts``, where exact never won)."""
     schedule_skip_ratio: float = 1.10
     """The schedule MILP is skipped for IPOPT's answer when its greedy rounding's energy per bit is over this
     multiple of the SCA plan's: no schedule step gained more than 7.2 % over its greedy rounding on the eight
@@ -235,6 +237,15 @@ def nlp_iteration_cap(scenario: Scenario, limits: OracleBudget) -> int:
     size = scenario.slots * scenario.num_uavs * scenario.num_gts
     return int(max(1, min(limits.nlp_iterations, limits.nlp_work // size)))
 
+
+def nlp_hessian(scenario: Scenario, limits: OracleBudget) -> str:
+    """IPOPT's Hessian on ``scenario``: ``limits.nlp_hessian``, with ``auto`` resolved (``exact`` where
+    ``nlp_iteration_cap`` is the full ``limits.nlp_iterations``, else ``limited-memory``)."""
+    if limits.nlp_hessian != "auto":
+        return limits.nlp_hessian
+    return "exact" if nlp_iteration_cap(scenario, limits) >= limits.nlp_iterations else "limited-memory"
+
+
 ANYTIME_FORMAT = "sagin-anytime/1"
 
 
@@ -302,9 +313,10 @@ class OracleSolver:
         candidates, best_sca = list(stage.candidates), stage.best
         if self.polish_with_nlp:
             iterations = nlp_iteration_cap(scenario, limits)
+            hessian = nlp_hessian(scenario, limits)
             result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),
-                               limits.nlp_tolerance, limits.nlp_hessian, 100 * limits.nlp_tolerance,
-                               warm=WARM_START)
+                               limits.nlp_tolerance, hessian, 100 * limits.nlp_tolerance,
+                               warm=WARM_START if hessian == "limited-memory" else None)
             candidates.append(dataclasses.replace(
                 self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score, result.status,
                              result.iterations, limits, left_s(), None, best_sca.played), elapsed_s=elapsed_s()))

@@ -15,7 +15,7 @@ from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.solver import WORK_DIR_ENV, load_solver
 from sagin_bench.system import SystemModel
 from solvers.heuristics import HoverSolver, PatrolSolver
-from solvers.oracle import ORACLE_BUDGETS, nlp_iteration_cap, sca_stage_cache
+from solvers.oracle import ORACLE_BUDGETS, nlp_hessian, nlp_iteration_cap, sca_stage_cache
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
 from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
 from solvers.schedule import ScheduleOptions, play, raise_worst_share, schedule_milp
@@ -295,6 +295,14 @@ def test_ipopt_gets_fewer_iterations_on_larger_instances() -> None:
     big = paper.model_copy(update=sizes)                                 # N J K = 100 * 10 * 2 = 2000
     assert big.slots * big.num_uavs * big.num_gts == 2000
     assert nlp_iteration_cap(big, dataclasses.replace(quick, nlp_work=2000 * 42.0)) == 42
+
+
+def test_ipopt_uses_the_exact_hessian_only_where_its_iterations_are_not_capped() -> None:
+    quick = ORACLE_BUDGETS["quick"]
+    small = oracle_scenario().model_copy(update={"slots": 60})
+    assert nlp_hessian(small, quick) == "exact"
+    assert nlp_hessian(small, dataclasses.replace(quick, nlp_work=240 * 42.0)) == "limited-memory"
+    assert nlp_hessian(small, dataclasses.replace(quick, nlp_hessian="limited-memory")) == "limited-memory"
 
 
 def test_nlp_oracle_reuses_the_sca_stage_of_sca_oracle_in_memory_and_on_disk(tmp_path, monkeypatch) -> None:
