@@ -7,6 +7,7 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+DEV    := $(VENV)/.installed-dev
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
 VALIDATION_DIR := results/validation
@@ -14,12 +15,18 @@ REVERSAL_DIR := out/reversal
 
 .PHONY: demo test bench results validation reversal-check retrain mappo-policies marl-experiments clean
 
+# what the main job needs (make demo); the dev extras (BenchMARL, Ray, the test tools) only for make test and the
+# sweeps. pip's own output goes to .venv/pip.log, shown only if an install fails.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet --upgrade pip > $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
+	$(PY) -m pip install --quiet torch==2.13.0 >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
+	$(PY) -m pip install --quiet -e '.[torchrl]' >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
 	touch $(STAMP)
+
+$(DEV): $(STAMP)
+	$(PY) -m pip install --quiet -e '.[dev]' >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
+	touch $(DEV)
 
 # resumable: records of another commit (or none) are dropped first, those of this commit kept, the rest run
 demo: $(STAMP)
@@ -35,7 +42,7 @@ demo: $(STAMP)
 # comes from this one; an interrupted run at the same commit resumes. The best learned solver and heuristic per family
 # are chosen on the validation records (make validation, results/validation), which run first. Measured 114 minutes
 # on 2 cores at 8de0076 (validation 23 of them; docs/performance.md), estimated 110 (python benchmarks/results_time.py).
-results: $(STAMP) validation
+results: $(DEV) validation
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split test --seeds 0-2 --jobs 2 --out results || exit 1; done
@@ -44,7 +51,7 @@ results: $(STAMP) validation
 # the validation records in results/validation (committed like results/): the learned solvers and the heuristics on
 # validation instances 100-119 x seeds 0-2 (no oracle: they are not chosen between), from which the report chooses
 # each family's best learned solver and best heuristic, so the tables never choose on the instances they score.
-validation: $(STAMP)
+validation: $(DEV)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("$(VALIDATION_DIR)", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split validation --solver-families marl,heuristic --seeds 0-2 --jobs 2 --traces none --out $(VALIDATION_DIR) || exit 1; done
@@ -52,23 +59,23 @@ validation: $(STAMP)
 # do the verdicts of the tables hold on fresh instances? paper and dense_gts on instances 20-39 (of no set; each
 # family's representatives, seeds 0-2) into out/reversal (not committed), then how many of the committed records'
 # paired verdicts change there (sagin_bench/reversal.py). About 17 minutes on 2 cores, nearly all nlp_oracle.
-reversal-check: $(STAMP)
+reversal-check: $(DEV)
 	$(PY) -m sagin_bench.reversal --run --jobs 2 --results results --validation $(VALIDATION_DIR) --check $(REVERSAL_DIR) --json $(REVERSAL_DIR)/reversal.json
 
 # the committed MARL family policies in agents/checkpoints (six methods x seven families, fresh training instances >= 1000),
 # two trainings at a time
-retrain: $(STAMP)
+retrain: $(DEV)
 	$(PY) -m agents.retrain --jobs 2 --write-committed
 
 # the committed TorchRL MAPPO policies in agents/checkpoints/mappo (python -m agents.mappo_train, one family at a
 # time, its default recipe; MAPPO_STEPS env-steps each on the training instances 1000, 1001, ...: about 51 min for
 # all seven on one loaded core, docs/marl.md)
 MAPPO_STEPS ?= 300000
-mappo-policies: $(STAMP)
+mappo-policies: $(DEV)
 	for f in $(FAMILIES); do OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet --write-committed || exit 1; done
 
 # issue 5's experiments (agents/experiment.py, docs/marl.md): 72 training jobs, 2 at a time; rerun to resume
-marl-experiments: $(STAMP)
+marl-experiments: $(DEV)
 	$(PY) -m agents.experiment run --out results/marl --jobs 2
 	$(PY) -m agents.experiment report --out results/marl --docs docs/results
 
@@ -78,16 +85,17 @@ marl-experiments: $(STAMP)
 # of the same configuration kept). SCALING_FLAGS adds flags of python -m agents.scaling, e.g.
 # SCALING_FLAGS='--executor ray' with RAY_ADDRESS naming a cluster (ray start --head; ray start --address on the rest).
 .PHONY: scaling
-scaling: $(STAMP)
+scaling: $(DEV)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results/scaling", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	$(PY) -m agents.scaling --out results/scaling --write-committed $(SCALING_FLAGS)
 	$(PY) -m sagin_bench.scaling_report --results results/scaling --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
 
-test: $(STAMP)
-	$(PY) -m pytest
+# the suite in parallel on the usable cores (pytest-xdist), the 20 slowest tests listed at the end
+test: $(DEV)
+	$(PY) -m pytest -n auto --durations=20
 
-bench: $(STAMP)
+bench: $(DEV)
 	$(PY) benchmarks/evaluate_speed.py --json
 	$(PY) benchmarks/env_throughput.py --json
 	$(PY) benchmarks/train_throughput.py --json
