@@ -40,15 +40,13 @@ class NlpResult:
 
 
 def solve_nlp(model: SystemModel, start: ContinuousPlan, target_bits: np.ndarray, max_iterations: int = 300,
-              time_limit_s: float = 120.0, tolerance: float = 1e-6, hessian: str = "limited-memory",
-              acceptable_tolerance: float = 1e-4, acceptable_iterations: int = 5,
-              warm: dict | None = None) -> NlpResult:
+              time_limit_s: float = 120.0, tolerance: float = 1e-6, hessian: str = "exact",
+              options: dict[str, str | float] | None = None) -> NlpResult:
     """Solve the relaxation's NLP from ``start`` so that GT k receives ``target_bits[k]`` where possible.
 
-    IPOPT stops at ``tolerance`` (its ``tol``), or once ``acceptable_iterations`` iterations in a row are within
-    ``acceptable_tolerance`` (its ``acceptable_tol``: the budget's "stops when it stops improving"), or at
-    ``max_iterations``. ``hessian``: ``limited-memory`` (L-BFGS; an iteration costs about a third of an exact one
-    on ``dense_gts``) or ``exact``."""
+    ``hessian``: IPOPT's ``exact`` Hessian or ``limited-memory`` (L-BFGS: an iteration about a third of an exact
+    one's on ``dense_gts``); ``options``: more IPOPT options (e.g. ``solvers.oracle.WARM_START``).
+    """
     sc = model.scenario
     g, fleet, rotor = sc.grid, sc.uavs, model.rotor
     n, j, k = start.slot_s.shape[0], sc.num_uavs, sc.num_gts
@@ -115,11 +113,9 @@ def solve_nlp(model: SystemModel, start: ContinuousPlan, target_bits: np.ndarray
     opti.set_initial(energy_var, score0.energy_j / 1e3)
     opti.set_initial(bits_var, float(score0.bits.sum()) / 1e6)
     opti.solver("ipopt", {"print_time": False}, {"max_iter": max_iterations, "tol": tolerance,
-                                                  "acceptable_tol": acceptable_tolerance,
-                                                  "acceptable_iter": acceptable_iterations,
                                                   "hessian_approximation": hessian,
                                                   "max_wall_time": max(time_limit_s, 1.0), "print_level": 0,
-                                                  "sb": "yes", **(warm or {})})
+                                                  "sb": "yes", **(options or {})})
     try:
         solution = opti.solve()
         value, stats = solution.value, solution.stats()

@@ -71,15 +71,13 @@ class OracleBudget:
     """IPOPT iterations times N J K at most: an IPOPT iteration's cost grows with the instance, so large
     instances get proportionally fewer iterations (``nlp_iteration_cap``)."""
     nlp_tolerance: float = 1e-6
-    """IPOPT's ``tol``; it also stops after 5 iterations in a row within 100 times this (``acceptable_tol``)."""
+    """IPOPT's ``tol`` (it stops there, or at its ``acceptable_tol`` default, or at the iteration cap). A looser
+    stop (``acceptable_tol`` 1e-4 after 5 iterations) lost the best plan on ``paper`` 100: 20.60 against 20.50
+    uJ/bit after the full 300 iterations."""
     nlp_hessian: str = "auto"
     """IPOPT's Hessian: ``exact``, ``limited-memory`` (L-BFGS, from ``WARM_START``), or ``auto``: exact where
     ``nlp_work`` does not cap the iterations (small instances: there it beat the SCA's plan on ``paper`` 19 of 20
     times), else limited-memory (an iteration a third of an exact one on ``dense_gts``, where exact never won)."""
-    schedule_skip_ratio: float = 1.10
-    """The schedule MILP is skipped for IPOPT's answer when its greedy rounding's energy per bit is over this
-    multiple of the SCA plan's: no schedule step gained more than 7.2 % over its greedy rounding on the eight
-    trajectories measured, so such a plan cannot win."""
     large_fleet_uavs: int | None = None
     """Fleets of more UAVs than this screen each start for ``large_fleet_screen_iterations`` and go on to
     ``large_fleet_sca_iterations``: a subproblem couples every UAV of a slot in each rate row, so its cost grows
@@ -315,11 +313,10 @@ class OracleSolver:
             iterations = nlp_iteration_cap(scenario, limits)
             hessian = nlp_hessian(scenario, limits)
             result = solve_nlp(model, best_sca.point, target, iterations, max(left_s(), 1.0),
-                               limits.nlp_tolerance, hessian, 100 * limits.nlp_tolerance,
-                               warm=WARM_START if hessian == "limited-memory" else None)
+                               limits.nlp_tolerance, hessian, WARM_START if hessian == "limited-memory" else None)
             candidates.append(dataclasses.replace(
                 self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score, result.status,
-                             result.iterations, limits, left_s(), None, best_sca.played), elapsed_s=elapsed_s()))
+                             result.iterations, limits, left_s(), None), elapsed_s=elapsed_s()))
         best = min(candidates, key=lambda c: c.played.rank())
         stopped_by_time = left_s() <= 0 or any("time" in c.status.lower() for c in candidates)
         relaxed = best.relaxed
@@ -385,17 +382,12 @@ class OracleSolver:
 
     def _finish(self, scenario: Scenario, model: SystemModel, label: str, point: ContinuousPlan,
                 score: RelaxedScore, status: str, iterations: int, limits: OracleBudget, left_s: float,
-                links: LinkState | None, incumbent: Played | None = None) -> Candidate:
+                links: LinkState | None) -> Candidate:
         """Round ``point``'s moves (greedy schedule), then re-schedule them with the MILP (``links``: the
-        point's ``link_state`` if known), unless the rounding's energy per bit is over
-        ``limits.schedule_skip_ratio`` times the ``incumbent``'s."""
+        point's ``link_state`` if known). Always both: on ``paper`` 100 the schedule step took IPOPT's rounding
+        from 24.88 to 20.50 uJ/bit (the best plan), where the rounding alone was 1.21 x the SCA plan's."""
         links = links if links is not None else link_state(model, point.positions_m[1:])
         greedy = round_plan(scenario, point, point.shares_s * links.rates_bps.T, self.name)
-        if incumbent is not None:
-            ratio = greedy.energy_per_bit_j / incumbent.energy_per_bit_j
-            if ratio > limits.schedule_skip_ratio:
-                return Candidate(label, greedy, score, point, f"{status}, schedule skipped (rounding {ratio:.3g} x "
-                                 f"the incumbent's energy per bit)", iterations)
         options = ScheduleOptions(**{**limits.schedule.__dict__,
                                      "time_limit_s": min(limits.schedule.time_limit_s, max(left_s, 1.0))})
         scheduled = schedule_milp(scenario, model, greedy, options, self.name)
