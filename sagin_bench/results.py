@@ -1,16 +1,18 @@
 """Result records: one row per (family, instance, solver, seed, budget), stored atomically, resumable, aggregated.
 
-The table lives in ``DIR/records.parquet`` (the source of truth) with a CSV twin ``DIR/records.csv``;
+The table lives in ``DIR/records.parquet`` (a CSV copy on demand: ``python -m sagin_bench.results export-csv DIR``);
 ``DIR/traces/`` holds the small per-job series the report plots (votes, rates, energy, trajectory of
 UAV 0, MA choices, one slot's phases), and ``DIR/plans/`` the full plans when ``--save-plans`` is given.
 Every write goes to a temporary file first and is renamed into place, so a crash or Ctrl-C leaves
-either the old table or the new one, never half of one. A folder whose table or traces this module did not
-write (random bytes, another program's CSV, a table without the key columns) is a ``RecordsError`` naming the
-file, never a traceback and never overwritten.
+either the old table or the new one, never half of one; records are appended through a write-ahead copy under a
+lock, so two writers of one folder, or one killed, lose no row (``ResultStore``). A folder whose table or traces
+this module did not write (random bytes, another program's file, a table without the key columns) is a
+``RecordsError`` naming the file, never a traceback and never overwritten.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import hashlib
 import json
@@ -18,6 +20,9 @@ import math
 import os
 import re
 import shutil
+import sys
+import time
+import uuid
 import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -29,8 +34,9 @@ import pandas as pd
 import pyarrow as pa
 from scipy import stats
 
-from .errors import InputError
+from .errors import ArgumentParser, InputError, cli_entry
 from .evaluate import Evaluation, relative_shortfall
+from .locks import held
 from .plan import Plan
 from .scenario import Scenario, family_names, load_scenario
 from .scenario.model import NAME_PATTERN
@@ -130,18 +136,26 @@ def _reason(err: BaseException) -> str:
 
 
 class ResultStore:
-    """The records of one results directory: load, append atomically, know what is done."""
+    """The records of one results directory: load, append atomically under a lock, know what is done.
+
+    ``append`` first writes the new records to a file of their own under ``DIR/.records.pending/`` (the
+    write-ahead copy), then, holding ``DIR/.records.lock``, merges every pending file into ``records.parquet``
+    (written to a temporary name of its own and renamed) and deletes the files it merged. A writer killed at any
+    point leaves its rows in the table or in a pending file, which ``load`` reads and the next ``append`` merges;
+    two writers wait for each other instead of overwriting each other's rows. Before each rename the old table is
+    kept as ``DIR/.records.previous.parquet`` (a hard link: no copy), named when ``records.parquet`` is damaged."""
 
     def __init__(self, directory: str | Path) -> None:
         self.directory = Path(directory)
         self.parquet = self.directory / "records.parquet"
-        self.csv = self.directory / "records.csv"
+        self.previous = self.directory / ".records.previous.parquet"
+        self.pending = self.directory / ".records.pending"
+        self.lock = self.directory / ".records.lock"
         self.traces = self.directory / "traces"
         self.plans = self.directory / "plans"
 
-    def load(self) -> pd.DataFrame:
-        """All records (an empty frame if there are none yet); a table the runner did not write is a
-        ``RecordsError`` naming ``records.parquet``."""
+    def _load_table(self) -> pd.DataFrame:
+        """``records.parquet`` alone, checked (an empty frame if there is none)."""
         if not os.path.lexists(self.parquet):
             return pd.DataFrame()
         if not self.parquet.is_file():
@@ -150,10 +164,49 @@ class ResultStore:
         try:
             df = pd.read_parquet(self.parquet)
         except (OSError, ValueError, pa.ArrowException) as err:
-            raise RecordsError(str(self.parquet), "<file>", f"not a records table ({_reason(err)})") from None
+            where = (f"; the table before its last write is {self.previous}: copy it over records.parquet and "
+                     "rerun to redo the jobs after it" if self.previous.is_file() else "")
+            raise RecordsError(str(self.parquet), "<file>", f"not a records table ({_reason(err)}){where}") from None
         _check_columns(df, str(self.parquet))
         check_record_values(df, str(self.parquet))     # before the upgrade, which relies on booleans
-        return upgrade_columns(df)
+        return df
+
+    def _pending_files(self) -> list[Path]:
+        """The write-ahead files not yet merged, oldest first (their names start with the time they were written)."""
+        if not self.pending.is_dir():
+            return []
+        return sorted(p for p in self.pending.iterdir() if p.suffix == ".parquet" and not p.name.startswith("."))
+
+    def _merged(self, table: pd.DataFrame, files: Sequence[Path]) -> pd.DataFrame:
+        """``table`` with the records of the pending ``files`` (read in order, a later record of a job replacing an
+        earlier one), sorted by job; a pending file that vanished meanwhile was merged by another writer."""
+        frames = [table] if not table.empty else []
+        for path in files:
+            try:
+                frame = pd.read_parquet(path)
+            except FileNotFoundError:
+                continue
+            except (OSError, ValueError, pa.ArrowException) as err:
+                raise RecordsError(str(path), "<file>", f"not a pending record of sagin_bench.run ({_reason(err)}); "
+                                   "move it away to go on without it") from None
+            _check_columns(frame, str(path))
+            check_record_values(frame, str(path))
+            frames.append(frame)
+        if not frames:
+            return pd.DataFrame()
+        df = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+        df = df.drop_duplicates(list(JOB_COLUMNS), keep="last")
+        return df.sort_values(list(JOB_COLUMNS[:4]), kind="stable").reset_index(drop=True)
+
+    def load(self) -> pd.DataFrame:
+        """All records, the pending ones included (an empty frame if there are none yet); a table the runner did
+        not write is a ``RecordsError`` naming ``records.parquet`` (or the pending file)."""
+        if not self._pending_files():
+            return upgrade_columns(self._load_table())
+        with contextlib.ExitStack() as stack:
+            with contextlib.suppress(OSError):     # a folder this user cannot write has no writer either
+                stack.enter_context(held(self.lock, shared=True))   # no writer deleting merged files meanwhile
+            return upgrade_columns(self._merged(self._load_table(), self._pending_files()))
 
     def load_some(self, what: str, command: str) -> pd.DataFrame:
         """``load``, but no records is an ``InputError`` naming ``records.parquet``: "no WHAT: run `COMMAND`
@@ -171,55 +224,47 @@ class ResultStore:
         ok = df[df["status"] == "ok"]
         return {tuple(row) for row in ok[list(KEY_COLUMNS)].itertuples(index=False, name=None)}
 
-    def _csv_rows(self) -> int:
-        """Rows of the CSV twin; a CSV the runner did not write is a ``RecordsError`` (it is never overwritten)."""
-        try:
-            twin = pd.read_csv(self.csv)
-        except (OSError, ValueError, UnicodeDecodeError, pd.errors.EmptyDataError, pd.errors.ParserError) as err:
-            raise RecordsError(str(self.csv), "<file>", f"not the CSV twin of records.parquet ({_reason(err)}); "
-                               "move it away and the runner rewrites it") from None
-        _check_columns(twin, str(self.csv))
-        return len(twin)
-
-    def repair(self) -> None:
-        """Rewrite the CSV twin from the parquet table if a crash left it behind (missing or short)."""
-        df = self.load()
-        if self.csv.exists() and self._csv_rows() == len(df):
-            return
-        if not df.empty:
-            _atomic(self.csv, lambda p: df.to_csv(p, index=False))
-
-    def append(self, records: Iterable[dict[str, Any]], csv: bool = True) -> None:
-        """Add records, replacing any earlier record of the same job, and rewrite both files atomically.
-
-        Both files are written in full to temporary names before either is renamed, the parquet table last (its
-        rename is the commit): a table that cannot be written (say, a number parquet cannot hold) leaves both
-        files as they were. ``csv=False`` writes the parquet table only and removes the CSV twin until ``repair``
-        rewrites it: a sweep appends each job's record so and repairs when it ends, since rewriting a CSV of
-        thousands of records for every job (0.3 s at 6,000 records, measured on the loaded 2-core machine) costs a
-        5,000-job sweep many minutes.
-        """
+    def append(self, records: Iterable[dict[str, Any]]) -> None:
+        """Add records, replacing any earlier record of the same job: the write-ahead copy first, then the merge
+        into ``records.parquet`` under the folder's lock (the class's docstring). A table that cannot be written
+        (say, a number parquet cannot hold) raises before anything is renamed: every file stays as it was."""
         new = pd.DataFrame(list(records))
         if new.empty:
             return
-        self.directory.mkdir(parents=True, exist_ok=True)
-        old = self.load()
-        df = pd.concat([old, new], ignore_index=True) if not old.empty else new
-        df = df.drop_duplicates(list(JOB_COLUMNS), keep="last")
-        df = df.sort_values(list(JOB_COLUMNS[:4]), kind="stable").reset_index(drop=True)
-        csv_tmp, parquet_tmp = _tmp(self.csv), _tmp(self.parquet)
+        self.pending.mkdir(parents=True, exist_ok=True)
+        entry = self.pending / f"{time.time_ns():020d}-{os.getpid()}-{uuid.uuid4().hex[:8]}.parquet"
+        _atomic(entry, lambda p: new.to_parquet(p, index=False))
+        with held(self.lock):
+            self._merge_pending()
+
+    def _merge_pending(self) -> None:
+        """Merge the pending write-ahead files into ``records.parquet`` and delete them; the caller holds
+        ``self.lock``."""
+        files = self._pending_files()
+        if not files:
+            return
+        df = self._merged(self._load_table(), files)
+        tmp = _tmp(self.parquet)
         try:
-            if csv:
-                df.to_csv(csv_tmp, index=False)
-            df.to_parquet(parquet_tmp, index=False)
-            if csv:
-                os.replace(csv_tmp, self.csv)
-            else:
-                self.csv.unlink(missing_ok=True)        # missing, not stale: repair() rewrites it
-            os.replace(parquet_tmp, self.parquet)
+            df.to_parquet(tmp, index=False)
+            if self.parquet.is_file():
+                self.previous.unlink(missing_ok=True)
+                with contextlib.suppress(OSError):      # a file system without hard links keeps no previous table
+                    os.link(self.parquet, self.previous)
+            os.replace(tmp, self.parquet)
         finally:
-            csv_tmp.unlink(missing_ok=True)
-            parquet_tmp.unlink(missing_ok=True)
+            tmp.unlink(missing_ok=True)
+        for path in files:
+            path.unlink(missing_ok=True)
+
+    def export_csv(self, target: Path, overwrite: bool = False) -> int:
+        """Write every record as CSV to ``target`` (atomically; an existing file only with ``overwrite``); returns
+        the number of rows."""
+        df = self.load_some("records", "python -m sagin_bench.run")
+        if target.exists() and not overwrite:
+            raise InputError(str(target), "<file>", "exists: pass --overwrite to replace it")
+        _atomic(target, lambda p: df.to_csv(p, index=False))
+        return len(df)
 
     def write_trace(self, job: Job, trace: dict[str, Any]) -> Path:
         """Store a job's trace (gzip JSON), atomically."""
@@ -387,13 +432,18 @@ def check_record_values(df: pd.DataFrame, source: str) -> None:
 
 
 def _tmp(path: Path) -> Path:
-    return path.with_name(f".{path.name}.tmp")
+    """A temporary name beside ``path``, unique to this process and call (two writers never share one)."""
+    return path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp")
 
 
 def _atomic(path: Path, write: Any) -> None:
+    """``write(tmp)`` to a temporary name, then rename it to ``path`` (removed if the write fails)."""
     tmp = _tmp(path)
-    write(tmp)
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 # ---- statistics -------------------------------------------------------------------------------------
@@ -486,8 +536,9 @@ def prepare_regeneration(directory: str | Path, commit: str, allow_dirty: bool =
     store = ResultStore(directory)
     if record_commits(store.load()) in ([], [commit]):
         return
-    for path in (store.parquet, store.csv):
+    for path in (store.parquet, store.previous):
         path.unlink(missing_ok=True)
+    shutil.rmtree(store.pending, ignore_errors=True)
     shutil.rmtree(store.traces, ignore_errors=True)
 
 
@@ -663,3 +714,26 @@ def rank(agg: pd.DataFrame) -> pd.DataFrame:
     ranks = out[out["failed"] < out["runs"]].groupby("family").cumcount() + 1
     out.insert(1, "rank", ranks.reindex(out.index).astype(float))
     return out
+
+
+# ---- command line -------------------------------------------------------------------------------------
+
+@cli_entry
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m sagin_bench.results export-csv DIR [--to FILE] [--overwrite]``: the records as CSV (default
+    ``DIR/records.csv``), made on demand; ``records.parquet`` stays the source of truth."""
+    p = ArgumentParser(prog="python -m sagin_bench.results", description="Export a records folder's table as CSV.")
+    commands = p.add_subparsers(dest="command", required=True)
+    export = commands.add_parser("export-csv", help="write DIR/records.parquet (and pending records) as CSV")
+    export.add_argument("directory", type=Path, help="a records folder (sagin_bench.run --out)")
+    export.add_argument("--to", type=Path, default=None, help="the CSV file (default DIR/records.csv)")
+    export.add_argument("--overwrite", action="store_true", help="replace the CSV file if it exists")
+    args = p.parse_args(argv)
+    target = args.to if args.to is not None else args.directory / "records.csv"
+    rows = ResultStore(args.directory).export_csv(target, args.overwrite)
+    print(f"{rows} records written to {target}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

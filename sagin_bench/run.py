@@ -7,8 +7,9 @@
     python -m sagin_bench.run --list-solvers
 
 Solvers come from the entry-point group ``sagin_bench.solvers``; each plan is scored by
-``sagin_bench.evaluate`` alone. Records are appended to ``DIR/records.parquet`` (and ``records.csv``)
-as each job finishes, atomically; a rerun skips recorded jobs; a failing solver becomes a failed record.
+``sagin_bench.evaluate`` alone. Records are appended to ``DIR/records.parquet`` as each job finishes, atomically
+and through a write-ahead copy; a rerun skips recorded jobs; a failing solver becomes a failed record. One runner
+at a time records into a folder: a second is refused in one line before it starts.
 The local executor runs the jobs on worker processes: a job that runs past ``--job-timeout`` (default
 per budget, ``DEFAULT_JOB_TIMEOUT_S``) is killed with its worker and becomes a failed record while the
 sweep goes on, and the workers die with the runner (kill -9 or SIGTERM included).
@@ -19,8 +20,6 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
-import ctypes
-import dataclasses
 import math
 import multiprocessing
 import os
@@ -28,11 +27,10 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
+import types
 from collections.abc import Iterator, Sequence
 from importlib.metadata import entry_points
-from multiprocessing.connection import Connection
 from multiprocessing.connection import wait as wait_ready
 from pathlib import Path
 from typing import Any
@@ -40,21 +38,12 @@ from typing import Any
 import pandas as pd
 from tqdm import tqdm
 
-from . import __version__
-from .bound import EnergyPerBitBound, energy_per_bit_bound
 from .errors import MAX_CLI_INT, ArgumentParser, InputError, cli_entry, cli_int, parse_cli_int
-from .evaluate import evaluate
+from .job import failed_outcome, run_job
+from .locks import LockHeld, exclusive_or_refuse
 from .plan import save_plan
-from .results import (
-    Job,
-    ResultStore,
-    aggregate,
-    config_hash,
-    evaluation_columns,
-    record_commits,
-    short_commit,
-    trace_of,
-)
+from .pool_worker import READY, worker_main
+from .results import Job, ResultStore, aggregate, config_hash, record_commits, short_commit
 from .scenario import Scenario, family_names, load_family, load_scenario
 from .scenario.splits import SPLITS, sweep_instances
 from .solver import (
@@ -115,112 +104,22 @@ def git_commit() -> str:
         return "unknown"
 
 
-def _job_columns(job: Job) -> dict[str, Any]:
-    return {"family": job.family, "instance": job.instance, "solver": job.solver, "seed": job.seed,
-            "budget": job.budget}
-
-
-def failed_outcome(job: Job, config: str, commit: str, error: str, wall_time_s: float = math.nan) -> dict[str, Any]:
-    """The outcome of a job whose solver (or worker process) failed."""
-    record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
-              "information": "", "status": "failed", "error": error, "wall_time_s": wall_time_s}
-    return {"record": record, "trace": None, "plan": None}
-
-
-_BOUNDS: dict[str, EnergyPerBitBound] = {}
-"""This process's certified bounds by instance (its scenario's JSON): one LP per instance, not per job."""
-
-
-def instance_bound(scenario: Scenario) -> EnergyPerBitBound:
-    """``energy_per_bit_bound(scenario)``, computed once per instance in this process."""
-    key = scenario.model_dump_json()
-    if key not in _BOUNDS:
-        _BOUNDS[key] = energy_per_bit_bound(scenario)
-    return _BOUNDS[key]
-
-
-def run_job(job: Job, keep_plan: bool, commit: str) -> dict[str, Any]:
-    """Solve, score and describe one job. Never raises for a solver's failure: anything the solver or the
-    scoring throws (even ``SystemExit``) becomes a failed record; only ``KeyboardInterrupt`` propagates."""
-    import torch
-
-    torch.set_num_threads(1)    # one torch thread per job in every executor (the Ray and local workers alike)
-    scenario = load_scenario(job.source or job.family, job.instance)
-    config = config_hash(scenario, job.solver, job.budget)
-    start = time.perf_counter()
-    try:
-        solver = load_solver(job.solver)
-        result = solver.solve(scenario, job.seed, job.budget)  # type: ignore[arg-type]
-        plan = dataclasses.replace(result.plan, solver=job.solver,
-                                   meta={**_job_columns(job), "commit": commit, "version": __version__})
-        ev = evaluate(scenario, plan, source=f"{job.solver}'s plan")
-        trace = trace_of(plan, ev)
-    except KeyboardInterrupt:
-        raise
-    except BaseException as err:  # noqa: BLE001 - a solver's failure is the record, not the sweep's end
-        return failed_outcome(job, config, commit, f"{type(err).__name__}: {err}", time.perf_counter() - start)
-    bounds = instance_bound(scenario)
-    bound = bounds.energy_per_bit_j
-    epb = ev.energy_per_bit_j
-    record = {**_job_columns(job), "config_hash": config, "package_version": __version__, "git_commit": commit,
-              "information": solver.information, "solver_family": solver_family(solver), "status": "ok", "error": "",
-              "epb_lower_bound_j": bound, "optimality_gap": math.nan if epb is None else epb / bound,
-              "bound_demands_meetable": bounds.demands_meetable,
-              "wall_time_s": time.perf_counter() - start, "solver_wall_time_s": result.info.wall_time_s,
-              "solver_status": result.info.status,
-              "iterations": result.info.iterations, "notes": result.info.notes,
-              **{f"solver_{k}": v for k, v in result.info.extra.items()},
-              **evaluation_columns(ev, scenario.gts.demand_bits)}
-    return {"record": record, "trace": trace, "plan": plan if keep_plan else None}
-
-
 DEFAULT_JOB_TIMEOUT_S: dict[str, float] = {"smoke": 600.0, "quick": 1800.0, "full": 4 * 3600.0}
 """Wall-clock seconds one job may take before it is killed, per budget: far above what every registered solver
 needs (the oracles stop themselves at 30 s, 100 s and 900 s; learned solvers train within minutes at full)."""
-_PR_SET_PDEATHSIG = 1
-_READY = "ready"
-_PARENT_POLL_S = 1.0
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """Make this worker exit when the runner does, whatever kills it: on Linux the kernel sends SIGKILL when the
-    parent exits (``prctl(PR_SET_PDEATHSIG)``); everywhere a daemon thread polls the parent pid."""
-    if sys.platform.startswith("linux"):
-        with contextlib.suppress(OSError, AttributeError):    # no prctl: the watchdog below still ends the worker
-            ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-
-    def watch() -> None:
-        while os.getppid() == parent_pid:
-            time.sleep(_PARENT_POLL_S)
-        os._exit(1)
-
-    if os.getppid() != parent_pid:     # the runner died before the death signal was armed
-        os._exit(1)
-    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
-
-
-def _worker_main(conn: Connection, threads: int, parent_pid: int) -> None:
-    """A pool worker: run the jobs the runner sends until it sends None or goes away."""
-    _die_with_parent(parent_pid)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)    # Ctrl-C reaches the whole process group: the runner handles it
-    if threads:
-        import torch
-
-        torch.set_num_threads(threads)
-    conn.send(_READY)                              # a job's time starts when its worker is ready, not at its spawn
-    while True:
-        try:
-            task = conn.recv()
-        except (EOFError, OSError):
-            return
-        if task is None:
-            return
-        job, keep_plan, commit = task
-        try:
-            outcome = run_job(job, keep_plan, commit)
-        except BaseException as err:  # noqa: BLE001 - whatever escapes run_job is this job's failure
-            outcome = failed_outcome(job, "", commit, f"{type(err).__name__}: {err}")
-        conn.send(outcome)
+@contextlib.contextmanager
+def _light_main() -> Iterator[None]:
+    """While a worker is spawned, hide this process's ``__main__`` (``python -m sagin_bench.run`` would otherwise be
+    re-imported by every worker, numpy and torch included, before the worker can arm its death with the runner):
+    the worker imports ``sagin_bench.pool_worker`` alone first."""
+    main = sys.modules["__main__"]
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        sys.modules["__main__"] = main
 
 
 class _Worker:
@@ -228,8 +127,9 @@ class _Worker:
 
     def __init__(self, ctx: Any, threads: int) -> None:
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_worker_main, args=(child, threads, os.getpid()), daemon=True)
-        self.process.start()
+        self.process = ctx.Process(target=worker_main, args=(child, threads, os.getpid()), daemon=True)
+        with _light_main():
+            self.process.start()
         child.close()
         self.ready = False
         self.job: Job | None = None
@@ -241,7 +141,7 @@ class _Worker:
             message = self.conn.recv()
         except (EOFError, OSError):
             message = None
-        if message != _READY:
+        if message != READY:
             self.process.join()
             raise RuntimeError(f"a worker process died while starting (exit code {self.process.exitcode})")
         self.ready = True
@@ -260,8 +160,10 @@ class _Worker:
 
 def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
               timeout_s: float) -> Iterator[tuple[Job, dict[str, Any]]]:
-    """Run ``jobs`` on ``workers`` processes, yielding (job, outcome) as each finishes. A job past ``timeout_s``
-    (0: no limit) or whose worker dies becomes a failed record; its worker is replaced and the sweep goes on."""
+    """Run ``jobs`` on at most ``workers`` processes, yielding (job, outcome) as each finishes; a worker is started
+    only for a job no idle or starting worker will take (one job: one worker, whatever ``workers``). A job past
+    ``timeout_s`` (0: no limit) or whose worker dies becomes a failed record; its worker is replaced and the sweep
+    goes on."""
     threads = 1                 # one torch thread per job at every --jobs (torch's default oversubscribes a core)
     ctx = multiprocessing.get_context("spawn")
     queue = collections.deque(jobs)
@@ -271,7 +173,7 @@ def _pool_run(jobs: Sequence[Job], workers: int, keep_plans: bool, commit: str,
             for worker in [w for w in pool if w.ready and w.job is None and not w.process.is_alive()]:
                 worker.kill()               # an idle worker that died (killed from outside): replace it
                 pool.remove(worker)
-            while queue and len(pool) < workers:
+            while len(pool) < workers and sum(w.job is None for w in pool) < len(queue):
                 pool.append(_Worker(ctx, threads))
             for worker in pool:
                 if worker.ready and worker.job is None and queue:
@@ -500,11 +402,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default="0-2", help="seeds, like 0-2 (a solver that ignores its seed runs the first)")
     p.add_argument("--budget", default="quick", help=f"one of {', '.join(BUDGETS)}")
     p.add_argument("--out", default="out/results",
-                   help="results directory (records.parquet, records.csv, traces/); the committed records are "
-                   "in results/ (make results)")
+                   help="results directory (records.parquet, traces/); the committed records are in results/ "
+                   "(make results)")
     p.add_argument("--save-plans", action="store_true", help="store every plan as DIR/plans/*.npz")
     p.add_argument("--jobs", type=cli_int, default=default_jobs(),
-                   help="worker processes (local executor); the default is the number of cores this process may use")
+                   help="worker processes at most (local executor; never more than the jobs or the cores this "
+                   "process may use, the default)")
     p.add_argument("--executor", default="local", help="local | ray")
     p.add_argument("--job-timeout", type=_seconds, default=None,
                    help="seconds one job may run before it is stopped and recorded as failed (0: no limit; default "
@@ -544,8 +447,12 @@ def main(argv: list[str] | None = None) -> int:
         raise RunError("--traces", args.traces, "must be first, all or none")
     if args.jobs < 1:
         raise RunError("--jobs", str(args.jobs), "must be >= 1")
+    if args.jobs > default_jobs() and args.executor == "local":
+        print(f"--jobs {args.jobs}: this process may use {default_jobs()} cores; running at most {default_jobs()} "
+              "workers", file=sys.stderr)
+        args.jobs = default_jobs()
     instances = (sweep_instances(args.split, load_family(family).spec.name) if args.split is not None
-                 else parse_range(args.instances or "0-4", "--instances"))
+                 else parse_range("0-4" if args.instances is None else args.instances, "--instances"))
     seeds = parse_range(args.seeds, "--seeds")
     timeout_s = DEFAULT_JOB_TIMEOUT_S[args.budget] if args.job_timeout is None else args.job_timeout
     store = ResultStore(args.out)
@@ -558,9 +465,20 @@ def main(argv: list[str] | None = None) -> int:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
 
     scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
+    try:
+        with exclusive_or_refuse(store.directory / ".run.lock"):    # one runner per folder, for the whole sweep
+            return _sweep(args, store, scenarios, solvers, instances, seeds, timeout_s)
+    except LockHeld as err:
+        raise RunError("--out", str(args.out), f"another sagin_bench.run (process {err.pid or 'unknown'}) is "
+                       "recording into this folder: wait for it to end, or pass another --out") from None
+
+
+def _sweep(args: argparse.Namespace, store: ResultStore, scenarios: dict[int, Scenario], solvers: list[str],
+           instances: list[int], seeds: list[int], timeout_s: float) -> int:
+    """The sweep of ``main``'s checked arguments, holding the folder's run lock; returns the exit status."""
+    family = args.scenario
     source = str(Path(family).resolve()) if Path(family).suffix == ".toml" else family   # any worker's directory
     name = scenarios[instances[0]].family
-    store.repair()
     done = store.done_keys()
     commit = git_commit()
     jobs: list[Job] = []
@@ -583,6 +501,7 @@ def main(argv: list[str] | None = None) -> int:
     finished = 0
     previous = signal.signal(signal.SIGTERM, _terminate)
     previous_work = os.environ.get(WORK_DIR_ENV)
+    own_work = not previous_work                    # unset or empty: this sweep's own folder, removed after it
     os.environ[WORK_DIR_ENV] = previous_work or str(store.directory / ".work")   # solvers' shared work, git-ignored;
     # the spawned (or Ray's) workers inherit it, and the caller's environment is restored after the sweep
     Path(os.environ[WORK_DIR_ENV]).mkdir(parents=True, exist_ok=True)
@@ -595,16 +514,15 @@ def main(argv: list[str] | None = None) -> int:
             if outcome["plan"] is not None:
                 store.plans.mkdir(parents=True, exist_ok=True)
                 save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
-            store.append([outcome["record"]], csv=False)   # last: the record is the commit of the job
+            store.append([outcome["record"]])          # last: the record is the commit of the job
             finished += 1
     except KeyboardInterrupt as err:
         print(f"interrupted: {finished} finished records kept in {store.parquet}", file=sys.stderr)
         return 143 if isinstance(err, Terminated) else 130   # the work folder stays: a rerun resumes with it
     else:
-        if previous_work is None:                       # this sweep's own work folder: done with (it can be GBs)
+        if own_work:                                    # this sweep's own work folder: done with (it can be GBs)
             shutil.rmtree(os.environ[WORK_DIR_ENV], ignore_errors=True)
     finally:
-        store.repair()                              # the CSV twin, once per sweep (append(csv=False) above)
         signal.signal(signal.SIGTERM, previous)
         if previous_work is None:
             del os.environ[WORK_DIR_ENV]

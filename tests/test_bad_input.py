@@ -595,15 +595,15 @@ def _records_folder(tmp_path):
 
 @pytest.mark.parametrize(("target", "content", "key"), [
     ("records.parquet", b"\x8a\x13 random bytes \x00\xff", "<file>"),
-    ("records.csv", b"", "<file>"),
-    ("records.csv", b"\xff\xfe\x00\x81 not utf-8", "<file>"),
-    ("records.csv", b"a,b\n1,2\n", "family"),
+    (".records.pending/00000000000000000001-1-abc.parquet", b"", "<file>"),
+    (".records.pending/00000000000000000001-1-abc.parquet", b"\x8a\x13 random bytes \x00\xff", "<file>"),
 ])
 def test_corrupt_records_folder_is_one_line(target, content, key, tmp_path, capsys) -> None:
     from sagin_bench.report import main as report_main
     from sagin_bench.run import main as run_main
 
     store = _records_folder(tmp_path)
+    (store.directory / target).parent.mkdir(exist_ok=True)
     (store.directory / target).write_bytes(content)
     assert run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0", "--solvers", "hover",
                      "--out", str(store.directory)]) == 2
@@ -629,14 +629,14 @@ def test_records_table_without_status_or_with_a_path_for_a_name(tmp_path) -> Non
         store.load()
 
 
-def test_a_table_that_cannot_be_written_leaves_both_files_alone(tmp_path) -> None:
-    """A seed >= 2**63 wrote records.csv, then raised writing records.parquet: the two files disagreed."""
+def test_a_table_that_cannot_be_written_leaves_every_file_alone(tmp_path) -> None:
+    """A seed >= 2**63 once wrote records.csv, then raised writing records.parquet: the two files disagreed."""
     store = _records_folder(tmp_path)
-    before = store.csv.read_bytes(), store.parquet.read_bytes()
+    before = store.parquet.read_bytes()
     with pytest.raises(Exception):  # noqa: B017 - whatever pyarrow raises, nothing may be renamed into place
         store.append([{**store.load().iloc[0].to_dict(), "seed": 2**64 + 1, "extra": object()}])
-    assert (store.csv.read_bytes(), store.parquet.read_bytes()) == before
-    assert not list(store.directory.glob(".*.tmp"))
+    assert store.parquet.read_bytes() == before and len(store.load()) == 1
+    assert not list(store.directory.rglob(".*.tmp")) and not list(store.pending.iterdir())
 
 
 def test_corrupt_trace_names_its_file(tmp_path) -> None:

@@ -159,7 +159,7 @@ def test_prepare_regeneration_keeps_only_records_of_this_commit(tmp_path) -> Non
         prepare_regeneration(tmp_path, "f" * 40 + "-dirty")
     assert len(store.load()) == 1
     prepare_regeneration(tmp_path, "f" * 40)                        # a new commit: start afresh
-    assert store.load().empty and not store.csv.exists() and not store.traces.exists()
+    assert store.load().empty and not store.previous.exists() and not store.traces.exists()
     prepare_regeneration(tmp_path, "unknown", allow_dirty=True)     # told to: no refusal
 
 
@@ -193,12 +193,12 @@ def test_records_in_the_old_verdict_names_load_in_the_new_ones_and_give_the_same
     pd.testing.assert_frame_equal(aggregate(as_old), aggregate(committed))
 
 
-def test_an_append_without_the_csv_removes_the_twin_until_repair_rewrites_it(tmp_path) -> None:
-    # the runner appends each job's record so; a stale CSV twin must never be left beside the parquet table
+def test_an_append_replaces_a_job_record_and_keeps_the_previous_table(tmp_path) -> None:
     store = ResultStore(tmp_path)
-    store.append([record("tour", 0), record("tour", 1)])
-    store.append([{**store.load().iloc[0].to_dict(), **record("tour", 0, epb=9e-5)}], csv=False)   # replaces one
-    assert not store.csv.exists() and len(store.load()) == 2
-    store.repair()
-    twin = pd.read_csv(store.csv)
-    assert list(twin["instance"]) == [0, 1] and list(twin["energy_per_bit_j"]) == [9e-5, 2e-5]
+    store.append([record("tour", 0), record("tour", 1, epb=3e-5)])
+    first = pd.read_parquet(store.parquet)
+    store.append([record("tour", 0, epb=9e-5)])                                        # replaces one
+    df = store.load()
+    assert list(df["instance"]) == [0, 1] and list(df["energy_per_bit_j"]) == [9e-5, 3e-5]
+    pd.testing.assert_frame_equal(pd.read_parquet(store.previous), first)
+    assert not list(store.pending.iterdir())

@@ -15,6 +15,7 @@ import pytest
 from sagin_bench import run as run_module
 from sagin_bench.evaluate.__main__ import main as evaluate_main
 from sagin_bench.results import KEY_COLUMNS, TIMING_COLUMNS, ResultStore
+from sagin_bench.results import main as results_main
 from sagin_bench.run import main as run_main
 from sagin_bench.run import parse_range
 
@@ -33,7 +34,7 @@ def test_parse_range() -> None:
             parse_range(bad, "--x")
 
 
-def test_records_resume_and_csv_twin(tmp_path, capsys) -> None:
+def test_records_resume_and_csv_export(tmp_path, capsys) -> None:
     assert _sweep(tmp_path, "--jobs", "2") == 0
     out = capsys.readouterr()
     assert "tour" in out.out and "EPB" in out.out                         # the summary table
@@ -44,8 +45,11 @@ def test_records_resume_and_csv_twin(tmp_path, capsys) -> None:
     for column in ("energy_per_bit_j", "c2_satisfied_fraction", "other_constraints_met", "feasible", "violations_C3",
                    "git_commit", "package_version", "config_hash", "wall_time_s", "solver_status", "information"):
         assert column in df.columns
-    csv = pd.read_csv(store.csv)
+    assert not (tmp_path / "records.csv").exists()                      # a CSV only on demand
+    assert results_main(["export-csv", str(tmp_path)]) == 0
+    csv = pd.read_csv(tmp_path / "records.csv")
     assert len(csv) == 4 and list(csv.columns) == list(df.columns)
+    assert results_main(["export-csv", str(tmp_path)]) == 2               # never over a file without --overwrite
     assert _sweep(tmp_path) == 0                                          # rerun: everything already recorded
     assert "0 jobs to run, 4 already recorded" in capsys.readouterr().err
     assert len(store.load()) == 4
@@ -190,11 +194,10 @@ def test_one_record_per_job_when_a_family_changes_or_a_solver_is_named_twice(tmp
 def test_a_rerun_repairs_what_a_crash_left_behind(tmp_path, capsys) -> None:
     assert _sweep(tmp_path) == 0
     store = ResultStore(tmp_path)
-    store.csv.unlink()                                                    # killed between the two writes
     trace = next(store.traces.iterdir())
     trace.unlink()                                                        # killed before the trace
     assert _sweep(tmp_path) == 0
-    assert len(pd.read_csv(store.csv)) == 4 and trace.exists()
+    assert len(store.load()) == 4 and trace.exists()
     assert "1 jobs to run, 3 already recorded" in capsys.readouterr().err
 
 
