@@ -9,7 +9,7 @@ from that SCA answer, and rounds and schedules that too. Every candidate (the st
 played through the environment; the best under the feasibility-first rule (C2 met, then the smaller
 relative shortfall, then energy per bit) is returned, and the runner scores it with the evaluator.
 
-The SCA stage (everything before IPOPT) is kept by instance, budget and code version (``ScaStageCache``: in
+The SCA stage (everything before IPOPT) is kept by instance, budget and code version (``stage_cache``: in
 memory, and under the run's work folder, ``$SAGIN_BENCH_WORK_DIR``, which the runner sets), so ``nlp_oracle`` after
 ``sca_oracle`` on the same instance and budget does not solve it again (``extra["sca_stage_cached"]``). A job that
 needs a stage another process is computing waits for it (a file lock per key) instead of solving it twice.
@@ -22,20 +22,12 @@ a local optimum of a restricted model (docs/oracle.md), neither a bound nor a sc
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import fcntl
-import functools
-import hashlib
 import json
 import math
-import os
-import pickle
-import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -44,14 +36,15 @@ from sagin_bench.results import run_key
 from sagin_bench.scenario import Scenario
 from sagin_bench.scenario.model import scenario_job_size
 from sagin_bench.scenario.size import MAX_JOB_BYTES
-from sagin_bench.solver import WORK_DIR_ENV, Budget, Information, SolveInfo, SolveResult
+from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 from sagin_bench.system import SystemModel
 
 from .nlp import solve_nlp
 from .relaxation import ContinuousPlan, LinkState, RelaxedScore, continuous_from_plan, link_state, relaxed_score
 from .rounding import round_plan
 from .sca import ScaOptions, ScaRun
-from .schedule import Played, ScheduleOptions, play, schedule_milp
+from .schedule import ScheduleOptions, play, schedule_milp
+from .stage_cache import Candidate, ScaStage, sca_stage_cache
 from .starts import STARTS
 
 
@@ -94,116 +87,6 @@ ORACLE_BUDGETS: dict[str, OracleBudget] = {
                          safety_time_s=14400.0,
                          schedule=ScheduleOptions(dinkelbach_rounds=6, node_limit=2000, mip_rel_gap=1e-4)),
 }
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """One rounded, scheduled and played plan, with the continuous point it came from."""
-
-    label: str
-    """Which start and optimiser, e.g. ``patrol/sca``."""
-    played: Played
-    relaxed: RelaxedScore
-    """The relaxation's exact score at the continuous point."""
-    point: ContinuousPlan
-    status: str
-    """The optimiser's and the schedule step's statuses."""
-    iterations: int
-    elapsed_s: float = 0.0
-    """Seconds from the start of the SCA stage that led to it (in whichever job computed the stage) to this
-    candidate's plan being played: with the job's setup time, a point of the anytime curve (``anytime_trace``)."""
-
-
-@dataclass(frozen=True)
-class ScaStage:
-    """What ``sca_oracle`` computes and ``nlp_oracle`` starts from: every candidate so far and the best SCA one."""
-
-    candidates: tuple[Candidate, ...]
-    best: Candidate
-    seconds: float
-    """Wall time the stage took to compute (in whichever job computed it), s."""
-
-
-CACHE_SUBDIR = "sca_stage"
-"""The SCA stages' folder under the run's work folder (``sagin_bench.solver.WORK_DIR_ENV``)."""
-
-
-def code_version() -> str:
-    """A hash of every source file the SCA stage runs (``sagin_bench`` and ``solvers``): a cached stage is
-    reused only by the same code."""
-    digest = hashlib.sha256()
-    for package in (Path(__file__).parent, Path(__file__).parents[1] / "sagin_bench"):
-        for source in sorted(package.rglob("*.py")):
-            digest.update(str(source.relative_to(package.parent)).encode())
-            digest.update(source.read_bytes())
-    return digest.hexdigest()[:16]
-
-
-class ScaStageCache:
-    """The SCA stage by (instance, budget, code version): in memory, and in the run's work folder if set (one
-    pickle per key, written to a temporary file and renamed, so a reader never sees half a file; ``claim`` holds
-    the key's lock file while a process looks the stage up and computes it). A stage the wall-time safety net
-    stopped is not kept (it depends on the clock)."""
-
-    def __init__(self) -> None:
-        self._memory: dict[str, ScaStage] = {}
-        self._version = code_version()
-
-    def key(self, scenario: Scenario, budget: str) -> str:
-        text = f"{scenario.model_dump_json()}|{budget}|{ORACLE_BUDGETS[budget]!r}|{self._version}"
-        return hashlib.sha256(text.encode()).hexdigest()[:32]
-
-    def _path(self, key: str) -> Path | None:
-        folder = os.environ.get(WORK_DIR_ENV)
-        return Path(folder) / CACHE_SUBDIR / f"sca_stage_{key}.pkl" if folder else None
-
-    @contextlib.contextmanager
-    def claim(self, scenario: Scenario, budget: str) -> Iterator[None]:
-        """Hold the key's lock (``fcntl.flock`` on ``KEY.lock`` beside the stage; released when the holder exits or
-        dies): a second process that needs the same stage blocks here until the first has stored it."""
-        path = self._path(self.key(scenario, budget))
-        if path is None:
-            yield
-            return
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.with_suffix(".lock").open("a") as handle:
-            fcntl.flock(handle, fcntl.LOCK_EX)
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
-
-    def load(self, scenario: Scenario, budget: str) -> ScaStage | None:
-        key = self.key(scenario, budget)
-        if key in self._memory:
-            return self._memory[key]
-        path = self._path(key)
-        if path is None or not path.is_file():
-            return None
-        with path.open("rb") as handle:
-            stage = pickle.load(handle)  # noqa: S301 - written by this code, keyed by its own hash
-        self._memory[key] = stage
-        return stage
-
-    def store(self, scenario: Scenario, budget: str, stage: ScaStage) -> None:
-        if any("time" in c.status.lower() for c in stage.candidates):
-            return
-        key = self.key(scenario, budget)
-        self._memory[key] = stage
-        path = self._path(key)
-        if path is None:
-            return
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile("wb", dir=path.parent, prefix=path.name, suffix=".tmp",
-                                         delete=False) as handle:
-            pickle.dump(stage, handle)
-        os.replace(handle.name, path)
-
-
-@functools.cache
-def sca_stage_cache() -> ScaStageCache:
-    """This process's ``ScaStageCache``."""
-    return ScaStageCache()
 
 
 def sca_iterations(scenario: Scenario, limits: OracleBudget) -> tuple[int, int]:

@@ -307,7 +307,7 @@ def test_nlp_oracle_reuses_the_sca_stage_of_sca_oracle_in_memory_and_on_disk(tmp
     monkeypatch.setenv(WORK_DIR_ENV, str(tmp_path))
     sca_stage_cache.cache_clear()
     sca = load_solver("sca_oracle").solve(sc, 0, "smoke")
-    assert sca.info.extra["sca_stage_cached"] == 0 and len(list(tmp_path.glob("sca_stage/sca_stage_*.pkl"))) == 1
+    assert sca.info.extra["sca_stage_cached"] == 0 and len(list(tmp_path.glob("sca_stage/sca_stage_*.npz"))) == 1
     sca_stage_cache.cache_clear()                      # a fresh process: only the folder is left
     reused = load_solver("nlp_oracle").solve(sc, 0, "smoke")
     assert reused.info.extra["sca_stage_cached"] == 1
