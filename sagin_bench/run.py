@@ -20,11 +20,13 @@ from __future__ import annotations
 import argparse
 import collections
 import contextlib
+import dataclasses
 import math
 import multiprocessing
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -58,6 +60,9 @@ from .solver import (
 )
 
 REPO = Path(__file__).resolve().parent.parent
+
+
+PROG = "python -m sagin_bench.run"
 
 
 class RunError(InputError):
@@ -238,6 +243,27 @@ def execute(jobs: Sequence[Job], executor: str, workers: int, keep_plans: bool, 
     yield from _pool_run(jobs, workers, keep_plans, commit, timeout_s)
 
 
+RAY_CONNECT_TIMEOUT_S = 10.0
+"""Seconds to wait for the Ray head ``RAY_ADDRESS`` names to accept a connection (Ray itself retries for minutes)."""
+
+
+def check_ray_address() -> None:
+    """Where ``RAY_ADDRESS`` is ``HOST:PORT`` (a cluster's head), refuse in one line unless it accepts a TCP
+    connection within ``RAY_CONNECT_TIMEOUT_S``; unset (a local cluster), ``auto`` or ``local`` are left to Ray."""
+    address = os.environ.get("RAY_ADDRESS", "").strip()
+    if address in ("", "auto", "local"):
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not (sep and host and port.isascii() and port.isdigit() and 0 < int(port) < 65536):
+        raise RunError("RAY_ADDRESS", address, "must be HOST:PORT of a Ray head (or auto, or unset: a local one)")
+    try:
+        socket.create_connection((host, int(port)), timeout=RAY_CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise RunError("RAY_ADDRESS", address, f"no Ray head answers there within {RAY_CONNECT_TIMEOUT_S:g} s "
+                       f"({err.strerror or type(err).__name__}): start it with `ray start --head`, or unset "
+                       "RAY_ADDRESS for a local cluster") from None
+
+
 def _ray_run(jobs: Sequence[Job], keep_plans: bool, commit: str,
              timeout_s: float) -> Iterator[tuple[Job, dict[str, Any]]]:
     """Run ``jobs`` as Ray tasks of one CPU each (``run_job`` sets one torch thread) on the cluster ``RAY_ADDRESS``
@@ -381,10 +407,23 @@ def summary_table(df: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-@cli_entry
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status (2 for bad input, 130 when interrupted)."""
-    p = ArgumentParser(prog="python -m sagin_bench.run", description=__doc__.splitlines()[0],
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """A sweep's checked command line: what ``_sweep`` runs."""
+
+    args: argparse.Namespace
+    store: ResultStore
+    scenarios: dict[int, Scenario]
+    """Instance -> its scenario (every one loaded: a bad family fails before any job)."""
+    solvers: list[str]
+    instances: list[int]
+    seeds: list[int]
+    timeout_s: float
+    """Seconds per job (0: no limit)."""
+
+
+def _parser() -> ArgumentParser:
+    p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
                        formatter_class=_HelpFormatter)
     p.add_argument("--scenario", help=f"family: {', '.join(family_names())} (or a family TOML); required but with "
                    "--list-solvers")
@@ -414,12 +453,19 @@ def main(argv: list[str] | None = None) -> int:
                    + ", ".join(f"{b} {t:g}" for b, t in DEFAULT_JOB_TIMEOUT_S.items()) + ")")
     p.add_argument("--traces", default="first", help="plot traces to keep: first (each solver's first instance "
                    "and seed of this sweep, what the report draws), all, or none")
-    args = p.parse_args(argv)
-    if args.list_solvers:
-        print(solver_listing())
-        return 0
+    return p
+
+
+def check_arguments(argv: Sequence[str]) -> Sweep:
+    """Parse and check every flag of a sweep (``--out`` is created and must be writable, the family's instances
+    load, a Ray cluster must answer) and run nothing; a bad one is an ``InputError``. ``agents.scaling`` checks its
+    runner command lines so before it trains anything."""
+    return _checked(_parser().parse_args(list(argv)))
+
+
+def _checked(args: argparse.Namespace) -> Sweep:
     if args.scenario is None:
-        p.error("the following arguments are required: --scenario")
+        raise InputError(PROG, "<arguments>", "the following arguments are required: --scenario")
     if args.split is not None and args.instances is not None:
         raise RunError("--split", args.split, "give --split or --instances, not both")
 
@@ -464,18 +510,32 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
 
+    if args.executor == "ray":
+        check_ray_address()
     scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
+    return Sweep(args, store, scenarios, solvers, instances, seeds, timeout_s)
+
+
+@cli_entry
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status (2 for bad input, 130 when interrupted)."""
+    args = _parser().parse_args(argv)
+    if args.list_solvers:
+        print(solver_listing())
+        return 0
+    sweep = _checked(args)
     try:
-        with exclusive_or_refuse(store.directory / ".run.lock"):    # one runner per folder, for the whole sweep
-            return _sweep(args, store, scenarios, solvers, instances, seeds, timeout_s)
+        with exclusive_or_refuse(sweep.store.directory / ".run.lock"):   # one runner per folder, the whole sweep
+            return _sweep(sweep)
     except LockHeld as err:
         raise RunError("--out", str(args.out), f"another sagin_bench.run (process {err.pid or 'unknown'}) is "
                        "recording into this folder: wait for it to end, or pass another --out") from None
 
 
-def _sweep(args: argparse.Namespace, store: ResultStore, scenarios: dict[int, Scenario], solvers: list[str],
-           instances: list[int], seeds: list[int], timeout_s: float) -> int:
-    """The sweep of ``main``'s checked arguments, holding the folder's run lock; returns the exit status."""
+def _sweep(sweep: Sweep) -> int:
+    """Run a checked sweep, holding the folder's run lock; returns the exit status."""
+    args, store, scenarios, solvers = sweep.args, sweep.store, sweep.scenarios, sweep.solvers
+    instances, seeds, timeout_s = sweep.instances, sweep.seeds, sweep.timeout_s
     family = args.scenario
     source = str(Path(family).resolve()) if Path(family).suffix == ".toml" else family   # any worker's directory
     name = scenarios[instances[0]].family
