@@ -39,10 +39,12 @@ from pathlib import Path
 
 import pandas as pd
 
+from sagin_bench.env.limits import check_device
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
-from sagin_bench.run import git_commit
+from sagin_bench.run import check_arguments, default_jobs, git_commit, job_seconds
 from sagin_bench.run import main as run_main
 from sagin_bench.scaling_report import TRAINING_COLUMNS, TRAINING_FILE
+from sagin_bench.scaling_report import read_training as read_training_file
 from sagin_bench.scenario.scaling import SIZES, family_name, member_path
 from sagin_bench.solver import available_solvers, registered_family
 
@@ -101,9 +103,9 @@ def _trained(cfg: train.TrainConfig, rows: pd.DataFrame, family: str, commit: st
 
 
 def read_training(out: Path) -> pd.DataFrame:
-    """``OUT/training.csv`` (empty with ``TRAINING_COLUMNS`` when absent)."""
-    path = out / TRAINING_FILE
-    return pd.read_csv(path) if path.is_file() else pd.DataFrame(columns=list(TRAINING_COLUMNS))
+    """``OUT/training.csv`` (empty with ``TRAINING_COLUMNS`` when absent), checked by
+    ``sagin_bench.scaling_report.read_training``."""
+    return read_training_file(out / TRAINING_FILE)
 
 
 def write_training(out: Path, row: dict[str, object]) -> None:
@@ -199,7 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--budget", default="quick", help="the runner's budget")
     p.add_argument("--executor", default="local", help="local | ray (RAY_ADDRESS: a cluster)")
     p.add_argument("--jobs", type=cli_int, default=2, help="local jobs (and trainings) at a time")
-    p.add_argument("--job-timeout", type=float, default=DEFAULT_JOB_TIMEOUT_S, help="seconds per job (0: none)")
+    p.add_argument("--job-timeout", type=job_seconds, default=DEFAULT_JOB_TIMEOUT_S, help="seconds per job (0: none)")
     p.add_argument("--uav-steps", type=cli_int, default=UAV_STEPS, help="UAV-steps of each policy")
     p.add_argument("--device", default="cpu", help="torch device of the trainings (cpu, cuda)")
     p.add_argument("--skip-training", action="store_true", help="use the policies already in agents/checkpoints")
@@ -210,23 +212,54 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     sizes = _list(args.sizes, "--sizes", SIZES, int)
     methods = _list(args.methods, "--methods", list(METHODS))
-    if not 1 <= args.jobs <= 256:
-        raise InputError(PROG, "--jobs", f"{args.jobs} is outside [1, 256]")
-    if not (args.job_timeout >= 0):
-        raise InputError(PROG, "--job-timeout", f"{args.job_timeout} must be a number of seconds >= 0")
+    if args.jobs < 1:
+        raise InputError(PROG, "--jobs", f"{args.jobs} must be >= 1")
+    if args.jobs > default_jobs():
+        print(f"--jobs {args.jobs}: this process may use {default_jobs()} cores; running at most {default_jobs()} at "
+              "a time", file=sys.stderr)
+        args.jobs = default_jobs()
     if args.train_only and (args.skip_training or not args.write_committed):
         raise InputError(PROG, "--train-only", f"trains and exports, so it needs {WRITE_COMMITTED} and not "
                          "--skip-training")
     if not (args.skip_training or args.write_committed):
         raise InputError(PROG, WRITE_COMMITTED, "training exports each size's policy to agents/checkpoints/, where "
                          f"the runner reads it: pass {WRITE_COMMITTED}, or --skip-training to use those there")
+    solvers = args.solvers.split(",") if args.solvers else sweep_solvers(methods)
+    check_before_training(args, sizes, solvers)
     if not args.skip_training and train_sizes(sizes, methods, args.out, args.runs, args.jobs, args.uav_steps,
                                               args.device):
         return 1
     if args.train_only:
         return 0
-    solvers = args.solvers.split(",") if args.solvers else sweep_solvers(methods)   # the runner checks the names
     return max(run_main(sweep_argv(j, solvers, args)) for j in sizes)
+
+
+def _check_folder(path: Path, flag: str) -> None:
+    """``path`` must be a folder this process can write (created if missing); else an ``InputError``."""
+    if os.path.lexists(path) and not path.is_dir():
+        raise InputError(PROG, flag, f"{path} exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write_probe.{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise InputError(PROG, flag, f"cannot write in {path} ({err.strerror or err})") from None
+
+
+def check_before_training(args: argparse.Namespace, sizes: Sequence[int], solvers: Sequence[str]) -> None:
+    """Everything that could refuse the sweep, before any training starts or any committed policy is touched:
+    ``--out`` and ``--runs`` writable folders, ``OUT/training.csv`` readable, ``--device`` present, and the
+    runner's whole command line for every size (``sagin_bench.run.check_arguments``: solvers, seeds, instances,
+    budget, executor, Ray's address)."""
+    _check_folder(args.out, "--out")
+    read_training(args.out)
+    if not args.skip_training:
+        _check_folder(args.runs, "--runs")
+        check_device(args.device, PROG, "--device")
+    if not args.train_only:
+        for j in sizes:
+            check_arguments(sweep_argv(j, solvers, args))
 
 
 if __name__ == "__main__":

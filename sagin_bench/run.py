@@ -315,7 +315,7 @@ MAX_JOB_TIMEOUT_S = 7 * 86400.0
 given (the OS timers hold at most 2^31 ms, ~24.8 days)."""
 
 
-def _seconds(text: str) -> float:
+def job_seconds(text: str) -> float:
     """``argparse`` type of ``--job-timeout``: a number of seconds in [0, ``MAX_JOB_TIMEOUT_S``] (0: no limit)."""
     try:
         value = float(text)
@@ -448,7 +448,7 @@ def _parser() -> ArgumentParser:
                    help="worker processes at most (local executor; never more than the jobs or the cores this "
                    "process may use, the default)")
     p.add_argument("--executor", default="local", help="local | ray")
-    p.add_argument("--job-timeout", type=_seconds, default=None,
+    p.add_argument("--job-timeout", type=job_seconds, default=None,
                    help="seconds one job may run before it is stopped and recorded as failed (0: no limit; default "
                    + ", ".join(f"{b} {t:g}" for b, t in DEFAULT_JOB_TIMEOUT_S.items()) + ")")
     p.add_argument("--traces", default="first", help="plot traces to keep: first (each solver's first instance "

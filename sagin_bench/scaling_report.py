@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import sys
 from collections.abc import Sequence
@@ -39,11 +40,12 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .errors import ArgumentParser, InputError, cli_entry, cli_int
+from .errors import ArgumentParser, InputError, ScenarioError, cli_entry, cli_int
 from .figures import REPORT_DPI, save_figure, style_of
 from .paired import Comparison, compare
 from .report import commit_line, comparison_text, family_name, format_gap, format_pct, format_pct1, format_uj, plural
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
+from .scenario.scaling import tiling
 from .solver import registered_family
 
 PAGE = "scaling.md"
@@ -60,7 +62,7 @@ BUDGETS_S = (1.0, 10.0, 100.0)
 """The equal wall-clock budgets per instance of the quality-at-budget table, s."""
 AMORTISE_INSTANCES = 1000
 """Instances a policy's training time is spread over in the amortised rows (``--amortise``)."""
-FAMILY_RE = re.compile(r"^scale_j(\d+)$")
+FAMILY_RE = re.compile(r"^scale_j([1-9][0-9]{0,5})$")
 ANYTIME_FORMAT = "sagin-anytime/1"
 """``solver_anytime``'s format (``solvers.oracle.ANYTIME_FORMAT``; sagin_bench does not import the solvers)."""
 LEARNED = "marl"
@@ -72,12 +74,89 @@ QUALITY_DODGE = 0.04
 """Sideways offset between solvers in the quality figure, in doublings of J (log2 units)."""
 
 
-def size_of(family: str) -> int:
-    """J of a series member's family name ``scale_jJ``; ``InputError`` for another family."""
-    match = FAMILY_RE.match(family)
+def size_of(family: str, source: str = "<records>") -> int:
+    """J of a series member's family name ``scale_jJ``, J a size the series' rule allows (a power of two,
+    ``sagin_bench.scenario.scaling.tiling``); ``InputError`` naming ``source`` for another family."""
+    match = FAMILY_RE.match(str(family))
+    uavs = int(match.group(1)) if match else 0
+    try:
+        tiling(uavs)
+    except ScenarioError:
+        match = None
     if match is None:
-        raise InputError("<records>", "family", f"{family!r} is not a member of the scaling series (scale_jJ)")
-    return int(match.group(1))
+        raise InputError(source, "family", f"{str(family)[:40]!r} is not a member of the scaling series (scale_jJ, "
+                         "J a power of two)")
+    return uavs
+
+
+def read_training(path: Path) -> pd.DataFrame:
+    """``training.csv`` (``TRAINING_COLUMNS``; empty when there is none), checked: a regular CSV file with exactly
+    these columns, ``family`` a series member whose J is ``uavs``, the counts whole numbers >= 0, ``wall_time_s``
+    finite and >= 0, one row per (family, method); else an ``InputError`` naming the file and the column."""
+    source = str(path)
+    if not os.path.lexists(path):
+        return pd.DataFrame(columns=list(TRAINING_COLUMNS))
+    if not path.is_file():
+        raise InputError(source, "<file>", "not a training log (not a regular file)")
+    try:
+        rows = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (OSError, ValueError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as err:
+        raise InputError(source, "<file>", f"not a training log ({type(err).__name__})") from None
+    if list(rows.columns) != list(TRAINING_COLUMNS):
+        missing = [c for c in TRAINING_COLUMNS if c not in rows.columns]
+        column = missing[0] if missing else next(c for c in rows.columns if c not in TRAINING_COLUMNS)
+        raise InputError(source, column, f"{'missing column' if missing else 'unknown column'}: the columns of "
+                         f"agents.scaling's training log are {', '.join(TRAINING_COLUMNS)}")
+
+    def bad(column: str, row: int, why: str) -> InputError:
+        return InputError(source, column, f"row {row}: {rows[column].iloc[row]!r:.40} {why}")
+
+    out = rows.copy()
+    for column in ("uavs", "env_steps", "uav_steps", "updates", "episodes", "threads"):
+        for i, text in enumerate(rows[column]):
+            if not (text.isascii() and text.isdigit() and len(text) <= 18):
+                raise bad(column, i, "is not a whole number >= 0")
+        out[column] = rows[column].astype("int64")
+    wall = pd.to_numeric(rows["wall_time_s"], errors="coerce")
+    for i, value in enumerate(wall):
+        if not (math.isfinite(value) and value >= 0):
+            raise bad("wall_time_s", i, "is not a number of seconds >= 0")
+    out["wall_time_s"] = wall.astype(float)
+    for i, (family, uavs) in enumerate(zip(out["family"], out["uavs"], strict=True)):
+        if size_of(family, source) != uavs:
+            raise bad("uavs", i, f"is not the J of its family {family}")
+    for column in ("method", "device", "git_commit", "policy"):
+        for i, text in enumerate(rows[column]):
+            if not text:
+                raise bad(column, i, "is empty")
+    twice = out.duplicated(["family", "method"])
+    if twice.any():
+        raise bad("method", int(np.flatnonzero(twice)[0]), "is a second row of its family and method")
+    return out
+
+
+def check_scaling_records(df: pd.DataFrame, source: str) -> None:
+    """Refuse records the report would misread, in one line naming ``source`` and the column: a family that is not
+    a series member (``size_of``), a negative or non-finite time, a ``solver_anytime`` that is not a string
+    (or missing), or a curve whose points ``_anytime`` refuses (times >= 0 and within ``total_s``, C2 0 or 1,
+    shortfall in [0, 1] and 0 when C2 is met, energy per bit of a C2-met point at least the record's certified
+    bound)."""
+    for family in df["family"].unique():
+        size_of(family, source)
+    for column in ("wall_time_s", "solver_wall_time_s"):
+        if column in df:
+            values = pd.to_numeric(df[column], errors="coerce")
+            bad = values.notna() & ~(np.isfinite(values) & (values >= 0))
+            if bad.any():
+                raise InputError(source, column, f"{values[bad].iloc[0]!r} is not a number of seconds >= 0")
+    if "solver_anytime" not in df:
+        return
+    bound = pd.to_numeric(df.get("epb_lower_bound_j", pd.Series(math.nan, index=df.index)), errors="coerce")
+    for text, floor in zip(df["solver_anytime"], bound, strict=True):
+        if isinstance(text, str):
+            _anytime(text, source, floor if math.isfinite(floor) else 0.0)
+        elif not pd.isna(text):
+            raise InputError(source, "solver_anytime", f"{text!r:.40} is not a {ANYTIME_FORMAT} curve (a string)")
 
 
 # ---- the exponent fit -----------------------------------------------------------------------------------
@@ -125,19 +204,38 @@ def format_fit(fit: PowerLaw | None) -> str:
 
 # ---- records -> costs, outcomes -------------------------------------------------------------------------
 
-def _anytime(text: object) -> dict | None:
+def _point_ok(point: object, total_s: float, floor_j: float) -> bool:
+    """Whether ``point`` is ``[t s, c2 0|1, shortfall, epb J/bit or null]`` with 0 <= t <= ``total_s``, shortfall in
+    [0, 1] and 0 when C2 is met, and epb (when given) finite, > 0 and, where C2 is met, >= ``floor_j`` (the
+    certified bound on C2-feasible plans)."""
+    if not (isinstance(point, list) and len(point) == 4):
+        return False
+    t, c2, short, epb = point
+    numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (t, c2, short))
+    if not (numbers and (epb is None or (isinstance(epb, (int, float)) and not isinstance(epb, bool)))):
+        return False
+    return (math.isfinite(t) and 0 <= t <= total_s and c2 in (0, 1) and 0 <= short <= 1 and (c2 == 0 or short == 0)
+            and (epb is None or (math.isfinite(epb) and epb > 0 and (c2 == 0 or epb >= floor_j * (1 - 1e-9)))))
+
+
+def _anytime(text: object, source: str = "<records>", floor_j: float = 0.0) -> dict | None:
     """A record's ``solver_anytime`` (sagin-anytime/1, docs/formats.md), None where it has none; an
-    ``InputError`` naming the column for a value that is not one."""
+    ``InputError`` naming ``source`` and the column for a value that is not one (``_point_ok``, ``total_s`` finite
+    and >= 0; ``floor_j``: the record's certified bound, J/bit)."""
     if not (isinstance(text, str) and text):
         return None
     try:
         trace = json.loads(text)
-        valid = trace["format"] == ANYTIME_FORMAT and all(len(p) == 4 for p in trace["points"])
-        curve = {"total_s": float(trace["total_s"]), "points": trace["points"]} if valid else None
-    except (ValueError, KeyError, TypeError):
+        total = trace["total_s"]
+        valid = (trace["format"] == ANYTIME_FORMAT and isinstance(total, (int, float)) and not isinstance(total, bool)
+                 and math.isfinite(total) and total >= 0 and isinstance(trace["points"], list)
+                 and all(_point_ok(p, total, floor_j) for p in trace["points"]))
+        curve = {"total_s": float(total), "points": trace["points"]} if valid else None
+    except (ValueError, KeyError, TypeError, RecursionError):
         curve = None
     if curve is None:
-        raise InputError("<records>", "solver_anytime", f"{text[:60]!r} is not a {ANYTIME_FORMAT} curve")
+        raise InputError(source, "solver_anytime", f"{text[:60]!r} is not a {ANYTIME_FORMAT} curve (points [t >= 0, "
+                         "C2 0|1, shortfall in [0, 1], a C2-met energy per bit >= the bound])")
     return curve
 
 
@@ -164,6 +262,9 @@ def _solver_families(df: pd.DataFrame) -> dict[str, str]:
 def prepared(df: pd.DataFrame, training: pd.DataFrame) -> pd.DataFrame:
     """The records with ``uavs`` (J), ``kind`` (the solver family), ``seconds`` (``solve_seconds``) and
     ``training_s`` (the policy's training wall time for a learned solver, from ``training``; NaN otherwise)."""
+    missing = {c: math.nan for c in ("epb_lower_bound_j", "energy_per_bit_j", "c2_feasible", "c2_relative_shortfall",
+                                     "solver_wall_time_s") if c not in df}     # records where every job failed
+    df = df.assign(**missing) if missing else df
     out = df.assign(uavs=df["family"].map(size_of), seconds=solve_seconds(df))
     out["kind"] = out["solver"].map(_solver_families(df))
     train_s = {(r.family, r.method): float(r.wall_time_s) for r in training.itertuples()}
@@ -523,8 +624,8 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     df = store.load_some("records", "python -m agents.scaling")
     if not allow_dirty:
         check_provenance(df, str(store.parquet))
-    training_path = results / TRAINING_FILE
-    training = pd.read_csv(training_path) if training_path.is_file() else pd.DataFrame(columns=TRAINING_COLUMNS)
+    check_scaling_records(df, str(store.parquet))
+    training = read_training(results / TRAINING_FILE)
     runs = prepared(df, training)
     sizes = sorted(runs["uavs"].unique())
     kinds = _solver_families(df)
