@@ -18,21 +18,25 @@ gradient modes, >= 50k in full mode, >= 100x the loop reference. Issue 12: the T
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import platform
+import sys
 import time
 from pathlib import Path
 
 import torch
 
+from sagin_bench.bench_args import names, optional_positive_ints, positive_int, positive_ints, positive_seconds
 from sagin_bench.env import Actions, BatchedEnv, EnvOptions
+from sagin_bench.env.limits import check_device
+from sagin_bench.errors import ArgumentParser, cli_entry
 from sagin_bench.physics.kinematics import HOR_DELTAS_CELLS, VER_DELTAS_LEVELS
-from sagin_bench.scenario import Scenario, load_scenario
+from sagin_bench.scenario import Scenario, family_names, load_scenario
 
 MODES = ("full", "gradient", "aligned")
+PROG = "python benchmarks/env_throughput.py"
 
 
 def random_actions(env: BatchedEnv, gen: torch.Generator) -> Actions:
@@ -252,19 +256,26 @@ def time_loop(sc: Scenario, repeats: int) -> dict[str, object]:
             "max_relative_difference_to_batched": agreement}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@cli_entry
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    parser = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--sizes", default="1,64,1024,4096", help="comma-separated batch sizes")
-    parser.add_argument("--torchrl-sizes", default="1024",
+    parser.add_argument("--sizes", type=positive_ints, default="1,64,1024,4096", help="comma-separated batch sizes")
+    parser.add_argument("--torchrl-sizes", type=optional_positive_ints, default="1024",
                         help="batch sizes of the TorchRL-env rows (paper; empty: none; needs the rl extra)")
     parser.add_argument("--scenarios", default="paper,dense_gts")
     parser.add_argument("--modes", default=",".join(MODES))
-    parser.add_argument("--seconds", type=float, default=1.0, help="minimum timed seconds per configuration")
-    parser.add_argument("--repeats", type=int, default=3, help="timed runs per configuration (the median is reported)")
-    args = parser.parse_args()
-    sizes = [int(s) for s in args.sizes.split(",")]
+    parser.add_argument("--seconds", type=positive_seconds, default=1.0,
+                        help="minimum timed seconds per configuration")
+    parser.add_argument("--repeats", type=positive_int, default=3,
+                        help="timed runs per configuration (the median is reported)")
+    args = parser.parse_args(argv)
+    check_device(args.device, PROG, "--device")
+    args.scenarios = ",".join(names(args.scenarios, family_names(), PROG, "--scenarios"))
+    args.modes = ",".join(names(args.modes, MODES, PROG, "--modes"))
+    sizes = args.sizes
     result: dict[str, object] = {
         "benchmark": "env_throughput",
         "machine": {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
@@ -298,13 +309,14 @@ def main() -> None:
         result["paper_B4096_with_graphs"] = {
             mode: time_batched(sc, mode, 4096, args.device, args.seconds, graph=True, repeats=args.repeats)
             for mode in args.modes.split(",")}
-    torchrl_sizes = [int(v) for v in args.torchrl_sizes.split(",") if v]
+    torchrl_sizes = args.torchrl_sizes
     if torchrl_sizes:
         sc = load_scenario("paper", 0)
         result["torchrl_vs_batched"] = [time_torchrl_vs_batched(sc, mode, b, args.device, args.seconds, args.repeats)
                                         for mode in args.modes.split(",") for b in torchrl_sizes]
     print(json.dumps(result, indent=2))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

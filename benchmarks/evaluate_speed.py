@@ -9,16 +9,18 @@ Target (issue 2): median <= 20 ms for the paper size on the 2-core CI machine.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import statistics
+import sys
 import time
 
 import numpy as np
 import torch
 
+from sagin_bench.bench_args import positive_int
+from sagin_bench.errors import ArgumentParser, cli_entry
 from sagin_bench.evaluate import evaluate
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario, load_scenario
@@ -63,11 +65,13 @@ def time_case(sc: Scenario, repeats: int) -> dict[str, object]:
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=50)
+@cli_entry
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    parser = ArgumentParser(prog="python benchmarks/evaluate_speed.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=positive_int, default=50)
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     result = {
         "benchmark": "evaluate_speed",
         "machine": {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
@@ -79,7 +83,8 @@ def main() -> None:
     }
     result["paper_meets_target"] = result["paper"]["cold"]["median_ms"] <= 20.0  # type: ignore[index]
     print(json.dumps(result, indent=2))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -18,7 +18,6 @@ iteration counts, so the plans do not depend on it, only these times do.
 
 from __future__ import annotations
 
-import argparse
 import heapq
 import json
 import sys
@@ -27,12 +26,35 @@ from pathlib import Path
 
 import pandas as pd
 
+from sagin_bench.bench_args import names, positive_factor, positive_int, seconds_at_least_zero
+from sagin_bench.errors import ArgumentParser, InputError, cli_entry
 from sagin_bench.results import LEARNED_FAMILIES, Job, ResultStore
 from sagin_bench.run import _queue_priority, _seeded, queue_order
 from sagin_bench.scenario.splits import sweep_instances
+from sagin_bench.solver import SOLVER_FAMILIES
+
+PROG = "python benchmarks/results_time.py"
 
 VALIDATION_FAMILIES = (*LEARNED_FAMILIES, "heuristic")
 """The solver families ``make validation`` runs (``--solver-families marl,heuristic``)."""
+
+
+def check_times(records: pd.DataFrame, source: str) -> None:
+    """The columns ``estimate`` reads must be there, with an ok record's ``wall_time_s`` finite and >= 0 and its
+    ``solver_sca_stage_wait_s`` within it; else an ``InputError`` naming ``source`` and the column."""
+    for column in ("wall_time_s", "solver_family"):
+        if column not in records:
+            raise InputError(source, column, "missing column: the estimate replays each job's wall time by solver "
+                             "family")
+    ok = records[records["status"] == "ok"]
+    wall = pd.to_numeric(ok["wall_time_s"], errors="coerce")
+    if not (wall.notna() & (wall >= 0) & (wall < float("inf"))).all():
+        raise InputError(source, "wall_time_s", "an ok record's wall time must be a finite number of seconds >= 0")
+    if "solver_sca_stage_wait_s" in ok:
+        wait = pd.to_numeric(ok["solver_sca_stage_wait_s"], errors="coerce").fillna(0.0)
+        if not ((wait >= 0) & (wait <= wall)).all():
+            raise InputError(source, "solver_sca_stage_wait_s", "must be seconds >= 0 within the record's "
+                             "wall_time_s")
 
 
 def makespan(durations: Sequence[float], workers: int) -> float:
@@ -89,24 +111,25 @@ def estimate(records: pd.DataFrame, workers: int, sweep_overhead_s: float, repor
             "worker_min": round(sum(r["worker_min"] for r in rows), 1), "total_min": round(total, 1)}
 
 
+@cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--records", default="results", help="the records folder whose job times are replayed")
-    p.add_argument("--jobs", type=int, default=2, help="workers per sweep (make results: 2)")
-    p.add_argument("--sweep-overhead-s", type=float, default=15.0, help="per sweep: workers' start, instances")
-    p.add_argument("--report-s", type=float, default=120.0, help="the report (tables and plots), s")
+    p.add_argument("--jobs", type=positive_int, default=2, help="workers per sweep (make results: 2)")
+    p.add_argument("--sweep-overhead-s", type=seconds_at_least_zero, default=15.0,
+                   help="per sweep: workers' start, instances")
+    p.add_argument("--report-s", type=seconds_at_least_zero, default=120.0, help="the report (tables and plots), s")
     p.add_argument("--validation-families", default=",".join(VALIDATION_FAMILIES),
                    help="solver families of the validation sweeps (default: %(default)s, as make validation)")
-    p.add_argument("--oracle-factor", type=float, default=1.0,
+    p.add_argument("--oracle-factor", type=positive_factor, default=1.0,
                    help="scale the model-based jobs' times (side by side: 1.14 measured, docs/performance.md)")
     p.add_argument("--json", action="store_true", help="JSON instead of a table")
     args = p.parse_args(argv)
-    records = ResultStore(Path(args.records)).load()
-    if records.empty:
-        p.error(f"--records: {args.records}: no records")
-    out = estimate(records, args.jobs, args.sweep_overhead_s, args.report_s,
-                   [f.strip() for f in args.validation_families.split(",") if f.strip()], args.oracle_factor)
+    records = ResultStore(Path(args.records)).load_some("records", "make results")
+    check_times(records, str(ResultStore(Path(args.records)).parquet))
+    families = names(args.validation_families, SOLVER_FAMILIES, PROG, "--validation-families")
+    out = estimate(records, args.jobs, args.sweep_overhead_s, args.report_s, families, args.oracle_factor)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0

@@ -17,10 +17,10 @@ UAV-steps/s), <= 5 min in gradient mode (issue 5) and <= 10 min in full mode (ab
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
+import sys
 import time
 
 import torch
@@ -28,8 +28,12 @@ import torch
 from agents.a2c import a2c_update
 from agents.methods import METHODS
 from agents.train import TrainConfig, Trainer
+from sagin_bench.bench_args import names, positive_int, positive_ints
+from sagin_bench.env.limits import check_device
+from sagin_bench.errors import ArgumentParser, cli_entry
 from sagin_bench.scenario import Scenario, load_scenario
 
+PROG = "python benchmarks/train_throughput.py"
 GOALS_UAV_STEPS_PER_S = {"gradient": 10e6 / 300, "aligned": 10e6 / 180, "full": 10e6 / 600}
 PHASES = ("env", "collect_forward", "forward", "backward", "optimiser")
 
@@ -80,23 +84,29 @@ def time_median(sc: Scenario, method: str, mode: str, b: int, updates: int, devi
             "goal_met": median["uav_steps_per_s"] >= GOALS_UAV_STEPS_PER_S[mode]}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+@cli_entry
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    parser = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     parser.add_argument("--methods", default=",".join(METHODS))
     parser.add_argument("--modes", default="aligned,gradient,full")
-    parser.add_argument("--sizes", default="16,64,256", help="comma-separated batch sizes B")
-    parser.add_argument("--rollout", type=int, default=TrainConfig.rollout, help="slots per update")
-    parser.add_argument("--updates", type=int, default=18, help="timed updates per run")
-    parser.add_argument("--repeats", type=int, default=3, help="runs per configuration (the median is reported)")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--sizes", type=positive_ints, default="16,64,256", help="comma-separated batch sizes B")
+    parser.add_argument("--rollout", type=positive_int, default=TrainConfig.rollout, help="slots per update")
+    parser.add_argument("--updates", type=positive_int, default=18, help="timed updates per run")
+    parser.add_argument("--repeats", type=positive_int, default=3,
+                        help="runs per configuration (the median is reported)")
+    parser.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads")
     parser.add_argument("--device", default="cpu")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    check_device(args.device, PROG, "--device")
+    methods = names(args.methods, list(METHODS), PROG, "--methods")
+    modes = names(args.modes, list(GOALS_UAV_STEPS_PER_S), PROG, "--modes")
     torch.set_num_threads(args.threads)
     sc = load_scenario("paper", 0)
     load_before = os.getloadavg()
-    runs = [time_median(sc, method, mode, int(b), args.updates, args.device, args.repeats, args.rollout)
-            for method in args.methods.split(",") for mode in args.modes.split(",") for b in args.sizes.split(",")]
+    runs = [time_median(sc, method, mode, b, args.updates, args.device, args.repeats, args.rollout)
+            for method in methods for mode in modes for b in args.sizes]
     result = {"benchmark": "train_throughput", "scenario": "paper", "hidden": 64, "rollout": args.rollout,
               "load_average_1_5_15": {"before": load_before, "after": os.getloadavg()},
               "machine": {"cpus": os.cpu_count(), "torch_threads": torch.get_num_threads(), "torch": torch.__version__,
@@ -104,7 +114,8 @@ def main() -> None:
                           "gpu": torch.cuda.get_device_name() if args.device.startswith("cuda") else None},
               "goals_uav_steps_per_s": GOALS_UAV_STEPS_PER_S, "runs": runs}
     print(json.dumps(result, indent=2))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
