@@ -107,6 +107,8 @@ class SaginParallelEnv(ParallelEnv):
         self.render_mode = None
         self.possible_agents = [f"uav_{j}" for j in range(sc.num_uavs)]
         self.agents: list[str] = []
+        self._started = False
+        """Whether ``reset`` was called (a step before it is not "the episode is over")."""
         self._index = {agent: j for j, agent in enumerate(self.possible_agents)}
         self.observation_spaces = {a: self._make_observation_space() for a in self.possible_agents}
         self.action_spaces = {a: self._make_action_space() for a in self.possible_agents}
@@ -138,11 +140,14 @@ class SaginParallelEnv(ParallelEnv):
                 self.observation_spaces[agent].seed(seed + i)
         obs = self.core.reset()
         self.agents = list(self.possible_agents)
+        self._started = True
         return self._obs_dict(obs), self._infos()
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Play one slot with every live agent's action."""
         if not self.agents:
+            if not self._started:
+                raise EpisodeOverError("no episode yet: call reset() before step()")
             raise EpisodeOverError("the episode is over (all agents terminated); call reset()")
         if set(actions) != set(self.agents):
             missing, unknown = set(self.agents) - set(actions), set(actions) - set(self.agents)

@@ -247,8 +247,7 @@ def family_from_dict(raw: dict[str, Any], source: str, stream: str) -> Family:
 def _check_family(spec: FamilySpec, source: str) -> None:
     """Rules of the generator keys (the resolved instance is checked again as a whole); the job size first, so an
     instance too large to run is refused before anything of its size is drawn."""
-    if spec.job_size_cap == "family":
-        check_job_size(family_job_size(spec), source, "<sizes>")
+    check_job_size(family_job_size(spec), source, "<sizes>", spec.job_size_cap)
     d = spec.gts.demand
     if d.low_bits > d.high_bits:
         raise ScenarioError(source, "gts.demand.low_bits", f"{d.low_bits} > high_bits {d.high_bits}")

@@ -101,4 +101,4 @@ def make_instance(family: Family, instance: int) -> Scenario:
         },
         "comm_radius_m": spec.comm_radius_m,
     }
-    return scenario_from_dict(doc, f"{family.source} (instance {instance})", check_size=spec.job_size_cap == "family")
+    return scenario_from_dict(doc, f"{family.source} (instance {instance})", job_size_cap=spec.job_size_cap)

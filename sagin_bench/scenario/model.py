@@ -306,12 +306,11 @@ def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: 
                      "(distance 0): move the RIS off the reachable cell centres and levels")
 
 
-def scenario_from_dict(data: object, source: str, check_size: bool = True) -> Scenario:
-    """Validate a sagin-scenario/1 document (types, then consistency, then the job size unless ``check_size`` is
-    false: an instance of a family whose ``job_size_cap`` is ``oracles``, whose oracles check it per job)."""
+def scenario_from_dict(data: object, source: str, job_size_cap: str = "family") -> Scenario:
+    """Validate a sagin-scenario/1 document (types, then consistency, then the job size, ``check_job_size``:
+    ``job_size_cap`` ``oracles`` for an instance of a family whose oracles check their own jobs)."""
     sc = check_consistency(validate_model(Scenario, data, source, ScenarioError), source)
-    if check_size:
-        check_job_size(scenario_job_size(sc), source, "<sizes>")
+    check_job_size(scenario_job_size(sc), source, "<sizes>", job_size_cap)
     return sc
 
 

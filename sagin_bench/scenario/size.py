@@ -36,6 +36,10 @@ NLP_FACTOR = 1.25
 """``nlp_oracle`` runs the SCA, then IPOPT from its answer (281 / 231 s on ``swarm``)."""
 MAX_JOB_BYTES = 4 * 2**30
 """Largest estimated job memory accepted (4 GiB): two jobs at a time (``--jobs 2``) fit in 8 GiB."""
+SECONDS_PER_LINK_TERM = 1.0e-7
+"""Per slot x UAV x GT x MA position of every other solver's job (its plan played through the environment, then
+scored): ``hover``, the slowest of them in the committed scaling records, took 6.0 s at J = 128 (N 100, K 512,
+Q 9: 59 M terms)."""
 MAX_JOB_SECONDS = 900.0
 """Largest estimated job time accepted: half the quick budget's job timeout (1800 s), room for a loaded machine."""
 
@@ -46,6 +50,9 @@ class JobSize:
 
     memory_bytes: float
     seconds: float
+    other_seconds: float = 0.0
+    """Estimated wall time of the other solvers' jobs (heuristics, learned policies), s: ``SECONDS_PER_LINK_TERM``
+    x N J K Q."""
 
     def text(self) -> str:
         """``about 2.5 GB and 550 s``."""
@@ -58,13 +65,18 @@ def job_size(uavs: int, gts: int, slots: int, ris_elements: int, ma_positions: i
     nj = float(slots) * float(uavs)
     memory = BASE_BYTES + BYTES_PER_RIS_TERM * nj * ris_elements + BYTES_PER_LINK_TERM * nj * gts * ma_positions
     seconds = NLP_FACTOR * (BASE_SECONDS + SECONDS_PER_SUBPROBLEM_TERM * nj * uavs * gts)
-    return JobSize(memory, seconds)
+    return JobSize(memory, seconds, SECONDS_PER_LINK_TERM * nj * gts * ma_positions)
 
 
-def check_job_size(size: JobSize, source: str, key: str) -> None:
+def check_job_size(size: JobSize, source: str, key: str, cap: str = "family") -> None:
     """Refuse an instance whose estimated job exceeds ``MAX_JOB_BYTES`` or ``MAX_JOB_SECONDS`` (a
-    ``ScenarioError`` naming ``key``, the sizes' table, with the estimate)."""
-    if size.memory_bytes > MAX_JOB_BYTES or size.seconds > MAX_JOB_SECONDS:
+    ``ScenarioError`` naming ``key``, the sizes' table, with the estimate). With ``cap`` ``oracles`` (a family's
+    ``job_size_cap``) only the other solvers' time is checked here: the oracles refuse their own jobs."""
+    if size.other_seconds > MAX_JOB_SECONDS:
+        raise ScenarioError(source, key, f"even a heuristic's job would need about {size.other_seconds:.3g} s, more "
+                            f"than the {MAX_JOB_SECONDS:g} s accepted for every solver: fewer UAVs, GTs, slots or MA "
+                            "positions (docs/formats.md, Sizes)")
+    if cap == "family" and (size.memory_bytes > MAX_JOB_BYTES or size.seconds > MAX_JOB_SECONDS):
         raise ScenarioError(source, key, f"one job would need {size.text()} (estimate for the oracles), more than "
                             f"the {MAX_JOB_BYTES / 1e9:.3g} GB and {MAX_JOB_SECONDS:g} s accepted: fewer UAVs, GTs, "
                             "slots, RIS elements or MA positions (docs/formats.md, Sizes)")
