@@ -36,10 +36,10 @@ NLP_FACTOR = 1.25
 """``nlp_oracle`` runs the SCA, then IPOPT from its answer (281 / 231 s on ``swarm``)."""
 MAX_JOB_BYTES = 4 * 2**30
 """Largest estimated job memory accepted (4 GiB): two jobs at a time (``--jobs 2``) fit in 8 GiB."""
-SECONDS_PER_LINK_TERM = 1.0e-7
-"""Per slot x UAV x GT x MA position of every other solver's job (its plan played through the environment, then
-scored): ``hover``, the slowest of them in the committed scaling records, took 6.0 s at J = 128 (N 100, K 512,
-Q 9: 59 M terms)."""
+SECONDS_PER_SHARE_PAIR = 2.3e-9
+"""Seconds per (K N)^2 of every other solver's job, whose cost is mostly the certified bound's LP over K x N time
+shares (``sagin_bench.bound``, computed in each job's worker): 6.0 s at J = 128, K N = 51 200 (the committed scaling
+records' slowest ``hover`` job); 164 s at K N = 153 600 (N = 300), measured at 29 % of a core under load."""
 MAX_JOB_SECONDS = 900.0
 """Largest estimated job time accepted: half the quick budget's job timeout (1800 s), room for a loaded machine."""
 
@@ -51,8 +51,8 @@ class JobSize:
     memory_bytes: float
     seconds: float
     other_seconds: float = 0.0
-    """Estimated wall time of the other solvers' jobs (heuristics, learned policies), s: ``SECONDS_PER_LINK_TERM``
-    x N J K Q."""
+    """Estimated wall time of the other solvers' jobs (heuristics, learned policies), s: ``SECONDS_PER_SHARE_PAIR``
+    x (K N)^2."""
 
     def text(self) -> str:
         """``about 2.5 GB and 550 s``."""
@@ -65,7 +65,7 @@ def job_size(uavs: int, gts: int, slots: int, ris_elements: int, ma_positions: i
     nj = float(slots) * float(uavs)
     memory = BASE_BYTES + BYTES_PER_RIS_TERM * nj * ris_elements + BYTES_PER_LINK_TERM * nj * gts * ma_positions
     seconds = NLP_FACTOR * (BASE_SECONDS + SECONDS_PER_SUBPROBLEM_TERM * nj * uavs * gts)
-    return JobSize(memory, seconds, SECONDS_PER_LINK_TERM * nj * gts * ma_positions)
+    return JobSize(memory, seconds, SECONDS_PER_SHARE_PAIR * (float(gts) * float(slots)) ** 2)
 
 
 def check_job_size(size: JobSize, source: str, key: str, cap: str = "family") -> None:
