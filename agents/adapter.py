@@ -29,12 +29,14 @@ import abc
 import contextlib
 import functools
 import io
+import pickle
 import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import torch
 
@@ -152,8 +154,10 @@ def load_benchmarl_policy(checkpoint: str | Path) -> BenchmarlPolicy:
     ``checkpoint`` is a ``checkpoints/checkpoint_FRAMES.pt`` in the experiment's folder (``config.pkl`` one level
     above, as BenchMARL writes them with ``checkpoint_interval`` or ``checkpoint_at_end``). The experiment is rebuilt
     by BenchMARL's ``Experiment.reload_from_file`` with ``_RELOAD_PATCH``, in a temporary folder, so the run's own
-    folder is left as it is. Loaded once per process and file version (cached). ``PolicyFitError`` for a missing
-    file or another task than ``SaginTask``.
+    folder is left as it is; ``config.pkl`` is unpickled by ``_ConfigUnpickler`` (``TRUSTED_CONFIG_PACKAGES``), the
+    checkpoint by ``torch.load`` (weights only, torch's default). Loaded once per process and file version (cached).
+    ``PolicyFitError`` for a missing file, a ``config.pkl`` naming anything untrusted, or another task than
+    ``SaginTask``.
     """
     path = Path(checkpoint).resolve()
     if not path.is_file():
@@ -164,15 +168,62 @@ def load_benchmarl_policy(checkpoint: str | Path) -> BenchmarlPolicy:
     return _load_benchmarl_policy(str(path), path.stat().st_mtime_ns)
 
 
+TRUSTED_CONFIG_PACKAGES = ("benchmarl", "sagin_bench", "torch.nn.modules")
+"""What a BenchMARL ``config.pkl`` may name: classes (never functions) of these packages (BenchMARL's configs and
+tasks, ``SaginTask``, torch layer and activation classes), but no ``Experiment``, and ``_TRUSTED_GLOBALS``."""
+_TRUSTED_GLOBALS = frozenset({*(("builtins", n) for n in ("dict", "list", "tuple", "set", "frozenset", "int",
+                                                             "float", "complex", "bool", "str", "bytes", "slice")),
+                              ("collections", "OrderedDict"), ("copyreg", "_reconstructor"),
+                              ("pathlib", "PosixPath"), ("pathlib", "PurePosixPath")})
+
+
+class _ConfigUnpickler(pickle.Unpickler):
+    """Unpickles only what ``TRUSTED_CONFIG_PACKAGES`` and ``_TRUSTED_GLOBALS`` allow: a ``config.pkl`` naming
+    anything else (``os.system``, ``builtins.exec``, ...) is refused before it is called."""
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in _TRUSTED_GLOBALS:
+            return super().find_class(module, name)
+        if any(module == p or module.startswith(p + ".") for p in TRUSTED_CONFIG_PACKAGES):
+            from benchmarl.experiment import Experiment
+
+            try:
+                found = super().find_class(module, name)
+            except (ImportError, AttributeError):
+                found = None
+            if isinstance(found, type) and not issubclass(found, Experiment):
+                return found
+        raise pickle.UnpicklingError(f"it names {module}.{name}, not a class of {', '.join(TRUSTED_CONFIG_PACKAGES)}")
+
+
+class _TrustedPickle:
+    """``pickle`` as BenchMARL's experiment module sees it while a policy is reloaded: ``load`` through
+    ``_ConfigUnpickler``, everything else (``dump``) as usual."""
+
+    @staticmethod
+    def load(handle: Any) -> Any:
+        return _ConfigUnpickler(handle).load()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(pickle, name)
+
+
 @functools.lru_cache(maxsize=8)
 def _load_benchmarl_policy(path: str, mtime_ns: int) -> BenchmarlPolicy:
     from benchmarl.experiment import Experiment
+    from benchmarl.experiment import experiment as experiment_module
 
     from sagin_bench.env.benchmarl_task import SaginTask
     from sagin_bench.env.torchrl_env import GROUP
 
-    with tempfile.TemporaryDirectory() as folder, contextlib.redirect_stdout(io.StringIO()):
-        experiment = Experiment.reload_from_file(path, experiment_patch={**_RELOAD_PATCH, "save_folder": folder})
+    config = Path(path).parent.parent / "config.pkl"
+    try:
+        with tempfile.TemporaryDirectory() as folder, contextlib.redirect_stdout(io.StringIO()), \
+                mock.patch.object(experiment_module, "pickle", _TrustedPickle()):
+            experiment = Experiment.reload_from_file(path, experiment_patch={**_RELOAD_PATCH, "save_folder": folder})
+    except (pickle.UnpicklingError, EOFError) as err:
+        raise PolicyFitError(str(config), "config.pkl", f"refused: {err} (a BenchMARL config may hold only "
+                             f"classes of {', '.join(TRUSTED_CONFIG_PACKAGES)})") from None
     if not isinstance(experiment.task, SaginTask):
         raise PolicyFitError(path, "task", f"the experiment's task is {type(experiment.task).__name__}, not SaginTask")
     config = {k: v for k, v in experiment.task.config.items() if k not in ("instance", "scenario")}

@@ -255,3 +255,27 @@ def test_results_time_refuses_negative_job_times(tmp_path, capsys) -> None:
     pd.DataFrame(df).to_parquet(tmp_path / "r" / "records.parquet", index=False)
     assert results_time.main(["--records", str(tmp_path / "r")]) == 2
     assert "wall_time_s" in _one_line(capsys)
+
+
+# ---- the adapter: no unpickling of what others can write ---------------------------------------------------
+
+class _Payload:
+    def __reduce__(self):
+        return (exec, ("open(__import__('os').environ['MARKER'], 'w').close()",))
+
+
+@pytest.mark.parametrize("content", ["payload", "garbage"])
+def test_a_benchmarl_config_that_names_code_is_refused_unrun(content, tmp_path, monkeypatch) -> None:
+    import pickle
+
+    from agents.adapter import PolicyFitError, load_benchmarl_policy
+
+    marker = tmp_path / "ran"
+    monkeypatch.setenv("MARKER", str(marker))
+    checkpoint = tmp_path / "exp" / "checkpoints" / "checkpoint_1.pt"
+    checkpoint.parent.mkdir(parents=True)
+    checkpoint.write_bytes(b"")
+    (tmp_path / "exp" / "config.pkl").write_bytes(pickle.dumps(_Payload()) if content == "payload" else b"\x80")
+    with pytest.raises(PolicyFitError, match=r"config.pkl: config.pkl: refused: "):
+        load_benchmarl_policy(checkpoint)
+    assert not marker.exists()
