@@ -65,9 +65,17 @@ def play_actor(actor: Any, env: Any, seed: int, greedy: bool) -> Plan:
         greedy: the actor's deterministic action (``InteractionType.DETERMINISTIC``) instead of a sample.
 
     Returns the recorded plan of copy 0 (its ``solver`` field is the env's; ``ActorSolver`` renames it).
+    ``PolicyFitError`` when the actor's ``out_keys`` lack ``("agents", "action")``.
     """
     from tensordict.nn import InteractionType, set_interaction_type
 
+    from sagin_bench.env.torchrl_env import GROUP
+
+    writes = getattr(actor, "out_keys", None)
+    if writes is not None and (GROUP, "action") not in [tuple(k) if isinstance(k, (tuple, list)) else k
+                                                        for k in writes]:
+        raise PolicyFitError(type(actor).__name__, "out_keys", f"the actor writes {list(writes)!s:.80}, not "
+                             f"({GROUP!r}, 'action'): the env has no action to play")
     torch.manual_seed(seed)
     mode = InteractionType.DETERMINISTIC if greedy else InteractionType.RANDOM
     with torch.no_grad(), set_interaction_type(mode):

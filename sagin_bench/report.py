@@ -787,6 +787,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--readme", metavar="FILE", help=f"write the who-wins table between {README_START} and "
                    f"{README_END} in FILE")
     args = p.parse_args(argv)
+    seen = {Path(args.results).resolve()}
+    for folder in args.also:           # a folder given twice (or the --results one) would count each run twice
+        if Path(folder).resolve() in seen:
+            raise InputError(p.prog, "--also", f"{folder} is given twice (or is --results): each run would count twice")
+        seen.add(Path(folder).resolve())
     for path in write_reports(Path(args.results), Path(args.docs), plots=not args.no_plots,
                               allow_dirty=args.allow_dirty, also=[Path(d) for d in args.also],
                               readme=Path(args.readme) if args.readme else None,

@@ -279,3 +279,28 @@ def test_a_benchmarl_config_that_names_code_is_refused_unrun(content, tmp_path, 
     with pytest.raises(PolicyFitError, match=r"config.pkl: config.pkl: refused: "):
         load_benchmarl_policy(checkpoint)
     assert not marker.exists()
+
+
+def test_an_actor_that_writes_no_action_is_refused_naming_its_out_keys() -> None:
+    from tensordict.nn import TensorDictModule
+    from torch import nn
+
+    from agents.adapter import PolicyFitError, play_actor
+    from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv
+
+    from .conftest import tiny_scenario
+
+    env = SaginTorchRLEnv(tiny_scenario(), num_envs=1, record=True)
+    actor = TensorDictModule(nn.Identity(), in_keys=[(GROUP, "observation")], out_keys=[(GROUP, "loc")])
+    with pytest.raises(PolicyFitError, match=r"out_keys: the actor writes .*'loc'.*not \('agents', 'action'\)"):
+        play_actor(actor, env, 0, greedy=False)
+
+
+def test_the_report_refuses_a_folder_given_twice(tmp_path, capsys) -> None:
+    from sagin_bench.report import main as report_main
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    assert report_main(["--docs", str(tmp_path / "d"), "--no-plots", "--also", str(mine), "--also",
+                        str(mine)]) == 2
+    assert "--also" in _one_line(capsys)
