@@ -41,7 +41,7 @@ import pandas as pd
 
 from sagin_bench.env.limits import check_device
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
-from sagin_bench.run import check_arguments, default_jobs, git_commit, job_seconds
+from sagin_bench.run import REPO, check_arguments, default_jobs, git_commit, job_seconds
 from sagin_bench.run import main as run_main
 from sagin_bench.scaling_report import TRAINING_COLUMNS, TRAINING_FILE
 from sagin_bench.scaling_report import read_training as read_training_file
@@ -161,8 +161,15 @@ def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: P
                                  "env_steps": summary["env_steps"], "uav_steps": summary["env_steps"] * uavs,
                                  "updates": summary["updates"], "episodes": summary["episodes"],
                                  "wall_time_s": summary["wall_time_s"], "device": device, "threads": 1,
-                                 "git_commit": commit, "policy": os.path.relpath(checkpoint_path(family, method))})
+                                 "git_commit": commit, "policy": policy_name(family, method)})
     return failed
+
+
+def policy_name(family: str, method: str) -> str:
+    """The policy's file as ``training.csv`` names it: relative to the repository root, whatever the working
+    directory (``agents/checkpoints/scale_jJ__METHOD.pt``)."""
+    path = checkpoint_path(family, method).resolve()
+    return str(path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path)
 
 
 def sweep_argv(uavs: int, solvers: Sequence[str], args: argparse.Namespace) -> list[str]:

@@ -304,3 +304,11 @@ def test_the_report_refuses_a_folder_given_twice(tmp_path, capsys) -> None:
     assert report_main(["--docs", str(tmp_path / "d"), "--no-plots", "--also", str(mine), "--also",
                         str(mine)]) == 2
     assert "--also" in _one_line(capsys)
+
+
+def test_the_training_log_names_policies_from_the_repository_root(tmp_path, monkeypatch) -> None:
+    from agents.scaling import policy_name
+
+    here = policy_name("scale_j4", "neurcomm")
+    monkeypatch.chdir(tmp_path)
+    assert policy_name("scale_j4", "neurcomm") == here == "agents/checkpoints/scale_j4__neurcomm.pt"
