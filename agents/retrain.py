@@ -27,6 +27,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from pathlib import Path
 
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
+from sagin_bench.run import default_jobs
 from sagin_bench.scenario import family_names, load_scenario
 
 from . import train
@@ -119,6 +120,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                                                      list(METHODS))
     if not 1 <= args.jobs <= MAX_JOBS:
         raise InputError(PROG, "--jobs", f"{args.jobs} is outside [1, {MAX_JOBS}]")
+    if args.jobs > default_jobs():
+        print(f"--jobs {args.jobs}: this process may use {default_jobs()} cores; training at most {default_jobs()} "
+              "at a time", file=sys.stderr)
+        args.jobs = default_jobs()
     check_output(args.runs, PROG, "--runs", False, folder=True)     # run folders are emptied: never committed ones
     todo = [p for p in planned(families, methods)
             if not (args.skip_existing and export_path(*p, args.runs, args.write_committed).exists())]
