@@ -178,11 +178,18 @@ def load_benchmarl_policy(checkpoint: str | Path) -> BenchmarlPolicy:
 
 TRUSTED_CONFIG_PACKAGES = ("benchmarl", "sagin_bench", "torch.nn.modules")
 """What a BenchMARL ``config.pkl`` may name: classes (never functions) of these packages (BenchMARL's configs and
-tasks, ``SaginTask``, torch layer and activation classes), but no ``Experiment``, and ``_TRUSTED_GLOBALS``."""
+tasks, ``SaginTask``, callbacks, torch layer and activation classes), ``_TRUSTED_GLOBALS``, and ``Experiment``
+only as ``_DetachedExperiment``."""
 _TRUSTED_GLOBALS = frozenset({*(("builtins", n) for n in ("dict", "list", "tuple", "set", "frozenset", "int",
                                                              "float", "complex", "bool", "str", "bytes", "slice")),
-                              ("collections", "OrderedDict"), ("copyreg", "_reconstructor"),
+                              ("collections", "OrderedDict"), ("collections", "deque"), ("copyreg", "_reconstructor"),
                               ("pathlib", "PosixPath"), ("pathlib", "PurePosixPath")})
+_EXPERIMENT = ("benchmarl.experiment.experiment", "Experiment")
+
+
+class _DetachedExperiment:
+    """What a pickled callback's ``experiment`` (BenchMARL pickles its callbacks with the experiment attached)
+    unpickles as: its attributes and nothing run (no ``Experiment.__init__``); the reloaded experiment replaces it."""
 
 
 class _ConfigUnpickler(pickle.Unpickler):
@@ -192,6 +199,8 @@ class _ConfigUnpickler(pickle.Unpickler):
     def find_class(self, module: str, name: str) -> Any:
         if (module, name) in _TRUSTED_GLOBALS:
             return super().find_class(module, name)
+        if (module, name) == _EXPERIMENT:
+            return _DetachedExperiment
         if any(module == p or module.startswith(p + ".") for p in TRUSTED_CONFIG_PACKAGES):
             from benchmarl.experiment import Experiment
 
