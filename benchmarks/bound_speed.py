@@ -13,17 +13,15 @@ Goal (issue 27): the bound in under 10 s per instance at J = 128 on the 2-core C
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
-import sys
 import time
 
 import torch
 
-from sagin_bench.bench_args import names, positive_int
 from sagin_bench.bound import energy_per_bit_bound
-from sagin_bench.errors import ArgumentParser, cli_entry
 from sagin_bench.scenario import load_scenario
 from sagin_bench.scenario.scaling import SIZES, family_name, member_path
 
@@ -47,24 +45,27 @@ def time_size(uavs: int, instances: int) -> dict[str, object]:
             "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2)}
 
 
-@cli_entry
-def main(argv: list[str] | None = None) -> int:
-    """Entry point."""
-    prog = "python benchmarks/bound_speed.py"
-    parser = ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="fleet sizes J, comma-separated")
-    parser.add_argument("--instances", type=positive_int, default=3, help="test instances per size (0, 1, ...)")
+    parser.add_argument("--instances", type=int, default=3, help="test instances per size (0, 1, ...)")
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
-    args = parser.parse_args(argv)
-    sizes = [int(j) for j in names(args.sizes, [str(j) for j in SIZES], prog, "--sizes")]
+    args = parser.parse_args()
+    try:
+        sizes = [int(s) for s in args.sizes.split(",")]
+    except ValueError:
+        parser.error(f"--sizes: {args.sizes!r} is not a comma-separated list of integers")
+    if unknown := sorted(set(sizes) - set(SIZES)):
+        parser.error(f"--sizes: {unknown} are not sizes of the series ({', '.join(map(str, SIZES))})")
+    if args.instances < 1:
+        parser.error(f"--instances: must be at least 1 (got {args.instances})")
     torch.set_num_threads(1)
     rows = [time_size(j, args.instances) for j in sizes]
     largest = max(rows, key=lambda r: r["J"])
     print(json.dumps({"benchmark": "bound_speed", "machine": platform.processor() or platform.machine(),
                       "cpus": os.cpu_count(), "target_s": TARGET_S, "sizes": rows,
                       "largest_meets_target": largest["max_s"] < TARGET_S}, indent=1))
-    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

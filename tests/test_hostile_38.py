@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from agents.scaling import main as scaling_main
 from agents.solver import checkpoint_path
-from benchmarks import bound_speed, env_throughput, evaluate_speed, results_time, train_throughput
+from benchmarks import env_throughput, evaluate_speed, results_time, train_throughput
 from sagin_bench.errors import InputError, ScenarioError
 from sagin_bench.results import ResultStore
 from sagin_bench.run import main as run_main
@@ -239,7 +239,6 @@ def test_a_step_before_reset_says_so() -> None:
     (env_throughput.main, ["--device", "bogus"], "--device"),
     (env_throughput.main, ["--seconds", "nan"], "--seconds"),
     (train_throughput.main, ["--updates", "0"], "--updates"),
-    (bound_speed.main, ["--sizes", "3"], "--sizes"),
 ])
 def test_benchmarks_refuse_bad_flags_in_one_line(main, argv, flag, tmp_path, capsys) -> None:
     (tmp_path / "records.parquet").write_bytes(b"not parquet")

@@ -72,11 +72,11 @@ def check_job_size(size: JobSize, source: str, key: str, cap: str = "family") ->
     """Refuse an instance whose estimated job exceeds ``MAX_JOB_BYTES`` or ``MAX_JOB_SECONDS`` (a
     ``ScenarioError`` naming ``key``, the sizes' table, with the estimate). With ``cap`` ``oracles`` (a family's
     ``job_size_cap``) only the other solvers' time is checked here: the oracles refuse their own jobs."""
-    if size.other_seconds > MAX_JOB_SECONDS:
-        raise ScenarioError(source, key, f"even a heuristic's job would need about {size.other_seconds:.3g} s, more "
-                            f"than the {MAX_JOB_SECONDS:g} s accepted for every solver: fewer UAVs, GTs, slots or MA "
-                            "positions (docs/formats.md, Sizes)")
     if cap == "family" and (size.memory_bytes > MAX_JOB_BYTES or size.seconds > MAX_JOB_SECONDS):
         raise ScenarioError(source, key, f"one job would need {size.text()} (estimate for the oracles), more than "
                             f"the {MAX_JOB_BYTES / 1e9:.3g} GB and {MAX_JOB_SECONDS:g} s accepted: fewer UAVs, GTs, "
                             "slots, RIS elements or MA positions (docs/formats.md, Sizes)")
+    if size.other_seconds > MAX_JOB_SECONDS:
+        raise ScenarioError(source, key, f"even a heuristic's job would need about {size.other_seconds:.3g} s, more "
+                            f"than the {MAX_JOB_SECONDS:g} s accepted for every solver: fewer GTs or slots "
+                            "(docs/formats.md, Sizes)")
