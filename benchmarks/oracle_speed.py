@@ -40,7 +40,7 @@ from sagin_bench.bound import energy_per_bit_bound
 from sagin_bench.evaluate import evaluate
 from sagin_bench.scenario import Scenario, load_scenario, scenario_from_dict
 from sagin_bench.solver import load_solver
-from solvers.oracle import sca_stage_cache
+from solvers.stage_cache import sca_stage_cache
 
 SOLVERS = ("sca_oracle", "nlp_oracle")
 
