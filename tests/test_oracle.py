@@ -43,6 +43,18 @@ def oracle_scenario():
     return tiny_scenario(slots=10, gts={"positions_m": [[20.0, 10.0], [60.0, 70.0]], "demand_bits": [1.2e8, 1.0e8]})
 
 
+def hovering_with_demands(demands_of):
+    """``oracle_scenario`` with the demands ``demands_of(rates [N, K] bit/s, t_max s)`` gives from the rates of a
+    hovering fleet, its model, and the hovering plan played on it (the schedule step's greedy input)."""
+    sc = oracle_scenario()
+    model = SystemModel.build(sc)
+    hover = play(sc, HoverSolver(), "hover")
+    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps
+    demands = demands_of(rates, sc.uavs.slot_max_s)
+    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
+    return sc, model, play(sc, HoverSolver(), "hover")
+
+
 @pytest.fixture(scope="module")
 def tiny():
     sc = oracle_scenario()
@@ -222,14 +234,9 @@ def test_the_feasibility_first_schedule_meets_demands_the_restricted_milp_cannot
 def test_stage_one_proves_a_trajectory_cannot_meet_the_demands_and_the_shortfall_is_ranked() -> None:
     """Demands of 6 and 6 slots in 10: no schedule meets both (worst share < 1), and the plan kept is the one of
     least mean relative shortfall that the ranking's key prefers, never worse than round robin."""
-    sc = oracle_scenario()
-    model = SystemModel.build(sc)
-    hover = play(sc, HoverSolver(), "hover")
-    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps
-    t = sc.uavs.slot_max_s
-    demands = [6 * t * float(rates[:, 0].max()), 6 * t * float(rates[:, 1].max())]
-    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
-    greedy = play(sc, HoverSolver(), "hover")
+    sc, model, greedy = hovering_with_demands(lambda rates, t: [6 * t * float(rates[:, 0].max()),
+                                                                6 * t * float(rates[:, 1].max())])
+    demands = sc.gts.demand_bits
     done = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
     assert done.worst_share < 1.0 and not done.played.c2_met
     assert done.played.rank() <= greedy.rank()
@@ -364,14 +371,8 @@ def test_the_lp_completed_schedule_matches_the_exact_milp_within_its_gap() -> No
     """Stage 2's fast path (branching only in the slots the LP leaves fractional, certified against the LP's bound)
     plays within the MIP gap of the exact MILP over every pair (no restriction, no fixing, gap 0): the speed-up
     costs no more than the gap HiGHS is asked to close."""
-    sc = oracle_scenario()
-    model = SystemModel.build(sc)
-    hover = play(sc, HoverSolver(), "hover")
-    rates = link_state(model, continuous_from_plan(model, hover.plan).positions_m[1:]).rates_bps
-    t = sc.uavs.slot_max_s
-    demands = [4 * t * float(rates[:, 0].min()), 3.5 * t * float(rates[:, 1].min())]
-    sc = sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": demands})})
-    greedy = play(sc, HoverSolver(), "hover")
+    sc, model, greedy = hovering_with_demands(lambda rates, t: [4 * t * float(rates[:, 0].min()),
+                                                                3.5 * t * float(rates[:, 1].min())])
     fast = schedule_milp(sc, model, greedy, ScheduleOptions(), "hover")
     exact = schedule_milp(sc, model, greedy, ScheduleOptions(fix_integral_lp=False, gts_per_slot=None,
                                                               slots_per_gt=None, mip_rel_gap=0.0, node_limit=10**6),
