@@ -142,6 +142,22 @@ def standings(runs: pd.DataFrame, logs: pd.DataFrame) -> tuple[pd.DataFrame, flo
     return pd.DataFrame.from_dict(rows, orient="index").loc[order], level
 
 
+def claim_standings(out: Path) -> dict[str, tuple[int, int, int]]:
+    """Per family of the experiments (at ``ALPHA``): on how many of ``CRITERIA`` ``OURS`` is strictly first, how
+    many criteria there are, and how many seeds it ran; families without ``OURS`` and a baseline left out."""
+    runs, logs = load_runs(out, read_summaries(out, complete=True))
+    found = {}
+    for family in FAMILIES:
+        sel = (runs["family"] == family) & (runs["alpha"] == ALPHA)
+        if not sel.any():
+            continue
+        table, _ = standings(runs[sel], logs[(logs["family"] == family) & (logs["alpha"] == ALPHA)])
+        if OURS in table.index and len(table) > 1:
+            firsts = sum(criterion_sentence(table, name, col, lower)[1] for name, col, lower in CRITERIA)
+            found[family] = (firsts, len(CRITERIA), int(table.loc[OURS, "seeds"]))
+    return found
+
+
 def reference_solvers(results: Path, family: str, instance: int) -> pd.DataFrame:
     """The other solvers' records on ``family`` instance ``instance`` (not the six methods): per solver and budget,
     seeds, and mean and CI over seeds of energy per bit (J/bit, finite runs) and C2 satisfied fraction."""

@@ -361,3 +361,100 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
     axes[-1, 0].set_xlabel("slot n", fontsize=8)
     fig.suptitle(f"{family} instance {instance}: movable-antenna position per UAV and slot", fontsize=9)
     save_figure(fig, out_dir / "ma.png", REPORT_DPI)
+
+
+# ---- the findings page --------------------------------------------------------------------------------
+
+FINDINGS_FONT = 10
+"""Text size of the findings' figures (pt), legible at the committed size."""
+DODGE = {"model-based": -0.22, "marl": 0.0, "heuristic": 0.22}
+"""Vertical offset of each solver family's point within a family's row of ``plot_winners``."""
+
+
+def plot_winners(tops: pd.DataFrame, path: Path) -> None:
+    """Per family (rows, shared by both panels) each solver family's representative (``tops``: ``leaders`` rows):
+    its C2-feasible share (%) on the left, its gap to the certified bound on its C2-feasible runs on the right,
+    each point named; a representative without a C2-feasible run has no gap, and says so."""
+    families = sorted(tops["family"].unique(), reverse=True)
+    rows = {f: i for i, f in enumerate(families)}
+    fig, (share, gap) = plt.subplots(1, 2, figsize=(12, 0.75 * len(families) + 1.6), sharey=True,
+                                     layout="constrained")
+    top_gap = float(np.nanmax(tops["gap_feasible_mean"].to_numpy(dtype=float), initial=1.5))
+    for r in tops.itertuples():
+        colour, marker = style_of(r.solver_family)
+        y = rows[r.family] + DODGE.get(r.solver_family, 0.0)
+        x = 100 * r.feasible_share
+        share.plot(x, y, marker=marker, color=colour, linestyle="none", markersize=8)
+        share.annotate(r.solver, (x, y), xytext=(-6 if x > 50 else 6, 0), textcoords="offset points",
+                       ha="right" if x > 50 else "left", va="center", fontsize=9)
+        if math.isfinite(r.gap_feasible_mean):
+            gap.plot(r.gap_feasible_mean, y, marker=marker, color=colour, linestyle="none", markersize=8)
+            gap.annotate(r.solver, (r.gap_feasible_mean, y), xytext=(6, 0), textcoords="offset points",
+                         va="center", fontsize=9)
+        else:
+            gap.annotate(f"{r.solver}: no C2-feasible run", (1.0, y), xytext=(4, 0), textcoords="offset points",
+                         va="center", fontsize=9, color=colour)
+    share.set(xlim=(-4, 104), yticks=range(len(families)), yticklabels=families, ylim=(-0.6, len(families) - 0.4))
+    share.set_xlabel("C2-feasible runs (%): every GT's demand met", fontsize=FINDINGS_FONT)
+    gap.set(xlim=(0.98, top_gap + 0.35 * (top_gap - 1) + 0.05))
+    gap.set_xlabel("gap: energy per bit / certified lower bound, C2-feasible runs (1 = optimal)",
+                   fontsize=FINDINGS_FONT)
+    gap.axvline(1.0, color="k", linestyle="--", linewidth=0.9)
+    for ax in (share, gap):
+        ax.tick_params(labelsize=FINDINGS_FONT)
+        ax.grid(axis="x", alpha=0.3)
+        for i in range(1, len(families)):
+            ax.axhline(i - 0.5, color="0.85", linewidth=0.8)
+    handles = [plt.Line2D([], [], marker=m, color=c, linestyle="none", markersize=8, label=FAMILY_LABELS[f])
+               for f, (c, m) in FAMILY_STYLE.items() if f in set(tops["solver_family"])]
+    fig.legend(handles=handles, loc="outside upper center", ncol=len(handles), fontsize=FINDINGS_FONT,
+               frameon=False, title="each family's representative of", title_fontsize=FINDINGS_FONT)
+    save_figure(fig, path, REPORT_DPI)
+
+
+DNF_Y = -8.0
+"""Where ``plot_sizes`` marks a size a solver family did not finish: a band below 0 % (no plan, nothing met)."""
+
+
+def plot_sizes(rows: pd.DataFrame, path: Path) -> None:
+    """Demand met (%, mean over runs of 1 − the relative shortfall) against J, one line per solver family through
+    its first-ranked solver at each size (``rows``: ``sagin_bench.findings.size_rows``), each point named, filled
+    where every run was C2-feasible; a size where the family did not finish is an x in a band below 0 %."""
+    from matplotlib.ticker import NullLocator, ScalarFormatter
+
+    fig, ax = plt.subplots(figsize=(10, 5.2), layout="constrained")
+    offsets = {"heuristic": 11, "model-based": 0, "marl": -11}      # points level at 100 % keep apart names
+    for kind, group in rows.sort_values("uavs").groupby("solver_family", sort=False):
+        colour, marker = style_of(str(kind))
+        done = group[~group["dnf"]]
+        met = 100 * (1 - done["shortfall_mean"])
+        ax.plot(done["uavs"], met, color=colour, linewidth=1.4, label=FAMILY_LABELS.get(str(kind), str(kind)))
+        for r, y in zip(done.itertuples(), met, strict=True):
+            ax.plot(r.uavs, y, marker=marker, color=colour, markersize=8,
+                    markerfacecolor=colour if r.feasible_share == 1 else "white")
+            ax.annotate(r.solver, (r.uavs, y), xytext=(8, offsets.get(str(kind), 0)), textcoords="offset points",
+                        ha="left", va="center", fontsize=9, color=colour)
+        for r in group[group["dnf"]].itertuples():
+            ax.plot(r.uavs, DNF_Y, marker="x", color=colour, markersize=9, markeredgewidth=2)
+            ax.annotate(r.solver, (r.uavs, DNF_Y), xytext=(8, 0), textcoords="offset points", ha="left",
+                        va="center", fontsize=9, color=colour)
+    ax.axhspan(DNF_Y - 6, -2, color="0.93", zorder=0)
+    ax.annotate("did not finish", (0.005, DNF_Y), xycoords=("axes fraction", "data"), va="center", fontsize=9,
+                color="0.3")
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(sorted(rows["uavs"].unique()))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.set(ylim=(DNF_Y - 6, 110), yticks=range(0, 101, 20), xlim=(min(rows["uavs"]) / 1.3, max(rows["uavs"]) * 1.9))
+    ax.set_xlabel("UAVs J (the GTs and the area grow with J)", fontsize=FINDINGS_FONT)
+    ax.set_ylabel("demand met (%): mean over runs and GTs", fontsize=FINDINGS_FONT)
+    ax.tick_params(labelsize=FINDINGS_FONT)
+    ax.grid(alpha=0.3)
+    handles = [*ax.get_legend_handles_labels()[0],
+               plt.Line2D([], [], marker="o", color="0.3", markerfacecolor="0.3", linestyle="none",
+                          label="every run C2-feasible"),
+               plt.Line2D([], [], marker="o", color="0.3", markerfacecolor="white", linestyle="none",
+                          label="some run misses a demand"),
+               plt.Line2D([], [], marker="x", color="0.3", linestyle="none", label="did not finish")]
+    fig.legend(handles=handles, loc="outside upper center", ncol=3, fontsize=FINDINGS_FONT, frameon=False)
+    save_figure(fig, path, REPORT_DPI)

@@ -26,7 +26,7 @@ import sys
 from collections.abc import Callable, Sequence
 from itertools import combinations
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import pandas as pd
 
@@ -383,26 +383,58 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
     return "\n".join(lines) + "\n\n" + "\n".join(verdicts) + "\n"
 
 
+class HeadToHead(NamedTuple):
+    """Two solver families' top solvers compared on every family: verdict counts, then instance counts."""
+
+    a: str
+    b: str
+    wins: int
+    """Families where A's top solver wins the paired verdict."""
+    ties: int
+    losses: int
+    absent: int
+    """Families where one of the two has no top solver."""
+    above: int
+    """Instances where A's top solver ranks above B's (each instance's means over seeds)."""
+    level: int
+    below: int
+    families_won: tuple[str, ...]
+    families_lost: tuple[str, ...]
+
+
+def head_to_head_counts(agg: pd.DataFrame, table: pd.DataFrame) -> list[HeadToHead]:
+    """Per pair of solver families (``compared_families`` order) the paired verdicts of their top solvers."""
+    tops = leaders(agg)
+    found = []
+    for x, y in combinations(compared_families(agg), 2):
+        counts = dict.fromkeys(("wins", "ties", "losses", "absent", "above", "level", "below"), 0)
+        won, lost = [], []
+        for family in sorted(agg["family"].unique()):
+            mine = tops[tops["family"] == family].set_index("solver_family")
+            if x not in mine.index or y not in mine.index:
+                counts["absent"] += 1
+                continue
+            c = compare(table[table["family"] == family], mine.loc[x, "solver"], mine.loc[y, "solver"])
+            counts["wins"] += c.winner == c.a
+            counts["ties"] += c.winner is None
+            counts["losses"] += c.winner == c.b
+            counts["above"], counts["level"] = counts["above"] + c.better, counts["level"] + c.equal
+            counts["below"] += c.worse
+            won += [family] if c.winner == c.a else []
+            lost += [family] if c.winner == c.b else []
+        found.append(HeadToHead(x, y, **counts, families_won=tuple(won), families_lost=tuple(lost)))
+    return found
+
+
 def head_to_head(agg: pd.DataFrame, table: pd.DataFrame) -> str:
     """Win/tie/loss counts per pair of solver families: over the families, the paired verdict of their top solvers,
     and over every instance, on how many the one ranks above, level with, below the other."""
-    tops = leaders(agg)
     head = ["solver families (A vs B)", "families: A wins", "no significant difference", "B wins", "not compared",
             "instances: A above / level / B above"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    families = sorted(agg["family"].unique())
-    for x, y in combinations(compared_families(agg), 2):
-        wins = ties = losses = absent = above = level = below = 0
-        for family in families:
-            mine = tops[tops["family"] == family].set_index("solver_family")
-            if x not in mine.index or y not in mine.index:
-                absent += 1
-                continue
-            c = compare(table[table["family"] == family], mine.loc[x, "solver"], mine.loc[y, "solver"])
-            wins, ties, losses = wins + (c.winner == c.a), ties + (c.winner is None), losses + (c.winner == c.b)
-            above, level, below = above + c.better, level + c.equal, below + c.worse
-        lines.append(f"| {family_name(x)} vs {family_name(y)} | {wins} | {ties} | {losses} | {absent} | "
-                     f"{above} / {level} / {below} |")
+    for h in head_to_head_counts(agg, table):
+        lines.append(f"| {family_name(h.a)} vs {family_name(h.b)} | {h.wins} | {h.ties} | {h.losses} | {h.absent} | "
+                     f"{h.above} / {h.level} / {h.below} |")
     return "\n".join(lines) + "\n"
 
 
@@ -631,6 +663,42 @@ SELECTION_RULE = ("Which choices are made on validation instances: the learned s
 """What is chosen on validation, and what is not."""
 
 
+class Standings(NamedTuple):
+    """What every page is made of: the records and their per-solver and per-instance tables."""
+
+    committed: pd.DataFrame
+    """The records of ``--results``, with ``yours`` (False), ``source`` and ``label`` columns."""
+    records: pd.DataFrame
+    """``committed`` and the user's records (``--also``) together."""
+    agg: pd.DataFrame
+    """``aggregate`` per family and solver, ranked, with the validation choices marked."""
+    table: pd.DataFrame
+    """``per_instance`` metrics (each instance's mean over seeds), the paired verdicts' input."""
+    chosen_text: str
+    """What the choices were made on (``validation_text``), ``""`` without validation records."""
+
+
+def load_standings(results: Path, allow_dirty: bool = False, also: Sequence[Path] = (),
+                   validation: Path | None = None) -> Standings:
+    """The records in ``results`` (one clean commit unless ``allow_dirty``: else a ``ProvenanceError``), the
+    user's folders ``also`` beside them, and, with ``validation``, each family's representatives chosen there."""
+    store = ResultStore(results)
+    committed = store.load_some("records", "python -m sagin_bench.run")
+    if not allow_dirty:
+        check_provenance(committed, str(store.parquet))
+    committed = committed.assign(yours=False, source="", label=committed["solver"])
+    yours = [load_yours(Path(d), set(committed["family"])) for d in also]
+    df = pd.concat([committed, *yours], ignore_index=True) if yours else committed
+    meta = df.groupby("solver")[["yours", "source", "label"]].first()
+    agg = aggregate(df).join(meta, on="solver")
+    chosen_text = ""
+    if validation is not None:
+        held_out = load_validation(validation, committed, allow_dirty)
+        agg = mark_choices(agg, validation_choices(held_out, agg[~agg["yours"].astype(bool)]))
+        chosen_text = validation_text(held_out, validation)
+    return Standings(committed, df, agg, per_instance(run_metrics(df)), chosen_text)
+
+
 def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bool = False,
                   also: Sequence[Path] = (), readme: Path | None = None,
                   validation: Path | None = None) -> list[Path]:
@@ -642,21 +710,9 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
     who-wins markers receive the README table (``write_readme_table``). ``validation``: the validation records
     folder; each family's learned and heuristic representative is then chosen on it (``sagin_bench.selection``)."""
     store = ResultStore(results)
-    committed = store.load_some("records", "python -m sagin_bench.run")
-    if not allow_dirty:
-        check_provenance(committed, str(store.parquet))
-    committed = committed.assign(yours=False, source="", label=committed["solver"])
-    yours = [load_yours(Path(d), set(committed["family"])) for d in also]
-    df = pd.concat([committed, *yours], ignore_index=True) if yours else committed
+    st = load_standings(results, allow_dirty, also, validation)
+    committed, df, agg, table, chosen_text = st.committed, st.records, st.agg, st.table, st.chosen_text
     mine = df[df["yours"].astype(bool)]
-    meta = df.groupby("solver")[["yours", "source", "label"]].first()
-    agg = aggregate(df).join(meta, on="solver")
-    chosen_text = ""
-    if validation is not None:
-        held_out = load_validation(validation, committed, allow_dirty)
-        agg = mark_choices(agg, validation_choices(held_out, agg[~agg["yours"].astype(bool)]))
-        chosen_text = validation_text(held_out, validation)
-    table = per_instance(run_metrics(df))
     runs = _eligible_runs(committed, agg)
     scores = normalised_scores(runs)
     ratios = performance_ratios(runs)
