@@ -18,7 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from matplotlib.patches import Patch, Rectangle  # noqa: E402
+from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
 
 from .scenario import Scenario  # noqa: E402
 
@@ -30,15 +31,20 @@ FAMILY_LABELS: dict[str, str] = {"model-based": "model-based", "marl": "MARL", "
 OTHER_STYLE = ("tab:gray", "x")
 YOURS_STYLE = ("k", "*")
 """The user's own solvers (``--also``) in the trade-off plots."""
-FAMILY_SHADES: dict[str, tuple[str, ...]] = {
-    "model-based": ("#1f77b4", "#08306b", "#6baed6"), "marl": ("#ff7f0e", "#a63603", "#fdae6b"),
-    "heuristic": ("#2ca02c", "#00441b", "#74c476")}
-"""Distinct shades per solver family for the profiles (best first); their number caps the lines per family."""
-LINESTYLES = ("-", "--", ":")
+PROFILE_LINES_PER_FAMILY = 3
+"""Solvers per solver family a profile panel draws."""
+PROFILE_WIDTHS = (5.0, 3.0, 1.6)
+"""Line widths in a panel's drawing order (the rest as the last): the best model-based lines, which often
+coincide at 1, stay visible as a thin line over a thick one."""
+PROFILE_STYLES: dict[str, str] = {"model-based": "-", "marl": "--", "heuristic": "-."}
+"""Line style of each solver family in the profiles (the colour is the solver's)."""
+SOLVER_PALETTE: tuple[str, ...] = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2",
+                                   "#17becf", "#bcbd22", "#7f7f7f", "#000000", "#aec7e8", "#98df8a", "#ffbb78")
+"""Distinct colours, one per solver of a profile figure."""
 TRADEOFF = "tradeoff.png"
 PROFILE = "profile.png"
-TRADEOFF_X = "demand met: mean over GTs of min(1, delivered / demand)"
-TRADEOFF_Y = "energy per bit, all runs (µJ/bit)"
+TRADEOFF_X = "demand met (%): mean over runs and GTs of min(1, delivered / demand)"
+TRADEOFF_Y = "energy per bit (µJ/bit), C2-feasible runs"
 BELOW_BOUND = "below the certified bound: only C2-infeasible plans"
 BELOW_BOUND_STYLE = {"facecolor": "0.9", "edgecolor": "0.75", "hatch": "///", "linewidth": 0}
 
@@ -70,20 +76,28 @@ def save_figure(fig: plt.Figure, path: Path, dpi: int = 72) -> None:
 
 # ---- the trade-off ------------------------------------------------------------------------------------
 
+FONT = 9
+"""Smallest text size of the report's figures (pt), legible at the committed size."""
+
+
 def _points(rows: pd.DataFrame) -> pd.DataFrame:
-    """The plottable ``aggregate`` rows with x (demand met) and y (µJ/bit, all runs)."""
+    """The plottable ``aggregate`` rows with x (demand met, %) and y (µJ/bit, the ranking's energy: over the
+    C2-feasible runs, over all runs where none is C2-feasible) and ``feasible`` (some run is C2-feasible)."""
     rows = rows[rows["rank"].notna() & np.isfinite(rows["epb_mean_j"].to_numpy(dtype=float))]
-    return rows.assign(x=1 - rows["shortfall_mean"], y=rows["epb_mean_j"] * 1e6)
+    feasible = rows["feasible_share"] > 0
+    y = np.where(feasible, rows["epb_feasible_mean_j"], rows["epb_mean_j"]) * 1e6
+    low = np.where(feasible, rows["epb_feasible_ci_low_j"], rows["epb_ci_low_j"]) * 1e6
+    high = np.where(feasible, rows["epb_feasible_ci_high_j"], rows["epb_ci_high_j"]) * 1e6
+    return rows.assign(x=100 * (1 - rows["shortfall_mean"]), y=y, y_low=low, y_high=high, feasible=feasible)
 
 
-def _zoom_box(points: pd.DataFrame, bound_j: float) -> tuple[float, float, float, float]:
-    """x and y limits around ``points`` (the labelled ones) and the bound."""
-    x_lo = float(points["x"].min())
-    pad_x = max(0.004, 0.15 * (1 - x_lo))
+def _limits(points: pd.DataFrame, bound_j: float) -> tuple[float, float, float, float]:
+    """x and y limits around ``points`` and the bound: x never past 100 % (at least 2 points wide), y padded."""
+    x_lo = min(float(points["x"].min()), 98.0)
     ys = [*points["y"], *([bound_j * 1e6] if math.isfinite(bound_j) else [])]
     y_lo, y_hi = min(ys), max(ys)
-    pad_y = max(0.02 * y_hi, 0.12 * (y_hi - y_lo))
-    return x_lo - pad_x, 1 + 0.5 * pad_x, y_lo - pad_y, y_hi + pad_y
+    pad_y = max(0.02 * y_hi, 0.08 * (y_hi - y_lo))
+    return x_lo - 0.06 * (100 - x_lo), 100.0, y_lo - pad_y, y_hi + pad_y
 
 
 def _draw_bound(ax: plt.Axes, bound_j: float) -> None:
@@ -93,18 +107,18 @@ def _draw_bound(ax: plt.Axes, bound_j: float) -> None:
         ax.axhline(bound_j * 1e6, color="k", linestyle="--", linewidth=0.9, zorder=1)
 
 
-def _draw_points(ax: plt.Axes, points: pd.DataFrame, highlighted: set[str], bars: bool, others_grey: bool) -> None:
+def _draw_points(ax: plt.Axes, points: pd.DataFrame, highlighted: set[str], bars: bool) -> None:
+    """Each point in its solver family's colour (the user's black), hollow where no run is C2-feasible, the
+    ``highlighted`` ones larger (with 95 % bootstrap bars when ``bars``); drawn over the frame, never under it."""
     for r in points.itertuples():
         mine = r.solver in highlighted
         colour, marker = YOURS_STYLE if r.yours else style_of(r.solver_family)
-        if others_grey and not mine:
-            colour = "0.6"
-        if bars and mine and math.isfinite(r.shortfall_ci_low) and math.isfinite(r.epb_ci_low_j):
-            ax.errorbar(r.x, r.y, xerr=[[r.x - (1 - r.shortfall_ci_high)], [(1 - r.shortfall_ci_low) - r.x]],
-                        yerr=[[r.y - r.epb_ci_low_j * 1e6], [r.epb_ci_high_j * 1e6 - r.y]], fmt="none",
-                        ecolor=colour, elinewidth=0.8, alpha=0.6, zorder=2)
-        ax.plot(r.x, r.y, marker=marker, color=colour, linestyle="none", zorder=3 if mine else 2,
-                markersize=(9 if r.yours else 7) if mine else 4, markerfacecolor=colour if r.policy_trained else "none")
+        if bars and mine and math.isfinite(r.shortfall_ci_low) and math.isfinite(r.y_low):
+            xerr = [[r.x - 100 * (1 - r.shortfall_ci_high)], [100 * (1 - r.shortfall_ci_low) - r.x]]
+            ax.errorbar(r.x, r.y, xerr=xerr, yerr=[[r.y - r.y_low], [r.y_high - r.y]], fmt="none", ecolor=colour,
+                        elinewidth=0.8, alpha=0.6, zorder=2, clip_on=False)
+        ax.plot(r.x, r.y, marker=marker, color=colour, linestyle="none", zorder=5 if mine else 4, clip_on=False,
+                markersize=(10 if r.yours else 8) if mine else 5, markerfacecolor=colour if r.feasible else "white")
 
 
 def _label_column(ax: plt.Axes, points: pd.DataFrame) -> None:
@@ -113,135 +127,155 @@ def _label_column(ax: plt.Axes, points: pd.DataFrame) -> None:
         return
     y_lo, y_hi = ax.get_ylim()
     order = points.sort_values("y")
-    frac = ((order["y"] - y_lo) / (y_hi - y_lo)).clip(0.02, 0.98).to_numpy(dtype=float, copy=True)
-    gap = min(0.09, 0.96 / max(1, len(frac)))
+    frac = ((order["y"] - y_lo) / (y_hi - y_lo)).clip(0.0, 1.0).to_numpy(dtype=float, copy=True)
+    gap = min(0.09, 1.0 / max(1, len(frac)))
     for i in range(1, len(frac)):
         frac[i] = max(frac[i], frac[i - 1] + gap)
-    frac -= max(0.0, frac[-1] - 0.98)
+    frac -= max(0.0, frac[-1] - 1.0)
     for r, f in zip(order.itertuples(), frac, strict=True):
-        name = f"{r.label}\n{r.y:.2f}" if not r.yours else f"{r.label} (yours)\n{r.y:.2f}"
-        ax.annotate(name, (r.x, r.y), xytext=(1.03, f), textcoords="axes fraction", fontsize=7, va="center",
-                    annotation_clip=False, arrowprops={"arrowstyle": "-", "color": "0.5", "lw": 0.6})
+        name = f"{r.label}{' (yours)' if r.yours else ''}{'' if r.policy_trained else ' (untrained)'}: {r.y:.2f}"
+        ax.annotate(name, (r.x, r.y), xytext=(1.04, f), textcoords="axes fraction", fontsize=FONT, va="center",
+                    annotation_clip=False, arrowprops={"arrowstyle": "-", "color": "0.6", "lw": 0.5})
 
 
-def _tradeoff_legend(fig: plt.Figure, with_yours: bool, loc: str) -> None:
-    """The key of the trade-off plots outside the axes (``loc``: ``outside upper center`` or ``… lower …``), as
-    many columns as the figure's width holds."""
-    handles = [plt.Line2D([], [], marker=m, color=c, linestyle="none", label=f"top {FAMILY_LABELS[f]}") for f, (c, m)
-               in FAMILY_STYLE.items()]
-    handles += [plt.Line2D([], [], marker="o", color="0.6", markersize=4, linestyle="none",
-                           label="other solvers (grey)"),
-                plt.Line2D([], [], marker="^", color="tab:orange", markerfacecolor="none", linestyle="none",
-                           label="untrained / unknown policy")]
-    if with_yours:
-        handles.append(plt.Line2D([], [], marker="*", color="k", markersize=9, linestyle="none", label="yours"))
+def _tradeoff_legend(fig: plt.Figure, points: pd.DataFrame, loc: str) -> None:
+    """The key of the trade-off plots outside the axes (``loc``: ``outside upper center`` or ``… lower …``):
+    only the entries the figure draws."""
+    kinds = set(points["solver_family"][~points["yours"].astype(bool)])
+    handles = [plt.Line2D([], [], marker=m, color=c, linestyle="none", markersize=8, label=FAMILY_LABELS[f])
+               for f, (c, m) in FAMILY_STYLE.items() if f in kinds]
+    if (~points["feasible"]).any():
+        handles.append(plt.Line2D([], [], marker="o", color="0.3", markerfacecolor="white", linestyle="none",
+                                  label="no C2-feasible run: energy over all runs"))
+    if points["yours"].astype(bool).any():
+        handles.append(plt.Line2D([], [], marker="*", color="k", markersize=10, linestyle="none", label="yours"))
     handles += [plt.Line2D([], [], color="k", linestyle="--", label="certified bound (mean over instances)"),
                 Patch(label=BELOW_BOUND, **BELOW_BOUND_STYLE)]
-    ncol = max(2, min(4, int(fig.get_figwidth() / 2.8)))
-    fig.legend(handles=handles, loc=loc, ncol=ncol, fontsize=7, frameon=False)
+    ncol = max(2, min(4, int(fig.get_figwidth() / 3.2)))
+    fig.legend(handles=handles, loc=loc, ncol=ncol, fontsize=FONT, frameon=False)
+
+
+def _tradeoff_axes(ax: plt.Axes, points: pd.DataFrame, bound_j: float) -> None:
+    """Limits (``_limits``), ticks no further than 100 %, and the text size."""
+    if not points.empty:
+        x0, x1, y0, y1 = _limits(points, bound_j)
+        ax.set(xlim=(x0, x1), ylim=(y0, y1))
+    ax.tick_params(labelsize=FONT)
 
 
 def plot_tradeoff(rows: pd.DataFrame, bound_j: float, highlighted: set[str], title: str, path: Path) -> None:
-    """One family's trade-off: every solver as a point (demand met against energy per bit over all runs, coloured
-    by solver family), the whole picture on the left with the zoomed region boxed, and on the right the zoom on the
-    ``highlighted`` solvers (the top of each solver family, the user's own), named, with 95 % bootstrap bars.
-    ``rows``: ``aggregate`` rows with ``label`` (the name to print) and ``yours`` columns."""
+    """One family's trade-off: every solver as a point, demand met (%) against the ranking's energy per bit
+    (C2-feasible runs; all runs, hollow, where none is), coloured by solver family, each named in a column on the
+    right; the ``highlighted`` solvers (each solver family's representative, the user's) larger, with 95 %
+    bootstrap bars. ``rows``: ``aggregate`` rows with ``label`` (the name to print) and ``yours`` columns."""
     points = _points(rows)
-    fig, (whole, zoom) = plt.subplots(1, 2, figsize=(11, 4.8), width_ratios=(1, 1.25), layout="constrained")
-    shown = points[points["solver"].isin(highlighted)]
-    for ax in (whole, zoom):
-        _draw_bound(ax, bound_j)
-        _draw_points(ax, points, highlighted, bars=ax is zoom, others_grey=True)
-        ax.tick_params(labelsize=8)
-        ax.set_xlabel(TRADEOFF_X, fontsize=8)
-    whole.set_ylabel(TRADEOFF_Y, fontsize=8)
-    whole.set_title("every solver", fontsize=9)
-    if not points.empty:
-        whole.set_ylim(0.9 * min(points["y"].min(), bound_j * 1e6 if math.isfinite(bound_j) else math.inf),
-                       1.05 * points["y"].max())
-        whole.set_xlim(right=1.02)
-    if not shown.empty:
-        x0, x1, y0, y1 = _zoom_box(shown, bound_j)
-        zoom.set(xlim=(x0, x1), ylim=(y0, y1))
-        whole.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor="k", linewidth=0.8, zorder=4))
-        _label_column(zoom, shown)
-    zoom.set_title("zoom on the top solvers (box on the left)", fontsize=9)
-    fig.suptitle(title, fontsize=10)
-    _tradeoff_legend(fig, bool(points["yours"].any()) if not points.empty else False, "outside lower center")
+    fig, ax = plt.subplots(figsize=(10, max(4.8, 0.2 * len(points) + 1.5)), layout="constrained")
+    _draw_bound(ax, bound_j)
+    _draw_points(ax, points, highlighted, bars=True)
+    _tradeoff_axes(ax, points, bound_j)
+    _label_column(ax, points)
+    ax.set_xlabel(TRADEOFF_X, fontsize=FONT)
+    ax.set_ylabel(TRADEOFF_Y, fontsize=FONT)
+    ax.set_title(title, fontsize=FONT + 1)
+    _tradeoff_legend(fig, points, "outside lower center")
     save_figure(fig, path, REPORT_DPI)
 
 
 def plot_tradeoff_grid(rows_by_family: Mapping[str, pd.DataFrame], bounds_j: Mapping[str, float],
                        highlighted: Mapping[str, set[str]], path: Path) -> None:
-    """Small multiples, one panel per family, each zoomed on its top solvers (one per solver family: told apart by
-    colour and marker, so no names), the other solvers as grey points."""
+    """Small multiples, one panel per family, of its ``highlighted`` solvers only (each solver family's
+    representative, the user's), each point named; the family pages have every solver."""
     families = sorted(rows_by_family)
     cols = min(4, len(families))
     nrows = math.ceil(len(families) / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(3.2 * cols, 2.8 * nrows + 0.9), squeeze=False,
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.2 * cols, 3.4 * nrows + 1.0), squeeze=False,
                              layout="constrained")
+    drawn = []
     for ax, family in zip(axes.ravel(), families, strict=False):
         points = _points(rows_by_family[family])
+        points = points[points["solver"].isin(highlighted[family])]
+        drawn.append(points)
         _draw_bound(ax, bounds_j[family])
-        _draw_points(ax, points, highlighted[family], bars=False, others_grey=True)
-        shown = points[points["solver"].isin(highlighted[family])]
-        if not shown.empty:
-            x0, x1, y0, y1 = _zoom_box(shown, bounds_j[family])
-            ax.set(xlim=(x0, x1), ylim=(y0, y1))
-        ax.set_title(family, fontsize=9)
-        ax.tick_params(labelsize=7)
+        _draw_points(ax, points, highlighted[family], bars=False)
+        _tradeoff_axes(ax, points, bounds_j[family])
+        for r in points.itertuples():
+            left = r.x > (ax.get_xlim()[0] + ax.get_xlim()[1]) / 2
+            ax.annotate(r.label, (r.x, r.y), xytext=(-7 if left else 7, 0), textcoords="offset points",
+                        ha="right" if left else "left", va="center", fontsize=FONT)
+        ax.set_title(family, fontsize=FONT + 1)
     for ax in axes.ravel()[len(families):]:
         ax.set_visible(False)
-    fig.supxlabel(TRADEOFF_X, fontsize=8)
-    fig.supylabel(TRADEOFF_Y, fontsize=8)
-    _tradeoff_legend(fig, any(_points(r)["yours"].any() for r in rows_by_family.values()), "outside upper center")
+    fig.supxlabel(TRADEOFF_X, fontsize=FONT)
+    fig.supylabel(TRADEOFF_Y, fontsize=FONT)
+    if drawn:
+        _tradeoff_legend(fig, pd.concat(drawn), "outside upper center")
     save_figure(fig, path, REPORT_DPI)
 
 
 # ---- performance profiles -----------------------------------------------------------------------------
 
-def profile_lines(profile: pd.DataFrame, solver_families: Mapping[str, str]) -> list[tuple[str, str, str]]:
-    """The solvers a profile figure draws: per solver family the ones with the largest area under their profile
-    (as many as ``FAMILY_SHADES`` has shades; solvers never within the grid's largest tau left out), each with a
-    colour and line style no other line of the panel has: ``[(solver, colour, linestyle)]``."""
+def profile_lines(profile: pd.DataFrame, solver_families: Mapping[str, str]) -> list[str]:
+    """The solvers a profile panel draws: per solver family the ``PROFILE_LINES_PER_FAMILY`` with the largest
+    area under their profile (solvers never within the grid's largest tau left out), best first."""
     area = profile.mean(axis=1)
     lines = []
-    for family, shades in FAMILY_SHADES.items():
+    for family in FAMILY_STYLE:
         mine = [s for s in profile.index if solver_families.get(s) == family and area[s] > 0]
-        best = sorted(mine, key=lambda s: (-area[s], s))[:len(shades)]
-        lines += [(s, shades[i], LINESTYLES[i]) for i, s in enumerate(best)]
+        lines += sorted(mine, key=lambda s: (-area[s], s))[:PROFILE_LINES_PER_FAMILY]
     return lines
+
+
+def solver_colours(solvers: Sequence[str]) -> dict[str, Any]:
+    """A distinct colour per solver (``SOLVER_PALETTE`` in order of ``solvers``; cycled past its length)."""
+    return {s: SOLVER_PALETTE[i % len(SOLVER_PALETTE)] for i, s in enumerate(dict.fromkeys(solvers))}
+
+
+def _tau_limit(profile: pd.DataFrame, solvers: Sequence[str]) -> float:
+    """The smallest tau of the grid by which every drawn profile has reached its final value, padded, so the
+    panel spends its width where the curves change (at least 1.1, at most the grid's end)."""
+    taus = np.asarray(profile.columns, dtype=float)
+    last = max((taus[np.argmax(profile.loc[s].to_numpy() >= profile.loc[s].iloc[-1])] for s in solvers),
+               default=taus[-1])
+    return float(min(taus[-1], max(1.1, 1 + 1.15 * (last - 1))))
 
 
 def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping[str, str], problems: Mapping[str, int],
                   path: Path) -> None:
-    """One panel per profile (title: its key, e.g. a family or ``all families``), tau on x, the share of problems
-    within tau x the best C2-feasible plan on y; the legend of each panel sits below it, never over the lines."""
+    """One panel per profile (title: its key, e.g. a family or ``all families``), tau on x up to where its curves
+    stop changing, the share of instances within tau x the best C2-feasible plan on y (shared); one colour per
+    solver across panels and a line style per solver family, named in one key above the panels. Coincident
+    curves stay visible: the first ones are drawn thicker (``PROFILE_WIDTHS``)."""
     names = list(profiles)
     cols = min(4, len(names))
     nrows = math.ceil(len(names) / cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(max(6.4, 3.6 * cols), 3.9 * nrows + (0.8 if cols == 1 else 0)),
-                             squeeze=False, layout="constrained")
+    drawn = {name: profile_lines(profiles[name], solver_families) for name in names}
+    colours = solver_colours([s for name in names for s in drawn[name]])
+    fig, axes = plt.subplots(nrows, cols, figsize=(max(7.0, 4.0 * cols), 3.6 * nrows + 1.2), squeeze=False,
+                             sharey=True, layout="constrained")
     for ax, name in zip(axes.ravel(), names, strict=False):
         profile = profiles[name]
         taus = np.asarray(profile.columns, dtype=float)
-        lines = profile_lines(profile, solver_families)
-        for solver, colour, linestyle in lines:
-            ax.step(taus, profile.loc[solver].to_numpy(), where="post", color=colour, linestyle=linestyle, lw=1.4,
-                    label=solver)
+        lines = drawn[name]
+        for i, solver in enumerate(lines):
+            ax.step(taus, profile.loc[solver].to_numpy(), where="post", color=colours[solver],
+                    linestyle=PROFILE_STYLES.get(solver_families.get(solver, ""), "-"),
+                    lw=PROFILE_WIDTHS[i] if i < len(PROFILE_WIDTHS) else PROFILE_WIDTHS[-1])
         if not lines:
-            ax.text(0.5, 0.5, "no C2-feasible plan\non any instance", ha="center", va="center", fontsize=8,
+            ax.text(0.5, 0.5, "no C2-feasible plan\non any instance", ha="center", va="center", fontsize=FONT,
                     transform=ax.transAxes)
-        ax.set(xlim=(taus[0], taus[-1]), ylim=(-0.02, 1.02))
-        ax.set_title(f"{name} ({problems[name]} instances)", fontsize=9)
-        ax.tick_params(labelsize=7)
+        ax.set(xlim=(1 - 0.02 * (_tau_limit(profile, lines) - 1), _tau_limit(profile, lines)), ylim=(-0.04, 1.06))
+        ax.set_title(f"{name} ({problems[name]} instances)", fontsize=FONT + 1)
+        ax.tick_params(labelsize=FONT)
         ax.grid(alpha=0.3)
-        if lines:
-            ax.legend(fontsize=6, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.12), frameon=False)
     for ax in axes.ravel()[len(names):]:
         ax.set_visible(False)
-    fig.supxlabel("τ: energy per bit within τ × the best C2-feasible plan on the instance", fontsize=8)
-    fig.supylabel("share of instances (infeasible runs never within)", fontsize=8)
+    handles = [plt.Line2D([], [], color=c, lw=2, linestyle=PROFILE_STYLES.get(solver_families.get(s, ""), "-"),
+                          label=f"{s} ({FAMILY_LABELS.get(solver_families.get(s, ''), '?')})")
+               for s, c in colours.items()]
+    fig.legend(handles=handles, loc="outside upper center", ncol=min(5, max(1, len(handles))), fontsize=FONT,
+               frameon=False)
+    fig.supxlabel("τ: energy per bit within τ × the best C2-feasible plan on the instance", fontsize=FONT)
+    fig.supylabel("share of instances within τ (infeasible runs never)", fontsize=FONT)
     save_figure(fig, path, REPORT_DPI)
 
 
@@ -286,26 +320,33 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         ax.plot(*xy[0], marker="o", color=colour(solver), markersize=5)
         pad = 0.02 * max(g.nx, g.ny) * g.cell_m        # a path along the grid's edge stays visible
         ax.set(aspect="equal", xlim=(-pad, g.nx * g.cell_m + pad), ylim=(-pad, g.ny * g.cell_m + pad))
-        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=8)
-        ax.tick_params(labelsize=7)
-    fig.supxlabel("x (m)", fontsize=8)
-    fig.supylabel("y (m)", fontsize=8)
-    fig.suptitle(f"{family} instance {instance}: UAV 0 trajectory (dot: start), GTs (x), RIS (square)", fontsize=9)
+        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
+        ax.tick_params(labelsize=FONT)
+    fig.supxlabel("x (m)", fontsize=FONT)
+    fig.supylabel("y (m)", fontsize=FONT)
+    fig.suptitle(f"{family} instance {instance}: UAV 0 of {sc.num_uavs} (the traces keep UAV 0), dot: start; "
+                 "GTs (x), RIS (square)",
+                 fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_2d.png", REPORT_DPI)
 
-    fig = plt.figure(figsize=(3.8 * n + 0.4, 4.0), layout="constrained")
+    top_m = max(float(np.max(np.asarray(traces[s]["uav0_levels"]))) for s in solvers) * g.level_m
+    fig = plt.figure(figsize=(4.6 * n + 0.8, 4.6), layout="constrained")
     for i, solver in enumerate(solvers):
         ax3 = fig.add_subplot(1, n, i + 1, projection="3d")
         xy = np.asarray(traces[solver]["uav0_cells"]) * g.cell_m
         z = np.asarray(traces[solver]["uav0_levels"]) * g.level_m
-        ax3.plot(xy[:, 0], xy[:, 1], z, color=colour(solver), lw=1.2)
+        ax3.plot(xy[:, 0], xy[:, 1], z, color=colour(solver), lw=1.4)
+        ax3.scatter(xy[0, 0], xy[0, 1], z[0], marker="o", color=colour(solver), s=30)
+        ax3.scatter(xy[-1, 0], xy[-1, 1], z[-1], marker="s", color=colour(solver), s=30)
         ax3.scatter(gts[:, 0], gts[:, 1], np.zeros(len(gts)), marker="x", color="k", s=12)
-        ax3.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=8)
-        ax3.set_xlabel("x (m)", fontsize=7)
-        ax3.set_ylabel("y (m)", fontsize=7)
-        ax3.set_zlabel("altitude (m)", fontsize=7)
-        ax3.tick_params(labelsize=6)
-    fig.suptitle(f"{family} instance {instance}: UAV 0 trajectory (3-D)", fontsize=9)
+        ax3.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
+        ax3.set_xlabel("x (m)", fontsize=FONT)
+        ax3.set_ylabel("y (m)", fontsize=FONT)
+        ax3.set_zlabel("altitude (m)", fontsize=FONT)
+        ax3.set(xlim=(0, g.nx * g.cell_m), ylim=(0, g.ny * g.cell_m), zlim=(0, 1.05 * top_m))
+        ax3.tick_params(labelsize=FONT)
+    fig.suptitle(f"{family} instance {instance}: UAV 0 trajectory (3-D; dot: start, square: end; shared axes)",
+                 fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_3d.png", REPORT_DPI)
 
     for key, unit, scale, name, what in (
@@ -318,7 +359,7 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
             ax.step(values, np.arange(1, len(values) + 1) / len(values), where="post", color=colour(solver),
                     label=solver)
         ax.set(xlabel=unit, ylabel="fraction of slots", title=f"{family} instance {instance}: CDF of {what}")
-        fig.legend(loc="outside lower center", ncol=max(1, n), fontsize=7, frameon=False)
+        fig.legend(loc="outside lower center", ncol=max(1, n), fontsize=FONT, frameon=False)
         save_figure(fig, out_dir / name, REPORT_DPI)
 
     fig, axes = plt.subplots(n, 1, figsize=(7, 1.7 * n + 0.8), sharex=True, squeeze=False, layout="constrained")
@@ -327,39 +368,47 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         slots = np.repeat(np.arange(1, votes.shape[0] + 1), votes.shape[1])
         ax.scatter(slots, votes.ravel(), s=2, color="0.6", alpha=0.5, rasterized=True)
         ax.plot(np.arange(1, votes.shape[0] + 1), traces[solver]["served_gt"], color="tab:red", lw=1)
-        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=8, loc="left")
-        ax.set_ylabel("GT", fontsize=7)
-        ax.tick_params(labelsize=7)
-    axes[-1, 0].set_xlabel("slot n", fontsize=8)
-    fig.suptitle(f"{family} instance {instance}: GT votes of the UAVs (grey) and the scheduled GT (red)", fontsize=9)
+        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT, loc="left")
+        ax.set_ylabel("GT", fontsize=FONT)
+        ax.tick_params(labelsize=FONT)
+    axes[-1, 0].set_xlabel("slot n", fontsize=FONT)
+    fig.suptitle(f"{family} instance {instance}: GT votes of the UAVs (grey) and the scheduled GT (red)",
+                 fontsize=FONT + 1)
     save_figure(fig, out_dir / "votes.png", REPORT_DPI)
 
-    fig, axes = plt.subplots(1, n, figsize=(2.6 * n + 1.0, 3.0), squeeze=False, layout="constrained")
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1.2, 3.6), squeeze=False, sharey=True, layout="constrained")
     im = None
     for ax, solver in zip(axes[0], solvers, strict=True):
         phases = np.asarray(traces[solver]["uav0_phases"]).reshape(sc.ris.rows, sc.ris.cols)
         im = ax.imshow(phases.T, origin="lower", cmap="twilight", vmin=-math.pi, vmax=math.pi,
                        interpolation="nearest")
-        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=8)
-        ax.set_xticks([])
-        ax.set_yticks([])
+        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
+        ax.set_xlabel("RIS element column (x)", fontsize=FONT)
+        ax.set_ylabel("RIS element row (y)", fontsize=FONT)
+        ax.tick_params(labelsize=FONT)
     if im is not None:
-        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="rad")
+        bar = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
+        bar.set_label("phase (rad)", fontsize=FONT)
+        bar.ax.tick_params(labelsize=FONT)
     slot = next(iter(traces.values()))["phase_slot"]
-    fig.suptitle(f"{family}: UAV 0's RIS phases at slot {slot} (x right, y up)", fontsize=9)
+    fig.suptitle(f"{family}: UAV 0's RIS phases at slot {slot} (x right, y up)", fontsize=FONT + 1)
     save_figure(fig, out_dir / "ris_phases.png", REPORT_DPI)
 
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.4 * n + 0.8), sharex=True, squeeze=False, layout="constrained")
+    positions = sc.num_ma_positions
+    cmap = ListedColormap(plt.get_cmap("tab20" if positions > 10 else "tab10").colors[:positions])
+    norm = BoundaryNorm(np.arange(-0.5, positions), positions)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 1.7 * n + 1.0), sharex=True, squeeze=False, layout="constrained")
     for ax, solver in zip(axes[:, 0], solvers, strict=True):
         ma = np.asarray(traces[solver]["ma"]).T
-        im = ax.imshow(ma, aspect="auto", cmap="viridis", vmin=0, vmax=sc.num_ma_positions - 1,
-                       interpolation="nearest")
-        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=8, loc="left")
-        ax.set_ylabel("UAV", fontsize=7)
-        ax.tick_params(labelsize=7)
-    fig.colorbar(im, ax=axes.ravel().tolist(), label="MA position index")
-    axes[-1, 0].set_xlabel("slot n", fontsize=8)
-    fig.suptitle(f"{family} instance {instance}: movable-antenna position per UAV and slot", fontsize=9)
+        im = ax.imshow(ma, aspect="auto", cmap=cmap, norm=norm, interpolation="nearest")
+        ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT, loc="left")
+        ax.set_ylabel("UAV", fontsize=FONT)
+        ax.tick_params(labelsize=FONT)
+    bar = fig.colorbar(im, ax=axes.ravel().tolist(), ticks=range(positions))
+    bar.set_label("MA position index (M8)", fontsize=FONT)
+    bar.ax.tick_params(labelsize=FONT)
+    axes[-1, 0].set_xlabel("slot n", fontsize=FONT)
+    fig.suptitle(f"{family} instance {instance}: movable-antenna position per UAV and slot", fontsize=FONT + 1)
     save_figure(fig, out_dir / "ma.png", REPORT_DPI)
 
 

@@ -138,11 +138,13 @@ SCORE_RULE = ("The *normalised score* puts the certified lower bound at 1 and `r
 """The normalised score (``sagin_bench.profiles``)."""
 
 PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): for each solver, the share of instances on which its "
-                "energy per bit is within τ × the best C2-feasible plan any solver found on that instance, τ from 1 "
-                "to 2; a run that is not C2-feasible is never within, and an instance where no solver met every "
-                "demand counts against every solver. Seeded solvers count per run (an instance contributes the share "
-                "of its seeds within τ). Each panel draws, per solver family, the three solvers with the largest area "
-                "under their profile (a solver never within 2 × on any instance is left out).")
+                "energy per bit is within τ × the best C2-feasible plan any solver found there, τ from 1 to 2. "
+                "Each panel shows τ up to where its curves stop changing. A run that is not C2-feasible is never "
+                "within, and an instance where no solver met every demand counts against every solver. Seeded "
+                "solvers count per run (an instance contributes the share of its seeds within τ). Each panel draws, "
+                "per solver family, the three solvers with the largest area under their profile. A solver never "
+                "within 2 × on any instance is left out. A solver keeps its colour in every panel; the line style "
+                "is its solver family's.")
 """What the profile figures show (``sagin_bench.profiles``)."""
 
 COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap confidence intervals over "
@@ -754,10 +756,10 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",
              f"![Energy per bit against demand met, zoomed on the top solvers, every family]({TRADEOFF})\n",
-             "Per family, zoomed on the top solver of each solver family (coloured by solver family; the other "
-             "solvers grey): the share of demand met against energy per bit over all runs. Below the dashed "
-             "certified bound only C2-infeasible plans can lie. Each family page has the whole picture with "
-             "names.\n"]
+             "Per family, each solver family's representative (the leaderboard's): the demand met against the "
+             "ranking's energy per bit. That is over the C2-feasible runs, or over all runs (hollow) where none is. "
+             "Below the dashed certified bound only C2-infeasible plans can lie. Each family page draws every "
+             "solver, named. A representative is chosen on validation, so another solver can lie better here.\n"]
     if yours_text:
         index += [yours_text, commit_line(mine.drop(columns="solver").rename(columns={"label": "solver"}),
                                           "Your records")]
