@@ -40,7 +40,7 @@ import pandas as pd
 from scipy import stats
 
 from .errors import ArgumentParser, InputError, cli_entry, cli_int
-from .figures import REPORT_DPI, save_figure, style_of
+from .figures import FONT, REPORT_DPI, save_figure, solver_colours, style_of
 from .paired import Comparison, compare
 from .report import commit_line, comparison_text, family_name, format_gap, format_pct, format_pct1, format_uj, plural
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
@@ -466,50 +466,91 @@ def _size_axis(ax: Any, sizes: Sequence[int]) -> None:
     ax.xaxis.set_minor_formatter(NullFormatter())
 
 
+DNF_DODGE = 0.12
+"""Sideways offset between the solvers' "did not finish" marks in the cost figure, in doublings of J."""
+FIT_SHOWN_R2 = 0.9
+"""The cost figure draws a solver's fitted power law only with at least three sizes and this R² (the table
+gives every fit)."""
+
+
 def plot_cost(series: dict[str, pd.Series], fits: dict[str, PowerLaw | None], kinds: dict[str, str],
-              path: Path) -> None:
-    """Seconds per instance against J, log-log, one line per solver (training dashed), with its fitted law."""
+              path: Path, recorded: set[tuple[str, int]] = frozenset()) -> None:
+    """Seconds per instance against J, log-log, one colour per solver (training dashed), each line named in the
+    key; a fitted law dotted where it describes the curve (``FIT_SHOWN_R2``, three sizes or more), named with
+    its exponent; a ``recorded`` (solver, J) without a cost (a failed run) is an x at the top, "did not finish"
+    (nudged sideways by ``DNF_DODGE`` per solver, so that coincident ones stay visible)."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, (s, v) in enumerate(sorted(series.items())):
-        colour, marker = cycle[i % len(cycle)], style_of(kinds.get(s.split()[0], ""))[1]
-        fit = fits.get(s)
-        label = s + (f" (J^{fit.exponent:.2f})" if fit is not None else "")
+    fig, ax = plt.subplots(figsize=(10, 5.6), layout="constrained")
+    colours = solver_colours(sorted(series))
+    sizes = sorted({j for v in series.values() for j in v.index} | {j for _, j in recorded})
+    top = max(float(v.max()) for v in series.values()) * 4
+    unfinished = sorted({s for s, j in recorded if s in series and j not in series[s].index})
+    for s, v in sorted(series.items()):
+        colour, marker = colours[s], style_of(kinds.get(s.split()[0], ""))[1]
+        nudge = 2.0 ** (DNF_DODGE * (unfinished.index(s) - (len(unfinished) - 1) / 2)) if s in unfinished else 1
         ax.plot(v.index, v.to_numpy(), marker=marker, color=colour, linestyle="--" if "training" in s else "-",
-                label=label)
-        if fit is not None:
+                markersize=7, label=s)
+        fit = fits.get(s)
+        if fit is not None and fit.points >= 3 and fit.r2 >= FIT_SHOWN_R2:
             x = np.array([v.index.min(), v.index.max()], dtype=float)
-            ax.plot(x, fit.prefactor * x ** fit.exponent, color=colour, linewidth=0.6, alpha=0.6)
-    ax.set(yscale="log", xlabel="UAVs J", ylabel="seconds per instance (training: per policy)",
-           title="Cost against size (thin lines: fitted power laws)")
-    _size_axis(ax, {j for v in series.values() for j in v.index})
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+            ax.plot(x, fit.prefactor * x ** fit.exponent, color=colour, linewidth=1.0, linestyle=":",
+                    label=f"{s}: fit J^{fit.exponent:.2f} (R² {fit.r2:.2f})")
+        for j in (j for j in sizes if (s, j) in recorded and j not in v.index):
+            ax.plot(j * nudge, top, marker="x", color=colour, markersize=9, markeredgewidth=2, linestyle="none")
+    ax.axhspan(top / 2, top * 2, color="0.93", zorder=0)
+    ax.annotate("did not finish (x)", (0.01, top * 1.45), xycoords=("axes fraction", "data"), fontsize=FONT,
+                color="0.3")
+    shown = any(f is not None and f.points >= 3 and f.r2 >= FIT_SHOWN_R2 for f in fits.values())
+    ax.set(yscale="log", ylim=(min(float(v.min()) for v in series.values()) / 2, top * 2))
+    ax.set_xlabel("UAVs J", fontsize=FONT)
+    ax.set_ylabel("seconds per instance (training: per policy)", fontsize=FONT)
+    ax.set_title("Cost against size" + ("; dotted: fitted power laws" if shown else
+                                        f"; no power law fits with R² ≥ {FIT_SHOWN_R2} (the table has every fit)"),
+                 fontsize=FONT + 1)
+    ax.tick_params(labelsize=FONT)
+    _size_axis(ax, sizes)
+    fig.legend(fontsize=FONT, loc="outside right center", frameon=False)
     save_figure(fig, path, REPORT_DPI)
 
 
+DNF_SHORTFALL = 112.0
+"""Where ``plot_quality`` marks a size a solver did not finish: an x in a band above 100 % shortfall."""
+
+
 def plot_quality(agg: pd.DataFrame, path: Path) -> None:
-    """C2-feasible share and mean relative shortfall against J, one line per solver over the sizes where some
-    run finished (the gap, defined on the C2-feasible runs only, is in the table). Each solver's points are nudged
-    sideways by ``QUALITY_DODGE`` of a doubling per solver, so that solvers with equal values (many sit at 0 or
-    100 % C2-feasible) stay visible side by side."""
+    """Mean relative shortfall (%) against J, one colour per solver (marker: its solver family), each named in the
+    key; a point is filled where every run is C2-feasible, hollow otherwise; a size where every run failed is an
+    x in a band above 100 %, "did not finish". Each solver's points are nudged sideways by ``QUALITY_DODGE`` of a
+    doubling, so that equal values stay visible side by side."""
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    finished = agg[agg["failed"] < agg["runs"]]             # a size that did not finish is left out of its line
-    solvers = finished.sort_values("uavs").groupby("solver")
-    for i, (solver, g) in enumerate(solvers):
-        colour, marker = cycle[i % len(cycle)], style_of(str(g["solver_family"].iloc[0]))[1]
-        x = g["uavs"] * 2.0 ** (QUALITY_DODGE * (i - (len(solvers) - 1) / 2))
-        axes[0].plot(x, 100 * g["feasible_share"], marker=marker, color=colour, label=solver)
-        axes[1].plot(x, 100 * g["shortfall_mean"], marker=marker, color=colour, label=solver)
-    axes[0].set(xlabel="UAVs J", ylabel="C2-feasible runs (%)", ylim=(-5, 105))
-    axes[1].set(xlabel="UAVs J", ylabel="mean relative shortfall (%)", ylim=(-5, 105))
-    for ax in axes:
-        _size_axis(ax, set(agg["uavs"]))
-    axes[1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
+    fig, ax = plt.subplots(figsize=(10, 5.6), layout="constrained")
+    solvers = sorted(agg["solver"].unique())
+    colours = solver_colours(solvers)
+    for i, solver in enumerate(solvers):
+        g = agg[agg["solver"] == solver].sort_values("uavs")
+        colour, marker = colours[solver], style_of(str(g["solver_family"].iloc[0]))[1]
+        nudge = 2.0 ** (QUALITY_DODGE * (i - (len(solvers) - 1) / 2))
+        done = g[g["failed"] < g["runs"]]
+        ax.plot(done["uavs"] * nudge, 100 * done["shortfall_mean"], color=colour, linewidth=1.3,
+                label=f"{solver} ({family_name(str(g['solver_family'].iloc[0]))})")
+        for r in done.itertuples():
+            ax.plot(r.uavs * nudge, 100 * r.shortfall_mean, marker=marker, color=colour, markersize=7,
+                    markerfacecolor=colour if r.feasible_share == 1 else "white")
+        dnf = g[g["failed"] >= g["runs"]]
+        ax.plot(dnf["uavs"] * nudge, [DNF_SHORTFALL] * len(dnf), marker="x", color=colour, markersize=8,
+                markeredgewidth=2, linestyle="none")
+    ax.axhspan(104, 120, color="0.93", zorder=0)
+    ax.annotate("did not finish (x)", (0.01, 116), xycoords=("axes fraction", "data"), fontsize=FONT, color="0.3")
+    ax.set(ylim=(-3, 120), yticks=range(0, 101, 20))
+    ax.set_xlabel("UAVs J", fontsize=FONT)
+    ax.set_ylabel("mean relative shortfall (%): 0 = every demand met", fontsize=FONT)
+    ax.set_title("Quality against size; filled: every run C2-feasible, hollow: some run misses a demand",
+                 fontsize=FONT + 1)
+    ax.tick_params(labelsize=FONT)
+    _size_axis(ax, set(agg["uavs"]))
+    fig.legend(fontsize=FONT, loc="outside right center", frameon=False)
     save_figure(fig, path, REPORT_DPI)
 
 
@@ -543,7 +584,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     if plots:
         (docs / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
         plot_cost(series, fits, kinds | {f"{m} training": LEARNED for m in training["method"]},
-                  docs / FIGURE_DIR / COST_FIGURE)
+                  docs / FIGURE_DIR / COST_FIGURE, recorded)
         plot_quality(agg, docs / FIGURE_DIR / QUALITY_FIGURE)
     instances = sorted(df["instance"].unique())
     text = [header, "# Who wins as the network grows: the scaling study\n",
