@@ -31,7 +31,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from sagin_bench.errors import InputError  # noqa: E402
-from sagin_bench.report import format_pct, format_uj, save_figure  # noqa: E402
+from sagin_bench.figures import REPORT_DPI, save_figure  # noqa: E402
+from sagin_bench.report import format_pct, format_uj  # noqa: E402
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
 from .experiment_jobs import (  # noqa: E402
@@ -337,47 +338,81 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
 
 # ---- figures ---------------------------------------------------------------------------------------
 
+FONT = 9
+"""Smallest text size of the figures (pt) at the committed size."""
+REWARD_METRICS = ("spatial_reward", "mean_reward")
+"""Log columns in reward units (bits/J × ``reward_scale``), drawn in Mbit/J."""
+
+
+def in_mbit_per_j(logs: pd.DataFrame, reward_scale: float) -> pd.DataFrame:
+    """``logs`` with the ``REWARD_METRICS`` turned from scaled rewards into Mbit/J (÷ ``reward_scale`` ÷ 1e6)."""
+    return logs.assign(**{m: logs[m] / reward_scale / 1e6 for m in REWARD_METRICS if m in logs})
+
+
 def _draw(ax: plt.Axes, logs: pd.DataFrame, metric: str, methods: Sequence[str]) -> None:
-    for m in methods:
-        if logs.loc[logs["method"] == m, metric].notna().any():
-            b = band(logs[logs["method"] == m], metric)
-            ax.plot(b["env_steps"], b["mean"], color=COLOURS[m], lw=1.3, label=m)
-            ax.fill_between(b["env_steps"], b["low"], b["high"], color=COLOURS[m], alpha=0.2, lw=0)
+    """Each method's band of ``metric``; where every method's mean curve is the same, the panel says so (the
+    last drawn would hide the others)."""
+    bands = {m: band(logs[logs["method"] == m], metric) for m in methods
+             if logs.loc[logs["method"] == m, metric].notna().any()}
+    for m, b in bands.items():
+        ax.plot(b["env_steps"], b["mean"], color=COLOURS[m], lw=1.8, label=m)
+        ax.fill_between(b["env_steps"], b["low"], b["high"], color=COLOURS[m], alpha=0.12, lw=0)
+    means = [b["mean"].to_numpy() for b in bands.values()]
+    if len(means) > 1 and all(len(x) == len(means[0]) and np.allclose(x, means[0]) for x in means):
+        ax.text(0.5, 0.3, "every method's curve is the same", ha="center", va="center", fontsize=FONT,
+                transform=ax.transAxes)
+    ax.tick_params(labelsize=FONT)
+    ax.grid(alpha=0.3)
 
 
-LEARNING_PANELS = (("spatial_reward", "M23 reward per UAV and slot (trained)"),
-                   ("mean_reward", "local M22 reward per UAV and slot"), ("mean_degree", "neighbours per UAV"))
+LEARNING_PANELS = (("spatial_reward", "M23 reward, Mbit/J per UAV and slot (trained)"),
+                   ("mean_reward", "local M22 reward, Mbit/J per UAV and slot"), ("mean_degree", "neighbours per UAV"))
 DIAGNOSTIC_PANELS = (("explained_variance", "critic's explained variance"), ("entropy", "policy entropy (all heads)"),
                      ("train_c2_satisfied_fraction", "C2 satisfied (training episodes)"),
                      ("multiplier_mean", "mean C2 multiplier"))
 """The training diagnostics' figure: the critic's fit, exploration, and the C2 constraint with its multipliers."""
 
 
-def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str]], path: Path) -> None:
-    """One panel per (log column, label) of ``panels``: each method's mean over seeds with its 95 % CI band."""
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.7 * len(panels), 3.6), sharex=True)
+def _key(fig: plt.Figure, ax: plt.Axes) -> None:
+    """One key for the figure, below its panels, from ``ax``'s lines."""
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=6, fontsize=FONT, frameon=False)
+
+
+def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str]], path: Path,
+                reward_scale: float) -> None:
+    """One panel per (log column, label) of ``panels``: each method's mean over seeds with its 95 % CI band
+    (rewards in Mbit/J: ``in_mbit_per_j``)."""
+    logs = in_mbit_per_j(logs, reward_scale)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2), sharex=True, layout="constrained")
     for ax, (metric, label) in zip(axes, panels, strict=True):
         _draw(ax, logs, metric, METHODS)
-        ax.set(xlabel="env-steps (slots × copies)", ylabel=label)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band", fontsize=9)
-    save_figure(fig, path)
+        ax.set_xlabel("env-steps (slots × copies)", fontsize=FONT)
+        ax.set_ylabel(label, fontsize=FONT)
+    _key(fig, axes[0])
+    fig.suptitle(f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band", fontsize=FONT + 1)
+    save_figure(fig, path, REPORT_DPI)
 
 
-def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[str], path: Path) -> None:
+def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[str], path: Path,
+               reward_scale: float) -> None:
+    """One panel per alpha of ``ALPHA_STUDY`` on a shared y axis: ``metric`` for each of ``methods``."""
+    logs = in_mbit_per_j(logs, reward_scale)
     alphas = [a for a in ALPHA_STUDY if (logs["alpha"] == a).any()]
-    fig, axes = plt.subplots(1, len(alphas), figsize=(3.3 * len(alphas), 3.2), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(alphas), figsize=(4.2 * len(alphas), 3.8), sharex=True, sharey=True,
+                             squeeze=False, layout="constrained")
     for ax, a in zip(axes[0], alphas, strict=True):
         _draw(ax, logs[logs["alpha"] == a], metric, methods)
-        ax.set(title=f"alpha = {a:g}", xlabel="env-steps", yscale="log" if "error" in metric else "linear")
-    axes[0, 0].set_ylabel(label)
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{ALPHA_FAMILY}: {label}, mean over seeds, 95 % CI band", fontsize=9)
-    save_figure(fig, path)
+        ax.set_title(f"alpha = {a:g}", fontsize=FONT + 1)
+        ax.set_xlabel("env-steps", fontsize=FONT)
+        ax.set_yscale("log" if "error" in metric else "linear")
+    axes[0, 0].set_ylabel(label, fontsize=FONT)
+    _key(fig, axes[0, 0])
+    fig.suptitle(f"{ALPHA_FAMILY}: {label}, mean over seeds, 95 % CI band", fontsize=FONT + 1)
+    save_figure(fig, path, REPORT_DPI)
 
 
-ALPHA_FIGURES = (("spatial_reward", "M23 reward", "alpha_spatial_reward.png"),
-                 ("mean_reward", "local M22 reward", "alpha_reward.png"),
+ALPHA_FIGURES = (("spatial_reward", "M23 reward (Mbit/J per UAV and slot)", "alpha_spatial_reward.png"),
+                 ("mean_reward", "local M22 reward (Mbit/J per UAV and slot)", "alpha_reward.png"),
                  ("mean_degree", "neighbours per UAV", "alpha_degree.png"),
                  ("td_error", "TD error", "alpha_td_error.png"),
                  ("advantage_error", "advantage-estimation error", "alpha_advantage_error.png"))
@@ -408,8 +443,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
             f"means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes (the greedy ones: its last "
             "evaluation); the trained policy is also played stochastically on its instance, "
             f"{len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run, as the runner plays it. "
-            "Intervals are 95 % bootstrap CIs over seeds. Rewards are per UAV and slot, × "
-            f"{first['reward_scale']:g}: the local M22 reward (bits/J) and the M23 reward (the alpha-weighted sum "
+            "Intervals are 95 % bootstrap CIs over seeds. Rewards are per UAV and slot, in the tables × "
+            f"{first['reward_scale']:g} (the figures draw Mbit/J): the local M22 reward (bits/J) and the M23 reward (the alpha-weighted sum "
             "over the UAVs the M21 graph connects, the reward the M24 returns discount and A2C maximises); TD and "
             "advantage errors are on M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
     tables: dict[str, tuple[pd.DataFrame, float]] = {}
@@ -421,8 +456,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         fam_logs = logs[(logs["family"] == family) & (logs["alpha"] == ALPHA)]
         table, level = standings(runs[sel], fam_logs)
         tables[family] = (table, level)
-        plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png")
-        plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png")
+        plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png", first["reward_scale"])
+        plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png", first["reward_scale"])
         sections += [f"## {family}\n", f"![{family}: learning curves](marl/learning_{family}.png)\n",
                      f"![{family}: explained variance, entropy, C2 and its multipliers]"
                      f"(marl/diagnostics_{family}.png)\n",
@@ -442,7 +477,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     else:
         sub = logs[logs["label"].isin(study["label"])]
         for metric, label, name in ALPHA_FIGURES:
-            plot_alpha(sub, metric, label, [OURS, baseline], figures / name)
+            plot_alpha(sub, metric, label, [OURS, baseline], figures / name, first["reward_scale"])
         per_alpha = [standings(study[study["alpha"] == a], sub[sub["alpha"] == a])[0].assign(alpha=a)
                      for a in ALPHA_STUDY if (study["alpha"] == a).any()]
         alpha_table = pd.concat(per_alpha)

@@ -40,7 +40,6 @@ from .figures import (
     plot_profiles,
     plot_tradeoff,
     plot_tradeoff_grid,
-    save_figure,  # noqa: F401 - agents.experiment_report imports it from here
 )
 from .paired import Comparison, PairedDifference, compare, per_instance
 from .profiles import aggregate_scores, normalised_scores, performance_profile, performance_ratios
