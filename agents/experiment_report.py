@@ -154,7 +154,7 @@ def claim_standings(out: Path) -> dict[str, tuple[int, int, int]]:
             continue
         table, _ = standings(runs[sel], logs[(logs["family"] == family) & (logs["alpha"] == ALPHA)])
         if OURS in table.index and len(table) > 1:
-            firsts = sum(criterion_sentence(table, name, col, lower)[1] for name, col, lower in CRITERIA)
+            firsts = sum(criterion_row(table, family, name, col, lower)[1] for name, col, lower in CRITERIA)
             found[family] = (firsts, len(CRITERIA), int(table.loc[OURS, "seeds"]))
     return found
 
@@ -201,10 +201,10 @@ def _overlap(table: pd.DataFrame, a: str, b: str, column: str) -> bool | None:
     return bool(lo[a] <= hi[b] and lo[b] <= hi[a])
 
 
-def criterion_sentence(table: pd.DataFrame, name: str, column: str, lower: bool) -> tuple[str, bool, bool]:
-    """One criterion for one family: where ``OURS`` ranks by the mean over seeds (rank 1 + the number of methods
-    strictly better) and against whom; returns the text, whether it is first and untied, and whether that order
-    against the nearest rival is unresolved (their 95 % CIs overlap)."""
+def criterion_row(table: pd.DataFrame, family: str, name: str, column: str, lower: bool) -> tuple[str, bool, bool]:
+    """One criterion for one family as a row of ``CLAIM_HEAD``'s table: where ``OURS`` ranks by the mean over
+    seeds (rank 1 + the number of methods strictly better) and against whom; returns the row, whether it is first
+    and untied, and whether that order against the nearest rival is unresolved (their 95 % CIs overlap)."""
     values = table[column] if lower else -table[column]
     ours = values[OURS]
     rank = 1 + int((values < ours).sum())
@@ -212,24 +212,29 @@ def criterion_sentence(table: pd.DataFrame, name: str, column: str, lower: bool)
     order = values.sort_values(kind="stable").index.tolist()
     other = ties[0] if ties else order[1] if rank == 1 else order[0]
     role = "tied with" if ties else "runner-up" if rank == 1 else "best"
-    text = (f"{name}: {OURS} {_with_ci(table, OURS, column)}, rank {rank} of {len(order)}; {role} {other} "
-            f"{_with_ci(table, other, column)}")
     overlap = _overlap(table, OURS, other, column)
-    if overlap is not None:
-        text += " (the 95 % CIs overlap: not resolved by these seeds)" if overlap else " (the 95 % CIs do not overlap)"
-    return text, rank == 1 and not ties, overlap is True
+    resolved = "–" if overlap is None else "overlap: not resolved" if overlap else "do not overlap"
+    row = (f"| {family} | {name} | {_with_ci(table, OURS, column)} | {rank} of {len(order)} | {role} {other} "
+           f"{_with_ci(table, other, column)} | {resolved} |")
+    return row, rank == 1 and not ties, overlap is True
+
+
+CLAIM_HEAD = (f"| family | criterion | {OURS} (95 % CI) | rank | best other method (95 % CI) | 95 % CIs |\n"
+              "|---|---|---|---|---|---|")
+"""The claim table's header: one row per family and criterion."""
 
 
 def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.DataFrame | None,
                     baseline: str | None) -> str:
     """The verdict on the paper's claim, computed: per family, ``OURS``'s rank on each of ``CRITERIA`` (the claim
-    holds on a family when it is first on all of them), then the alpha study's pairwise comparison."""
-    families, lines = [], []
+    holds on a family when it is first on all of them) in one table, then the alpha study's pairwise comparison."""
+    families, lines, rows = [], [], []
     for family, (table, level) in tables.items():
         if OURS not in table.index or len(table) < 2:
             lines.append(f"- **{family}**: not computed ({OURS} and at least one baseline needed).")
             continue
-        results = [criterion_sentence(table, name, col, lower) for name, col, lower in CRITERIA]
+        results = [criterion_row(table, family, name, col, lower) for name, col, lower in CRITERIA]
+        rows += [row for row, _, _ in results]
         firsts = sum(first for _, first, _ in results)
         unresolved = sum(first and overlap for _, first, overlap in results)
         families.append((family, firsts == len(CRITERIA)))
@@ -238,8 +243,7 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
                    f"does not hold ({OURS} is first on none of the {len(CRITERIA)} criteria)")
         if unresolved:
             verdict += f"; on {unresolved} of them its 95 % CI overlaps the runner-up's"
-        lines.append(f"- **{family}**: the claim {verdict}. The M23 level is {level:.4g} (the lowest final value "
-                     "of the methods' mean M23 reward curves). " + "; ".join(t for t, _, _ in results) + ".")
+        lines.append(f"- **{family}**: the claim {verdict}. Its M23 level is {level:.4g}.")
     held = [f for f, ok in families if ok]
     if not families:
         head = "**Verdict: not computed** (no family has every method's runs yet)."
@@ -250,9 +254,12 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
                 f"{' and '.join(f for f, ok in families if not ok)}.")
     else:
         head = f"**Verdict: the claim does not hold here**: {OURS} is not first on every criterion on any family."
-    text = [head + f" Criteria, on each family at alpha = {ALPHA}: " + ", ".join(n for n, _, _ in CRITERIA)
-            + f", each the mean over seeds (95 % bootstrap CI over seeds); the claim holds on a family when {OURS} is "
-              "strictly first by the mean on all of them (a tie is not first).\n", *lines]
+    text = [head + f" The criteria, on each family at alpha = {ALPHA}, are " + ", ".join(n for n, _, _ in CRITERIA)
+            + ". Each is the mean over seeds (95 % bootstrap CI over seeds). The claim holds on a family when "
+              f"{OURS} is strictly first by the mean on all of them (a tie is not first). The M23 level is the lowest "
+              "final value of the methods' mean M23 reward curves.\n", *lines]
+    if rows:
+        text += ["", CLAIM_HEAD, *rows]
     if alpha is not None and baseline is not None:
         text.append("\n" + alpha_sentence(alpha, baseline))
     return "\n".join(text) + "\n"
@@ -433,20 +440,20 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     first = runs.iloc[0]
     hours = runs["train_wall_time_s"].sum() / 3600
     text = [HEADER.format(out=out, results=results), "# MARL experiments: NeurComm and its five baselines\n",
-            f"{len(runs)} of {planned} planned jobs finished (`make marl-experiments`, docs/marl.md). Each job: "
-            f"{_num(steps, 'steps_to_level')} env-steps ({int(first['updates'])} updates of {int(first['rollout'])} "
-            f"slots × {int(first['num_envs'])} copies), instance {int(first['instance'])}, H = {int(first['hidden'])}, "
-            f"`{first['ris_mode']}` RIS mode, `{first['observation']}` observation, C2 constraint "
-            f"`{first['constraint']}`, the trainer's other defaults (the recipe of docs/marl.md), 1 torch thread; "
-            "training time "
-            f"{hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s per job). Final metrics are "
-            f"means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes (the greedy ones: its last "
-            "evaluation); the trained policy is also played stochastically on its instance, "
-            f"{len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run, as the runner plays it. "
-            "Intervals are 95 % bootstrap CIs over seeds. Rewards are per UAV and slot, in the tables × "
-            f"{first['reward_scale']:g} (the figures draw Mbit/J): the local M22 reward (bits/J) and the M23 reward (the alpha-weighted sum "
-            "over the UAVs the M21 graph connects, the reward the M24 returns discount and A2C maximises); TD and "
-            "advantage errors are on M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
+            f"{len(runs)} of {planned} planned jobs finished (`make marl-experiments`, docs/marl.md). Each job "
+            f"runs {_num(steps, 'steps_to_level')} env-steps ({int(first['updates'])} updates of "
+            f"{int(first['rollout'])} slots × {int(first['num_envs'])} copies) on instance {int(first['instance'])}. "
+            f"Settings: H = {int(first['hidden'])}, `{first['ris_mode']}` RIS mode, `{first['observation']}` "
+            f"observation, C2 constraint `{first['constraint']}`, the trainer's other defaults (docs/marl.md), 1 "
+            f"torch thread. Training took {hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s "
+            f"per job). Final metrics are means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes "
+            "(the greedy ones: its last evaluation). The trained policy is also played stochastically on its "
+            f"instance, {len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run, as the runner "
+            "plays it. Intervals are 95 % bootstrap CIs over seeds.\n",
+            f"Rewards are per UAV and slot, in the tables × {first['reward_scale']:g} (the figures draw Mbit/J). "
+            "The local M22 reward is in bits/J. The M23 reward is the alpha-weighted sum over the UAVs the M21 graph "
+            "connects: the reward the M24 returns discount and A2C maximises. TD and advantage errors are on "
+            "M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
     tables: dict[str, tuple[pd.DataFrame, float]] = {}
     sections = []
     for family in FAMILIES:

@@ -307,26 +307,44 @@ def family_comparisons(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> t
     return tops, [compare(mine, tops.iloc[0]["solver"], other) for other in tops["solver"].iloc[1:]]
 
 
-def _summary(r: Any) -> str:
-    epb = r.epb_feasible_mean_j if r.feasible_share > 0 else r.epb_mean_j
-    gap = f", {format_gap(r.gap_feasible_mean)} × the bound" if math.isfinite(r.gap_feasible_mean) else ""
-    return (f"C2-feasible in {format_pct(r.feasible_share)} of runs, {format_pct1(1 - r.shortfall_mean)} of demand "
-            f"met, {format_uj(epb)} µJ/bit{gap}")
+VERDICT_HEAD = ("| family | first-ranked | against | verdict | criterion | difference (95 % CI) | Wilcoxon p | "
+                "instances | first above / below |\n|---|---|---|---|---|---|---|---|---|")
+"""The verdict tables' header: one row per comparison of a family's first-ranked solver."""
 
 
-def verdict(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> str:
-    """One bullet: the family's first-ranked solver and its paired comparison with each other solver family's top."""
+def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[str]:
+    """The family's verdict rows: its first-ranked solver against each other solver family's top, with the
+    deciding criterion (or, without one, the first that differs) and its paired difference (first − other)."""
     tops, comparisons = family_comparisons(agg, table, family)
     if tops.empty:
-        return f"- **{family}**: no solver has a successful run with a known policy."
+        return [f"| {family} | – | no solver has a successful run with a known policy |" + " – |" * 6]
     best = tops.iloc[0]
-    text = f"- **{family}**: ranked first `{best.solver}` ({family_name(best.solver_family)}; {_summary(best)})"
+    rows = []
     for other, c in zip(tops.iloc[1:].itertuples(), comparisons, strict=True):
-        text += (f"; against the top {family_name(other.solver_family)} solver `{other.solver}`: "
-                 + comparison_text(c, f"`{best.solver}`", f"`{other.solver}`"))
+        d = c.deciding or next((x for x in c.differences if x.n and x.mean != 0), None)
+        verdict = ("wins" if c.winner == c.a else "loses" if c.winner == c.b else "no significant difference")
+        what, unit = CRITERION_TEXT[d.criterion] if d is not None else ("equal on every criterion", "")
+        diff = (f"{_signed(d.mean, 100)} {unit}" + (f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})"
+                                                    if math.isfinite(d.ci_low) else "")) if d is not None else "–"
+        p = f"{d.p_value:.2g}" if d is not None else "–"
+        rows.append(f"| {family} | `{best.solver}` ({family_name(best.solver_family)}) | `{other.solver}` "
+                    f"({family_name(other.solver_family)}) | {verdict} | {what} | {diff} | {p} | "
+                    f"{d.n if d is not None else c.instances} | {c.better} / {c.worse} of {c.instances} |")
     for missing in (f for f in compared_families(agg) if f not in set(tops["solver_family"])):
-        text += f"; no {family_name(missing)} solver ranks: {absent_reason(agg, family, missing)}"
-    return text + "."
+        rows.append(f"| {family} | `{best.solver}` | no {family_name(missing)} solver: "
+                    f"{absent_reason(agg, family, missing)} |" + " – |" * 6)
+    return rows
+
+
+def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str]) -> str:
+    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table."""
+    return "\n".join([VERDICT_HEAD, *(row for f in families for row in verdict_rows(agg, table, f))]) + "\n"
+
+
+VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
+               "The criterion is the one that decides (or, with no significant difference, the first that differs). "
+               "Differences are first − other: points of C2-feasible share or shortfall, % of energy per bit.")
+"""What the verdict tables' columns say."""
 
 
 def family_scores(scores: pd.DataFrame, family: str, solver: str) -> str:
@@ -380,8 +398,7 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
         for missing in (f for f in families if f not in set(mine["solver_family"])):
             lines.append(f"| {family} | {family_name(missing)} | – | {absent_reason(agg, family, missing)} |"
                          + " – |" * 8)
-    verdicts = [verdict(agg, table, f) for f in sorted(agg["family"].unique())]
-    return "\n".join(lines) + "\n\n" + "\n".join(verdicts) + "\n"
+    return "\n".join(lines) + "\n\n" + VERDICT_KEY + "\n\n" + verdict_table(agg, table, sorted(agg["family"].unique()))
 
 
 class HeadToHead(NamedTuple):
@@ -460,29 +477,63 @@ def score_table(agg: pd.DataFrame, scores: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+VERDICT_ALPHA = 0.05
+"""The Wilcoxon level of a paired verdict (``sagin_bench.paired``)."""
+
+
+def min_verdict_instances(alpha: float = VERDICT_ALPHA) -> int:
+    """The fewest paired instances whose two-sided Wilcoxon signed-rank p can fall below ``alpha``: with n
+    instances the smallest p is 2 / 2^n (every difference of one sign), so 6 at 0.05."""
+    n = 1
+    while 2 / 2 ** n >= alpha:
+        n += 1
+    return n
+
+
+def _shared_means(table: pd.DataFrame, family: str, a: str, b: str) -> tuple[int, tuple[float, float, float, float]]:
+    """On the instances both ``a`` and ``b`` ran on ``family``: their count, and the C2-feasible share and mean
+    energy per bit over the C2-feasible runs (J/bit, NaN where none) of ``a``, then of ``b``."""
+    rows = table[table["family"] == family]
+    left, right = (rows[rows["solver"] == s].set_index("instance") for s in (a, b))
+    shared = left.index.intersection(right.index)
+    left, right = left.loc[shared], right.loc[shared]
+    return len(shared), (float(left["c2_feasible_share"].mean()), float(left["epb_feasible_j"].mean()),
+                         float(right["c2_feasible_share"].mean()), float(right["epb_feasible_j"].mean()))
+
+
 def yours_section(agg: pd.DataFrame, table: pd.DataFrame) -> str:
-    """The user's rows (``--also``): per family its rank among every solver and its paired comparison with the
-    family's first-ranked committed solver; ``""`` when there are none."""
+    """The user's rows (``--also``): per family, each compared (paired) with the family's first-ranked committed
+    solver on the instances both ran, both sides' means over those instances only; ``""`` when there are none.
+    An instance count too small for any paired verdict (``min_verdict_instances``) is said in the row."""
     rows = agg[agg["yours"].astype(bool) & agg["rank"].notna()]
     if rows.empty:
         return ""
+    fewest = min_verdict_instances()
     lines = ["## Your records beside the committed ones\n",
-             "Your solvers (records given with `--also`, labelled with their own commits) ranked among every "
-             "solver of the family, and compared (paired, on the instances both ran) with the family's first-ranked "
-             "committed solver on the leaderboard.\n",
-             "| family | # | solver | C2-feasible runs | energy per bit, C2-feasible runs µJ/bit | gap × bound | "
-             "against the committed top |", "|---|---|---|---|---|---|---|"]
+             "Your solvers (records given with `--also`, with their own commits) against each family's "
+             "first-ranked committed solver. Both sides are averaged over the same instances only: the ones both "
+             f"ran. With fewer than {fewest} shared instances no paired verdict is possible: the smallest two-sided "
+             f"Wilcoxon p with n instances is 2 / 2^n. Run your solver with `--split test` (20 instances).\n",
+             "| family | your solver | against | shared instances | C2-feasible runs: yours / theirs | "
+             "energy per bit, C2-feasible runs µJ/bit: yours / theirs | verdict |",
+             "|---|---|---|---|---|---|---|"]
     tops = leaders(agg)
     for r in rows.itertuples():
         mine = tops[tops["family"] == r.family]
         if mine.empty:
-            against = "no committed solver ranks on this family"
+            lines.append(f"| {r.family} | {solver_cell(r)} | no committed solver ranks on this family |"
+                         + " – |" * 4)
+            continue
+        best = mine.iloc[0]
+        c = compare(table[table["family"] == r.family], r.solver, best.solver)
+        n, (share_a, epb_a, share_b, epb_b) = _shared_means(table, r.family, r.solver, best.solver)
+        if n < fewest:
+            verdict = (f"none possible: {plural(n, 'shared instance')} (at least {fewest} needed); "
+                       f"above on {c.better}, below on {c.worse}")
         else:
-            best = mine.iloc[0]
-            c = compare(table[table["family"] == r.family], r.solver, best.solver)
-            against = f"against `{best.solver}`: " + comparison_text(c, f"`{r.label}`", f"`{best.solver}`")
-        lines.append(f"| {r.family} | {int(r.rank)} | {solver_cell(r)} | {format_pct(r.feasible_share)} | "
-                     f"{format_uj(r.epb_feasible_mean_j)} | {format_gap(r.gap_feasible_mean)} | {against} |")
+            verdict = comparison_text(c, f"`{r.label}`", f"`{best.solver}`")
+        lines.append(f"| {r.family} | {solver_cell(r)} | `{best.solver}` | {n} | {format_pct(share_a)} / "
+                     f"{format_pct(share_b)} | {format_uj(epb_a)} / {format_uj(epb_b)} | {verdict} |")
     return "\n".join(lines) + "\n"
 
 
@@ -656,11 +707,11 @@ VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
 SELECTION_RULE = ("Which choices are made on validation instances: the learned solver and the heuristic that stand "
-                  "for their solver family on the leaderboard, in the verdicts and in the head-to-head counts are the "
-                  "ones ranked first, by the rule above, on validation instances (`make validation`: the learned "
-                  "solvers and the heuristics on instances of the validation set 100–199, which no table scores); "
-                  "they are marked *chosen on validation*. The oracles are not run on validation: the model-based "
-                  "representative is the test table's first-ranked.")
+                  "for their solver family (on the leaderboard, in the verdicts and in the head-to-head counts) are "
+                  "the ones ranked first, by the rule above, on validation instances. Those come from `make "
+                  "validation`: the learned solvers and the heuristics on instances of the validation set 100–199, "
+                  "which no table scores. They are marked *chosen on validation*. The oracles are not run on "
+                  "validation: the model-based representative is the test table's first-ranked.")
 """What is chosen on validation, and what is not."""
 
 
@@ -796,7 +847,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         text = [header, f"# {family}\n",
                 f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
-                verdict(agg, table, family).removeprefix("- ") + "\n",
+                VERDICT_KEY + "\n", verdict_table(agg, table, [family]),
                 choice_line(agg, family, chosen_text),
                 satisfiability_line(rows) if not rows.empty else "",
                 RULE + " Verdicts are paired, as [the index](index.md) says.\n", COLUMNS + "\n",

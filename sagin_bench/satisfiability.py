@@ -38,11 +38,24 @@ def instance_satisfiability(df: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["family", "instance", "c2_status", "c2_witness"])
 
 
+def instance_ranges(instances: list[int]) -> str:
+    """``0–4, 7, 9–10``: sorted instance numbers with runs of consecutive ones written as ranges."""
+    runs: list[list[int]] = []
+    for i in sorted(instances):
+        if runs and i == runs[-1][-1] + 1:
+            runs[-1].append(i)
+        else:
+            runs.append([i])
+    return ", ".join(f"{r[0]}–{r[-1]}" if len(r) > 1 else f"{r[0]}" for r in runs)
+
+
 def satisfiability_line(df: pd.DataFrame) -> str:
-    """Markdown, one line for a family's page: the C2 status of each of its instances in ``df``, with witnesses."""
+    """Markdown, one line for a family's page: the C2 status of its instances in ``df``, grouped by status and
+    witness (each group once, with its instances), so no phrase repeats per instance."""
     table = instance_satisfiability(df)
     counts = table["c2_status"].value_counts()
-    parts = [f"instance {r.instance}: {r.c2_status}" + (f" (`{r.c2_witness}`)" if r.c2_witness else "")
-             for r in table.itertuples()]
+    groups = table.groupby(["c2_status", "c2_witness"], sort=True)["instance"]
+    parts = [f"{status}" + (f" by `{witness}`" if witness else "")
+             + f" on instance{'s' if len(g) > 1 else ''} {instance_ranges(list(g))}" for (status, witness), g in groups]
     summary = ", ".join(f"{int(counts.get(s, 0))} {s}" for s in (SATISFIABLE, UNSATISFIABLE, UNKNOWN))
     return f"C2 satisfiability ({summary}): " + "; ".join(parts) + ".\n"

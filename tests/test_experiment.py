@@ -183,7 +183,7 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
               for f in ("paper", "dense_gts")}
     paragraph = experiment_report.claim_paragraph(tables, None, None)
     assert "**Verdict: the claim does not hold here**" in paragraph and "best commnet" in paragraph
-    assert "rank 1 of 6" not in paragraph
+    assert "| 1 of 6 |" not in paragraph and "| 2 of 6 |" in paragraph
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

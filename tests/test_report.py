@@ -3,7 +3,7 @@ table, refused from records of several or dirty commits, and byte-identical when
 
 from pathlib import Path
 
-from sagin_bench.report import FIGURES, TRADEOFF, main, write_reports
+from sagin_bench.report import FIGURES, TRADEOFF, main, min_verdict_instances, write_reports
 from sagin_bench.results import ResultStore
 from sagin_bench.run import main as run_main
 from tests.synthetic_records import CLEAN, failed, record
@@ -73,12 +73,12 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     assert rows[2].startswith("| f | MARL | – | none with a known trained policy")   # `briefly` is untrained
     assert index.count("| g | MARL | – | none in these records |") == 1
     # two instances: the paired test cannot call 25 % less energy per bit a win
-    assert "ranked first `oracle`" in board and "wins" not in board.split("- **f**")[1].split("\n")[0]
-    assert "`tour`: no significant difference (energy per bit −25.0 %" in board
+    assert "| f | `oracle` (model-based) | `tour` (heuristic) | no significant difference | energy per bit | " \
+           "−25.0 %" in board
     assert "Not available" in index and "`mappo` (2 runs failed: RuntimeError: no trained policy fits" in index
     assert "## Every solver" not in index                              # the full tables are on the family pages
     family = (docs / "f.md").read_text()
-    table = [line for line in family.splitlines() if line.startswith("| ") and "`" in line]
+    table = [line for line in family.splitlines() if line.split(" | ")[0][2:].isdigit()]   # the rank column
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
     assert [line.split(" | ")[1] for line in table] == ["`briefly`", "`oracle`", "`tour`", "`hover`"]
     assert "| untrained |" in table[0] and "mappo" not in "".join(table)
@@ -98,8 +98,8 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     write_reports(_store(tmp_path / "r", rows), docs, plots=False, readme=readme)
     assert "| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based > heuristic |" in readme.read_text()
     index = (docs / "index.md").read_text()
-    assert ("against the top heuristic solver `tour`: `oracle` wins (energy per bit −25.0 %, 95 % CI −25.0 to "
-            "−25.0, p = 0.031, 6 instances where both are C2-feasible; above on 6, below on 0 of 6 instances)") in index
+    assert ("| f | `oracle` (model-based) | `tour` (heuristic) | wins | energy per bit | −25.0 % (−25.0 to −25.0) | "
+            "0.031 | 6 | 6 / 0 of 6 |") in index
     assert "| model-based vs heuristic | 1 | 0 | 0 | 0 | 6 / 0 / 0 |" in index
     assert "vs MARL" not in index                                       # no MARL solver in these records
     # normalised score: the oracle (6e-5 - 3e-5) / (6e-5 - 1e-5) = 0.6 on every instance, tour 0.4, hover 0 (never
@@ -118,7 +118,7 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     docs = tmp_path / "docs"
     assert main(["--results", str(committed), "--docs", str(docs), "--no-plots", "--also", str(mine)]) == 0
     family = (docs / "f.md").read_text()
-    table = [line for line in family.splitlines() if line.startswith("| ") and "`" in line]
+    table = [line for line in family.splitlines() if line.split(" | ")[0][2:].isdigit()]   # the rank column
     mark = f"(yours: {mine}, {dirty[:12]}-dirty)"
     assert [line.split(" | ")[1] for line in table] == ["`briefly`", f"`mysolver` {mark}", "`oracle`",
                                                         f"`tour` {mark}", "`tour`", "`hover`"]
@@ -129,7 +129,9 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
     assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
     yours = index.split("## Your records beside the committed ones")[1]
-    assert f"| f | 2 | `mysolver` {mark} | 100 % | 25.000 | 2.50 | against `oracle`: no significant difference" in yours
+    # two shared instances: no paired verdict is possible, and the row says so; both means over those two only
+    assert (f"| f | `mysolver` {mark} | `oracle` | 2 | 100 % / 100 % | 25.000 / 30.000 | none possible: 2 shared "
+            "instances (at least 6 needed)") in yours
     # the committed records' provenance check still applies
     dirty_committed = _store(tmp_path / "dirty", [record("s", 0, git_commit=dirty)])
     assert main(["--results", str(dirty_committed), "--docs", str(tmp_path / "d2"), "--no-plots",
@@ -196,3 +198,8 @@ def test_a_family_that_sweeps_fewer_test_instances_says_so(tmp_path) -> None:
     assert "20 test instances × 1 seeds" in (docs / "f.md").read_text()
     write_reports(_store(tmp_path / "other", [record("tour", i) for i in (0, 25)]), tmp_path / "d2", plots=False)
     assert "2 instances × 1 seeds" in (tmp_path / "d2" / "f.md").read_text()     # not all of the test set
+
+
+def test_six_instances_are_the_fewest_that_can_give_a_verdict() -> None:
+    # with n instances the smallest two-sided Wilcoxon p is 2 / 2^n: 1/16 at 5, 1/32 at 6
+    assert min_verdict_instances(0.05) == 6 and min_verdict_instances(0.01) == 8

@@ -6,6 +6,7 @@ from sagin_bench.satisfiability import (
     SATISFIABLE,
     UNKNOWN,
     UNSATISFIABLE,
+    instance_ranges,
     instance_satisfiability,
     satisfiability_line,
 )
@@ -29,6 +30,14 @@ def test_status_per_instance_cites_the_cheapest_c2_feasible_run() -> None:
     assert table.loc[2, "c2_status"] == UNSATISFIABLE and table.loc[2, "c2_witness"] == ""
     line = satisfiability_line(df)
     assert line.startswith("C2 satisfiability (1 proven satisfiable, 1 proven unsatisfiable, 1 unknown)")
+    assert "proven satisfiable by `sca_oracle seed 0` on instance 0;" in line
+
+
+def test_the_line_names_each_status_and_witness_once_with_its_instances() -> None:
+    df = pd.DataFrame([_run(i, "sca_oracle", 1.0) for i in (0, 1, 2, 4)] + [_run(3, "hover", 0.5)])
+    line = satisfiability_line(df)
+    assert line.count("`sca_oracle seed 0`") == 1 and "on instances 0–2, 4" in line
+    assert instance_ranges([5, 1, 2, 3, 9]) == "1–3, 5, 9"
 
 
 def test_records_without_the_bound_column_are_never_proven_unsatisfiable() -> None:
