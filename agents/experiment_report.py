@@ -440,7 +440,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     first = runs.iloc[0]
     hours = runs["train_wall_time_s"].sum() / 3600
     text = [HEADER.format(out=out, results=results), "# MARL experiments: NeurComm and its five baselines\n",
-            f"{len(runs)} of {planned} planned jobs finished (`make marl-experiments`, docs/marl.md). Each job "
+            f"{len(runs)} of {planned} planned jobs finished (`make marl-experiments`, docs/marl_log.md). Each job "
             f"runs {_num(steps, 'steps_to_level')} env-steps ({int(first['updates'])} updates of "
             f"{int(first['rollout'])} slots × {int(first['num_envs'])} copies) on instance {int(first['instance'])}. "
             f"Settings: H = {int(first['hidden'])}, `{first['ris_mode']}` RIS mode, `{first['observation']}` "

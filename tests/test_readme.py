@@ -59,6 +59,8 @@ def test_license_and_citation_match_pyproject() -> None:
     assert {"message", "title", "authors"} <= set(cff) and all(a.get("name") or a.get("family-names")
                                                                for a in cff["authors"])
     assert cff["version"] == PYPROJECT["version"] and cff["license"] == PYPROJECT["license"]
+    assert [a["name"] for a in PYPROJECT["authors"]] == [a.get("name") for a in cff["authors"]]
+    assert set(PYPROJECT["keywords"]) == set(cff["keywords"]) and PYPROJECT["classifiers"]
     allowed = {"abstract", "authors", "cff-version", "commit", "contact", "date-released", "doi", "identifiers",
                "keywords", "license", "license-url", "message", "preferred-citation", "references", "repository",
                "repository-artifact", "repository-code", "title", "type", "url", "version"}
