@@ -32,6 +32,7 @@ import pandas as pd  # noqa: E402
 
 from sagin_bench.errors import InputError  # noqa: E402
 from sagin_bench.figures import REPORT_DPI, save_figure  # noqa: E402
+from sagin_bench.markdown import table as md_table  # noqa: E402
 from sagin_bench.report import format_pct, format_uj  # noqa: E402
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
@@ -292,11 +293,8 @@ TRAINING_COLUMNS = (("final M23 reward", "spatial_reward"), ("final M22 reward",
 def training_table(table: pd.DataFrame) -> str:
     """Final training metrics per method, mean over seeds (95 % CI)."""
     head = ["method", "seeds", *(name for name, _ in TRAINING_COLUMNS)]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for m in table.index:
-        lines.append(f"| `{m}` | {int(table.loc[m, 'seeds'])} | " + " | ".join(
-            _with_ci(table, m, c) for _, c in TRAINING_COLUMNS) + " |")
-    return "\n".join(lines) + "\n"
+    return md_table(head, [[f"`{m}`", int(table.loc[m, "seeds"]), *(_with_ci(table, m, c) for _, c in TRAINING_COLUMNS)]
+                           for m in table.index]) + "\n"
 
 
 def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame, explain: bool = True) -> str:
@@ -337,10 +335,8 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     for r in reference.itertuples():
         rows.append((r.epb[0], f"`{r.solver}`", f"records ({r.budget})", str(r.seeds), r.epb, r.c2))
     head = ["solver", "source", "seeds", "energy per bit µJ/bit (95 % CI)", "C2 satisfied (95 % CI)"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for _, name, source, seeds, epb, c2 in sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0])):
-        lines.append(f"| {name} | {source} | {seeds} | {_ci(format_uj, *epb)} | {_ci(format_pct, *c2)} |")
-    return "\n".join(lines) + "\n"
+    return md_table(head, [[name, source, seeds, _ci(format_uj, *epb), _ci(format_pct, *c2)] for _, name, source,
+                           seeds, epb, c2 in sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0]))]) + "\n"
 
 
 # ---- figures ---------------------------------------------------------------------------------------

@@ -21,6 +21,7 @@ from agents.experiment_report import claim_standings
 
 from .errors import ArgumentParser, cli_entry
 from .figures import plot_sizes, plot_winners
+from .markdown import table as md_table
 from .report import (
     HeadToHead,
     family_comparisons,
@@ -71,17 +72,15 @@ def sign(c_winner: str | None, a: str) -> str:
 
 def winners_table(agg: pd.DataFrame, table: pd.DataFrame) -> str:
     """Per family each solver family's representative and the first-ranked one's paired verdicts."""
-    lines = ["| family | " + " | ".join(family_name(f) for f in SOLVER_FAMILIES) + " | verdict |",
-             "|---|" + "---|" * (len(SOLVER_FAMILIES) + 1)]
+    rows = []
     for family in sorted(agg["family"].unique()):
         tops, comparisons = family_comparisons(agg, table, family)
         by_kind = {r["solver_family"]: r for _, r in tops.iterrows()}
         verdict = family_name(tops.iloc[0]["solver_family"]) + " " + ", ".join(
             f"{sign(c.winner, c.a)} {family_name(o)}"
             for o, c in zip(tops["solver_family"].iloc[1:], comparisons, strict=True)) if len(tops) else "–"
-        lines.append(f"| {family} | " + " | ".join(leader_text(by_kind.get(f)) for f in SOLVER_FAMILIES)
-                     + f" | {verdict} |")
-    return "\n".join(lines) + "\n"
+        rows.append([family, *(leader_text(by_kind.get(f)) for f in SOLVER_FAMILIES), verdict])
+    return md_table(["family", *(family_name(f) for f in SOLVER_FAMILIES), "verdict"], rows) + "\n"
 
 
 def pair_sentence(h: HeadToHead) -> str:

@@ -41,6 +41,7 @@ from .figures import (
     plot_tradeoff,
     plot_tradeoff_grid,
 )
+from .markdown import table as md_table
 from .paired import Comparison, PairedDifference, compare, per_instance
 from .profiles import aggregate_scores, normalised_scores, performance_profile, performance_ratios
 from .results import (
@@ -173,7 +174,7 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
         "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
         "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
         "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for r in agg[agg["rank"].notna()].itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         cells = ([r.family] if with_family else []) + [
@@ -184,8 +185,8 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
             format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j),
             format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j), format_gap(r.gap_feasible_mean),
             format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        rows.append(cells)
+    return md_table(head, rows) + "\n"
 
 
 TIMING = "timing.md"
@@ -202,9 +203,9 @@ def timing_page(agg: pd.DataFrame, header: str, commits: str) -> str:
              "that reuses work another job of its sweep did shows its own time only: `sca_oracle`, queued after "
              "`nlp_oracle`, reads the SCA stage `nlp_oracle` computed on the same instance (records' "
              "`solver_sca_stage_cached`), whose time is inside `nlp_oracle`'s.\n",
-             "| family | solver | runs | mean wall time s |", "|---|---|---|---|"]
-    for r in agg[agg["rank"].notna()].itertuples():
-        lines.append(f"| {r.family} | {solver_cell(r)} | {r.runs} | {r.wall_time_mean_s:.2f} |")
+             md_table(["family", "solver", "runs", "mean wall time s"],
+                      [[r.family, solver_cell(r), r.runs, f"{r.wall_time_mean_s:.2f}"]
+                       for r in agg[agg["rank"].notna()].itertuples()])]
     return "\n".join(lines) + "\n\n" + commits
 
 
@@ -307,17 +308,18 @@ def family_comparisons(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> t
     return tops, [compare(mine, tops.iloc[0]["solver"], other) for other in tops["solver"].iloc[1:]]
 
 
-VERDICT_HEAD = ("| family | first-ranked | against | verdict | criterion | difference (95 % CI) | Wilcoxon p | "
-                "instances | first above / below |\n|---|---|---|---|---|---|---|---|---|")
+VERDICT_HEAD = ("family", "first-ranked", "against", "verdict", "criterion", "difference (95 % CI)", "Wilcoxon p",
+                "instances", "first above / below")
 """The verdict tables' header: one row per comparison of a family's first-ranked solver."""
 
 
-def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[str]:
-    """The family's verdict rows: its first-ranked solver against each other solver family's top, with the
-    deciding criterion (or, without one, the first that differs) and its paired difference (first − other)."""
+def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[list[str]]:
+    """The family's verdict rows (cells under ``VERDICT_HEAD``): its first-ranked solver against each other solver
+    family's top, with the deciding criterion (or, without one, the first that differs) and its paired difference
+    (first − other)."""
     tops, comparisons = family_comparisons(agg, table, family)
     if tops.empty:
-        return [f"| {family} | – | no solver has a successful run with a known policy |" + " – |" * 6]
+        return [[family, "–", "no solver has a successful run with a known policy", *["–"] * 6]]
     best = tops.iloc[0]
     rows = []
     for other, c in zip(tops.iloc[1:].itertuples(), comparisons, strict=True):
@@ -326,19 +328,19 @@ def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[st
         what, unit = CRITERION_TEXT[d.criterion] if d is not None else ("equal on every criterion", "")
         diff = (f"{_signed(d.mean, 100)} {unit}" + (f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})"
                                                     if math.isfinite(d.ci_low) else "")) if d is not None else "–"
-        p = f"{d.p_value:.2g}" if d is not None else "–"
-        rows.append(f"| {family} | `{best.solver}` ({family_name(best.solver_family)}) | `{other.solver}` "
-                    f"({family_name(other.solver_family)}) | {verdict} | {what} | {diff} | {p} | "
-                    f"{d.n if d is not None else c.instances} | {c.better} / {c.worse} of {c.instances} |")
+        rows.append([family, f"`{best.solver}` ({family_name(best.solver_family)})",
+                     f"`{other.solver}` ({family_name(other.solver_family)})", verdict, what, diff,
+                     f"{d.p_value:.2g}" if d is not None else "–", f"{d.n if d is not None else c.instances}",
+                     f"{c.better} / {c.worse} of {c.instances}"])
     for missing in (f for f in compared_families(agg) if f not in set(tops["solver_family"])):
-        rows.append(f"| {family} | `{best.solver}` | no {family_name(missing)} solver: "
-                    f"{absent_reason(agg, family, missing)} |" + " – |" * 6)
+        rows.append([family, f"`{best.solver}`",
+                     f"no {family_name(missing)} solver: {absent_reason(agg, family, missing)}", *["–"] * 6])
     return rows
 
 
 def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str]) -> str:
     """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table."""
-    return "\n".join([VERDICT_HEAD, *(row for f in families for row in verdict_rows(agg, table, f))]) + "\n"
+    return md_table(VERDICT_HEAD, [row for f in families for row in verdict_rows(agg, table, f)]) + "\n"
 
 
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
@@ -385,20 +387,20 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
     head = ["family", "solver family", "top solver", "policy", "C2-feasible runs", "demand met",
             "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
             "normalised score (95 % CI)", "instances", "records' commit"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     families = compared_families(agg)
     for family in sorted(agg["family"].unique()):
         mine = tops[tops["family"] == family]
         for r in mine.itertuples():
-            lines.append("| " + " | ".join([
+            rows.append([
                 family, family_name(r.solver_family), leader_cell(r), r.policy, format_pct(r.feasible_share),
                 format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j),
                 format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}",
-                r.commits]) + " |")
+                r.commits])
         for missing in (f for f in families if f not in set(mine["solver_family"])):
-            lines.append(f"| {family} | {family_name(missing)} | – | {absent_reason(agg, family, missing)} |"
-                         + " – |" * 8)
-    return "\n".join(lines) + "\n\n" + VERDICT_KEY + "\n\n" + verdict_table(agg, table, sorted(agg["family"].unique()))
+            rows.append([family, family_name(missing), "–", absent_reason(agg, family, missing), *["–"] * 8])
+    verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
+    return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
 
 
 class HeadToHead(NamedTuple):
@@ -449,11 +451,9 @@ def head_to_head(agg: pd.DataFrame, table: pd.DataFrame) -> str:
     and over every instance, on how many the one ranks above, level with, below the other."""
     head = ["solver families (A vs B)", "families: A wins", "no significant difference", "B wins", "not compared",
             "instances: A above / level / B above"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for h in head_to_head_counts(agg, table):
-        lines.append(f"| {family_name(h.a)} vs {family_name(h.b)} | {h.wins} | {h.ties} | {h.losses} | {h.absent} | "
-                     f"{h.above} / {h.level} / {h.below} |")
-    return "\n".join(lines) + "\n"
+    rows = [[f"{family_name(h.a)} vs {family_name(h.b)}", h.wins, h.ties, h.losses, h.absent,
+             f"{h.above} / {h.level} / {h.below}"] for h in head_to_head_counts(agg, table)]
+    return md_table(head, rows) + "\n"
 
 
 SCORE_ROWS_PER_FAMILY = 3
@@ -467,14 +467,13 @@ def score_table(agg: pd.DataFrame, scores: pd.DataFrame) -> str:
     families = committed.groupby("solver")["solver_family"].first()
     totals = aggregate_scores(scores[scores["solver"].isin(families.index)])
     head = ["solver family", "solver", "normalised score (95 % CI)", "instances", "families"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for solver_family in compared_families(agg):
         mine = totals[totals["solver"].map(families) == solver_family].head(SCORE_ROWS_PER_FAMILY)
-        for r in mine.itertuples():
-            lines.append(f"| {family_name(solver_family)} | `{r.solver}` | "
-                         f"{format_ci(lambda v: f'{v:.3f}', r.score, r.ci_low, r.ci_high)} | {r.problems} | "
-                         f"{r.families} |")
-    return "\n".join(lines) + "\n"
+        rows += [[family_name(solver_family), f"`{r.solver}`",
+                  format_ci(lambda v: f"{v:.3f}", r.score, r.ci_low, r.ci_high), r.problems, r.families]
+                 for r in mine.itertuples()]
+    return md_table(head, rows) + "\n"
 
 
 VERDICT_ALPHA = 0.05
@@ -513,16 +512,15 @@ def yours_section(agg: pd.DataFrame, table: pd.DataFrame) -> str:
              "Your solvers (records given with `--also`, with their own commits) against each family's "
              "first-ranked committed solver. Both sides are averaged over the same instances only: the ones both "
              f"ran. With fewer than {fewest} shared instances no paired verdict is possible: the smallest two-sided "
-             f"Wilcoxon p with n instances is 2 / 2^n. Run your solver with `--split test` (20 instances).\n",
-             "| family | your solver | against | shared instances | C2-feasible runs: yours / theirs | "
-             "energy per bit, C2-feasible runs µJ/bit: yours / theirs | verdict |",
-             "|---|---|---|---|---|---|---|"]
+             f"Wilcoxon p with n instances is 2 / 2^n. Run your solver with `--split test` (20 instances).\n"]
+    head = ["family", "your solver", "against", "shared instances", "C2-feasible runs: yours / theirs",
+            "energy per bit, C2-feasible runs µJ/bit: yours / theirs", "verdict"]
+    cells = []
     tops = leaders(agg)
     for r in rows.itertuples():
         mine = tops[tops["family"] == r.family]
         if mine.empty:
-            lines.append(f"| {r.family} | {solver_cell(r)} | no committed solver ranks on this family |"
-                         + " – |" * 4)
+            cells.append([r.family, solver_cell(r), "no committed solver ranks on this family", *["–"] * 4])
             continue
         best = mine.iloc[0]
         c = compare(table[table["family"] == r.family], r.solver, best.solver)
@@ -532,9 +530,9 @@ def yours_section(agg: pd.DataFrame, table: pd.DataFrame) -> str:
                        f"above on {c.better}, below on {c.worse}")
         else:
             verdict = comparison_text(c, f"`{r.label}`", f"`{best.solver}`")
-        lines.append(f"| {r.family} | {solver_cell(r)} | `{best.solver}` | {n} | {format_pct(share_a)} / "
-                     f"{format_pct(share_b)} | {format_uj(epb_a)} / {format_uj(epb_b)} | {verdict} |")
-    return "\n".join(lines) + "\n"
+        cells.append([r.family, solver_cell(r), f"`{best.solver}`", n, f"{format_pct(share_a)} / {format_pct(share_b)}",
+                      f"{format_uj(epb_a)} / {format_uj(epb_b)}", verdict])
+    return "\n".join([*lines, md_table(head, cells)]) + "\n"
 
 
 # ---- the README's "who wins" table --------------------------------------------------------------------
@@ -557,20 +555,20 @@ def _leader_cell(tops: pd.DataFrame, solver_family: str) -> str:
 def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, index_link: str) -> str:
     """The README's table: per family the best model-based, MARL and heuristic solver with its gap to the bound
     (energy per bit over the certified bound, C2-feasible runs), and the paired verdict of the first-ranked one."""
-    lines = [f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; "
-             "do not edit -->", "",
-             "| family | " + " | ".join(f"best {family_name(f)} (gap × bound)" for f in SOLVER_FAMILIES)
-             + " | paired verdict |", "|---|" + "---|" * (len(SOLVER_FAMILIES) + 1)]
+    rows = []
     for family in sorted(agg["family"].unique()):
         tops, comparisons = family_comparisons(agg, table, family)
         if tops.empty:
-            lines.append(f"| {family} |" + " – |" * (len(SOLVER_FAMILIES) + 1))
+            rows.append([family, *["–"] * (len(SOLVER_FAMILIES) + 1)])
             continue
         first = family_name(tops.iloc[0]["solver_family"])
         signs = [f"{'>' if c.winner == c.a else '<' if c.winner == c.b else '≈'} {family_name(o)}"
                  for o, c in zip(tops["solver_family"].iloc[1:], comparisons, strict=True)]
-        lines.append(f"| {family} | " + " | ".join(_leader_cell(tops, f) for f in SOLVER_FAMILIES) + " | "
-                     + (f"{first} {', '.join(signs)}" if signs else f"{first} only") + " |")
+        rows.append([family, *(_leader_cell(tops, f) for f in SOLVER_FAMILIES),
+                     f"{first} {', '.join(signs)}" if signs else f"{first} only"])
+    head = ["family", *(f"best {family_name(f)} (gap × bound)" for f in SOLVER_FAMILIES), "paired verdict"]
+    lines = [f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; "
+             "do not edit -->", "", md_table(head, rows)]
     counts = table.groupby("family")["instance"].nunique() if not table.empty else pd.Series(dtype=int)
     usual = int(counts.mode().max()) if len(counts) else 0
     others = ", ".join(f"{f} {n}" for f, n in counts.items() if n != usual)
