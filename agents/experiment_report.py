@@ -31,7 +31,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from sagin_bench.errors import InputError  # noqa: E402
-from sagin_bench.report import format_pct, format_uj, save_figure  # noqa: E402
+from sagin_bench.figures import REPORT_DPI, save_figure  # noqa: E402
+from sagin_bench.markdown import table as md_table  # noqa: E402
+from sagin_bench.report import format_pct, format_uj  # noqa: E402
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
 from .experiment_jobs import (  # noqa: E402
@@ -142,6 +144,22 @@ def standings(runs: pd.DataFrame, logs: pd.DataFrame) -> tuple[pd.DataFrame, flo
     return pd.DataFrame.from_dict(rows, orient="index").loc[order], level
 
 
+def claim_standings(out: Path) -> dict[str, tuple[int, int, int]]:
+    """Per family of the experiments (at ``ALPHA``): on how many of ``CRITERIA`` ``OURS`` is strictly first, how
+    many criteria there are, and how many seeds it ran; families without ``OURS`` and a baseline left out."""
+    runs, logs = load_runs(out, read_summaries(out, complete=True))
+    found = {}
+    for family in FAMILIES:
+        sel = (runs["family"] == family) & (runs["alpha"] == ALPHA)
+        if not sel.any():
+            continue
+        table, _ = standings(runs[sel], logs[(logs["family"] == family) & (logs["alpha"] == ALPHA)])
+        if OURS in table.index and len(table) > 1:
+            firsts = sum(criterion_row(table, family, name, col, lower)[1] for name, col, lower in CRITERIA)
+            found[family] = (firsts, len(CRITERIA), int(table.loc[OURS, "seeds"]))
+    return found
+
+
 def reference_solvers(results: Path, family: str, instance: int) -> pd.DataFrame:
     """The other solvers' records on ``family`` instance ``instance`` (not the six methods): per solver and budget,
     seeds, and mean and CI over seeds of energy per bit (J/bit, finite runs) and C2 satisfied fraction."""
@@ -184,10 +202,10 @@ def _overlap(table: pd.DataFrame, a: str, b: str, column: str) -> bool | None:
     return bool(lo[a] <= hi[b] and lo[b] <= hi[a])
 
 
-def criterion_sentence(table: pd.DataFrame, name: str, column: str, lower: bool) -> tuple[str, bool, bool]:
-    """One criterion for one family: where ``OURS`` ranks by the mean over seeds (rank 1 + the number of methods
-    strictly better) and against whom; returns the text, whether it is first and untied, and whether that order
-    against the nearest rival is unresolved (their 95 % CIs overlap)."""
+def criterion_row(table: pd.DataFrame, family: str, name: str, column: str, lower: bool) -> tuple[str, bool, bool]:
+    """One criterion for one family as a row of ``CLAIM_HEAD``'s table: where ``OURS`` ranks by the mean over
+    seeds (rank 1 + the number of methods strictly better) and against whom; returns the row, whether it is first
+    and untied, and whether that order against the nearest rival is unresolved (their 95 % CIs overlap)."""
     values = table[column] if lower else -table[column]
     ours = values[OURS]
     rank = 1 + int((values < ours).sum())
@@ -195,24 +213,29 @@ def criterion_sentence(table: pd.DataFrame, name: str, column: str, lower: bool)
     order = values.sort_values(kind="stable").index.tolist()
     other = ties[0] if ties else order[1] if rank == 1 else order[0]
     role = "tied with" if ties else "runner-up" if rank == 1 else "best"
-    text = (f"{name}: {OURS} {_with_ci(table, OURS, column)}, rank {rank} of {len(order)}; {role} {other} "
-            f"{_with_ci(table, other, column)}")
     overlap = _overlap(table, OURS, other, column)
-    if overlap is not None:
-        text += " (the 95 % CIs overlap: not resolved by these seeds)" if overlap else " (the 95 % CIs do not overlap)"
-    return text, rank == 1 and not ties, overlap is True
+    resolved = "–" if overlap is None else "overlap: not resolved" if overlap else "do not overlap"
+    row = (f"| {family} | {name} | {_with_ci(table, OURS, column)} | {rank} of {len(order)} | {role} {other} "
+           f"{_with_ci(table, other, column)} | {resolved} |")
+    return row, rank == 1 and not ties, overlap is True
+
+
+CLAIM_HEAD = (f"| family | criterion | {OURS} (95 % CI) | rank | best other method (95 % CI) | 95 % CIs |\n"
+              "|---|---|---|---|---|---|")
+"""The claim table's header: one row per family and criterion."""
 
 
 def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.DataFrame | None,
                     baseline: str | None) -> str:
     """The verdict on the paper's claim, computed: per family, ``OURS``'s rank on each of ``CRITERIA`` (the claim
-    holds on a family when it is first on all of them), then the alpha study's pairwise comparison."""
-    families, lines = [], []
+    holds on a family when it is first on all of them) in one table, then the alpha study's pairwise comparison."""
+    families, lines, rows = [], [], []
     for family, (table, level) in tables.items():
         if OURS not in table.index or len(table) < 2:
             lines.append(f"- **{family}**: not computed ({OURS} and at least one baseline needed).")
             continue
-        results = [criterion_sentence(table, name, col, lower) for name, col, lower in CRITERIA]
+        results = [criterion_row(table, family, name, col, lower) for name, col, lower in CRITERIA]
+        rows += [row for row, _, _ in results]
         firsts = sum(first for _, first, _ in results)
         unresolved = sum(first and overlap for _, first, overlap in results)
         families.append((family, firsts == len(CRITERIA)))
@@ -221,8 +244,7 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
                    f"does not hold ({OURS} is first on none of the {len(CRITERIA)} criteria)")
         if unresolved:
             verdict += f"; on {unresolved} of them its 95 % CI overlaps the runner-up's"
-        lines.append(f"- **{family}**: the claim {verdict}. The M23 level is {level:.4g} (the lowest final value "
-                     "of the methods' mean M23 reward curves). " + "; ".join(t for t, _, _ in results) + ".")
+        lines.append(f"- **{family}**: the claim {verdict}. Its M23 level is {level:.4g}.")
     held = [f for f, ok in families if ok]
     if not families:
         head = "**Verdict: not computed** (no family has every method's runs yet)."
@@ -233,9 +255,12 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
                 f"{' and '.join(f for f, ok in families if not ok)}.")
     else:
         head = f"**Verdict: the claim does not hold here**: {OURS} is not first on every criterion on any family."
-    text = [head + f" Criteria, on each family at alpha = {ALPHA}: " + ", ".join(n for n, _, _ in CRITERIA)
-            + f", each the mean over seeds (95 % bootstrap CI over seeds); the claim holds on a family when {OURS} is "
-              "strictly first by the mean on all of them (a tie is not first).\n", *lines]
+    text = [head + f" The criteria, on each family at alpha = {ALPHA}, are " + ", ".join(n for n, _, _ in CRITERIA)
+            + ". Each is the mean over seeds (95 % bootstrap CI over seeds). The claim holds on a family when "
+              f"{OURS} is strictly first by the mean on all of them (a tie is not first). The M23 level is the lowest "
+              "final value of the methods' mean M23 reward curves.\n", *lines]
+    if rows:
+        text += ["", CLAIM_HEAD, *rows]
     if alpha is not None and baseline is not None:
         text.append("\n" + alpha_sentence(alpha, baseline))
     return "\n".join(text) + "\n"
@@ -268,11 +293,8 @@ TRAINING_COLUMNS = (("final M23 reward", "spatial_reward"), ("final M22 reward",
 def training_table(table: pd.DataFrame) -> str:
     """Final training metrics per method, mean over seeds (95 % CI)."""
     head = ["method", "seeds", *(name for name, _ in TRAINING_COLUMNS)]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for m in table.index:
-        lines.append(f"| `{m}` | {int(table.loc[m, 'seeds'])} | " + " | ".join(
-            _with_ci(table, m, c) for _, c in TRAINING_COLUMNS) + " |")
-    return "\n".join(lines) + "\n"
+    return md_table(head, [[f"`{m}`", int(table.loc[m, "seeds"]), *(_with_ci(table, m, c) for _, c in TRAINING_COLUMNS)]
+                           for m in table.index]) + "\n"
 
 
 def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame, explain: bool = True) -> str:
@@ -313,55 +335,87 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     for r in reference.itertuples():
         rows.append((r.epb[0], f"`{r.solver}`", f"records ({r.budget})", str(r.seeds), r.epb, r.c2))
     head = ["solver", "source", "seeds", "energy per bit µJ/bit (95 % CI)", "C2 satisfied (95 % CI)"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for _, name, source, seeds, epb, c2 in sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0])):
-        lines.append(f"| {name} | {source} | {seeds} | {_ci(format_uj, *epb)} | {_ci(format_pct, *c2)} |")
-    return "\n".join(lines) + "\n"
+    return md_table(head, [[name, source, seeds, _ci(format_uj, *epb), _ci(format_pct, *c2)] for _, name, source,
+                           seeds, epb, c2 in sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0]))]) + "\n"
 
 
 # ---- figures ---------------------------------------------------------------------------------------
 
+FONT = 9
+"""Smallest text size of the figures (pt) at the committed size."""
+REWARD_METRICS = ("spatial_reward", "mean_reward")
+"""Log columns in reward units (bits/J × ``reward_scale``), drawn in Mbit/J."""
+
+
+def in_mbit_per_j(logs: pd.DataFrame, reward_scale: float) -> pd.DataFrame:
+    """``logs`` with the ``REWARD_METRICS`` turned from scaled rewards into Mbit/J (÷ ``reward_scale`` ÷ 1e6)."""
+    return logs.assign(**{m: logs[m] / reward_scale / 1e6 for m in REWARD_METRICS if m in logs})
+
+
 def _draw(ax: plt.Axes, logs: pd.DataFrame, metric: str, methods: Sequence[str]) -> None:
-    for m in methods:
-        if logs.loc[logs["method"] == m, metric].notna().any():
-            b = band(logs[logs["method"] == m], metric)
-            ax.plot(b["env_steps"], b["mean"], color=COLOURS[m], lw=1.3, label=m)
-            ax.fill_between(b["env_steps"], b["low"], b["high"], color=COLOURS[m], alpha=0.2, lw=0)
+    """Each method's band of ``metric``; where every method's mean curve is the same, the panel says so (the
+    last drawn would hide the others)."""
+    bands = {m: band(logs[logs["method"] == m], metric) for m in methods
+             if logs.loc[logs["method"] == m, metric].notna().any()}
+    for m, b in bands.items():
+        ax.plot(b["env_steps"], b["mean"], color=COLOURS[m], lw=1.8, label=m)
+        ax.fill_between(b["env_steps"], b["low"], b["high"], color=COLOURS[m], alpha=0.12, lw=0)
+    means = [b["mean"].to_numpy() for b in bands.values()]
+    if len(means) > 1 and all(len(x) == len(means[0]) and np.allclose(x, means[0]) for x in means):
+        ax.text(0.5, 0.3, "every method's curve is the same", ha="center", va="center", fontsize=FONT,
+                transform=ax.transAxes)
+    ax.tick_params(labelsize=FONT)
+    ax.grid(alpha=0.3)
 
 
-LEARNING_PANELS = (("spatial_reward", "M23 reward per UAV and slot (trained)"),
-                   ("mean_reward", "local M22 reward per UAV and slot"), ("mean_degree", "neighbours per UAV"))
+LEARNING_PANELS = (("spatial_reward", "M23 reward, Mbit/J per UAV and slot (trained)"),
+                   ("mean_reward", "local M22 reward, Mbit/J per UAV and slot"), ("mean_degree", "neighbours per UAV"))
 DIAGNOSTIC_PANELS = (("explained_variance", "critic's explained variance"), ("entropy", "policy entropy (all heads)"),
                      ("train_c2_satisfied_fraction", "C2 satisfied (training episodes)"),
                      ("multiplier_mean", "mean C2 multiplier"))
 """The training diagnostics' figure: the critic's fit, exploration, and the C2 constraint with its multipliers."""
 
 
-def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str]], path: Path) -> None:
-    """One panel per (log column, label) of ``panels``: each method's mean over seeds with its 95 % CI band."""
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.7 * len(panels), 3.6), sharex=True)
+def _key(fig: plt.Figure, ax: plt.Axes) -> None:
+    """One key for the figure, below its panels, from ``ax``'s lines."""
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=6, fontsize=FONT, frameon=False)
+
+
+def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str]], path: Path,
+                reward_scale: float) -> None:
+    """One panel per (log column, label) of ``panels``: each method's mean over seeds with its 95 % CI band
+    (rewards in Mbit/J: ``in_mbit_per_j``)."""
+    logs = in_mbit_per_j(logs, reward_scale)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2), sharex=True, layout="constrained")
     for ax, (metric, label) in zip(axes, panels, strict=True):
         _draw(ax, logs, metric, METHODS)
-        ax.set(xlabel="env-steps (slots × copies)", ylabel=label)
-    axes[0].legend(fontsize=7)
-    fig.suptitle(f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band", fontsize=9)
-    save_figure(fig, path)
+        ax.set_xlabel("env-steps (slots × copies)", fontsize=FONT)
+        ax.set_ylabel(label, fontsize=FONT)
+    _key(fig, axes[0])
+    fig.suptitle(f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band", fontsize=FONT + 1)
+    save_figure(fig, path, REPORT_DPI)
 
 
-def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[str], path: Path) -> None:
+def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[str], path: Path,
+               reward_scale: float) -> None:
+    """One panel per alpha of ``ALPHA_STUDY`` on a shared y axis: ``metric`` for each of ``methods``."""
+    logs = in_mbit_per_j(logs, reward_scale)
     alphas = [a for a in ALPHA_STUDY if (logs["alpha"] == a).any()]
-    fig, axes = plt.subplots(1, len(alphas), figsize=(3.3 * len(alphas), 3.2), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(1, len(alphas), figsize=(4.2 * len(alphas), 3.8), sharex=True, sharey=True,
+                             squeeze=False, layout="constrained")
     for ax, a in zip(axes[0], alphas, strict=True):
         _draw(ax, logs[logs["alpha"] == a], metric, methods)
-        ax.set(title=f"alpha = {a:g}", xlabel="env-steps", yscale="log" if "error" in metric else "linear")
-    axes[0, 0].set_ylabel(label)
-    axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"{ALPHA_FAMILY}: {label}, mean over seeds, 95 % CI band", fontsize=9)
-    save_figure(fig, path)
+        ax.set_title(f"alpha = {a:g}", fontsize=FONT + 1)
+        ax.set_xlabel("env-steps", fontsize=FONT)
+        ax.set_yscale("log" if "error" in metric else "linear")
+    axes[0, 0].set_ylabel(label, fontsize=FONT)
+    _key(fig, axes[0, 0])
+    fig.suptitle(f"{ALPHA_FAMILY}: {label}, mean over seeds, 95 % CI band", fontsize=FONT + 1)
+    save_figure(fig, path, REPORT_DPI)
 
 
-ALPHA_FIGURES = (("spatial_reward", "M23 reward", "alpha_spatial_reward.png"),
-                 ("mean_reward", "local M22 reward", "alpha_reward.png"),
+ALPHA_FIGURES = (("spatial_reward", "M23 reward (Mbit/J per UAV and slot)", "alpha_spatial_reward.png"),
+                 ("mean_reward", "local M22 reward (Mbit/J per UAV and slot)", "alpha_reward.png"),
                  ("mean_degree", "neighbours per UAV", "alpha_degree.png"),
                  ("td_error", "TD error", "alpha_td_error.png"),
                  ("advantage_error", "advantage-estimation error", "alpha_advantage_error.png"))
@@ -382,20 +436,20 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     first = runs.iloc[0]
     hours = runs["train_wall_time_s"].sum() / 3600
     text = [HEADER.format(out=out, results=results), "# MARL experiments: NeurComm and its five baselines\n",
-            f"{len(runs)} of {planned} planned jobs finished (`make marl-experiments`, docs/marl.md). Each job: "
-            f"{_num(steps, 'steps_to_level')} env-steps ({int(first['updates'])} updates of {int(first['rollout'])} "
-            f"slots × {int(first['num_envs'])} copies), instance {int(first['instance'])}, H = {int(first['hidden'])}, "
-            f"`{first['ris_mode']}` RIS mode, `{first['observation']}` observation, C2 constraint "
-            f"`{first['constraint']}`, the trainer's other defaults (the recipe of docs/marl.md), 1 torch thread; "
-            "training time "
-            f"{hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s per job). Final metrics are "
-            f"means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes (the greedy ones: its last "
-            "evaluation); the trained policy is also played stochastically on its instance, "
-            f"{len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run, as the runner plays it. "
-            "Intervals are 95 % bootstrap CIs over seeds. Rewards are per UAV and slot, × "
-            f"{first['reward_scale']:g}: the local M22 reward (bits/J) and the M23 reward (the alpha-weighted sum "
-            "over the UAVs the M21 graph connects, the reward the M24 returns discount and A2C maximises); TD and "
-            "advantage errors are on M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
+            f"{len(runs)} of {planned} planned jobs finished (`make marl-experiments`, docs/marl_log.md). Each job "
+            f"runs {_num(steps, 'steps_to_level')} env-steps ({int(first['updates'])} updates of "
+            f"{int(first['rollout'])} slots × {int(first['num_envs'])} copies) on instance {int(first['instance'])}. "
+            f"Settings: H = {int(first['hidden'])}, `{first['ris_mode']}` RIS mode, `{first['observation']}` "
+            f"observation, C2 constraint `{first['constraint']}`, the trainer's other defaults (docs/marl.md), 1 "
+            f"torch thread. Training took {hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s "
+            f"per job). Final metrics are means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes "
+            "(the greedy ones: its last evaluation). The trained policy is also played stochastically on its "
+            f"instance, {len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run, as the runner "
+            "plays it. Intervals are 95 % bootstrap CIs over seeds.\n",
+            f"Rewards are per UAV and slot, in the tables × {first['reward_scale']:g} (the figures draw Mbit/J). "
+            "The local M22 reward is in bits/J. The M23 reward is the alpha-weighted sum over the UAVs the M21 graph "
+            "connects: the reward the M24 returns discount and A2C maximises. TD and advantage errors are on "
+            "M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
     tables: dict[str, tuple[pd.DataFrame, float]] = {}
     sections = []
     for family in FAMILIES:
@@ -405,8 +459,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         fam_logs = logs[(logs["family"] == family) & (logs["alpha"] == ALPHA)]
         table, level = standings(runs[sel], fam_logs)
         tables[family] = (table, level)
-        plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png")
-        plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png")
+        plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png", first["reward_scale"])
+        plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png", first["reward_scale"])
         sections += [f"## {family}\n", f"![{family}: learning curves](marl/learning_{family}.png)\n",
                      f"![{family}: explained variance, entropy, C2 and its multipliers]"
                      f"(marl/diagnostics_{family}.png)\n",
@@ -426,7 +480,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     else:
         sub = logs[logs["label"].isin(study["label"])]
         for metric, label, name in ALPHA_FIGURES:
-            plot_alpha(sub, metric, label, [OURS, baseline], figures / name)
+            plot_alpha(sub, metric, label, [OURS, baseline], figures / name, first["reward_scale"])
         per_alpha = [standings(study[study["alpha"] == a], sub[sub["alpha"] == a])[0].assign(alpha=a)
                      for a in ALPHA_STUDY if (study["alpha"] == a).any()]
         alpha_table = pd.concat(per_alpha)

@@ -26,7 +26,7 @@ import sys
 from collections.abc import Callable, Sequence
 from itertools import combinations
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import pandas as pd
 
@@ -40,8 +40,8 @@ from .figures import (
     plot_profiles,
     plot_tradeoff,
     plot_tradeoff_grid,
-    save_figure,  # noqa: F401 - agents.experiment_report imports it from here
 )
+from .markdown import table as md_table
 from .paired import Comparison, PairedDifference, compare, per_instance
 from .profiles import aggregate_scores, normalised_scores, performance_profile, performance_ratios
 from .results import (
@@ -138,11 +138,13 @@ SCORE_RULE = ("The *normalised score* puts the certified lower bound at 1 and `r
 """The normalised score (``sagin_bench.profiles``)."""
 
 PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): for each solver, the share of instances on which its "
-                "energy per bit is within τ × the best C2-feasible plan any solver found on that instance, τ from 1 "
-                "to 2; a run that is not C2-feasible is never within, and an instance where no solver met every "
-                "demand counts against every solver. Seeded solvers count per run (an instance contributes the share "
-                "of its seeds within τ). Each panel draws, per solver family, the three solvers with the largest area "
-                "under their profile (a solver never within 2 × on any instance is left out).")
+                "energy per bit is within τ × the best C2-feasible plan any solver found there, τ from 1 to 2. "
+                "Each panel shows τ up to where its curves stop changing. A run that is not C2-feasible is never "
+                "within, and an instance where no solver met every demand counts against every solver. Seeded "
+                "solvers count per run (an instance contributes the share of its seeds within τ). Each panel draws, "
+                "per solver family, the three solvers with the largest area under their profile. A solver never "
+                "within 2 × on any instance is left out. A solver keeps its colour in every panel; the line style "
+                "is its solver family's.")
 """What the profile figures show (``sagin_bench.profiles``)."""
 
 COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap confidence intervals over "
@@ -172,7 +174,7 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
         "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
         "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
         "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for r in agg[agg["rank"].notna()].itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         cells = ([r.family] if with_family else []) + [
@@ -183,8 +185,8 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
             format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j),
             format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j), format_gap(r.gap_feasible_mean),
             format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        rows.append(cells)
+    return md_table(head, rows) + "\n"
 
 
 TIMING = "timing.md"
@@ -201,9 +203,9 @@ def timing_page(agg: pd.DataFrame, header: str, commits: str) -> str:
              "that reuses work another job of its sweep did shows its own time only: `sca_oracle`, queued after "
              "`nlp_oracle`, reads the SCA stage `nlp_oracle` computed on the same instance (records' "
              "`solver_sca_stage_cached`), whose time is inside `nlp_oracle`'s.\n",
-             "| family | solver | runs | mean wall time s |", "|---|---|---|---|"]
-    for r in agg[agg["rank"].notna()].itertuples():
-        lines.append(f"| {r.family} | {solver_cell(r)} | {r.runs} | {r.wall_time_mean_s:.2f} |")
+             md_table(["family", "solver", "runs", "mean wall time s"],
+                      [[r.family, solver_cell(r), r.runs, f"{r.wall_time_mean_s:.2f}"]
+                       for r in agg[agg["rank"].notna()].itertuples()])]
     return "\n".join(lines) + "\n\n" + commits
 
 
@@ -306,26 +308,45 @@ def family_comparisons(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> t
     return tops, [compare(mine, tops.iloc[0]["solver"], other) for other in tops["solver"].iloc[1:]]
 
 
-def _summary(r: Any) -> str:
-    epb = r.epb_feasible_mean_j if r.feasible_share > 0 else r.epb_mean_j
-    gap = f", {format_gap(r.gap_feasible_mean)} × the bound" if math.isfinite(r.gap_feasible_mean) else ""
-    return (f"C2-feasible in {format_pct(r.feasible_share)} of runs, {format_pct1(1 - r.shortfall_mean)} of demand "
-            f"met, {format_uj(epb)} µJ/bit{gap}")
+VERDICT_HEAD = ("family", "first-ranked", "against", "verdict", "criterion", "difference (95 % CI)", "Wilcoxon p",
+                "instances", "first above / below")
+"""The verdict tables' header: one row per comparison of a family's first-ranked solver."""
 
 
-def verdict(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> str:
-    """One bullet: the family's first-ranked solver and its paired comparison with each other solver family's top."""
+def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[list[str]]:
+    """The family's verdict rows (cells under ``VERDICT_HEAD``): its first-ranked solver against each other solver
+    family's top, with the deciding criterion (or, without one, the first that differs) and its paired difference
+    (first − other)."""
     tops, comparisons = family_comparisons(agg, table, family)
     if tops.empty:
-        return f"- **{family}**: no solver has a successful run with a known policy."
+        return [[family, "–", "no solver has a successful run with a known policy", *["–"] * 6]]
     best = tops.iloc[0]
-    text = f"- **{family}**: ranked first `{best.solver}` ({family_name(best.solver_family)}; {_summary(best)})"
+    rows = []
     for other, c in zip(tops.iloc[1:].itertuples(), comparisons, strict=True):
-        text += (f"; against the top {family_name(other.solver_family)} solver `{other.solver}`: "
-                 + comparison_text(c, f"`{best.solver}`", f"`{other.solver}`"))
+        d = c.deciding or next((x for x in c.differences if x.n and x.mean != 0), None)
+        verdict = ("wins" if c.winner == c.a else "loses" if c.winner == c.b else "no significant difference")
+        what, unit = CRITERION_TEXT[d.criterion] if d is not None else ("equal on every criterion", "")
+        diff = (f"{_signed(d.mean, 100)} {unit}" + (f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})"
+                                                    if math.isfinite(d.ci_low) else "")) if d is not None else "–"
+        rows.append([family, f"`{best.solver}` ({family_name(best.solver_family)})",
+                     f"`{other.solver}` ({family_name(other.solver_family)})", verdict, what, diff,
+                     f"{d.p_value:.2g}" if d is not None else "–", f"{d.n if d is not None else c.instances}",
+                     f"{c.better} / {c.worse} of {c.instances}"])
     for missing in (f for f in compared_families(agg) if f not in set(tops["solver_family"])):
-        text += f"; no {family_name(missing)} solver ranks: {absent_reason(agg, family, missing)}"
-    return text + "."
+        rows.append([family, f"`{best.solver}`",
+                     f"no {family_name(missing)} solver: {absent_reason(agg, family, missing)}", *["–"] * 6])
+    return rows
+
+
+def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str]) -> str:
+    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table."""
+    return md_table(VERDICT_HEAD, [row for f in families for row in verdict_rows(agg, table, f)]) + "\n"
+
+
+VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
+               "The criterion is the one that decides (or, with no significant difference, the first that differs). "
+               "Differences are first − other: points of C2-feasible share or shortfall, % of energy per bit.")
+"""What the verdict tables' columns say."""
 
 
 def family_scores(scores: pd.DataFrame, family: str, solver: str) -> str:
@@ -366,44 +387,73 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
     head = ["family", "solver family", "top solver", "policy", "C2-feasible runs", "demand met",
             "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
             "normalised score (95 % CI)", "instances", "records' commit"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     families = compared_families(agg)
     for family in sorted(agg["family"].unique()):
         mine = tops[tops["family"] == family]
         for r in mine.itertuples():
-            lines.append("| " + " | ".join([
+            rows.append([
                 family, family_name(r.solver_family), leader_cell(r), r.policy, format_pct(r.feasible_share),
                 format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j),
                 format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}",
-                r.commits]) + " |")
+                r.commits])
         for missing in (f for f in families if f not in set(mine["solver_family"])):
-            lines.append(f"| {family} | {family_name(missing)} | – | {absent_reason(agg, family, missing)} |"
-                         + " – |" * 8)
-    verdicts = [verdict(agg, table, f) for f in sorted(agg["family"].unique())]
-    return "\n".join(lines) + "\n\n" + "\n".join(verdicts) + "\n"
+            rows.append([family, family_name(missing), "–", absent_reason(agg, family, missing), *["–"] * 8])
+    verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
+    return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
+
+
+class HeadToHead(NamedTuple):
+    """Two solver families' top solvers compared on every family: verdict counts, then instance counts."""
+
+    a: str
+    b: str
+    wins: int
+    """Families where A's top solver wins the paired verdict."""
+    ties: int
+    losses: int
+    absent: int
+    """Families where one of the two has no top solver."""
+    above: int
+    """Instances where A's top solver ranks above B's (each instance's means over seeds)."""
+    level: int
+    below: int
+    families_won: tuple[str, ...]
+    families_lost: tuple[str, ...]
+
+
+def head_to_head_counts(agg: pd.DataFrame, table: pd.DataFrame) -> list[HeadToHead]:
+    """Per pair of solver families (``compared_families`` order) the paired verdicts of their top solvers."""
+    tops = leaders(agg)
+    found = []
+    for x, y in combinations(compared_families(agg), 2):
+        counts = dict.fromkeys(("wins", "ties", "losses", "absent", "above", "level", "below"), 0)
+        won, lost = [], []
+        for family in sorted(agg["family"].unique()):
+            mine = tops[tops["family"] == family].set_index("solver_family")
+            if x not in mine.index or y not in mine.index:
+                counts["absent"] += 1
+                continue
+            c = compare(table[table["family"] == family], mine.loc[x, "solver"], mine.loc[y, "solver"])
+            counts["wins"] += c.winner == c.a
+            counts["ties"] += c.winner is None
+            counts["losses"] += c.winner == c.b
+            counts["above"], counts["level"] = counts["above"] + c.better, counts["level"] + c.equal
+            counts["below"] += c.worse
+            won += [family] if c.winner == c.a else []
+            lost += [family] if c.winner == c.b else []
+        found.append(HeadToHead(x, y, **counts, families_won=tuple(won), families_lost=tuple(lost)))
+    return found
 
 
 def head_to_head(agg: pd.DataFrame, table: pd.DataFrame) -> str:
     """Win/tie/loss counts per pair of solver families: over the families, the paired verdict of their top solvers,
     and over every instance, on how many the one ranks above, level with, below the other."""
-    tops = leaders(agg)
     head = ["solver families (A vs B)", "families: A wins", "no significant difference", "B wins", "not compared",
             "instances: A above / level / B above"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    families = sorted(agg["family"].unique())
-    for x, y in combinations(compared_families(agg), 2):
-        wins = ties = losses = absent = above = level = below = 0
-        for family in families:
-            mine = tops[tops["family"] == family].set_index("solver_family")
-            if x not in mine.index or y not in mine.index:
-                absent += 1
-                continue
-            c = compare(table[table["family"] == family], mine.loc[x, "solver"], mine.loc[y, "solver"])
-            wins, ties, losses = wins + (c.winner == c.a), ties + (c.winner is None), losses + (c.winner == c.b)
-            above, level, below = above + c.better, level + c.equal, below + c.worse
-        lines.append(f"| {family_name(x)} vs {family_name(y)} | {wins} | {ties} | {losses} | {absent} | "
-                     f"{above} / {level} / {below} |")
-    return "\n".join(lines) + "\n"
+    rows = [[f"{family_name(h.a)} vs {family_name(h.b)}", h.wins, h.ties, h.losses, h.absent,
+             f"{h.above} / {h.level} / {h.below}"] for h in head_to_head_counts(agg, table)]
+    return md_table(head, rows) + "\n"
 
 
 SCORE_ROWS_PER_FAMILY = 3
@@ -417,40 +467,72 @@ def score_table(agg: pd.DataFrame, scores: pd.DataFrame) -> str:
     families = committed.groupby("solver")["solver_family"].first()
     totals = aggregate_scores(scores[scores["solver"].isin(families.index)])
     head = ["solver family", "solver", "normalised score (95 % CI)", "instances", "families"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    rows = []
     for solver_family in compared_families(agg):
         mine = totals[totals["solver"].map(families) == solver_family].head(SCORE_ROWS_PER_FAMILY)
-        for r in mine.itertuples():
-            lines.append(f"| {family_name(solver_family)} | `{r.solver}` | "
-                         f"{format_ci(lambda v: f'{v:.3f}', r.score, r.ci_low, r.ci_high)} | {r.problems} | "
-                         f"{r.families} |")
-    return "\n".join(lines) + "\n"
+        rows += [[family_name(solver_family), f"`{r.solver}`",
+                  format_ci(lambda v: f"{v:.3f}", r.score, r.ci_low, r.ci_high), r.problems, r.families]
+                 for r in mine.itertuples()]
+    return md_table(head, rows) + "\n"
+
+
+VERDICT_ALPHA = 0.05
+"""The Wilcoxon level of a paired verdict (``sagin_bench.paired``)."""
+
+
+def min_verdict_instances(alpha: float = VERDICT_ALPHA) -> int:
+    """The fewest paired instances whose two-sided Wilcoxon signed-rank p can fall below ``alpha``: with n
+    instances the smallest p is 2 / 2^n (every difference of one sign), so 6 at 0.05."""
+    n = 1
+    while 2 / 2 ** n >= alpha:
+        n += 1
+    return n
+
+
+def _shared_means(table: pd.DataFrame, family: str, a: str, b: str) -> tuple[int, tuple[float, float, float, float]]:
+    """On the instances both ``a`` and ``b`` ran on ``family``: their count, and the C2-feasible share and mean
+    energy per bit over the C2-feasible runs (J/bit, NaN where none) of ``a``, then of ``b``."""
+    rows = table[table["family"] == family]
+    left, right = (rows[rows["solver"] == s].set_index("instance") for s in (a, b))
+    shared = left.index.intersection(right.index)
+    left, right = left.loc[shared], right.loc[shared]
+    return len(shared), (float(left["c2_feasible_share"].mean()), float(left["epb_feasible_j"].mean()),
+                         float(right["c2_feasible_share"].mean()), float(right["epb_feasible_j"].mean()))
 
 
 def yours_section(agg: pd.DataFrame, table: pd.DataFrame) -> str:
-    """The user's rows (``--also``): per family its rank among every solver and its paired comparison with the
-    family's first-ranked committed solver; ``""`` when there are none."""
+    """The user's rows (``--also``): per family, each compared (paired) with the family's first-ranked committed
+    solver on the instances both ran, both sides' means over those instances only; ``""`` when there are none.
+    An instance count too small for any paired verdict (``min_verdict_instances``) is said in the row."""
     rows = agg[agg["yours"].astype(bool) & agg["rank"].notna()]
     if rows.empty:
         return ""
+    fewest = min_verdict_instances()
     lines = ["## Your records beside the committed ones\n",
-             "Your solvers (records given with `--also`, labelled with their own commits) ranked among every "
-             "solver of the family, and compared (paired, on the instances both ran) with the family's first-ranked "
-             "committed solver on the leaderboard.\n",
-             "| family | # | solver | C2-feasible runs | energy per bit, C2-feasible runs µJ/bit | gap × bound | "
-             "against the committed top |", "|---|---|---|---|---|---|---|"]
+             "Your solvers (records given with `--also`, with their own commits) against each family's "
+             "first-ranked committed solver. Both sides are averaged over the same instances only: the ones both "
+             f"ran. With fewer than {fewest} shared instances no paired verdict is possible: the smallest two-sided "
+             f"Wilcoxon p with n instances is 2 / 2^n. Run your solver with `--split test` (20 instances).\n"]
+    head = ["family", "your solver", "against", "shared instances", "C2-feasible runs: yours / theirs",
+            "energy per bit, C2-feasible runs µJ/bit: yours / theirs", "verdict"]
+    cells = []
     tops = leaders(agg)
     for r in rows.itertuples():
         mine = tops[tops["family"] == r.family]
         if mine.empty:
-            against = "no committed solver ranks on this family"
+            cells.append([r.family, solver_cell(r), "no committed solver ranks on this family", *["–"] * 4])
+            continue
+        best = mine.iloc[0]
+        c = compare(table[table["family"] == r.family], r.solver, best.solver)
+        n, (share_a, epb_a, share_b, epb_b) = _shared_means(table, r.family, r.solver, best.solver)
+        if n < fewest:
+            verdict = (f"none possible: {plural(n, 'shared instance')} (at least {fewest} needed); "
+                       f"above on {c.better}, below on {c.worse}")
         else:
-            best = mine.iloc[0]
-            c = compare(table[table["family"] == r.family], r.solver, best.solver)
-            against = f"against `{best.solver}`: " + comparison_text(c, f"`{r.label}`", f"`{best.solver}`")
-        lines.append(f"| {r.family} | {int(r.rank)} | {solver_cell(r)} | {format_pct(r.feasible_share)} | "
-                     f"{format_uj(r.epb_feasible_mean_j)} | {format_gap(r.gap_feasible_mean)} | {against} |")
-    return "\n".join(lines) + "\n"
+            verdict = comparison_text(c, f"`{r.label}`", f"`{best.solver}`")
+        cells.append([r.family, solver_cell(r), f"`{best.solver}`", n, f"{format_pct(share_a)} / {format_pct(share_b)}",
+                      f"{format_uj(epb_a)} / {format_uj(epb_b)}", verdict])
+    return "\n".join([*lines, md_table(head, cells)]) + "\n"
 
 
 # ---- the README's "who wins" table --------------------------------------------------------------------
@@ -473,20 +555,20 @@ def _leader_cell(tops: pd.DataFrame, solver_family: str) -> str:
 def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, index_link: str) -> str:
     """The README's table: per family the best model-based, MARL and heuristic solver with its gap to the bound
     (energy per bit over the certified bound, C2-feasible runs), and the paired verdict of the first-ranked one."""
-    lines = [f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; "
-             "do not edit -->", "",
-             "| family | " + " | ".join(f"best {family_name(f)} (gap × bound)" for f in SOLVER_FAMILIES)
-             + " | paired verdict |", "|---|" + "---|" * (len(SOLVER_FAMILIES) + 1)]
+    rows = []
     for family in sorted(agg["family"].unique()):
         tops, comparisons = family_comparisons(agg, table, family)
         if tops.empty:
-            lines.append(f"| {family} |" + " – |" * (len(SOLVER_FAMILIES) + 1))
+            rows.append([family, *["–"] * (len(SOLVER_FAMILIES) + 1)])
             continue
         first = family_name(tops.iloc[0]["solver_family"])
         signs = [f"{'>' if c.winner == c.a else '<' if c.winner == c.b else '≈'} {family_name(o)}"
                  for o, c in zip(tops["solver_family"].iloc[1:], comparisons, strict=True)]
-        lines.append(f"| {family} | " + " | ".join(_leader_cell(tops, f) for f in SOLVER_FAMILIES) + " | "
-                     + (f"{first} {', '.join(signs)}" if signs else f"{first} only") + " |")
+        rows.append([family, *(_leader_cell(tops, f) for f in SOLVER_FAMILIES),
+                     f"{first} {', '.join(signs)}" if signs else f"{first} only"])
+    head = ["family", *(f"best {family_name(f)} (gap × bound)" for f in SOLVER_FAMILIES), "paired verdict"]
+    lines = [f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; "
+             "do not edit -->", "", md_table(head, rows)]
     counts = table.groupby("family")["instance"].nunique() if not table.empty else pd.Series(dtype=int)
     usual = int(counts.mode().max()) if len(counts) else 0
     others = ", ".join(f"{f} {n}" for f, n in counts.items() if n != usual)
@@ -623,12 +705,48 @@ VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
 SELECTION_RULE = ("Which choices are made on validation instances: the learned solver and the heuristic that stand "
-                  "for their solver family on the leaderboard, in the verdicts and in the head-to-head counts are the "
-                  "ones ranked first, by the rule above, on validation instances (`make validation`: the learned "
-                  "solvers and the heuristics on instances of the validation set 100–199, which no table scores); "
-                  "they are marked *chosen on validation*. The oracles are not run on validation: the model-based "
-                  "representative is the test table's first-ranked.")
+                  "for their solver family (on the leaderboard, in the verdicts and in the head-to-head counts) are "
+                  "the ones ranked first, by the rule above, on validation instances. Those come from `make "
+                  "validation`: the learned solvers and the heuristics on instances of the validation set 100–199, "
+                  "which no table scores. They are marked *chosen on validation*. The oracles are not run on "
+                  "validation: the model-based representative is the test table's first-ranked.")
 """What is chosen on validation, and what is not."""
+
+
+class Standings(NamedTuple):
+    """What every page is made of: the records and their per-solver and per-instance tables."""
+
+    committed: pd.DataFrame
+    """The records of ``--results``, with ``yours`` (False), ``source`` and ``label`` columns."""
+    records: pd.DataFrame
+    """``committed`` and the user's records (``--also``) together."""
+    agg: pd.DataFrame
+    """``aggregate`` per family and solver, ranked, with the validation choices marked."""
+    table: pd.DataFrame
+    """``per_instance`` metrics (each instance's mean over seeds), the paired verdicts' input."""
+    chosen_text: str
+    """What the choices were made on (``validation_text``), ``""`` without validation records."""
+
+
+def load_standings(results: Path, allow_dirty: bool = False, also: Sequence[Path] = (),
+                   validation: Path | None = None) -> Standings:
+    """The records in ``results`` (one clean commit unless ``allow_dirty``: else a ``ProvenanceError``), the
+    user's folders ``also`` beside them, and, with ``validation``, each family's representatives chosen there."""
+    store = ResultStore(results)
+    committed = store.load_some("records", "python -m sagin_bench.run")
+    if not allow_dirty:
+        check_provenance(committed, str(store.parquet))
+    committed = committed.assign(yours=False, source="", label=committed["solver"])
+    yours = [load_yours(Path(d), set(committed["family"])) for d in also]
+    df = pd.concat([committed, *yours], ignore_index=True) if yours else committed
+    meta = df.groupby("solver")[["yours", "source", "label"]].first()
+    agg = aggregate(df).join(meta, on="solver")
+    chosen_text = ""
+    if validation is not None:
+        held_out = load_validation(validation, committed, allow_dirty)
+        agg = mark_choices(agg, validation_choices(held_out, agg[~agg["yours"].astype(bool)]))
+        chosen_text = validation_text(held_out, validation)
+    return Standings(committed, df, agg, per_instance(run_metrics(df)), chosen_text)
 
 
 def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bool = False,
@@ -642,21 +760,9 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
     who-wins markers receive the README table (``write_readme_table``). ``validation``: the validation records
     folder; each family's learned and heuristic representative is then chosen on it (``sagin_bench.selection``)."""
     store = ResultStore(results)
-    committed = store.load_some("records", "python -m sagin_bench.run")
-    if not allow_dirty:
-        check_provenance(committed, str(store.parquet))
-    committed = committed.assign(yours=False, source="", label=committed["solver"])
-    yours = [load_yours(Path(d), set(committed["family"])) for d in also]
-    df = pd.concat([committed, *yours], ignore_index=True) if yours else committed
+    st = load_standings(results, allow_dirty, also, validation)
+    committed, df, agg, table, chosen_text = st.committed, st.records, st.agg, st.table, st.chosen_text
     mine = df[df["yours"].astype(bool)]
-    meta = df.groupby("solver")[["yours", "source", "label"]].first()
-    agg = aggregate(df).join(meta, on="solver")
-    chosen_text = ""
-    if validation is not None:
-        held_out = load_validation(validation, committed, allow_dirty)
-        agg = mark_choices(agg, validation_choices(held_out, agg[~agg["yours"].astype(bool)]))
-        chosen_text = validation_text(held_out, validation)
-    table = per_instance(run_metrics(df))
     runs = _eligible_runs(committed, agg)
     scores = normalised_scores(runs)
     ratios = performance_ratios(runs)
@@ -698,10 +804,10 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",
              f"![Energy per bit against demand met, zoomed on the top solvers, every family]({TRADEOFF})\n",
-             "Per family, zoomed on the top solver of each solver family (coloured by solver family; the other "
-             "solvers grey): the share of demand met against energy per bit over all runs. Below the dashed "
-             "certified bound only C2-infeasible plans can lie. Each family page has the whole picture with "
-             "names.\n"]
+             "Per family, each solver family's representative (the leaderboard's): the demand met against the "
+             "ranking's energy per bit. That is over the C2-feasible runs, or over all runs (hollow) where none is. "
+             "Below the dashed certified bound only C2-infeasible plans can lie. Each family page draws every "
+             "solver, named. A representative is chosen on validation, so another solver can lie better here.\n"]
     if yours_text:
         index += [yours_text, commit_line(mine.drop(columns="solver").rename(columns={"label": "solver"}),
                                           "Your records")]
@@ -739,7 +845,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         text = [header, f"# {family}\n",
                 f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
-                verdict(agg, table, family).removeprefix("- ") + "\n",
+                VERDICT_KEY + "\n", verdict_table(agg, table, [family]),
                 choice_line(agg, family, chosen_text),
                 satisfiability_line(rows) if not rows.empty else "",
                 RULE + " Verdicts are paired, as [the index](index.md) says.\n", COLUMNS + "\n",
