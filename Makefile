@@ -47,6 +47,7 @@ results: $(DEV) validation
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split test --seeds 0-2 --jobs 2 --out results || exit 1; done
 	$(PY) -m sagin_bench.report --results results --validation $(VALIDATION_DIR) --docs docs/results --readme README.md $(if $(ALLOW_DIRTY),--allow-dirty)
+	$(PY) -m sagin_bench.findings $(if $(ALLOW_DIRTY),--allow-dirty)
 
 # the validation records in results/validation (committed like results/): the learned solvers and the heuristics on
 # validation instances 100-119 x seeds 0-2 (no oracle: they are not chosen between), from which the report chooses
@@ -78,6 +79,7 @@ mappo-policies: $(DEV)
 marl-experiments: $(DEV)
 	$(PY) -m agents.experiment run --out results/marl --jobs 2
 	$(PY) -m agents.experiment report --out results/marl --docs docs/results
+	$(PY) -m sagin_bench.findings $(if $(ALLOW_DIRTY),--allow-dirty)
 
 # issue 27's scaling study (docs/usage.md): one neurcomm policy per size J = 4 ... 128 (agents/checkpoints/scale_jJ__*,
 # fresh training instances), the records of every size in results/scaling (test instances 0-5, quick budget),
@@ -90,6 +92,7 @@ scaling: $(DEV)
 	prepare_regeneration("results/scaling", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	$(PY) -m agents.scaling --out results/scaling --write-committed $(SCALING_FLAGS)
 	$(PY) -m sagin_bench.scaling_report --results results/scaling --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
+	$(PY) -m sagin_bench.findings $(if $(ALLOW_DIRTY),--allow-dirty)
 
 # the suite in parallel on the usable cores (pytest-xdist), the 20 slowest tests listed at the end
 test: $(DEV)
