@@ -1,7 +1,7 @@
 """The batched networked-MDP core: B independent copies of one scenario instance, all UAVs at once.
 
-One ``step`` applies M3 moves, M4 slot durations, M5-M7 energy, M16 scheduling and M8-M15 rates
-through the shared ``SystemModel`` (the evaluator's code), then M22 rewards and the M21 graph of
+One ``step`` applies M3 moves, M4 slot durations, M5-M7 energy, M16 / M26 scheduling and M8-M15 / M27
+rates (one per cell) through the shared ``SystemModel`` (the evaluator's code), then M22 rewards and the M21 graph of
 the next slot. There is no Python loop over environments, UAVs, GTs or RIS elements.
 
 All copies run in lockstep: an episode is exactly N slots, so every copy ends at the same step.
@@ -20,10 +20,9 @@ import torch
 from ..physics.energy import propulsion_power_w, slot_energy_j
 from ..physics.kinematics import apply_moves, fleet_slot_duration_s, step_lengths_m
 from ..physics.ris import Reflection, aligned_slopes_rad, linear_phases_rad, wrap_phase_rad
-from ..physics.scheduling import scheduled_gt
 from ..plan import Plan
 from ..scenario import Scenario
-from ..system import SystemModel, UavLinks
+from ..system import CellSchedule, SystemModel
 from .actions import ACTION_FORMATS, ActionError, ActionFormat, ActionLayout, Actions
 from .graph import adjacency, hop_distances
 
@@ -181,7 +180,9 @@ class BatchedEnv:
     @property
     def obs_dim(self) -> int:
         """D, the length of each UAV's observation."""
-        extra = 3 * self.scenario.num_gts if self.options.observation == "extended" else 0
+        sc = self.scenario
+        per_gt = 3 + (sc.num_cells > 1)          # with cells (M25), each GT's cell too
+        extra = per_gt * sc.num_gts if self.options.observation == "extended" else 0
         return LOCAL_OBS + extra
 
     # ---- episode ----------------------------------------------------------------------------------
@@ -214,7 +215,8 @@ class BatchedEnv:
 
     def observe(self) -> torch.Tensor:
         """``[B, J, D]`` observations: local state, and with ``extended`` the GTs' relative positions and
-        remaining-demand fractions (broadcast by the GTs, the same for every UAV)."""
+        remaining-demand fractions (broadcast by the GTs, the same for every UAV), and with C > 1 cells each GT's
+        cell c(k) / (C - 1) (M25)."""
         g = self.scenario.grid
         b, j = self.num_envs, self.num_uavs
         cell = self.cells.to(self.dtype) / self._obs_scale
@@ -225,6 +227,9 @@ class BatchedEnv:
             rel = (self.model.gt_m[:, :2] - self.positions_m()[..., None, :2]) / self._area_m     # [B, J, K, 2]
             remaining = self.remaining_demand_fraction().to(self.dtype)                           # [B, K]
             parts += [rel.flatten(-2), remaining.unsqueeze(1).expand(b, j, -1)]
+            if self.model.num_cells > 1:
+                cell = self.model.gt_cells.to(self.dtype) / (self.model.num_cells - 1)            # [K] in [0, 1]
+                parts.append(cell.expand(b, j, -1))
         return torch.cat(parts, dim=-1)
 
     def remaining_demand_fraction(self) -> torch.Tensor:
@@ -254,16 +259,17 @@ class BatchedEnv:
                                   u.vmax_h_mps, u.vmax_v_mps)                                   # M4  [B]
         v_h, v_v = step_h / t.unsqueeze(-1), step_v / t.unsqueeze(-1)                           # M5
         energy = slot_energy_j(t.unsqueeze(-1), propulsion_power_w(v_h, v_v, model.rotor))      # M6, M7 [B, J]
-        served = scheduled_gt(actions.vote, sc.num_gts)                                        # M16 [B]
-        fleet = model.uav_links(pos, actions.ma)                                               # M8, M11
-        reflection, phases = self._reflection(actions, fleet)                                  # M12
-        rate = model.served_rate_bps(fleet, reflection, served)                                # M9-M15 [B]
-        bits = (t * rate).to(torch.float64)                                                     # M17 [B]
-        remaining = (self._demand - self.bits_per_gt).clamp_min(0.0).gather(1, served.unsqueeze(1)).squeeze(1)
-        counted = bits if self.options.reward == "paper" else torch.minimum(bits, remaining)
+        schedule = model.schedule(actions.vote)                                                # M16, M26 [B, C]
+        served = schedule.served
+        reflection, phases = self._reflection(actions, pos, schedule)                          # M12, M27
+        rate = model.cell_rates_bps(pos, actions.ma, schedule, reflection)                     # M8-M15 [B, C]
+        cell_bits = (t.unsqueeze(-1) * rate).to(torch.float64)                                  # M17 [B, C]
+        bits = cell_bits.sum(dim=-1)                                                            # [B]
+        remaining = (self._demand - self.bits_per_gt).clamp_min(0.0).gather(1, served)
+        counted = bits if self.options.reward == "paper" else torch.minimum(cell_bits, remaining).sum(dim=-1)
         reward = (counted.to(self.dtype).unsqueeze(-1) / energy) * self.options.reward_scale    # M22 [B, J]
 
-        self.bits_per_gt.scatter_add_(1, served.unsqueeze(1), bits.unsqueeze(1))
+        self.bits_per_gt.scatter_add_(1, served, cell_bits)
         self.energy_per_uav_j += energy.to(torch.float64)
         self.cells, self.levels = cells, levels
         self.slot_index += 1
@@ -276,18 +282,21 @@ class BatchedEnv:
                 self._record[key].append(value)
         return StepResult(self.observe(), reward, self.done, bits, energy, prev, pos, sc.comm_radius_m)
 
-    def _reflection(self, actions: Actions, fleet: UavLinks) -> tuple[Reflection, torch.Tensor]:
-        """M12 in the RIS mode's form, and the compact recommendation to record (phases or slopes)."""
+    def _reflection(self, actions: Actions, pos: torch.Tensor, schedule: CellSchedule) -> tuple[Reflection,
+                                                                                                torch.Tensor]:
+        """M12 in the RIS mode's form (per cell, M27), and the compact recommendation to record (phases or slopes)."""
         mode = self.options.ris_mode
         if mode == "full":
             phases = actions.phase.to(self.dtype)
             recorded = phases.clone() if self.options.record else phases   # wrapped into [-pi, pi) on export
-            return Reflection.from_phases(phases), recorded
+            return Reflection.from_phases(phases, schedule.weights), recorded
         if mode == "gradient":
             slopes = actions.phase.to(self.dtype, copy=True)  # recorded: must not alias the caller's tensor
-        else:   # each UAV co-phases toward the GT it votes for, from its own antenna
+        else:   # each UAV co-phases toward the GT it votes for, from its own antenna, through that GT's cell's RIS
+            own_cell = None if self.model.num_cells == 1 else self.model.gt_cells[actions.vote]
+            fleet = self.model.uav_links(pos, actions.ma, own_cell)                          # M8, M11
             slopes = aligned_slopes_rad(fleet.g_ur, self.model.g_rg.select(actions.vote))
-        return Reflection.from_slopes(slopes), slopes
+        return Reflection.from_slopes(slopes, schedule.weights), slopes
 
     # ---- input checks -----------------------------------------------------------------------------
 

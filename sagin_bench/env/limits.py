@@ -63,15 +63,16 @@ def batch_bytes(scenario: Scenario, num_envs: int, ris_mode: str, observation: s
     """Estimated bytes of ``num_envs`` copies of ``scenario`` over one recorded episode (float32 physics).
 
     Per copy: each slot's channels to the RIS (``[J, M]`` complex, with its temporaries, ~40 B an element), the
-    observations (``[J, D]``, D = 3K + 4 when ``extended``) and GT offsets (``[J, K, 2]``), and an episode of
+    observations (``[J, D]``, D = 3K + 4 when ``extended``, 4K + 4 with cells) and GT offsets (``[J, K, 2]``), and an episode of
     ``N`` slots kept by a TorchRL rollout and the plan recorder (observation and next observation, the action and
     the RIS recommendation, ``P`` = M in ``full`` mode). Measured on CPU (peak RSS over the import's, one step,
     B = 256): ``paper`` full 55 kB a copy, ``swarm`` full 280 kB; the estimate is 100 and 350 kB (an upper bound,
     with a full episode's rollout)."""
     j, k, m, n = scenario.num_uavs, scenario.num_gts, scenario.num_ris_elements, scenario.num_slots
-    d = 4 + (3 * k if observation == "extended" else 0)
+    c = scenario.num_cells                      # with cells (M27) each slot links every UAV to every cell's RIS
+    d = 4 + ((3 + (c > 1)) * k if observation == "extended" else 0)
     p = {"full": m, "gradient": 2}.get(ris_mode, 0)
-    per_step = 40 * j * m + 4 * j * (d + 2 * k) * 3
+    per_step = 40 * j * m * c + 4 * j * (d + 2 * k) * 3
     per_episode = n * j * (12 * d + 8 * (p + 8))
     return num_envs * (per_step + per_episode)
 

@@ -1,4 +1,4 @@
-"""The one judge: strict scoring of any sagin-plan/1 plan on a scenario (M18, M18b, M19, C1..C8, M20).
+"""The one judge: strict scoring of any sagin-plan/1 plan on a scenario (M18, M18b, M19, C1..C8, M20, cells M25-M27).
 
 ``evaluate`` never repairs a plan: it scores exactly the positions, durations, MA positions, votes
 and phases it is given, through the same ``SystemModel`` the environment uses, and lists every
@@ -26,7 +26,7 @@ from ..physics.antenna import antenna_positions_m
 from ..physics.energy import propulsion_power_w, slot_energy_j
 from ..physics.kinematics import speeds_mps
 from ..physics.ris import Reflection
-from ..physics.scheduling import delivered_bits, scheduled_gt
+from ..physics.scheduling import delivered_bits
 from ..plan import Plan, check_plan, check_plan_fits
 from ..scenario import Scenario
 from ..system import SystemModel
@@ -59,9 +59,11 @@ class Evaluation:
     slot_energy_j: np.ndarray
     """``[N, J]`` energy per UAV and slot (M7), J; not part of the JSON result."""
     served_gt: np.ndarray
-    """``[N]`` scheduled GT per slot (M16); not part of the JSON result."""
+    """``[N]`` scheduled GT per slot (M16); with C > 1 cells ``[N, C]``, -1 in a cell without voters (M26); not
+    part of the JSON result."""
     served_rate_bps: np.ndarray
-    """``[N]`` rate of the scheduled GT per slot (M15), bit/s; not part of the JSON result."""
+    """``[N]`` rate of the scheduled GT per slot (M15), bit/s; with cells ``[N, C]`` (M27); not part of the JSON
+    result."""
     undefined: dict[str, str] = field(default_factory=dict)
     """Result keys (``energy_j``, ``bits_per_gt[3]``, ``violations[0].amount``) whose value is not a finite number,
     and why; the JSON result prints them as null and lists them under ``undefined``."""
@@ -114,12 +116,12 @@ def _ratio(energy: float, bits: float) -> float | None:
 
 def _refuse_undefined_geometry(scenario: Scenario, model: SystemModel, plan: Plan, pos: torch.Tensor,
                                served: torch.Tensor, rate: torch.Tensor, source: str) -> None:
-    """A plan that puts an antenna exactly on the served GT or on the RIS (possible only by breaking C5)
+    """A plan that puts an antenna exactly on a served GT or on a RIS (possible only by breaking C5)
     leaves M10 / M11 undefined (distance 0): refuse it, naming the slot and the UAV."""
-    i = int(torch.nonzero(~torch.isfinite(rate))[0])
+    i, c = (int(v) for v in torch.nonzero(~torch.isfinite(rate))[0])                    # rate, served: [N, C]
     antenna = antenna_positions_m(pos[i + 1], model.ma_offsets_m, torch.from_numpy(plan.ma[i]))   # [J, 3]
-    ris = torch.tensor(model.ris.position_m, dtype=antenna.dtype)
-    for what, point in (("the scheduled GT", model.gt_m[served[i]]), ("the RIS reference element", ris)):
+    for what, point in (("the scheduled GT", model.gt_m[served[i, c]]), ("the RIS reference element",
+                                                                         model.cell_ris_m[c])):
         hit = torch.nonzero(torch.linalg.vector_norm(antenna - point, dim=-1) == 0)
         if hit.numel():
             j = int(hit[0])
@@ -152,12 +154,17 @@ def evaluate(scenario: Scenario, plan: Plan, source: str = "plan", model: System
     v_h, v_v = speeds_mps(pos[:-1], pos[1:], t[:, None])                     # M5  [N, J]
     power = propulsion_power_w(v_h, v_v, model.rotor)                        # M6
     energy = slot_energy_j(t[:, None], power)                                # M7  [N, J]
-    served = scheduled_gt(torch.from_numpy(plan.votes), k)                   # M16 [N]
-    reflection = Reflection.from_phases(torch.from_numpy(plan.phases))      # M12
-    rate = model.served_rate_bps(model.uav_links(pos[1:], torch.from_numpy(plan.ma)), reflection, served)
+    schedule = model.schedule(torch.from_numpy(plan.votes))                 # M16, M26 [N, C]
+    reflection = Reflection.from_phases(torch.from_numpy(plan.phases), schedule.weights)   # M12 (per cell, M27)
+    rate = model.cell_rates_bps(pos[1:], torch.from_numpy(plan.ma), schedule, reflection)   # [N, C]
+    served = schedule.served
     if not bool(torch.isfinite(rate).all()):
         _refuse_undefined_geometry(scenario, model, plan, pos, served, rate, source)
-    bits = delivered_bits(t, rate, served, k).numpy()                        # M17 [K]
+    bits = delivered_bits(t[:, None].expand_as(rate).flatten(), rate.flatten(), served.flatten(), k).numpy()  # M17
+    if model.num_cells == 1:
+        served, rate = served[:, 0], rate[:, 0]
+    else:
+        served = torch.where(schedule.members.any(dim=-1), served, -1)
 
     violations = check_constraints(scenario, plan, v_h.numpy(), v_v.numpy())
     demand = np.asarray(scenario.gts.demand_bits)

@@ -19,20 +19,26 @@ def direct_gain(p_los: torch.Tensor, distance_m: torch.Tensor, xi: float) -> tor
     return p_los * xi / (distance_m * distance_m)
 
 
-def gt_gain(p_los: torch.Tensor, distance_m: torch.Tensor, cascaded: torch.Tensor, xi: float) -> torch.Tensor:
+def gt_gain(p_los: torch.Tensor, distance_m: torch.Tensor, cascaded: torch.Tensor, xi: float,
+            members: torch.Tensor | None = None) -> torch.Tensor:
     """M14: gain at a GT, g = sum_j [ (1 - p_j) xi / d_j^2 + p_j |h_j|^2 ], summed over the UAV axis.
+
+    With cells (M27) the sum runs over the UAVs S_c voting in the GT's cell only (``members``).
 
     Args:
         p_los: ``[..., J]`` LoS probabilities P_LoS = 1 - p of each UAV's direct link.
         distance_m: ``[..., J]`` antenna-GT distances, metres.
         cascaded: ``[..., J]`` complex cascaded amplitudes h_j (M13).
         xi: channel power gain at 1 m (linear).
+        members: ``[..., J]`` bool, True for the UAVs summed; None sums every UAV.
 
     Returns:
         ``[...]`` linear power gain.
     """
     blocked = 1.0 - p_los
     per_uav = direct_gain(p_los, distance_m, xi) + blocked * cascaded.abs().square()
+    if members is not None:
+        per_uav = torch.where(members, per_uav, 0.0)
     return per_uav.sum(dim=-1)
 
 

@@ -80,9 +80,11 @@ def _kron(row: torch.Tensor, col: torch.Tensor) -> torch.Tensor:
     return (row.unsqueeze(-1) * col.unsqueeze(-2)).flatten(-2)
 
 
-def _unit_from_ris(points_m: torch.Tensor, ris: RisGeometry) -> tuple[torch.Tensor, torch.Tensor]:
-    """Distances ``[...]`` and unit vectors ``[..., 3]`` from the reference element r to the points."""
-    r = torch.tensor(ris.position_m, dtype=points_m.dtype, device=points_m.device)
+def _unit_from_ris(points_m: torch.Tensor, ris: RisGeometry,
+                   position_m: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distances ``[...]`` and unit vectors ``[..., 3]`` from the reference element r (``ris.position_m``, or
+    ``position_m`` broadcast against the points) to the points."""
+    r = torch.tensor(ris.position_m, dtype=points_m.dtype, device=points_m.device) if position_m is None else position_m
     d = points_m - r
     dist = norm(d)
     return dist, d / dist.unsqueeze(-1)
@@ -94,7 +96,8 @@ def _element_steps(u: torch.Tensor, ris: RisGeometry, wavelength_m: float) -> to
     return torch.stack([k * ris.row_spacing_m * u[..., 0], k * ris.col_spacing_m * u[..., 1]], dim=-1)
 
 
-def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: float) -> ArrayLink:
+def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: float,
+             position_m: torch.Tensor | None = None) -> ArrayLink:
     """M11: LoS channel between points and the RIS, g(p) = sqrt(xi) / ||p - r|| * s(p), with
 
     s(p)[m] = exp(-i (2 pi / lambda) (m_r d_r u_x + m_c d_c u_y)),  u = (p - r) / ||p - r||.
@@ -107,11 +110,13 @@ def ris_link(points_m: torch.Tensor, ris: RisGeometry, wavelength_m: float, xi: 
         ris: RIS geometry.
         wavelength_m: carrier wavelength lambda, metres.
         xi: channel power gain at the 1 m reference distance (linear).
+        position_m: ``[..., 3]`` reference elements r to use instead of ``ris.position_m`` (each point's cell's
+            RIS, M25), broadcast against ``points_m``; the element grid stays ``ris``'s.
 
     Returns:
         The channel ``[...]``.
     """
-    dist, u = _unit_from_ris(points_m, ris)
+    dist, u = _unit_from_ris(points_m, ris, position_m)
     return ArrayLink(math.sqrt(xi) / dist, -_element_steps(u, ris, wavelength_m), ris.rows, ris.cols)
 
 
@@ -163,28 +168,41 @@ class Reflection:
     ``dense``: theta_bar itself, ``[..., M]``, from arbitrary phases. ``slopes_rad``: every UAV's
     recommendation is a linear profile omega_j[m] = m_r sigma_r,j + m_c sigma_c,j (``linear_phases_rad``),
     ``[..., J, 2]``; theta_bar is the mean of their exponentials. Both are the same M12; the second never
-    forms M-vectors.
+    forms M-vectors. With cells (M27) each cell's RIS averages only its voters' recommendations: ``weights``
+    ``[..., C, J]`` (1 / |S_c| for the members of S_c, 0 for the others) and theta_bar is ``[..., C, M]``, the
+    slopes ``[..., C, J, 2]``; without weights the plain mean over all J is taken.
     """
 
     dense: torch.Tensor | None = None
     slopes_rad: torch.Tensor | None = None
+    weights: torch.Tensor | None = None
+    """``[..., C, J]`` per-cell averaging weights of the slope form, or None for the plain mean."""
 
     @classmethod
-    def from_phases(cls, phases_rad: torch.Tensor) -> Reflection:
-        """M12 from ``[..., J, M]`` recommended phases (radians)."""
-        return cls(dense=torch.complex(torch.cos(phases_rad).mean(dim=-2), torch.sin(phases_rad).mean(dim=-2)))
+    def from_phases(cls, phases_rad: torch.Tensor, weights: torch.Tensor | None = None) -> Reflection:
+        """M12 from ``[..., J, M]`` recommended phases (radians); with ``weights [..., C, J]`` per cell (M27)."""
+        if weights is None:
+            return cls(dense=torch.complex(torch.cos(phases_rad).mean(dim=-2), torch.sin(phases_rad).mean(dim=-2)))
+        w = weights.to(phases_rad.dtype)
+        return cls(dense=torch.complex(torch.matmul(w, torch.cos(phases_rad)), torch.matmul(w, torch.sin(phases_rad))))
 
     @classmethod
-    def from_slopes(cls, slopes_rad: torch.Tensor) -> Reflection:
-        """M12 from ``[..., J, 2]`` linear-profile slopes (radians per element along x and y)."""
-        return cls(slopes_rad=slopes_rad)
+    def from_slopes(cls, slopes_rad: torch.Tensor, weights: torch.Tensor | None = None) -> Reflection:
+        """M12 from ``[..., J, 2]`` linear-profile slopes (radians per element along x and y); with
+        ``weights [..., C, J]`` per cell (M27)."""
+        if weights is None:
+            return cls(slopes_rad=slopes_rad)
+        return cls(slopes_rad=slopes_rad.unsqueeze(-3).expand(*weights.shape, 2), weights=weights.to(slopes_rad.dtype))
 
     def to_dense(self, ris: RisGeometry) -> torch.Tensor:
-        """theta_bar as ``[..., M]``."""
+        """theta_bar as ``[..., M]`` (``[..., C, M]`` per cell)."""
         if self.dense is not None:
             return self.dense
         assert self.slopes_rad is not None
-        return _kron(*_linear_factors(self.slopes_rad, ris.rows, ris.cols)).mean(dim=-2)
+        profiles = _kron(*_linear_factors(self.slopes_rad, ris.rows, ris.cols))
+        if self.weights is None:
+            return profiles.mean(dim=-2)
+        return (profiles * self.weights.unsqueeze(-1)).sum(dim=-2)
 
 
 def dirichlet_ratio(phase_rad: torch.Tensor, count: int) -> torch.Tensor:
@@ -238,9 +256,13 @@ def cascaded_amplitude(g_rg: ArrayLink, reflection: Reflection, g_ur: ArrayLink,
     # the series' phase (count - 1) phi / 2 splits into a part of i and a part of j: no per-pair exponential
     half_counts = torch.tensor([(g_ur.rows - 1) / 2, (g_ur.cols - 1) / 2], dtype=rec.dtype, device=rec.device)
     rec_angle, own_angle = (rec * half_counts).sum(-1), (own * half_counts).sum(-1)       # [..., J]
-    real = torch.matmul(ratio, torch.cos(rec_angle).unsqueeze(-1)).squeeze(-1)
-    imag = torch.matmul(ratio, torch.sin(rec_angle).unsqueeze(-1)).squeeze(-1)
+    rec_cos, rec_sin = torch.cos(rec_angle), torch.sin(rec_angle)
+    if reflection.weights is not None:                  # M27: the cell's mean over its voters only
+        rec_cos, rec_sin = rec_cos * reflection.weights, rec_sin * reflection.weights
+    real = torch.matmul(ratio, rec_cos.unsqueeze(-1)).squeeze(-1)
+    imag = torch.matmul(ratio, rec_sin.unsqueeze(-1)).squeeze(-1)
     real, imag = (real * torch.cos(own_angle) - imag * torch.sin(own_angle),
                   real * torch.sin(own_angle) + imag * torch.cos(own_angle))
-    scale = scale / rec.shape[-2]
+    if reflection.weights is None:
+        scale = scale / rec.shape[-2]
     return scale * torch.complex(real, imag)

@@ -1,6 +1,6 @@
 """The resolved scenario instance (public format sagin-scenario/1): typed, strict, complete, SI.
 
-A ``Scenario`` holds everything the model (M1..M20) needs, with nothing left to defaults. It is
+A ``Scenario`` holds everything the model (M1..M27) needs, with nothing left to defaults. It is
 what a family TOML resolves to for one instance, and what a user can hand over as a JSON file.
 Reading is strict: unknown keys, wrong types, NaN or infinity, and inconsistent values are a
 ``ScenarioError`` that names the file and the key.
@@ -34,6 +34,8 @@ MAX_SLOTS = 100_000
 MAX_RIS_SIDE = 1024
 """Most RIS elements along one axis."""
 MAX_MA_POSITIONS = 4096
+MAX_CELLS = 4096
+"""Most cells (M25)."""
 MAX_INSTANCE = 2**31 - 1
 """Largest instance number (and seed) the tools accept."""
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
@@ -146,6 +148,15 @@ class Ris(StrictModel):
                            self.row_spacing_m, self.col_spacing_m)
 
 
+class Cells(StrictModel):
+    """M25: the GTs split into C cells, each with its own RIS (same element grid as ``ris``) and sub-band."""
+
+    gt_cells: list[Annotated[int, Ge(0), Le(MAX_CELLS - 1)]]
+    """c(k), the cell of each GT, in 0..C-1 (K entries)."""
+    ris_positions_m: Annotated[list[XYZ], Len(1, MAX_CELLS)]
+    """r_c, each cell's RIS reference element, metres (C entries; the first is ``ris.position_m``)."""
+
+
 class Antenna(StrictModel):
     """M8: the movable antenna's Q offsets from the UAV centre."""
 
@@ -177,6 +188,8 @@ class Scenario(StrictModel):
     antenna: Antenna
     radio: Radio
     comm_radius_m: NonNegativeFloat
+    cells: Cells | None = None
+    """M25 cells; absent: one cell, every GT served through ``ris`` (the paper's model)."""
     extra: dict[str, Any] | None = None
 
     @field_validator("extra")
@@ -210,9 +223,25 @@ class Scenario(StrictModel):
         """Q."""
         return len(self.antenna.offsets_m)
 
+    @property
+    def num_cells(self) -> int:
+        """C (M25): 1 without a ``cells`` table."""
+        return 1 if self.cells is None else len(self.cells.ris_positions_m)
+
+    @property
+    def gt_cells(self) -> list[int]:
+        """c(k) for each GT (M25), all 0 without a ``cells`` table."""
+        return [0] * self.num_gts if self.cells is None else list(self.cells.gt_cells)
+
+    @property
+    def ris_positions_m(self) -> list[list[float]]:
+        """r_c for each cell (M25), ``[C, 3]`` metres: ``[ris.position_m]`` without a ``cells`` table."""
+        return [list(self.ris.position_m)] if self.cells is None else [list(p) for p in self.cells.ris_positions_m]
+
     def to_json_dict(self) -> dict[str, Any]:
-        """The sagin-scenario/1 document (``extra`` only when present)."""
-        return self.model_dump(mode="json", exclude_none=False, exclude={"extra"} if self.extra is None else set())
+        """The sagin-scenario/1 document (``cells`` and ``extra`` only when present)."""
+        absent = {key for key in ("cells", "extra") if getattr(self, key) is None}
+        return self.model_dump(mode="json", exclude_none=False, exclude=absent)
 
 
 def check_grid(g: Grid, source: str) -> None:
@@ -273,8 +302,31 @@ def check_consistency(sc: Scenario, source: str) -> Scenario:
     xr, yr, zr = sc.ris.position_m
     if zr <= 0.0:
         fail("ris.position_m[2]", f"RIS height {zr} m must be above the ground (GTs are at z = 0)")
-    _check_ris_not_reachable(sc, fail, xr, yr, zr)
+    _check_ris_not_reachable(sc, fail, "ris.position_m", xr, yr, zr)
+    if sc.cells is not None:
+        _check_cells(sc, sc.cells, fail)
     return sc
+
+
+def _check_cells(sc: Scenario, cells: Cells, fail: Any) -> None:
+    """M25: one cell per GT, in range, no empty cell, cell 0's RIS the scenario's ``ris``, every RIS above the ground
+    and off the reachable antenna positions."""
+    count = len(cells.ris_positions_m)
+    if len(cells.gt_cells) != sc.num_gts:
+        fail("cells.gt_cells", f"has {len(cells.gt_cells)} entries but there are {sc.num_gts} GTs")
+    for k, c in enumerate(cells.gt_cells):
+        if c >= count:
+            fail(f"cells.gt_cells[{k}]", f"cell {c} does not exist: cells.ris_positions_m lists {count} cells")
+    empty = sorted(set(range(count)) - set(cells.gt_cells))
+    if empty:
+        fail("cells.gt_cells", f"cell {empty[0]} has no GT (every cell listed in cells.ris_positions_m needs one)")
+    if list(cells.ris_positions_m[0]) != list(sc.ris.position_m):
+        fail("cells.ris_positions_m[0]", f"is {cells.ris_positions_m[0]} but must equal ris.position_m "
+             f"{sc.ris.position_m} (cell 0's RIS is the scenario's ris)")
+    for c, (xr, yr, zr) in enumerate(cells.ris_positions_m):
+        if zr <= 0.0:
+            fail(f"cells.ris_positions_m[{c}][2]", f"RIS height {zr} m must be above the ground (GTs are at z = 0)")
+        _check_ris_not_reachable(sc, fail, f"cells.ris_positions_m[{c}]", xr, yr, zr)
 
 
 def _check_link_budget(sc: Scenario, fail: Any) -> None:
@@ -290,7 +342,7 @@ def _check_link_budget(sc: Scenario, fail: Any) -> None:
              f"{r.noise_psd_w_per_hz} W/Hz, the SNR {closest_m:.6g} m above a GT overflows float64 (M10, M15)")
 
 
-def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: float) -> None:
+def _check_ris_not_reachable(sc: Scenario, fail: Any, key: str, xr: float, yr: float, zr: float) -> None:
     """A UAV antenna exactly at the RIS reference element would make d_ur = 0 (M11): refuse such a scenario."""
     g = sc.grid
     for q, (dx, dy) in enumerate(sc.antenna.offsets_m):
@@ -302,7 +354,7 @@ def _check_ris_not_reachable(sc: Scenario, fail: Any, xr: float, yr: float, zr: 
             continue
         for j, (sx, sy) in enumerate(sc.uavs.start_cells):
             if abs(ix - sx) + abs(iy - sy) <= sc.slots and abs(h - sc.uavs.start_levels[j]) <= sc.slots:
-                fail("ris.position_m", f"UAV {j} can reach the RIS reference element with MA position {q} "
+                fail(key, f"UAV {j} can reach the RIS reference element with MA position {q} "
                      "(distance 0): move the RIS off the reachable cell centres and levels")
 
 
