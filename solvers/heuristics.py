@@ -6,11 +6,13 @@ it like any other. All but ``random`` use centralised information (every UAV's p
 positions, delivered bits).
 
 - ``random``: uniformly random valid actions (the floor).
-- ``hover``: stay at the start; round-robin votes; the fleet's common co-phased RIS profile; best MA.
+- ``hover``: stay at the start; round-robin votes (with cells, UAV j round-robins over cell j mod C's GTs);
+  each cell's common co-phased RIS profile; best MA.
 - ``nearest_gt``: each UAV flies to the nearest GT with unmet demand, at the altitude the LoS model
   prefers, and votes for it.
 - ``tour``: k-means splits the GTs into one cluster per UAV; each UAV tours its cluster (nearest first),
-  staying at a GT until its demand is met; the fleet serves the UAVs' current GTs in TDMA order.
+  staying at a GT until its demand is met; the fleet serves the UAVs' current GTs in TDMA order (with cells,
+  the UAVs whose current GT lies in one cell serve that cell's GTs in TDMA order, every cell at once).
 - ``patrol``: ``tour``, but at its GT a UAV keeps moving on a one-cell shuttle at the maximum-endurance
   speed (rotary-wing power is lower there than in hover), with the slot sized to that speed.
 """
@@ -26,7 +28,6 @@ import torch
 
 from sagin_bench.env import Actions, BatchedEnv, EnvOptions
 from sagin_bench.physics.kinematics import HOR_MOVES, VER_MOVES, apply_moves, nearest_cells, step_toward
-from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.scenario import Scenario
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 from sagin_bench.system import SystemModel
@@ -78,15 +79,21 @@ class PolicySolver(ABC):
 
     def _actions(self, env: BatchedEnv, hor: torch.Tensor, ver: torch.Tensor, vote: torch.Tensor,
                  slot_s: torch.Tensor) -> Actions:
-        """Complete one slot's actions: best MA and the fleet's common co-phased profile toward the
-        scheduled GT, evaluated at the positions the moves lead to."""
+        """Complete one slot's actions: best MA and each cell's common co-phased profile toward its scheduled
+        GT (M26, M27; one cell: the fleet's), evaluated at the positions the moves lead to."""
         model, sc = env.model, env.scenario
         g = sc.grid
         cells, levels = apply_moves(env.cells[0], env.levels[0], hor, ver, g.nx, g.ny, g.level_min, g.level_max)
         centres = model.positions_m(cells, levels)
-        served = scheduled_gt(vote, sc.num_gts)
-        ma = best_ma(model, centres, served)
-        slopes = fleet_common_slopes(model, model.uav_links(centres, ma), served)
+        schedule = model.schedule(vote)
+        ma = torch.zeros_like(vote)
+        slopes = torch.zeros(*vote.shape, 2, dtype=model.dtype)
+        for cell in range(model.num_cells):          # each cell's voters link to their cell's RIS
+            uavs = torch.nonzero(schedule.members[cell]).squeeze(-1)
+            if len(uavs):
+                view, served = model.cell_view(cell), schedule.served[cell]
+                ma[uavs] = best_ma(view, centres[uavs], served)
+                slopes[uavs] = fleet_common_slopes(view, view.uav_links(centres[uavs], ma[uavs]), served)
         return Actions(hor=hor[None], ver=ver[None], ma=ma[None], vote=vote[None],
                        slot=slot_s[None].to(torch.float64), phase=slopes[None])
 
@@ -120,8 +127,9 @@ class HoverSolver(PolicySolver):
     """Draws nothing from its ``rng``: one run per instance (``sagin_bench.solver.Solver``)."""
 
     def act(self, env: BatchedEnv, rng: np.random.Generator) -> Actions:
-        j, k = env.num_uavs, env.scenario.num_gts
-        vote = torch.full((j,), env.slot_index % k)
+        j, gt_cells = env.num_uavs, env.model.gt_cells
+        own = [torch.nonzero(gt_cells == uav % env.model.num_cells).squeeze(-1) for uav in range(j)]
+        vote = torch.stack([gts[env.slot_index % len(gts)] for gts in own])
         slot = torch.full((j,), env.scenario.uavs.slot_max_s)
         return self._actions(env, torch.full((j,), HOVER), torch.full((j,), STAY), vote, slot)
 
@@ -209,18 +217,23 @@ class TourSolver(PolicySolver):
         return torch.tensor([next((g for g in tour if bool(unmet[g])), tour[-1]) for tour in self.tours])
 
     def schedule(self, env: BatchedEnv, targets: torch.Tensor, arrived: torch.Tensor) -> torch.Tensor:
-        """The fleet's common vote: arrived UAVs' GTs in round-robin order; if none arrived, the unmet GT
-        nearest to any UAV."""
-        j = env.num_uavs
-        unmet = _unmet(env)
-        ready = [u for u in range(j) if bool(arrived[u]) and bool(unmet[targets[u]])]
-        if ready:
-            gt = int(targets[ready[env.slot_index % len(ready)]])
-        else:
-            dist = torch.cdist(env.positions_m()[0, :, :2], env.model.gt_m[:, :2])
-            dist = torch.where(unmet if bool(unmet.any()) else torch.ones_like(unmet), dist, torch.inf)
-            gt = int(dist.min(dim=0).values.argmin())
-        return torch.full((j,), gt)
+        """Each cell's common vote, cast by the UAVs whose current GT lies in it (one cell: the whole fleet's):
+        its arrived UAVs' GTs in round-robin order; if none arrived, its unmet GT nearest to one of them."""
+        unmet, gt_cells = _unmet(env), env.model.gt_cells
+        vote = torch.zeros_like(targets)
+        for cell in gt_cells[targets].unique().tolist():
+            group = [u for u in range(env.num_uavs) if int(gt_cells[targets[u]]) == cell]
+            ready = [u for u in group if bool(arrived[u]) and bool(unmet[targets[u]])]
+            if ready:
+                gt = int(targets[ready[env.slot_index % len(ready)]])
+            else:
+                in_cell = gt_cells == cell
+                wanted = unmet & in_cell
+                dist = torch.cdist(env.positions_m()[0, group, :2], env.model.gt_m[:, :2])
+                dist = torch.where(wanted if bool(wanted.any()) else in_cell, dist, torch.inf)
+                gt = int(dist.min(dim=0).values.argmin())
+            vote[group] = gt
+        return vote
 
     def act(self, env: BatchedEnv, rng: np.random.Generator) -> Actions:
         targets = self.current_targets(env)

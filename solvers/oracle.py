@@ -252,7 +252,11 @@ class OracleSolver:
     polish_with_nlp = False
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
-        """Raises ``OracleSizeError`` when the instance's estimated job memory exceeds ``MAX_JOB_BYTES``."""
+        """Raises ``OracleSizeError`` when the instance's estimated job memory exceeds ``MAX_JOB_BYTES``, ``ValueError``
+        on an instance with several cells (M25), which the oracles do not model yet."""
+        if scenario.num_cells > 1:
+            raise ValueError(f"did not start: {self.name} models one cell (M16) and this instance has "
+                             f"{scenario.num_cells} cells (M25)")
         size = scenario_job_size(scenario)
         if size.memory_bytes > MAX_JOB_BYTES:
             raise OracleSizeError(f"did not start: one {self.name} job on this instance would need {size.text()} "
