@@ -177,7 +177,8 @@ class SystemModel:
         With one cell this is ``served_rate_bps`` over the whole fleet, exactly as M14 writes it.
         """
         if self.num_cells == 1:
-            return self.served_rate_bps(self.uav_links(centres_m, ma), reflection, schedule.served[..., 0]).unsqueeze(-1)
+            fleet = self.uav_links(centres_m, ma)
+            return self.served_rate_bps(fleet, reflection, schedule.served[..., 0]).unsqueeze(-1)
         radio = self.scenario.radio
         antenna = antenna_positions_m(centres_m, self.ma_offsets_m, ma).unsqueeze(-3)        # M8 [..., 1, J, 3]
         g_ur = ris_link(antenna, self.ris, radio.wavelength_m, radio.xi, self.cell_ris_m.unsqueeze(-2))  # [..., C, J]

@@ -63,7 +63,8 @@ def batch_bytes(scenario: Scenario, num_envs: int, ris_mode: str, observation: s
     """Estimated bytes of ``num_envs`` copies of ``scenario`` over one recorded episode (float32 physics).
 
     Per copy: each slot's channels to the RIS (``[J, M]`` complex, with its temporaries, ~40 B an element), the
-    observations (``[J, D]``, D = 3K + 4 when ``extended``, 4K + 4 with cells) and GT offsets (``[J, K, 2]``), and an episode of
+    observations (``[J, D]``, D = 3K + 4 when ``extended``, 4K + 4 with
+    cells) and GT offsets (``[J, K, 2]``), and an episode of
     ``N`` slots kept by a TorchRL rollout and the plan recorder (observation and next observation, the action and
     the RIS recommendation, ``P`` = M in ``full`` mode). Measured on CPU (peak RSS over the import's, one step,
     B = 256): ``paper`` full 55 kB a copy, ``swarm`` full 280 kB; the estimate is 100 and 350 kB (an upper bound,
