@@ -199,25 +199,34 @@ def max_rates_bps(scenario: Scenario) -> np.ndarray:
     D = xi / d_min^2 at the least antenna-GT distance and C = (a_RIS M xi / (d_ur,min d_rg))^2 (|theta_bar| <= 1,
     M12, M13) at the least antenna-RIS distance, over the same reachable positions (``least_distance_m``).
     """
+    sc, radio = scenario, scenario.radio
+    snr = uav_gain_bounds(sc).sum(axis=1) * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    return (radio.bandwidth_hz * np.log2(1 + snr)).T
+
+
+def uav_gain_bounds(scenario: Scenario) -> np.ndarray:
+    """``[N, J, K]`` an upper bound on UAV j's term of M14 for GT k at the end of slot n (linear gain): the
+    per-UAV bound of ``max_rates_bps``, with the cascaded path through the RIS of GT k's cell (M25, M27; the one
+    RIS without cells)."""
     sc, radio, ris = scenario, scenario.radio, scenario.ris
-    r_pos = np.asarray(ris.position_m, dtype=np.float64)
+    r_pos = np.asarray(sc.ris_positions_m, dtype=np.float64)                             # [C, 3]
     gts = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
-    points = np.concatenate([gts, r_pos[None]])
+    k, own = sc.num_gts, np.asarray(sc.gt_cells)
+    points = np.concatenate([gts, r_pos])
     horizontal, z_lo, z_hi = reachable_geometry_m(sc, points)
     z = points[None, None, :, 2]
-    d = np.hypot(horizontal, np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N, J, K+1]
-    d_gt, d_ur = d[..., :-1], d[..., -1:]
-    d_rg = np.linalg.norm(gts - r_pos, axis=1)                                           # [K]
-    steepest = elevation_deg(torch.as_tensor(np.broadcast_to(z_hi[..., None], horizontal[..., :-1].shape).copy()),
-                             torch.as_tensor(horizontal[..., :-1]))                     # [N, J, K] degrees
+    d = np.hypot(horizontal, np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N, J, K+C]
+    d_gt = d[..., :k]
+    d_ur = d[..., -1:] if sc.num_cells == 1 else d[..., k + own]                         # [N, J, 1 or K]
+    d_rg = np.linalg.norm(gts - r_pos[own], axis=1)                                      # [K]
+    steepest = elevation_deg(torch.as_tensor(np.broadcast_to(z_hi[..., None], horizontal[..., :k].shape).copy()),
+                             torch.as_tensor(horizontal[..., :k]))                      # [N, J, K] degrees
     p_los_max = los_probability(steepest, radio.los_a, radio.los_b).numpy()
     with np.errstate(divide="ignore"):
         direct = radio.xi / d_gt ** 2
         coherent = (ris.amplitude * sc.num_ris_elements * radio.xi / (d_ur * d_rg)) ** 2
     coherent = np.where(ris.amplitude * sc.num_ris_elements == 0, 0.0, coherent)
-    per_uav = np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)      # [N, J, K]
-    snr = per_uav.sum(axis=1) * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
-    return (radio.bandwidth_hz * np.log2(1 + snr)).T
+    return np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)          # [N, J, K]
 
 
 def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None) -> float:
