@@ -30,6 +30,8 @@ from .scenario import Scenario
 
 LP_SAFETY = 1e-6
 """Relative amount taken off the LP's optimum: room for HiGHS's feasibility and optimality tolerances."""
+SHORTFALL_SAFETY = 1e-6
+"""Absolute amount taken off the least-shortfall LP's optimum (a mean of fractions in [0, 1]), for its tolerances."""
 DURATION_POINTS = 2001
 """Slot durations at which the slot energy is sampled for its convex minorant."""
 MINORANT_LINES = 48
@@ -188,7 +190,7 @@ def least_distance_m(scenario: Scenario, points_m: np.ndarray) -> np.ndarray:
     return np.hypot(horizontal, dz)
 
 
-def max_rates_bps(scenario: Scenario) -> np.ndarray:
+def max_rates_bps(scenario: Scenario, gains: np.ndarray | None = None) -> np.ndarray:
     """``[K, N]`` rbar_k[n] >= the rate (M15) GT k can get at the end of slot n from any reachable fleet position.
 
     M14's per-UAV term (1 - p) xi / d^2 + p |h|^2 is linear in p, with 1 - p = P_LoS(theta) (M9), so it is at
@@ -198,9 +200,11 @@ def max_rates_bps(scenario: Scenario) -> np.ndarray:
     horizontal distance by slot n (``reachable_geometry_m``; the steepest elevation the UAV can reach then).
     D = xi / d_min^2 at the least antenna-GT distance and C = (a_RIS M xi / (d_ur,min d_rg))^2 (|theta_bar| <= 1,
     M12, M13) at the least antenna-RIS distance, over the same reachable positions (``least_distance_m``).
+    ``gains``: the per-UAV bounds (``uav_gain_bounds``) when already computed.
     """
     sc, radio = scenario, scenario.radio
-    snr = uav_gain_bounds(sc).sum(axis=1) * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    gains = uav_gain_bounds(sc) if gains is None else gains
+    snr = gains.sum(axis=1) * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
     return (radio.bandwidth_hz * np.log2(1 + snr)).T
 
 
@@ -229,13 +233,62 @@ def uav_gain_bounds(scenario: Scenario) -> np.ndarray:
     return np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)          # [N, J, K]
 
 
-def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None) -> float:
-    """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0,
-    sum_k tau_k[n] <= t[n] and (if ``demand_bits`` is given) sum_n tau_k[n] rbar_k[n] >= D_k, J/bit.
+def split_rate_bps(scenario: Scenario, gains: np.ndarray) -> np.ndarray:
+    """``[N]`` R[n] >= the bits per second the whole fleet can deliver in slot n over all cells (M26, M27).
+
+    Cell c's scheduled GT gets at most B log2(1 + |S_c| s_c[n]) with s_c[n] the largest per-UAV SNR bound of any of
+    its GTs (M14 over |S_c| UAVs, M15), and the voter sets are disjoint (sum_c |S_c| <= J). The largest sum over the
+    counts is found greedily, one UAV at a time to the cell that gains most: each cell's rate is concave in its
+    count, so the greedy allocation is optimal (a separable concave resource allocation).
+
+    Args:
+        scenario: the instance.
+        gains: ``[N, J, K]`` per-UAV gain bounds (``uav_gain_bounds``).
+    """
+    radio, n = scenario.radio, gains.shape[0]
+    factor = scenario.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    best = gains.max(axis=1) * factor                                                    # [N, K]
+    snr = np.zeros((n, scenario.num_cells))
+    np.maximum.at(snr, (slice(None), np.asarray(scenario.gt_cells)), best)               # [N, C]
+    count = np.zeros_like(snr)
+    rows = np.arange(n)
+    for _ in range(scenario.num_uavs):
+        gain = np.log2(1 + (count + 1) * snr) - np.log2(1 + count * snr)
+        count[rows, gain.argmax(axis=1)] += 1
+    return radio.bandwidth_hz * np.log2(1 + count * snr).sum(axis=1)
+
+
+def airtime_rows(scenario: Scenario, rates_bps: np.ndarray, split_bps: np.ndarray | None,
+                 columns: int) -> sps.csr_matrix:
+    """The rows ``A x <= 0`` on tau (``[K N]``, k-major, columns 0..KN-1) and t (``[N]``, the next N columns) that
+    every plan satisfies: sum over cell c's GTs of tau_k[n] <= t_n, one row per cell and slot (C1, M26: one cell,
+    one row per slot); with ``split_bps`` also sum_k rbar_k[n] tau_k[n] <= R[n] t_n (the UAVs split between cells,
+    ``split_rate_bps``). ``rates_bps``: ``[K, N]`` rbar; ``columns``: the LP's width."""
+    k, n = rates_bps.shape
+    it, slots = k * n, np.arange(n)
+    tau_cols = np.arange(k * n)
+    grid = np.arange(scenario.num_cells * n)
+    cell_row = np.asarray(scenario.gt_cells)[tau_cols // n] * n + tau_cols % n
+    blocks = [sps.csr_matrix((np.concatenate([np.ones(k * n), -np.ones(len(grid))]),
+                              (np.concatenate([cell_row, grid]), np.concatenate([tau_cols, it + grid % n]))),
+                             shape=(len(grid), columns))]
+    if split_bps is not None:
+        r = rates_bps / 1e6
+        blocks.append(sps.csr_matrix((np.concatenate([r.reshape(-1), -split_bps / 1e6]),
+                                      (np.concatenate([tau_cols % n, slots]), np.concatenate([tau_cols, it + slots]))),
+                                     shape=(n, columns)))
+    return sps.vstack(blocks, format="csr")
+
+
+def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None,
+                     split_bps: np.ndarray | None = None) -> float:
+    """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0, the airtime rows
+    (``airtime_rows``: sum_k tau_k[n] <= t[n] per cell, and with ``split_bps`` the cells' split of the fleet) and
+    (if ``demand_bits`` is given) sum_n tau_k[n] rbar_k[n] >= D_k, J/bit.
 
     Charnes-Cooper: with s = 1 / (the bits) and every variable multiplied by s, the ratio becomes the LP
     min sum_n e_n  s.t.  sum rbar tau = 1, e_n >= a_m s + b_m t_n, t_min s <= t_n <= t_max s,
-    sum_k tau_k[n] <= t_n, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is the ratio's global
+    the airtime rows, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is the ratio's global
     minimum. Returns inf when the demands cannot be met (the LP is infeasible).
     """
     u = scenario.uavs
@@ -262,11 +315,8 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     blocks.append(sps.csr_matrix((np.concatenate([np.ones(n), np.full(n, -u.slot_max_s)]),
                                   (np.concatenate([slots, slots]), np.concatenate([it + slots, np.full(n, js)]))),
                                  shape=(n, nv)))
-    # sum_k tau_k[n] - t_n <= 0
+    blocks.append(airtime_rows(scenario, rates_bps, split_bps, nv))
     tau_cols = np.arange(k * n)
-    blocks.append(sps.csr_matrix((np.concatenate([np.ones(k * n), -np.ones(n)]),
-                                  (np.concatenate([tau_cols % n, slots]), np.concatenate([tau_cols, it + slots]))),
-                                 shape=(n, nv)))
     if demand_bits is not None:                                  # D_k s - sum_n rbar tau <= 0
         gts = np.arange(k)
         blocks.append(sps.csr_matrix((np.concatenate([-r.reshape(-1), np.asarray(demand_bits) / 1e6]),
@@ -287,12 +337,49 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     return float(result.fun) * (1 - LP_SAFETY) / 1e6
 
 
+def least_relative_shortfall(scenario: Scenario) -> float:
+    """A lower bound on the mean relative shortfall (``evaluate.relative_shortfall``, M19) of every plan satisfying
+    C3..C6, dimensionless: min (1/K) sum_k sigma_k over tau >= 0, t_n in [t_min, t_max], the airtime rows
+    (``airtime_rows``, with the cells' split where C > 1), sigma_k >= 1 - sum_n rbar_k[n] tau_k[n] / D_k and
+    0 <= sigma_k <= 1 (sigma_k = 0 where D_k = 0). It is 0 wherever the bound's model can meet every demand.
+    """
+    gains = uav_gain_bounds(scenario)
+    rates = max_rates_bps(scenario, gains)
+    split = split_rate_bps(scenario, gains) if scenario.num_cells > 1 else None
+    k, n = rates.shape
+    isg = k * n + n                                       # columns: tau [K N], t [N], sigma [K]
+    nv = isg + k
+    demand = np.asarray(scenario.gts.demand_bits, dtype=np.float64) / 1e6                # Mbit
+    wanted = demand > 0
+    tau_cols = np.arange(k * n)
+    gt_of = tau_cols // n
+    share = np.where(wanted[gt_of], -(rates / 1e6).reshape(-1) / np.where(wanted, demand, 1.0)[gt_of], 0.0)
+    shortfall = sps.csr_matrix((np.concatenate([share, -np.ones(k)]),          # -sum rbar tau / D - sigma <= -1
+                                (np.concatenate([gt_of, np.arange(k)]),
+                                 np.concatenate([tau_cols, isg + np.arange(k)]))), shape=(k, nv))
+    airtime = airtime_rows(scenario, rates, split, nv)
+    a_ub = sps.vstack([airtime, shortfall], format="csr")
+    b_ub = np.concatenate([np.zeros(airtime.shape[0]), np.where(wanted, -1.0, 0.0)])
+    cost = np.zeros(nv)
+    cost[isg:] = 1.0 / k
+    u = scenario.uavs
+    bounds = ([(0, None)] * (k * n) + [(u.slot_min_s, u.slot_max_s)] * n
+              + [(0.0, 1.0) if w else (0.0, 0.0) for w in wanted])
+    result = so.linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+    if result.status != 0:
+        raise RuntimeError(f"shortfall bound LP: {result.message}")
+    return max(0.0, float(result.fun) - SHORTFALL_SAFETY)
+
+
 def energy_per_bit_bound(scenario: Scenario) -> EnergyPerBitBound:
-    """The certified lower bounds on M18 for ``scenario`` (see the module docstring)."""
-    rates = max_rates_bps(scenario)
+    """The certified lower bounds on M18 for ``scenario`` (see the module docstring); with cells (M25-M27) the
+    airtime rows are per cell and the fleet's split between cells caps each slot's bits (``split_rate_bps``)."""
+    gains = uav_gain_bounds(scenario)
+    rates = max_rates_bps(scenario, gains)
+    split = split_rate_bps(scenario, gains) if scenario.num_cells > 1 else None
     demands = np.asarray(scenario.gts.demand_bits, dtype=np.float64)
-    free = fractional_bound(scenario, rates, None)
-    with_demands = fractional_bound(scenario, rates, demands)
+    free = fractional_bound(scenario, rates, None, split)
+    with_demands = fractional_bound(scenario, rates, demands, split)
     meetable = math.isfinite(with_demands)
     return EnergyPerBitBound(max(with_demands, free) if meetable else free, free,
                              min_propulsion_power_w(scenario), float(rates.max()), meetable)
