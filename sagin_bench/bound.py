@@ -258,6 +258,19 @@ def split_rate_bps(scenario: Scenario, gains: np.ndarray) -> np.ndarray:
     return radio.bandwidth_hz * np.log2(1 + count * snr).sum(axis=1)
 
 
+def best_in_cell(scenario: Scenario, rates_bps: np.ndarray) -> np.ndarray:
+    """``rates_bps`` (``[K, N]``) with every GT's rate set to 0 except the fastest of its cell in each slot (ties: the
+    lowest index). Without demand rows this leaves the LP's optimum unchanged: moving a GT's bits in slot n to its
+    cell's fastest GT keeps the bits and the split row and shortens the airtime (its rate is at least as high)."""
+    cells = np.asarray(scenario.gt_cells)
+    in_cell = cells[None, :, None] == np.arange(scenario.num_cells)[:, None, None]             # [C, K, 1]
+    fastest = np.where(in_cell, rates_bps[None], -np.inf).argmax(axis=1)                       # [C, N] first max
+    slots = np.arange(rates_bps.shape[1])
+    out = np.zeros_like(rates_bps)
+    out[fastest, slots] = rates_bps[fastest, slots]
+    return out
+
+
 def airtime_rows(scenario: Scenario, rates_bps: np.ndarray, split_bps: np.ndarray | None,
                  columns: int) -> sps.csr_matrix:
     """The rows ``A x <= 0`` on tau (``[K N]``, k-major, columns 0..KN-1) and t (``[N]``, the next N columns) that
@@ -328,8 +341,9 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     cost[ie:ie + n] = 1.0
     equality = sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv))
     bounds = [(0, None)] * (k * n + n) + [(None, None)] * n + [(0, None)]
+    # with cells HiGHS's interior-point method (with its crossover to a vertex) is several times faster than simplex
     result = so.linprog(cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=[1.0], bounds=bounds,
-                        method="highs")
+                        method="highs" if split_bps is None else "highs-ipm")
     if result.status == 2:
         return math.inf
     if result.status != 0:
@@ -378,7 +392,7 @@ def energy_per_bit_bound(scenario: Scenario) -> EnergyPerBitBound:
     rates = max_rates_bps(scenario, gains)
     split = split_rate_bps(scenario, gains) if scenario.num_cells > 1 else None
     demands = np.asarray(scenario.gts.demand_bits, dtype=np.float64)
-    free = fractional_bound(scenario, rates, None, split)
+    free = fractional_bound(scenario, best_in_cell(scenario, rates) if split is not None else rates, None, split)
     with_demands = fractional_bound(scenario, rates, demands, split)
     meetable = math.isfinite(with_demands)
     return EnergyPerBitBound(max(with_demands, free) if meetable else free, free,

@@ -1,0 +1,91 @@
+"""The cell-aware bounds (M25-M27, docs/oracle.md "With cells"): the fleet's split between cells, the energy-per-bit
+bound and the least-shortfall bound, never beaten by a random feasible plan, a heuristic or a committed record."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from benchmarks.evaluate_speed import random_walk_plan
+from sagin_bench.bound import energy_per_bit_bound, least_relative_shortfall, split_rate_bps, uav_gain_bounds
+from sagin_bench.evaluate import evaluate, relative_shortfall
+from sagin_bench.scenario import Scenario, load_scenario
+from sagin_bench.scenario.cells import cluster_gts, split_into_cells
+from sagin_bench.scenario.scaling import member_path
+from sagin_bench.solver import load_solver
+from tests.test_cells import multi_cell_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _with_demands(sc: Scenario, demands: np.ndarray) -> Scenario:
+    return sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": [float(d) for d in demands]})})
+
+
+def test_the_greedy_split_is_the_best_split_of_the_fleet() -> None:
+    sc = multi_cell_scenario()                                   # J = 4 UAVs, C = 3 cells
+    gains = uav_gain_bounds(sc)
+    radio = sc.radio
+    factor = sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    cells = np.asarray(sc.gt_cells)
+    best = np.array([[(gains[n].max(axis=0) * factor)[cells == c].max() for c in range(3)] for n in range(4)])
+    brute = [max(sum(radio.bandwidth_hz * math.log2(1 + x * s) for x, s in zip(counts, best[n], strict=True))
+                 for counts in itertools.product(range(5), repeat=3) if sum(counts) <= 4) for n in range(4)]
+    assert split_rate_bps(sc, gains) == pytest.approx(brute, rel=1e-12)
+
+
+def test_split_into_cells_keeps_every_cell_populated_and_its_ris_out_of_reach() -> None:
+    sc = load_scenario("dense_gts", 0)
+    labels = cluster_gts(np.asarray(sc.gts.positions_m), 6)
+    assert sorted(set(labels.tolist())) == list(range(6))
+    split = split_into_cells(sc, 6)                               # validated: every RIS off the reachable points
+    assert split.num_cells == 6 and split.ris_positions_m[0] == list(split.ris.position_m)
+    assert split.gts == sc.gts and split.uavs == sc.uavs
+
+
+def two_cell_instances() -> list[Scenario]:
+    return [multi_cell_scenario(), split_into_cells(load_scenario("dense_gts", 0), 2),
+            split_into_cells(load_scenario("swarm", 1), 4)]
+
+
+@pytest.mark.parametrize("index", [0, 1, 2])
+def test_no_random_feasible_plan_or_heuristic_beats_the_cell_bounds(index: int) -> None:
+    sc = two_cell_instances()[index]
+    bound, floor = energy_per_bit_bound(sc), least_relative_shortfall(sc)
+    assert 0 < bound.demand_free_energy_per_bit_j <= bound.energy_per_bit_j < math.inf
+    plans = [random_walk_plan(sc, seed) for seed in range(2)]
+    plans += [load_solver(name).solve(sc, 0, "smoke").plan for name in ("hover", "tour")]
+    for plan in plans:
+        ev = evaluate(sc, plan)
+        assert ev.other_constraints_met
+        assert ev.energy_per_bit_j >= bound.demand_free_energy_per_bit_j
+        assert relative_shortfall(ev.bits_per_gt, sc.gts.demand_bits) >= floor
+        if ev.c2_feasible:
+            assert ev.energy_per_bit_j >= bound.energy_per_bit_j
+        met = _with_demands(sc, np.asarray(ev.bits_per_gt) * (1 - 1e-9))    # demands it meets, tightly
+        assert ev.energy_per_bit_j >= energy_per_bit_bound(met).energy_per_bit_j
+        short = _with_demands(sc, np.asarray(ev.bits_per_gt) * 2.0 + 1.0)   # demands it misses: half or more short
+        assert relative_shortfall(ev.bits_per_gt, short.gts.demand_bits) >= least_relative_shortfall(short) > 0
+
+
+def test_cells_lift_the_one_cell_ceiling() -> None:
+    """The same fleet and GTs, split into 2 cells: more bits per slot, so a lower energy-per-bit bound."""
+    sc = load_scenario("dense_gts", 0)
+    assert energy_per_bit_bound(split_into_cells(sc, 2)).energy_per_bit_j < energy_per_bit_bound(sc).energy_per_bit_j
+
+
+def test_no_committed_scaling_record_is_below_the_least_shortfall_bound() -> None:
+    """The one-cell scaling members where C2 cannot be met (J = 32, 64): every committed record's mean relative
+    shortfall is at least the bound, and the bound is positive there."""
+    records = pd.read_parquet(ROOT / "results" / "scaling" / "records.parquet")
+    for uavs in (32, 64):
+        rows = records[(records["family"] == f"scale_j{uavs}") & (records["status"] == "ok")
+                       & (records["instance"] == records["instance"].min())]
+        assert len(rows) > 0
+        floor = least_relative_shortfall(load_scenario(str(member_path(uavs)), int(rows["instance"].iloc[0])))
+        assert 0 < floor <= rows["c2_relative_shortfall"].min(), (uavs, floor)
