@@ -6,7 +6,10 @@ the bound (J/bit) and whether it finds the demands meetable. The instance is loa
 Each size carries the 1-minute load average before and after it: the bound's value does not depend on the load,
 its time does.
 
-    python benchmarks/bound_speed.py --json [--sizes 4,8,16,32,64,128] [--instances 3]
+    python benchmarks/bound_speed.py --json [--sizes 4,8,16,32,64,128] [--instances 3] [--uavs-per-cell U]
+
+With ``--uavs-per-cell U`` each instance is first split into J / U cells (``sagin_bench.scenario.cells``, M25),
+so the cell-aware bound is timed (issue 36); the default 0 keeps the series' one cell.
 
 Goal (issue 27): the bound in under 10 s per instance at J = 128 on the 2-core CPU.
 """
@@ -23,24 +26,29 @@ import torch
 
 from sagin_bench.bound import energy_per_bit_bound
 from sagin_bench.scenario import load_scenario
+from sagin_bench.scenario.cells import split_into_cells
 from sagin_bench.scenario.scaling import SIZES, family_name, member_path
 
 TARGET_S = 10.0
 """Seconds per instance at the largest size (issue 27)."""
 
 
-def time_size(uavs: int, instances: int) -> dict[str, object]:
-    """The bound on instances 0 .. ``instances`` - 1 of ``scale_jJ``: seconds, J/bit and meetability each."""
+def time_size(uavs: int, instances: int, uavs_per_cell: int = 0) -> dict[str, object]:
+    """The bound on instances 0 .. ``instances`` - 1 of ``scale_jJ`` (split into J / ``uavs_per_cell`` cells unless
+    it is 0): seconds, J/bit and meetability each."""
     load_before = os.getloadavg()[0]
     seconds, values, meetable = [], [], []
+    cells = max(1, uavs // uavs_per_cell) if uavs_per_cell else 1
     for instance in range(instances):
         scenario = load_scenario(str(member_path(uavs)), instance)
+        if cells > 1:
+            scenario = split_into_cells(scenario, cells)
         began = time.perf_counter()
         bound = energy_per_bit_bound(scenario)
         seconds.append(round(time.perf_counter() - began, 3))
         values.append(bound.energy_per_bit_j)
         meetable.append(bound.demands_meetable)
-    return {"J": uavs, "family": family_name(uavs), "seconds": seconds, "max_s": max(seconds),
+    return {"J": uavs, "family": family_name(uavs), "cells": cells, "seconds": seconds, "max_s": max(seconds),
             "energy_per_bit_j": values, "demands_meetable": meetable,
             "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2)}
 
@@ -49,6 +57,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="fleet sizes J, comma-separated")
     parser.add_argument("--instances", type=int, default=3, help="test instances per size (0, 1, ...)")
+    parser.add_argument("--uavs-per-cell", type=int, default=0, help="split each instance into J / U cells (0: one)")
     parser.add_argument("--json", action="store_true", help="print JSON (the only output format)")
     args = parser.parse_args()
     try:
@@ -59,8 +68,10 @@ def main() -> None:
         parser.error(f"--sizes: {unknown} are not sizes of the series ({', '.join(map(str, SIZES))})")
     if args.instances < 1:
         parser.error(f"--instances: must be at least 1 (got {args.instances})")
+    if args.uavs_per_cell < 0:
+        parser.error(f"--uavs-per-cell: must be 0 (one cell) or positive (got {args.uavs_per_cell})")
     torch.set_num_threads(1)
-    rows = [time_size(j, args.instances) for j in sizes]
+    rows = [time_size(j, args.instances, args.uavs_per_cell) for j in sizes]
     largest = max(rows, key=lambda r: r["J"])
     print(json.dumps({"benchmark": "bound_speed", "machine": platform.processor() or platform.machine(),
                       "cpus": os.cpu_count(), "target_s": TARGET_S, "sizes": rows,

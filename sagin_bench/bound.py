@@ -12,6 +12,10 @@ Two bounds, the second at least the first:
 
 psi is a convex piecewise-linear minorant, so each program is a linear-fractional program; the
 Charnes-Cooper substitution makes it one LP, solved to global optimality by HiGHS (``scipy.optimize.linprog``).
+
+With cells (M25-M27) the airtime row is one per cell and slot, and each slot's bits are capped by the fleet's
+best split between the cells (``split_rate_bps``); with one cell the LP is the one above, row for row.
+``least_relative_shortfall`` bounds the mean relative shortfall (M19) over the same rows.
 """
 
 from __future__ import annotations

@@ -70,7 +70,9 @@ def test_no_random_feasible_plan_or_heuristic_beats_the_cell_bounds(index: int) 
         met = _with_demands(sc, np.asarray(ev.bits_per_gt) * (1 - 1e-9))    # demands it meets, tightly
         assert ev.energy_per_bit_j >= energy_per_bit_bound(met).energy_per_bit_j
         short = _with_demands(sc, np.asarray(ev.bits_per_gt) * 2.0 + 1.0)   # demands it misses: half or more short
-        assert relative_shortfall(ev.bits_per_gt, short.gts.demand_bits) >= least_relative_shortfall(short) > 0
+        assert relative_shortfall(ev.bits_per_gt, short.gts.demand_bits) >= least_relative_shortfall(short)
+    hopeless = _with_demands(sc, np.full(sc.num_gts, 1e15))                 # far beyond any fleet: nearly all short
+    assert 0.99 < least_relative_shortfall(hopeless) <= 1.0
 
 
 def test_cells_lift_the_one_cell_ceiling() -> None:

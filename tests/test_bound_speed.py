@@ -6,6 +6,7 @@ import sys
 from benchmarks.bound_speed import time_size
 from sagin_bench.bound import energy_per_bit_bound
 from sagin_bench.scenario import load_scenario
+from sagin_bench.scenario.cells import split_into_cells
 from sagin_bench.scenario.scaling import member_path
 
 
@@ -23,3 +24,10 @@ def test_refuses_a_size_outside_the_series():
                           capture_output=True, text=True)
     assert done.returncode == 2 and "--sizes: [5] are not sizes of the series" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_times_the_cell_aware_bound_on_split_instances():
+    row = time_size(8, 1, uavs_per_cell=4)
+    assert row["cells"] == 2
+    split = split_into_cells(load_scenario(str(member_path(8)), 0), 2)
+    assert row["energy_per_bit_j"] == [energy_per_bit_bound(split).energy_per_bit_j]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -224,6 +225,21 @@ def test_environment_bits_equal_the_evaluators_on_multi_cell_episodes(ris_mode: 
         ev = evaluate(sc, env.recorded_plan(copy))
         assert ev.bits_per_gt == pytest.approx(env.bits_per_gt[copy].tolist(), rel=1e-9)
         assert ev.energy_j == pytest.approx(float(env.energy_per_uav_j[copy].sum()), rel=1e-12)
+
+
+@pytest.mark.parametrize("ris_mode", ["full", "aligned"])
+def test_the_pettingzoo_and_torchrl_envs_conform_on_a_multi_cell_scenario(ris_mode: str) -> None:
+    from pettingzoo.test import parallel_api_test
+    from torchrl.envs.utils import check_env_specs
+
+    from sagin_bench.env import parallel_env
+    from sagin_bench.env.torchrl_env import SaginTorchRLEnv
+    from tests.test_env_pettingzoo import _ignore_expected
+    with warnings.catch_warnings():
+        _ignore_expected()
+        parallel_api_test(parallel_env(multi_cell_scenario(), ris_mode=ris_mode, observation="extended"),
+                          num_cycles=20)
+    check_env_specs(SaginTorchRLEnv(multi_cell_scenario(), num_envs=2, ris_mode=ris_mode), seed=0)
 
 
 def test_one_cell_keeps_the_observation_shape() -> None:
