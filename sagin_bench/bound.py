@@ -12,6 +12,10 @@ Two bounds, the second at least the first:
 
 psi is a convex piecewise-linear minorant, so each program is a linear-fractional program; the
 Charnes-Cooper substitution makes it one LP, solved to global optimality by HiGHS (``scipy.optimize.linprog``).
+
+With cells (M25-M27) the airtime row is one per cell and slot, and each slot's bits are capped by the fleet's
+best split between the cells (``split_rate_bps``); with one cell the LP is the one above, row for row.
+``least_relative_shortfall`` bounds the mean relative shortfall (M19) over the same rows.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ from .scenario import Scenario
 
 LP_SAFETY = 1e-6
 """Relative amount taken off the LP's optimum: room for HiGHS's feasibility and optimality tolerances."""
+SHORTFALL_SAFETY = 1e-6
+"""Absolute amount taken off the least-shortfall LP's optimum (a mean of fractions in [0, 1]), for its tolerances."""
 DURATION_POINTS = 2001
 """Slot durations at which the slot energy is sampled for its convex minorant."""
 MINORANT_LINES = 48
@@ -188,7 +194,7 @@ def least_distance_m(scenario: Scenario, points_m: np.ndarray) -> np.ndarray:
     return np.hypot(horizontal, dz)
 
 
-def max_rates_bps(scenario: Scenario) -> np.ndarray:
+def max_rates_bps(scenario: Scenario, gains: np.ndarray | None = None) -> np.ndarray:
     """``[K, N]`` rbar_k[n] >= the rate (M15) GT k can get at the end of slot n from any reachable fleet position.
 
     M14's per-UAV term (1 - p) xi / d^2 + p |h|^2 is linear in p, with 1 - p = P_LoS(theta) (M9), so it is at
@@ -198,35 +204,108 @@ def max_rates_bps(scenario: Scenario) -> np.ndarray:
     horizontal distance by slot n (``reachable_geometry_m``; the steepest elevation the UAV can reach then).
     D = xi / d_min^2 at the least antenna-GT distance and C = (a_RIS M xi / (d_ur,min d_rg))^2 (|theta_bar| <= 1,
     M12, M13) at the least antenna-RIS distance, over the same reachable positions (``least_distance_m``).
+    ``gains``: the per-UAV bounds (``uav_gain_bounds``) when already computed.
     """
+    sc, radio = scenario, scenario.radio
+    gains = uav_gain_bounds(sc) if gains is None else gains
+    snr = gains.sum(axis=1) * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    return (radio.bandwidth_hz * np.log2(1 + snr)).T
+
+
+def uav_gain_bounds(scenario: Scenario) -> np.ndarray:
+    """``[N, J, K]`` an upper bound on UAV j's term of M14 for GT k at the end of slot n (linear gain): the
+    per-UAV bound of ``max_rates_bps``, with the cascaded path through the RIS of GT k's cell (M25, M27; the one
+    RIS without cells)."""
     sc, radio, ris = scenario, scenario.radio, scenario.ris
-    r_pos = np.asarray(ris.position_m, dtype=np.float64)
+    r_pos = np.asarray(sc.ris_positions_m, dtype=np.float64)                             # [C, 3]
     gts = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
-    points = np.concatenate([gts, r_pos[None]])
+    k, own = sc.num_gts, np.asarray(sc.gt_cells)
+    points = np.concatenate([gts, r_pos])
     horizontal, z_lo, z_hi = reachable_geometry_m(sc, points)
     z = points[None, None, :, 2]
-    d = np.hypot(horizontal, np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N, J, K+1]
-    d_gt, d_ur = d[..., :-1], d[..., -1:]
-    d_rg = np.linalg.norm(gts - r_pos, axis=1)                                           # [K]
-    steepest = elevation_deg(torch.as_tensor(np.broadcast_to(z_hi[..., None], horizontal[..., :-1].shape).copy()),
-                             torch.as_tensor(horizontal[..., :-1]))                     # [N, J, K] degrees
+    d = np.hypot(horizontal, np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N, J, K+C]
+    d_gt = d[..., :k]
+    d_ur = d[..., -1:] if sc.num_cells == 1 else d[..., k + own]                         # [N, J, 1 or K]
+    d_rg = np.linalg.norm(gts - r_pos[own], axis=1)                                      # [K]
+    steepest = elevation_deg(torch.as_tensor(np.broadcast_to(z_hi[..., None], horizontal[..., :k].shape).copy()),
+                             torch.as_tensor(horizontal[..., :k]))                      # [N, J, K] degrees
     p_los_max = los_probability(steepest, radio.los_a, radio.los_b).numpy()
     with np.errstate(divide="ignore"):
         direct = radio.xi / d_gt ** 2
         coherent = (ris.amplitude * sc.num_ris_elements * radio.xi / (d_ur * d_rg)) ** 2
     coherent = np.where(ris.amplitude * sc.num_ris_elements == 0, 0.0, coherent)
-    per_uav = np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)      # [N, J, K]
-    snr = per_uav.sum(axis=1) * sc.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
-    return (radio.bandwidth_hz * np.log2(1 + snr)).T
+    return np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)          # [N, J, K]
 
 
-def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None) -> float:
-    """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0,
-    sum_k tau_k[n] <= t[n] and (if ``demand_bits`` is given) sum_n tau_k[n] rbar_k[n] >= D_k, J/bit.
+def split_rate_bps(scenario: Scenario, gains: np.ndarray) -> np.ndarray:
+    """``[N]`` R[n] >= the bits per second the whole fleet can deliver in slot n over all cells (M26, M27).
+
+    Cell c's scheduled GT gets at most B log2(1 + |S_c| s_c[n]) with s_c[n] the largest per-UAV SNR bound of any of
+    its GTs (M14 over |S_c| UAVs, M15), and the voter sets are disjoint (sum_c |S_c| <= J). The largest sum over the
+    counts is found greedily, one UAV at a time to the cell that gains most: each cell's rate is concave in its
+    count, so the greedy allocation is optimal (a separable concave resource allocation).
+
+    Args:
+        scenario: the instance.
+        gains: ``[N, J, K]`` per-UAV gain bounds (``uav_gain_bounds``).
+    """
+    radio, n = scenario.radio, gains.shape[0]
+    factor = scenario.uavs.tx_power_w / (radio.bandwidth_hz * radio.noise_psd_w_per_hz)
+    best = gains.max(axis=1) * factor                                                    # [N, K]
+    snr = np.zeros((n, scenario.num_cells))
+    np.maximum.at(snr, (slice(None), np.asarray(scenario.gt_cells)), best)               # [N, C]
+    count = np.zeros_like(snr)
+    rows = np.arange(n)
+    for _ in range(scenario.num_uavs):
+        gain = np.log2(1 + (count + 1) * snr) - np.log2(1 + count * snr)
+        count[rows, gain.argmax(axis=1)] += 1
+    return radio.bandwidth_hz * np.log2(1 + count * snr).sum(axis=1)
+
+
+def best_in_cell(scenario: Scenario, rates_bps: np.ndarray) -> np.ndarray:
+    """``rates_bps`` (``[K, N]``) with every GT's rate set to 0 except the fastest of its cell in each slot (ties: the
+    lowest index). Without demand rows this leaves the LP's optimum unchanged: moving a GT's bits in slot n to its
+    cell's fastest GT keeps the bits and the split row and shortens the airtime (its rate is at least as high)."""
+    cells = np.asarray(scenario.gt_cells)
+    in_cell = cells[None, :, None] == np.arange(scenario.num_cells)[:, None, None]             # [C, K, 1]
+    fastest = np.where(in_cell, rates_bps[None], -np.inf).argmax(axis=1)                       # [C, N] first max
+    slots = np.arange(rates_bps.shape[1])
+    out = np.zeros_like(rates_bps)
+    out[fastest, slots] = rates_bps[fastest, slots]
+    return out
+
+
+def airtime_rows(scenario: Scenario, rates_bps: np.ndarray, split_bps: np.ndarray | None,
+                 columns: int) -> sps.csr_matrix:
+    """The rows ``A x <= 0`` on tau (``[K N]``, k-major, columns 0..KN-1) and t (``[N]``, the next N columns) that
+    every plan satisfies: sum over cell c's GTs of tau_k[n] <= t_n, one row per cell and slot (C1, M26: one cell,
+    one row per slot); with ``split_bps`` also sum_k rbar_k[n] tau_k[n] <= R[n] t_n (the UAVs split between cells,
+    ``split_rate_bps``). ``rates_bps``: ``[K, N]`` rbar; ``columns``: the LP's width."""
+    k, n = rates_bps.shape
+    it, slots = k * n, np.arange(n)
+    tau_cols = np.arange(k * n)
+    grid = np.arange(scenario.num_cells * n)
+    cell_row = np.asarray(scenario.gt_cells)[tau_cols // n] * n + tau_cols % n
+    blocks = [sps.csr_matrix((np.concatenate([np.ones(k * n), -np.ones(len(grid))]),
+                              (np.concatenate([cell_row, grid]), np.concatenate([tau_cols, it + grid % n]))),
+                             shape=(len(grid), columns))]
+    if split_bps is not None:
+        r = rates_bps / 1e6
+        blocks.append(sps.csr_matrix((np.concatenate([r.reshape(-1), -split_bps / 1e6]),
+                                      (np.concatenate([tau_cols % n, slots]), np.concatenate([tau_cols, it + slots]))),
+                                     shape=(n, columns)))
+    return sps.vstack(blocks, format="csr")
+
+
+def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None,
+                     split_bps: np.ndarray | None = None) -> float:
+    """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0, the airtime rows
+    (``airtime_rows``: sum_k tau_k[n] <= t[n] per cell, and with ``split_bps`` the cells' split of the fleet) and
+    (if ``demand_bits`` is given) sum_n tau_k[n] rbar_k[n] >= D_k, J/bit.
 
     Charnes-Cooper: with s = 1 / (the bits) and every variable multiplied by s, the ratio becomes the LP
     min sum_n e_n  s.t.  sum rbar tau = 1, e_n >= a_m s + b_m t_n, t_min s <= t_n <= t_max s,
-    sum_k tau_k[n] <= t_n, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is the ratio's global
+    the airtime rows, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is the ratio's global
     minimum. Returns inf when the demands cannot be met (the LP is infeasible).
     """
     u = scenario.uavs
@@ -253,11 +332,8 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     blocks.append(sps.csr_matrix((np.concatenate([np.ones(n), np.full(n, -u.slot_max_s)]),
                                   (np.concatenate([slots, slots]), np.concatenate([it + slots, np.full(n, js)]))),
                                  shape=(n, nv)))
-    # sum_k tau_k[n] - t_n <= 0
+    blocks.append(airtime_rows(scenario, rates_bps, split_bps, nv))
     tau_cols = np.arange(k * n)
-    blocks.append(sps.csr_matrix((np.concatenate([np.ones(k * n), -np.ones(n)]),
-                                  (np.concatenate([tau_cols % n, slots]), np.concatenate([tau_cols, it + slots]))),
-                                 shape=(n, nv)))
     if demand_bits is not None:                                  # D_k s - sum_n rbar tau <= 0
         gts = np.arange(k)
         blocks.append(sps.csr_matrix((np.concatenate([-r.reshape(-1), np.asarray(demand_bits) / 1e6]),
@@ -269,8 +345,9 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     cost[ie:ie + n] = 1.0
     equality = sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv))
     bounds = [(0, None)] * (k * n + n) + [(None, None)] * n + [(0, None)]
+    # with cells HiGHS's interior-point method (with its crossover to a vertex) is several times faster than simplex
     result = so.linprog(cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=[1.0], bounds=bounds,
-                        method="highs")
+                        method="highs" if split_bps is None else "highs-ipm")
     if result.status == 2:
         return math.inf
     if result.status != 0:
@@ -278,12 +355,49 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     return float(result.fun) * (1 - LP_SAFETY) / 1e6
 
 
+def least_relative_shortfall(scenario: Scenario) -> float:
+    """A lower bound on the mean relative shortfall (``evaluate.relative_shortfall``, M19) of every plan satisfying
+    C3..C6, dimensionless: min (1/K) sum_k sigma_k over tau >= 0, t_n in [t_min, t_max], the airtime rows
+    (``airtime_rows``, with the cells' split where C > 1), sigma_k >= 1 - sum_n rbar_k[n] tau_k[n] / D_k and
+    0 <= sigma_k <= 1 (sigma_k = 0 where D_k = 0). It is 0 wherever the bound's model can meet every demand.
+    """
+    gains = uav_gain_bounds(scenario)
+    rates = max_rates_bps(scenario, gains)
+    split = split_rate_bps(scenario, gains) if scenario.num_cells > 1 else None
+    k, n = rates.shape
+    isg = k * n + n                                       # columns: tau [K N], t [N], sigma [K]
+    nv = isg + k
+    demand = np.asarray(scenario.gts.demand_bits, dtype=np.float64) / 1e6                # Mbit
+    wanted = demand > 0
+    tau_cols = np.arange(k * n)
+    gt_of = tau_cols // n
+    share = np.where(wanted[gt_of], -(rates / 1e6).reshape(-1) / np.where(wanted, demand, 1.0)[gt_of], 0.0)
+    shortfall = sps.csr_matrix((np.concatenate([share, -np.ones(k)]),          # -sum rbar tau / D - sigma <= -1
+                                (np.concatenate([gt_of, np.arange(k)]),
+                                 np.concatenate([tau_cols, isg + np.arange(k)]))), shape=(k, nv))
+    airtime = airtime_rows(scenario, rates, split, nv)
+    a_ub = sps.vstack([airtime, shortfall], format="csr")
+    b_ub = np.concatenate([np.zeros(airtime.shape[0]), np.where(wanted, -1.0, 0.0)])
+    cost = np.zeros(nv)
+    cost[isg:] = 1.0 / k
+    u = scenario.uavs
+    bounds = ([(0, None)] * (k * n) + [(u.slot_min_s, u.slot_max_s)] * n
+              + [(0.0, 1.0) if w else (0.0, 0.0) for w in wanted])
+    result = so.linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+    if result.status != 0:
+        raise RuntimeError(f"shortfall bound LP: {result.message}")
+    return max(0.0, float(result.fun) - SHORTFALL_SAFETY)
+
+
 def energy_per_bit_bound(scenario: Scenario) -> EnergyPerBitBound:
-    """The certified lower bounds on M18 for ``scenario`` (see the module docstring)."""
-    rates = max_rates_bps(scenario)
+    """The certified lower bounds on M18 for ``scenario`` (see the module docstring); with cells (M25-M27) the
+    airtime rows are per cell and the fleet's split between cells caps each slot's bits (``split_rate_bps``)."""
+    gains = uav_gain_bounds(scenario)
+    rates = max_rates_bps(scenario, gains)
+    split = split_rate_bps(scenario, gains) if scenario.num_cells > 1 else None
     demands = np.asarray(scenario.gts.demand_bits, dtype=np.float64)
-    free = fractional_bound(scenario, rates, None)
-    with_demands = fractional_bound(scenario, rates, demands)
+    free = fractional_bound(scenario, best_in_cell(scenario, rates) if split is not None else rates, None, split)
+    with_demands = fractional_bound(scenario, rates, demands, split)
     meetable = math.isfinite(with_demands)
     return EnergyPerBitBound(max(with_demands, free) if meetable else free, free,
                              min_propulsion_power_w(scenario), float(rates.max()), meetable)
