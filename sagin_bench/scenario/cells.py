@@ -54,4 +54,4 @@ def split_into_cells(scenario: Scenario, count: int) -> Scenario:
     doc = scenario.to_json_dict()
     doc["ris"]["position_m"] = ris[0]
     doc["cells"] = {"gt_cells": labels.tolist(), "ris_positions_m": ris}
-    return scenario_from_dict(doc, source, check_size=False)
+    return scenario_from_dict(doc, source, job_size_cap="oracles")
