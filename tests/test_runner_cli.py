@@ -119,6 +119,6 @@ def test_make_results_and_make_validation_sweep_the_sets_by_name() -> None:
     makefile = (Path(__file__).resolve().parent.parent / "Makefile").read_text()
     results = makefile.split("\nresults:")[1].split("\n\n")[0]
     validation = makefile.split("\nvalidation:")[1].split("\n\n")[0]
-    assert results.startswith(" $(STAMP) validation")
+    assert results.startswith(" $(DEV) validation")
     assert "--split test" in results and "--instances" not in results and "--validation $(VALIDATION_DIR)" in results
     assert "--split validation --solver-families marl,heuristic" in validation and "--instances" not in validation
