@@ -449,12 +449,9 @@ def _solve(inst: _Instance, pairs: np.ndarray | None, price: float, hard: bool,
                 initial = _warm_point(inst, kk, nn, intercept, slope, r, repaired, np.full(n, t_max), nv)
         if relaxed is not None:
             x_lp = relaxed[ix:ix + c]
-            free_slots = nn[np.abs(x_lp - np.round(x_lp)) > 1e-6]
-            if initial is not None:         # and the slots where the LP leaves the warm schedule: it stays feasible
-                free_slots = np.r_[free_slots, nn[(np.round(x_lp) == 1) & (initial[ix:ix + c] == 0)]]
-            fixed = ~np.isin(nn, free_slots)
-            lower[ix:ix + c] = np.where(fixed, np.round(x_lp), 0.0)
-            upper[ix:ix + c] = np.where(fixed, np.round(x_lp), 1.0)
+            # free the fractional slots and those where the LP leaves the warm schedule (so it stays feasible)
+            leaves_warm = (np.round(x_lp) == 1) & (initial[ix:ix + c] == 0) if initial is not None else False
+            lower[ix:ix + c], upper[ix:ix + c] = _fixed_where_integral(nn, x_lp, leaves_warm)
     integrality = np.zeros(nv)
     integrality[ix:ix + c] = 1
     x_all, hit = _highs(cost, matrix, row_lo, row_hi, lower, upper, integrality, options, time_limit_s, initial)
@@ -486,10 +483,8 @@ def _certified_completion(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.n
     (30 of 100 on ``dense_gts`` 0): this MILP is small, where the one that also frees every slot the warm
     schedule differs in took seconds at its root."""
     c = len(nn)
-    free = np.isin(nn, nn[np.abs(x_lp - np.round(x_lp)) > 1e-6])
     fixed_lower, fixed_upper = lower.copy(), upper.copy()
-    fixed_lower[:c] = np.where(free, 0.0, np.round(x_lp))
-    fixed_upper[:c] = np.where(free, 1.0, np.round(x_lp))
+    fixed_lower[:c], fixed_upper[:c] = _fixed_where_integral(nn, x_lp, False)
     integrality = np.zeros(len(cost))
     integrality[:c] = 1
     x, _ = _highs(cost, matrix, row_lo, row_hi, fixed_lower, fixed_upper, integrality, options, time_limit_s, None)
@@ -497,6 +492,14 @@ def _certified_completion(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.n
         return None
     value = float(cost @ x)
     return x if value - lp_bound <= options.mip_rel_gap * max(abs(value), 1e-12) else None
+
+
+def _fixed_where_integral(nn: np.ndarray, x_lp: np.ndarray, also_free: np.ndarray | bool) -> tuple[np.ndarray,
+                                                                                                  np.ndarray]:
+    """Bounds ``[C]`` on the pairs' x: each slot (``nn``) where the LP's ``x_lp`` is fractional, or where a pair
+    is marked in ``also_free``, is free in [0, 1]; every other x is fixed to its rounded LP value."""
+    free = np.isin(nn, nn[(np.abs(x_lp - np.round(x_lp)) > 1e-6) | also_free])
+    return np.where(free, 0.0, np.round(x_lp)), np.where(free, 1.0, np.round(x_lp))
 
 
 def _warm_point(inst: _Instance, kk: np.ndarray, nn: np.ndarray, intercept: np.ndarray, slope: np.ndarray,
