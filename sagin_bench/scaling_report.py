@@ -47,6 +47,7 @@ from .report import commit_line, comparison_text, family_name, format_gap, forma
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .scenario.scaling import tiling
 from .solver import registered_family
+from .timing import ALONE_COLUMN
 
 PAGE = "scaling.md"
 FIGURE_DIR = "scaling"
@@ -241,9 +242,10 @@ def _anytime(text: object, source: str = "<records>", floor_j: float = 0.0) -> d
 
 def solve_seconds(df: pd.DataFrame) -> pd.Series:
     """Per record the seconds its solver spent on the instance: an oracle's anytime ``total_s`` (its SCA stage
-    counted even when the job reused it), else ``solver_wall_time_s``, else ``wall_time_s`` (a failed job: the
-    time until it failed or was stopped)."""
+    counted even when the job reused it), else ``solver_alone_s`` (the same for a record without a curve), else
+    ``solver_wall_time_s``, else ``wall_time_s`` (a failed job: the time until it failed or was stopped)."""
     own = pd.to_numeric(df.get("solver_wall_time_s", pd.Series(math.nan, index=df.index)), errors="coerce")
+    own = pd.to_numeric(df.get(ALONE_COLUMN, pd.Series(math.nan, index=df.index)), errors="coerce").fillna(own)
     seconds = own.where(df["status"] == "ok", math.nan).fillna(pd.to_numeric(df["wall_time_s"], errors="coerce"))
     if "solver_anytime" in df:
         total = df["solver_anytime"].map(lambda t: (a := _anytime(t)) and a["total_s"])
