@@ -94,9 +94,10 @@ scaling: $(DEV)
 	$(PY) -m sagin_bench.scaling_report --results results/scaling --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
 	$(PY) -m sagin_bench.findings $(if $(ALLOW_DIRTY),--allow-dirty)
 
-# the suite in parallel on the usable cores (pytest-xdist), the 20 slowest tests listed at the end
+# the suite in parallel on the usable cores (pytest-xdist), the 20 slowest tests listed at the end; loadgroup keeps
+# each family's every-solver tests in one worker, which solves their plans once (tests/conftest.py)
 test: $(DEV)
-	$(PY) -m pytest -n auto --durations=20
+	$(PY) -m pytest -n auto --dist loadgroup --durations=20
 
 bench: $(DEV)
 	$(PY) benchmarks/evaluate_speed.py --json

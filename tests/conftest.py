@@ -13,7 +13,7 @@ import torch
 from hypothesis import settings
 
 from sagin_bench.plan import Plan
-from sagin_bench.scenario import Scenario, load_scenario, scenario_from_dict
+from sagin_bench.scenario import Scenario, family_names, load_scenario, scenario_from_dict
 from sagin_bench.solver import available_solvers, load_solver
 
 PAPER_ROTOR = {"P0_w": 79.85628, "P1_w": 88.62793774108202, "P2_w_per_mps": 11.46, "U_tip_mps": 120.0,
@@ -65,6 +65,13 @@ def solvers_to_check(family: str) -> list[str]:
     """The registered solvers the every-solver-on-every-family tests run on ``family``."""
     skip = {"sca_oracle", "nlp_oracle"} if family in ORACLES_SKIP_FAMILIES else set()
     return [name for name in available_solvers() if name not in skip]
+
+
+def families_sharing_plans() -> list[Any]:
+    """``family_names()`` as pytest parameters, each family in its own xdist group: with ``--dist loadgroup``
+    (``make test``) the tests that read every solver's ``solved_plan`` on a family run in one worker, which solves
+    them once instead of once per worker."""
+    return [pytest.param(family, marks=pytest.mark.xdist_group(f"plans-{family}")) for family in family_names()]
 
 
 @functools.cache

@@ -18,8 +18,8 @@ from sagin_bench.bound import (
 )
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
-from sagin_bench.scenario import Scenario, family_names, load_scenario
-from tests.conftest import solved_plan, solvers_to_check, tiny_scenario
+from sagin_bench.scenario import Scenario, load_scenario
+from tests.conftest import families_sharing_plans, solved_plan, solvers_to_check, tiny_scenario
 
 
 def one_uav_over_its_gt() -> Scenario:
@@ -114,7 +114,7 @@ def _with_demands(sc: Scenario, demands: np.ndarray) -> Scenario:
     return sc.model_copy(update={"gts": sc.gts.model_copy(update={"demand_bits": [float(d) for d in demands]})})
 
 
-@pytest.mark.parametrize("family", family_names())
+@pytest.mark.parametrize("family", families_sharing_plans())
 def test_no_plan_beats_the_bound(family: str) -> None:
     """Random feasible plans on instances 0 and 1: above the demand-free bound, and above the C2 bound of the
     instance whose demands are what the plan delivered (tight demands that it meets); every solver's plan on

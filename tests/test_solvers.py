@@ -12,12 +12,12 @@ from sagin_bench.physics.kinematics import step_toward
 from sagin_bench.physics.ris import Reflection, cascaded_amplitude
 from sagin_bench.results import TIMING_COLUMNS, Job
 from sagin_bench.run import run_job
-from sagin_bench.scenario import family_names, load_scenario
+from sagin_bench.scenario import load_scenario
 from sagin_bench.solver import Solver, SolverError, available_solvers, load_solver
 from sagin_bench.system import SystemModel
 from solvers.shared import best_level, best_ma, cruise_speed_mps, fleet_common_slopes
 
-from .conftest import solved_plan, solvers_to_check
+from .conftest import families_sharing_plans, solved_plan, solvers_to_check
 
 HEURISTICS = ["hover", "nearest_gt", "patrol", "random", "tour"]
 
@@ -32,7 +32,7 @@ def test_registry_finds_the_heuristics_through_entry_points() -> None:
         load_solver("simulated_annealing")
 
 
-@pytest.mark.parametrize("family", family_names())
+@pytest.mark.parametrize("family", families_sharing_plans())
 def test_every_solver_yields_a_constraint_feasible_plan(family: str) -> None:
     sc = load_scenario(family, 1)
     for name in solvers_to_check(family):
