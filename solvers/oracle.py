@@ -53,7 +53,7 @@ class OracleBudget:
     """What an oracle may do: counts and tolerances only, plus the safety net."""
 
     screen_iterations: int
-    """SCA subproblems a screened start gets before the best one is chosen (those kept after the first round)."""
+    """SCA subproblems every start gets before the best one is chosen."""
     sca_iterations: int
     """SCA subproblems of the chosen start, its screening ones included (``screen_iterations`` or more)."""
     nlp_iterations: int
@@ -76,11 +76,6 @@ class OracleBudget:
     ``large_fleet_sca_iterations``: a subproblem couples every UAV of a slot in each rate row, so its cost grows
     about as J^2 (a ``swarm`` subproblem, J = 32, takes 25x a ``dense_gts`` one). None: no such rule."""
     large_fleet_screen_iterations: int = 1
-    screen_first_iterations: int = 1
-    """SCA subproblems every start gets before the worst are dropped: only the ``screen_kept`` best (feasibility-first
-    rule, relaxed score) go on to ``screen_iterations``. Where ``screen_iterations`` is not larger, every start gets
-    them."""
-    screen_kept: int = 2
     large_fleet_sca_iterations: int = 3
     gts_per_slot: int | None = None
     """The SCA's time shares only for the strongest (GT, slot) pairs (``ScaOptions.gts_per_slot``); None: all."""
@@ -241,7 +236,6 @@ class OracleSolver:
         candidates: list[Candidate] = []
         runs: list[tuple[str, ScaRun]] = []
         screen, total = sca_iterations(scenario, limits)
-        first = min(screen, limits.screen_first_iterations)
         for start_cls in STARTS:
             start_played = play(scenario, start_cls(), self.name)
             start = continuous_from_plan(model, start_played.plan)
@@ -251,13 +245,10 @@ class OracleSolver:
             options = ScaOptions(max_iterations=total, tolerance=limits.tolerance, time_limit_s=max(left_s(), 0.0),
                                  gts_per_slot=limits.gts_per_slot, slots_per_gt=limits.slots_per_gt)
             run = ScaRun(model, start, options, target, start_links)
-            runs.append((start_cls.name, run.advance(first)))
-        # the starts kept after the first round go on to the full screening, then the SCA goes on with the best
-        # screened iterate; both choices by the feasibility-first rule on the relaxed score
-        kept = sorted(runs, key=_relaxed_rank)[:max(limits.screen_kept, 1)]
-        for _, run in kept:
-            run.advance(screen - len(run.history))
-        label, chosen = min(kept, key=_relaxed_rank)
+            runs.append((start_cls.name, run.advance(screen)))
+        # the start the SCA goes on with: the best screened iterate under the feasibility-first rule (relaxed score)
+        label, chosen = min(runs, key=lambda r: run_key(r[1].score.bits, r[1].score.demand_bits,
+                                                        r[1].score.energy_per_bit_j))
         chosen.advance(total - len(chosen.history))
         result = chosen.result()
         spent = sum(len(r.history) for _, r in runs)                 # subproblems solved, screening included
@@ -288,12 +279,6 @@ class OracleSolver:
                                      "time_limit_s": min(limits.schedule.time_limit_s, max(left_s, 1.0))})
         scheduled = schedule_milp(scenario, model, greedy, options, self.name)
         return Candidate(label, scheduled.played, score, point, f"{status}, schedule {scheduled.status}", iterations)
-
-
-def _relaxed_rank(labelled_run: tuple[str, ScaRun]) -> tuple[float, ...]:
-    """The feasibility-first key (``run_key``) of a (label, SCA run)'s last accepted iterate, relaxed score."""
-    score = labelled_run[1].score
-    return run_key(score.bits, score.demand_bits, score.energy_per_bit_j)
 
 
 class ScaOracleSolver(OracleSolver):
