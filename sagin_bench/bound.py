@@ -21,6 +21,7 @@ best split between the cells (``split_rate_bps``); with one cell the LP is the o
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,7 @@ import torch
 from .physics.blockage import elevation_deg, los_probability
 from .physics.energy import propulsion_power_w
 from .scenario import Scenario
+from .scenario.model import Grid
 
 LP_SAFETY = 1e-6
 """Relative amount taken off the LP's optimum: room for HiGHS's feasibility and optimality tolerances."""
@@ -38,6 +40,9 @@ SHORTFALL_SAFETY = 1e-6
 """Absolute amount taken off the least-shortfall LP's optimum (a mean of fractions in [0, 1]), for its tolerances."""
 DURATION_POINTS = 2001
 """Slot durations at which the slot energy is sampled for its convex minorant."""
+CHUNK_ELEMENTS = 1 << 17
+"""Elements of the reachable-distance temporaries at a time (1 MiB of float64: they stay in the cache; the whole
+[N, J, P] at once, 53 MB each at J = 128, made the bound's geometry 2-3 x slower)."""
 MINORANT_LINES = 48
 """Edges of the lower hull whose lines are kept (each line supports the convex hull, so any subset stays below)."""
 
@@ -166,22 +171,35 @@ def reachable_geometry_m(scenario: Scenario, points_m: np.ndarray) -> tuple[np.n
     level = np.asarray(u.start_levels, dtype=np.float64)[None, :]                        # [1, J]
     offsets = np.asarray(scenario.antenna.offsets_m, dtype=np.float64)                   # [Q, 2]
     pts = np.asarray(points_m, dtype=np.float64)
-    sx, sy = start[None, :, 0, None], start[None, :, 1, None]                            # [1, J, 1] each
-    x_lo, x_hi = np.maximum(sx - n, 0.0), np.minimum(sx + n, g.nx - 1)                   # [N, J, 1] the box
+    horizontal = np.empty((n_slots, len(start), len(pts)))                               # [N, J, P]
+    chunk = max(1, CHUNK_ELEMENTS // (n_slots * max(len(pts), 1)))
+    for first in range(0, len(start), chunk):    # a few UAVs at a time: temporaries that stay in the cache
+        part = slice(first, first + chunk)
+        horizontal[:, part] = _least_horizontal_cells(g, n, start[part], offsets, pts) * g.cell_m
+    slots = n[:, :, 0]                                                                   # [N, 1]
+    z_lo = np.maximum(level - slots, g.level_min) * g.level_m
+    z_hi = np.minimum(level + slots, g.level_max) * g.level_m
+    return horizontal, z_lo, z_hi
+
+
+def _least_horizontal_cells(g: Grid, n: np.ndarray, start: np.ndarray, offsets: np.ndarray,
+                            pts: np.ndarray) -> np.ndarray:
+    """``[N, J', P]`` ``reachable_geometry_m``'s least horizontal distance, in cells, for the UAVs starting at
+    ``start`` (``[J', 2]`` cells) after ``n`` (``[N, 1, 1]``) moves, from the points ``pts`` (``[P, >= 2]`` metres),
+    least over the MA ``offsets`` (``[Q, 2]`` metres)."""
+    sx, sy = start[None, :, 0, None], start[None, :, 1, None]                            # [1, J', 1] each
+    x_lo, x_hi = np.maximum(sx - n, 0.0), np.minimum(sx + n, g.nx - 1)                   # [N, J', 1] the box
     y_lo, y_hi = np.maximum(sy - n, 0.0), np.minimum(sy + n, g.ny - 1)
     half = n / math.sqrt(2)
-    horizontal = np.full((n_slots, len(start), len(pts)), np.inf)                        # [N, J, P]
-    for offset in offsets:                   # one MA offset at a time: [N, J, P] temporaries, not [N, J, Q, P]
+    least = np.full((n.shape[0], len(start), len(pts)), np.inf)
+    for offset in offsets:                   # one MA offset at a time: [N, J', P] temporaries, not [N, J', Q, P]
         px, py = ((pts[:, :2] - offset) / g.cell_m).T[:, None, None, :]                  # [1, 1, P] cells each
         box_x = np.maximum(np.maximum(x_lo - px, px - x_hi), 0.0)
         box_y = np.maximum(np.maximum(y_lo - py, py - y_hi), 0.0)
         a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
         diamond = np.hypot(np.maximum(np.abs(a) - half, 0.0), np.maximum(np.abs(b) - half, 0.0))
-        np.minimum(horizontal, np.maximum(np.hypot(box_x, box_y), diamond) * g.cell_m, out=horizontal)
-    slots = n[:, :, 0]                                                                   # [N, 1]
-    z_lo = np.maximum(level - slots, g.level_min) * g.level_m
-    z_hi = np.minimum(level + slots, g.level_max) * g.level_m
-    return horizontal, z_lo, z_hi
+        np.minimum(least, np.maximum(np.hypot(box_x, box_y), diamond), out=least)
+    return least
 
 
 def least_distance_m(scenario: Scenario, points_m: np.ndarray) -> np.ndarray:
@@ -297,6 +315,18 @@ def airtime_rows(scenario: Scenario, rates_bps: np.ndarray, split_bps: np.ndarra
     return sps.vstack(blocks, format="csr")
 
 
+def _linprog(cells: bool, cost: np.ndarray, **lp: object) -> so.OptimizeResult:
+    """``scipy.optimize.linprog`` by HiGHS: dual simplex for one cell; with cells its interior-point method, several
+    times faster there, without the crossover to a vertex (22 % faster again at J = 128; the optimum moves by 1e-8
+    relative, inside ``LP_SAFETY``). scipy passes ``run_crossover`` to HiGHS verbatim and warns that it does not
+    know it: that warning is silenced."""
+    if not cells:
+        return so.linprog(cost, method="highs", **lp)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Unrecognized options", category=so.OptimizeWarning)
+        return so.linprog(cost, method="highs-ipm", options={"run_crossover": "off"}, **lp)
+
+
 def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None,
                      split_bps: np.ndarray | None = None) -> float:
     """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0, the airtime rows
@@ -345,9 +375,14 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     cost[ie:ie + n] = 1.0
     equality = sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv))
     bounds = [(0, None)] * (k * n + n) + [(None, None)] * n + [(0, None)]
-    # with cells HiGHS's interior-point method (with its crossover to a vertex) is several times faster than simplex
-    result = so.linprog(cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=[1.0], bounds=bounds,
-                        method="highs" if split_bps is None else "highs-ipm")
+    if demand_bits is None and not (r > 0).all():    # a tau of rate 0 carries no bit, only airtime: dropped (exact)
+        keep = np.concatenate([r.reshape(-1) > 0, np.ones(nv - k * n, dtype=bool)])
+        a_ub, equality, cost = a_ub[:, keep], equality[:, keep], cost[keep]
+        bounds = [b for b, kept in zip(bounds, keep, strict=True) if kept]
+    # with cells HiGHS's interior-point method is several times faster than simplex; without its crossover to a
+    # vertex 22 % faster again at J = 128 (the optimum moves by 1e-8 relative, inside LP_SAFETY)
+    result = _linprog(split_bps is not None, cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=[1.0],
+                      bounds=bounds)
     if result.status == 2:
         return math.inf
     if result.status != 0:
@@ -387,6 +422,34 @@ def least_relative_shortfall(scenario: Scenario) -> float:
     if result.status != 0:
         raise RuntimeError(f"shortfall bound LP: {result.message}")
     return max(0.0, float(result.fun) - SHORTFALL_SAFETY)
+
+
+def demand_headroom(scenario: Scenario) -> float:
+    """The largest z such that the bound's model can deliver z D_k to every GT k (dimensionless; >= 1 exactly when
+    ``energy_per_bit_bound`` finds the demands meetable): max z over tau >= 0 with every slot at t_max (more time only
+    adds airtime), the airtime rows (``airtime_rows``, with the cells' split where C > 1) and
+    sum_n rbar_k[n] tau_k[n] >= z D_k. No plan meets demands scaled by more than z; ``inf`` without demands."""
+    gains = uav_gain_bounds(scenario)
+    rates = max_rates_bps(scenario, gains)
+    split = split_rate_bps(scenario, gains) if scenario.num_cells > 1 else None
+    k, n = rates.shape
+    demand = np.asarray(scenario.gts.demand_bits, dtype=np.float64) / 1e6                # Mbit
+    if not (demand > 0).any():
+        return math.inf
+    iz = k * n + n                                        # columns: tau [K N], t [N], z
+    tau_cols = np.arange(k * n)
+    delivered = sps.csr_matrix((np.concatenate([-(rates / 1e6).reshape(-1), demand]),     # z D_k - sum rbar tau <= 0
+                                (np.concatenate([tau_cols // n, np.arange(k)]),
+                                 np.concatenate([tau_cols, np.full(k, iz)]))), shape=(k, iz + 1))
+    a_ub = sps.vstack([airtime_rows(scenario, rates, split, iz + 1), delivered], format="csr")
+    cost = np.zeros(iz + 1)
+    cost[iz] = -1.0
+    t_max = scenario.uavs.slot_max_s
+    bounds = [(0, None)] * (k * n) + [(t_max, t_max)] * n + [(0, None)]
+    result = _linprog(split is not None, cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), bounds=bounds)
+    if result.status != 0:
+        raise RuntimeError(f"demand headroom LP: {result.message}")
+    return -float(result.fun)
 
 
 def energy_per_bit_bound(scenario: Scenario) -> EnergyPerBitBound:
