@@ -21,6 +21,7 @@ from ..errors import ScenarioError, validate_model
 from ..strictjson import read_text
 from ..units import dbm_to_w
 from .model import (
+    MAX_CELLS,
     MAX_GRID_SIDE,
     MAX_GTS,
     NAME_PATTERN,
@@ -116,6 +117,13 @@ class RadioSpec(StrictModel):
     los_b: PositiveFloat
 
 
+class CellSpec(StrictModel):
+    """M25 cells of a family: its GTs split into ``count`` cells of equal size by position, one RIS at each cell's
+    GT centroid (``cells.split_into_cells`` with ``balanced``); the family's ``ris.position_m`` is replaced."""
+
+    count: Annotated[int, Ge(1), Le(MAX_CELLS)]
+
+
 class FamilySpec(StrictModel):
     """One scenario family (sagin-family/1)."""
 
@@ -131,6 +139,8 @@ class FamilySpec(StrictModel):
     ris: RisSpec
     antenna: AntennaSpec
     radio: RadioSpec
+    cells: CellSpec | None = None
+    """M25: absent, one cell (the paper's model)."""
     job_size_cap: Literal["family", "oracles"] = "family"
     """``family``: a family whose estimated job (``size``) exceeds the cap is refused when it is read; ``oracles``:
     it loads (for the bound, the heuristics and the policies, which need a fraction of it) and the oracles refuse
@@ -273,6 +283,9 @@ def _check_family(spec: FamilySpec, source: str) -> None:
                             f"{g.nx} x {g.ny} grid")
     if not g.level_min <= start.level <= g.level_max:
         raise ScenarioError(source, "uavs.start.level", f"level {start.level} outside [{g.level_min}, {g.level_max}]")
+    if spec.cells is not None and spec.cells.count > spec.gts.count:
+        raise ScenarioError(source, "cells.count", f"{spec.cells.count} cells for {spec.gts.count} GTs: at most one "
+                            "cell per GT")
     final = spec.uavs.final_cell
     if final is not None and not (0 <= final[0] < g.nx and 0 <= final[1] < g.ny):
         raise ScenarioError(source, "uavs.final_cell", f"cell {final} is off the {g.nx} x {g.ny} grid")

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..physics.antenna import ma_offsets_grid_m
 from ..units import dbm_to_w, free_space_xi
+from .cells import split_into_cells
 from .family import Family, FamilySpec
 from .model import SCENARIO_FORMAT, Scenario, scenario_from_dict
 
@@ -64,7 +65,8 @@ def start_formation(spec: FamilySpec) -> tuple[list[list[int]], list[int]]:
 
 
 def make_instance(family: Family, instance: int) -> Scenario:
-    """Resolve instance ``instance`` of ``family`` into a validated sagin-scenario/1 ``Scenario``."""
+    """Resolve instance ``instance`` of ``family`` into a validated sagin-scenario/1 ``Scenario``: with the family's
+    ``cells`` (M25), its GTs split into equal cells by position (``cells.split_into_cells``, balanced)."""
     spec = family.spec
     rng = instance_rng(family.stream, instance)
     gts = draw_gt_positions_m(spec, rng)
@@ -101,4 +103,7 @@ def make_instance(family: Family, instance: int) -> Scenario:
         },
         "comm_radius_m": spec.comm_radius_m,
     }
-    return scenario_from_dict(doc, f"{family.source} (instance {instance})", job_size_cap=spec.job_size_cap)
+    scenario = scenario_from_dict(doc, f"{family.source} (instance {instance})", job_size_cap=spec.job_size_cap)
+    if spec.cells is None:
+        return scenario
+    return split_into_cells(scenario, spec.cells.count, balanced=True, job_size_cap=spec.job_size_cap)
