@@ -1,15 +1,17 @@
 """Time the certified energy-per-bit lower bound (``sagin_bench.bound``) over the scaling series, J = 4 to 128.
 
-For each size of ``scenarios/scaling`` and each of ``--instances`` test instances, the wall time of
+For each size of ``scenarios/scaling`` and each of ``--instances`` test instances, the wall and CPU time of
 ``energy_per_bit_bound`` (building its linear program and solving it, in one process on one torch thread),
-the bound (J/bit) and whether it finds the demands meetable. The instance is loaded before the clock starts.
+the bound (J/bit), whether it finds the demands meetable and, outside the clock, the bound's demand headroom
+(``demand_headroom``: the largest factor on every demand that its model can still meet). The instance is loaded
+before the clock starts.
 Each size carries the 1-minute load average before and after it: the bound's value does not depend on the load,
 its time does.
 
     python benchmarks/bound_speed.py --json [--sizes 4,8,16,32,64,128] [--instances 3] [--uavs-per-cell U]
 
-With ``--uavs-per-cell U`` each instance is first split into J / U cells (``sagin_bench.scenario.cells``, M25),
-so the cell-aware bound is timed (issue 36); the default 0 keeps the series' one cell.
+With ``--uavs-per-cell U`` each instance is first split into J / U cells (``sagin_bench.scenario.cells``, M25);
+the default 0 keeps the series' own cells (J / 4 since issue 36).
 
 Goal (issue 27): the bound in under 10 s per instance at J = 128 on the 2-core CPU.
 """
@@ -24,7 +26,7 @@ import time
 
 import torch
 
-from sagin_bench.bound import energy_per_bit_bound
+from sagin_bench.bound import demand_headroom, energy_per_bit_bound
 from sagin_bench.scenario import load_scenario
 from sagin_bench.scenario.cells import split_into_cells
 from sagin_bench.scenario.scaling import SIZES, family_name, member_path
@@ -35,21 +37,23 @@ TARGET_S = 10.0
 
 def time_size(uavs: int, instances: int, uavs_per_cell: int = 0) -> dict[str, object]:
     """The bound on instances 0 .. ``instances`` - 1 of ``scale_jJ`` (split into J / ``uavs_per_cell`` cells unless
-    it is 0): seconds, J/bit and meetability each."""
+    it is 0): wall and CPU seconds, J/bit, meetability and demand headroom each."""
     load_before = os.getloadavg()[0]
-    seconds, values, meetable = [], [], []
-    cells = max(1, uavs // uavs_per_cell) if uavs_per_cell else 1
+    seconds, cpu, values, meetable, headroom = [], [], [], [], []
     for instance in range(instances):
         scenario = load_scenario(str(member_path(uavs)), instance)
-        if cells > 1:
-            scenario = split_into_cells(scenario, cells)
-        began = time.perf_counter()
+        if uavs_per_cell:
+            scenario = split_into_cells(scenario, max(1, uavs // uavs_per_cell))
+        began, began_cpu = time.perf_counter(), time.process_time()
         bound = energy_per_bit_bound(scenario)
         seconds.append(round(time.perf_counter() - began, 3))
+        cpu.append(round(time.process_time() - began_cpu, 3))
         values.append(bound.energy_per_bit_j)
         meetable.append(bound.demands_meetable)
-    return {"J": uavs, "family": family_name(uavs), "cells": cells, "seconds": seconds, "max_s": max(seconds),
-            "energy_per_bit_j": values, "demands_meetable": meetable,
+        headroom.append(round(demand_headroom(scenario), 4))
+    return {"J": uavs, "family": family_name(uavs), "cells": scenario.num_cells, "seconds": seconds,
+            "cpu_s": cpu, "max_s": max(seconds), "energy_per_bit_j": values, "demands_meetable": meetable,
+            "demand_headroom": headroom,
             "load_before": round(load_before, 2), "load_after": round(os.getloadavg()[0], 2)}
 
 

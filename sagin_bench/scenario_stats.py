@@ -47,9 +47,9 @@ class DemandReasoning:
     mission_time_s: float
     """N times the mid slot duration (t_min + t_max) / 2."""
     fleet_bits_at_overhead_rate: float
-    """mission_time_s x overhead_rate_bps: what TDMA could deliver if every slot ran at that rate."""
+    """mission_time_s x overhead_rate_bps: what TDMA could deliver in one cell if every slot ran at that rate."""
     per_gt_share_bits: float
-    """fleet_bits_at_overhead_rate / K."""
+    """fleet_bits_at_overhead_rate x C / K: each of the C cells' sub-bands (M25, M26) serves its own GTs."""
     mean_demand_bits: float
     demand_to_share: float
     """mean D_k / per-GT share: above ~0.5 the demand binds for any policy that must travel."""
@@ -111,11 +111,11 @@ def link_budget(scenario: Scenario) -> LinkBudget:
 
 
 def demand_reasoning(scenario: Scenario, budget: LinkBudget) -> DemandReasoning:
-    """Compare the instance's demands with expected rate x mission time / K."""
+    """Compare the instance's demands with expected rate x mission time x C / K (C cells, M25)."""
     u = scenario.uavs
     mission = scenario.num_slots * 0.5 * (u.slot_min_s + u.slot_max_s)
     fleet = mission * budget.overhead_rate_bps
-    share = fleet / scenario.num_gts
+    share = fleet * scenario.num_cells / scenario.num_gts
     mean_d = sum(scenario.gts.demand_bits) / scenario.num_gts
     return DemandReasoning(mission, fleet, share, mean_d, mean_d / share)
 

@@ -16,7 +16,8 @@ def test_times_the_bound_of_each_instance():
     for instance, value in enumerate(row["energy_per_bit_j"]):
         assert value == energy_per_bit_bound(load_scenario(str(member_path(4)), instance)).energy_per_bit_j
     assert row["energy_per_bit_j"][0] != row["energy_per_bit_j"][1]
-    assert row["demands_meetable"] == [True, True]  # J = 4: demand ratio 0.41 (docs/scenarios.md)
+    assert row["demands_meetable"] == [True, True]  # J = 4: the bound's demand headroom 1.66-1.71 (docs/scenarios.md)
+    assert all(1.0 < h < 2.0 for h in row["demand_headroom"]) and row["cpu_s"][0] > 0
 
 
 def test_refuses_a_size_outside_the_series():

@@ -70,7 +70,7 @@ def _stats_text(stats: dict) -> str:
         f"  300 m off    rate {b['offset_rate_bps'] / 1e6:8.3f} Mbit/s   direct gain {b['offset_direct_gain']:.3e}"
         f"   cascaded p|h|^2 {b['offset_cascaded_gain']:.3e}"
         f"   (no RIS: {b['offset_rate_no_ris_bps'] / 1e6:.3f} Mbit/s)",
-        f"  demand       mission {d['mission_time_s']:.0f} s x overhead rate / K = "
+        f"  demand       mission {d['mission_time_s']:.0f} s x overhead rate x C / K = "
         f"{d['per_gt_share_bits'] / 1e6:.2f} Mbit per GT; mean D_k = {d['mean_demand_bits'] / 1e6:.2f} Mbit "
         f"(ratio {d['demand_to_share']:.2f})",
     ]
