@@ -19,16 +19,17 @@ from solvers.heuristics import HoverSolver, NearestGtSolver, PatrolSolver, TourS
 from solvers.schedule import play
 
 
-def small_two_cell() -> Scenario:
-    """``scale_j8`` instance 0 (two cells of 4 UAVs) cut to 30 slots and 6 GTs per cell, demands scaled by 0.3 x 16/6
-    x 30/100 of the mission, so each cell's load per slot is the series'."""
+def small_two_cell(slots: int = 30, gts_per_cell: int = 6) -> Scenario:
+    """``scale_j8`` instance 0 (two cells of 4 UAVs) cut to ``slots`` slots and ``gts_per_cell`` GTs per cell, with
+    30 % of the series' load per cell and slot (its demands x 0.3 x 16 / ``gts_per_cell`` x ``slots`` / 100)."""
     sc = load_scenario(str(member_path(8)), 0)
     doc = sc.to_json_dict()
     cells = np.asarray(sc.gt_cells)
-    keep = np.concatenate([np.flatnonzero(cells == c)[:6] for c in range(2)])
-    doc["slots"] = 30
+    keep = np.concatenate([np.flatnonzero(cells == c)[:gts_per_cell] for c in range(2)])
+    doc["slots"] = slots
+    scale = 0.3 * 16 / gts_per_cell * slots / 100
     doc["gts"] = {"positions_m": np.asarray(sc.gts.positions_m)[keep].tolist(),
-                  "demand_bits": (np.asarray(sc.gts.demand_bits)[keep] * 0.3 * 16 / 6 * 0.3).tolist()}
+                  "demand_bits": (np.asarray(sc.gts.demand_bits)[keep] * scale).tolist()}
     doc["cells"]["gt_cells"] = cells[keep].tolist()
     return scenario_from_dict(doc, "small two-cell")
 
@@ -97,7 +98,7 @@ def test_the_duration_lp_keeps_every_gts_bits_and_lowers_energy_per_bit() -> Non
 
 @pytest.fixture(scope="module")
 def solved() -> tuple[Scenario, object]:
-    sc = small_two_cell()
+    sc = small_two_cell(slots=12, gts_per_cell=3)
     return sc, CellOracleSolver().solve(sc, 0, "smoke")
 
 

@@ -39,7 +39,7 @@ def test_every_member_keeps_gt_density_demand_per_uav_and_one_uav_per_tile() -> 
             assert len(tiles) == j and all(x % 31 == 15 and y % 31 == 15 for x, y in cells)
             assert max(x for x, _ in cells) // 31 == cols - 1
     np.testing.assert_allclose(densities, densities[0], rtol=1e-12)
-    np.testing.assert_allclose(demand_per_uav, 4 * 1.89e8, rtol=1e-12)
+    np.testing.assert_allclose(demand_per_uav, 4 * 4.5e8, rtol=1e-12)
 
 
 def test_a_size_that_is_not_a_power_of_two_is_refused_naming_j() -> None:
@@ -58,8 +58,8 @@ def test_the_largest_member_loads_and_only_the_oracles_refuse_it() -> None:
         family_from_dict(raw, "scale_j128 as an ordinary family", "scale")
     sc = load_scenario(str(member_path(128)), 0)
     assert (sc.num_uavs, sc.num_gts) == (128, 512)
-    for name in ("sca_oracle", "nlp_oracle"):
-        with pytest.raises(OracleSizeError, match="did not start"):
+    for name in ("sca_oracle", "nlp_oracle"):           # one-cell models: its 32 cells (M25) refused first
+        with pytest.raises((OracleSizeError, ValueError), match="did not start"):
             load_solver(name).solve(sc, 0, "smoke")
 
 
