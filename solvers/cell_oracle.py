@@ -67,7 +67,7 @@ class CellBudget:
     reassign_rounds: int
     """Repairs: one UAV moved to a cell that misses a demand, the two cells solved again."""
     safety_time_s: float
-    """Wall-time safety net of the whole solve; no repair starts after it."""
+    """Wall-time safety net of the whole solve: no repair starts after it (recorded as ``stopped_by_time``)."""
 
 
 CELL_BUDGETS: dict[str, CellBudget] = {
@@ -328,12 +328,13 @@ class CellOracleSolver:
         owner = assign_uavs(scenario, cell_quotas(scenario))
         candidates = attempt(owner, "assigned")
         best = min(candidates, key=Scored.rank)
-        repairs = 0
+        repairs, stopped = 0, False
         for round_ in range(limits.reassign_rounds):
-            if time.perf_counter() - began > limits.safety_time_s:
-                break
             move = reassign_one(scenario, owner, best)
             if move is None:
+                break
+            if time.perf_counter() - began > limits.safety_time_s:
+                stopped = True                      # a repair was due and the safety net kept it from starting
                 break
             repairs += 1
             tried = attempt(move[0], f"repair{round_ + 1}")
@@ -342,7 +343,6 @@ class CellOracleSolver:
             if challenger.rank() < best.rank():
                 best, owner = challenger, move[0]
         wall_s = time.perf_counter() - began
-        stopped = wall_s > limits.safety_time_s
         points = sorted((c.anytime_point() for c in candidates), key=lambda p: p[0])
         extra: dict[str, float | int | str] = {
             "anytime": json.dumps({"format": ANYTIME_FORMAT, "total_s": round(wall_s, 3), "points": points},
