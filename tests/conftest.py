@@ -63,7 +63,7 @@ oracle plans are exercised by ``make results`` and ``benchmarks/oracle_speed.py`
 
 def solvers_to_check(family: str) -> list[str]:
     """The registered solvers the every-solver-on-every-family tests run on ``family``."""
-    skip = {"sca_oracle", "nlp_oracle"} if family in ORACLES_SKIP_FAMILIES else set()
+    skip = {"sca_oracle", "nlp_oracle", "cell_oracle"} if family in ORACLES_SKIP_FAMILIES else set()
     return [name for name in available_solvers() if name not in skip]
 
 
