@@ -3,6 +3,7 @@ bound and the least-shortfall bound, never beaten by a random feasible plan, a h
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from pathlib import Path
@@ -16,6 +17,8 @@ from sagin_bench.bound import energy_per_bit_bound, least_relative_shortfall, sp
 from sagin_bench.evaluate import evaluate, relative_shortfall
 from sagin_bench.scenario import Scenario, load_scenario
 from sagin_bench.scenario.cells import cluster_gts, split_into_cells
+from sagin_bench.scenario.family import load_family
+from sagin_bench.scenario.generate import make_instance
 from sagin_bench.scenario.scaling import member_path
 from sagin_bench.solver import load_solver
 from tests.test_cells import multi_cell_scenario
@@ -81,13 +84,23 @@ def test_cells_lift_the_one_cell_ceiling() -> None:
     assert energy_per_bit_bound(split_into_cells(sc, 2)).energy_per_bit_j < energy_per_bit_bound(sc).energy_per_bit_j
 
 
+def one_cell_member(uavs: int, instance: int) -> Scenario:
+    """The scaling member's instance as the committed records scored it, before issue 36: one cell and demands in
+    [144, 234] Mbit (the same draws: only the cells and the demand range changed)."""
+    family = load_family(str(member_path(uavs)))
+    demand = family.spec.gts.demand.model_copy(update={"low_bits": 1.44e8, "high_bits": 2.34e8})
+    spec = family.spec.model_copy(update={"cells": None,
+                                          "gts": family.spec.gts.model_copy(update={"demand": demand})})
+    return make_instance(dataclasses.replace(family, spec=spec), instance)
+
+
 def test_no_committed_scaling_record_is_below_the_least_shortfall_bound() -> None:
-    """The one-cell scaling members where C2 cannot be met (J = 32, 64): every committed record's mean relative
-    shortfall is at least the bound, and the bound is positive there."""
+    """The one-cell scaling members where C2 cannot be met (J = 32, 64; the records predate the series' cells):
+    every committed record's mean relative shortfall is at least the bound, and the bound is positive there."""
     records = pd.read_parquet(ROOT / "results" / "scaling" / "records.parquet")
     for uavs in (32, 64):
         rows = records[(records["family"] == f"scale_j{uavs}") & (records["status"] == "ok")
                        & (records["instance"] == records["instance"].min())]
         assert len(rows) > 0
-        floor = least_relative_shortfall(load_scenario(str(member_path(uavs)), int(rows["instance"].iloc[0])))
+        floor = least_relative_shortfall(one_cell_member(uavs, int(rows["instance"].iloc[0])))
         assert 0 < floor <= rows["c2_relative_shortfall"].min(), (uavs, floor)
