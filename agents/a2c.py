@@ -130,10 +130,11 @@ def update_value_statistics(policy: Method, targets: torch.Tensor, rate: float) 
         targets: ``[T, J, B]`` this rollout's targets.
     """
     step = max(rate, 1.0 / (float(policy.value_updates) + 1.0))
-    mean, std = policy.value_mean, policy.value_std                          # [J, 1]
+    mean, std = policy.value_mean, policy.value_std                          # [J, 1], or [1, 1] for all UAVs
+    over = (0, 2) if mean.shape[0] > 1 else (0, 1, 2)
     second = std.square() + mean.square()
-    new_mean = (1 - step) * mean + step * targets.mean(dim=(0, 2)).unsqueeze(-1)
-    new_second = (1 - step) * second + step * targets.square().mean(dim=(0, 2)).unsqueeze(-1)
+    new_mean = (1 - step) * mean + step * targets.mean(dim=over).reshape(-1, 1)
+    new_second = (1 - step) * second + step * targets.square().mean(dim=over).reshape(-1, 1)
     new_std = (new_second - new_mean.square()).clamp_min(POPART_SIGMA_MIN ** 2).sqrt()
     head = policy.critic
     head.weight.mul_((std / new_std).unsqueeze(-1))
@@ -213,7 +214,7 @@ def a2c_update(policy: Method, optim: torch.optim.Optimizer, rollout: Rollout, w
         following = torch.cat((value[1:], rollout.bootstrap.unsqueeze(0)))
         following = torch.where(rollout.dones.view(t, 1, 1), torch.zeros_like(following), following)
         td = reward + w.gamma * following - value
-    j = policy.num_uavs
+    j = rollout.values.shape[1]
     heads = head_entropy.detach().mean(dim=1).tolist()
     return UpdateStats(loss=float(loss.detach()), td_error=float(td.abs().mean()),
                        advantage_error=float((targets - value).square().mean()), entropy=float(entropy.detach()) / j,

@@ -5,7 +5,8 @@ Two kinds of file, both plain dicts of tensors, numbers and strings (loadable wi
 - a training checkpoint (``checkpoint.pt`` in a run folder): everything ``--resume`` needs to continue
   bit for bit (weights, optimiser, counters, RNG states, environment state, the method's carry);
 - a policy file (``POLICY_FORMAT``): a method's weights and the sizes it was built for, stored in
-  float16 (the committed quick-budget checkpoints, ``agents/checkpoints``), with a provenance JSON beside it.
+  float16 (the committed quick-budget checkpoints, ``agents/checkpoints``), with a provenance JSON beside it
+  (``POLICY_FIELDS`` lists its keys; a size-free policy's are in ``agents.tokens``' format).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import torch
 from sagin_bench.errors import InputError
 
 from .heads import ActionSpace
+from .lagrangian import PACED_MAX
 from .methods import METHODS, Method
 
 POLICY_FORMAT = "sagin-marl-policy/2"
@@ -192,7 +194,7 @@ def policy_record(policy: Method, meta: dict[str, Any], half: bool = True) -> di
             "obs_dim": policy.obs_dim, "num_ma": s.num_ma, "num_gts": s.num_gts, "phase_dim": s.phase_dim,
             "slot_min_s": s.slot_min_s, "slot_max_s": s.slot_max_s, "periodic_phases": s.periodic_phases,
             "slot_choices": s.slot_choices, "mask_votes": s.mask_votes, "gt_heads": s.gt_heads,
-            "grid_span": list(s.grid_span),
+            "grid_span": list(s.grid_span), "size_free": s.size_free, "dual": list(policy.dual or ()),
             "meta": dict(meta), "state": state}
 
 
@@ -200,9 +202,12 @@ POLICY_FIELDS: dict[str, type] = {"format": str, "method": str, "hidden": int, "
                                    "obs_dim": int, "num_ma": int, "num_gts": int, "phase_dim": int,
                                    "slot_min_s": float, "slot_max_s": float, "periodic_phases": bool,
                                    "slot_choices": int, "mask_votes": bool, "gt_heads": bool, "grid_span": list,
-                                   "meta": dict, "state": dict}
-"""A policy file's keys and their types (``gt_heads``, ``grid_span`` and ``shared`` may be missing in older files)."""
-OPTIONAL_POLICY_FIELDS = frozenset({"gt_heads", "grid_span", "shared"})
+                                   "size_free": bool, "dual": list, "meta": dict, "state": dict}
+"""A policy file's keys and their types (``gt_heads``, ``grid_span``, ``shared``, ``size_free`` and ``dual`` may be
+missing in older files). ``size_free``: the policy reads GT tokens and plays any J and K (``num_uavs``, ``num_gts``,
+``obs_dim`` and ``grid_span`` are then the sizes it was built at); ``dual``: the paced multipliers' [step, window,
+init] it plays with (``lagrangian.PacedMultipliers``), empty for none."""
+OPTIONAL_POLICY_FIELDS = frozenset({"gt_heads", "grid_span", "shared", "size_free", "dual"})
 POLICY_LIMITS = {"hidden": 4096, "num_uavs": 1024, "obs_dim": 300_004, "num_ma": 4096, "num_gts": 100_000,
                  "phase_dim": 2**20, "slot_choices": 4096}
 """Largest sizes a policy file may declare (the scenario maxima; ``hidden`` as ``agents.train``'s)."""
@@ -226,6 +231,11 @@ def check_policy_fields(record: dict[str, Any], source: str) -> None:
     unknown = [k for k in record if k not in POLICY_FIELDS]
     if unknown:
         raise CheckpointError(source, str(unknown[0])[:60], "unknown key")
+    dual = record.get("dual", [])
+    if dual and not (len(dual) == 3 and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in dual)
+                     and dual[0] >= 0 and isinstance(dual[1], int) and dual[1] >= 1 and 0 <= dual[2] <= PACED_MAX):
+        raise CheckpointError(source, "dual", f"must be empty or [step >= 0, window >= 1, init in [0, {PACED_MAX:g}]] "
+                              f"(got {dual!r:.60})")
     span = record.get("grid_span", (1, 1))
     if len(span) != 2 or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in span):
         raise CheckpointError(source, "grid_span", f"must be two integers >= 1 (got {span!r:.40})")
@@ -239,9 +249,14 @@ def policy_from_record(record: dict[str, Any], source: str) -> Method:
                         slot_min_s=record["slot_min_s"], slot_max_s=record["slot_max_s"],
                         periodic_phases=record["periodic_phases"], slot_choices=record["slot_choices"],
                         mask_votes=record["mask_votes"], gt_heads=record.get("gt_heads", False),
-                        grid_span=tuple(record.get("grid_span", (1, 1))))
-    policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"],
-                                       shared=bool(record.get("shared", False)))
+                        grid_span=tuple(record.get("grid_span", (1, 1))), size_free=record.get("size_free", False))
+    dual = record.get("dual", [])
+    try:
+        policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"],
+                                           shared=bool(record.get("shared", False)),
+                                           dual=(float(dual[0]), int(dual[1]), float(dual[2])) if dual else None)
+    except ValueError as err:
+        raise CheckpointError(source, "size_free", str(err)) from None
     stored = {k: v.float() if isinstance(v, torch.Tensor) and v.is_floating_point() else v
               for k, v in record["state"].items()}            # float16 (committed files) or float32
     check_like(stored, policy_record(policy, {}, half=False)["state"], source, "state")

@@ -43,6 +43,7 @@ from sagin_bench.env import Actions
 from sagin_bench.env.core import LOCAL_OBS
 
 from .layers import StackedLinear
+from .tokens import TOKEN_FEATURES, TOKEN_NAMES, split_tokens
 
 UNIT_EPS = 1e-6
 """Beta samples are kept in [eps, 1 - eps] so their log-density stays finite in float32."""
@@ -89,6 +90,9 @@ class ActionSpace:
     """GT-scored vote and toward-the-vote move terms (needs the extended observation's GT entries)."""
     grid_span: tuple[int, int] = (1, 1)
     """(n_x - 1, n_y - 1): the extended observation's offsets times these are offsets in cells."""
+    size_free: bool = False
+    """The policy reads GT tokens (``agents.tokens``) and plays any K and J: the vote is GT-scored from the tokens,
+    and messages and the critic's neighbour actions leave the vote out (its length is K)."""
 
     @property
     def categories(self) -> tuple[int, int, int, int, int]:
@@ -105,13 +109,19 @@ class ActionSpace:
         return torch.linspace(self.slot_min_s, self.slot_max_s, self.slot_choices, dtype=torch.float64)
 
     @property
+    def message_heads(self) -> tuple[int, ...]:
+        """The categorical heads (indices into ``categories``) in one-hot actions and fingerprints: all five, or
+        without the vote (index 3) when ``size_free``."""
+        return (0, 1, 2, 4) if self.size_free else (0, 1, 2, 3, 4)
+
+    @property
     def onehot_dim(self) -> int:
         """Length of the concatenated one-hot discrete action (the critic's neighbour-action input)."""
-        return sum(self.categories)
+        return sum(self.categories[i] for i in self.message_heads)
 
     @property
     def fingerprint_dim(self) -> int:
-        """Length of a policy fingerprint: the five categorical heads' probabilities."""
+        """Length of a policy fingerprint: the ``message_heads``' probabilities."""
         return self.onehot_dim
 
     @property
@@ -139,13 +149,15 @@ class HeadOutput:
     """``[J, B, angle_dim]`` wrapped-Gaussian means (rad, unwrapped)."""
     angle_log_std: torch.Tensor
     """``[J, 1, angle_dim]`` wrapped-Gaussian log standard deviations (log rad), the same for every copy."""
+    message_heads: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """The heads whose probabilities make the fingerprint (``ActionSpace.message_heads``)."""
 
     def beta(self) -> Beta:
         return Beta(self.concentration1, self.concentration0, validate_args=False)
 
     def fingerprint(self) -> torch.Tensor:
         """``[J, B, F]`` the policy vector a UAV sends next slot (no gradient: a copy of this slot's policy)."""
-        return torch.cat([torch.softmax(lg, dim=-1) for lg in self.logits], dim=-1).detach()
+        return torch.cat([torch.softmax(self.logits[i], dim=-1) for i in self.message_heads], dim=-1).detach()
 
 
 @dataclass
@@ -161,7 +173,7 @@ class SampledAction:
 
     def onehot(self, space: ActionSpace) -> torch.Tensor:
         """``[J, B, A]`` concatenated one-hot of the five discrete choices."""
-        return torch.cat([F.one_hot(i, n) for i, n in zip(self.indices, space.categories, strict=True)],
+        return torch.cat([F.one_hot(self.indices[i], space.categories[i]) for i in space.message_heads],
                          dim=-1).to(self.unit.dtype)
 
     def to_env(self, space: ActionSpace) -> Actions:
@@ -190,9 +202,12 @@ class PolicyHeads(nn.Module):
     def __init__(self, num_uavs: int, hidden: int, space: ActionSpace, shared: bool = False) -> None:
         super().__init__()
         self.space = space
+        if space.size_free and not (shared and space.gt_heads and not space.angle_dim):
+            raise ValueError("a size-free policy needs shared weights, GT-scored heads and no full-mode phases")
         self.categorical = StackedLinear(num_uavs, hidden, space.onehot_dim, gain=0.01, shared=shared)
         if space.gt_heads:
-            self.gt_features = StackedLinear(num_uavs, GT_FEATURES, GT_WIDTH, shared=shared)
+            self.gt_features = StackedLinear(num_uavs, TOKEN_FEATURES if space.size_free else GT_FEATURES, GT_WIDTH,
+                                             shared=shared)
             self.gt_context = StackedLinear(num_uavs, hidden, GT_WIDTH, shared=shared)
             self.gt_score = StackedLinear(num_uavs, GT_WIDTH, 1, gain=0.01, shared=shared)
             self.toward = StackedLinear(num_uavs, TOWARD_FEATURES, 5 + 3, gain=0.01, shared=shared)
@@ -209,6 +224,8 @@ class PolicyHeads(nn.Module):
     def forward(self, h: torch.Tensor, obs: torch.Tensor | None = None) -> HeadOutput:
         """``h [J, B, H]`` and the extended observation ``obs [J, B, D]`` (its GT entries; needed only for
         ``mask_votes`` and ``gt_heads``) -> the policy."""
+        if self.space.size_free:
+            return self._size_free(h, obs)
         logits = list(self.categorical(h).split(self.space.categories, dim=-1))
         if not (self.space.mask_votes or self.space.gt_heads):
             return self._output(h, logits)
@@ -228,6 +245,26 @@ class PolicyHeads(nn.Module):
             logits[0] = logits[0] + toward[..., :5]
             logits[1] = logits[1] + toward[..., 5:]
         return self._output(h, logits)
+
+    def _size_free(self, h: torch.Tensor, obs: torch.Tensor | None) -> HeadOutput:
+        """The policy of a size-free space from the GT tokens of ``obs [J, B, LOCAL_OBS + K T]`` (any K)."""
+        if obs is None:
+            raise ValueError("a size-free policy needs its token observation")
+        _, tokens = split_tokens(obs)                                                 # [J, B, K, T]
+        j, b, k, _ = tokens.shape
+        sizes = [self.space.categories[i] for i in self.space.message_heads]
+        hor, ver, ma, slot = self.categorical(h).split(sizes, dim=-1)
+        hidden = self.gt_features(tokens.reshape(j, b * k, TOKEN_FEATURES)).view(j, b, k, GT_WIDTH)
+        hidden = torch.relu(hidden + self.gt_context(h).unsqueeze(2))
+        vote = self.gt_score(hidden.view(j, b * k, GT_WIDTH)).view(j, b, k)
+        if self.space.mask_votes:
+            vote = mask_met_votes(vote, tokens[..., TOKEN_NAMES.index("remaining")])
+        p = torch.softmax(vote, dim=-1).detach().unsqueeze(-1)
+        toward = self.toward(torch.cat(((p * tokens[..., 2:4]).sum(dim=-2),
+                                        (p * tokens[..., 0:2]).sum(dim=-2).norm(dim=-1, keepdim=True)), dim=-1))
+        out = self._output(h, [hor + toward[..., :5], ver + toward[..., 5:], ma, vote, slot])
+        out.message_heads = self.space.message_heads
+        return out
 
     def _output(self, h: torch.Tensor, logits: list[torch.Tensor]) -> HeadOutput:
         """The policy from the categorical logits and the continuous heads of ``h``."""

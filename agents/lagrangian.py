@@ -112,3 +112,89 @@ class DemandMultipliers:
     def penalty(self, bits: torch.Tensor) -> torch.Tensor:
         """``[B]`` sum_k lambda_k (1 - min(b_k, D_k) / D_k): the episode's Lagrangian penalty per UAV and fleet term."""
         return (self._shortfalls(bits) * self.values.to(bits.device)).sum(dim=-1)
+
+
+PACED_MAX = 10.0
+"""Upper bound of a paced multiplier: its feature log1p(lambda) stays in [0, log 11] and its bonus bounded."""
+
+
+class PacedMultipliers:
+    """Per-GT, per-copy multipliers ``[B, K]`` whose dual dynamics run inside every episode (state-augmented C2).
+
+    The state-augmented Lagrangian (NaderiAlizadeh, Eisen and Ribeiro 2022): the policy takes the multipliers as
+    inputs, and the dual dynamics run while it acts, at training and at execution alike. Each GT k holds lambda_k
+    (``init`` at the episode's start) and, every ``window`` slots T0 and after the last slot, takes the dual step
+
+        lambda_k <- clip(lambda_k + eta * g_k, 0, PACED_MAX),
+        g_k = clip((N / T0) * (p_k - d_k), -1, 1)   while GT k's demand is unmet,   g_k = -1   once it is met,
+
+    with d_k the fraction of D_k GT k received in the window and p_k = r_k * T0 / (N - n0) its pace: the fraction
+    r_k still unmet at the window's start n0, spread evenly over the slots left. g_k = 0 on pace, 1 a window's pace
+    short, and a met GT's multiplier falls by eta per window to 0 (its bonus term is 0 already: min(b_k, D_k) no
+    longer grows). Zero tolerance: a GT behind its pace is pulled whatever the others deliver. Every term is GT k's
+    own (its demand and bits), so each GT can run its dual step and broadcast lambda_k with its remaining demand:
+    execution stays decentralised, and the dynamics restart from ``init`` on every instance, seen or not.
+
+    The primal reward is ``DemandMultipliers``' bonus with each copy's current lambda_k. ``eta`` = 0.5 and T0 = 5
+    slots move lambda_k across [0, PACED_MAX] in 20 windows: within one 100-slot episode, so the multipliers settle
+    each episode and need no training budget of their own.
+
+    Args:
+        step: eta, the dual step per window.
+        window: T0, slots per window.
+        init: lambda_k at every episode's start.
+    """
+
+    def __init__(self, step: float = 0.5, window: int = 5, init: float = 1.0) -> None:
+        if not (step >= 0.0 and window >= 1 and 0.0 <= init <= PACED_MAX):
+            raise ValueError(f"PacedMultipliers: need step >= 0, window >= 1 and init in [0, {PACED_MAX}] "
+                             f"(got {step!r}, {window!r}, {init!r})")
+        self.step, self.window, self.init = step, window, init
+        self.demand = torch.zeros(0, dtype=torch.float64)
+        self.values = torch.zeros(1, 0, dtype=torch.float64)
+        self.num_slots = 1
+        self.window_start = torch.zeros(1, 0, dtype=torch.float64)
+
+    def start(self, demand_bits: torch.Tensor, num_envs: int, num_slots: int) -> None:
+        """A new episode of an instance with ``[K]`` demands D_k (bits) in ``num_envs`` copies of ``num_slots`` slots:
+        every multiplier back to ``init`` (nothing carries over from another instance or episode)."""
+        self.demand = demand_bits.to(torch.float64)
+        self.num_slots = num_slots
+        k = self.demand.numel()
+        self.values = torch.full((num_envs, k), float(self.init), dtype=torch.float64, device=self.demand.device)
+        self.window_start = torch.zeros(num_envs, k, dtype=torch.float64, device=self.demand.device)
+
+    def _capped_fraction(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[B, K]`` min(b_k, D_k) / D_k, 1 where D_k = 0 (a GT without demand is met)."""
+        d = self.demand.to(bits.device)
+        return torch.where(d > 0, torch.minimum(bits, d) / d.clamp_min(1e-300), torch.ones_like(bits))
+
+    def bonus(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
+        """``[B]`` sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k with each copy's own lambda_k."""
+        gain = self._capped_fraction(bits_after) - self._capped_fraction(bits_before)
+        return (gain * self.values.to(gain.device)).sum(dim=-1)
+
+    def after_slot(self, slot_index: int, bits: torch.Tensor) -> None:
+        """The dual step when slot ``slot_index`` (1-based, slots played so far) closes a window or the episode;
+        ``bits [B, K]`` what each GT has received so far."""
+        if slot_index % self.window and slot_index < self.num_slots:
+            return
+        start = slot_index - (slot_index - 1) % self.window - 1          # n0, the window's first slot (0-based)
+        got = self._capped_fraction(bits)
+        pace = (1.0 - self.window_start) * (slot_index - start) / max(self.num_slots - start, 1)
+        g = ((pace - (got - self.window_start)) * self.num_slots / self.window).clamp(-1.0, 1.0)
+        g = torch.where(got >= 1.0, torch.full_like(g, -1.0), g)
+        self.values = (self.values + self.step * g.to(self.values.device)).clamp(0.0, PACED_MAX)
+        self.window_start = got
+
+    def features(self) -> torch.Tensor:
+        """``[B, K]`` log1p(lambda_k): what GT k broadcasts to the UAVs (in [0, log(1 + PACED_MAX)])."""
+        return torch.log1p(self.values)
+
+    def penalty(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[B]`` sum_k lambda_k (1 - min(b_k, D_k) / D_k) at the episode's last multipliers (for the log)."""
+        return ((1.0 - self._capped_fraction(bits)) * self.values.to(bits.device)).sum(dim=-1)
+
+    def violation(self, bits: torch.Tensor) -> torch.Tensor:
+        """``[K]`` mean over copies of the relative shortfall max(0, 1 - b_k / D_k) of an episode's ``bits [B, K]``."""
+        return (1.0 - self._capped_fraction(bits)).mean(dim=0).cpu()

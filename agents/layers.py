@@ -98,3 +98,42 @@ def neighbour_mean(adj: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
     weights = adj.to(x.dtype)
     weights = weights / weights.sum(dim=-1, keepdim=True).clamp_min(1.0)
     return torch.bmm(weights, x.transpose(0, 1)).transpose(0, 1)
+
+
+class SetStateEncoder(nn.Module):
+    """The size-free state encoder: ``n`` token observations (``agents.tokens``) -> ``[J, B, out]``.
+
+    Each of the ``n`` parts (the own observation, and with neighbours their mean) is encoded alike: the local
+    entries by one linear layer, every GT token by one network shared over the GTs, pooled by mean and max over
+    the K tokens (permutation-invariant, any K); the n parts' codes are concatenated and mapped to ``out``. All
+    weights are shared by the UAVs (any J).
+
+    Args:
+        parts: n, observations concatenated along the last axis.
+        local_dim: LOCAL_OBS, the local entries of each part.
+        token_dim: features per GT token.
+        width: E, the code width of the local entries and of each token.
+        out: output features.
+    """
+
+    def __init__(self, parts: int, local_dim: int, token_dim: int, width: int, out: int) -> None:
+        super().__init__()
+        self.parts, self.local_dim, self.token_dim, self.width = parts, local_dim, token_dim, width
+        self.local = StackedLinear(1, local_dim, width, shared=True)
+        self.token = StackedLinear(1, token_dim, width, shared=True)
+        self.out = StackedLinear(1, 3 * width * parts, out, shared=True)
+
+    def _part(self, x: torch.Tensor) -> torch.Tensor:
+        """``[J, B, LOCAL + K T]`` -> ``[J, B, 3E]``: local code, mean and max of the token codes."""
+        j, b, d = x.shape
+        k = (d - self.local_dim) // self.token_dim
+        local = torch.relu(self.local(x[..., :self.local_dim]))
+        tokens = x[..., self.local_dim:].reshape(j, b * k, self.token_dim)
+        code = torch.relu(self.token(tokens)).view(j, b, k, self.width)
+        if k == 0:
+            return torch.cat((local, local.new_zeros(j, b, 2 * self.width)), dim=-1)
+        return torch.cat((local, code.mean(dim=2), code.amax(dim=2)), dim=-1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``x [J, B, n D]`` (n parts of D entries) -> ``[J, B, out]``."""
+        return self.out(torch.cat([self._part(p) for p in x.chunk(self.parts, dim=-1)], dim=-1))

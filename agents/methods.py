@@ -31,8 +31,14 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from sagin_bench.env.core import LOCAL_OBS
+
 from .heads import ActionSpace, HeadOutput, PolicyHeads
-from .layers import StackedLinear, StackedLSTMCell, neighbour_mean
+from .layers import SetStateEncoder, StackedLinear, StackedLSTMCell, neighbour_mean
+from .tokens import TOKEN_FEATURES
+
+SET_WIDTH = 32
+"""E, the code width of the size-free state encoder's local entries and GT tokens."""
 
 
 @dataclass
@@ -59,23 +65,32 @@ class Method(nn.Module, ABC):
         hidden: H, encoder and LSTM width (64 in the paper's setting).
         shared: one set of encoder, LSTM and actor weights for every UAV (parameter sharing); the critic heads stay
             per UAV, since each is rescaled by its UAV's PopArt statistics.
+        dual: the state-augmented multipliers' rule (step, window, init) of ``PacedMultipliers`` the policy was
+            trained with and plays with (its observation carries their features), or None.
+
+    A size-free space (``space.size_free``, token observations) makes every weight shared, the critic head and its
+    PopArt statistics included: the method then plays any J and K (``num_uavs`` and ``obs_dim`` are only the sizes
+    it was built at).
     """
 
     name = "method"
     belief_input_size_factor = 1
     """The belief input's width in units of H."""
 
-    def __init__(self, num_uavs: int, obs_dim: int, space: ActionSpace, hidden: int = 64, shared: bool = False) -> None:
+    def __init__(self, num_uavs: int, obs_dim: int, space: ActionSpace, hidden: int = 64, shared: bool = False,
+                 dual: tuple[float, int, float] | None = None) -> None:
         super().__init__()
         self.num_uavs, self.obs_dim, self.space, self.hidden, self.shared = num_uavs, obs_dim, space, hidden, shared
+        self.dual = dual
         self.build_encoders()
         self.lstm = StackedLSTMCell(num_uavs, self.belief_input_size_factor * hidden, hidden, shared=shared)
         self.actor = PolicyHeads(num_uavs, hidden, space, shared=shared)
-        self.critic = StackedLinear(num_uavs, hidden + space.onehot_dim, 1, gain=1.0)
-        self.register_buffer("value_mean", torch.zeros(num_uavs, 1))
-        """``[J, 1]`` PopArt mean mu_j of UAV j's return targets."""
-        self.register_buffer("value_std", torch.ones(num_uavs, 1))
-        """``[J, 1]`` PopArt scale sigma_j of UAV j's return targets."""
+        stats = 1 if space.size_free else num_uavs
+        self.critic = StackedLinear(num_uavs, hidden + space.onehot_dim, 1, gain=1.0, shared=space.size_free)
+        self.register_buffer("value_mean", torch.zeros(stats, 1))
+        """``[J, 1]`` PopArt mean mu_j of UAV j's return targets (``[1, 1]``, one for all UAVs, when size-free)."""
+        self.register_buffer("value_std", torch.ones(stats, 1))
+        """``[J, 1]`` PopArt scale sigma_j of UAV j's return targets (``[1, 1]`` when size-free)."""
         self.register_buffer("value_updates", torch.zeros((), dtype=torch.int64))
         """How many rollouts the PopArt statistics have seen."""
 
@@ -87,9 +102,14 @@ class Method(nn.Module, ABC):
     def belief_input(self, obs: torch.Tensor, adj: torch.Tensor, carry: Carry) -> torch.Tensor:
         """x_j[n] ``[J, B, in]`` from ``obs [J, B, D]`` (S[n]), ``adj [B, J, J]`` (slot n's graph) and the carry."""
 
-    def initial_carry(self, batch: int, device: torch.device | str = "cpu") -> Carry:
-        """All-zero carry: the state at an episode's start."""
-        j, h, s = self.num_uavs, self.hidden, self.space
+    @property
+    def layout(self) -> str:
+        """The observation layout it reads (``agents.tokens``): ``tokens`` when size-free, else ``vector``."""
+        return "tokens" if self.space.size_free else "vector"
+
+    def initial_carry(self, batch: int, device: torch.device | str = "cpu", num_uavs: int | None = None) -> Carry:
+        """All-zero carry of ``num_uavs`` UAVs (default: J at construction): the state at an episode's start."""
+        j, h, s = num_uavs or self.num_uavs, self.hidden, self.space
         dtype = self.lstm.weight.dtype
         zeros = lambda n: torch.zeros(j, batch, n, dtype=dtype, device=device)  # noqa: E731
         return Carry(zeros(h), zeros(h), zeros(s.fingerprint_dim), zeros(s.onehot_dim))
@@ -124,8 +144,13 @@ class Method(nn.Module, ABC):
         """An encoder layer, shared by the UAVs when the method is."""
         return StackedLinear(self.num_uavs, fan_in, fan_out, shared=self.shared, **kwargs)
 
-    def _state_encoder(self, with_neighbours: bool) -> StackedLinear:
-        return self._linear((2 if with_neighbours else 1) * self.obs_dim, self.hidden)
+    def _state_encoder(self, with_neighbours: bool) -> nn.Module:
+        """``[J, B, n D]`` -> ``[J, B, H]`` (n = 2 with the neighbours' mean): linear, or over GT tokens when
+        size-free."""
+        parts = 2 if with_neighbours else 1
+        if self.space.size_free:
+            return SetStateEncoder(parts, LOCAL_OBS, TOKEN_FEATURES, SET_WIDTH, self.hidden)
+        return self._linear(parts * self.obs_dim, self.hidden)
 
     @staticmethod
     def _with_neighbours(obs: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
@@ -156,6 +181,8 @@ class ConseNet(IA2C):
     name = "consenet"
 
     def after_update(self, consensus: torch.Tensor) -> None:
+        if self.space.size_free:        # every weight is shared already
+            return
         with torch.no_grad():
             averaged = () if self.shared else tuple(self.lstm.parameters())
             for param in (*averaged, *self.critic.parameters()):

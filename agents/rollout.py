@@ -19,21 +19,25 @@ from sagin_bench.env.graph import hop_distances
 from sagin_bench.plan import Plan
 
 from .heads import ActionSpace, SampledAction
-from .lagrangian import DemandMultipliers
+from .lagrangian import DemandMultipliers, PacedMultipliers
 from .methods import Carry, Method
+from .tokens import policy_observation
 
 
 def action_space(env: BatchedEnv, mask_votes: bool = False, slot_choices: int = 4,
-                 gt_heads: bool = False) -> ActionSpace:
-    """The action space of ``env``'s scenario in its RIS mode (vote masking and GT-scored heads need the
-    extended observation)."""
+                 gt_heads: bool = False, size_free: bool = False) -> ActionSpace:
+    """The action space of ``env``'s scenario in its RIS mode (vote masking, GT-scored heads and size-free policies
+    need the extended observation)."""
     sc = env.scenario
     extended = env.options.observation == "extended"
+    if size_free and not (extended and gt_heads):
+        raise ValueError("a size-free policy needs the extended observation and GT-scored heads")
     return ActionSpace(num_ma=sc.num_ma_positions, num_gts=sc.num_gts, phase_dim=env.phase_dim,
                        slot_min_s=sc.uavs.slot_min_s, slot_max_s=sc.uavs.slot_max_s,
                        periodic_phases=env.options.ris_mode == "full", slot_choices=slot_choices,
                        mask_votes=mask_votes and extended, gt_heads=gt_heads and extended,
-                       grid_span=(max(sc.grid.nx - 1, 1), max(sc.grid.ny - 1, 1)) if gt_heads and extended else (1, 1))
+                       grid_span=(max(sc.grid.nx - 1, 1), max(sc.grid.ny - 1, 1)) if gt_heads and extended else (1, 1),
+                       size_free=size_free)
 
 
 @dataclass
@@ -77,7 +81,9 @@ class EpisodeStats:
     c2_satisfied_fraction: float
     """share of (copy, GT) pairs whose demand was met."""
     violation: torch.Tensor
-    """``[K]`` the dual step's mean clip(1 - b_k / D_k, -1, 1)."""
+    """``[K]`` the dual step's mean clip(1 - b_k / D_k, -1, 1) (paced multipliers: the mean shortfall)."""
+    multipliers: torch.Tensor
+    """The multipliers at the episode's end (``[K]``, ``[1]`` or, paced, ``[B, K]``; empty without)."""
 
 
 @dataclass
@@ -118,13 +124,13 @@ class Collector:
             plays ``env`` again.
     """
 
-    def __init__(self, env: BatchedEnv, policy: Method, multipliers: DemandMultipliers | None = None,
+    def __init__(self, env: BatchedEnv, policy: Method,
+                 multipliers: DemandMultipliers | PacedMultipliers | None = None,
                  next_env: Callable[[int], BatchedEnv] | None = None) -> None:
         self.env, self.policy, self.multipliers, self.next_env = env, policy, multipliers, next_env
+        self.paced = multipliers if isinstance(multipliers, PacedMultipliers) else None
         self.space = policy.space
-        self.obs = env.reset()
-        self.adj = env.graph()[0]
-        self.carry = policy.initial_carry(env.num_envs, env.device)
+        self._start_episode()
         self.episode_index = 0
         """Episodes started so far minus one (the current episode's index)."""
         self.episode_reward = torch.zeros((), dtype=torch.float64)
@@ -132,15 +138,34 @@ class Collector:
         self.finished: list[EpisodeStats] = []
         """The episodes finished since the last ``collect``."""
 
+    def _start_episode(self) -> None:
+        """Reset the copies, the carry and (paced) the multipliers: a new episode of ``self.env``'s instance."""
+        env = self.env
+        raw = env.reset()
+        self.adj = env.graph()[0]
+        if self.paced is not None:
+            self.paced.start(demand_bits(env).to(env.device), env.num_envs, env.scenario.num_slots)
+        self.obs = self._observe(raw)
+        self.carry = self.policy.initial_carry(env.num_envs, env.device, env.num_uavs)
+
+    def _observe(self, raw: torch.Tensor) -> torch.Tensor:
+        """The policy's observation of the environment's ``raw`` one (``agents.tokens``)."""
+        features = self.paced.features() if self.paced is not None else None
+        return policy_observation(self.env, raw, self.policy.layout, features)
+
     def _finish_episode(self) -> None:
         env, m = self.env, self.multipliers
         bits = env.bits_per_gt
         demand = demand_bits(env).to(bits.device)
         met = (bits >= demand).to(torch.float64).mean()
         penalty = float(m.penalty(bits).mean()) if m else 0.0
-        violation = m.update(bits) if m else torch.zeros(demand.numel(), dtype=torch.float64)
+        if m is None:
+            violation = torch.zeros(demand.numel(), dtype=torch.float64)
+        else:
+            violation = m.violation(bits) if self.paced is not None else m.update(bits)
+        lam = m.values.clone() if m else torch.zeros(0, dtype=torch.float64)
         self.finished.append(EpisodeStats(float(self.episode_reward) / env.scenario.num_slots,
-                                          float(self.episode_reward) - penalty, float(met), violation))
+                                          float(self.episode_reward) - penalty, float(met), violation, lam))
         self.episode_reward.zero_()
         self.episode_index += 1
         if self.next_env is not None:
@@ -149,7 +174,7 @@ class Collector:
     def switch_to(self, env: BatchedEnv) -> None:
         """Play ``env`` (another instance's copies) from its next episode on; the multipliers follow its demands."""
         self.env = env
-        if self.multipliers is not None:
+        if self.multipliers is not None and self.paced is None:     # paced ones restart with each episode
             self.multipliers.set_demand(demand_bits(env))
 
     @torch.no_grad()
@@ -178,15 +203,15 @@ class Collector:
             rewards[t] = result.reward
             if m:
                 rewards[t] += m.bonus(before, env.bits_per_gt).to(rewards.dtype).unsqueeze(-1)
-            self.obs, self.adj = result.obs, result.adjacency
+            if self.paced is not None:
+                self.paced.after_slot(env.slot_index, env.bits_per_gt)
+            self.obs, self.adj = self._observe(result.obs), result.adjacency
             self.episode_reward += result.reward.mean().cpu()
             if result.done:
                 dones[t] = True
                 self._finish_episode()
+                self._start_episode()
                 env = self.env
-                self.obs = env.reset()
-                self.adj = env.graph()[0]
-                self.carry = policy.initial_carry(b, env.device)
         _, _, bootstrap = _advance(policy, self.obs, self.adj, self.carry, None)
         return Rollout(obs, adj, hop_distances(adj), indices, unit, angle, rewards, dones.to(env.device),
                        starts.to(env.device), carry0, values, bootstrap)
@@ -205,7 +230,7 @@ def replay(policy: Method, rollout: Rollout) -> Replay:
                                                          rollout.indices.unbind(), rollout.unit.unbind(),
                                                          rollout.angle.unbind(), strict=True)):
         if starts[t] and t > 0:
-            carry = policy.initial_carry(obs.shape[0], obs.device)
+            carry = policy.initial_carry(obs.shape[0], obs.device, obs.shape[1])
         out, h, c = policy.step(obs, adj, carry)
         action = SampledAction(idx, unit, angle)
         log_prob, entropy = policy.actor.log_prob_and_entropy(out, action)
@@ -223,19 +248,29 @@ def play_episode(policy: Method, env: BatchedEnv, greedy: bool = True) -> tuple[
     means) or drawn from the policy with torch's global generator (seed it first).
 
     Execution is decentralised: each UAV's action depends only on its own observation and the messages
-    of its M21 neighbours.
+    of its M21 neighbours; a state-augmented policy (``policy.dual``) reads the GTs' paced multipliers, whose dual
+    dynamics run here as in training (``PacedMultipliers``).
 
     Returns:
         The recorded plan of copy 0 and the episode's mean local reward (over slots and UAVs).
     """
     space = policy.space
-    obs = env.reset()
-    adj = env.graph()[0]
-    carry = policy.initial_carry(env.num_envs, env.device)
+    paced = PacedMultipliers(*policy.dual) if policy.dual else None
+    raw = env.reset()
+    if paced is not None:
+        paced.start(demand_bits(env).to(env.device), env.num_envs, env.scenario.num_slots)
+
+    def observe(raw: torch.Tensor) -> torch.Tensor:
+        return policy_observation(env, raw, policy.layout, paced.features() if paced is not None else None)
+
+    obs, adj = observe(raw), env.graph()[0]
+    carry = policy.initial_carry(env.num_envs, env.device, env.num_uavs)
     total = 0.0
     while not env.done:
         action, carry, _ = _advance(policy, obs, adj, carry, None, greedy=greedy)
         result = env.step(action.to_env(space))
+        if paced is not None:
+            paced.after_slot(env.slot_index, env.bits_per_gt)
         total += float(result.reward[0].mean())
-        obs, adj = result.obs, result.adjacency
+        obs, adj = observe(result.obs), result.adjacency
     return env.recorded_plan(0), total / env.scenario.num_slots

@@ -84,8 +84,15 @@ def checkpoint_path(family: str, method: str) -> Path:
 
 
 def _fits(policy: Method, env: BatchedEnv) -> bool:
-    space = action_space(env, policy.space.mask_votes, policy.space.slot_choices, policy.space.gt_heads)
-    return (policy.num_uavs, policy.obs_dim, policy.space) == (env.num_uavs, env.obs_dim, space)
+    """Whether ``policy`` can play ``env``: the same sizes, or for a size-free policy the same MA positions Q, slot
+    bounds and RIS mode (any J, K and grid)."""
+    s = policy.space
+    space = action_space(env, s.mask_votes, s.slot_choices, s.gt_heads, s.size_free)
+    if s.size_free:
+        keep = ("num_gts", "grid_span")
+        return dataclasses.replace(s, **{k: getattr(space, k) for k in keep}) == space
+    extra = env.scenario.num_gts if policy.dual else 0
+    return (policy.num_uavs, policy.obs_dim, s) == (env.num_uavs, env.obs_dim + extra, space)
 
 
 GREEDY_SUFFIX = "_greedy"
@@ -151,14 +158,17 @@ class MarlSolver:
         record = load(path)
         check_policy_fields(record, str(path))
         refuse_trained_instance(trained_span(record.get("meta", {})), scenario, f"policy {path.name}")
-        if (record["num_uavs"], record["obs_dim"]) != (env.num_uavs, env.obs_dim):   # refused before it is built
+        extra = env.scenario.num_gts if record.get("dual") else 0
+        sized = not record.get("size_free", False)
+        if sized and (record["num_uavs"], record["obs_dim"]) != (env.num_uavs, env.obs_dim + extra):   # before building
             raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}: it is for "
                                 f"{record['num_uavs']} UAVs and {record['obs_dim']} observation entries, the instance "
-                                f"has {env.num_uavs} and {env.obs_dim}; an untrained network is not scored")
+                                f"has {env.num_uavs} and {env.obs_dim + extra}; an untrained network is not scored")
         policy = policy_from_record(record, str(path))
         if not _fits(policy, env):
             raise NoPolicyError(f"{path.name} does not fit instance {scenario.instance}'s sizes (J, K, Q, "
-                                "observation or slot bounds); an untrained network is not scored")
+                                "observation or slot bounds; a size-free policy: Q, slot bounds or RIS mode); an "
+                                "untrained network is not scored")
         return policy, f"committed family policy {path.name} (see {path.with_suffix('.json').name})"
 
     def _solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:

@@ -49,7 +49,7 @@ from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
 from sagin_bench.evaluate import evaluate
 from sagin_bench.run import git_commit
 from sagin_bench.scenario import Scenario, load_scenario
-from sagin_bench.scenario.splits import TRAINING_FIRST
+from sagin_bench.scenario.splits import TRAINING_FIRST, VALIDATION
 
 from .a2c import LossWeights, NonFiniteLoss, UpdateStats, a2c_update, optimiser
 from .checkpoint import (
@@ -66,14 +66,17 @@ from .checkpoint import (
     write_json_atomic,
     write_text_atomic,
 )
-from .lagrangian import LAMBDA_MAX, DemandMultipliers
+from .lagrangian import LAMBDA_MAX, PACED_MAX, DemandMultipliers, PacedMultipliers
 from .methods import METHODS, Carry, Method
 from .rollout import Collector, EpisodeStats, action_space, demand_bits, play_episode
+from .tokens import token_dim
+from .validation import COLUMNS as VALIDATION_COLUMNS
+from .validation import validation_score
 
 FRESH_INSTANCE_BASE = TRAINING_FIRST
 """``--train-instances fresh``: episode e plays instance FRESH_INSTANCE_BASE + e, a training instance
 (sagin_bench/scenario/splits.py)."""
-CONSTRAINTS = ("lagrangian", "none")
+CONSTRAINTS = ("paced", "lagrangian", "none")
 TRAIN_INSTANCES = ("fixed", "fresh")
 
 
@@ -111,10 +114,16 @@ class TrainConfig:
     mask_votes: int = _opt(1, "1: no votes for GTs whose demand is met (extended observation only)")
     share_weights: int = _opt(1, "1: one set of encoder, LSTM and actor weights for every UAV; 0: per-UAV weights")
     gt_heads: int = _opt(1, "1: GT-scored vote and toward-the-vote moves (extended observation only)")
+    size_free: int = _opt(0, "1: GT-token observation, every weight shared: the policy plays any J and K "
+                             "(needs --gt-heads 1 and --share-weights 1, not --ris-mode full)")
     reward: str = _opt("paper", "M22 (paper) or demand_aware", REWARD_MODES)
     reward_scale: float = _opt(1e-7, "multiplies M22 (bits/J): 1e-7 gives rewards in 0.1 Mbit/J, O(0.1..3)")
-    constraint: str = _opt("lagrangian", "C2 by per-GT Lagrange multipliers (lagrangian) or ignored (none)",
-                           CONSTRAINTS)
+    constraint: str = _opt("paced", "C2 by per-GT multipliers evolved in every episode and fed to the policy "
+                                    "(paced, lagrangian.PacedMultipliers), by multipliers across episodes "
+                                    "(lagrangian: per GT on a fixed instance, pooled with a tolerance on fresh ones) "
+                                    "or ignored (none)", CONSTRAINTS)
+    dual_step: float = _opt(0.5, "paced: the dual step eta per window")
+    dual_window: int = _opt(5, "paced: slots T0 per dual step")
     lagrange_lr: float = _opt(0.05, "dual step of the multipliers per finished episode")
     lagrange_init: float = _opt(1.0, "initial multipliers (at most 100, the multipliers' cap)")
     lagrange_target: float = _opt(0.02, "mean relative demand shortfall the shared multiplier of fresh instances "
@@ -126,6 +135,9 @@ class TrainConfig:
     device: str = _opt("cpu", "torch device (cpu, cuda)")
     threads: int = _opt(0, "torch CPU threads (0: torch's default)")
     eval_every: int = _opt(1, "greedy evaluation every this many episodes")
+    validate_every: int = _opt(0, "validation score (greedy and drawn, agents.validation) every this many episodes "
+                                  "(0: never)")
+    validation_instances: int = _opt(5, "validation instances 100, 101, ... the validation score plays")
     checkpoint_every: int = _opt(10, "checkpoint every this many updates (and at the end)")
 
     def check(self) -> None:
@@ -138,7 +150,7 @@ class TrainConfig:
             if f.metadata["choices"] and value not in f.metadata["choices"]:
                 raise InputError("agents.train", flag, f"must be one of {', '.join(f.metadata['choices'])}")
         positive = ("rollout", "num_envs", "hidden", "eval_every", "checkpoint_every", "steps", "slot_choices",
-                    "grad_ratio_every")
+                    "grad_ratio_every", "dual_window")
         for name in positive:
             if getattr(self, name) < 1:
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be >= 1")
@@ -153,14 +165,22 @@ class TrainConfig:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be in [0, 1]")
         for name in ("entropy_beta", "lr_actor", "lr_critic", "value_coef", "grad_clip", "reward_scale",
-                     "lagrange_lr", "lagrange_init"):
+                     "lagrange_lr", "lagrange_init", "dual_step"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise InputError("agents.train", f"--{name.replace('_', '-')}", "must be a finite number >= 0")
-        if self.lagrange_init > LAMBDA_MAX:
-            raise InputError("agents.train", "--lagrange-init", f"must be <= {LAMBDA_MAX:g}, the multipliers' cap")
+        cap = PACED_MAX if self.constraint == "paced" else LAMBDA_MAX
+        if self.lagrange_init > cap:
+            raise InputError("agents.train", "--lagrange-init", f"must be <= {cap:g}, the multipliers' cap")
+        if self.size_free and not (self.gt_heads and self.share_weights and self.observation == "extended"
+                                   and self.ris_mode != "full"):
+            raise InputError("agents.train", "--size-free", "needs --gt-heads 1, --share-weights 1, the extended "
+                             "observation and --ris-mode aligned or gradient")
         if not 0.0 <= self.lagrange_target < 1.0:
             raise InputError("agents.train", "--lagrange-target", "must be in [0, 1)")
+        if not 0 <= self.validate_every or not 1 <= self.validation_instances <= len(VALIDATION):
+            raise InputError("agents.train", "--validate-every/--validation-instances",
+                             f"must be >= 0 and in [1, {len(VALIDATION)}]")
         if self.instance < 0 or self.threads < 0:
             raise InputError("agents.train", "--instance/--threads", "must be >= 0")
 
@@ -178,9 +198,10 @@ class TrainConfig:
 def with_defaults(config: dict[str, Any]) -> dict[str, Any]:
     """A stored configuration with every ``TrainConfig`` field it lacks at its default: fields are added with the
     default that keeps the recipe as it was, so a configuration written before a field existed still reads as
-    what it ran (``lagrange_target`` is the exception: no value of it gives the shared multiplier's former dual
+    what it ran (a missing ``constraint`` reads as ``lagrangian``; ``lagrange_target`` is the exception: no value of it gives the shared multiplier's former dual
     rule, so ``Trainer.resume`` refuses such a fresh-instance run; per-GT multipliers never read it)."""
-    return dataclasses.asdict(TrainConfig()) | config
+    legacy = {"constraint": "lagrangian"}        # runs from before the paced multipliers had pooled or per-GT ones
+    return dataclasses.asdict(TrainConfig()) | legacy | config
 
 
 SIZE_LIMITS = {"hidden": 4096, "num_envs": 65_536, "rollout": 100_000, "threads": 1024}
@@ -191,21 +212,29 @@ MAX_ROLLOUT_SLOTS = 2**24
 
 HEADS = ("move_h", "move_v", "ma", "vote", "slot", "ris")
 LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "lagrangian", "train_c2_satisfied_fraction",
-               "multiplier_mean", "multiplier_max", "spatial_reward", "mean_degree", "td_error",
+               "multiplier_mean", "multiplier_max", "multiplier_positive_fraction", "spatial_reward", "mean_degree", "td_error",
                "advantage_error", "explained_variance", "grad_ratio", "entropy",
                *(f"entropy_{h}" for h in HEADS), "greedy_mean_reward", "greedy_energy_per_bit_j",
-               "greedy_c2_satisfied_fraction", "wall_time_s")
+               "greedy_c2_satisfied_fraction", *VALIDATION_COLUMNS, "wall_time_s")
 
 
 class TrainingError(RuntimeError):
     """Training stopped (a non-finite loss); the message is one line."""
 
 
+def dual_rule(cfg: TrainConfig) -> tuple[float, int, float] | None:
+    """The paced multipliers' (step, window, init) the policy trains and plays with, or None."""
+    return (cfg.dual_step, cfg.dual_window, cfg.lagrange_init) if cfg.constraint == "paced" else None
+
+
 def build_policy(cfg: TrainConfig, env: BatchedEnv) -> Method:
     """The method ``cfg.method`` sized for ``env`` (its observation and action space)."""
-    space = action_space(env, bool(cfg.mask_votes), cfg.slot_choices, bool(cfg.gt_heads))
-    return METHODS[cfg.method](env.num_uavs, env.obs_dim, space, cfg.hidden,
-                               shared=bool(cfg.share_weights)).to(env.device)
+    space = action_space(env, bool(cfg.mask_votes), cfg.slot_choices, bool(cfg.gt_heads), bool(cfg.size_free))
+    dual = dual_rule(cfg)
+    gts = env.scenario.num_gts
+    obs_dim = token_dim(gts) if cfg.size_free else env.obs_dim + (gts if dual else 0)
+    return METHODS[cfg.method](env.num_uavs, obs_dim, space, cfg.hidden, shared=bool(cfg.share_weights),
+                               dual=dual).to(env.device)
 
 
 class Trainer:
@@ -232,9 +261,12 @@ class Trainer:
         self.eval_env = BatchedEnv(self.scenario, 1, cfg.env_options(record=True), device=cfg.device)
         self.policy = build_policy(cfg, env)
         self.optim = optimiser(self.policy, cfg.lr_actor, cfg.lr_critic)
-        self.multipliers = (DemandMultipliers(demand_bits(env), cfg.lagrange_lr, cfg.lagrange_init, shared=fresh,
-                                              target=cfg.lagrange_target)
-                            if cfg.constraint == "lagrangian" else None)
+        self.multipliers: DemandMultipliers | PacedMultipliers | None = None
+        if cfg.constraint == "paced":
+            self.multipliers = PacedMultipliers(cfg.dual_step, cfg.dual_window, cfg.lagrange_init)
+        elif cfg.constraint == "lagrangian":
+            self.multipliers = DemandMultipliers(demand_bits(env), cfg.lagrange_lr, cfg.lagrange_init, shared=fresh,
+                                                 target=cfg.lagrange_target)
         self.collector = Collector(env, self.policy, self.multipliers, self.training_env if fresh else None)
         self.env_steps = self.updates = self.episodes = 0
         self.wall_time_s = 0.0
@@ -268,7 +300,14 @@ class Trainer:
                         "bits_per_gt": env.bits_per_gt, "energy_per_uav_j": env.energy_per_uav_j},
                 "collector": {"obs": col.obs, "adj": col.adj, "episode_reward": col.episode_reward,
                               "episode_index": col.episode_index, "carry": dataclasses.asdict(col.carry)},
-                "multipliers": self.multipliers.values if self.multipliers else torch.zeros(0)}
+                "multipliers": self._multiplier_state()}
+
+    def _multiplier_state(self) -> torch.Tensor:
+        """The multipliers' state: ``[K]`` / ``[1]`` values, or paced ``[2, B, K]`` values and window starts."""
+        m = self.multipliers
+        if isinstance(m, PacedMultipliers):
+            return torch.stack((m.values, m.window_start))
+        return m.values if m else torch.zeros(0)
 
     def restore(self, state: dict[str, Any]) -> None:
         """Continue from ``state()``'s output."""
@@ -283,7 +322,10 @@ class Trainer:
         self.collector.episode_index = col["episode_index"]
         if self.cfg.train_instances == "fresh":
             self.collector.switch_to(self.training_env(col["episode_index"]))
-        if self.multipliers:
+        if isinstance(self.multipliers, PacedMultipliers):
+            self.multipliers.start(demand_bits(self.env).to(dev), self.env.num_envs, self.env.scenario.num_slots)
+            self.multipliers.values, self.multipliers.window_start = (v.to(dev) for v in state["multipliers"].unbind())
+        elif self.multipliers:
             self.multipliers.values = state["multipliers"].clone()
         e = state["env"]
         self.env.cells, self.env.levels = e["cells"].to(dev), e["levels"].to(dev)
@@ -385,6 +427,13 @@ class Trainer:
                 "greedy_energy_per_bit_j": ev.energy_per_bit_j if ev.energy_per_bit_j is not None else math.inf,
                 "greedy_c2_satisfied_fraction": ev.c2_satisfied_fraction}
 
+    def validation_score(self) -> dict[str, float]:
+        """``agents.validation``'s C2-first score on the family's first ``validation_instances`` validation
+        instances (greedy and drawn with the run's seed)."""
+        instances = list(VALIDATION)[:self.cfg.validation_instances]
+        return validation_score(self.policy, self.scenario.family, instances, self.cfg.env_options(record=True),
+                                self.cfg.seed)
+
     def stochastic_score(self, seeds: Sequence[int]) -> dict[str, float]:
         """The policy played as the runner's solver plays it: one episode drawn from it per seed of ``seeds``
         (torch's generator seeded with the seed; the caller's generator state is kept) on the run's instance, each
@@ -405,11 +454,12 @@ class Trainer:
 
     def _episode_row(self, episode: EpisodeStats, stats: UpdateStats) -> dict[str, Any]:
         """A log row's training part: the finished episode and the update that ended it."""
-        lam = self.multipliers.values if self.multipliers else torch.zeros(1, dtype=torch.float64)
+        lam = episode.multipliers if episode.multipliers.numel() else torch.zeros(1, dtype=torch.float64)
         return {"episode": self.episodes, "env_steps": self.env_steps, "updates": self.updates,
                 "mean_reward": episode.mean_reward, "lagrangian": episode.lagrangian,
                 "train_c2_satisfied_fraction": episode.c2_satisfied_fraction,
                 "multiplier_mean": float(lam.mean()), "multiplier_max": float(lam.max()),
+                "multiplier_positive_fraction": float((lam > 0).to(torch.float64).mean()),
                 "spatial_reward": stats.spatial_reward, "mean_degree": stats.mean_degree,
                 "td_error": stats.td_error, "advantage_error": stats.advantage_error,
                 "explained_variance": stats.explained_variance, "grad_ratio": self.grad_ratio,
@@ -450,11 +500,14 @@ class Trainer:
             for episode in self.collector.finished:
                 self.episodes += 1
                 rows.append({**self._episode_row(episode, stats), "greedy_mean_reward": "",
-                             "greedy_energy_per_bit_j": "", "greedy_c2_satisfied_fraction": ""})
+                             "greedy_energy_per_bit_j": "", "greedy_c2_satisfied_fraction": "",
+                             **dict.fromkeys(VALIDATION_COLUMNS, "")})
                 row = rows[-1]
                 if self.out is not None and self.episodes % cfg.eval_every == 0:
                     score = score or self.greedy_score()
                     row.update(score)
+                if self.out is not None and cfg.validate_every and self.episodes % cfg.validate_every == 0:
+                    row.update(self.validation_score())
             self.wall_time_s += time.perf_counter() - start
             for row in rows:
                 self._log({**row, "wall_time_s": self.wall_time_s})
