@@ -28,7 +28,8 @@ from sagin_bench.solver import load_solver
 from tests.conftest import tiny_scenario
 
 TINY = TrainConfig(method="neurcomm", scenario="tiny", num_envs=16, rollout=3, hidden=16, lr_actor=3e-3,
-                   lr_critic=3e-3, reward_scale=1e-5, lagrange_lr=0.0, lagrange_init=2.0, threads=1, seed=0)
+                   lr_critic=3e-3, reward_scale=1e-5, lagrange_lr=0.0, lagrange_init=2.0, threads=1, seed=0,
+                   constraint="lagrangian")
 """Tiny runs: one 3-slot episode per update, rewards of O(1), fixed multipliers (a fixed Lagrangian to raise)."""
 
 
