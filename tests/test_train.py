@@ -139,9 +139,13 @@ FRESH = dataclasses.replace(TINY, method="dial", scenario="paper", rollout=25, n
 """Fresh ``paper`` instances every 60-slot episode, rollouts of 25 slots, shared moving multipliers."""
 
 
-def _run(out: Path, updates: int, fresh: bool = False) -> Trainer:
-    base = FRESH if fresh else dataclasses.replace(TINY, method="dial", rollout=5, num_envs=2, lagrange_lr=0.5,
-                                                   grad_ratio_every=2)
+PACED = dataclasses.replace(FRESH, constraint="paced", size_free=1, validate_every=2, validation_instances=1)
+"""``FRESH`` with the paced multipliers, a size-free policy and the validation score every 2 episodes."""
+
+
+def _run(out: Path, updates: int, fresh: bool | str = False) -> Trainer:
+    base = (PACED if fresh == "paced" else FRESH) if fresh else dataclasses.replace(
+        TINY, method="dial", rollout=5, num_envs=2, lagrange_lr=0.5, grad_ratio_every=2)
     cfg = dataclasses.replace(base, steps=updates * base.rollout * 2, checkpoint_every=1)
     trainer = Trainer(cfg, out, None if fresh else tiny_scenario())
     trainer.train()
@@ -181,8 +185,8 @@ def test_per_gt_multipliers_refuse_an_instance_with_another_number_of_gts() -> N
         m.set_demand(torch.ones(4))
 
 
-@pytest.mark.parametrize("fresh", [False, True])
-def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fresh: bool) -> None:
+@pytest.mark.parametrize("fresh", [False, True, "paced"])
+def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fresh: bool | str) -> None:
     whole = _run(tmp_path / "whole", 6, fresh)       # rollouts of 5 (25) slots cut the 3 (60)-slot episodes mid-way
     _run(tmp_path / "parts", 3, fresh)
     state = load(tmp_path / "parts" / "checkpoint.pt")
@@ -209,6 +213,9 @@ def test_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path: Path, fre
     assert rows(tmp_path / "whole") == rows(tmp_path / "parts")
     assert rows(tmp_path / "whole")[0]["greedy_energy_per_bit_j"] != ""
     assert rows(tmp_path / "whole")[0]["explained_variance"] != "" and rows(tmp_path / "whole")[0]["grad_ratio"] != ""
+    if fresh == "paced":
+        assert rows(tmp_path / "whole")[1]["val_greedy_uj_per_bit"] != ""
+        assert 0.0 <= float(rows(tmp_path / "whole")[0]["multiplier_positive_fraction"]) <= 1.0
     saved = load(tmp_path / "parts" / "checkpoint.pt")   # weights_only=True
     assert saved["counters"]["updates"] == 6 and not list((tmp_path / "parts").glob("*.tmp"))
 
