@@ -8,6 +8,10 @@
 - ``full`` budget: a training run on the instance itself (``FULL``: 1M env-steps at the paper's width, H = 64) from
   the seed; ``policy_source`` ``trained_instance``.
 
+A size-free policy (``agents.tokens``: GT tokens, every weight shared) plays any instance with its Q, slot bounds and
+RIS mode, whatever J and K; a size-specific one only its own sizes. A state-augmented policy (``dual`` in its file)
+runs the paced multipliers' dual dynamics while it plays (``agents.lagrangian.PacedMultipliers``).
+
 The plan is one episode of one environment copy, recorded by the environment (``BatchedEnv.recorded_plan``), so it
 is feasible (C1, C3..C8) by construction: drawn from the stochastic policy with the job's seed (on-policy methods
 are evaluated that way, reference-work of the six methods), or greedy (argmax) with ``greedy=True``. Execution is

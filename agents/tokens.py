@@ -12,6 +12,22 @@ A GT token (``TOKEN_NAMES``): the GT's offset from the UAV as a fraction of the 
 squashed by tanh (2), its length (1), the GT's remaining-demand fraction (1), its multiplier feature log1p(lambda_k)
 (1, 0 without multipliers), whether its demand is met (1), and its cell c(k) / (C - 1) (M25; 0 with one cell).
 Every entry is something the GT broadcasts or the UAV knows of itself, as in the extended observation.
+
+The size-free policy's format (what issue 36's scaling study trains and plays at every size):
+
+| part | content |
+| --- | --- |
+| input per UAV | ``tokens`` layout above, LOCAL_OBS + K x TOKEN_FEATURES entries, any K |
+| messages | neighbour mean of the token observation, of h[n-1] and of the fingerprint (moves, MA, slot: no vote) |
+| weights | all ``[1, ...]`` (shared by every UAV), the critic head and its PopArt statistics included |
+| vote | one score per GT token (``heads.PolicyHeads``), masked where the GT is met |
+| fixed sizes | Q (MA positions), the slot head's S durations on [t_min, t_max], RIS mode aligned or gradient |
+
+Its policy file (``checkpoint.POLICY_FORMAT``) has ``size_free`` True and ``dual`` [eta, T0, lambda_0] of the
+paced multipliers (empty without); ``num_uavs``, ``num_gts``, ``obs_dim`` and ``grid_span`` are the training
+instance's and are not checked on play. Its ``meta`` holds family, instance, ris_mode, observation, alpha, seed,
+env_steps, train_instances, constraint and size_free. ``agents.solver`` plays it on any instance with the same Q,
+slot bounds and RIS mode.
 """
 
 from __future__ import annotations

@@ -525,7 +525,9 @@ class Trainer:
         meta = {"family": sc.family, "instance": sc.instance, "ris_mode": self.cfg.ris_mode,
                 "observation": self.cfg.observation, "alpha": self.cfg.alpha, "seed": self.cfg.seed,
                 "env_steps": self.env_steps, "train_instances": self.cfg.train_instances,
-                "multipliers": self.multipliers.values.tolist() if self.multipliers else []}
+                "constraint": self.cfg.constraint, "size_free": bool(self.cfg.size_free),
+                "multipliers": self.multipliers.values.tolist() if isinstance(self.multipliers, DemandMultipliers)
+                else []}
         save_atomic(policy_record(self.policy, meta), path)
         provenance = {"command": command, "git_commit": self.git_commit, "seed": self.cfg.seed,
                       "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
