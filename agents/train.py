@@ -178,7 +178,7 @@ class TrainConfig:
                              "observation and --ris-mode aligned or gradient")
         if not 0.0 <= self.lagrange_target < 1.0:
             raise InputError("agents.train", "--lagrange-target", "must be in [0, 1)")
-        if not 0 <= self.validate_every or not 1 <= self.validation_instances <= len(VALIDATION):
+        if not self.validate_every >= 0 or not 1 <= self.validation_instances <= len(VALIDATION):
             raise InputError("agents.train", "--validate-every/--validation-instances",
                              f"must be >= 0 and in [1, {len(VALIDATION)}]")
         if self.instance < 0 or self.threads < 0:
@@ -198,8 +198,8 @@ class TrainConfig:
 def with_defaults(config: dict[str, Any]) -> dict[str, Any]:
     """A stored configuration with every ``TrainConfig`` field it lacks at its default: fields are added with the
     default that keeps the recipe as it was, so a configuration written before a field existed still reads as
-    what it ran (a missing ``constraint`` reads as ``lagrangian``; ``lagrange_target`` is the exception: no value of it gives the shared multiplier's former dual
-    rule, so ``Trainer.resume`` refuses such a fresh-instance run; per-GT multipliers never read it)."""
+    what it ran (a missing ``constraint`` reads as ``lagrangian``; ``lagrange_target`` is the exception: no value
+    of it gives the shared multiplier's former dual rule, so ``Trainer.resume`` refuses such a fresh-instance run; per-GT multipliers never read it)."""
     legacy = {"constraint": "lagrangian"}        # runs from before the paced multipliers had pooled or per-GT ones
     return dataclasses.asdict(TrainConfig()) | legacy | config
 
@@ -212,8 +212,8 @@ MAX_ROLLOUT_SLOTS = 2**24
 
 HEADS = ("move_h", "move_v", "ma", "vote", "slot", "ris")
 LOG_COLUMNS = ("episode", "env_steps", "updates", "mean_reward", "lagrangian", "train_c2_satisfied_fraction",
-               "multiplier_mean", "multiplier_max", "multiplier_positive_fraction", "spatial_reward", "mean_degree", "td_error",
-               "advantage_error", "explained_variance", "grad_ratio", "entropy",
+               "multiplier_mean", "multiplier_max", "multiplier_positive_fraction", "spatial_reward", "mean_degree",
+               "td_error", "advantage_error", "explained_variance", "grad_ratio", "entropy",
                *(f"entropy_{h}" for h in HEADS), "greedy_mean_reward", "greedy_energy_per_bit_j",
                "greedy_c2_satisfied_fraction", *VALIDATION_COLUMNS, "wall_time_s")
 

@@ -13,8 +13,8 @@ not timed.
 
 ``--recipes``: ``default`` is ``TrainConfig()``'s recipe; ``quick`` the committed family policies' (``agents.solver.
 QUICK``: H = 32, alpha = 0, paced multipliers) and ``size_free`` the same with the size-free GT-token policy
-(``--size-free 1``); each run reports env-steps/s (slots x copies per second) beside UAV-steps/s, and env-steps per CPU second of the
-process (``time.process_time``: the figure to compare on a loaded machine, with one thread).
+(``--size-free 1``); each run reports env-steps/s (slots x copies per second) beside UAV-steps/s, and env-steps
+per CPU second of the process (``time.process_time``: the figure to compare on a loaded machine, with one thread).
 
 Goals (2-core CPU): 1M env-steps (10M UAV-steps) of neurcomm in <= 3 min in aligned mode (issue 11, about 56k
 UAV-steps/s), <= 5 min in gradient mode (issue 5) and <= 10 min in full mode (about 17k).
@@ -90,7 +90,8 @@ def time_median(sc: Scenario, method: str, mode: str, b: int, updates: int, devi
                   key=lambda r: r["uav_steps_per_s"])
     median = runs[len(runs) // 2]
     minutes = 10e6 / median["uav_steps_per_s"] / 60
-    return {"recipe": recipe, "method": method, "mode": mode, "B": b, **median, "uav_steps_per_s_min": runs[0]["uav_steps_per_s"],
+    return {"recipe": recipe, "method": method, "mode": mode, "B": b, **median,
+            "uav_steps_per_s_min": runs[0]["uav_steps_per_s"],
             "uav_steps_per_s_max": runs[-1]["uav_steps_per_s"], "repeats": repeats,
             "minutes_per_10M_uav_steps": minutes, "minutes_per_1M_env_steps": 1e6 * sc.num_uavs
             / median["uav_steps_per_s"] / 60,
