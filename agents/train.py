@@ -199,7 +199,8 @@ def with_defaults(config: dict[str, Any]) -> dict[str, Any]:
     """A stored configuration with every ``TrainConfig`` field it lacks at its default: fields are added with the
     default that keeps the recipe as it was, so a configuration written before a field existed still reads as
     what it ran (a missing ``constraint`` reads as ``lagrangian``; ``lagrange_target`` is the exception: no value
-    of it gives the shared multiplier's former dual rule, so ``Trainer.resume`` refuses such a fresh-instance run; per-GT multipliers never read it)."""
+    of it gives the shared multiplier's former dual rule, so ``Trainer.resume`` refuses such a fresh-instance run;
+    per-GT multipliers never read it)."""
     legacy = {"constraint": "lagrangian"}        # runs from before the paced multipliers had pooled or per-GT ones
     return dataclasses.asdict(TrainConfig()) | legacy | config
 
