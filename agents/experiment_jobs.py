@@ -37,10 +37,10 @@ OURS = "neurcomm"
 BASELINES = tuple(m for m in METHODS if m != OURS)
 STEPS = 288_000
 """Env-steps per job: 900 updates of 20 slots x 16 copies (docs/marl.md)."""
-BASE = TrainConfig(steps=STEPS, threads=1, eval_every=5)
+BASE = TrainConfig(steps=STEPS, threads=1, eval_every=5, constraint="lagrangian")
 """Every job's training configuration but method, scenario, alpha and seed: the trainer's defaults (issue 11's
 recipe: H = 64, ``aligned`` RIS mode, extended observation, 20-slot bootstrapped rollouts of 16 copies, PopArt,
-per-UAV advantage normalisation, the C2 multipliers), a greedy evaluation every 5 episodes."""
+per-UAV advantage normalisation, the per-GT C2 multipliers across episodes), a greedy evaluation every 5 episodes."""
 FINAL_FRACTION = 0.1
 """"Final" training metrics are means over the last this fraction of a run's episodes (at least one)."""
 EVAL_SEEDS = (0, 1, 2)
