@@ -17,6 +17,8 @@ recommendation in the environment's RIS mode (M12: ``full`` M phases, ``gradient
   the offset toward the GT the vote points at (its probabilities' mean, detached). Without them the vote is a
   linear map of the belief to K fixed indices, and "the nearest GT with unmet demand" (with random moves 11 %
   lower energy per bit than a random vote on ``paper``) has to be learnt for every index.
+- Size-free heads (``size_free``, ``agents.tokens``): the vote is GT-scored from each GT's token, the other
+  categorical heads do not depend on K, and fingerprints leave the vote out, so one set of weights plays any K.
 - The ``gradient`` slopes are Beta distributions on [0, 1] mapped affinely onto [-pi, pi]. The concentrations are
   1 + softplus(.), so every density is unimodal and bounded.
 - The ``full`` mode's M phases are a wrapped Gaussian: a latent angle x ~ N(mu_j(h), sigma_j^2) per element,

@@ -39,7 +39,6 @@ from sagin_bench.env.core import LOCAL_OBS
 
 TOKEN_NAMES = ("offset_x", "offset_y", "cells_x", "cells_y", "distance", "remaining", "multiplier", "met", "cell")
 TOKEN_FEATURES = len(TOKEN_NAMES)
-LAYOUTS = ("vector", "tokens")
 
 
 def _gt_parts(env: BatchedEnv, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
