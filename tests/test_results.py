@@ -202,3 +202,18 @@ def test_an_append_replaces_a_job_record_and_keeps_the_previous_table(tmp_path) 
     assert list(df["instance"]) == [0, 1] and list(df["energy_per_bit_j"]) == [9e-5, 3e-5]
     pd.testing.assert_frame_equal(pd.read_parquet(store.previous), first)
     assert not list(store.pending.iterdir())
+
+
+def test_compact_rewrites_a_snappy_table_as_zstd_with_equal_values(tmp_path) -> None:
+    import pyarrow.parquet as pq
+
+    from sagin_bench.results import main as results_main
+    rows = [record(f"s{i % 3}", instance=i, epb=1e-5 * (1 + i / 7), bits_per_gt=json.dumps([i / 3.0] * 40))
+            for i in range(200)]
+    frame(rows).to_parquet(tmp_path / "records.parquet", index=False, compression="snappy")
+    before = ResultStore(tmp_path).load()
+    assert results_main(["compact", str(tmp_path)]) == 0
+    pd.testing.assert_frame_equal(ResultStore(tmp_path).load(), before)
+    assert pq.ParquetFile(tmp_path / "records.parquet").metadata.row_group(0).column(0).compression == "ZSTD"
+    ResultStore(tmp_path).append([record("new", instance=999)])          # appends keep the compression
+    assert pq.ParquetFile(tmp_path / "records.parquet").metadata.row_group(0).column(0).compression == "ZSTD"
