@@ -7,6 +7,7 @@ and the user's own solvers), no legend sits over data, and no two lines in one p
 
 from __future__ import annotations
 
+import io
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from PIL import Image  # noqa: E402
 
 from .scenario import Scenario  # noqa: E402
 
@@ -66,12 +68,29 @@ REPORT_DPI = 100
 """Resolution of the report's figures (7-point text stays legible)."""
 
 
+PNG_COLOURS = 256
+"""Palette size of a committed PNG: a line plot's anti-aliased edges need no more, and the file is a third of
+matplotlib's RGBA one."""
+
+
 def save_figure(fig: plt.Figure, path: Path, dpi: int = 72) -> None:
-    """Write ``fig`` as a small reproducible PNG (``dpi``, no software stamp) and close it."""
+    """Write ``fig`` as a small reproducible PNG (``dpi``, no software stamp, ``palette_png``) and close it."""
     if fig.get_layout_engine() is None:
         fig.tight_layout()
-    fig.savefig(path, dpi=dpi, metadata={"Software": None})
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi, metadata={"Software": None})
     plt.close(fig)
+    path.write_bytes(palette_png(buffer.getvalue()))
+
+
+def palette_png(png: bytes) -> bytes:
+    """``png`` (bytes of any PNG) as an optimised palette PNG of at most ``PNG_COLOURS`` colours, no dithering
+    (median cut: the same input gives the same bytes)."""
+    image = Image.open(io.BytesIO(png)).convert("RGB")
+    out = io.BytesIO()
+    image.quantize(PNG_COLOURS, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+        out, format="PNG", optimize=True)
+    return out.getvalue()
 
 
 # ---- the trade-off ------------------------------------------------------------------------------------
@@ -282,7 +301,7 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
 # ---- the paper's figures from traces ------------------------------------------------------------------
 
 FIGURES: tuple[tuple[str, str], ...] = (
-    ("trajectory_2d.png", "UAV 0's trajectory (top view) under each top solver"),
+    ("trajectory_2d.png", "Every UAV's trajectory (top view) under each top solver"),
     ("trajectory_3d.png", "UAV 0's trajectory in 3-D"),
     ("cdf_throughput.png", "CDF over slots of the scheduled GT's throughput"),
     ("cdf_energy.png", "CDF over slots of the fleet's energy"),
@@ -291,6 +310,19 @@ FIGURES: tuple[tuple[str, str], ...] = (
     ("ma.png", "Movable-antenna position chosen by each UAV over time (M8)"),
 )
 """The figures drawn per family, with their captions."""
+
+
+UAV_COLOURS: tuple[tuple[float, float, float], ...] = (*plt.get_cmap("tab20").colors, *plt.get_cmap("tab20b").colors,
+                                                      *plt.get_cmap("tab20c").colors)
+"""One colour per UAV index in the top view (60 distinct, then repeated)."""
+
+
+def fleet_cells(trace: Mapping[str, Any]) -> np.ndarray:
+    """Every UAV's waypoints ``[N+1, J, 2]`` (cells) from a trace's ``uav_cells``; a trace written before it kept
+    UAV 0 alone (``uav0_cells``), which comes back as ``[N+1, 1, 2]``."""
+    if "uav_cells" in trace:
+        return np.asarray(trace["uav_cells"], dtype=float)
+    return np.asarray(trace["uav0_cells"], dtype=float)[:, None, :]
 
 
 def _panel_title(solver: str, solver_family: str) -> str:
@@ -310,23 +342,31 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
     def colour(solver: str) -> str:
         return style_of(solver_families.get(solver, ""))[0]
 
-    fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 0.4, 4.0), squeeze=False, sharex=True, sharey=True,
+    fig, axes = plt.subplots(1, n, figsize=(3.6 * n + 0.4, 4.4), squeeze=False, sharex=True, sharey=True,
                              layout="constrained")
+    uav_colours = [UAV_COLOURS[j % len(UAV_COLOURS)] for j in range(sc.num_uavs)]
+    drawn = 1
     for ax, solver in zip(axes[0], solvers, strict=True):
-        xy = np.asarray(traces[solver]["uav0_cells"]) * g.cell_m
+        paths = fleet_cells(traces[solver]) * g.cell_m                          # [N+1, J, 2] m
+        drawn = paths.shape[1]
         ax.scatter(gts[:, 0], gts[:, 1], marker="x", color="k", s=18, zorder=3)
         ax.scatter(*sc.ris.position_m[:2], marker="s", color="tab:purple", zorder=3)
-        ax.plot(xy[:, 0], xy[:, 1], color=colour(solver), lw=1.3)
-        ax.plot(*xy[0], marker="o", color=colour(solver), markersize=5)
+        for j in range(drawn):
+            ax.plot(paths[:, j, 0], paths[:, j, 1], color=uav_colours[j], lw=1.2)
+            ax.plot(*paths[0, j], marker="o", color=uav_colours[j], markersize=4)
         pad = 0.02 * max(g.nx, g.ny) * g.cell_m        # a path along the grid's edge stays visible
         ax.set(aspect="equal", xlim=(-pad, g.nx * g.cell_m + pad), ylim=(-pad, g.ny * g.cell_m + pad))
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
         ax.tick_params(labelsize=FONT)
     fig.supxlabel("x (m)", fontsize=FONT)
     fig.supylabel("y (m)", fontsize=FONT)
-    fig.suptitle(f"{family} instance {instance}: UAV 0 of {sc.num_uavs} (the traces keep UAV 0), dot: start; "
-                 "GTs (x), RIS (square)",
-                 fontsize=FONT + 1)
+    index = plt.cm.ScalarMappable(norm=BoundaryNorm(np.arange(drawn + 1) - 0.5, drawn),
+                                  cmap=ListedColormap(uav_colours[:drawn]))
+    bar = fig.colorbar(index, ax=axes[0].tolist(), shrink=0.8, ticks=range(0, drawn, max(1, drawn // 8)))
+    bar.set_label("UAV", fontsize=FONT)
+    bar.ax.tick_params(labelsize=FONT)
+    which = f"all {sc.num_uavs} UAVs" if drawn == sc.num_uavs else f"UAV 0 of {sc.num_uavs} (an older trace)"
+    fig.suptitle(f"{family} instance {instance}: {which}, dot: start; GTs (x), RIS (square)", fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_2d.png", REPORT_DPI)
 
     top_m = max(float(np.max(np.asarray(traces[s]["uav0_levels"]))) for s in solvers) * g.level_m

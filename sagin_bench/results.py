@@ -1,8 +1,8 @@
 """Result records: one row per (family, instance, solver, seed, budget), stored atomically, resumable, aggregated.
 
 The table lives in ``DIR/records.parquet`` (a CSV copy on demand: ``python -m sagin_bench.results export-csv DIR``);
-``DIR/traces/`` holds the small per-job series the report plots (votes, rates, energy, trajectory of
-UAV 0, MA choices, one slot's phases), and ``DIR/plans/`` the full plans when ``--save-plans`` is given.
+``DIR/traces/`` holds the small per-job series the report plots (votes, rates, energy, every UAV's
+cells, UAV 0's altitude, MA choices, one slot's phases), and ``DIR/plans/`` the full plans when ``--save-plans`` is given.
 Every write goes to a temporary file first and is renamed into place, so a crash or Ctrl-C leaves
 either the old table or the new one, never half of one; records are appended through a write-ahead copy under a
 lock, so two writers of one folder, or one killed, lose no row (``ResultStore``). A folder whose table or traces
@@ -122,6 +122,7 @@ def trace_of(plan: Plan, ev: Evaluation) -> dict[str, Any]:
     slot = min(TRACE_SLOT, plan.num_slots) - 1
     return {   # rounded to what a plot can show, to keep the committed traces small
         "uav0_cells": plan.cells[:, 0].tolist(), "uav0_levels": plan.levels[:, 0].tolist(),
+        "uav_cells": plan.cells.tolist(),
         "votes": plan.votes.tolist(), "served_gt": ev.served_gt.tolist(), "ma": plan.ma.tolist(),
         "slot_s": np.round(plan.slot_s, 6).tolist(), "served_rate_bps": np.round(ev.served_rate_bps).tolist(),
         "slot_energy_j": np.round(ev.slot_energy_j.sum(axis=1), 3).tolist(),
