@@ -505,14 +505,31 @@ DNF_Y = -8.0
 """Where ``plot_sizes`` marks a size a solver family did not finish: a band below 0 % (no plan, nothing met)."""
 
 
+LABEL_GAP = 6.5
+"""Least vertical distance (percentage points) between two point names at one size in ``plot_sizes``."""
+
+
+def _stacked_labels(points: Sequence[tuple[float, float, str, str]]) -> list[tuple[float, float, float, str, str]]:
+    """Where ``plot_sizes`` writes each point's name: above and right of the point, pushed up at each size until
+    no two names are closer than ``LABEL_GAP`` (the lowest point's name first); ``(J, y, name y, name, colour)``."""
+    placed: list[tuple[float, float, float, str, str]] = []
+    for j in sorted({p[0] for p in points}):
+        floor = -math.inf
+        for _, y, solver, colour in sorted((p for p in points if p[0] == j), key=lambda p: p[1]):
+            label_y = max(y + LABEL_GAP / 2, floor + LABEL_GAP)
+            placed.append((j, y, label_y, solver, colour))
+            floor = label_y
+    return placed
+
+
 def plot_sizes(rows: pd.DataFrame, path: Path) -> None:
     """Demand met (%, mean over runs of 1 − the relative shortfall) against J, one line per solver family through
     its first-ranked solver at each size (``rows``: ``sagin_bench.findings.size_rows``), each point named, filled
     where every run was C2-feasible; a size where the family did not finish is an x in a band below 0 %."""
     from matplotlib.ticker import NullLocator, ScalarFormatter
 
-    fig, ax = plt.subplots(figsize=(10, 5.2), layout="constrained")
-    offsets = {"heuristic": 11, "model-based": 0, "marl": -11}      # points level at 100 % keep apart names
+    fig, ax = plt.subplots(figsize=(10, 5.6), layout="constrained")
+    labels: list[tuple[float, float, str, str]] = []          # (J, demand met %, solver, colour)
     for kind, group in rows.sort_values("uavs").groupby("solver_family", sort=False):
         colour, marker = style_of(str(kind))
         done = group[~group["dnf"]]
@@ -521,12 +538,14 @@ def plot_sizes(rows: pd.DataFrame, path: Path) -> None:
         for r, y in zip(done.itertuples(), met, strict=True):
             ax.plot(r.uavs, y, marker=marker, color=colour, markersize=8,
                     markerfacecolor=colour if r.feasible_share == 1 else "white")
-            ax.annotate(r.solver, (r.uavs, y), xytext=(8, offsets.get(str(kind), 0)), textcoords="offset points",
-                        ha="left", va="center", fontsize=9, color=colour)
+            labels.append((float(r.uavs), float(y), str(r.solver), colour))
         for r in group[group["dnf"]].itertuples():
             ax.plot(r.uavs, DNF_Y, marker="x", color=colour, markersize=9, markeredgewidth=2)
             ax.annotate(r.solver, (r.uavs, DNF_Y), xytext=(8, 0), textcoords="offset points", ha="left",
                         va="center", fontsize=9, color=colour)
+    for j, y, label_y, solver, colour in _stacked_labels(labels):
+        ax.annotate(solver, (j, y), xytext=(j * 1.04, label_y), textcoords="data", ha="left", va="center",
+                    fontsize=9, color=colour, zorder=4, bbox={"fc": "white", "ec": "none", "alpha": 0.85, "pad": 0.4})
     ax.axhspan(DNF_Y - 6, -2, color="0.93", zorder=0)
     ax.annotate("did not finish", (0.005, DNF_Y), xycoords=("axes fraction", "data"), va="center", fontsize=9,
                 color="0.3")
@@ -534,7 +553,7 @@ def plot_sizes(rows: pd.DataFrame, path: Path) -> None:
     ax.set_xticks(sorted(rows["uavs"].unique()))
     ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.xaxis.set_minor_locator(NullLocator())
-    ax.set(ylim=(DNF_Y - 6, 110), yticks=range(0, 101, 20), xlim=(min(rows["uavs"]) / 1.3, max(rows["uavs"]) * 1.9))
+    ax.set(ylim=(DNF_Y - 6, 100 + LABEL_GAP * 3.5), yticks=range(0, 101, 20), xlim=(min(rows["uavs"]) / 1.3, max(rows["uavs"]) * 1.9))
     ax.set_xlabel("UAVs J (the GTs and the area grow with J)", fontsize=FINDINGS_FONT)
     ax.set_ylabel("demand met (%): mean over runs and GTs", fontsize=FINDINGS_FONT)
     ax.tick_params(labelsize=FINDINGS_FONT)
