@@ -553,7 +553,8 @@ def plot_sizes(rows: pd.DataFrame, path: Path) -> None:
     ax.set_xticks(sorted(rows["uavs"].unique()))
     ax.xaxis.set_major_formatter(ScalarFormatter())
     ax.xaxis.set_minor_locator(NullLocator())
-    ax.set(ylim=(DNF_Y - 6, 100 + LABEL_GAP * 3.5), yticks=range(0, 101, 20), xlim=(min(rows["uavs"]) / 1.3, max(rows["uavs"]) * 1.9))
+    ax.set(ylim=(DNF_Y - 6, 100 + LABEL_GAP * 3.5), yticks=range(0, 101, 20),
+           xlim=(min(rows["uavs"]) / 1.3, max(rows["uavs"]) * 1.9))
     ax.set_xlabel("UAVs J (the GTs and the area grow with J)", fontsize=FINDINGS_FONT)
     ax.set_ylabel("demand met (%): mean over runs and GTs", fontsize=FINDINGS_FONT)
     ax.tick_params(labelsize=FINDINGS_FONT)

@@ -12,6 +12,7 @@ records folders, through the same functions as the pages it summarises (``sagin_
 
 from __future__ import annotations
 
+import logging
 import sys
 from pathlib import Path
 
@@ -19,7 +20,8 @@ import pandas as pd
 
 from agents.experiment_report import claim_standings
 
-from .errors import ArgumentParser, cli_entry
+from .cli import CommandParser
+from .errors import cli_entry
 from .figures import plot_sizes, plot_winners
 from .markdown import table as md_table
 from .report import (
@@ -37,6 +39,8 @@ from .report import (
 from .results import ResultStore, aggregate, check_provenance, record_commits
 from .scaling_report import size_of
 from .solver import SOLVER_FAMILIES
+
+log = logging.getLogger(__name__)
 
 PAGE = "findings.md"
 FIGURE_DIR = "findings"
@@ -208,7 +212,7 @@ def write_findings(results: Path, marl: Path, scaling: Path, docs: Path, validat
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    p = ArgumentParser(prog="python -m sagin_bench.findings", description=__doc__.splitlines()[0])
+    p = CommandParser(prog="python -m sagin_bench.findings", description=__doc__.splitlines()[0])
     p.add_argument("--results", default="results", help="records of sagin_bench.run (default: %(default)s)")
     p.add_argument("--validation", default="results/validation", help="validation records (default: %(default)s)")
     p.add_argument("--marl", default="results/marl", help="the MARL experiments' folder (default: %(default)s)")
@@ -219,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     path = write_findings(Path(args.results), Path(args.marl), Path(args.scaling), Path(args.docs),
                           Path(args.validation), not args.no_plots, args.allow_dirty)
-    print(f"wrote {path}")
+    log.info("wrote %s", path)
     return 0
 
 

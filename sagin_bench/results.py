@@ -1,8 +1,8 @@
 """Result records: one row per (family, instance, solver, seed, budget), stored atomically, resumable, aggregated.
 
 The table lives in ``DIR/records.parquet`` (a CSV copy on demand: ``python -m sagin_bench.results export-csv DIR``);
-``DIR/traces/`` holds the small per-job series the report plots (votes, rates, energy, every UAV's
-cells, UAV 0's altitude, MA choices, one slot's phases), and ``DIR/plans/`` the full plans when ``--save-plans`` is given.
+``DIR/traces/`` holds the small per-job series the report plots (votes, rates, energy, every UAV's cells, UAV 0's
+altitude, MA choices, one slot's phases), and ``DIR/plans/`` the full plans when ``--save-plans`` is given.
 Every write goes to a temporary file first and is renamed into place, so a crash or Ctrl-C leaves
 either the old table or the new one, never half of one; records are appended through a write-ahead copy under a
 lock, so two writers of one folder, or one killed, lose no row (``ResultStore``). A folder whose table or traces
@@ -16,6 +16,7 @@ import contextlib
 import gzip
 import hashlib
 import json
+import logging
 import math
 import os
 import re
@@ -34,17 +35,20 @@ import pandas as pd
 import pyarrow as pa
 from scipy import stats
 
-from .errors import ArgumentParser, InputError, cli_entry
+from .cli import CommandParser
+from .errors import InputError, cli_entry
 from .evaluate import Evaluation, relative_shortfall
 from .locks import held
 from .plan import Plan
+from .scenario import Scenario, family_names, load_scenario
+from .scenario.model import NAME_PATTERN
+from .solver import registered_family
+
+log = logging.getLogger(__name__)
 
 PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "compression_level": 3}
 """How every records table is written: zstd at level 3 is a third smaller than parquet's default snappy for the
 same write time (the committed tables: 5.8 MB snappy, 3.9 MB zstd)."""
-from .scenario import Scenario, family_names, load_scenario
-from .scenario.model import NAME_PATTERN
-from .solver import registered_family
 
 JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget")
 """One record per job: a new record for a job replaces the old one."""
@@ -745,7 +749,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m sagin_bench.results export-csv DIR [--to FILE] [--overwrite]``: the records as CSV (default
     ``DIR/records.csv``), made on demand; ``records.parquet`` stays the source of truth.
     ``python -m sagin_bench.results compact DIR``: rewrite the table with ``PARQUET_OPTIONS``, values unchanged."""
-    p = ArgumentParser(prog="python -m sagin_bench.results",
+    p = CommandParser(prog="python -m sagin_bench.results",
                        description="Export a records folder's table as CSV, or rewrite it compressed.")
     commands = p.add_subparsers(dest="command", required=True)
     export = commands.add_parser("export-csv", help="write DIR/records.parquet (and pending records) as CSV")
@@ -757,11 +761,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.command == "compact":
         before, after = ResultStore(args.directory).compact()
-        print(f"{args.directory / 'records.parquet'}: {before} -> {after} bytes, values unchanged")
+        log.info("%s: %d -> %d bytes, values unchanged", args.directory / "records.parquet", before, after)
         return 0
     target = args.to if args.to is not None else args.directory / "records.csv"
     rows = ResultStore(args.directory).export_csv(target, args.overwrite)
-    print(f"{rows} records written to {target}")
+    log.info("%d records written to %s", rows, target)
     return 0
 
 

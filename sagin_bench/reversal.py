@@ -24,7 +24,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from .errors import ArgumentParser, InputError, cli_entry, cli_int
+from .cli import CommandParser
+from .errors import InputError, cli_entry, cli_int
 from .paired import compare, per_instance
 from .report import leaders, load_validation
 from .results import ResultStore, aggregate, check_provenance, run_metrics
@@ -134,7 +135,7 @@ def run_fresh(check: Path, families: list[str], test: pd.DataFrame, validation: 
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    p = ArgumentParser(prog="python -m sagin_bench.reversal", description=__doc__.splitlines()[0])
+    p = CommandParser(prog="python -m sagin_bench.reversal", description=__doc__.splitlines()[0])
     p.add_argument("--results", default="results", help="the tables' records (default: %(default)s)")
     p.add_argument("--validation", metavar="DIR", help="validation records the representatives are chosen on")
     p.add_argument("--check", required=True, metavar="DIR", help="the fresh instances' records (not results/)")

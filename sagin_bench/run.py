@@ -21,6 +21,7 @@ import argparse
 import collections
 import contextlib
 import dataclasses
+import logging
 import math
 import multiprocessing
 import os
@@ -40,7 +41,8 @@ from typing import Any
 import pandas as pd
 from tqdm import tqdm
 
-from .errors import MAX_CLI_INT, ArgumentParser, InputError, cli_entry, cli_int, parse_cli_int
+from .cli import CommandParser
+from .errors import MAX_CLI_INT, InputError, cli_entry, cli_int, parse_cli_int
 from .job import failed_outcome, run_job
 from .locks import LockHeld, exclusive_or_refuse
 from .plan import save_plan
@@ -58,6 +60,8 @@ from .solver import (
     registered_family,
     solver_family,
 )
+
+log = logging.getLogger(__name__)
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -351,6 +355,41 @@ def _seeded(solver: str) -> bool:
         return True
 
 
+COST_SOURCES: tuple[Path, ...] = (REPO / "results", REPO / "results" / "validation")
+"""Records (besides the sweep's own folder) whose measured job times give the progress bar its ETA."""
+BAR_FORMAT = "{desc}: {n_fmt}/{total_fmt} jobs |{bar}| {elapsed}{postfix}"
+"""The progress bar without tqdm's rate-based ETA, which a queue of the longest jobs first makes hours too long."""
+
+
+def job_costs(directories: Sequence[Path]) -> dict[tuple[str, str], float]:
+    """Mean wall time (s) of the successful records per (family, solver) in the records folders ``directories``
+    (the first folder that has a pair wins; a folder without readable records adds nothing)."""
+    costs: dict[tuple[str, str], float] = {}
+    for directory in directories:
+        try:
+            df = ResultStore(directory).load()
+        except InputError:
+            continue
+        if df.empty or "wall_time_s" not in df:
+            continue
+        ok = df[df["status"] == "ok"]
+        for (family, solver), wall in ok.groupby(["family", "solver"])["wall_time_s"].mean().items():
+            costs.setdefault((str(family), str(solver)), float(wall))
+    return costs
+
+
+def eta_text(remaining: Sequence[Job], costs: dict[tuple[str, str], float], workers: int) -> str:
+    """``about 12 min left (measured job times)`` for the jobs ``remaining`` on ``workers``: their summed measured
+    cost shared by the workers, never less than the longest; empty when a remaining job has no measured cost."""
+    if not remaining or any((j.family, j.solver) not in costs for j in remaining):
+        return ""
+    each = [costs[(j.family, j.solver)] for j in remaining]
+    left_s = max(sum(each) / max(1, min(workers, len(each))), max(each))
+    if left_s < 60:
+        return "under 1 min left (measured job times)"
+    return f"about {math.ceil(left_s / 60)} min left (measured job times)"
+
+
 def solver_listing() -> str:
     """One line per registered solver: name, solver family, information, and where it is registered (the entry
     point's ``module:Class`` and the distribution declaring it)."""
@@ -422,8 +461,8 @@ class Sweep:
     """Seconds per job (0: no limit)."""
 
 
-def _parser() -> ArgumentParser:
-    p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
+def _parser() -> CommandParser:
+    p = CommandParser(prog=PROG, description=__doc__.splitlines()[0],
                        formatter_class=_HelpFormatter)
     p.add_argument("--scenario", help=f"family: {', '.join(family_names())} (or a family TOML); required but with "
                    "--list-solvers")
@@ -494,8 +533,8 @@ def _checked(args: argparse.Namespace) -> Sweep:
     if args.jobs < 1:
         raise RunError("--jobs", str(args.jobs), "must be >= 1")
     if args.jobs > default_jobs() and args.executor == "local":
-        print(f"--jobs {args.jobs}: this process may use {default_jobs()} cores; running at most {default_jobs()} "
-              "workers", file=sys.stderr)
+        log.warning("--jobs %d: this process may use %d cores; running at most %d workers", args.jobs,
+                    default_jobs(), default_jobs())
         args.jobs = default_jobs()
     instances = (sweep_instances(args.split, load_family(family).spec.name) if args.split is not None
                  else parse_range("0-4" if args.instances is None else args.instances, "--instances"))
@@ -557,7 +596,7 @@ def _sweep(sweep: Sweep) -> int:
                     jobs.append(job)
     jobs = queue_order(jobs, {s: _queue_priority(s) for s in solvers})
     skipped = len(instances) * sum(len(v) for v in solver_seeds.values()) - len(jobs)
-    print(f"{name}: {len(jobs)} jobs to run, {skipped} already recorded in {store.parquet}", file=sys.stderr)
+    log.info("%s: %d jobs to run, %d already recorded in %s", name, len(jobs), skipped, store.parquet)
     finished = 0
     previous = signal.signal(signal.SIGTERM, _terminate)
     previous_work = os.environ.get(WORK_DIR_ENV)
@@ -566,8 +605,11 @@ def _sweep(sweep: Sweep) -> int:
     # the spawned (or Ray's) workers inherit it, and the caller's environment is restored after the sweep
     Path(os.environ[WORK_DIR_ENV]).mkdir(parents=True, exist_ok=True)
     try:
-        for job, outcome in tqdm(execute(jobs, args.executor, args.jobs, args.save_plans, commit, timeout_s),
-                                 total=len(jobs), desc=name, unit="job", file=sys.stderr, disable=not jobs):
+        costs = job_costs([store.directory, *COST_SOURCES]) if jobs else {}
+        remaining = {j.key: j for j in jobs}
+        bar = tqdm(total=len(jobs), desc=name, file=sys.stderr, disable=not jobs, bar_format=BAR_FORMAT,
+                   postfix=eta_text(list(remaining.values()), costs, args.jobs))
+        for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit, timeout_s):
             first = (job.instance, job.seed) == (instances[0], seeds[0])
             if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
                 store.write_trace(job, outcome["trace"])
@@ -576,8 +618,12 @@ def _sweep(sweep: Sweep) -> int:
                 save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
             store.append([outcome["record"]])          # last: the record is the commit of the job
             finished += 1
+            remaining.pop(job.key, None)
+            bar.postfix = eta_text(list(remaining.values()), costs, args.jobs)
+            bar.update()
+        bar.close()
     except KeyboardInterrupt as err:
-        print(f"interrupted: {finished} finished records kept in {store.parquet}", file=sys.stderr)
+        log.warning("interrupted: %d finished records kept in %s", finished, store.parquet)
         return 143 if isinstance(err, Terminated) else 130   # the work folder stays: a rerun resumes with it
     else:
         if own_work:                                    # this sweep's own work folder: done with (it can be GBs)
@@ -594,7 +640,7 @@ def _sweep(sweep: Sweep) -> int:
     failed = mine[mine["status"] != "ok"]
     print(summary_table(mine))
     for r in failed.itertuples():
-        print(f"failed: {r.solver} instance {r.instance} seed {r.seed}: {r.error}", file=sys.stderr)
+        log.warning("failed: %s instance %s seed %s: %s", r.solver, r.instance, r.seed, r.error)
     return 0
 
 

@@ -27,6 +27,7 @@ Reads the records of ``python -m agents.scaling`` (families ``scale_jJ``, one st
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import re
@@ -40,13 +41,16 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from .errors import ArgumentParser, InputError, ScenarioError, cli_entry, cli_int
+from .cli import CommandParser
+from .errors import InputError, ScenarioError, cli_entry, cli_int
 from .figures import FONT, REPORT_DPI, save_figure, solver_colours, style_of
 from .paired import Comparison, compare
 from .report import commit_line, comparison_text, family_name, format_gap, format_pct, format_pct1, format_uj, plural
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .scenario.scaling import tiling
 from .solver import registered_family
+
+log = logging.getLogger(__name__)
 
 PAGE = "scaling.md"
 FIGURE_DIR = "scaling"
@@ -739,7 +743,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    p = ArgumentParser(prog="python -m sagin_bench.scaling_report", description=__doc__.splitlines()[0])
+    p = CommandParser(prog="python -m sagin_bench.scaling_report", description=__doc__.splitlines()[0])
     p.add_argument("--results", default="results/scaling", help="records of python -m agents.scaling")
     p.add_argument("--docs", default="docs/results", help="where scaling.md and scaling/*.png go")
     p.add_argument("--no-plots", action="store_true", help="the page only")
@@ -751,7 +755,7 @@ def main(argv: list[str] | None = None) -> int:
         raise InputError("python -m sagin_bench.scaling_report", "--amortise", "must be >= 1")
     path = write_scaling_report(Path(args.results), Path(args.docs), not args.no_plots, args.allow_dirty,
                                 args.amortise)
-    print(f"wrote {path}")
+    log.info("wrote %s", path)
     return 0
 
 

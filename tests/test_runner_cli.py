@@ -122,3 +122,26 @@ def test_make_results_and_make_validation_sweep_the_sets_by_name() -> None:
     assert results.startswith(" $(DEV) validation")
     assert "--split test" in results and "--instances" not in results and "--validation $(VALIDATION_DIR)" in results
     assert "--split validation --solver-families marl,heuristic" in validation and "--instances" not in validation
+
+
+def test_the_eta_comes_from_measured_job_times_or_is_left_out() -> None:
+    from sagin_bench.results import Job
+    from sagin_bench.run import eta_text
+    jobs = [Job("f", i, s, 0, "quick") for i in range(3) for s in ("a", "b")]
+    costs = {("f", "a"): 600.0, ("f", "b"): 60.0}
+    assert eta_text(jobs, costs, 2) == "about 17 min left (measured job times)"          # (3*600 + 3*60) / 2 s
+    assert eta_text(jobs[:1], costs, 2) == "about 10 min left (measured job times)"      # the longest job bounds it
+    assert eta_text(jobs[1:2], costs, 2) == "about 1 min left (measured job times)"
+    assert eta_text([Job("f", 0, "b", 0, "quick")], {("f", "b"): 5.0}, 1) == "under 1 min left (measured job times)"
+    assert eta_text(jobs, {("f", "a"): 600.0}, 2) == ""                                  # b never measured: no ETA
+
+
+def test_every_command_has_version_and_loudness_flags(capsys) -> None:
+    import pytest
+
+    from sagin_bench import __version__
+    from sagin_bench.run import main as run_main
+    with pytest.raises(SystemExit):
+        run_main(["--version"])
+    assert __version__ in capsys.readouterr().out
+    assert run_main(["-q", "-v", "--list-solvers"]) == 2                             # one or the other

@@ -6,7 +6,8 @@ import json
 import sys
 from collections import Counter
 
-from ..errors import ArgumentParser, cli_entry, cli_int
+from ..cli import CommandParser
+from ..errors import cli_entry, cli_int
 from ..plan import load_plan
 from ..scenario import load_scenario
 from . import Evaluation, evaluate
@@ -39,7 +40,7 @@ def summary(ev: Evaluation, scenario_label: str, plan_label: str) -> str:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input)."""
-    parser = ArgumentParser(prog="python -m sagin_bench.evaluate", description=__doc__)
+    parser = CommandParser(prog="python -m sagin_bench.evaluate", description=__doc__)
     parser.add_argument("--scenario", required=True,
                         help="family name, family TOML path, or sagin-scenario/1 JSON path")
     parser.add_argument("--instance", type=cli_int, default=None,

@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
-from ..errors import ArgumentParser, cli_entry, cli_int
+from ..cli import CommandParser
+from ..errors import cli_entry, cli_int
 from . import family_names, load_family, load_scenario
 from .model import Scenario, scenario_job_size
 from .size import MAX_JOB_BYTES, MAX_JOB_SECONDS
@@ -35,7 +36,7 @@ def _show_text(sc: Scenario) -> str:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status (2 for bad input)."""
-    parser = ArgumentParser(prog="python -m sagin_bench.scenario", description=__doc__)
+    parser = CommandParser(prog="python -m sagin_bench.scenario", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("list", help="list the shipped families")
     for name, text in (("show", "print one resolved instance"), ("stats", "link budget, demand scale, graph degree")):

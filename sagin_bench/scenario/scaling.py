@@ -12,14 +12,18 @@ The RIS stays one 16 x 16 array at the area's centre. What a size changes from `
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
 from pathlib import Path
 from typing import Any
 
-from ..errors import ArgumentParser, ScenarioError, cli_entry
+from ..cli import CommandParser
+from ..errors import ScenarioError, cli_entry
 from .family import FAMILY_DIR, load_family
 from .model import MAX_UAVS
+
+log = logging.getLogger(__name__)
 
 SIZES: tuple[int, ...] = (4, 8, 16, 32, 64, 128)
 """The series' fleet sizes J."""
@@ -102,7 +106,7 @@ def member_text(uavs: int) -> str:
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Write (or with ``--check`` compare) every member's TOML; exit 1 when a file differs under ``--check``."""
-    parser = ArgumentParser(prog="python -m sagin_bench.scenario.scaling", description=__doc__.splitlines()[0])
+    parser = CommandParser(prog="python -m sagin_bench.scenario.scaling", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     write = sub.add_parser("write", help="write scenarios/scaling/scale_jJ.toml for every J of SIZES")
     write.add_argument("--check", action="store_true", help="only compare the files with the rule")
@@ -111,11 +115,11 @@ def main(argv: list[str] | None = None) -> int:
              or member_path(j).read_text(encoding="utf-8") != member_text(j)]
     if args.check:
         for path in stale:
-            print(f"{path} differs from the size rule: python -m sagin_bench.scenario.scaling write", file=sys.stderr)
+            log.warning("%s differs from the size rule: python -m sagin_bench.scenario.scaling write", path)
         return 1 if stale else 0
     for path in stale:
         path.write_text(member_text(int(path.stem.removeprefix("scale_j"))), encoding="utf-8")
-        print(f"wrote {path}")
+        log.info("wrote %s", path)
     return 0
 
 
