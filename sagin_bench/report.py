@@ -347,6 +347,9 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(VERDICT_HEAD, [row for f in families for row in verdict_rows(agg, table, f)]) + "\n"
 
 
+READ_ON_INDEX = ("The ranking rule, the paired verdicts, the columns and the profiles are explained once, on [the "
+                 "index](index.md#how-to-read-the-tables).")
+"""What a family page says instead of repeating the index's explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
                "Differences are first − other: points of C2-feasible share or shortfall, % of energy per bit.")
@@ -804,6 +807,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "ranks above the other by the ranking rule (each instance's means over seeds).\n",
              head_to_head(agg, table),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
+             "## How to read the tables\n", COLUMNS + "\n",
              "## Performance profiles\n",
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",
@@ -852,8 +856,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
                 VERDICT_KEY + "\n", verdict_table(agg, table, [family]),
                 choice_line(agg, family, chosen_text),
                 satisfiability_line(rows) if not rows.empty else "",
-                RULE + " Verdicts are paired, as [the index](index.md) says.\n", COLUMNS + "\n",
-                results_table(fam, with_family=False), commit_line(rows) if not rows.empty else ""]
+                READ_ON_INDEX + "\n", results_table(fam, with_family=False),
+                commit_line(rows) if not rows.empty else ""]
         if not fam_yours.empty:
             text.append(commit_line(fam_yours.drop(columns="solver").rename(columns={"label": "solver"}),
                                     "Your records"))
@@ -862,7 +866,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
             text.append("No figures: these records are not of the shipped family of this name (a family TOML of "
                         "the same name), so its instances cannot be drawn from the name.\n")
         if profiled:
-            text.append(f"![{family}: performance profiles]({family}/{PROFILE})\n\n{PROFILE_RULE}\n")
+            text.append(f"![{family}: performance profiles]({family}/{PROFILE})\n")
         text.append(f"![{family}: energy per bit against demand met]({family}/{TRADEOFF})\n")
         if traces:
             slot = next(iter(traces.values()))["phase_slot"]

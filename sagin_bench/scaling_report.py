@@ -19,7 +19,7 @@ Reads the records of ``python -m agents.scaling`` (families ``scale_jJ``, one st
   otherwise; learned solvers once on their inference time and once with their policy's training time amortised
   over ``--amortise`` instances;
 - the best learned solver against the best oracle at each budget and size, paired by instance with the
-  benchmark's verdict rule (``crossovers``, ``sagin_bench.paired``), and the sentence those verdicts support about
+  benchmark's verdict rule (``crossovers``, ``sagin_bench.paired``), and the table those verdicts support about
   where, if anywhere, a learned solver beats the oracles (``overtake_sentence``; its wins over an oracle that had
   no plan by then said apart); the same on final plans against the best heuristic.
 """
@@ -44,6 +44,7 @@ from scipy import stats
 from .cli import CommandParser
 from .errors import InputError, ScenarioError, cli_entry, cli_int
 from .figures import FONT, REPORT_DPI, save_figure, solver_colours, style_of
+from .markdown import table as md_table
 from .paired import Comparison, compare
 from .report import commit_line, comparison_text, family_name, format_gap, format_pct, format_pct1, format_uj, plural
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
@@ -412,10 +413,11 @@ def all_crossovers(outcomes: dict[float, pd.DataFrame], against: str = ORACLES,
 def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], sizes: Sequence[int],
                       opponent: str = "oracle") -> str:
     """What the records support about where learned solvers beat the best ``opponent`` (its family's best solver),
-    budget by budget, by the paired verdicts ``found_by`` of ``all_crossovers``; the wins over an opponent that
-    had no plan by then (``without_plan``) said apart from the wins over its plan."""
+    budget by budget, by the paired verdicts ``found_by`` of ``all_crossovers``: one sentence and a table whose
+    rows say at which sizes the learned solver wins over the opponent's plan, where the opponent had no plan by
+    then (``without_plan``), and where the opponent wins."""
     article = _article(opponent)
-    parts = []
+    rows = []
     for (budget, amortised), found in found_by.items():
         if not found:
             continue
@@ -423,37 +425,34 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
         won = [j for j, c in found.items() if c.winner == c.a and j not in planless]
         won_free = [j for j, c in found.items() if c.winner == c.a and j in planless]
         lost = [j for j, c in found.items() if c.winner == c.b]
-        what = ("with training amortised" if amortised else "on inference time") if math.isfinite(budget) \
-            else "each solver's final plan"
-        when = f"at {budget:g} s" if math.isfinite(budget) else "without a time limit"
-        text = f"{when}, {what}: the learned solver wins "
-        if won and won_free:
-            text += (f"{_sizes_text(won, sizes)} over the {opponent}'s plan and {_sizes_text(won_free, sizes)} where "
-                     f"the {opponent} had none")
-        elif won_free:
-            text += f"only where the {opponent} had no plan, {_sizes_text(won_free, sizes)}"
-        else:
-            text += _sizes_text(won, sizes)
-        if lost:
-            text += f", the {opponent} {_sizes_text(lost, sizes)}"
-        parts.append(text)
-    if not parts:
+        what = ("+ training" if amortised else "inference") if math.isfinite(budget) else "final plans"
+        when = f"{budget:g} s" if math.isfinite(budget) else "none"
+        rows.append((when, what, *(_sizes_text(x, sizes) if x else "–" for x in (won, won_free, lost))))
+    if not rows:
         return f"No size has both a learned solver and {article} {opponent} recorded: the records cannot tell.\n"
-    return (f"Where the best learned solver beats the best {opponent}, paired by instance (the benchmark's verdict "
-            "rule: the first of C2-feasible share, relative shortfall and energy per bit whose 95 % bootstrap "
-            f"interval excludes 0 with Wilcoxon p < 0.05; {article} {opponent} without a plan by the budget counts as "
-            "C2 missed with shortfall 1; elsewhere no significant difference): " + "; ".join(parts) + ".\n")
+    return (f"Where the best learned solver beats the best {opponent}, paired by instance by the benchmark's verdict "
+            f"rule; {article} {opponent} without a plan by the budget counts as C2 missed with shortfall 1.\n\n"
+            + md_table(("budget per instance", "learned cost", f"learned wins over the {opponent}'s plan",
+                        f"learned wins where the {opponent} had none", f"the {opponent} wins"), rows) + "\n")
 
 
 def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
     """Markdown: per budget, cost basis and size the paired comparison of the best learned solver against the best
     ``opponent`` (``all_crossovers``), as the main tables write a verdict."""
     lines = [f"| budget per instance | learned cost | J | verdict, learned − {opponent} |", "|---|---|---|---|"]
-    for (budget, amortised), found in found_by.items():
-        basis = "final plans" if not math.isfinite(budget) else "+ training" if amortised else "inference"
-        for j, c in found.items():
-            lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | "
-                         f"{c.a} against {c.b}: {comparison_text(c, c.a, c.b)} |")
+    texts = {(budget, amortised, j): f"{c.a} against {c.b}: {comparison_text(c, c.a, c.b)}"
+             for (budget, amortised), found in found_by.items() for j, c in found.items()}
+
+    def same_with_training(budget: float, j: int) -> bool:
+        """The amortised verdict reads as the inference one but for the learned solver's ``+ training`` name."""
+        return texts.get((budget, True, j), "").replace(" + training", "") == texts[(budget, False, j)]
+
+    for (budget, amortised, j), text in texts.items():
+        if amortised and same_with_training(budget, j):
+            continue
+        basis = ("final plans" if not math.isfinite(budget) else "+ training" if amortised
+                 else "inference (+ training: the same)" if same_with_training(budget, j) else "inference")
+        lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | {text} |")
     return "\n".join(lines) + "\n" if len(lines) > 2 else \
         f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
 
