@@ -39,15 +39,23 @@ class CommandParser(ArgumentParser):
         return parsed
 
 
+LOGGERS = ("sagin_bench", "__main__")
+"""The loggers a command configures: the package's, and its own module's when run with ``python -m``."""
+
+
 def configure_logging(level: int) -> None:
-    """Send ``sagin_bench``'s log records at ``level`` and above to stderr as bare lines (no level or time)."""
-    logger = logging.getLogger("sagin_bench")
-    logger.setLevel(level)
-    if not any(getattr(h, "sagin_cli", False) for h in logger.handlers):
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("%(message)s"))
-        handler.sagin_cli = True  # type: ignore[attr-defined]
-        logger.addHandler(handler)
-    for handler in logger.handlers:
-        if getattr(handler, "sagin_cli", False):
-            handler.stream = sys.stderr           # the current stderr (a test's capture included)
+    """Send the ``LOGGERS``' records at ``level`` and above to stderr as bare lines (no level or time); other
+    libraries' loggers are left as they are."""
+    for name in LOGGERS:
+        logger = logging.getLogger(name)
+        logger.setLevel(level)
+        ours = [h for h in logger.handlers if getattr(h, "sagin_cli", False)]
+        if not ours:
+            handler = logging.StreamHandler(sys.stderr)
+            handler.setFormatter(logging.Formatter("%(message)s"))
+            handler.sagin_cli = True  # type: ignore[attr-defined]
+            logger.addHandler(handler)
+            logger.propagate = False
+            ours = [handler]
+        for handler in ours:
+            handler.setStream(sys.stderr)               # the current stderr (a test's capture included)

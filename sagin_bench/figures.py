@@ -301,7 +301,7 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
 # ---- the paper's figures from traces ------------------------------------------------------------------
 
 FIGURES: tuple[tuple[str, str], ...] = (
-    ("trajectory_2d.png", "Every UAV's trajectory (top view) under each top solver"),
+    ("trajectory_2d.png", "The UAVs' trajectories (top view) under each top solver"),
     ("trajectory_3d.png", "UAV 0's trajectory in 3-D"),
     ("cdf_throughput.png", "CDF over slots of the scheduled GT's throughput"),
     ("cdf_energy.png", "CDF over slots of the fleet's energy"),
@@ -351,21 +351,23 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         drawn = paths.shape[1]
         ax.scatter(gts[:, 0], gts[:, 1], marker="x", color="k", s=18, zorder=3)
         ax.scatter(*sc.ris.position_m[:2], marker="s", color="tab:purple", zorder=3)
-        for j in range(drawn):
-            ax.plot(paths[:, j, 0], paths[:, j, 1], color=uav_colours[j], lw=1.2)
-            ax.plot(*paths[0, j], marker="o", color=uav_colours[j], markersize=4)
+        for j in range(drawn):       # one UAV (an older trace): the solver family's colour, as in the 3-D view
+            tint = uav_colours[j] if drawn > 1 else colour(solver)
+            ax.plot(paths[:, j, 0], paths[:, j, 1], color=tint, lw=1.2)
+            ax.plot(*paths[0, j], marker="o", color=tint, markersize=4)
         pad = 0.02 * max(g.nx, g.ny) * g.cell_m        # a path along the grid's edge stays visible
         ax.set(aspect="equal", xlim=(-pad, g.nx * g.cell_m + pad), ylim=(-pad, g.ny * g.cell_m + pad))
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
         ax.tick_params(labelsize=FONT)
     fig.supxlabel("x (m)", fontsize=FONT)
     fig.supylabel("y (m)", fontsize=FONT)
-    index = plt.cm.ScalarMappable(norm=BoundaryNorm(np.arange(drawn + 1) - 0.5, drawn),
-                                  cmap=ListedColormap(uav_colours[:drawn]))
-    bar = fig.colorbar(index, ax=axes[0].tolist(), shrink=0.8, ticks=range(0, drawn, max(1, drawn // 8)))
-    bar.set_label("UAV", fontsize=FONT)
-    bar.ax.tick_params(labelsize=FONT)
-    which = f"all {sc.num_uavs} UAVs" if drawn == sc.num_uavs else f"UAV 0 of {sc.num_uavs} (an older trace)"
+    if drawn > 1:
+        index = plt.cm.ScalarMappable(norm=BoundaryNorm(np.arange(drawn + 1) - 0.5, drawn),
+                                      cmap=ListedColormap(uav_colours[:drawn]))
+        bar = fig.colorbar(index, ax=axes[0].tolist(), shrink=0.8, ticks=range(0, drawn, max(1, drawn // 8)))
+        bar.set_label("UAV", fontsize=FONT)
+        bar.ax.tick_params(labelsize=FONT)
+    which = f"all {sc.num_uavs} UAVs" if drawn == sc.num_uavs else f"UAV 0 of {sc.num_uavs} (the trace keeps UAV 0)"
     fig.suptitle(f"{family} instance {instance}: {which}, dot: start; GTs (x), RIS (square)", fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_2d.png", REPORT_DPI)
 

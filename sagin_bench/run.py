@@ -607,7 +607,8 @@ def _sweep(sweep: Sweep) -> int:
     try:
         costs = job_costs([store.directory, *COST_SOURCES]) if jobs else {}
         remaining = {j.key: j for j in jobs}
-        bar = tqdm(total=len(jobs), desc=name, file=sys.stderr, disable=not jobs, bar_format=BAR_FORMAT,
+        bar = tqdm(total=len(jobs), desc=name, file=sys.stderr, bar_format=BAR_FORMAT,
+                   disable=not jobs or not log.isEnabledFor(logging.INFO),                 # -q: no bar
                    postfix=eta_text(list(remaining.values()), costs, args.jobs))
         for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit, timeout_s):
             first = (job.instance, job.seed) == (instances[0], seeds[0])

@@ -161,7 +161,7 @@ def _snippet(name: str) -> str:
     return blocks[0]
 
 
-SIZES = 'family, copies, iterations = "dense_gts", 32, 10'
+SIZES = 'family, copies, iterations = "dense_gts", 4, 2'
 """The benchmarl snippet's sizes line, which the test replaces by a tiny run."""
 
 

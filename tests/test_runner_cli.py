@@ -145,3 +145,18 @@ def test_every_command_has_version_and_loudness_flags(capsys) -> None:
         run_main(["--version"])
     assert __version__ in capsys.readouterr().out
     assert run_main(["-q", "-v", "--list-solvers"]) == 2                             # one or the other
+
+
+def test_quiet_leaves_warnings_and_the_default_shows_progress_lines(capsys) -> None:
+    import logging
+
+    from sagin_bench.cli import CommandParser
+    log = logging.getLogger("sagin_bench.some_command")
+    CommandParser(prog="some_command").parse_args(["-q"])
+    log.info("a progress line")
+    log.warning("a warning")
+    err = capsys.readouterr().err
+    assert "a warning" in err and "a progress line" not in err
+    CommandParser(prog="some_command").parse_args([])
+    log.info("a progress line")
+    assert "a progress line" in capsys.readouterr().err

@@ -110,21 +110,18 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     page = write_scaling_report(results, docs).read_text(encoding="utf-8")
     assert (docs / "scaling" / "cost.png").stat().st_size > 1000 and (docs / "scaling" / "quality.png").is_file()
     # J = 8 at 1 s: the oracle's first plan comes at 2 s; J = 16: the oracle was refused; at 10 s J = 8 has its plan
-    assert ("at 1 s, on inference time: the learned solver wins only where the oracle had no plan, from J = 8 on, the "
-            "oracle at J = 4;") in page
-    assert ("at 1 s, with training amortised: the learned solver wins only where the oracle had no plan, at J = 8, "
-            "the oracle at J = 4;") in page
-    assert ("at 10 s, on inference time: the learned solver wins at J = 8 over the oracle's plan and from J = 16 on "
-            "where the oracle had none, the oracle at J = 4;") in page
-    assert ("without a time limit, each solver's final plan: the learned solver wins only where the oracle had no "
-            "plan, from J = 16 on, the oracle at J = 4, 8.") in page
-    assert ("Where the best learned solver beats the best heuristic, paired by instance (the benchmark's verdict "
-            "rule:") in page
-    assert "without a time limit, each solver's final plan: the learned solver wins from J = 8 on, the heuristic at " \
-           "J = 4." in page
+    rows = {tuple(c.strip() for c in line.strip("|").split("|")[:2]): line for line in page.splitlines()
+            if line.startswith("| ") and line.count("|") == 6}                 # the overtake tables' rows
+    assert rows[("1 s", "inference")] == "| 1 s | inference | – | from J = 8 on | at J = 4 |"
+    assert rows[("1 s", "+ training")] == "| 1 s | + training | – | at J = 8 | at J = 4 |"
+    assert rows[("10 s", "inference")] == "| 10 s | inference | at J = 8 | from J = 16 on | at J = 4 |"
+    assert "| none | final plans | – | from J = 16 on | at J = 4, 8 |" in page               # against the oracle
+    assert "Where the best learned solver beats the best heuristic, paired by instance by the benchmark's" in page
+    assert "| none | final plans | from J = 8 on | – | at J = 4 |" in page                 # against the heuristic
     assert "| none | final plans | 4 | neurcomm against patrol: patrol wins (energy per bit" in page
-    assert ("| 1 s | inference | 8 | neurcomm against sca_oracle: neurcomm wins (C2-feasible share +100.0 points, "
-            "95 % CI +100.0 to +100.0, p = 0.031, 6 instances; above on 6, below on 0 of 6 instances) |") in page
+    assert ("| 1 s | inference (+ training: the same) | 8 | neurcomm against sca_oracle: neurcomm wins (C2-feasible "
+            "share +100.0 points, 95 % CI +100.0 to +100.0, p = 0.031, 6 instances; above on 6, below on 0 of 6 "
+            "instances) |") in page
     assert ("| 16 | sca_oracle | model-based | 6 | did not finish (refused: over the size cap) | – | – | – | – | – |"
             in page)
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
