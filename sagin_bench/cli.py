@@ -58,4 +58,4 @@ def configure_logging(level: int) -> None:
             logger.propagate = False
             ours = [handler]
         for handler in ours:
-            handler.setStream(sys.stderr)               # the current stderr (a test's capture included)
+            handler.stream = sys.stderr    # the current stderr (a test's capture included; the old one may be closed)

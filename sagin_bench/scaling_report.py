@@ -714,17 +714,17 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             f"({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
             f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, per solver family the best solver's "
-            "C2-feasible share, mean relative shortfall and gap (over the runs C2-feasible by then): "
-            "an oracle plays the best plan its anytime curve had by then, any other "
+            "C2-feasible share, mean relative shortfall and gap (over the runs C2-feasible by then). "
+            "An oracle plays the best plan its anytime curve had by then, any other "
             "solver its plan if it finished by then, and without a plan a run is C2-infeasible with shortfall 1. "
             f"Learned solvers twice: on their inference time, and with their policy's training time spread over "
             f"{amortise} instances.\n", budget_table(tables, sizes),
             "## The best learned solver against the best oracle, paired by instance\n",
             "At each budget (and without one: each solver's final plan) and size, the best learned solver against "
             "the best oracle of the table above, instance by instance as every verdict of the benchmark "
-            "(sagin_bench.paired): the differences learned − oracle in C2-feasible share and relative shortfall "
-            "(points) and in energy per bit (%, where both are C2-feasible), each with its 95 % paired bootstrap "
-            "interval and Wilcoxon p; the first whose interval excludes 0 with p < 0.05 decides. With n instances "
+            "(sagin_bench.paired). The differences learned − oracle in C2-feasible share and relative shortfall "
+            "(points) and in energy per bit (%, where both are C2-feasible) each have a 95 % paired bootstrap "
+            "interval and a Wilcoxon p; the first whose interval excludes 0 with p < 0.05 decides. With n instances "
             "the smallest two-sided Wilcoxon p is 2 / 2^n, so six are the fewest that can decide.\n",
             crossover_table(found_by),
             "## The best learned solver against the best heuristic, paired by instance\n",

@@ -1,8 +1,5 @@
 """The generated pages read as prose: no sentence over ``MAX_SENTENCE_WORDS`` words (verdicts are tables), and no
-line of a family page repeats a phrase per instance. Tables, headings, images and comments are not prose.
-
-docs/results/scaling.md is not checked yet: its page text belongs to the scaling report's records side (its
-verdict paragraphs run to 300 words), and is to be split there."""
+line of a family page repeats a phrase per instance. Tables, headings, images and comments are not prose."""
 
 import re
 from pathlib import Path
@@ -12,9 +9,9 @@ from sagin_bench.scenario import family_names
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs" / "results"
 MAX_SENTENCE_WORDS = 60
-PAGES = ("index.md", "timing.md", "findings.md", "marl.md", *(f"{f}.md" for f in family_names()))
+PAGES = ("index.md", "timing.md", "findings.md", "marl.md", "scaling.md", *(f"{f}.md" for f in family_names()))
 """The generated pages checked (``python -m sagin_bench.report``, ``sagin_bench.findings``, ``agents.experiment
-report``)."""
+report``, ``sagin_bench.scaling_report``)."""
 
 
 def sentences(markdown: str) -> list[str]:
