@@ -12,7 +12,6 @@ records folders, through the same functions as the pages it summarises (``sagin_
 
 from __future__ import annotations
 
-import logging
 import sys
 from pathlib import Path
 
@@ -39,8 +38,6 @@ from .report import (
 from .results import ResultStore, aggregate, check_provenance, record_commits
 from .scaling_report import size_of
 from .solver import SOLVER_FAMILIES
-
-log = logging.getLogger(__name__)
 
 PAGE = "findings.md"
 FIGURE_DIR = "findings"
@@ -223,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     path = write_findings(Path(args.results), Path(args.marl), Path(args.scaling), Path(args.docs),
                           Path(args.validation), not args.no_plots, args.allow_dirty)
-    log.info("wrote %s", path)
+    print(f"wrote {path}")
     return 0
 
 

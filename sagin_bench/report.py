@@ -96,10 +96,13 @@ def format_pct1(value: float) -> str:
 
 
 def format_ci(fmt: Callable[[float], str], mean: float, low: float, high: float) -> str:
-    """``mean (low – high)``, or ``mean`` alone when the interval is undefined (fewer than two instances)."""
+    """``mean (low – high)``, or ``mean`` alone when the interval is undefined (fewer than two instances) or reads
+    as the mean itself (``100 % (100 % – 100 %)``: every instance the same)."""
     if not math.isfinite(mean):
         return "–"
-    return fmt(mean) + (f" ({fmt(low)} – {fmt(high)})" if math.isfinite(low) and math.isfinite(high) else "")
+    if not (math.isfinite(low) and math.isfinite(high)) or fmt(low) == fmt(high) == fmt(mean):
+        return fmt(mean)
+    return f"{fmt(mean)} ({fmt(low)} – {fmt(high)})"
 
 
 def format_gap(value: float) -> str:
@@ -152,17 +155,18 @@ PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): for each solver, the
 """What the profile figures show (``sagin_bench.profiles``)."""
 
 COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap confidence intervals over "
-           "instances (few instances give wide, rough intervals). *Energy per bit, C2-feasible runs* averages only the "
-           "runs that met every demand; *all runs* every run that delivered a bit. *Gap* is energy per bit over the "
-           "instance's certified lower bound (`sagin_bench/bound.py`, docs/oracle.md), over the C2-feasible runs: 1.00 "
-           "would be provably optimal. *Relaxation's local optimum* is the energy per bit at the local optimum a model-"
-           "based oracle reached in its restricted continuous relaxation before rounding (docs/oracle.md): not a lower "
-           "bound (a discrete plan may do better) and not a score (it is the relaxation's objective, not an evaluated "
-           "plan's). *GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share "
-           "of runs without a violation of the other constraints. *Policy* says where a learned solver's policy came "
-           "from (`untrained`: the records say it trained briefly at solve time; `unknown`: the records do not say); "
-           "untrained or unknown policies are tabulated but not on the leaderboard. Rows marked *yours* come from "
-           "the records given with `--also`, with their own commits.")
+           "instances (few instances give wide, rough intervals; an interval that reads as its mean is left out). "
+           "*Energy per bit, C2-feasible runs* averages only the runs that met every demand; *all runs* every run that "
+           "delivered a bit. *Gap* is energy per bit over the instance's certified lower bound "
+           "(`sagin_bench/bound.py`, docs/oracle.md), over the C2-feasible runs: 1.00 would be provably optimal. "
+           "*Relaxation's local optimum* is the energy per bit at the local optimum a model-based oracle reached in "
+           "its restricted continuous relaxation before rounding (docs/oracle.md): not a lower bound (a discrete plan "
+           "may do better) and not a score (it is the relaxation's objective, not an evaluated plan's). *GTs with C2 "
+           "met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs without a "
+           "violation of the other constraints. *Policy* says where a learned solver's policy came from (`untrained`: "
+           "the records say it trained briefly at solve time; `unknown`: the records do not say); untrained or unknown "
+           "policies are tabulated but not on the leaderboard. Rows marked *yours* come from the records given with "
+           "`--also`, with their own commits.")
 """What the table columns mean."""
 
 
@@ -198,18 +202,21 @@ TIMING = "timing.md"
 
 
 def timing_page(agg: pd.DataFrame, header: str, commits: str) -> str:
-    """Markdown: per family and solver (rank order), the mean wall time of a job in seconds."""
+    """Markdown: the mean wall time of a job in seconds, one row per solver (the slowest first, by its largest
+    family mean) and one column per family (``–``: not run there); a solver's runs are its records' counts."""
+    rows = agg[agg["rank"].notna()]
+    families = sorted(rows["family"].unique())
+    seconds = rows.pivot_table(index="label", columns="family", values="wall_time_mean_s", aggfunc="first")
+    order = seconds.max(axis=1).sort_values(ascending=False).index
+    names = {r.label: solver_cell(r) for r in rows.itertuples()}
+    cells = [[names[label], *(f"{seconds.at[label, f]:.2f}" if pd.notna(seconds.at[label, f]) else "–"
+                              for f in families)] for label in order]
     lines = [header, "# Solve times\n",
              "Mean wall time of one job (solve and evaluation), seconds, as the records measured it. Budgets are "
-             "iteration counts and tolerances, so the plans and every other table do not depend on the machine or "
-             "its load; these times do, and they are the only generated numbers a rerun changes. The records do not "
-             "say how loaded the machine was; docs/performance.md has timings measured with the load stated. A job "
-             "that reuses work another job of its sweep did shows its own time only: `sca_oracle`, queued after "
-             "`nlp_oracle`, reads the SCA stage `nlp_oracle` computed on the same instance (records' "
-             "`solver_sca_stage_cached`), whose time is inside `nlp_oracle`'s.\n",
-             md_table(["family", "solver", "runs", "mean wall time s"],
-                      [[r.family, solver_cell(r), r.runs, f"{r.wall_time_mean_s:.2f}"]
-                       for r in agg[agg["rank"].notna()].itertuples()])]
+             "iteration counts, so the plans do not depend on the machine or its load; these times do. The records "
+             "do not say the load; docs/performance.md does. `sca_oracle` reads the SCA stage `nlp_oracle` computed "
+             "on the same instance, whose time is inside `nlp_oracle`'s.\n",
+             md_table(["solver", *families], cells)]
     return "\n".join(lines) + "\n\n" + commits
 
 
@@ -910,7 +917,7 @@ def main(argv: list[str] | None = None) -> int:
                               allow_dirty=args.allow_dirty, also=[Path(d) for d in args.also],
                               readme=Path(args.readme) if args.readme else None,
                               validation=Path(args.validation) if args.validation else None):
-        log.info("wrote %s", path)
+        print(f"wrote {path}")
     return 0
 
 

@@ -16,7 +16,6 @@ import contextlib
 import gzip
 import hashlib
 import json
-import logging
 import math
 import os
 import re
@@ -43,8 +42,6 @@ from .plan import Plan
 from .scenario import Scenario, family_names, load_scenario
 from .scenario.model import NAME_PATTERN
 from .solver import registered_family
-
-log = logging.getLogger(__name__)
 
 PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "compression_level": 3}
 """How every records table is written: zstd at level 3 is a third smaller than parquet's default snappy for the
@@ -761,11 +758,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.command == "compact":
         before, after = ResultStore(args.directory).compact()
-        log.info("%s: %d -> %d bytes, values unchanged", args.directory / "records.parquet", before, after)
+        print(f"{args.directory / 'records.parquet'}: {before} -> {after} bytes, values unchanged")
         return 0
     target = args.to if args.to is not None else args.directory / "records.csv"
     rows = ResultStore(args.directory).export_csv(target, args.overwrite)
-    log.info("%d records written to %s", rows, target)
+    print(f"{rows} records written to {target}")
     return 0
 
 

@@ -27,7 +27,6 @@ Reads the records of ``python -m agents.scaling`` (families ``scale_jJ``, one st
 from __future__ import annotations
 
 import json
-import logging
 import math
 import os
 import re
@@ -50,8 +49,6 @@ from .report import commit_line, comparison_text, family_name, format_gap, forma
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .scenario.scaling import tiling
 from .solver import registered_family
-
-log = logging.getLogger(__name__)
 
 PAGE = "scaling.md"
 FIGURE_DIR = "scaling"
@@ -754,7 +751,7 @@ def main(argv: list[str] | None = None) -> int:
         raise InputError("python -m sagin_bench.scaling_report", "--amortise", "must be >= 1")
     path = write_scaling_report(Path(args.results), Path(args.docs), not args.no_plots, args.allow_dirty,
                                 args.amortise)
-    log.info("wrote %s", path)
+    print(f"wrote {path}")
     return 0
 
 

@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1 if stale else 0
     for path in stale:
         path.write_text(member_text(int(path.stem.removeprefix("scale_j"))), encoding="utf-8")
-        log.info("wrote %s", path)
+        print(f"wrote {path}")
     return 0
 
 
