@@ -19,7 +19,8 @@ import pandas as pd
 
 from agents.experiment_report import claim_standings
 
-from .errors import ArgumentParser, cli_entry
+from .cli import CommandParser
+from .errors import cli_entry
 from .figures import plot_sizes, plot_winners
 from .markdown import table as md_table
 from .report import (
@@ -208,7 +209,7 @@ def write_findings(results: Path, marl: Path, scaling: Path, docs: Path, validat
 @cli_entry
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    p = ArgumentParser(prog="python -m sagin_bench.findings", description=__doc__.splitlines()[0])
+    p = CommandParser(prog="python -m sagin_bench.findings", description=__doc__.splitlines()[0])
     p.add_argument("--results", default="results", help="records of sagin_bench.run (default: %(default)s)")
     p.add_argument("--validation", default="results/validation", help="validation records (default: %(default)s)")
     p.add_argument("--marl", default="results/marl", help="the MARL experiments' folder (default: %(default)s)")

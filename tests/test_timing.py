@@ -39,11 +39,12 @@ def test_timing_page_shows_alone_beside_wall_and_marks_old_records() -> None:
     agg = aggregate(df)
     agg = agg.assign(yours=False, label=agg["solver"])
     page = timing_page(agg, df, "HEADER", "COMMITS")
-    rows = {line.split("|")[2].strip(): [c.strip() for c in line.split("|")[3:6]]
-            for line in page.splitlines() if line.startswith("| f |")}
-    assert rows["`sca_oracle`"] == ["2", "11.50 *", "1.50"]     # (21 + 2) / 2 alone, (1 + 2) / 2 wall
-    assert rows["`nlp_oracle`"] == ["2", "35.50", "35.50"]
-    assert rows["`tour`"] == ["2", "4.00", "4.00"]            # a heuristic shares nothing: not marked
+    rows = {line.split("|")[1].strip(): line.split("|")[2].strip() for line in page.splitlines()
+            if line.startswith("| `")}
+    assert rows["`sca_oracle`"] == "11.50 (1.50 wall) *"      # (21 + 2) / 2 alone, (1 + 2) / 2 wall
+    assert rows["`nlp_oracle`"] == "35.50"                      # alone = wall: no bracket
+    assert rows["`tour`"] == "4.00"                             # a heuristic shares nothing: not marked
+    assert list(rows) == ["`nlp_oracle`", "`sca_oracle`", "`tour`"]   # the slowest first
     assert "(older commits): 1 oracle record." in page
     full = df[df["solver_alone_s"].notna() | (df["solver"] == "tour")]
     assert "older commits" not in timing_page(agg, full, "HEADER", "COMMITS")
