@@ -8,10 +8,6 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 DEV    := $(VENV)/.installed-dev
-# torch's CPU build (0.7 GB installed; PyPI's default Linux wheel pulls the CUDA libraries too, several GB, not measured
-# here): TORCH_INDEX=https://pypi.org/simple
-# for the CUDA build on a GPU machine
-TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
 VALIDATION_DIR := results/validation
@@ -24,7 +20,7 @@ REVERSAL_DIR := out/reversal
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip > $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
-	$(PY) -m pip install --quiet --index-url $(TORCH_INDEX) torch==2.13.0 >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
+	$(PY) -m pip install --quiet torch==2.13.0 >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
 	$(PY) -m pip install --quiet -e '.[torchrl]' >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
 	touch $(STAMP)
 
