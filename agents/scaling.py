@@ -85,9 +85,14 @@ def training_config(uavs: int, method: str, uav_steps: int, device: str) -> trai
                                steps=training_steps(uavs, uav_steps), device=device, threads=1)
 
 
+STUDY_ORACLES = ("sca_oracle", "nlp_oracle")
+"""The model-based solvers of the committed study. The study predates the series on cells and `cell_oracle`
+(issue 36), which joins this tuple when `make scaling` reruns on that series."""
+
+
 def sweep_solvers(methods: Sequence[str]) -> list[str]:
-    """Every registered heuristic and oracle, then each method and its greedy twin."""
-    fixed = [s for s in available_solvers() if registered_family(s) in ("heuristic", "model-based")]
+    """Every registered heuristic, the study's oracles (``STUDY_ORACLES``), then each method and its greedy twin."""
+    fixed = [s for s in available_solvers() if registered_family(s) == "heuristic" or s in STUDY_ORACLES]
     return fixed + [name for m in methods for name in (m, m + GREEDY_SUFFIX)]
 
 
