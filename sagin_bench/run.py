@@ -58,6 +58,7 @@ from .solver import (
     available_solvers,
     load_solver,
     registered_family,
+    registered_min_cells,
     solver_family,
 )
 
@@ -514,6 +515,10 @@ def _checked(args: argparse.Namespace) -> Sweep:
     registered = available_solvers()
     named = registered if args.solvers is None else [s.strip() for s in args.solvers.split(",") if s.strip()]
     solvers = list(dict.fromkeys(named))     # a solver named twice runs once
+    if args.solvers is None:                 # the default: only solvers meant for the family's cell count
+        spec = load_family(family).spec
+        cells = 1 if spec.cells is None else spec.cells.count
+        solvers = [s for s in solvers if registered_min_cells(s) <= cells]
     unknown = [s for s in solvers if s not in registered]
     if unknown or not solvers:
         raise RunError("--solvers", ",".join(unknown) or "''", f"unknown solver; registered: {', '.join(registered)}")

@@ -80,6 +80,8 @@ class Solver(Protocol):
     # instead of holding a worker idle while it waits for it. A scheduling hint only: records do not depend on it.
     # Optional: ``family: SolverFamily`` (one of ``SOLVER_FAMILIES``), recorded as column ``solver_family``;
     # the tables compare the best solver of each family.
+    # Optional: ``min_cells: int`` (default 1): the runner leaves the solver out of its default selection (no
+    # ``--solvers``) on a family of fewer M25 cells; ``cell_oracle`` is 2 (on one cell it is ``sca_oracle``).
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode of ``scenario``; deterministic given ``seed`` and ``budget``."""
@@ -92,16 +94,30 @@ def solver_family(solver: object) -> str:
     return family if family in SOLVER_FAMILIES else UNKNOWN_FAMILY
 
 
-def registered_family(name: str) -> str:
-    """The family the registered solver ``name`` declares (read from its class, nothing is built), or
-    ``UNKNOWN_FAMILY`` when no such solver is registered or it cannot be imported."""
+def _registered_class(name: str) -> object | None:
+    """The registered solver ``name``'s class (nothing is built), or None when no such solver is registered or it
+    cannot be imported."""
     ep = _entry_points().get(name)
     if ep is None:
-        return UNKNOWN_FAMILY
+        return None
     try:
-        return solver_family(ep.load())
-    except Exception:  # noqa: BLE001 - a broken plug-in has no family; its own jobs report the error
-        return UNKNOWN_FAMILY
+        return ep.load()
+    except Exception:  # noqa: BLE001 - a broken plug-in declares nothing; its own jobs report the error
+        return None
+
+
+def registered_family(name: str) -> str:
+    """The family the registered solver ``name`` declares (read from its class), or ``UNKNOWN_FAMILY`` when no such
+    solver is registered or it cannot be imported."""
+    cls = _registered_class(name)
+    return UNKNOWN_FAMILY if cls is None else solver_family(cls)
+
+
+def registered_min_cells(name: str) -> int:
+    """The fewest M25 cells an instance needs for the registered solver ``name`` to be run by default (its class's
+    ``min_cells``; 1 when it declares none or cannot be imported)."""
+    value = getattr(_registered_class(name), "min_cells", 1)
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else 1
 
 
 class SolverError(InputError):

@@ -291,6 +291,8 @@ class CellOracleSolver:
 
     name = "cell_oracle"
     family = "model-based"
+    min_cells = 2
+    """Run by default only on families of several cells: on one cell it is ``sca_oracle`` on a cropped instance."""
     information: Information = "centralised"
     seeded = False
     """Deterministic: the runner runs one seed."""

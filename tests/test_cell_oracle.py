@@ -114,3 +114,16 @@ def test_the_decomposed_oracle_plans_two_cells_no_worse_than_the_heuristics(solv
     bound = energy_per_bit_bound(sc)
     assert ev.energy_per_bit_j >= (bound.energy_per_bit_j if ev.c2_feasible else bound.demand_free_energy_per_bit_j)
     assert result.info.extra["cells"] == 2 and result.info.extra["uavs_per_cell"] == "4,4"
+
+
+def test_the_runner_runs_cell_oracle_by_default_only_on_families_of_several_cells(tmp_path) -> None:
+    from sagin_bench.run import check_arguments
+    from sagin_bench.scenario.scaling import member_path
+
+    one = check_arguments(["--scenario", "dense_gts", "--instances", "0", "--out", str(tmp_path / "a")])
+    assert "sca_oracle" in one.solvers and "cell_oracle" not in one.solvers
+    named = check_arguments(["--scenario", "dense_gts", "--instances", "0", "--solvers", "cell_oracle",
+                             "--out", str(tmp_path / "b")])
+    assert named.solvers == ["cell_oracle"]                         # named, it runs on one cell too
+    four = check_arguments(["--scenario", str(member_path(16)), "--instances", "0", "--out", str(tmp_path / "c")])
+    assert "cell_oracle" in four.solvers                             # scale_j16: 4 cells
