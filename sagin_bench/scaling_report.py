@@ -193,7 +193,8 @@ def fit_power_law(sizes: Sequence[float], values: Sequence[float], confidence: f
         low, high, r2 = fit.slope - half, fit.slope + half, fit.rvalue ** 2
     else:
         low = high = r2 = math.nan
-    return PowerLaw(float(fit.slope), float(math.exp(fit.intercept)), float(r2), float(low), float(high), n)
+    scale = math.exp(fit.intercept) if fit.intercept < math.log(sys.float_info.max) else math.inf  # no overflow
+    return PowerLaw(float(fit.slope), float(scale), float(r2), float(low), float(high), n)
 
 
 def format_fit(fit: PowerLaw | None) -> str:

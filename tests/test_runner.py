@@ -143,7 +143,7 @@ def test_killed_and_restarted_sweep_has_one_record_per_job(tmp_path) -> None:
 @pytest.mark.parametrize(("args", "message"), [
     (["--scenario", "atlantis"], "unknown family; known: deep_urban"),
     (["--scenario", "paper", "--solvers", "hover,magic"],
-     "magic: unknown solver; registered: commnet, commnet_greedy, consenet"),
+     "magic: unknown solver; registered: cell_oracle, commnet, commnet_greedy"),
     (["--scenario", "paper", "--instances", "3-1"], "--instances: 3-1: must be like 0-4"),
     (["--scenario", "paper", "--budget", "huge"], "--budget: huge: must be one of smoke, quick, full"),
     (["--scenario", "paper", "--executor", "slurm"], "must be local or ray"),
