@@ -45,6 +45,25 @@ LAMBDA_MAX = 100.0
 """Upper bound of every multiplier (keeps the shaped rewards bounded while a demand is out of reach)."""
 
 
+def capped_fraction(bits: torch.Tensor, demand_bits: torch.Tensor) -> torch.Tensor:
+    """``[..., K]`` min(b_k, D_k) / D_k of ``bits [..., K]`` and demands ``[K]``; 1 where D_k = 0 (nothing to meet)."""
+    d = demand_bits.to(bits.device)
+    return torch.where(d > 0, torch.minimum(bits, d) / d.clamp_min(1e-300), torch.ones_like(bits))
+
+
+def demand_bonus(values: torch.Tensor, demand_bits: torch.Tensor, bits_before: torch.Tensor,
+                 bits_after: torch.Tensor) -> torch.Tensor:
+    """``[B]`` the slot's demand term sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k.
+
+    Args:
+        values: lambda, ``[K]``, ``[1]`` (shared) or ``[B, K]`` (one per copy).
+        demand_bits: ``[K]`` D_k.
+        bits_before, bits_after: ``[B, K]`` bits each GT had received before and after the slot (float64).
+    """
+    gain = capped_fraction(bits_after, demand_bits) - capped_fraction(bits_before, demand_bits)
+    return (gain * values.to(gain.device)).sum(dim=-1)
+
+
 class DemandMultipliers:
     """The multipliers lambda (``[K]`` or ``[1]``, float64) and their two uses.
 
@@ -73,19 +92,9 @@ class DemandMultipliers:
             raise ValueError("per-GT multipliers cannot follow an instance with another number of GTs")
         self.demand = demand_bits.to(torch.float64)
 
-    def _capped_fraction(self, bits: torch.Tensor) -> torch.Tensor:
-        """``[..., K]`` min(b_k, D_k) / D_k (0 where D_k = 0)."""
-        d = self.demand.to(bits.device)
-        return torch.where(d > 0, torch.minimum(bits, d) / d.clamp_min(1e-300), torch.zeros_like(bits))
-
     def bonus(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
-        """``[B]`` the slot's demand term sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k.
-
-        Args:
-            bits_before, bits_after: ``[B, K]`` bits each GT had received before and after the slot (float64).
-        """
-        gain = self._capped_fraction(bits_after) - self._capped_fraction(bits_before)
-        return (gain * self.values.to(gain.device)).sum(dim=-1)
+        """``[B]`` the slot's demand term (``demand_bonus``) of ``[B, K]`` bits before and after the slot."""
+        return demand_bonus(self.values, self.demand, bits_before, bits_after)
 
     def violation(self, bits: torch.Tensor) -> torch.Tensor:
         """``[K]`` mean over copies of clip(1 - b_k / D_k, -1, 1) (0 where D_k = 0), ``bits [B, K]`` an episode's."""
@@ -95,8 +104,7 @@ class DemandMultipliers:
 
     def _shortfalls(self, bits: torch.Tensor) -> torch.Tensor:
         """``[..., K]`` max(0, 1 - b_k / D_k) = 1 - min(b_k, D_k) / D_k (0 where D_k = 0)."""
-        short = 1.0 - self._capped_fraction(bits)
-        return torch.where(self.demand.to(bits.device) > 0, short, torch.zeros_like(short))
+        return 1.0 - capped_fraction(bits, self.demand)
 
     def shortfall(self, bits: torch.Tensor) -> torch.Tensor:
         """``[B]`` each copy's mean relative shortfall s = mean_k max(0, 1 - b_k / D_k), ``bits [B, K]``."""
@@ -164,15 +172,9 @@ class PacedMultipliers:
         self.values = torch.full((num_envs, k), float(self.init), dtype=torch.float64, device=self.demand.device)
         self.window_start = torch.zeros(num_envs, k, dtype=torch.float64, device=self.demand.device)
 
-    def _capped_fraction(self, bits: torch.Tensor) -> torch.Tensor:
-        """``[B, K]`` min(b_k, D_k) / D_k, 1 where D_k = 0 (a GT without demand is met)."""
-        d = self.demand.to(bits.device)
-        return torch.where(d > 0, torch.minimum(bits, d) / d.clamp_min(1e-300), torch.ones_like(bits))
-
     def bonus(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
-        """``[B]`` sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k with each copy's own lambda_k."""
-        gain = self._capped_fraction(bits_after) - self._capped_fraction(bits_before)
-        return (gain * self.values.to(gain.device)).sum(dim=-1)
+        """``[B]`` the slot's demand term (``demand_bonus``) with each copy's own lambda_k."""
+        return demand_bonus(self.values, self.demand, bits_before, bits_after)
 
     def after_slot(self, slot_index: int, bits: torch.Tensor) -> None:
         """The dual step when slot ``slot_index`` (1-based, slots played so far) closes a window or the episode;
@@ -180,7 +182,7 @@ class PacedMultipliers:
         if slot_index % self.window and slot_index < self.num_slots:
             return
         start = slot_index - (slot_index - 1) % self.window - 1          # n0, the window's first slot (0-based)
-        got = self._capped_fraction(bits)
+        got = capped_fraction(bits, self.demand)
         pace = (1.0 - self.window_start) * (slot_index - start) / max(self.num_slots - start, 1)
         g = ((pace - (got - self.window_start)) * self.num_slots / self.window).clamp(-1.0, 1.0)
         g = torch.where(got >= 1.0, torch.full_like(g, -1.0), g)
@@ -193,8 +195,8 @@ class PacedMultipliers:
 
     def penalty(self, bits: torch.Tensor) -> torch.Tensor:
         """``[B]`` sum_k lambda_k (1 - min(b_k, D_k) / D_k) at the episode's last multipliers (for the log)."""
-        return ((1.0 - self._capped_fraction(bits)) * self.values.to(bits.device)).sum(dim=-1)
+        return ((1.0 - capped_fraction(bits, self.demand)) * self.values.to(bits.device)).sum(dim=-1)
 
     def violation(self, bits: torch.Tensor) -> torch.Tensor:
         """``[K]`` mean over copies of the relative shortfall max(0, 1 - b_k / D_k) of an episode's ``bits [B, K]``."""
-        return (1.0 - self._capped_fraction(bits)).mean(dim=0).cpu()
+        return (1.0 - capped_fraction(bits, self.demand)).mean(dim=0).cpu()
