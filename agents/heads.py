@@ -293,10 +293,18 @@ class PolicyHeads(nn.Module):
 
     @staticmethod
     @torch.no_grad()
-    def sample(out: HeadOutput, greedy: bool = False) -> SampledAction:
+    def sample(out: HeadOutput, greedy: bool | torch.Tensor = False) -> SampledAction:
         """Draw an action (Gumbel-max for the categorical heads), or the greedy one: argmax and the means.
 
+        ``greedy`` is True (every copy greedy), False (every copy drawn) or a ``[B]`` bool mask of the copies played
+        greedily; the drawn copies of a mask consume the generator exactly as with ``greedy=False``.
         An action carries no gradient: the policy gradient flows through ``log_prob_and_entropy``."""
+        if isinstance(greedy, torch.Tensor):
+            argmax, drawn = PolicyHeads.sample(out, True), PolicyHeads.sample(out, False)
+            mask = greedy.to(device=drawn.indices.device, dtype=torch.bool)
+            return SampledAction(torch.where(mask.view(1, 1, -1), argmax.indices, drawn.indices),
+                                 torch.where(mask.view(1, -1, 1), argmax.unit, drawn.unit),
+                                 torch.where(mask.view(1, -1, 1), argmax.angle, drawn.angle))
         if greedy:
             indices = torch.stack([lg.argmax(dim=-1) for lg in out.logits])
             unit = out.concentration1 / (out.concentration1 + out.concentration0)

@@ -5,7 +5,11 @@ thread, ``--jobs`` of them at a time) with the ``QUICK`` configuration of ``agen
 every episode, seed 0; ``FAMILY_CONFIG`` changes fields per family) and exports the float16 policy (with the final
 multipliers in its metadata) and its provenance JSON (command, git commit, seed, steps, configuration) to
 ``agents/checkpoints/FAMILY__METHOD.pt`` with ``--write-committed`` (``make retrain`` passes it), else to
-``RUNS/policies/FAMILY__METHOD.pt``. The budget is the same number of UAV-steps for every policy
+``RUNS/policies/FAMILY__METHOD.pt``, with its log of validations (``FAMILY__METHOD.log.csv``, ``agents.policy_log``).
+
+The budget is a cap; the run's curve sets where it ends (``stopping``): the policy is validated ``VALIDATIONS``
+times over the capped run (C2 first, greedy and drawn, on validation instances 100-104), training stops after
+``PATIENCE`` validations in a row without a better score, and the exported policy is the best validated one. The budget is the same number of UAV-steps for every policy
 (``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV swarm is not 3x the others' cost), ``LONG`` times more for
 ``neurcomm`` on ``paper`` and ``dense_gts``, which are trained first. A run's output goes to
 ``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones finish).
@@ -48,11 +52,25 @@ validation instances 100-119): on
 whose C2 the multipliers were trained toward."""
 
 
+VALIDATIONS = 10
+"""Validations over a run that reaches its cap (every cap / VALIDATIONS episodes, at least every episode)."""
+PATIENCE = 4
+"""Validations in a row without a better C2-first score after which a committed policy's training stops."""
+
+
 def budget_steps(family: str, method: str) -> int:
     """Env-steps of one committed policy: its share of ``UAV_STEPS`` (times ``LONG``), whole rollouts."""
     per_update = QUICK.rollout * QUICK.num_envs
     steps = UAV_STEPS * LONG.get((family, method), 1) // load_scenario(family, QUICK.instance).num_uavs
     return max(per_update, steps // per_update * per_update)
+
+
+def stopping(family: str, method: str) -> dict[str, int]:
+    """The ``TrainConfig`` fields of the stopping rule: validate every cap / ``VALIDATIONS`` episodes (rounded
+    down, at least 1), stop after ``PATIENCE`` validations without improvement."""
+    sc = load_scenario(family, QUICK.instance)
+    episodes = budget_steps(family, method) // (QUICK.num_envs * sc.num_slots)
+    return {"validate_every": max(1, episodes // VALIDATIONS), "patience": PATIENCE}
 
 
 def export_path(family: str, method: str, runs: Path, write_committed: bool) -> Path:
@@ -64,7 +82,7 @@ def export_path(family: str, method: str, runs: Path, write_committed: bool) -> 
 def train_argv(family: str, method: str, runs: Path, write_committed: bool = False) -> list[str]:
     """The ``agents.train`` command line of one committed policy (exported where ``export_path`` says)."""
     cfg = dataclasses.replace(QUICK, method=method, scenario=family, steps=budget_steps(family, method),
-                              **FAMILY_CONFIG.get(family, {}))
+                              **stopping(family, method), **FAMILY_CONFIG.get(family, {}))
     export = os.path.relpath(export_path(family, method, runs, write_committed))
     return train.config_argv(cfg) + ["--threads", "1", "--quiet", "--out", str(runs / f"{family}__{method}"),
                                      "--export", export] + ([WRITE_COMMITTED] if write_committed else [])

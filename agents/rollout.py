@@ -99,7 +99,8 @@ class Replay:
 
 
 def _advance(policy: Method, obs: torch.Tensor, adj: torch.Tensor, carry: Carry,
-             action: SampledAction | None, greedy: bool = False) -> tuple[SampledAction, Carry, torch.Tensor]:
+             action: SampledAction | None,
+             greedy: bool | torch.Tensor = False) -> tuple[SampledAction, Carry, torch.Tensor]:
     """One slot: belief update, action (given, or drawn), value; returns the action, new carry and ``[J, B]`` value."""
     out, h, c = policy.step(obs, adj, carry)
     if action is None:
@@ -243,16 +244,18 @@ def replay(policy: Method, rollout: Rollout) -> Replay:
 
 
 @torch.no_grad()
-def play_episode(policy: Method, env: BatchedEnv, greedy: bool = True) -> tuple[Plan, float]:
-    """Play one whole episode in copy 0 of ``env`` (``record=True``): greedily (argmax and the Beta / Gaussian
-    means) or drawn from the policy with torch's global generator (seed it first).
+def play_copies(policy: Method, env: BatchedEnv, greedy: bool | torch.Tensor = True) -> tuple[list[Plan],
+                                                                                             torch.Tensor]:
+    """Play one whole episode in every copy of ``env`` (``record=True``): greedily (argmax and the Beta / Gaussian
+    means), drawn from the policy with torch's global generator (seed it first), or a ``[B]`` bool mask of the
+    copies played greedily (the rest drawn).
 
     Execution is decentralised: each UAV's action depends only on its own observation and the messages
     of its M21 neighbours; a state-augmented policy (``policy.dual``) reads the GTs' paced multipliers, whose dual
     dynamics run here as in training (``PacedMultipliers``).
 
     Returns:
-        The recorded plan of copy 0 and the episode's mean local reward (over slots and UAVs).
+        The recorded plan of each copy and ``[B]`` each copy's mean local reward (over slots and UAVs, float64).
     """
     space = policy.space
     paced = PacedMultipliers(*policy.dual) if policy.dual else None
@@ -265,12 +268,18 @@ def play_episode(policy: Method, env: BatchedEnv, greedy: bool = True) -> tuple[
 
     obs, adj = observe(raw), env.graph()[0]
     carry = policy.initial_carry(env.num_envs, env.device, env.num_uavs)
-    total = 0.0
+    total = torch.zeros(env.num_envs, dtype=torch.float64)
     while not env.done:
         action, carry, _ = _advance(policy, obs, adj, carry, None, greedy=greedy)
         result = env.step(action.to_env(space))
         if paced is not None:
             paced.after_slot(env.slot_index, env.bits_per_gt)
-        total += float(result.reward[0].mean())
+        total += result.reward.mean(dim=-1).double().cpu()
         obs, adj = observe(result.obs), result.adjacency
-    return env.recorded_plan(0), total / env.scenario.num_slots
+    return [env.recorded_plan(b) for b in range(env.num_envs)], total / env.scenario.num_slots
+
+
+def play_episode(policy: Method, env: BatchedEnv, greedy: bool = True) -> tuple[Plan, float]:
+    """``play_copies`` for copy 0 of ``env`` (every copy plays alike): its recorded plan and mean local reward."""
+    plans, rewards = play_copies(policy, env, greedy)
+    return plans[0], float(rewards[0])

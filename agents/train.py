@@ -24,6 +24,7 @@ may be under the committed ``agents/checkpoints/`` without ``--write-committed``
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import io
@@ -68,10 +69,11 @@ from .checkpoint import (
 )
 from .lagrangian import LAMBDA_MAX, PACED_MAX, DemandMultipliers, PacedMultipliers
 from .methods import METHODS, Carry, Method
+from .policy_log import write_compact_log
 from .rollout import Collector, EpisodeStats, action_space, demand_bits, play_episode
 from .tokens import token_dim
 from .validation import COLUMNS as VALIDATION_COLUMNS
-from .validation import validation_score
+from .validation import BestValidated, validation_score
 
 FRESH_INSTANCE_BASE = TRAINING_FIRST
 """``--train-instances fresh``: episode e plays instance FRESH_INSTANCE_BASE + e, a training instance
@@ -138,6 +140,9 @@ class TrainConfig:
     validate_every: int = _opt(0, "validation score (greedy and drawn, agents.validation) every this many episodes "
                                   "(0: never)")
     validation_instances: int = _opt(5, "validation instances 100, 101, ... the validation score plays")
+    patience: int = _opt(0, "with --validate-every: stop after this many validations in a row without a better "
+                            "C2-first score (agents.validation.c2_first_key; 0: train to --steps). Either way the "
+                            "exported policy is the best validated one")
     checkpoint_every: int = _opt(10, "checkpoint every this many updates (and at the end)")
 
     def check(self) -> None:
@@ -181,8 +186,10 @@ class TrainConfig:
         if not self.validate_every >= 0 or not 1 <= self.validation_instances <= len(VALIDATION):
             raise InputError("agents.train", "--validate-every/--validation-instances",
                              f"must be >= 0 and in [1, {len(VALIDATION)}]")
-        if self.instance < 0 or self.threads < 0:
-            raise InputError("agents.train", "--instance/--threads", "must be >= 0")
+        if self.instance < 0 or self.threads < 0 or self.patience < 0:
+            raise InputError("agents.train", "--instance/--threads/--patience", "must be >= 0")
+        if self.patience and not self.validate_every:
+            raise InputError("agents.train", "--patience", "needs --validate-every > 0 (it counts validations)")
 
     def env_options(self, record: bool) -> EnvOptions:
         return EnvOptions(ris_mode=self.ris_mode, observation=self.observation, reward=self.reward,  # type: ignore[arg-type]
@@ -269,6 +276,8 @@ class Trainer:
             self.multipliers = DemandMultipliers(demand_bits(env), cfg.lagrange_lr, cfg.lagrange_init, shared=fresh,
                                                  target=cfg.lagrange_target)
         self.collector = Collector(env, self.policy, self.multipliers, self.training_env if fresh else None)
+        self.best = BestValidated(self.policy.state_dict())
+        """The best validated policy so far (``--validate-every``), the one ``export`` writes."""
         self.env_steps = self.updates = self.episodes = 0
         self.wall_time_s = 0.0
         self.grad_ratio = math.nan
@@ -301,7 +310,7 @@ class Trainer:
                         "bits_per_gt": env.bits_per_gt, "energy_per_uav_j": env.energy_per_uav_j},
                 "collector": {"obs": col.obs, "adj": col.adj, "episode_reward": col.episode_reward,
                               "episode_index": col.episode_index, "carry": dataclasses.asdict(col.carry)},
-                "multipliers": self._multiplier_state()}
+                "multipliers": self._multiplier_state(), "best": self.best.state()}
 
     def _multiplier_state(self) -> torch.Tensor:
         """The multipliers' state: ``[K]`` / ``[1]`` values, or paced ``[2, B, K]`` values and window starts."""
@@ -319,6 +328,7 @@ class Trainer:
         c = state["counters"]
         self.env_steps, self.updates, self.episodes = c["env_steps"], c["updates"], c["episodes"]
         self.wall_time_s, self.grad_ratio = c["wall_time_s"], c["grad_ratio"]
+        self.best.restore(state["best"])
         col = state["collector"]
         self.collector.episode_index = col["episode_index"]
         if self.cfg.train_instances == "fresh":
@@ -365,6 +375,7 @@ class Trainer:
         if steps is not None:
             cfg = dataclasses.replace(cfg, steps=steps)
         trainer = cls(cfg, out, scenario)
+        state.setdefault("best", trainer.best.state())     # a run from before validated snapshots: none yet
         check_like(state, trainer.state(), source)        # the content must fit the network the config builds
         trainer.restore(state)
         trainer._truncate_log()
@@ -420,9 +431,10 @@ class Trainer:
                 if row[key] != "":
                     self._writer.add_scalar(tag, float(row[key]), row["episode"])
 
-    def greedy_score(self) -> dict[str, float]:
-        """The greedy policy's episode, scored by the evaluator (the one judge)."""
-        plan, mean_reward = play_episode(self.policy, self.eval_env)
+    def greedy_score(self, policy: Method | None = None) -> dict[str, float]:
+        """The greedy episode of ``policy`` (default: the one training) on the run's instance, scored by the
+        evaluator (the one judge)."""
+        plan, mean_reward = play_episode(policy or self.policy, self.eval_env)
         ev = evaluate(self.scenario, plan)
         return {"greedy_mean_reward": mean_reward,
                 "greedy_energy_per_bit_j": ev.energy_per_bit_j if ev.energy_per_bit_j is not None else math.inf,
@@ -468,8 +480,14 @@ class Trainer:
 
     # ---- the loop ---------------------------------------------------------------------------------
 
+    @property
+    def stopped(self) -> bool:
+        """Whether ``--patience`` validations in a row have not beaten the best one (training is over)."""
+        return bool(self.cfg.patience) and self.best.stale >= self.cfg.patience
+
     def train(self, progress: bool = False) -> None:
-        """Run updates until ``cfg.steps`` env-steps; checkpoint every ``checkpoint_every`` updates and at the end.
+        """Run updates until ``cfg.steps`` env-steps or until ``stopped``; checkpoint every ``checkpoint_every``
+        updates and at the end.
 
         Raises:
             TrainingError: a non-finite loss (nothing after the last checkpoint is kept).
@@ -481,7 +499,7 @@ class Trainer:
             write_json_atomic(dataclasses.asdict(cfg), self.out / "config.json")
         bar = tqdm(total=cfg.steps, initial=min(self.env_steps, cfg.steps), unit="env-step", disable=not progress,
                    dynamic_ncols=True)
-        while self.env_steps < cfg.steps:
+        while self.env_steps < cfg.steps and not self.stopped:
             start = time.perf_counter()
             rollout = self.collector.collect(cfg.rollout)
             measure = self.updates % cfg.grad_ratio_every == 0
@@ -508,33 +526,48 @@ class Trainer:
                     score = score or self.greedy_score()
                     row.update(score)
                 if self.out is not None and cfg.validate_every and self.episodes % cfg.validate_every == 0:
-                    row.update(self.validation_score())
+                    validation = self.validation_score()
+                    row.update(validation)
+                    self.best.offer(validation, self.policy.state_dict(), self.episodes)
             self.wall_time_s += time.perf_counter() - start
             for row in rows:
                 self._log({**row, "wall_time_s": self.wall_time_s})
             bar.update(min(per_update, cfg.steps - bar.n))
             bar.set_postfix(episode=self.episodes, td_error=f"{stats.td_error:.3g}")
-            if self.updates % cfg.checkpoint_every == 0 or self.env_steps >= cfg.steps:
+            if self.updates % cfg.checkpoint_every == 0 or self.env_steps >= cfg.steps or self.stopped:
                 self.save()
         bar.close()
         if self._writer:
             self._writer.close()
 
+    def exported_policy(self) -> Method:
+        """The policy ``export`` writes: the best validated one when a validation ran, else the current one."""
+        if not self.best.episode:
+            return self.policy
+        policy = copy.deepcopy(self.policy)
+        policy.load_state_dict(self.best.weights)
+        return policy
+
     def export(self, path: Path, command: str) -> None:
-        """Write the policy (float16) to ``path`` and its provenance to ``path`` with ``.json``."""
+        """Write the exported policy (float16) to ``path``, its provenance to ``path`` with ``.json`` and, when the
+        run validated, its committed log (``agents.policy_log``) to ``path`` with ``.log.csv``."""
         sc = self.scenario
         meta = {"family": sc.family, "instance": sc.instance, "ris_mode": self.cfg.ris_mode,
                 "observation": self.cfg.observation, "alpha": self.cfg.alpha, "seed": self.cfg.seed,
                 "env_steps": self.env_steps, "train_instances": self.cfg.train_instances,
                 "constraint": self.cfg.constraint, "size_free": bool(self.cfg.size_free),
                 "multipliers": self.multipliers.values.tolist() if isinstance(self.multipliers, DemandMultipliers)
-                else []}
-        save_atomic(policy_record(self.policy, meta), path)
+                else [], "validated_episode": self.best.episode}
+        policy = self.exported_policy()
+        save_atomic(policy_record(policy, meta), path)
         provenance = {"command": command, "git_commit": self.git_commit, "seed": self.cfg.seed,
                       "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+                      "stopped_early": self.stopped, "validated_episode": self.best.episode,
                       "torch": torch.__version__, "config": dataclasses.asdict(self.cfg),
-                      "greedy": self.greedy_score()}
+                      "greedy": self.greedy_score(policy)}
         write_json_atomic(provenance, path.with_suffix(".json"))
+        if self.best.episode and self.out is not None:
+            write_compact_log(self.out / "log.csv", self.best.episode, path.with_suffix(".log.csv"))
 
 
 def config_argv(cfg: TrainConfig) -> list[str]:
@@ -571,7 +604,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     command = "python -m agents.train " + shlex.join(sys.argv[1:] if argv is None else list(argv))
     check_output(args.out, PROG, "--out", args.write_committed, folder=True)
     if args.export is not None:
-        check_output(args.export, PROG, "--export", args.write_committed, siblings=(".json",))
+        check_output(args.export, PROG, "--export", args.write_committed, siblings=(".json", ".log.csv"))
     if args.resume:
         explicit_steps = any(a == "--steps" or a.startswith("--steps=") for a in (argv or sys.argv[1:]))
         trainer = Trainer.resume(args.out, args.steps if explicit_steps else None)
@@ -590,6 +623,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.export is not None:
         trainer.export(args.export, command)
     summary = {"env_steps": trainer.env_steps, "updates": trainer.updates, "episodes": trainer.episodes,
+               "stopped_early": trainer.stopped, "validated_episode": trainer.best.episode,
                "wall_time_s": round(trainer.wall_time_s, 3)}
     print(json.dumps(summary))
     return 0

@@ -330,6 +330,10 @@ def test_retrain_commands_carry_the_family_settings(tmp_path) -> None:
     dense, paper = (retrain.train_argv(f, "ia2c", tmp_path) for f in ("dense_gts", "paper"))
     assert dense[dense.index("--entropy-final") + 1] == "0.0" and "--entropy-final" not in paper
     assert dense[dense.index("--steps") + 1] == str(retrain.budget_steps("dense_gts", "ia2c"))
+    for argv in (dense, paper):                             # the stopping rule: about VALIDATIONS validations a run
+        every, patience = int(argv[argv.index("--validate-every") + 1]), int(argv[argv.index("--patience") + 1])
+        assert patience == retrain.PATIENCE and every >= 1
+    assert int(paper[paper.index("--validate-every") + 1]) == 400_000 // (32 * 60) // retrain.VALIDATIONS
 
 
 def test_retrain_runs_the_trainer_and_stops_at_the_first_failure(tmp_path, monkeypatch, capsys) -> None:
