@@ -26,12 +26,7 @@ SIZE_FREE = dataclasses.replace(QUICK, hidden=8, size_free=1, threads=1, num_env
 J16 = Path(__file__).resolve().parents[1] / "scenarios" / "scaling" / "scale_j16.toml"
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _env(family: str | Path, instance: int, copies: int = 1, record: bool = True) -> BatchedEnv:

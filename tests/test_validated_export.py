@@ -23,12 +23,7 @@ TINY = dataclasses.replace(QUICK, method="ia2c", scenario="paper", hidden=8, num
                            validate_every=1, validation_instances=1, eval_every=1000)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _score(feasible: float, shortfall: float, energy: float) -> dict[str, float]:
