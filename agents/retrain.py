@@ -9,9 +9,13 @@ multipliers in its metadata) and its provenance JSON (command, git commit, seed,
 
 The budget is a cap; the run's curve sets where it ends (``stopping``): the policy is validated ``VALIDATIONS``
 times over the capped run (C2 first, greedy and drawn, on validation instances 100-104), training stops after
-``PATIENCE`` validations in a row without a better score, and the exported policy is the best validated one. The budget is the same number of UAV-steps for every policy
-(``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV swarm is not 3x the others' cost), ``LONG`` times more for
-``neurcomm`` on ``paper`` and ``dense_gts``, which are trained first. A run's output goes to
+``PATIENCE`` validations in a row without a better score, and the exported policy is the best validated one.
+With ``--write-committed`` that policy then meets the one committed before on other validation instances
+(``agents.incumbent``) and replaces it only if it validates better (``agents/checkpoints/choices.csv``).
+
+The cap is the same number of UAV-steps for every policy (``UAV_STEPS``: env-steps = UAV_STEPS / J, so the 32-UAV
+swarm is not 3x the others' cost), ``LONG`` times more for ``neurcomm`` on ``paper`` and ``dense_gts``, which are
+trained first. A run's output goes to
 ``RUNS/FAMILY__METHOD/train.out``; a failed run stops the rest (running ones finish).
 
     python -m agents.retrain [--families paper,...] [--methods neurcomm,...] [--runs out/retrain] [--jobs 2]
@@ -36,6 +40,7 @@ from sagin_bench.scenario import family_names, load_scenario
 
 from . import train
 from .checkpoint import WRITE_COMMITTED, check_output
+from .incumbent import install
 from .methods import METHODS
 from .solver import QUICK, checkpoint_path
 
@@ -103,6 +108,26 @@ def run_training(folder: Path, argv: Sequence[str]) -> tuple[int, float, str]:
     return status, time.perf_counter() - start, lines[-1] if lines else ""
 
 
+def train_one(family: str, method: str, runs: Path, write_committed: bool) -> tuple[int, float, str]:
+    """``run_training`` of one policy; with ``write_committed`` and a policy committed already, that incumbent is
+    kept aside (``RUNS/incumbents/``) and meets the new one on validation (``python -m agents.incumbent``, its
+    output in ``RUNS/FAMILY__METHOD/choice.out``): the better is committed, the choice recorded."""
+    folder, committed = runs / f"{family}__{method}", export_path(family, method, runs, write_committed)
+    incumbent = runs / "incumbents" / committed.name
+    meet = write_committed and committed.exists()
+    if meet:
+        incumbent.parent.mkdir(parents=True, exist_ok=True)
+        install(committed, incumbent)
+    status, seconds, last = run_training(folder, train_argv(family, method, runs, write_committed))
+    if status == 0 and meet:
+        with open(folder / "choice.out", "w") as log:
+            status = subprocess.run([sys.executable, "-m", "agents.incumbent", "--family", family, "--method",
+                                     method, "--incumbent", str(incumbent), "--candidate", str(committed),
+                                     WRITE_COMMITTED], stdout=log, stderr=subprocess.STDOUT,
+                                    env={**os.environ, "OMP_NUM_THREADS": "1"}, check=False).returncode
+    return status, seconds, last
+
+
 PROG = "python -m agents.retrain"
 MAX_JOBS = 256
 """Most training subprocesses at a time."""
@@ -152,8 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             while todo and not failed and len(running) < args.jobs:
                 family, method = todo.pop(0)
                 print(f"retrain: {family} {method} ({budget_steps(family, method)} env-steps)", flush=True)
-                running[pool.submit(run_training, args.runs / f"{family}__{method}",
-                                    train_argv(family, method, args.runs, args.write_committed))] = (family, method)
+                running[pool.submit(train_one, family, method, args.runs, args.write_committed)] = (family, method)
             done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 family, method = running.pop(future)
