@@ -128,6 +128,8 @@ class MarlSolver:
     greedy = False
     seeded = True
     """The seed draws the episode (and the ``full`` budget's training)."""
+    trains_on_instance = True
+    """At the ``full`` budget: train on the instance (True), or play the committed policy as at the others."""
 
     def __init__(self, greedy: bool | None = None) -> None:
         if greedy is not None:
@@ -136,6 +138,11 @@ class MarlSolver:
     @property
     def method(self) -> str:
         """The method (``agents.methods.METHODS``) whose policy this solver plays."""
+        return self.name.removesuffix(GREEDY_SUFFIX)
+
+    @property
+    def policy_name(self) -> str:
+        """The committed policy's file stem after ``FAMILY__`` (the method's name unless a subclass differs)."""
         return self.name.removesuffix(GREEDY_SUFFIX)
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
@@ -155,9 +162,9 @@ class MarlSolver:
             torch.set_num_threads(threads)
 
     def _committed(self, scenario: Scenario, env: BatchedEnv) -> tuple[Method, str]:
-        path = checkpoint_path(scenario.family, self.method)
+        path = checkpoint_path(scenario.family, self.policy_name)
         if not path.exists():
-            raise NoPolicyError(f"no committed {self.method} policy for family {scenario.family!r} ({path.name}; "
+            raise NoPolicyError(f"no committed {self.policy_name} policy for family {scenario.family!r} ({path.name}; "
                                 "make retrain trains it); an untrained network is not scored")
         record = load(path)
         check_policy_fields(record, str(path))
@@ -177,10 +184,10 @@ class MarlSolver:
 
     def _solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         start = time.perf_counter()
-        cfg = FULL if budget == "full" else QUICK
+        cfg = FULL if budget == "full" and self.trains_on_instance else QUICK
         env = BatchedEnv(scenario, 1, cfg.env_options(record=True))
         iterations = 0
-        if budget == "full":
+        if budget == "full" and self.trains_on_instance:
             cfg = dataclasses.replace(cfg, method=self.method, scenario=scenario.family, instance=scenario.instance,
                                       seed=seed)
             trainer = Trainer(cfg, None, scenario)
@@ -202,6 +209,14 @@ class NeurCommSolver(MarlSolver):
     """NeurComm, the paper's method ("Ours")."""
 
     name = "neurcomm"
+
+
+class NeurCommBCSolver(NeurCommSolver):
+    """NeurComm cloned from the oracle's plans, then RL fine-tuned (``agents.bc``; docs/marl.md, "What
+    decentralisation costs"): ``FAMILY__neurcomm_bc.pt`` at every budget."""
+
+    name = "neurcomm_bc"
+    trains_on_instance = False
 
 
 class IA2CSolver(MarlSolver):
@@ -235,6 +250,7 @@ class CommNetSolver(MarlSolver):
 
 
 NeurCommGreedySolver = greedy_variant(NeurCommSolver)
+NeurCommBCGreedySolver = greedy_variant(NeurCommBCSolver)
 IA2CGreedySolver = greedy_variant(IA2CSolver)
 ConseNetGreedySolver = greedy_variant(ConseNetSolver)
 FPrintGreedySolver = greedy_variant(FPrintSolver)

@@ -2,7 +2,7 @@
 
     python -m agents.train --method neurcomm --scenario paper --alpha 0.9 --seed 0 --steps 1000000 --out DIR
         [--num-envs 64] [--ris-mode full|gradient|aligned] [--observation local|extended] [--device cuda]
-        [--resume] [--export FILE.pt] ...   (every field of ``TrainConfig`` is a flag)
+        [--resume] [--export FILE.pt] [--init-policy FILE.pt] ...   (every field of ``TrainConfig`` is a flag)
 
 B copies of the instance run in lockstep (``BatchedEnv``); each update plays a rollout of ``--rollout`` slots
 (shorter than an episode, bootstrapped) and takes one A2C step (``a2c.py``) on the M24 returns (GAE with
@@ -59,6 +59,7 @@ from .checkpoint import (
     check_output,
     kind_name,
     load,
+    policy_from_record,
     policy_record,
     rng_states,
     save_atomic,
@@ -336,6 +337,13 @@ class Trainer:
         self.collector.episode_reward = col["episode_reward"]
         self.collector.carry = Carry(**{k: v.to(dev) for k, v in col["carry"].items()})
 
+    def init_policy(self, path: Path) -> None:
+        """Start from the weights of the policy file ``path`` (``--init-policy``, e.g. a cloned policy of
+        ``agents.bc``); it must be the same method at the same sizes. The critic's PopArt statistics come with it."""
+        source = policy_from_record(load(path), str(path))
+        check_like(source.state_dict(), self.policy.state_dict(), str(path), "state")
+        self.policy.load_state_dict(source.state_dict())
+
     def save(self) -> None:
         if self.out is not None:
             save_atomic(self.state(), self.out / "checkpoint.pt")
@@ -559,6 +567,8 @@ def _parser() -> ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     p.add_argument("--export", type=Path, default=None, help="write the final policy (float16) and provenance here")
+    p.add_argument("--init-policy", type=Path, default=None,
+                   help="start from this policy file's weights (e.g. agents.bc's cloned policy; not with --resume)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(WRITE_COMMITTED, action="store_true",
                    help="allow --out or --export under agents/checkpoints (make retrain)")
@@ -572,6 +582,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     check_output(args.out, PROG, "--out", args.write_committed, folder=True)
     if args.export is not None:
         check_output(args.export, PROG, "--export", args.write_committed, siblings=(".json",))
+    if args.resume and args.init_policy is not None:
+        raise InputError("agents.train", "--init-policy", "a resumed run continues from its checkpoint")
     if args.resume:
         explicit_steps = any(a == "--steps" or a.startswith("--steps=") for a in (argv or sys.argv[1:]))
         trainer = Trainer.resume(args.out, args.steps if explicit_steps else None)
@@ -582,6 +594,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "--resume it, or choose another folder")
         cfg = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
         trainer = Trainer(cfg, args.out)
+        if args.init_policy is not None:
+            trainer.init_policy(args.init_policy)
     try:
         trainer.train(progress=not args.quiet)
     except TrainingError as err:
