@@ -42,12 +42,10 @@ from .a2c import optimiser
 from .checkpoint import WRITE_COMMITTED, check_output, policy_record, save_atomic, write_json_atomic
 from .expert import OraclePlans, TrackingExpert
 from .heads import MASKED_LOGIT, HeadOutput, SampledAction
-from .lagrangian import PacedMultipliers
 from .methods import Carry, Method
 from .retrain import FAMILY_CONFIG
-from .rollout import demand_bits
+from .rollout import start_playing
 from .solver import QUICK
-from .tokens import policy_observation
 from .train import TrainConfig, build_policy
 
 
@@ -91,16 +89,7 @@ def clone_episode(policy: Method, env: BatchedEnv, expert: TrackingExpert, optim
     expert's action; with ``train`` take one optimiser step per ``cfg.bptt`` slots. Returns the mean imitation loss
     per slot."""
     space = policy.space
-    paced = PacedMultipliers(*policy.dual) if policy.dual else None
-    raw = env.reset()
-    if paced is not None:
-        paced.start(demand_bits(env).to(env.device), env.num_envs, env.scenario.num_slots)
-
-    def observe(raw: torch.Tensor) -> torch.Tensor:
-        return policy_observation(env, raw, policy.layout, paced.features() if paced is not None else None)
-
-    obs, adj = observe(raw), env.graph()[0]
-    carry = policy.initial_carry(env.num_envs, env.device, env.num_uavs)
+    paced, observe, obs, adj, carry = start_playing(policy, env)
     losses: list[float] = []
     segment = obs.new_zeros(())
     with torch.set_grad_enabled(train):

@@ -242,6 +242,23 @@ def replay(policy: Method, rollout: Rollout) -> Replay:
     return Replay(torch.stack(log_probs), torch.stack(entropies), torch.stack(values))
 
 
+def start_playing(policy: Method, env: BatchedEnv) -> tuple[PacedMultipliers | None,
+                                                           Callable[[torch.Tensor], torch.Tensor],
+                                                           torch.Tensor, torch.Tensor, Carry]:
+    """Reset ``env`` for ``policy`` to play an episode: the paced multipliers (started; None unless ``policy.dual``),
+    the map of the environment's observations to the policy's, the first observation, the M21 graph and the zero
+    carry."""
+    paced = PacedMultipliers(*policy.dual) if policy.dual else None
+    raw = env.reset()
+    if paced is not None:
+        paced.start(demand_bits(env).to(env.device), env.num_envs, env.scenario.num_slots)
+
+    def observe(raw: torch.Tensor) -> torch.Tensor:
+        return policy_observation(env, raw, policy.layout, paced.features() if paced is not None else None)
+
+    return paced, observe, observe(raw), env.graph()[0], policy.initial_carry(env.num_envs, env.device, env.num_uavs)
+
+
 @torch.no_grad()
 def play_episode(policy: Method, env: BatchedEnv, greedy: bool = True) -> tuple[Plan, float]:
     """Play one whole episode in copy 0 of ``env`` (``record=True``): greedily (argmax and the Beta / Gaussian
@@ -255,16 +272,7 @@ def play_episode(policy: Method, env: BatchedEnv, greedy: bool = True) -> tuple[
         The recorded plan of copy 0 and the episode's mean local reward (over slots and UAVs).
     """
     space = policy.space
-    paced = PacedMultipliers(*policy.dual) if policy.dual else None
-    raw = env.reset()
-    if paced is not None:
-        paced.start(demand_bits(env).to(env.device), env.num_envs, env.scenario.num_slots)
-
-    def observe(raw: torch.Tensor) -> torch.Tensor:
-        return policy_observation(env, raw, policy.layout, paced.features() if paced is not None else None)
-
-    obs, adj = observe(raw), env.graph()[0]
-    carry = policy.initial_carry(env.num_envs, env.device, env.num_uavs)
+    paced, observe, obs, adj, carry = start_playing(policy, env)
     total = 0.0
     while not env.done:
         action, carry, _ = _advance(policy, obs, adj, carry, None, greedy=greedy)
