@@ -1,6 +1,6 @@
 """Behaviour cloning of the oracle (agents.expert, agents.bc): the tracking expert replays a plan, cloning lowers the
 imitation loss, ``--init-policy`` starts training from a policy file, the plan cache is reused, and ``neurcomm_bc``
-plays its committed file or refuses without one."""
+plays its committed file or refuses without one (the committed ``paper`` policy plays a validation instance)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,8 @@ from agents.solver import QUICK
 from agents.train import Trainer, main
 from sagin_bench.env import BatchedEnv
 from sagin_bench.errors import InputError
-from sagin_bench.scenario import Scenario
+from sagin_bench.evaluate import evaluate
+from sagin_bench.scenario import Scenario, load_scenario
 from solvers.heuristics import PatrolSolver, RandomSolver
 from tests.conftest import hover_plan, tiny_scenario
 
@@ -121,3 +122,11 @@ def test_neurcomm_bc_plays_its_file_at_every_budget_or_refuses(tmp_path: Path, m
     Trainer(TOY, None, tiny_scenario()).export(tmp_path / "tiny__neurcomm_bc.pt", "test")
     played = marl_solver.NeurCommBCGreedySolver().solve(sc, 0, "full")      # never trains on the instance
     assert played.info.extra["policy_source"] == "trained_family" and played.plan.solver == "neurcomm_bc_greedy"
+
+
+def test_the_committed_paper_policy_plays_a_validation_instance() -> None:
+    torch.set_num_threads(1)
+    sc = load_scenario("paper", 100)
+    played = marl_solver.NeurCommBCGreedySolver().solve(sc, 0, "quick")
+    ev = evaluate(sc, played.plan)
+    assert ev.other_constraints_met and ev.c2_satisfied_fraction == 1.0 and "paper__neurcomm_bc.pt" in played.info.notes
