@@ -59,6 +59,7 @@ from .solver import (
     load_solver,
     registered_family,
     registered_min_cells,
+    registered_plays,
     solver_family,
 )
 
@@ -515,10 +516,10 @@ def _checked(args: argparse.Namespace) -> Sweep:
     registered = available_solvers()
     named = registered if args.solvers is None else [s.strip() for s in args.solvers.split(",") if s.strip()]
     solvers = list(dict.fromkeys(named))     # a solver named twice runs once
-    if args.solvers is None:                 # the default: only solvers meant for the family's cell count
+    if args.solvers is None:                 # the default: only solvers meant for the family's cells and policies
         spec = load_family(family).spec
         cells = 1 if spec.cells is None else spec.cells.count
-        solvers = [s for s in solvers if registered_min_cells(s) <= cells]
+        solvers = [s for s in solvers if registered_min_cells(s) <= cells and registered_plays(s, spec.name)]
     unknown = [s for s in solvers if s not in registered]
     if unknown or not solvers:
         raise RunError("--solvers", ",".join(unknown) or "''", f"unknown solver; registered: {', '.join(registered)}")

@@ -82,6 +82,8 @@ class Solver(Protocol):
     # the tables compare the best solver of each family.
     # Optional: ``min_cells: int`` (default 1): the runner leaves the solver out of its default selection (no
     # ``--solvers``) on a family of fewer M25 cells; ``cell_oracle`` is 2 (on one cell it is ``sca_oracle``).
+    # Optional: a classmethod ``plays_family(family: str) -> bool``: the runner's default selection leaves the solver
+    # out where it says False (a learned solver without a committed policy for the family).
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode of ``scenario``; deterministic given ``seed`` and ``budget``."""
@@ -118,6 +120,13 @@ def registered_min_cells(name: str) -> int:
     ``min_cells``; 1 when it declares none or cannot be imported)."""
     value = getattr(_registered_class(name), "min_cells", 1)
     return value if isinstance(value, int) and not isinstance(value, bool) and value >= 1 else 1
+
+
+def registered_plays(name: str, family: str) -> bool:
+    """Whether the registered solver ``name`` plays ``family`` by its class's optional ``plays_family`` classmethod
+    (True when it declares none or cannot be imported: its own jobs then report what is wrong)."""
+    plays = getattr(_registered_class(name), "plays_family", None)
+    return bool(plays(family)) if callable(plays) else True
 
 
 class SolverError(InputError):

@@ -14,7 +14,7 @@ from hypothesis import settings
 
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario, family_names, load_scenario, scenario_from_dict
-from sagin_bench.solver import available_solvers, load_solver
+from sagin_bench.solver import available_solvers, load_solver, registered_plays
 
 PAPER_ROTOR = {"P0_w": 79.85628, "P1_w": 88.62793774108202, "P2_w_per_mps": 11.46, "U_tip_mps": 120.0,
                "v0_mps": 4.3, "d0": 0.6, "s": 0.05, "rho_kg_m3": 1.225, "G_m2": 0.503}
@@ -62,9 +62,10 @@ oracle plans are exercised by ``make results`` and ``benchmarks/oracle_speed.py`
 
 
 def solvers_to_check(family: str) -> list[str]:
-    """The registered solvers the every-solver-on-every-family tests run on ``family``."""
+    """The registered solvers the every-solver-on-every-family tests run on ``family``: those the runner's default
+    selection runs there (``registered_plays``: a learned solver with a committed policy for the family)."""
     skip = {"sca_oracle", "nlp_oracle", "cell_oracle"} if family in ORACLES_SKIP_FAMILIES else set()
-    return [name for name in available_solvers() if name not in skip]
+    return [name for name in available_solvers() if name not in skip and registered_plays(name, family)]
 
 
 def families_sharing_plans() -> list[Any]:
