@@ -13,7 +13,7 @@ jobs start then.
 
 Each job is one ``python -m agents.train`` subprocess with 1 torch thread (``BASE``; ``--jobs`` of them at a
 time). Its run folder (checkpoint, full log) is ``RUNS/LABEL``; what is kept (and committed) is
-``OUT/LABEL/log.csv`` (the per-episode log, at most ``MAX_LOG_ROWS`` rows, 6 significant digits) and
+``OUT/LABEL/log.csv.xz`` (the per-episode log, at most ``MAX_LOG_ROWS`` rows, 6 significant digits) and
 ``OUT/LABEL/summary.json`` (configuration, counters, final training metrics, and the trained policy played
 stochastically on its instance with ``EVAL_SEEDS``, as the runner's solver plays it), both written atomically, the
 summary last: a job whose summary holds the same configuration (``--steps`` included) is finished and skipped on a
@@ -29,6 +29,7 @@ import dataclasses
 import fnmatch
 import io
 import json
+import lzma
 import os
 import shutil
 import subprocess
@@ -50,6 +51,7 @@ from .experiment_jobs import (
     BASE,
     BASELINES,
     EVAL_SEEDS,
+    KEPT_LOG,
     OURS,
     SCORE_METRICS,
     SEEDS,
@@ -81,7 +83,8 @@ def _short(value: str) -> str:
 
 def write_kept_log(rows: Sequence[dict[str, str]], path: Path) -> int:
     """Write at most ``MAX_LOG_ROWS`` evenly spaced rows (first and last kept), numbers to 6 significant digits,
-    atomically; returns the number of rows written."""
+    atomically, as CSV (xz-compressed when ``path`` ends in ``.xz``, as ``KEPT_LOG`` does); returns the number of
+    rows written."""
     n = len(rows)
     keep = (sorted({round(i * (n - 1) / (MAX_LOG_ROWS - 1)) for i in range(MAX_LOG_ROWS)})
             if n > MAX_LOG_ROWS else range(n))
@@ -91,7 +94,8 @@ def write_kept_log(rows: Sequence[dict[str, str]], path: Path) -> int:
     writer.writerows({k: _short(rows[i].get(k, "")) for k in LOG_COLUMNS} for i in keep)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(buf.getvalue())
+    text = buf.getvalue().encode()
+    tmp.write_bytes(lzma.compress(text, preset=9 | lzma.PRESET_EXTREME) if path.suffix == ".xz" else text)
     os.replace(tmp, path)
     return len(keep)
 
@@ -171,7 +175,7 @@ def run_job(job: ExperimentJob, base: TrainConfig, out: Path, runs: Path) -> Out
         lines = (run_dir / "train.stderr").read_text(errors="replace").strip().splitlines()
         raise JobFailed(f"{job.label}: agents.train exit {status}: {lines[-1] if lines else 'no message'}")
     rows = read_log(run_dir / "log.csv")
-    kept = write_kept_log(rows, out / job.label / "log.csv")
+    kept = write_kept_log(rows, out / job.label / KEPT_LOG)
     last = rows[-1]
     summary = {"label": job.label, **dataclasses.asdict(job), "steps": cfg.steps,
                "env_steps": int(last["env_steps"]), "updates": int(last["updates"]), "episodes": int(last["episode"]),

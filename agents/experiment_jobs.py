@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
+import lzma
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -84,8 +86,14 @@ def planned_jobs(baseline: str | None) -> list[ExperimentJob]:
 
 # ---- the kept log and the summary ------------------------------------------------------------------
 
+KEPT_LOG = "log.csv.xz"
+"""A job's kept log in ``OUT/LABEL``: the trainer's CSV text, xz-compressed (a third of the plain CSV's bytes)."""
+
+
 def read_log(path: Path) -> list[dict[str, str]]:
-    """The rows of a trainer log (``LOG_COLUMNS``), as strings."""
+    """The rows of a trainer log (``LOG_COLUMNS``), as strings; a ``.xz`` path is decompressed first."""
+    if path.suffix == ".xz":
+        return list(csv.DictReader(io.StringIO(lzma.decompress(path.read_bytes()).decode())))
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
 

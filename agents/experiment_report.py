@@ -44,6 +44,7 @@ from .experiment_jobs import (  # noqa: E402
     EVAL_SEEDS,
     FAMILIES,
     FINAL_FRACTION,
+    KEPT_LOG,
     OURS,
     SCORE_METRICS,
     planned_jobs,
@@ -91,7 +92,7 @@ def load_runs(out: Path, summaries: dict[str, dict[str, Any]]) -> tuple[pd.DataF
     runs = runs.reindex(columns=list(dict.fromkeys([*runs.columns, *FINAL_COLUMNS])))  # NaN where a summary lacks one
     logs = []
     for r in runs.itertuples():
-        log = pd.DataFrame(read_log(out / r.label / "log.csv")).replace("", math.nan).astype(float)
+        log = pd.DataFrame(read_log(out / r.label / KEPT_LOG)).replace("", math.nan).astype(float)
         logs.append(log.assign(label=r.label, family=r.family, method=r.method, alpha=r.alpha, seed=r.seed))
     return runs, pd.concat(logs, ignore_index=True)
 

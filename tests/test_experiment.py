@@ -19,6 +19,7 @@ from agents.experiment import main, run_experiment, run_job, write_kept_log
 from agents.experiment_jobs import (
     ALPHA,
     BASELINES,
+    KEPT_LOG,
     OURS,
     SCORE_METRICS,
     SEEDS,
@@ -104,7 +105,7 @@ def test_a_finished_job_is_skipped_and_an_interrupted_one_resumes(tmp_path: Path
     outcomes = run_experiment(TINY, out, runs, workers=1, patterns=patterns, progress=False)
     assert outcomes == {"skipped": [finished.label], "scored": [], "trained": sorted([stale.label, recipe.label]),
                         "resumed": [interrupted.label], "failed": []}
-    rows = read_log(out / interrupted.label / "log.csv")
+    rows = read_log(out / interrupted.label / KEPT_LOG)
     assert [(r["episode"], r["env_steps"]) for r in rows] == [("1", "60"), ("2", "120"), ("3", "180")]
     summary = json.loads((out / interrupted.label / "summary.json").read_text())
     assert (summary["env_steps"], summary["updates"], summary["config"]["seed"]) == (180, 3, 1)
@@ -128,6 +129,15 @@ def test_the_kept_log_is_downsampled_keeping_the_ends(tmp_path: Path, monkeypatc
     assert [r["episode"] for r in kept] == ["1", "3", "6", "9", "11"] and kept[1]["mean_reward"] == "1"
 
 
+def test_the_xz_kept_log_reads_back_as_its_csv_text(tmp_path: Path) -> None:
+    rows = [dict.fromkeys(LOG_COLUMNS, "") | {"episode": str(i), "mean_reward": str(i / 7)} for i in range(1, 30)]
+    write_kept_log(rows, tmp_path / "log.csv")
+    write_kept_log(rows, tmp_path / KEPT_LOG)
+    plain, packed = (pd.DataFrame(read_log(tmp_path / n)) for n in ("log.csv", KEPT_LOG))
+    assert packed.equals(plain) and packed["mean_reward"].iloc[2] == "0.428571"
+    assert (tmp_path / KEPT_LOG).stat().st_size < (tmp_path / "log.csv").stat().st_size
+
+
 def _write_synthetic(out: Path, best: str) -> None:
     """Every planned job with 20 episodes: ``best`` learns fastest to the highest reward with the lowest errors."""
     rng = np.random.default_rng(0)
@@ -145,7 +155,7 @@ def _write_synthetic(out: Path, best: str) -> None:
                          "greedy_mean_reward": reward, "greedy_energy_per_bit_j": 2e-5 / final,
                          "greedy_c2_satisfied_fraction": 1.0, "wall_time_s": e})
         rows = [{k: str(v) for k, v in r.items()} for r in rows]
-        write_kept_log(rows, out / job.label / "log.csv")
+        write_kept_log(rows, out / job.label / KEPT_LOG)
         summary = {"label": job.label, **dataclasses.asdict(job), "steps": 2000, "env_steps": 2000, "updates": 20,
                    "train_wall_time_s": 20.0,
                    "config": dataclasses.asdict(job.config(dataclasses.replace(TINY, steps=2000))),
