@@ -46,6 +46,7 @@ results: $(DEV) validation
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split test --seeds 0-2 --jobs 2 --out results || exit 1; done
+	$(PY) -m sagin_bench.results compact results
 	$(PY) -m sagin_bench.report --results results --validation $(VALIDATION_DIR) --docs docs/results --readme README.md $(if $(ALLOW_DIRTY),--allow-dirty)
 	$(PY) -m sagin_bench.findings $(if $(ALLOW_DIRTY),--allow-dirty)
 
@@ -56,6 +57,7 @@ validation: $(DEV)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("$(VALIDATION_DIR)", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split validation --solver-families marl,heuristic --seeds 0-2 --jobs 2 --traces none --out $(VALIDATION_DIR) || exit 1; done
+	$(PY) -m sagin_bench.results compact $(VALIDATION_DIR)
 
 # do the verdicts of the tables hold on fresh instances? paper and dense_gts on instances 20-39 (of no set; each
 # family's representatives, seeds 0-2) into out/reversal (not committed), then how many of the committed records'
@@ -91,6 +93,7 @@ scaling: $(DEV)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results/scaling", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
 	$(PY) -m agents.scaling --out results/scaling --write-committed $(SCALING_FLAGS)
+	$(PY) -m sagin_bench.results compact results/scaling
 	$(PY) -m sagin_bench.scaling_report --results results/scaling --docs docs/results $(if $(ALLOW_DIRTY),--allow-dirty)
 	$(PY) -m sagin_bench.findings $(if $(ALLOW_DIRTY),--allow-dirty)
 

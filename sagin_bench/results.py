@@ -47,6 +47,16 @@ PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "compression_level": 3
 """How every records table is written: zstd at level 3 is a third smaller than parquet's default snappy for the
 same write time (the committed tables: 5.8 MB snappy, 3.9 MB zstd)."""
 
+
+def compact_options(df: pd.DataFrame) -> dict[str, Any]:
+    """How ``ResultStore.compact`` rewrites a finished table: zstd at level 19, the float columns byte-stream split
+    (their bytes grouped by significance, no dictionary), about 15 % smaller than ``PARQUET_OPTIONS``: too slow for
+    every merge."""
+    floats = [str(c) for c in df.columns if pd.api.types.is_float_dtype(df[c])]
+    return {"compression": "zstd", "compression_level": 19, "use_byte_stream_split": floats or False,
+            "use_dictionary": [str(c) for c in df.columns if str(c) not in floats]}
+
+
 JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget")
 """One record per job: a new record for a job replaces the old one."""
 KEY_COLUMNS: tuple[str, ...] = (*JOB_COLUMNS, "config_hash")
@@ -264,7 +274,7 @@ class ResultStore:
             path.unlink(missing_ok=True)
 
     def compact(self) -> tuple[int, int]:
-        """Rewrite ``records.parquet`` with ``PARQUET_OPTIONS`` under the folder's lock, after checking that the
+        """Rewrite ``records.parquet`` with ``compact_options`` under the folder's lock, after checking that the
         rewritten table reads back equal to the old one (else a ``RecordsError``, the table unchanged); returns
         the sizes before and after in bytes."""
         with held(self.lock):
@@ -272,7 +282,7 @@ class ResultStore:
             before = self.parquet.stat().st_size
             tmp = _tmp(self.parquet)
             try:
-                df.to_parquet(tmp, index=False, **PARQUET_OPTIONS)
+                df.to_parquet(tmp, index=False, **compact_options(df))
                 if not pd.read_parquet(tmp).equals(df):
                     raise RecordsError(str(self.parquet), "<file>", "the rewritten table does not read back equal")
                 os.replace(tmp, self.parquet)
@@ -745,7 +755,7 @@ def rank(agg: pd.DataFrame) -> pd.DataFrame:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m sagin_bench.results export-csv DIR [--to FILE] [--overwrite]``: the records as CSV (default
     ``DIR/records.csv``), made on demand; ``records.parquet`` stays the source of truth.
-    ``python -m sagin_bench.results compact DIR``: rewrite the table with ``PARQUET_OPTIONS``, values unchanged."""
+    ``python -m sagin_bench.results compact DIR``: rewrite the table with ``compact_options``, values unchanged."""
     p = CommandParser(prog="python -m sagin_bench.results",
                        description="Export a records folder's table as CSV, or rewrite it compressed.")
     commands = p.add_subparsers(dest="command", required=True)

@@ -214,6 +214,9 @@ def test_compact_rewrites_a_snappy_table_as_zstd_with_equal_values(tmp_path) -> 
     before = ResultStore(tmp_path).load()
     assert results_main(["compact", str(tmp_path)]) == 0
     pd.testing.assert_frame_equal(ResultStore(tmp_path).load(), before)
-    assert pq.ParquetFile(tmp_path / "records.parquet").metadata.row_group(0).column(0).compression == "ZSTD"
+    meta = pq.ParquetFile(tmp_path / "records.parquet").metadata.row_group(0)
+    assert meta.column(0).compression == "ZSTD"
+    epb = next(meta.column(i) for i in range(meta.num_columns) if meta.column(i).path_in_schema == "energy_per_bit_j")
+    assert "BYTE_STREAM_SPLIT" in epb.encodings                          # the float columns grouped by byte
     ResultStore(tmp_path).append([record("new", instance=999)])          # appends keep the compression
     assert pq.ParquetFile(tmp_path / "records.parquet").metadata.row_group(0).column(0).compression == "ZSTD"
