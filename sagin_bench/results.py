@@ -16,6 +16,7 @@ import contextlib
 import gzip
 import hashlib
 import json
+import lzma
 import math
 import os
 import re
@@ -56,6 +57,11 @@ def compact_options(df: pd.DataFrame) -> dict[str, Any]:
     return {"compression": "zstd", "compression_level": 19, "use_byte_stream_split": floats or False,
             "use_dictionary": [str(c) for c in df.columns if str(c) not in floats]}
 
+
+TRACE_SUFFIXES = (".json.xz", ".json.gz")
+"""A stored trace's file endings: xz JSON (written since issue 37, two thirds of gzip's bytes), gzip JSON (read)."""
+XZ_PRESET = 9 | lzma.PRESET_EXTREME
+"""The xz preset of a trace: the same input gives the same bytes."""
 
 JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget")
 """One record per job: a new record for a job replaces the old one."""
@@ -300,25 +306,30 @@ class ResultStore:
         return len(df)
 
     def write_trace(self, job: Job, trace: dict[str, Any]) -> Path:
-        """Store a job's trace (gzip JSON), atomically."""
+        """Store a job's trace (xz JSON, ``TRACE_SUFFIXES[0]``), atomically."""
         self.traces.mkdir(parents=True, exist_ok=True)
-        path = self.traces / f"{job.label}.json.gz"
-        _atomic(path, lambda p: p.write_bytes(gzip.compress(json.dumps(trace).encode(), mtime=0)))
+        path = self.traces / f"{job.label}{TRACE_SUFFIXES[0]}"
+        _atomic(path, lambda p: p.write_bytes(lzma.compress(json.dumps(trace).encode(), preset=XZ_PRESET)))
         return path
+
+    def _trace_path(self, label: str) -> Path | None:
+        """The stored trace of ``label`` (xz, or gzip as older sweeps wrote it), or None."""
+        return next((p for p in (self.traces / f"{label}{s}" for s in TRACE_SUFFIXES) if p.exists()), None)
 
     def has_trace(self, job: Job) -> bool:
         """Whether the job's trace is stored."""
-        return (self.traces / f"{job.label}.json.gz").exists()
+        return self._trace_path(job.label) is not None
 
     def read_trace(self, label: str) -> dict[str, Any] | None:
         """A job's trace, or None if it has none; a damaged trace is a ``RecordsError`` naming it."""
-        path = self.traces / f"{label}.json.gz"
-        if not path.exists():
+        path = self._trace_path(label)
+        if path is None:
             return None
+        unpack = lzma.decompress if path.suffix == ".xz" else gzip.decompress
         try:
-            trace = json.loads(gzip.decompress(path.read_bytes()))
-        except (OSError, EOFError, zlib.error, ValueError) as err:
-            raise RecordsError(str(path), "<file>", f"not a gzip JSON trace ({_reason(err)})") from None
+            trace = json.loads(unpack(path.read_bytes()))
+        except (OSError, EOFError, zlib.error, lzma.LZMAError, ValueError) as err:
+            raise RecordsError(str(path), "<file>", f"not a compressed JSON trace ({_reason(err)})") from None
         if not isinstance(trace, dict):
             raise RecordsError(str(path), "<file>", "not a trace (a JSON object)")
         return trace

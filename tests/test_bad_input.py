@@ -646,7 +646,12 @@ def test_corrupt_trace_names_its_file(tmp_path) -> None:
     store.traces.mkdir()
     bad = store.traces / "paper__i0__hover__s0.json.gz"
     bad.write_bytes(b"\x1f\x8b\x09 not gzip")
-    with pytest.raises(RecordsError, match=f"^{bad}: <file>: not a gzip JSON trace"):
+    with pytest.raises(RecordsError, match=f"^{bad}: <file>: not a compressed JSON trace"):
+        store.read_trace("paper__i0__hover__s0")
+    bad.unlink()
+    bad = bad.with_name("paper__i0__hover__s0.json.xz")
+    bad.write_bytes(b"\xfd7zXZ not xz")
+    with pytest.raises(RecordsError, match=f"^{bad}: <file>: not a compressed JSON trace"):
         store.read_trace("paper__i0__hover__s0")
 
 

@@ -220,3 +220,16 @@ def test_compact_rewrites_a_snappy_table_as_zstd_with_equal_values(tmp_path) -> 
     assert "BYTE_STREAM_SPLIT" in epb.encodings                          # the float columns grouped by byte
     ResultStore(tmp_path).append([record("new", instance=999)])          # appends keep the compression
     assert pq.ParquetFile(tmp_path / "records.parquet").metadata.row_group(0).column(0).compression == "ZSTD"
+
+
+def test_traces_are_written_as_xz_and_older_gzip_ones_still_read(tmp_path) -> None:
+    import gzip
+
+    from sagin_bench.results import Job, ResultStore
+
+    store = ResultStore(tmp_path)
+    new, old = Job("f", 0, "a", 0, "quick"), Job("f", 1, "a", 0, "quick")
+    assert store.write_trace(new, {"x": [1.5, 2]}).name == f"{new.label}.json.xz"
+    (store.traces / f"{old.label}.json.gz").write_bytes(gzip.compress(json.dumps({"y": 3}).encode(), mtime=0))
+    assert store.read_trace(new.label) == {"x": [1.5, 2]} and store.read_trace(old.label) == {"y": 3}
+    assert store.has_trace(new) and store.has_trace(old) and store.read_trace("f__i2__a__s0") is None
