@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ import pandas as pd  # noqa: E402
 from sagin_bench.errors import InputError  # noqa: E402
 from sagin_bench.figures import REPORT_DPI, save_figure  # noqa: E402
 from sagin_bench.markdown import table as md_table  # noqa: E402
-from sagin_bench.report import format_pct, format_uj  # noqa: E402
+from sagin_bench.report import format_ci, format_pct, format_uj  # noqa: E402
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
 from .experiment_jobs import (  # noqa: E402
@@ -184,13 +184,9 @@ def _num(value: float, column: str) -> str:
     return f"{value:,.0f}".replace(",", " ") if column == "steps_to_level" else f"{value:.4g}"
 
 
-def _ci(fmt: Callable[[float], str], mean: float, low: float, high: float) -> str:
-    return fmt(mean) + (f" ({fmt(low)} – {fmt(high)})" if math.isfinite(low) else "")
-
-
 def _with_ci(table: pd.DataFrame, method: str, column: str) -> str:
     r = table.loc[method]
-    return _ci(lambda v: _num(v, column), r[column], r.get(column + "_low", math.nan),
+    return format_ci(lambda v: _num(v, column), r[column], r.get(column + "_low", math.nan),
                r.get(column + "_high", math.nan))
 
 
@@ -336,8 +332,9 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     for r in reference.itertuples():
         rows.append((r.epb[0], f"`{r.solver}`", f"records ({r.budget})", str(r.seeds), r.epb, r.c2))
     head = ["solver", "source", "seeds", "energy per bit µJ/bit (95 % CI)", "C2 satisfied (95 % CI)"]
-    return md_table(head, [[name, source, seeds, _ci(format_uj, *epb), _ci(format_pct, *c2)] for _, name, source,
-                           seeds, epb, c2 in sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0]))]) + "\n"
+    ordered = sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0]))
+    return md_table(head, [[name, source, seeds, format_ci(format_uj, *epb), format_ci(format_pct, *c2)]
+                           for _, name, source, seeds, epb, c2 in ordered]) + "\n"
 
 
 # ---- figures ---------------------------------------------------------------------------------------

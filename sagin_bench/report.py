@@ -80,30 +80,30 @@ def format_uj(value: float) -> str:
 
 
 def format_pct(value: float) -> str:
-    """A fraction as a whole percentage, ``–`` when undefined."""
-    return "–" if not math.isfinite(value) else f"{100 * value:.0f} %"
+    """A fraction as a whole percentage (``42%``), ``–`` when undefined."""
+    return "–" if not math.isfinite(value) else f"{100 * value:.0f}%"
 
 
 def format_pct1(value: float) -> str:
     """A fraction as a percentage with one decimal, ``–`` when undefined; never rounded onto 0 % or 100 % from
-    inside (``< 0.1 %``, ``> 99.9 %``), so "100.0 % of demand met" means every demand was met."""
+    inside (``<0.1%``, ``>99.9%``), so "100.0% of demand met" means every demand was met."""
     if not math.isfinite(value):
         return "–"
     if 0 < value < 0.0005:
-        return "< 0.1 %"
+        return "<0.1%"
     if 0.9995 <= value < 1:
-        return "> 99.9 %"
-    return f"{100 * value:.1f} %"
+        return ">99.9%"
+    return f"{100 * value:.1f}%"
 
 
 def format_ci(fmt: Callable[[float], str], mean: float, low: float, high: float) -> str:
-    """``mean (low – high)``, or ``mean`` alone when the interval is undefined (fewer than two instances) or reads
+    """``mean (low–high)``, or ``mean`` alone when the interval is undefined (fewer than two instances) or reads
     as the mean itself (``100 % (100 % – 100 %)``: every instance the same)."""
     if not math.isfinite(mean):
         return "–"
     if not (math.isfinite(low) and math.isfinite(high)) or fmt(low) == fmt(high) == fmt(mean):
         return fmt(mean)
-    return f"{fmt(mean)} ({fmt(low)} – {fmt(high)})"
+    return f"{fmt(mean)} ({fmt(low)}–{fmt(high)})"
 
 
 def format_gap(value: float) -> str:
@@ -120,60 +120,56 @@ def family_name(solver_family: str) -> str:
     return FAMILY_NAMES.get(solver_family, solver_family)
 
 
-RULE = ("Solvers are ranked feasibility first (Deb 2000), the rule constrained-optimisation benchmarks use: the "
-        "solver with the larger share of C2-feasible runs (every GT's demand D_k met) ranks higher, whatever its "
-        "energy. Between equal shares, the smaller mean relative shortfall ranks higher: the mean over GTs of "
-        "max(0, D_k − b_k)/D_k, averaged over runs, where a failed run counts as 1 (nothing delivered). Then the "
+RULE = ("Solvers are ranked feasibility first (Deb 2000): the larger share of C2-feasible runs (every GT's demand D_k "
+        "met) ranks higher, whatever the energy. Between equal shares, the smaller mean relative shortfall ranks "
+        "higher: the mean over GTs of max(0, D_k − b_k)/D_k, averaged over runs, a failed run counting 1. Then the "
         "lower energy per bit over the C2-feasible runs wins (over all runs when none is feasible).")
 """The ranking rule in three sentences (``sagin_bench.results.feasibility_first_key``)."""
 
-PAIRED_RULE = ("Verdicts are paired: two solvers are compared instance by instance (each instance's mean over seeds "
-               "first) on the ranking rule's criteria in its order: the share of C2-feasible runs and the mean "
-               "relative shortfall on every instance both ran, then the energy per bit (relative difference, over "
-               "the C2-feasible runs) on the instances where both have a C2-feasible run. A criterion's difference "
-               "is significant when its paired 95 % bootstrap interval of the mean excludes 0 and the two-sided "
-               "Wilcoxon signed-rank test (zero differences dropped) gives p < 0.05; the first significant criterion "
-               "decides who *wins*, and when none is significant the verdict is *no significant difference*, with "
-               "the numbers. With 5 instances the Wilcoxon test cannot reach p < 0.05 (its smallest two-sided p is "
-               "1/16), so 5 instances never give a win.")
+PAIRED_RULE = ("Verdicts are paired: two solvers are compared instance by instance (each instance's mean over seeds) "
+               "on the ranking rule's criteria in order. These are the C2-feasible share and the mean relative "
+               "shortfall on every instance both ran, then the relative energy per bit where both have a "
+               "C2-feasible run. A difference is significant when its paired 95 % bootstrap interval excludes 0 "
+               "and the two-sided Wilcoxon signed-rank test (zeros dropped) gives p < 0.05. The first significant "
+               "criterion decides who *wins*; with none the verdict is *no significant difference*. With 5 "
+               "instances the smallest Wilcoxon p is 1/16, so 5 instances never give a win.")
 """How the verdicts are decided (``sagin_bench.paired``)."""
 
 SCORE_RULE = ("The *normalised score* puts the certified lower bound at 1 and `random` at 0: a C2-feasible run with "
-              "energy per bit E scores max(0, (E_random − E)/(E_random − B)) on its instance, where B is the "
-              "instance's certified bound and E_random random's mean energy per bit there; a run that is not "
-              "C2-feasible (or failed) scores 0. Each instance's mean over seeds, then the mean over every instance "
-              "of every family, with a 95 % bootstrap interval over those instances.")
+              "energy per bit E scores max(0, (E_random − E)/(E_random − B)), B the instance's bound and E_random "
+              "random's mean there; a run that is not C2-feasible scores 0. Each instance's mean over seeds, then "
+              "the mean over every instance of every family, with a 95 % bootstrap interval.")
 """The normalised score (``sagin_bench.profiles``)."""
 
-PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): for each solver, the share of instances on which its "
-                "energy per bit is within τ × the best C2-feasible plan any solver found there, τ from 1 to 2. "
-                "Each panel shows τ up to where its curves stop changing. A run that is not C2-feasible is never "
-                "within, and an instance where no solver met every demand counts against every solver. Seeded "
-                "solvers count per run (an instance contributes the share of its seeds within τ). Each panel draws, "
-                "per solver family, the three solvers with the largest area under their profile. A solver never "
-                "within 2 × on any instance is left out. A solver keeps its colour in every panel; the line style "
-                "is its solver family's.")
+PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): per solver, the share of instances where its energy per "
+                "bit is within τ × the best C2-feasible plan found there, τ from 1 to 2, shown up to where the "
+                "curves stop changing. A run that is not C2-feasible is never within; an instance without a "
+                "C2-feasible plan counts against every solver. Seeded solvers count per run. Each panel draws the "
+                "three solvers per solver family with the largest area, leaving out any never within 2 ×. A "
+                "solver keeps its colour in every panel; the line style is its solver family's.")
 """What the profile figures show (``sagin_bench.profiles``)."""
 
-COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap confidence intervals over "
-           "instances (few instances give wide, rough intervals; an interval that reads as its mean is left out). "
-           "*Energy per bit, C2-feasible runs* averages only the runs that met every demand; *all runs* every run that "
-           "delivered a bit. *Gap* is energy per bit over the instance's certified lower bound "
-           "(`sagin_bench/bound.py`, docs/oracle.md), over the C2-feasible runs: 1.00 would be provably optimal. "
-           "*Relaxation's local optimum* is the energy per bit at the local optimum a model-based oracle reached in "
-           "its restricted continuous relaxation before rounding (docs/oracle.md): not a lower bound (a discrete plan "
-           "may do better) and not a score (it is the relaxation's objective, not an evaluated plan's). *GTs with C2 "
-           "met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs without a "
-           "violation of the other constraints. *Policy* says where a learned solver's policy came from (`untrained`: "
-           "the records say it trained briefly at solve time; `unknown`: the records do not say); untrained or unknown "
-           "policies are tabulated but not on the leaderboard. Rows marked *yours* come from the records given with "
-           "`--also`, with their own commits.")
+COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap intervals over "
+           "instances (rough with few instances; left out when it reads as its mean). *Energy per bit, C2-feasible "
+           "runs* averages the runs that met every demand; *all runs* every run that delivered a bit (`=`: the same). "
+           "*Gap* is energy per bit over the instance's certified lower bound (`sagin_bench/bound.py`, "
+           "docs/oracle.md), C2-feasible runs: 1.00 would be provably optimal. *Relaxation's local optimum* is the "
+           "energy per bit an oracle's continuous relaxation reached before rounding: neither a bound nor a score. "
+           "*GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs "
+           "without another violation. *Policy* says where a learned policy came from (`untrained`: trained briefly "
+           "at solve time; `unknown`: the records do not say); such rows are tabulated, not on the leaderboard. Rows "
+           "marked *yours* come from `--also`, with their own commits.")
 """What the table columns mean."""
 
 
 def solver_cell(r: Any) -> str:
     """The solver as the tables write it: ``name``, and for a user's row its folder and commit(s)."""
     return f"`{r.label}` (yours: {r.source}, {r.commits})" if r.yours else f"`{r.label}`"
+
+
+def same_or(before: str, cell: str) -> str:
+    """``=`` where ``cell`` reads as the cell ``before`` it (every run C2-feasible), else ``cell``."""
+    return "=" if cell == before and cell != "–" else cell
 
 
 def results_table(agg: pd.DataFrame, with_family: bool) -> str:
@@ -191,8 +187,10 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
             f"{r.runs}{notes}",
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high),
-            format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j),
-            format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j), format_gap(r.gap_feasible_mean),
+            feasible_epb := format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j,
+                                      r.epb_feasible_ci_high_j),
+            same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
+            format_gap(r.gap_feasible_mean),
             format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)]
         rows.append(cells)
     return md_table(head, rows) + "\n"
@@ -317,15 +315,14 @@ def difference_text(d: PairedDifference) -> str:
         return f"{what}: no instance where both are C2-feasible"
     if d.mean == 0 and d.p_value == 1:
         return f"{what} equal on all {d.n} instances"
-    ci = f", 95 % CI {_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)}" if math.isfinite(d.ci_low) else ""
-    where = " where both are C2-feasible" if d.criterion == "energy_per_bit" else ""
-    return f"{what} {_signed(d.mean, 100)} {unit}{ci}, p = {d.p_value:.2g}, {plural(d.n, 'instance')}{where}"
+    ci = f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})" if math.isfinite(d.ci_low) else ""
+    return f"{what} {_signed(d.mean, 100)} {unit}{ci}, p={d.p_value:.2g}, n={d.n}"
 
 
 def comparison_text(c: Comparison, label_a: str, label_b: str) -> str:
     """``A wins (…)`` or ``no significant difference (…)``: the deciding criterion, or when none decides the first
     that differs and the energy per bit, as A − B, then the instance-by-instance count by the ranking rule."""
-    counts = f"above on {c.better}, below on {c.worse} of {c.instances} instances"
+    counts = f"above/below on {c.better}/{c.worse} of {c.instances}"
     d = c.deciding
     if d is not None:
         return f"{label_a if c.winner == c.a else label_b} wins ({difference_text(d)}; {counts})"
@@ -379,6 +376,9 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
 READ_ON_INDEX = ("The ranking rule, the paired verdicts, the columns and the profiles are explained once, on [the "
                  "index](index.md#how-to-read-the-tables).")
 """What a family page says instead of repeating the index's explanations."""
+FAMILY_VERDICTS = ("The paired verdicts of this family's first-ranked solver against each other solver family's top "
+                   "are on [the index](index.md#leaderboard).")
+"""What a family page says instead of repeating the index's verdict rows."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
                "Differences are first − other: points of C2-feasible share or shortfall, % of energy per bit.")
@@ -430,7 +430,8 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
         for r in mine.itertuples():
             rows.append([
                 family, family_name(r.solver_family), leader_cell(r), r.policy, format_pct(r.feasible_share),
-                format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j),
+                format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
+                same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)),
                 format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}",
                 r.commits])
         for missing in (f for f in families if f not in set(mine["solver_family"])):
@@ -585,7 +586,7 @@ def _leader_cell(tops: pd.DataFrame, solver_family: str) -> str:
     if math.isfinite(r.gap_feasible_mean):
         return f"`{r.solver}` {format_gap(r.gap_feasible_mean)} ×" + (
             f" ({format_pct(r.feasible_share)})" if r.feasible_share < 1 else "")
-    return f"`{r.solver}` (0 %; {format_pct1(1 - r.shortfall_mean)} of demand)"
+    return f"`{r.solver}` (0%; {format_pct1(1 - r.shortfall_mean)} of demand)"
 
 
 def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, index_link: str) -> str:
@@ -882,8 +883,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         text = [header, f"# {family}\n",
                 f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
-                VERDICT_KEY + "\n", verdict_table(agg, table, [family]),
-                choice_line(agg, family, chosen_text),
+                FAMILY_VERDICTS + "\n", choice_line(agg, family, chosen_text),
                 satisfiability_line(rows) if not rows.empty else "",
                 READ_ON_INDEX + "\n", results_table(fam, with_family=False),
                 commit_line(rows) if not rows.empty else ""]

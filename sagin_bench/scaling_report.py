@@ -45,7 +45,17 @@ from .errors import InputError, ScenarioError, cli_entry, cli_int
 from .figures import FONT, REPORT_DPI, save_figure, solver_colours, style_of
 from .markdown import table as md_table
 from .paired import Comparison, compare
-from .report import commit_line, comparison_text, family_name, format_gap, format_pct, format_pct1, format_uj, plural
+from .report import (
+    commit_line,
+    comparison_text,
+    family_name,
+    format_gap,
+    format_pct,
+    format_pct1,
+    format_uj,
+    plural,
+    same_or,
+)
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .scenario.scaling import tiling
 from .solver import registered_family
@@ -440,7 +450,7 @@ def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
     """Markdown: per budget, cost basis and size the paired comparison of the best learned solver against the best
     ``opponent`` (``all_crossovers``), as the main tables write a verdict."""
     lines = [f"| budget per instance | learned cost | J | verdict, learned − {opponent} |", "|---|---|---|---|"]
-    texts = {(budget, amortised, j): f"{c.a} against {c.b}: {comparison_text(c, c.a, c.b)}"
+    texts = {(budget, amortised, j): f"{c.a} vs {c.b}: {comparison_text(c, c.a, c.b)}"
              for (budget, amortised), found in found_by.items() for j, c in found.items()}
 
     def same_with_training(budget: float, j: int) -> bool:
@@ -451,7 +461,7 @@ def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
         if amortised and same_with_training(budget, j):
             continue
         basis = ("final plans" if not math.isfinite(budget) else "+ training" if amortised
-                 else "inference (+ training: the same)" if same_with_training(budget, j) else "inference")
+                 else "inference (= + training)" if same_with_training(budget, j) else "inference")
         lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | {text} |")
     return "\n".join(lines) + "\n" if len(lines) > 2 else \
         f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
@@ -485,7 +495,7 @@ def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
         lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs}{failed} | "
                      f"{format_pct(r.feasible_share)} | {format_pct1(r.shortfall_mean)} | "
                      f"{format_uj(r.epb_feasible_mean_j)} | {format_gap(r.gap_feasible_mean)} | "
-                     f"{format_uj(r.epb_mean_j)} | {cost:.3g} |")
+                     f"{same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))} | {cost:.3g} |")
     return "\n".join(lines) + "\n"
 
 
@@ -520,7 +530,7 @@ def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[st
 
 def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
     """Markdown: per budget and size the best solver of each solver family (learned twice: inference only, and
-    with training amortised): its C2-feasible share, mean relative shortfall and gap."""
+    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order."""
     columns = [("model-based", [ORACLES], None), ("heuristic", [HEURISTICS], None),
                ("MARL, inference", [LEARNED], False), ("MARL, + training", [LEARNED], True)]
     lines = ["| budget per instance | J | " + " | ".join(c[0] for c in columns) + " |",
@@ -539,8 +549,8 @@ def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str
                 elif r["planned"] == 0:
                     cells.append(f"{r['solver']}: no plan by then")
                 else:
-                    cells.append(f"{r['solver']}: {format_pct(r['feasible_share'])} C2, shortfall "
-                                 f"{format_pct1(r['shortfall_mean'])}, gap {format_gap(r['gap_mean'])}")
+                    cells.append(f"{r['solver']}: {format_pct(r['feasible_share'])}, "
+                                 f"{format_pct1(r['shortfall_mean'])}, {format_gap(r['gap_mean'])}")
             lines.append(f"| {budget:g} s | {j} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -707,25 +717,24 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             fit_text, f"![Cost against size, log-log]({FIGURE_DIR}/{COST_FIGURE})\n" if plots else "",
             "## Training compute\n", training_table(training, amortise),
             "## Quality against size\n",
-            "Per size, the solvers in rank order (feasibility first, as every table of the benchmark). A failed run "
-            "counts as C2-infeasible; a size where every run failed did not finish (for a run stopped at the job "
-            "timeout, the time shown is how long it ran).\n",
+            "Per size, the solvers in rank order (feasibility first). A failed run counts as C2-infeasible; a size "
+            "where every run failed did not finish (≥: how long a run stopped at the job timeout ran). `=`: the "
+            "same as over the C2-feasible runs.\n",
             quality_table(agg, costs), f"![C2-feasible share and shortfall against size, the sizes that finished]"
             f"({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
-            f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, per solver family the best solver's "
-            "C2-feasible share, mean relative shortfall and gap (over the runs C2-feasible by then). "
-            "An oracle plays the best plan its anytime curve had by then, any other "
-            "solver its plan if it finished by then, and without a plan a run is C2-infeasible with shortfall 1. "
-            f"Learned solvers twice: on their inference time, and with their policy's training time spread over "
-            f"{amortise} instances.\n", budget_table(tables, sizes),
+            f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, each solver family's best solver with "
+            "its C2-feasible share, mean relative shortfall and gap (C2-feasible runs), in that order. An oracle "
+            "plays the best plan of its anytime curve by then, any other solver its plan if finished; without a "
+            "plan a run is C2-infeasible with shortfall 1. Learned solvers twice: inference alone, and with "
+            f"training spread over {amortise} instances.\n", budget_table(tables, sizes),
             "## The best learned solver against the best oracle, paired by instance\n",
-            "At each budget (and without one: each solver's final plan) and size, the best learned solver against "
-            "the best oracle of the table above, instance by instance as every verdict of the benchmark "
-            "(sagin_bench.paired). The differences learned − oracle in C2-feasible share and relative shortfall "
-            "(points) and in energy per bit (%, where both are C2-feasible) each have a 95 % paired bootstrap "
-            "interval and a Wilcoxon p; the first whose interval excludes 0 with p < 0.05 decides. With n instances "
-            "the smallest two-sided Wilcoxon p is 2 / 2^n, so six are the fewest that can decide.\n",
+            "Per budget (none: each solver's final plan) and size, the best learned solver against the best "
+            "oracle above, paired by instance (sagin_bench.paired). Differences learned − oracle: C2-feasible "
+            "share and shortfall in points, energy per bit in % where both are C2-feasible, with the 95 % paired "
+            "bootstrap interval, Wilcoxon p and n instances. The first whose interval excludes 0 with p < 0.05 "
+            "decides; six instances are the fewest that can (smallest p: 2 / 2^n). Above/below: instances where "
+            "the first named ranks above or below.\n",
             crossover_table(found_by),
             "## The best learned solver against the best heuristic, paired by instance\n",
             "The same verdict on each solver's final plan against the best heuristic of each size (no training, "

@@ -48,6 +48,6 @@ def test_size_sentence_names_where_demands_stop_being_met_and_oracles_stop_finis
 
 def test_leader_cells_say_gap_share_or_demand_met() -> None:
     assert leader_text(pd.Series(_row(4, "marl", "a", 1, 0))) == "`a` 1.10"
-    assert leader_text(pd.Series(_row(4, "marl", "a", 0.4, 0.01))) == "`a` 1.10, 40 %"
-    assert leader_text(pd.Series(_row(4, "marl", "a", 0, 0.25))) == "`a` 75 % met"
+    assert leader_text(pd.Series(_row(4, "marl", "a", 0.4, 0.01))) == "`a` 1.10, 40%"
+    assert leader_text(pd.Series(_row(4, "marl", "a", 0, 0.25))) == "`a` 75% met"
     assert leader_text(None) == "–"

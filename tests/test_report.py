@@ -124,13 +124,13 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
                                                         f"`tour` {mark}", "`tour`", "`hover`"]
     assert f"all from commit {CLEAN[:12]}" in family and "Your records: 4, from " in family
     own = (docs / "h.md").read_text()
-    assert f"| 1 | `mysolver` {mark} |" in own and "no solver has a successful run with a known policy" in own
     index = (docs / "index.md").read_text()
+    assert f"| 1 | `mysolver` {mark} |" in own and "no solver has a successful run with a known policy" in index
     board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
     assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
     yours = index.split("## Your records beside the committed ones")[1]
     # two shared instances: no paired verdict is possible, and the row says so; both means over those two only
-    assert (f"| f | `mysolver` {mark} | `oracle` | 2 | 100 % / 100 % | 25.000 / 30.000 | none possible: 2 shared "
+    assert (f"| f | `mysolver` {mark} | `oracle` | 2 | 100% / 100% | 25.000 / 30.000 | none possible: 2 shared "
             "instances (at least 6 needed)") in yours
     # the committed records' provenance check still applies
     dirty_committed = _store(tmp_path / "dirty", [record("s", 0, git_commit=dirty)])

@@ -118,10 +118,9 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "| none | final plans | – | from J = 16 on | at J = 4, 8 |" in page               # against the oracle
     assert "Where the best learned solver beats the best heuristic, paired by instance by the benchmark's" in page
     assert "| none | final plans | from J = 8 on | – | at J = 4 |" in page                 # against the heuristic
-    assert "| none | final plans | 4 | neurcomm against patrol: patrol wins (energy per bit" in page
-    assert ("| 1 s | inference (+ training: the same) | 8 | neurcomm against sca_oracle: neurcomm wins (C2-feasible "
-            "share +100.0 points, 95 % CI +100.0 to +100.0, p = 0.031, 6 instances; above on 6, below on 0 of 6 "
-            "instances) |") in page
+    assert "| none | final plans | 4 | neurcomm vs patrol: patrol wins (energy per bit" in page
+    assert ("| 1 s | inference (= + training) | 8 | neurcomm vs sca_oracle: neurcomm wins (C2-feasible "
+            "share +100.0 points (+100.0 to +100.0), p=0.031, n=6; above/below on 6/0 of 6) |") in page
     assert ("| 16 | sca_oracle | model-based | 6 | did not finish (refused: over the size cap) | – | – | – | – | – |"
             in page)
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
@@ -130,10 +129,10 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
     assert "| 16 | tour | heuristic | 6 | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
-    assert "| 8 | neurcomm | MARL | 6 | 100 % | 0.0 % | 13.000 | 1.30 | 13.000 | 0.05 |" in page
-    assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100 % C2, shortfall 0.0 %, gap 1.40 | neurcomm: "
-            "100 % C2, shortfall 0.0 %, gap 1.30 | neurcomm + training: 100 % C2, shortfall 0.0 %, gap 1.30 |") in page
-    assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100 % C2, shortfall 0.0 %, gap 1.40 |" in page
+    assert "| 8 | neurcomm | MARL | 6 | 100% | 0.0% | 13.000 | 1.30 | = | 0.05 |" in page
+    assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100%, 0.0%, 1.40 | neurcomm: "
+            "100%, 0.0%, 1.30 | neurcomm + training: 100%, 0.0%, 1.30 |") in page
+    assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100%, 0.0%, 1.40 |" in page
     assert "all from commit" in page
 
 
