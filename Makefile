@@ -10,6 +10,11 @@ STAMP  := $(VENV)/.installed
 DEV    := $(VENV)/.installed-dev
 
 FAMILIES := paper dense_gts sparse_wide deep_urban swarm no_ris fixed_antenna
+comma := ,
+empty :=
+space := $(empty) $(empty)
+FAMILY_LIST := $(subst $(space),$(comma),$(FAMILIES))
+# one sweep over every family (one queue, one progress bar)
 VALIDATION_DIR := results/validation
 REVERSAL_DIR := out/reversal
 
@@ -45,7 +50,7 @@ demo: $(STAMP)
 results: $(DEV) validation
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("results", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
-	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split test --seeds 0-2 --jobs 2 --out results || exit 1; done
+	$(PY) -m sagin_bench.run --scenario $(FAMILY_LIST) --split test --seeds 0-2 --jobs 2 --out results
 	$(PY) -m sagin_bench.results compact results
 	$(PY) -m sagin_bench.report --results results --validation $(VALIDATION_DIR) --docs docs/results --readme README.md $(if $(ALLOW_DIRTY),--allow-dirty)
 	$(PY) -m sagin_bench.findings $(if $(ALLOW_DIRTY),--allow-dirty)
@@ -56,7 +61,7 @@ results: $(DEV) validation
 validation: $(DEV)
 	@$(PY) -c 'from sagin_bench.run import git_commit; from sagin_bench.results import prepare_regeneration; \
 	prepare_regeneration("$(VALIDATION_DIR)", git_commit(), allow_dirty=bool("$(ALLOW_DIRTY)"))'
-	for f in $(FAMILIES); do $(PY) -m sagin_bench.run --scenario $$f --split validation --solver-families marl,heuristic --seeds 0-2 --jobs 2 --traces none --out $(VALIDATION_DIR) || exit 1; done
+	$(PY) -m sagin_bench.run --scenario $(FAMILY_LIST) --split validation --solver-families marl,heuristic --seeds 0-2 --jobs 2 --traces none --out $(VALIDATION_DIR)
 	$(PY) -m sagin_bench.results compact $(VALIDATION_DIR)
 
 # do the verdicts of the tables hold on fresh instances? paper and dense_gts on instances 20-39 (of no set; each

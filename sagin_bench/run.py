@@ -465,8 +465,8 @@ class Sweep:
 def _parser() -> CommandParser:
     p = CommandParser(prog=PROG, description=__doc__.splitlines()[0],
                        formatter_class=_HelpFormatter)
-    p.add_argument("--scenario", help=f"family: {', '.join(family_names())} (or a family TOML); required but with "
-                   "--list-solvers")
+    p.add_argument("--scenario", help=f"family: {', '.join(family_names())} (or a family TOML), or several "
+                   "separated by commas (one sweep, one progress bar); required but with --list-solvers")
     p.add_argument("--list-solvers", action="store_true",
                    help="print every registered solver (name, solver family, information, entry point) and exit")
     p.add_argument("--solvers", default=None, help="comma-separated registered solvers (default: all)")
@@ -567,29 +567,33 @@ def main(argv: list[str] | None = None) -> int:
     if args.list_solvers:
         print(solver_listing())
         return 0
-    sweep = _checked(args)
+    sweeps = [_checked(one) for one in per_family(args)]
     try:
-        with exclusive_or_refuse(sweep.store.directory / ".run.lock"):   # one runner per folder, the whole sweep
-            return _sweep(sweep)
+        with exclusive_or_refuse(sweeps[0].store.directory / ".run.lock"):   # one runner per folder, the whole sweep
+            return _sweep(sweeps)
     except LockHeld as err:
         raise RunError("--out", str(args.out), f"another sagin_bench.run (process {err.pid or 'unknown'}) is "
                        "recording into this folder: wait for it to end, or pass another --out") from None
 
 
-def _sweep(sweep: Sweep) -> int:
-    """Run a checked sweep, holding the folder's run lock; returns the exit status."""
-    args, store, scenarios, solvers = sweep.args, sweep.store, sweep.scenarios, sweep.solvers
-    instances, seeds, timeout_s = sweep.instances, sweep.seeds, sweep.timeout_s
-    family = args.scenario
-    source = str(Path(family).resolve()) if Path(family).suffix == ".toml" else family   # any worker's directory
-    name = scenarios[instances[0]].family
-    done = store.done_keys()
-    commit = git_commit()
+def per_family(args: argparse.Namespace) -> list[argparse.Namespace]:
+    """The command line once per family of a comma-separated ``--scenario`` (itself when it names one)."""
+    names = list(dict.fromkeys(f.strip() for f in (args.scenario or "").split(",")))
+    if len(names) < 2:
+        return [args]
+    return [argparse.Namespace(**{**vars(args), "scenario": name}) for name in names]
+
+
+def planned_jobs(sweep: Sweep, done: set[tuple[Any, ...]]) -> list[Job]:
+    """The jobs of one family's checked sweep not yet (successfully) recorded in ``done``, or whose trace or plan
+    is wanted and lost. A solver that ignores its seed (``seeded = False``) runs the sweep's first seed only."""
+    args, store, instances, seeds = sweep.args, sweep.store, sweep.instances, sweep.seeds
+    source = str(Path(args.scenario).resolve()) if Path(args.scenario).suffix == ".toml" else args.scenario
+    name = sweep.scenarios[instances[0]].family
+    solver_seeds = {s: seeds if _seeded(s) else seeds[:1] for s in sweep.solvers}
     jobs: list[Job] = []
-    # a solver that ignores its seed (``seeded = False``) runs the sweep's first seed only
-    solver_seeds = {s: seeds if _seeded(s) else seeds[:1] for s in solvers}
-    for instance, scenario in scenarios.items():
-        for solver in solvers:
+    for instance, scenario in sweep.scenarios.items():
+        for solver in sweep.solvers:
             h = config_hash(scenario, solver, args.budget)
             for seed in solver_seeds[solver]:
                 job = Job(name, instance, solver, seed, args.budget, source=source)
@@ -597,11 +601,22 @@ def _sweep(sweep: Sweep) -> int:
                     instances[0], seeds[0]))
                 missing = ((wants_trace and not store.has_trace(job))
                            or (args.save_plans and not (store.plans / f"{job.label}.npz").exists()))
-                if (*job.key, h) not in done or missing:   # not yet (successfully) recorded, or outputs lost
+                if (*job.key, h) not in done or missing:
                     jobs.append(job)
-    jobs = queue_order(jobs, {s: _queue_priority(s) for s in solvers})
     skipped = len(instances) * sum(len(v) for v in solver_seeds.values()) - len(jobs)
     log.info("%s: %d jobs to run, %d already recorded in %s", name, len(jobs), skipped, store.parquet)
+    return jobs
+
+
+def _sweep(sweeps: Sequence[Sweep]) -> int:
+    """Run checked sweeps of one records folder (one per family) as one queue under one progress bar, holding the
+    folder's run lock; returns the exit status."""
+    args, store = sweeps[0].args, sweeps[0].store
+    firsts = {s.scenarios[s.instances[0]].family: (s.instances[0], s.seeds[0]) for s in sweeps}
+    done = store.done_keys()
+    commit = git_commit()
+    jobs = queue_order([j for s in sweeps for j in planned_jobs(s, done)],
+                       {solver: _queue_priority(solver) for solver in {x for s in sweeps for x in s.solvers}})
     finished = 0
     previous = signal.signal(signal.SIGTERM, _terminate)
     previous_work = os.environ.get(WORK_DIR_ENV)
@@ -612,11 +627,12 @@ def _sweep(sweep: Sweep) -> int:
     try:
         costs = job_costs([store.directory, *COST_SOURCES]) if jobs else {}
         remaining = {j.key: j for j in jobs}
-        bar = tqdm(total=len(jobs), desc=name, file=sys.stderr, bar_format=BAR_FORMAT,
+        label = next(iter(firsts)) if len(firsts) == 1 else f"{len(firsts)} families"
+        bar = tqdm(total=len(jobs), desc=label, file=sys.stderr, bar_format=BAR_FORMAT,
                    disable=not jobs or not log.isEnabledFor(logging.INFO),                 # -q: no bar
                    postfix=eta_text(list(remaining.values()), costs, args.jobs))
-        for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit, timeout_s):
-            first = (job.instance, job.seed) == (instances[0], seeds[0])
+        for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit, sweeps[0].timeout_s):
+            first = (job.instance, job.seed) == firsts[job.family]
             if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
                 store.write_trace(job, outcome["trace"])
             if outcome["plan"] is not None:
@@ -641,12 +657,12 @@ def _sweep(sweep: Sweep) -> int:
         else:
             os.environ[WORK_DIR_ENV] = previous_work
     df = store.load()
-    mine = df[(df["family"] == name) & (df["budget"] == args.budget) & df["solver"].isin(solvers)
-              & df["instance"].isin(instances) & df["seed"].isin(seeds)]
-    failed = mine[mine["status"] != "ok"]
-    print(summary_table(mine))
-    for r in failed.itertuples():
-        log.warning("failed: %s instance %s seed %s: %s", r.solver, r.instance, r.seed, r.error)
+    for sweep, name in zip(sweeps, firsts, strict=True):
+        mine = df[(df["family"] == name) & (df["budget"] == args.budget) & df["solver"].isin(sweep.solvers)
+                  & df["instance"].isin(sweep.instances) & df["seed"].isin(sweep.seeds)]
+        print(summary_table(mine))
+        for r in mine[mine["status"] != "ok"].itertuples():
+            log.warning("failed: %s instance %s seed %s: %s", r.solver, r.instance, r.seed, r.error)
     return 0
 
 

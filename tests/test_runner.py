@@ -257,3 +257,15 @@ def test_the_sweep_gives_solvers_a_work_folder_and_restores_the_callers_environm
     assert run_main(["--scenario", "paper", "--instances", "1", "--seeds", "0", "--solvers", "hover",
                      "--out", str(tmp_path / "r")]) == 0
     assert os.environ[WORK_DIR_ENV] == str(tmp_path / "mine")
+
+
+def test_several_families_run_as_one_sweep_under_one_progress_bar(tmp_path, capsys) -> None:
+    assert run_main(["--scenario", "paper,no_ris", "--instances", "0-1", "--seeds", "0", "--solvers", "hover",
+                     "--out", str(tmp_path), "--jobs", "1"]) == 0
+    df = ResultStore(tmp_path).load()
+    assert sorted(df.groupby("family").size().items()) == [("no_ris", 2), ("paper", 2)]
+    err = capsys.readouterr().err
+    assert "paper: 2 jobs to run" in err and "no_ris: 2 jobs to run" in err
+    assert "2 families: 4/4 jobs" in err and "paper: 0/" not in err                 # one bar, for both
+    assert sorted(p.name for p in (tmp_path / "traces").iterdir()) == [
+        "no_ris__i0__hover__s0.json.xz", "paper__i0__hover__s0.json.xz"]          # each family's first instance
