@@ -21,3 +21,15 @@ def test_the_pages_are_found() -> None:
 def test_no_hand_written_page_is_over_the_limit() -> None:
     over = {p.relative_to(ROOT).as_posix(): words(p) for p in HAND_WRITTEN if words(p) > MAX_PAGE_WORDS}
     assert not over, f"hand-written pages over {MAX_PAGE_WORDS} words: {over}"
+
+
+MAX_TOTAL_WORDS = 44_000
+"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (42.0k
+after issue 37's third round, from 46.2k) with room for short appended sections, so the docs cannot grow back.
+Issue 37's goal is 30,000: lower this as pages are cut."""
+
+
+def test_the_docs_together_stay_under_the_ceiling() -> None:
+    pages = (ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md")))
+    total = sum(words(p) for p in pages)
+    assert len(pages) > len(HAND_WRITTEN) and total <= MAX_TOTAL_WORDS, f"{total} words in {len(pages)} pages"
