@@ -16,6 +16,7 @@ import contextlib
 import gzip
 import hashlib
 import json
+import lzma
 import math
 import os
 import re
@@ -46,6 +47,21 @@ from .solver import registered_family
 PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "compression_level": 3}
 """How every records table is written: zstd at level 3 is a third smaller than parquet's default snappy for the
 same write time (the committed tables: 5.8 MB snappy, 3.9 MB zstd)."""
+
+
+def compact_options(df: pd.DataFrame) -> dict[str, Any]:
+    """How ``ResultStore.compact`` rewrites a finished table: zstd at level 19, the float columns byte-stream split
+    (their bytes grouped by significance, no dictionary), about 15 % smaller than ``PARQUET_OPTIONS``: too slow for
+    every merge."""
+    floats = [str(c) for c in df.columns if pd.api.types.is_float_dtype(df[c])]
+    return {"compression": "zstd", "compression_level": 19, "use_byte_stream_split": floats or False,
+            "use_dictionary": [str(c) for c in df.columns if str(c) not in floats]}
+
+
+TRACE_SUFFIXES = (".json.xz", ".json.gz")
+"""A stored trace's file endings: xz JSON (written since issue 37, two thirds of gzip's bytes), gzip JSON (read)."""
+XZ_PRESET = 9 | lzma.PRESET_EXTREME
+"""The xz preset of a trace: the same input gives the same bytes."""
 
 JOB_COLUMNS: tuple[str, ...] = ("family", "instance", "solver", "seed", "budget")
 """One record per job: a new record for a job replaces the old one."""
@@ -264,7 +280,7 @@ class ResultStore:
             path.unlink(missing_ok=True)
 
     def compact(self) -> tuple[int, int]:
-        """Rewrite ``records.parquet`` with ``PARQUET_OPTIONS`` under the folder's lock, after checking that the
+        """Rewrite ``records.parquet`` with ``compact_options`` under the folder's lock, after checking that the
         rewritten table reads back equal to the old one (else a ``RecordsError``, the table unchanged); returns
         the sizes before and after in bytes."""
         with held(self.lock):
@@ -272,7 +288,7 @@ class ResultStore:
             before = self.parquet.stat().st_size
             tmp = _tmp(self.parquet)
             try:
-                df.to_parquet(tmp, index=False, **PARQUET_OPTIONS)
+                df.to_parquet(tmp, index=False, **compact_options(df))
                 if not pd.read_parquet(tmp).equals(df):
                     raise RecordsError(str(self.parquet), "<file>", "the rewritten table does not read back equal")
                 os.replace(tmp, self.parquet)
@@ -290,25 +306,30 @@ class ResultStore:
         return len(df)
 
     def write_trace(self, job: Job, trace: dict[str, Any]) -> Path:
-        """Store a job's trace (gzip JSON), atomically."""
+        """Store a job's trace (xz JSON, ``TRACE_SUFFIXES[0]``), atomically."""
         self.traces.mkdir(parents=True, exist_ok=True)
-        path = self.traces / f"{job.label}.json.gz"
-        _atomic(path, lambda p: p.write_bytes(gzip.compress(json.dumps(trace).encode(), mtime=0)))
+        path = self.traces / f"{job.label}{TRACE_SUFFIXES[0]}"
+        _atomic(path, lambda p: p.write_bytes(lzma.compress(json.dumps(trace).encode(), preset=XZ_PRESET)))
         return path
+
+    def _trace_path(self, label: str) -> Path | None:
+        """The stored trace of ``label`` (xz, or gzip as older sweeps wrote it), or None."""
+        return next((p for p in (self.traces / f"{label}{s}" for s in TRACE_SUFFIXES) if p.exists()), None)
 
     def has_trace(self, job: Job) -> bool:
         """Whether the job's trace is stored."""
-        return (self.traces / f"{job.label}.json.gz").exists()
+        return self._trace_path(job.label) is not None
 
     def read_trace(self, label: str) -> dict[str, Any] | None:
         """A job's trace, or None if it has none; a damaged trace is a ``RecordsError`` naming it."""
-        path = self.traces / f"{label}.json.gz"
-        if not path.exists():
+        path = self._trace_path(label)
+        if path is None:
             return None
+        unpack = lzma.decompress if path.suffix == ".xz" else gzip.decompress
         try:
-            trace = json.loads(gzip.decompress(path.read_bytes()))
-        except (OSError, EOFError, zlib.error, ValueError) as err:
-            raise RecordsError(str(path), "<file>", f"not a gzip JSON trace ({_reason(err)})") from None
+            trace = json.loads(unpack(path.read_bytes()))
+        except (OSError, EOFError, zlib.error, lzma.LZMAError, ValueError) as err:
+            raise RecordsError(str(path), "<file>", f"not a compressed JSON trace ({_reason(err)})") from None
         if not isinstance(trace, dict):
             raise RecordsError(str(path), "<file>", "not a trace (a JSON object)")
         return trace
@@ -745,7 +766,7 @@ def rank(agg: pd.DataFrame) -> pd.DataFrame:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m sagin_bench.results export-csv DIR [--to FILE] [--overwrite]``: the records as CSV (default
     ``DIR/records.csv``), made on demand; ``records.parquet`` stays the source of truth.
-    ``python -m sagin_bench.results compact DIR``: rewrite the table with ``PARQUET_OPTIONS``, values unchanged."""
+    ``python -m sagin_bench.results compact DIR``: rewrite the table with ``compact_options``, values unchanged."""
     p = CommandParser(prog="python -m sagin_bench.results",
                        description="Export a records folder's table as CSV, or rewrite it compressed.")
     commands = p.add_subparsers(dest="command", required=True)

@@ -24,9 +24,9 @@ def test_no_hand_written_page_is_over_the_limit() -> None:
 
 
 MAX_TOTAL_WORDS = 44_000
-"""A ceiling on every page together (README.md, docs/**/*.md, generated pages included): today's total
-(42.0k at issue 37's third round, from 46.2k) with room for short appended sections, so the docs cannot grow back.
-Issue 37's goal is 30,000; lower this as pages are cut."""
+"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (42.0k
+after issue 37's third round, from 46.2k) with room for short appended sections, so the docs cannot grow back.
+Issue 37's goal is 30,000: lower this as pages are cut."""
 
 
 def test_the_docs_together_stay_under_the_ceiling() -> None:
