@@ -113,14 +113,18 @@ class ActorSolver(abc.ABC):
         """Where the policy comes from, for ``SolveInfo.notes``."""
         return f"TorchRL actor of {type(self).__name__}"
 
-    def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+    def make_env(self, scenario: Scenario) -> Any:
+        """The one-copy recording env the actor plays in (default a ``SaginTorchRLEnv`` with ``env_kwargs``)."""
         from sagin_bench.env.torchrl_env import SaginTorchRLEnv
 
+        return SaginTorchRLEnv(scenario, num_envs=1, **{**self.env_kwargs(scenario), "record": True})
+
+    def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
             start = time.perf_counter()
-            env = SaginTorchRLEnv(scenario, num_envs=1, **{**self.env_kwargs(scenario), "record": True})
+            env = self.make_env(scenario)
             plan = play_actor(self.actor(scenario, env), env, seed, self.greedy)
         finally:
             torch.set_num_threads(threads)

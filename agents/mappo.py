@@ -41,6 +41,7 @@ from sagin_bench.strictjson import read_json
 
 from .adapter import ActorSolver
 from .heads import mask_met_votes
+from .lagrangian import PACED_MAX
 from .solver import TrainedSpan, greedy_variant, refuse_trained_instance
 
 POLICY_DIR = Path(__file__).resolve().parent / "checkpoints" / "mappo"
@@ -69,6 +70,28 @@ class MappoConfig:
     """``multidiscrete`` only: the vote's categorical gives no probability to a GT whose demand is met (unless every
     GT's is), read from the extended observation's remaining-demand fractions (``VoteMask``); policy files without
     it have no mask."""
+    constraint: str = "none"
+    """``paced``: MAPPO-Lagrangian, the in-house paced per-GT multipliers in the observation and the reward
+    (``agents.mappo_env.PacedC2``, in training and in play); ``none``: neither. Policy files without it are
+    ``none``."""
+    dual_step: float = 0.5
+    """``paced``: eta, the dual step per window (``agents.train.TrainConfig.dual_step``)."""
+    dual_window: int = 5
+    """``paced``: T0, slots per dual step."""
+    lagrange_init: float = 1.0
+    """``paced``: lambda_0, every multiplier at an episode's start."""
+
+    @property
+    def dual(self) -> tuple[float, int, float] | None:
+        """The paced multipliers' (eta, T0, lambda_0), or None without them."""
+        return (self.dual_step, self.dual_window, self.lagrange_init) if self.constraint == "paced" else None
+
+    def make_env(self, scenario: Any, instance: int, num_envs: int, record: bool, **overrides: Any) -> Any:
+        """The env this configuration trains and plays in (``agents.mappo_env.make_env``), ``overrides`` replacing
+        ``env_kwargs`` entries."""
+        from .mappo_env import make_env
+
+        return make_env(scenario, instance, num_envs, record, {**self.env_kwargs(), **overrides}, self.dual)
 
     def env_kwargs(self) -> dict[str, Any]:
         """``SaginTorchRLEnv`` keyword arguments of this configuration."""
@@ -144,7 +167,7 @@ class MappoPolicyError(InputError):
 
 
 def build_actor(env: Any, cfg: MappoConfig) -> Any:
-    """The TorchRL ``ProbabilisticActor`` for ``env`` (a ``SaginTorchRLEnv`` in ``cfg.action_format``): obs
+    """The TorchRL ``ProbabilisticActor`` for ``env`` (``cfg.make_env``'s, in ``cfg.action_format``): obs
     ``[B, J, D]`` -> action ``[B, J, A]`` (a TanhNormal on the box bounds, or independent categoricals),
     log-probability at ``("agents", "action_log_prob")``."""
     from tensordict.nn import NormalParamExtractor, TensorDictModule
@@ -152,10 +175,12 @@ def build_actor(env: Any, cfg: MappoConfig) -> Any:
 
     from sagin_bench.env.torchrl_env import GROUP
 
+    from .mappo_env import observation_size
+
     spec = env.full_action_spec[GROUP, "action"]
 
     def mlp(outputs: int) -> nn.Module:
-        return MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=outputs, n_agents=env.num_uavs,
+        return MultiAgentMLP(n_agent_inputs=observation_size(env), n_agent_outputs=outputs, n_agents=env.num_uavs,
                              centralized=False, share_params=True, device=env.device, depth=cfg.depth,
                              num_cells=cfg.num_cells, activation_class=nn.Tanh)
 
@@ -176,6 +201,25 @@ def build_actor(env: Any, cfg: MappoConfig) -> Any:
                               return_log_prob=True, log_prob_key=(GROUP, "action_log_prob"))
 
 
+def actor_play(actor: Any, cfg: MappoConfig) -> Any:
+    """``agents.validation.Play`` of a MAPPO actor: each way's episode in its own one-copy env of ``cfg``
+    (``make_env``, no demand bonus), greedy as the actor's deterministic action, else drawn from torch's global
+    generator."""
+    from tensordict.nn import InteractionType, set_interaction_type
+
+    def play(scenario: Scenario, greedy: torch.Tensor) -> list[Any]:
+        plans = []
+        for way_greedy in greedy.tolist():
+            env = cfg.make_env(scenario, 0, 1, True, demand_bonus=0.0)
+            mode = InteractionType.DETERMINISTIC if way_greedy else InteractionType.RANDOM
+            with torch.no_grad(), set_interaction_type(mode):
+                env.rollout(env.max_steps, actor, break_when_any_done=True)
+            plans.append(env.recorded_plan(0))
+        return plans
+
+    return play
+
+
 def policy_path(family: str) -> Path:
     return POLICY_DIR / f"{family}.pt"
 
@@ -187,17 +231,23 @@ def _half(state: dict[str, Any]) -> dict[str, Any]:
 
 
 def policy_record(actor: Any, env: Any, cfg: MappoConfig) -> dict[str, Any]:
-    """A policy file's content: the actor's weights in float16 and the sizes and options they were built for."""
-    return {"format": POLICY_FORMAT, "config": asdict(cfg), "num_uavs": env.num_uavs, "obs_dim": env.core.obs_dim,
+    """A policy file's content: the actor's weights in float16 and the sizes and options they were built for
+    (``obs_dim`` the size the actor reads: D + K for a state-augmented policy, ``config.constraint`` paced)."""
+    from .mappo_env import observation_size
+
+    return {"format": POLICY_FORMAT, "config": asdict(cfg), "num_uavs": env.num_uavs, "obs_dim": observation_size(env),
             "action_width": env.layout.width, "weights": _half(actor.state_dict())}
 
 
 RECORD_KEYS = ("format", "config", "num_uavs", "obs_dim", "action_width", "weights")
 CONFIG_CHOICES = {"ris_mode": ("full", "gradient", "aligned"), "observation": ("local", "extended"),
-                  "reward": ("paper", "demand_aware"), "action_format": ("box", "multidiscrete")}
-OPTIONAL_CONFIG = ("action_format", "mask_votes")
-"""Config fields later than the first policy files: missing means their default (``box``, no mask)."""
-CONFIG_RANGES = {"depth": (1, 16), "num_cells": (1, 4096)}
+                  "reward": ("paper", "demand_aware"), "action_format": ("box", "multidiscrete"),
+                  "constraint": ("none", "paced")}
+OPTIONAL_CONFIG = ("action_format", "mask_votes", "constraint", "dual_step", "dual_window", "lagrange_init")
+"""Config fields later than the first policy files: missing means their default (``box``, no mask, no
+multipliers)."""
+CONFIG_RANGES = {"depth": (1, 16), "num_cells": (1, 4096), "dual_window": (1, 10_000),
+                 "lagrange_init": (0.0, PACED_MAX)}
 """Network sizes a policy file may ask for (beyond them its weights could not be a committed policy's)."""
 
 
@@ -254,9 +304,10 @@ def load_actor(record: dict[str, Any], env: Any, source: str) -> Any:
     its sizes do not fit, or its weights are not, key by key, those of the actor its config builds (``check_like``:
     every key, no other, float16 tensors of the right shapes)."""
     from .checkpoint import CheckpointError, check_like
+    from .mappo_env import observation_size
 
     cfg = policy_config(record, source)
-    want = {"num_uavs": env.num_uavs, "obs_dim": env.core.obs_dim, "action_width": env.layout.width}
+    want = {"num_uavs": env.num_uavs, "obs_dim": observation_size(env), "action_width": env.layout.width}
     for key, value in want.items():
         if record[key] != value:
             raise MappoPolicyError(source, key, f"the policy has {record[key]}, the instance needs {value}")
@@ -298,8 +349,14 @@ class MappoSolver(ActorSolver):
 
     def env_kwargs(self, scenario: Scenario) -> dict[str, Any]:
         """The policy's env options; no demand bonus (it shapes training rewards, not the plan)."""
-        path = policy_path(scenario.family)
-        return {**policy_config(self._record(scenario), str(path)).env_kwargs(), "demand_bonus": 0.0}
+        return {**self._config(scenario).env_kwargs(), "demand_bonus": 0.0}
+
+    def _config(self, scenario: Scenario) -> MappoConfig:
+        return policy_config(self._record(scenario), str(policy_path(scenario.family)))
+
+    def make_env(self, scenario: Scenario) -> Any:
+        """The policy's env (``MappoConfig.make_env``: with its paced multipliers when it is state-augmented)."""
+        return self._config(scenario).make_env(scenario, 0, 1, True, demand_bonus=0.0)
 
     def actor(self, scenario: Scenario, env: Any) -> Any:
         return load_actor(self._record(scenario), env, str(policy_path(scenario.family)))

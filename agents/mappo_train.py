@@ -28,17 +28,21 @@ import json
 import math
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
+import pandas as pd
 import torch
 
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry, cli_int
 from sagin_bench.run import git_commit
 from sagin_bench.scenario import Scenario, family_names, load_family, load_scenario
-from sagin_bench.scenario.splits import TRAINING_FIRST
+from sagin_bench.scenario.splits import TRAINING_FIRST, VALIDATION
 
 from .checkpoint import WRITE_COMMITTED, check_output, save_atomic, write_json_atomic, write_text_atomic
 from .mappo import MappoConfig, build_actor, policy_path, policy_record
+from .policy_log import compact_frame
 
 DEFAULT_OUT = Path("out/mappo")
 """Where a run's policy goes unless ``--out`` says otherwise (the committed ones need ``--write-committed``)."""
@@ -97,9 +101,11 @@ def _critic(env, cfg: MappoConfig, norm: ValueNorm):
 
     from sagin_bench.env.torchrl_env import GROUP
 
-    net = MultiAgentMLP(n_agent_inputs=env.core.obs_dim, n_agent_outputs=1, n_agents=env.num_uavs, centralized=True,
-                        share_params=True, device=env.device, depth=cfg.depth, num_cells=cfg.num_cells,
-                        activation_class=nn.Tanh)
+    from .mappo_env import observation_size
+
+    net = MultiAgentMLP(n_agent_inputs=observation_size(env), n_agent_outputs=1, n_agents=env.num_uavs,
+                        centralized=True, share_params=True, device=env.device, depth=cfg.depth,
+                        num_cells=cfg.num_cells, activation_class=nn.Tanh)
     return TensorDictModule(nn.Sequential(net, norm), in_keys=[(GROUP, "observation")],
                             out_keys=[(GROUP, "state_value")])
 
@@ -133,23 +139,78 @@ def collect_episode(env, actor):
         return env.rollout(env.max_steps, actor, break_when_any_done=True)
 
 
+@dataclass(frozen=True)
+class Validation:
+    """When a run validates (``agents.validation``, C2 first) and when it stops.
+
+    Args:
+        every: validate every this many iterations (0: never; the run exports its last actor).
+        patience: stop after this many validations in a row without a better score (0: train to the budget).
+        instances: validation instances 100, 101, ... played (one greedy and one drawn episode each).
+    """
+
+    every: int = 5
+    patience: int = 4
+    instances: int = 5
+
+
+@dataclass
+class TrainResult:
+    """What ``train`` returns."""
+
+    actor: Any
+    """The best validated actor (the last one when no validation ran)."""
+    env: Any
+    """The last iteration's env."""
+    last: dict[str, Any]
+    """The last iteration's log line."""
+    rows: list[dict[str, float]] = field(default_factory=list)
+    """One row per iteration: ``agents.policy_log``'s columns (``val_*`` NaN where it did not validate)."""
+    best_iteration: int = 0
+    """The iteration whose validation is the best (0: none ran)."""
+    stopped_early: bool = False
+    """``Validation.patience`` ended the run before its budget."""
+
+
+def _multiplier_stats(td, env) -> dict[str, float]:
+    """The paced multipliers of an episode (``PacedC2``): mean and max of lambda over slots, copies and GTs (read
+    back from the observations' log1p features) and the share still positive at the episode's end; {} without."""
+    from sagin_bench.env.torchrl_env import GROUP
+
+    if not hasattr(env, "transform"):
+        return {}
+    k = env.scenario.num_gts
+    lam = torch.expm1(td.get((GROUP, "observation"))[..., 0, -k:].double())
+    return {"multiplier_mean": float(lam.mean()), "multiplier_max": float(lam.max()),
+            "multiplier_positive_share": float((env.transform.multipliers.values > 0).double().mean())}
+
+
+def _tensors(module: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """The tensors of ``module``'s state dict (TorchRL's modules also keep sizes there)."""
+    return {k: v for k, v in module.state_dict().items() if torch.is_tensor(v)}
+
+
 def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_instance: int, epochs: int,
           minibatch: int, lr: float, cfg: MappoConfig, log=print,
-          entropy_coeff: float = LOSS["entropy_coeff"], value_norm: bool = True) -> tuple[object, object, dict]:
-    """Train MAPPO on ``family``'s instances ``first_instance``, ``first_instance + 1``, ... (one per iteration; a
-    ``Scenario`` is that one instance throughout); returns the actor, the last env and the final log line.
+          entropy_coeff: float = LOSS["entropy_coeff"], value_norm: bool = True,
+          validation: Validation = Validation(every=0)) -> TrainResult:  # noqa: B008 - frozen
+    """Train MAPPO (MAPPO-Lagrangian with ``cfg.constraint`` paced) on ``family``'s instances ``first_instance``,
+    ``first_instance + 1``, ... (one per iteration; a ``Scenario`` is that one instance throughout).
     ``value_norm``: normalise the value targets (``ValueNorm``, with an L2 critic loss; else TorchRL's default
-    smooth-L1 loss on the raw values)."""
+    smooth-L1 loss on the raw values). ``validation``: the C2-first validation on ``family``'s validation
+    instances (a family name only) every few iterations, the best actor kept (``BestValidated``), and the stop."""
     from torchrl.objectives import ClipPPOLoss, ValueEstimators
 
-    from sagin_bench.env.torchrl_env import GROUP, SaginTorchRLEnv
+    from sagin_bench.env.torchrl_env import GROUP
 
+    from .mappo import actor_play
+    from .validation import COLUMNS as VALIDATION_COLUMNS
+    from .validation import BestValidated, validation_score
+
+    if validation.every and not isinstance(family, str):
+        raise ValueError("validation needs a family name (its validation instances)")
     torch.manual_seed(seed)
-
-    def make_env(instance: int) -> SaginTorchRLEnv:
-        return SaginTorchRLEnv(family, instance, num_envs=num_envs, record=False, **cfg.env_kwargs())
-
-    env = make_env(first_instance)
+    env = cfg.make_env(family, first_instance, num_envs, False)
     norm = ValueNorm(value_norm)
     actor, critic = build_actor(env, cfg), _critic(env, cfg, norm)
     loss = ClipPPOLoss(actor, critic, **{**LOSS, "entropy_coeff": entropy_coeff},
@@ -159,10 +220,11 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
     loss.make_value_estimator(ValueEstimators.GAE, **GAE)
     optim = torch.optim.Adam(loss.parameters(), lr)
     names = env.layout.entry_names
-    done_steps, iteration, start, line = 0, 0, time.perf_counter(), {}
+    best = BestValidated(_tensors(actor))
+    done_steps, iteration, start, line, rows = 0, 0, time.perf_counter(), {}, []
     while done_steps < steps:
         if iteration:
-            env = make_env(first_instance + iteration)
+            env = cfg.make_env(family, first_instance + iteration, num_envs, False)
         with torch.no_grad():
             td = collect_episode(env, actor)
             metrics = _episode_metrics(env)
@@ -185,14 +247,35 @@ def train(family: str | Scenario, steps: int, seed: int, num_envs: int, first_in
                 optim.step()
         done_steps += td.numel()
         iteration += 1
+        score = dict.fromkeys(VALIDATION_COLUMNS, math.nan)
+        validated = bool(validation.every) and iteration % validation.every == 0
+        if validated:
+            score = validation_score(None, family, list(VALIDATION)[:validation.instances], None, seed,
+                                     play=actor_play(actor, cfg))
+            best.offer(score, _tensors(actor), iteration)
         line = {"iteration": iteration, "env_steps": done_steps, "instance": first_instance + iteration - 1,
                 "mean_reward": float(td.get(("next", GROUP, "reward")).mean()), **metrics,
                 "critic_explained_variance": explained,
                 "entropy": {n: round(float(e), 4) for n, e in zip(names, entropy, strict=True)},
-                "env_steps_per_s": done_steps / (time.perf_counter() - start)}
+                **_multiplier_stats(td, env), "env_steps_per_s": done_steps / (time.perf_counter() - start),
+                **(score if validated else {})}
+        rows.append({"episode": iteration, "env_steps": done_steps, "updates": iteration,
+                     "wall_time_s": time.perf_counter() - start, "explained_variance": explained,
+                     **{f"entropy_{n}": float(e) for n, e in zip(names, entropy, strict=True)},
+                     "mean_reward": line["mean_reward"], "train_c2_satisfied_fraction": metrics["c2_met_share"],
+                     **_multiplier_stats(td, env), **score})
         log(json.dumps(line))
-    return actor, env, line
+        if validation.patience and best.stale >= validation.patience:
+            break
+    if best.episode:
+        actor.load_state_dict({**actor.state_dict(), **best.weights})
+    return TrainResult(actor, env, line, rows, best.episode, done_steps < steps)
 
+
+CONSTRAINT_CHOICES = ("paced", "none")
+PACED_DUAL = {"dual_step": 0.5, "dual_window": 5, "lagrange_init": 1.0}
+"""The paced multipliers' rule, the in-house trainer's default (``agents.train.TrainConfig``; a test checks they
+agree)."""
 
 MAX_EPOCHS = 1000
 """Most PPO epochs per iteration a run may ask for."""
@@ -220,8 +303,8 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 PROG = "python -m agents.mappo_train"
-SIBLINGS = (".json", ".log.jsonl")
-"""The provenance and the log written beside a policy file."""
+SIBLINGS = (".json", ".log.csv")
+"""The provenance and the committed log (``agents.policy_log``: one row per validation) beside a policy file."""
 
 
 @cli_entry
@@ -252,6 +335,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="no vote for a GT whose demand is met (multidiscrete only; its default)")
     parser.add_argument("--value-norm", action=argparse.BooleanOptionalAction, default=True,
                         help="normalise the value targets (running mean/std, ValueNorm)")
+    parser.add_argument("--constraint", choices=CONSTRAINT_CHOICES, default="paced",
+                        help="paced: MAPPO-Lagrangian, the in-house paced per-GT multipliers in the observation and "
+                        "the reward; none: the demand-share bonus alone (the recipe before issue 35)")
+    parser.add_argument("--validate-every", type=cli_int, default=Validation.every,
+                        help="C2-first validation on validation instances 100.. every this many iterations (0: never)")
+    parser.add_argument("--patience", type=cli_int, default=Validation.patience,
+                        help="stop after this many validations without a better score (0: train to --steps); the "
+                        "exported policy is the best validated one")
     args = parser.parse_args(argv)
     _check_args(args)
     name = load_family(args.family).spec.name           # a bad name or TOML is refused here, in one line
@@ -263,7 +354,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.mask_votes and args.action_format != "multidiscrete":
         raise InputError(PROG, "--mask-votes", "needs --action-format multidiscrete")
     mask = args.action_format == "multidiscrete" if args.mask_votes is None else args.mask_votes
-    cfg = MappoConfig(action_format=args.action_format, mask_votes=mask)
+    paced = args.constraint == "paced"
+    cfg = MappoConfig(action_format=args.action_format, mask_votes=mask, constraint=args.constraint,
+                      demand_bonus=0.0 if paced else MappoConfig.demand_bonus, **(PACED_DUAL if paced else {}))
     from sagin_bench.env.torchrl_env import SaginTorchRLEnv
 
     SaginTorchRLEnv.check_memory(load_scenario(args.family, args.first_instance), args.num_envs, cfg.env_kwargs(),
@@ -276,13 +369,14 @@ def main(argv: list[str] | None = None) -> int:
         if not args.quiet or len(lines) % 10 == 0:
             print(line, flush=True)
 
-    actor, env, last = train(args.family, args.steps, args.seed, args.num_envs, args.first_instance, args.epochs,
-                             args.minibatch, args.lr, cfg, log, args.entropy_coeff,
-                             args.value_norm)
+    result = train(args.family, args.steps, args.seed, args.num_envs, args.first_instance, args.epochs,
+                   args.minibatch, args.lr, cfg, log, args.entropy_coeff, args.value_norm,
+                   Validation(args.validate_every, args.patience))
     if args.quiet:
         print(lines[-1], flush=True)
+    last = result.last
     iterations = last["iteration"]
-    record = policy_record(actor, env, cfg)
+    record = policy_record(result.actor, result.env, cfg)
     provenance = {"family": name, "algorithm": "TorchRL ClipPPOLoss (MAPPO, centralised critic)",
                   "commit": git_commit(), "budget_env_steps": last["env_steps"], "seed": args.seed,
                   "num_envs": args.num_envs, "loss": {**LOSS, "entropy_coeff": args.entropy_coeff},
@@ -290,9 +384,13 @@ def main(argv: list[str] | None = None) -> int:
                   "gae": GAE, "epochs": args.epochs, "minibatch": args.minibatch, "lr": args.lr,
                   "training_instances": [args.first_instance, args.first_instance + iterations - 1],
                   "command": "python -m agents.mappo_train " + " ".join(sys.argv[1:] if argv is None else argv),
-                  "config": record["config"], "final": last}
+                  "config": record["config"], "final": last, "validate_every": args.validate_every,
+                  "patience": args.patience, "validated_iteration": result.best_iteration,
+                  "stopped_early": result.stopped_early}
     out.parent.mkdir(parents=True, exist_ok=True)   # only now, after training: each file replaced whole, or kept
-    write_text_atomic("\n".join(lines) + "\n", out.with_suffix(".log.jsonl"))
+    if result.best_iteration:
+        log_csv = compact_frame(pd.DataFrame(result.rows), result.best_iteration)
+        write_text_atomic(log_csv.to_csv(index=False, float_format="%.6g"), out.with_suffix(".log.csv"))
     save_atomic(record, out)
     write_json_atomic(provenance, out.with_suffix(".json"))
     return 0

@@ -29,7 +29,11 @@ WINDOW_PREFIXES = ("explained_variance", "entropy_", "mean_reward", "train_c2_sa
 
 def compact_log(full_log: Path, best_episode: int) -> pd.DataFrame:
     """The committed log of the run whose per-episode ``log.csv`` is ``full_log`` (see the module's table)."""
-    df = pd.read_csv(full_log)
+    return compact_frame(pd.read_csv(full_log), best_episode)
+
+
+def compact_frame(df: pd.DataFrame, best_episode: int) -> pd.DataFrame:
+    """``compact_log`` of a per-episode log already read (``agents.mappo_train``'s rows, one per iteration)."""
     validated = df[VALIDATION_COLUMNS[0]].notna()
     window = validated.cumsum().shift(fill_value=0)      # validations before the row: a validation closes its window
     windowed = [c for c in df.columns if c.startswith(WINDOW_PREFIXES)]

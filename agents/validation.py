@@ -13,13 +13,14 @@ Per way of playing (``greedy``, ``stochastic``) three numbers, the order in whic
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
 
 from sagin_bench.env import BatchedEnv, EnvOptions
 from sagin_bench.evaluate import Evaluation, evaluate
+from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario, load_scenario
 
 from .methods import Method
@@ -39,20 +40,27 @@ def relative_shortfall(scenario: Scenario, ev: Evaluation) -> float:
     return float(np.mean(np.clip(1.0 - bits[has] / demand[has], 0.0, 1.0))) if has.any() else 0.0
 
 
-def validation_score(policy: Method, family: str, instances: Sequence[int], options: EnvOptions,
-                     seed: int = 0) -> dict[str, float]:
+Play = Callable[[Scenario, torch.Tensor], list[Plan]]
+"""Plays one episode per way on an instance: ``(scenario, greedy [len(WAYS)] bool)`` -> a plan per way, greedy
+where the mask says so, else drawn with torch's global generator."""
+
+
+def validation_score(policy: Method | None, family: str, instances: Sequence[int], options: EnvOptions | None,
+                     seed: int = 0, play: Play | None = None) -> dict[str, float]:
     """``COLUMNS`` of ``policy`` on ``family``'s ``instances``: one greedy and one drawn episode each, played as two
     copies of one environment (the drawn one with torch seeded ``seed + i`` for the i-th instance; the caller's
     generator state is kept).
 
-    ``options`` must record (``record=True``): the plans are the environment's recorded episodes."""
+    ``options`` must record (``record=True``): the plans are the environment's recorded episodes. ``play`` replaces
+    the in-house ``play_copies`` (a TorchRL actor's episodes; ``policy`` and ``options`` are then unused)."""
     scores: dict[str, list[tuple[bool, float, float | None]]] = {w: [] for w in WAYS}
     greedy_mask = torch.tensor([way == "greedy" for way in WAYS])
     with torch.random.fork_rng():
         for i, instance in enumerate(instances):
             sc = load_scenario(family, instance)
             torch.manual_seed(seed + i)
-            plans, _ = play_copies(policy, BatchedEnv(sc, len(WAYS), options), greedy_mask)
+            plans = (play(sc, greedy_mask) if play is not None
+                     else play_copies(policy, BatchedEnv(sc, len(WAYS), options), greedy_mask)[0])
             for way, plan in zip(WAYS, plans, strict=True):
                 ev = evaluate(sc, plan)
                 scores[way].append((ev.c2_satisfied_fraction == 1.0, relative_shortfall(sc, ev),
