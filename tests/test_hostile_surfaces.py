@@ -135,9 +135,8 @@ def tiny_mappo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     folder = tmp_path_factory.mktemp("mappo26")
     doc = tiny_doc(slots=6)
     cfg = mappo.MappoConfig()
-    actor, env, _ = mappo_train.train(scenario_from_dict(doc, "tiny"), 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
-                                      log=lambda _: None)
-    record = mappo.policy_record(actor, env, cfg)
+    run = mappo_train.train(scenario_from_dict(doc, "tiny"), 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg, log=lambda _: None)
+    record = mappo.policy_record(run.actor, run.env, cfg)
     save_atomic(record, folder / "tiny.pt")
     return folder, doc
 

@@ -23,8 +23,9 @@ def tiny_policy(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     folder = tmp_path_factory.mktemp("mappo")
     doc = tiny_doc(slots=6)
     cfg = mappo.MappoConfig()
-    actor, env, last = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
-                             log=lambda _: None)
+    result = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
+                   log=lambda _: None)
+    actor, env, last = result.actor, result.env, result.last
     save_atomic(mappo.policy_record(actor, env, cfg), folder / "tiny.pt")
     assert last["iteration"] == 2 and 0 <= last["c2_met_share"] <= 1
     assert set(last["entropy"]) == {"hor", "ver", "ma", "vote", "slot"}
@@ -88,8 +89,9 @@ def test_a_multidiscrete_policy_trains_and_plays(tmp_path, monkeypatch) -> None:
     solver."""
     doc = tiny_doc(slots=6)
     cfg = mappo.MappoConfig(action_format="multidiscrete")
-    actor, env, last = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
-                             log=lambda _: None)
+    result = train(scenario_from_dict(doc, "tiny"), 2 * 4 * 6, 0, 4, 1000, 1, 12, 3e-4, cfg,
+                   log=lambda _: None)
+    actor, env, last = result.actor, result.env, result.last
     nvec = env.layout.nvec()
     assert all((e > 0 if n > 1 else e == 0) and e <= np.log(n) + 1e-4
                for e, n in zip(last["entropy"].values(), nvec, strict=True))
@@ -181,22 +183,29 @@ def test_greedy_plays_the_categorical_mode_and_stochastic_samples() -> None:
     assert not np.array_equal(sampled[0], sampled[1])
 
 
-@pytest.mark.parametrize(("flags", "want"), [([], ("multidiscrete", True, True)),
-                                             (["--action-format", "box", "--no-value-norm"], ("box", False, False)),
-                                             (["--no-mask-votes"], ("multidiscrete", False, True))])
+@pytest.mark.parametrize(("flags", "want"), [([], ("multidiscrete", True, True, "paced", 0.0)),
+                                             (["--action-format", "box", "--no-value-norm"],
+                                              ("box", False, False, "paced", 0.0)),
+                                             (["--no-mask-votes", "--constraint", "none"],
+                                              ("multidiscrete", False, True, "none", 4.0))])
 def test_the_trainers_defaults_are_the_recipe(flags, want, tmp_path, monkeypatch) -> None:
     """``python -m agents.mappo_train`` trains the recipe of docs/marl.md unless told otherwise: masked categoricals
-    over the multidiscrete format, value normalisation, ``RECIPE``'s epochs, minibatch and learning rate."""
+    over the multidiscrete format, value normalisation, ``RECIPE``'s epochs, minibatch and learning rate, the paced
+    multipliers (no demand-share bonus beside them) and ``Validation``'s defaults."""
     from agents import mappo_train
 
     seen = {}
 
-    def record(family, steps, seed, num_envs, first_instance, epochs, minibatch, lr, cfg, log, entropy, value_norm):
-        seen.update(cfg=cfg, value_norm=value_norm, recipe={"epochs": epochs, "minibatch": minibatch, "lr": lr})
+    def record(family, steps, seed, num_envs, first_instance, epochs, minibatch, lr, cfg, log, entropy, value_norm,
+               validation):
+        seen.update(cfg=cfg, value_norm=value_norm, recipe={"epochs": epochs, "minibatch": minibatch, "lr": lr},
+                    validation=validation)
         raise RuntimeError("recorded")
 
     monkeypatch.setattr(mappo_train, "train", record)
     with pytest.raises(RuntimeError, match="recorded"):
         mappo_train.main(["--family", "paper", "--steps", "10", "--out", str(tmp_path / "p.pt"), *flags])
-    assert (seen["cfg"].action_format, seen["cfg"].mask_votes, seen["value_norm"]) == want
+    assert (seen["cfg"].action_format, seen["cfg"].mask_votes, seen["value_norm"], seen["cfg"].constraint,
+            seen["cfg"].demand_bonus) == want
     assert seen["recipe"] == mappo_train.RECIPE
+    assert seen["validation"] == mappo_train.Validation()
