@@ -2,23 +2,31 @@
 
     python -m agents.mappo_train --family paper --steps 300000 --seed 0 [--num-envs 64] [--out FILE.pt]
         [--write-committed] [--action-format multidiscrete|box] [--no-mask-votes] [--no-value-norm]
+        [--constraint paced|none] [--validate-every 5] [--patience 4]
 
 Each iteration collects one episode (N slots) of ``--num-envs`` copies of a fresh training instance
 (``--first-instance`` + iteration: 1000, 1001, ...; the validation and test instances below 1000 are never
 used), computes GAE advantages with TorchRL's centralised MAPPO critic (a ``MultiAgentMLP`` over every UAV's
 observation) and runs ``--epochs`` epochs of ``ClipPPOLoss`` minibatches, on actions sampled from the policy
 (``collect_episode``) and, by default, value targets normalised by ``ValueNorm``. The defaults are the recipe of
-docs/marl.md (categorical heads over the ``multidiscrete`` format with a masked vote, ``RECIPE``). It logs one
-JSON line per iteration: env-steps, the episode's mean reward, energy per bit (µJ/bit) and C2-satisfied GT share
-from the env's own counters, the critic's explained variance and each action entry's entropy (nats; of the
-TanhNormal's base Normal in the ``box`` format).
+docs/marl.md (categorical heads over the ``multidiscrete`` format with a masked vote, ``RECIPE``).
+
+``--constraint paced`` (the default) is MAPPO-Lagrangian: the in-house trainer's paced per-GT multipliers
+(``PACED_DUAL``, reset every episode) run in the env (``agents.mappo_env.PacedC2``), their log1p(lambda_k) appended
+to each UAV's observation and their demand term added to the reward, in training and in play; ``none`` is the
+earlier recipe (a demand-share bonus, ``MappoConfig.demand_bonus``).
+
+Every ``--validate-every`` iterations the actor is scored C2 first on validation instances 100-104 (greedy and
+drawn, ``agents.validation``); the best one is kept (``BestValidated``) and exported, and ``--patience``
+validations in a row without a better score end the run. It prints one JSON line per iteration (env-steps, reward,
+energy per bit, C2-met share, explained variance, each action entry's entropy, the multipliers, the validation).
 
 The policy is written (float16, ``agents.mappo.policy_record``) to ``--out`` (default ``out/mappo/FAMILY.pt``;
 the committed ``agents/checkpoints/mappo/FAMILY.pt`` only with ``--write-committed``, which ``make mappo-policies``
-passes) with the provenance JSON beside it: commit, budget, seed, command, training instances, throughput and the
-final log line; the whole log goes to ``FAMILY.log.jsonl`` beside it. Every flag and the output path are checked
-before training (one line, exit 2), and the three files are written only at the end, each to a temporary name
-then renamed: a run that fails leaves any earlier files as they were.
+passes) with the provenance JSON beside it (commit, budget, seed, command, training instances, the validated
+iteration) and ``FAMILY.log.csv``, one row per validation (``agents.policy_log``'s columns). Every flag and the
+output path are checked before training (one line, exit 2), and the files are written only at the end, each to a
+temporary name then renamed: a run that fails leaves any earlier files as they were.
 """
 
 from __future__ import annotations
@@ -291,7 +299,8 @@ def _check_args(args: argparse.Namespace) -> None:
               "--first-instance": (args.first_instance, TRAINING_FIRST, MAX_INSTANCE),
               "--epochs": (args.epochs, 1, MAX_EPOCHS),
               "--minibatch": (args.minibatch, 1, MAX_ROLLOUT_SLOTS), "--threads": (args.threads, 1,
-                                                                                  SIZE_LIMITS["threads"])}
+                                                                                  SIZE_LIMITS["threads"]),
+              "--validate-every": (args.validate_every, 0, 2**20), "--patience": (args.patience, 0, 2**20)}
     for flag, (value, low, high) in bounds.items():
         if not low <= value <= high:
             why = " (instances 0..999 are kept for scoring)" if flag == "--first-instance" else ""
@@ -300,6 +309,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise InputError(PROG, "--lr", f"{args.lr} must be a finite number > 0")
     if not (math.isfinite(args.entropy_coeff) and args.entropy_coeff >= 0):
         raise InputError(PROG, "--entropy-coeff", f"{args.entropy_coeff} must be a finite number >= 0")
+    if args.patience and not args.validate_every:
+        raise InputError(PROG, "--patience", "needs --validate-every > 0 (it counts validations)")
 
 
 PROG = "python -m agents.mappo_train"

@@ -162,3 +162,12 @@ def test_a_paced_policy_file_plays_and_a_misfit_is_refused(tmp_path, monkeypatch
     with pytest.raises(mappo.MappoPolicyError, match="obs_dim") as err:
         mappo.MappoSolver().solve(sc, 0, "quick")
     assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(("flags", "flag"), [(["--patience", "-1"], "--patience"),
+                                             (["--validate-every", "0"], "--patience"),
+                                             (["--constraint", "pooled"], "--constraint")])
+def test_bad_validation_flags_are_refused_in_one_line(flags, flag, tmp_path, capsys) -> None:
+    code = mappo_train.main(["--family", "paper", "--steps", "10", "--out", str(tmp_path / "p.pt"), *flags])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and flag in err and "\n" not in err
