@@ -214,6 +214,8 @@ class Collector:
                 self._start_episode()
                 env = self.env
         _, _, bootstrap = _advance(policy, self.obs, self.adj, self.carry, None)
+        if bootstrap.shape != values.shape[1:]:     # a mix's member of another size starts after the last slot,
+            bootstrap = torch.zeros_like(values[0])  # which ends an episode: its bootstrap is never read
         return Rollout(obs, adj, hop_distances(adj), indices, unit, angle, rewards, dones.to(env.device),
                        starts.to(env.device), carry0, values, bootstrap)
 

@@ -132,6 +132,9 @@ class TrainConfig:
                                         "tolerates (delta in [0, 1))")
     train_instances: str = _opt("fixed", "fixed: --instance; fresh: a new instance every episode (>= 1000)",
                                 TRAIN_INSTANCES)
+    mix: str = _opt("", "families (names or TOML paths, comma-separated) trained in turn: episode e plays member "
+                        "e mod M (size-free policies, --train-instances fresh, --scenario a member: default the "
+                        "first; each member's slot count a multiple of --rollout). Empty: --scenario alone")
     seed: int = _opt(0, "seed of torch, numpy and random")
     steps: int = _opt(100_000, "env-steps to train (slots x copies)")
     device: str = _opt("cpu", "torch device (cpu, cuda)")
@@ -188,8 +191,17 @@ class TrainConfig:
                              f"must be >= 0 and in [1, {len(VALIDATION)}]")
         if self.instance < 0 or self.threads < 0 or self.patience < 0:
             raise InputError("agents.train", "--instance/--threads/--patience", "must be >= 0")
+        if self.mix and not (self.size_free and self.train_instances == "fresh"
+                             and self.scenario in self.members):
+            raise InputError("agents.train", "--mix", "needs --size-free 1, --train-instances fresh and --scenario "
+                             f"one of its members ({', '.join(self.members)})")
         if self.patience and not self.validate_every:
             raise InputError("agents.train", "--patience", "needs --validate-every > 0 (it counts validations)")
+
+    @property
+    def members(self) -> list[str]:
+        """The families trained on: ``--mix``'s members in order, else ``[--scenario]``."""
+        return [m.strip() for m in self.mix.split(",")] if self.mix else [self.scenario]
 
     def env_options(self, record: bool) -> EnvOptions:
         return EnvOptions(ris_mode=self.ris_mode, observation=self.observation, reward=self.reward,  # type: ignore[arg-type]
@@ -252,21 +264,28 @@ class Trainer:
         cfg: the run's configuration.
         out: the run folder (checkpoint, config, logs), or None.
         scenario: the instance (default: ``load_scenario(cfg.scenario, cfg.instance)``).
+        episode: the fresh-instance episode the training copies start in (a resumed ``--mix`` run's, so that its
+            state has the sizes of that episode's member).
     """
 
-    def __init__(self, cfg: TrainConfig, out: Path | None = None, scenario: Scenario | None = None) -> None:
+    def __init__(self, cfg: TrainConfig, out: Path | None = None, scenario: Scenario | None = None,
+                 episode: int = 0) -> None:
         cfg.check()
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         self.cfg, self.out = cfg, out
         self.scenario = scenario or load_scenario(cfg.scenario, cfg.instance)
+        evaluated = [self.scenario if m == cfg.scenario else load_scenario(m, cfg.instance) for m in cfg.members]
+        if cfg.mix:
+            check_mix(cfg, evaluated)
         random.seed(cfg.seed)
         np.random.seed(cfg.seed)
         torch.manual_seed(cfg.seed)
         fresh = cfg.train_instances == "fresh"
-        env = self.training_env(0) if fresh else BatchedEnv(self.scenario, cfg.num_envs,
+        env = self.training_env(episode) if fresh else BatchedEnv(self.scenario, cfg.num_envs,
                                                              cfg.env_options(record=False), device=cfg.device)
-        self.eval_env = BatchedEnv(self.scenario, 1, cfg.env_options(record=True), device=cfg.device)
+        self.eval_envs = [BatchedEnv(sc, 1, cfg.env_options(record=True), device=cfg.device) for sc in evaluated]
+        """One greedy-evaluation copy per member (``members``), each of instance ``cfg.instance``."""
         self.policy = build_policy(cfg, env)
         self.optim = optimiser(self.policy, cfg.lr_actor, cfg.lr_critic)
         self.multipliers: DemandMultipliers | PacedMultipliers | None = None
@@ -292,9 +311,16 @@ class Trainer:
         """The training copies (the current episode's instance)."""
         return self.collector.env
 
+    @property
+    def eval_env(self) -> BatchedEnv:
+        """The greedy-evaluation copy of the run's instance (``--scenario``)."""
+        return self.eval_envs[self.cfg.members.index(self.cfg.scenario)]
+
     def training_env(self, episode: int) -> BatchedEnv:
-        """``--train-instances fresh``: the copies of episode ``episode``'s instance."""
-        sc = load_scenario(self.cfg.scenario, FRESH_INSTANCE_BASE + episode)
+        """``--train-instances fresh``: the copies of episode ``episode``'s instance (fresh instance
+        FRESH_INSTANCE_BASE + e of member e mod M)."""
+        members = self.cfg.members
+        sc = load_scenario(members[episode % len(members)], FRESH_INSTANCE_BASE + episode)
         return BatchedEnv(sc, self.cfg.num_envs, self.cfg.env_options(record=False), device=self.cfg.device)
 
     # ---- checkpoints ------------------------------------------------------------------------------
@@ -374,7 +400,9 @@ class Trainer:
                                                 f"{cfg.steps} steps (--entropy-final {cfg.entropy_final})")
         if steps is not None:
             cfg = dataclasses.replace(cfg, steps=steps)
-        trainer = cls(cfg, out, scenario)
+        saved = state.get("collector", {}).get("episode_index") if isinstance(state.get("collector"), dict) else None
+        mid_mix = saved if cfg.mix and isinstance(saved, int) and saved >= 0 else 0    # else check_like refuses it
+        trainer = cls(cfg, out, scenario, episode=mid_mix)
         state.setdefault("best", trainer.best.state())     # a run from before validated snapshots: none yet
         check_like(state, trainer.state(), source)        # the content must fit the network the config builds
         trainer.restore(state)
@@ -432,20 +460,27 @@ class Trainer:
                     self._writer.add_scalar(tag, float(row[key]), row["episode"])
 
     def greedy_score(self, policy: Method | None = None) -> dict[str, float]:
-        """The greedy episode of ``policy`` (default: the one training) on the run's instance, scored by the
-        evaluator (the one judge)."""
-        plan, mean_reward = play_episode(policy or self.policy, self.eval_env)
-        ev = evaluate(self.scenario, plan)
-        return {"greedy_mean_reward": mean_reward,
-                "greedy_energy_per_bit_j": ev.energy_per_bit_j if ev.energy_per_bit_j is not None else math.inf,
-                "greedy_c2_satisfied_fraction": ev.c2_satisfied_fraction}
+        """The greedy episode of ``policy`` (default: the one training) on instance ``cfg.instance`` of every
+        member, scored by the evaluator (the one judge): each entry the mean over the members (inf energy per bit
+        when a member delivered no bits)."""
+        rows = []
+        for env in self.eval_envs:
+            plan, mean_reward = play_episode(policy or self.policy, env)
+            ev = evaluate(env.scenario, plan)
+            rows.append({"greedy_mean_reward": mean_reward,
+                         "greedy_energy_per_bit_j": ev.energy_per_bit_j if ev.energy_per_bit_j is not None
+                         else math.inf, "greedy_c2_satisfied_fraction": ev.c2_satisfied_fraction})
+        return mean_over_members(rows)
 
     def validation_score(self) -> dict[str, float]:
-        """``agents.validation``'s C2-first score on the family's first ``validation_instances`` validation
-        instances (greedy and drawn with the run's seed)."""
+        """``agents.validation``'s C2-first score on each member's first ``validation_instances`` validation
+        instances (greedy and drawn with the run's seed), each column the mean over the members: with equal
+        instance counts the feasible share and the mean shortfall are those of all the members' instances pooled,
+        the µJ/bit the members' means averaged (inf when a member delivered no bits)."""
         instances = list(VALIDATION)[:self.cfg.validation_instances]
-        return validation_score(self.policy, self.scenario.family, instances, self.cfg.env_options(record=True),
-                                self.cfg.seed)
+        return mean_over_members([validation_score(self.policy, member, instances,
+                                                   self.cfg.env_options(record=True), self.cfg.seed)
+                                  for member in self.cfg.members])
 
     def stochastic_score(self, seeds: Sequence[int]) -> dict[str, float]:
         """The policy played as the runner's solver plays it: one episode drawn from it per seed of ``seeds``
@@ -558,6 +593,8 @@ class Trainer:
                 "constraint": self.cfg.constraint, "size_free": bool(self.cfg.size_free),
                 "multipliers": self.multipliers.values.tolist() if isinstance(self.multipliers, DemandMultipliers)
                 else [], "validated_episode": self.best.episode}
+        if self.cfg.mix:
+            meta["mix"] = [env.scenario.family for env in self.eval_envs]
         policy = self.exported_policy()
         save_atomic(policy_record(policy, meta), path)
         provenance = {"command": command, "git_commit": self.git_commit, "seed": self.cfg.seed,
@@ -568,6 +605,21 @@ class Trainer:
         write_json_atomic(provenance, path.with_suffix(".json"))
         if self.best.episode and self.out is not None:
             write_compact_log(self.out / "log.csv", self.best.episode, path.with_suffix(".log.csv"))
+
+
+def check_mix(cfg: TrainConfig, members: Sequence[Scenario]) -> None:
+    """Refuse a ``--mix`` a rollout cannot span: a rollout's buffers have one size, so each member's episode must
+    end at a rollout boundary (its slot count N a multiple of ``--rollout``)."""
+    for name, sc in zip(cfg.members, members, strict=True):
+        if sc.num_slots % cfg.rollout:
+            raise InputError("agents.train", "--mix", f"member {name} has N = {sc.num_slots} slots, not a multiple "
+                             f"of --rollout {cfg.rollout}: an episode of another size must start at a rollout "
+                             "boundary")
+
+
+def mean_over_members(rows: Sequence[dict[str, float]]) -> dict[str, float]:
+    """Each key's mean over the members' scores (one member: its score unchanged)."""
+    return {key: float(np.mean([row[key] for row in rows])) for key in rows[0]} if len(rows) > 1 else rows[0]
 
 
 def config_argv(cfg: TrainConfig) -> list[str]:
@@ -581,6 +633,11 @@ def config_argv(cfg: TrainConfig) -> list[str]:
 
 
 PROG = "python -m agents.train"
+
+
+def _given(argv: Sequence[str] | None, flag: str) -> bool:
+    """Whether ``flag`` is on the command line (``argv``, default ``sys.argv``)."""
+    return any(a == flag or a.startswith(flag + "=") for a in (argv or sys.argv[1:]))
 
 
 def _parser() -> ArgumentParser:
@@ -606,14 +663,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.export is not None:
         check_output(args.export, PROG, "--export", args.write_committed, siblings=(".json", ".log.csv"))
     if args.resume:
-        explicit_steps = any(a == "--steps" or a.startswith("--steps=") for a in (argv or sys.argv[1:]))
-        trainer = Trainer.resume(args.out, args.steps if explicit_steps else None)
+        trainer = Trainer.resume(args.out, args.steps if _given(argv, "--steps") else None)
     else:
         held = [n for n in ("checkpoint.pt", "log.csv") if args.out is not None and (args.out / n).exists()]
         if held:
             raise InputError("agents.train", "--out", f"{args.out} holds a run already ({held[0]}): "
                              "--resume it, or choose another folder")
-        cfg = TrainConfig(**{f.name: getattr(args, f.name) for f in fields(TrainConfig)})
+        values = {f.name: getattr(args, f.name) for f in fields(TrainConfig)}
+        if args.mix and not _given(argv, "--scenario"):
+            values["scenario"] = TrainConfig(mix=args.mix).members[0]     # the greedy evaluation's member
+        cfg = TrainConfig(**values)
         trainer = Trainer(cfg, args.out)
     try:
         trainer.train(progress=not args.quiet)
