@@ -6,8 +6,11 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
         [--job-timeout 600] [--uav-steps 800000] [--device cpu] [--solvers a,b]
         [--write-committed [--train-only] | --skip-training]
 
-1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): per size J and method,
-   the largest size first, one ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread,
+1. Training (``--write-committed``; ``--skip-training`` uses the policies already there): first, per method with a
+   size-free solver (``FREE_METHODS``), one size-free policy on the mix of the sweep's sizes J <= ``FREE_MAX_UAVS``
+   (``free_config``: ``agents.train --mix``, episode e on member e mod M, at the UAV-steps of those sizes'
+   policies together), exported to ``agents/checkpoints/scale_free__METHOD.pt`` and played at every size by
+   ``METHOD_free`` (``agents.solver``); then per size J and method, the largest size first, one ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread,
    ``--jobs`` at a time) with the committed policies' ``QUICK`` configuration on the member ``scale_jJ`` (fresh
    training instances >= 1000 every episode, never the scored ones), ``training_steps(J)`` env-steps
    (``--uav-steps`` UAV-steps, at least ``MIN_UPDATES`` updates), exported where the runner's learned solvers read
@@ -17,7 +20,7 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
    ``--train-only`` stops here: the largest size can train in one process while another records the rest
    (``--sizes 4,...,64 --skip-training`` once their policies are in).
 2. Records: per size, smallest first, ``python -m sagin_bench.run`` on ``scenarios/scaling/scale_jJ.toml`` with the
-   heuristics, the oracles and each method with its greedy twin, into ``OUT`` (one store for all sizes: the family
+   heuristics, the oracles, each method with its greedy twin and each size-free solver with its twin, into ``OUT`` (one store for all sizes: the family
    names differ), ``--executor`` ``local`` or ``ray`` (``RAY_ADDRESS``: a cluster of several machines,
    docs/usage.md). A job past ``--job-timeout`` and an oracle refusing a size over its cap (``OracleSizeError``)
    are failed records: the report's "did not finish".
@@ -45,6 +48,7 @@ from sagin_bench.run import REPO, check_arguments, default_jobs, git_commit, job
 from sagin_bench.run import main as run_main
 from sagin_bench.scaling_report import TRAINING_COLUMNS, TRAINING_FILE
 from sagin_bench.scaling_report import read_training as read_training_file
+from sagin_bench.scenario import load_scenario
 from sagin_bench.scenario.scaling import SIZES, family_name, member_path
 from sagin_bench.solver import available_solvers, registered_family
 
@@ -52,7 +56,7 @@ from . import train
 from .checkpoint import WRITE_COMMITTED
 from .methods import METHODS
 from .retrain import run_training
-from .solver import GREEDY_SUFFIX, QUICK, checkpoint_path
+from .solver import FREE_FAMILY, FREE_SUFFIX, GREEDY_SUFFIX, QUICK, checkpoint_path
 
 PROG = "python -m agents.scaling"
 UAV_STEPS = 800_000
@@ -85,26 +89,89 @@ def training_config(uavs: int, method: str, uav_steps: int, device: str) -> trai
                                steps=training_steps(uavs, uav_steps), device=device, threads=1)
 
 
-STUDY_ORACLES = ("sca_oracle", "nlp_oracle")
-"""The model-based solvers of the committed study. The study predates the series on cells and `cell_oracle`
-(issue 36), which joins this tuple when `make scaling` reruns on that series."""
+STUDY_ORACLES = ("sca_oracle", "nlp_oracle", "cell_oracle")
+"""The model-based solvers of the study on the series on cells (issue 36): `cell_oracle` solves every size;
+`sca_oracle` and `nlp_oracle` refuse an instance with cells (``OracleCellsError``), which the runner records as a
+failed record, the report's "did not finish"."""
+FREE_METHODS = ("neurcomm",)
+"""Methods with a size-free solver ``METHOD_free`` (``agents.solver``): one policy trained on a mix of sizes."""
+FREE_MAX_UAVS = 16
+"""The size-free policy trains on the sweep's sizes J <= this (issue 36: one policy trained at J <= 16)."""
 
 
 def sweep_solvers(methods: Sequence[str]) -> list[str]:
-    """Every registered heuristic, the study's oracles (``STUDY_ORACLES``), then each method and its greedy twin."""
+    """Every registered heuristic, the study's oracles (``STUDY_ORACLES``), then each method and its greedy twin,
+    then each size-free solver of ``methods`` (``FREE_METHODS``) and its twin."""
     fixed = [s for s in available_solvers() if registered_family(s) == "heuristic" or s in STUDY_ORACLES]
-    return fixed + [name for m in methods for name in (m, m + GREEDY_SUFFIX)]
+    free = [m + FREE_SUFFIX for m in methods if m in FREE_METHODS]
+    return fixed + [name for m in [*methods, *free] for name in (m, m + GREEDY_SUFFIX)]
 
 
-def _trained(cfg: train.TrainConfig, rows: pd.DataFrame, family: str, commit: str) -> bool:
-    """Whether ``cfg``'s policy is exported (its provenance of the same configuration) and has its training row,
+def free_sizes(sizes: Sequence[int]) -> list[int]:
+    """The mix of the size-free policy: the sweep's sizes J <= ``FREE_MAX_UAVS``, smallest first."""
+    return sorted(j for j in sizes if j <= FREE_MAX_UAVS)
+
+
+def free_config(sizes: Sequence[int], method: str, uav_steps: int, device: str) -> train.TrainConfig:
+    """``QUICK``, size-free, on the mix of ``sizes`` (``--scenario`` its smallest member: the greedy evaluation's),
+    in whole cycles of one episode per member: as many as make the UAV-steps nearest to the size-specific
+    policies' of those sizes together (sum of ``training_steps(J) x J``), so both kinds get the same compute."""
+    paths = [os.path.relpath(member_path(j)) for j in sorted(sizes)]
+    slots = load_scenario(paths[0], 0).num_slots                 # N: the same at every size of the series
+    per_cycle = slots * QUICK.num_envs * sum(sizes)               # UAV-steps of one episode per member
+    target = sum(training_steps(j, uav_steps) * j for j in sizes)
+    cycles = max(1, round(target / per_cycle))
+    return dataclasses.replace(QUICK, method=method, scenario=paths[0], mix=",".join(paths), size_free=1,
+                               steps=cycles * len(sizes) * slots * QUICK.num_envs, device=device, threads=1)
+
+
+def uav_steps_of(cfg: train.TrainConfig, env_steps: int) -> int:
+    """UAV-steps of ``env_steps`` of ``cfg``'s run: episode e (N slots x B copies) on member e mod M, a partial
+    last episode counted at its member's J."""
+    uavs = [load_scenario(m, 0).num_uavs for m in cfg.members]
+    episode = cfg.num_envs * load_scenario(cfg.members[0], 0).num_slots
+    done, partial = divmod(env_steps, episode)
+    return sum(uavs[e % len(uavs)] for e in range(done)) * episode + uavs[done % len(uavs)] * partial
+
+
+@dataclasses.dataclass(frozen=True)
+class Training:
+    """One policy of the sweep: its ``training.csv`` row's family and J, its method, configuration and file."""
+
+    family: str
+    """``scale_jJ``; a size-free policy: its mix's largest member (``training.csv`` names series members)."""
+    uavs: int
+    method: str
+    """The method, or the size-free solver ``METHOD_free`` (``training.csv``'s method)."""
+    cfg: train.TrainConfig
+    stem: str
+    """The policy file's family stem: ``scale_jJ``, or ``FREE_FAMILY`` for a size-free policy."""
+
+    @property
+    def policy(self) -> Path:
+        """Where the runner's solver reads it (``agents/checkpoints/STEM__METHOD.pt``)."""
+        return checkpoint_path(self.stem, self.cfg.method)
+
+
+def trainings(sizes: Sequence[int], methods: Sequence[str], uav_steps: int, device: str) -> list[Training]:
+    """The sweep's policies in training order: the size-free ones first (the longest runs), then per size, the
+    largest first, one per method."""
+    mix = free_sizes(sizes)
+    free = [Training(family_name(mix[-1]), mix[-1], m + FREE_SUFFIX, free_config(mix, m, uav_steps, device),
+                     FREE_FAMILY) for m in methods if m in FREE_METHODS and mix]
+    return free + [Training(family_name(j), j, m, training_config(j, m, uav_steps, device),
+                            family_name(j)) for j in sorted(sizes, reverse=True) for m in methods]
+
+
+def _trained(item: Training, rows: pd.DataFrame, commit: str) -> bool:
+    """Whether ``item``'s policy is exported (its provenance of the same configuration) and has its training row,
     trained at ``commit`` (a policy of another commit is trained again, as the runner redoes other commits'
     records)."""
-    provenance = checkpoint_path(family, cfg.method).with_suffix(".json")
-    row = rows[(rows["family"] == family) & (rows["method"] == cfg.method) & (rows["git_commit"] == commit)]
+    provenance = item.policy.with_suffix(".json")
+    row = rows[(rows["family"] == item.family) & (rows["method"] == item.method) & (rows["git_commit"] == commit)]
     if not provenance.is_file() or row.empty:
         return False
-    return json.loads(provenance.read_text(encoding="utf-8")).get("config") == dataclasses.asdict(cfg)
+    return json.loads(provenance.read_text(encoding="utf-8")).get("config") == dataclasses.asdict(item.cfg)
 
 
 def read_training(out: Path) -> pd.DataFrame:
@@ -130,30 +197,26 @@ def write_training(out: Path, row: dict[str, object]) -> None:
 
 def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: Path, jobs: int, uav_steps: int,
                 device: str) -> int:
-    """Train the policies of ``sizes`` x ``methods`` not yet trained (``_trained``), ``jobs`` at a time, the largest
-    size first (it takes longest: the others run beside it), recording each in ``OUT/training.csv`` as soon as it
-    ends; returns 1 when a training failed (the others finish), else 0."""
+    """Train the policies of ``sizes`` x ``methods`` (``trainings``) not yet trained (``_trained``), ``jobs`` at a
+    time in ``trainings``' order (the longest first: the others run beside it), recording each in
+    ``OUT/training.csv`` as soon as it ends; returns 1 when a training failed (the others finish), else 0."""
     rows = read_training(out)
-    todo = [(j, m, training_config(j, m, uav_steps, device)) for j in sorted(sizes, reverse=True) for m in methods]
     commit = git_commit()
-    todo = [(j, m, cfg) for j, m, cfg in todo if not _trained(cfg, rows, family_name(j), commit)]
+    todo = [item for item in trainings(sizes, methods, uav_steps, device) if not _trained(item, rows, commit)]
 
-    def one(item: tuple[int, str, train.TrainConfig]) -> tuple[int, str, int, float, str]:
-        uavs, method, cfg = item
-        family = family_name(uavs)
-        policy = os.path.relpath(checkpoint_path(family, method))
-        print(f"scaling: training {family} {method} ({cfg.steps} env-steps, {cfg.steps * uavs} UAV-steps)",
-              flush=True)
-        argv = [*train.config_argv(cfg), "--quiet", "--out", str(runs / f"{family}__{method}"), "--export", policy,
-                WRITE_COMMITTED]
-        return (uavs, method, *run_training(runs / f"{family}__{method}", argv))
+    def one(item: Training) -> tuple[Training, int, float, str]:
+        run = runs / f"{item.stem}__{item.cfg.method}"
+        print(f"scaling: training {item.policy.name} ({item.cfg.steps} env-steps, "
+              f"{uav_steps_of(item.cfg, item.cfg.steps)} UAV-steps)", flush=True)
+        argv = [*train.config_argv(item.cfg), "--quiet", "--out", str(run), "--export",
+                os.path.relpath(item.policy), WRITE_COMMITTED]
+        return (item, *run_training(run, argv))
 
     failed = 0
     with ThreadPoolExecutor(jobs) as pool:
         for done in as_completed([pool.submit(one, item) for item in todo]):
-            uavs, method, status, seconds, last = done.result()
-            family = family_name(uavs)
-            print(f"scaling: {family} {method} {'trained' if status == 0 else 'FAILED'} in {seconds:.0f} s: {last}",
+            item, status, seconds, last = done.result()
+            print(f"scaling: {item.policy.name} {'trained' if status == 0 else 'FAILED'} in {seconds:.0f} s: {last}",
                   flush=True)
             try:
                 summary = json.loads(last) if status == 0 else None
@@ -162,18 +225,19 @@ def train_sizes(sizes: Sequence[int], methods: Sequence[str], out: Path, runs: P
             if summary is None:
                 failed = 1
                 continue
-            write_training(out, {"family": family, "uavs": uavs, "method": method,
-                                 "env_steps": summary["env_steps"], "uav_steps": summary["env_steps"] * uavs,
+            write_training(out, {"family": item.family, "uavs": item.uavs, "method": item.method,
+                                 "env_steps": summary["env_steps"],
+                                 "uav_steps": uav_steps_of(item.cfg, summary["env_steps"]),
                                  "updates": summary["updates"], "episodes": summary["episodes"],
                                  "wall_time_s": summary["wall_time_s"], "device": device, "threads": 1,
-                                 "git_commit": commit, "policy": policy_name(family, method)})
+                                 "git_commit": commit, "policy": policy_name(item.stem, item.cfg.method)})
     return failed
 
 
-def policy_name(family: str, method: str) -> str:
+def policy_name(stem: str, method: str) -> str:
     """The policy's file as ``training.csv`` names it: relative to the repository root, whatever the working
-    directory (``agents/checkpoints/scale_jJ__METHOD.pt``)."""
-    path = checkpoint_path(family, method).resolve()
+    directory (``agents/checkpoints/STEM__METHOD.pt``)."""
+    path = checkpoint_path(stem, method).resolve()
     return str(path.relative_to(REPO)) if path.is_relative_to(REPO) else str(path)
 
 

@@ -101,6 +101,10 @@ def _fits(policy: Method, env: BatchedEnv) -> bool:
 
 GREEDY_SUFFIX = "_greedy"
 """Registry names ending in this play the policy's argmax (``greedy_variant``)."""
+FREE_SUFFIX = "_free"
+"""Registry names ending in this (before ``GREEDY_SUFFIX``) play one size-free policy at every size."""
+FREE_FAMILY = "scale_free"
+"""The size-free scaling policy's file stem: ``agents/checkpoints/scale_free__METHOD.pt`` (``make scaling``)."""
 
 
 def greedy_variant(cls: type) -> type:
@@ -128,6 +132,10 @@ class MarlSolver:
     greedy = False
     seeded = True
     """The seed draws the episode (and the ``full`` budget's training)."""
+    policy_family: str | None = None
+    """The committed policy's family stem (``FAMILY__METHOD.pt``); None: the instance's family."""
+    trained_by = "make retrain"
+    """The command that trains the committed policy (named when it is missing)."""
 
     def __init__(self, greedy: bool | None = None) -> None:
         if greedy is not None:
@@ -136,7 +144,7 @@ class MarlSolver:
     @property
     def method(self) -> str:
         """The method (``agents.methods.METHODS``) whose policy this solver plays."""
-        return self.name.removesuffix(GREEDY_SUFFIX)
+        return self.name.removesuffix(GREEDY_SUFFIX).removesuffix(FREE_SUFFIX)
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode on one torch thread (the runner parallelises over jobs; on a loaded 2-core machine two
@@ -155,10 +163,10 @@ class MarlSolver:
             torch.set_num_threads(threads)
 
     def _committed(self, scenario: Scenario, env: BatchedEnv) -> tuple[Method, str]:
-        path = checkpoint_path(scenario.family, self.method)
+        path = checkpoint_path(self.policy_family or scenario.family, self.method)
         if not path.exists():
             raise NoPolicyError(f"no committed {self.method} policy for family {scenario.family!r} ({path.name}; "
-                                "make retrain trains it); an untrained network is not scored")
+                                f"{self.trained_by} trains it); an untrained network is not scored")
         record = load(path)
         check_policy_fields(record, str(path))
         refuse_trained_instance(trained_span(record.get("meta", {})), scenario, f"policy {path.name}")
@@ -234,7 +242,17 @@ class CommNetSolver(MarlSolver):
     name = "commnet"
 
 
+class NeurCommFreeSolver(NeurCommSolver):
+    """NeurComm's one size-free policy of the scaling study (``scale_free__neurcomm.pt``, trained on a mix of the
+    series' sizes J <= 16 by ``make scaling``), played at every size: zero-shot at the sizes it did not train on."""
+
+    name = "neurcomm" + FREE_SUFFIX
+    policy_family = FREE_FAMILY
+    trained_by = "make scaling"
+
+
 NeurCommGreedySolver = greedy_variant(NeurCommSolver)
+NeurCommFreeGreedySolver = greedy_variant(NeurCommFreeSolver)
 IA2CGreedySolver = greedy_variant(IA2CSolver)
 ConseNetGreedySolver = greedy_variant(ConseNetSolver)
 FPrintGreedySolver = greedy_variant(FPrintSolver)
