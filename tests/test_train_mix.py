@@ -1,6 +1,7 @@
 """Training one size-free policy on a mix of sizes (``agents.train --mix``, issue 35 item 2): episode e plays member
 e mod M's fresh instance, the carry, multipliers and observation follow the member, a resumed run continues the
-same member sequence bit for bit, and a mix a rollout cannot span is refused in one line."""
+same member sequence bit for bit, and a mix a rollout cannot span is refused in one line; ``neurcomm_free`` plays
+the exported policy at a size it did not train on."""
 
 from __future__ import annotations
 
@@ -10,13 +11,16 @@ import os
 import pytest
 import torch
 
-from agents import train
+from agents import solver, train
+from agents.solver import NeurCommFreeGreedySolver, NeurCommFreeSolver, NoPolicyError
 from agents.train import TrainConfig, Trainer
 from sagin_bench.errors import InputError
+from sagin_bench.evaluate import evaluate
+from sagin_bench.scenario import load_scenario
 from sagin_bench.scenario.scaling import member_path
 from sagin_bench.scenario.splits import TRAINING_FIRST
 
-J4, J8 = (os.path.relpath(member_path(j)) for j in (4, 8))
+J4, J8, J16 = (os.path.relpath(member_path(j)) for j in (4, 8, 16))
 EPISODE = 100 * 2
 """Env-steps of one episode of a scaling member (N = 100 slots) in B = 2 copies."""
 TINY = TrainConfig(method="neurcomm", scenario=J4, mix=f"{J4},{J8}", size_free=1, train_instances="fresh",
@@ -55,3 +59,15 @@ def test_a_member_whose_episode_a_rollout_cannot_end_with_is_refused_in_one_line
     assert train.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert "--mix" in err and "N = 100" in err and len(err.splitlines()) == 1
+
+
+def test_neurcomm_free_plays_the_mix_policy_at_a_size_it_did_not_train_on(tmp_path, monkeypatch) -> None:
+    torch.set_num_threads(1)
+    monkeypatch.setattr(solver, "CHECKPOINTS", tmp_path)
+    sc = load_scenario(J16, 0)                             # J = 16, K = 64: the tiny mix trained at J = 4 and 8
+    with pytest.raises(NoPolicyError, match="scale_free__neurcomm.pt; make scaling trains it"):
+        NeurCommFreeSolver().solve(sc, 0, "quick")
+    Trainer(TINY, None).export(tmp_path / "scale_free__neurcomm.pt", "test")   # untrained: the plumbing only
+    result = NeurCommFreeGreedySolver().solve(sc, 0, "quick")
+    assert result.plan.solver == "neurcomm_free_greedy" and "scale_free__neurcomm.pt" in result.info.notes
+    assert evaluate(sc, result.plan).energy_per_bit_j is not None        # a plan of all 16 UAVs, scored strictly
