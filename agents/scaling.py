@@ -91,8 +91,8 @@ def training_config(uavs: int, method: str, uav_steps: int, device: str) -> trai
 
 STUDY_ORACLES = ("sca_oracle", "nlp_oracle", "cell_oracle")
 """The model-based solvers of the study on the series on cells (issue 36): `cell_oracle` solves every size;
-`sca_oracle` and `nlp_oracle` refuse an instance with cells (``OracleCellsError``), which the runner records as a
-failed record, the report's "did not finish"."""
+`sca_oracle` and `nlp_oracle` refuse an instance with cells (J >= 8: a ``ValueError`` "did not start"), which the
+runner records as a failed record, the report's "did not finish"."""
 FREE_METHODS = ("neurcomm",)
 """Methods with a size-free solver ``METHOD_free`` (``agents.solver``): one policy trained on a mix of sizes."""
 FREE_MAX_UAVS = 16

@@ -13,7 +13,10 @@ import pytest
 
 from agents import scaling
 from agents.solver import QUICK
+from sagin_bench.job import run_job
+from sagin_bench.results import Job
 from sagin_bench.scaling_report import TRAINING_COLUMNS
+from sagin_bench.scenario.scaling import member_path
 
 
 def test_every_size_gets_the_same_uav_steps_in_whole_rollouts_and_at_least_min_updates() -> None:
@@ -105,3 +108,10 @@ def test_bad_input_is_one_line_naming_the_flag(argv, flag, capsys) -> None:
     assert scaling.main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert flag in err and len(err.splitlines()) == 1
+
+
+def test_the_single_cell_oracles_on_a_member_with_cells_are_failed_records_not_a_crash() -> None:
+    for name in ("sca_oracle", "nlp_oracle"):
+        job = Job(family="scale_j8", instance=0, solver=name, seed=0, budget="quick", source=str(member_path(8)))
+        record = run_job(job, False, "test")["record"]
+        assert record["status"] == "failed" and "did not start" in record["error"] and "2 cells" in record["error"]
