@@ -9,6 +9,8 @@ B copies of the instance run in lockstep (``BatchedEnv``); each update plays a r
 ``--gae-lambda`` < 1) of the M22 rewards shaped by the C2 multipliers (``lagrangian.py``; ``--constraint none``
 trains on M22 alone). ``--train-instances fresh`` plays instance ``FRESH_INSTANCE_BASE + e`` in episode e (a
 family policy, never the scored instances 0-4); ``--instance`` is then only the greedy evaluation's instance.
+``--mix A,B,C`` (size-free policies) trains one policy on several families in turn: episode e plays member
+e mod M's instance ``FRESH_INSTANCE_BASE + e``; the greedy evaluation and the validation average over the members.
 ``--steps`` counts env-steps (slots x copies).
 
 The run folder holds ``checkpoint.pt`` (written atomically at rollout boundaries, every
