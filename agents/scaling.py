@@ -10,20 +10,21 @@ runner on every size of ``scenarios/scaling`` (docs/scenarios.md, the scaling se
    size-free solver (``FREE_METHODS``), one size-free policy on the mix of the sweep's sizes J <= ``FREE_MAX_UAVS``
    (``free_config``: ``agents.train --mix``, episode e on member e mod M, at the UAV-steps of those sizes'
    policies together), exported to ``agents/checkpoints/scale_free__METHOD.pt`` and played at every size by
-   ``METHOD_free`` (``agents.solver``); then per size J and method, the largest size first, one ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread,
-   ``--jobs`` at a time) with the committed policies' ``QUICK`` configuration on the member ``scale_jJ`` (fresh
-   training instances >= 1000 every episode, never the scored ones), ``training_steps(J)`` env-steps
-   (``--uav-steps`` UAV-steps, at least ``MIN_UPDATES`` updates), exported where the runner's learned solvers read
-   it (``agents/checkpoints/scale_jJ__METHOD.pt``). Its compute (env-steps, UAV-steps, wall time, device, threads)
-   is a row of ``OUT/training.csv`` (``TRAINING_COLUMNS``), which the report amortises. A policy whose provenance
-   holds the same configuration and whose row is of this commit is kept (a rerun at the same commit resumes).
-   ``--train-only`` stops here: the largest size can train in one process while another records the rest
-   (``--sizes 4,...,64 --skip-training`` once their policies are in).
+   ``METHOD_free`` (``agents.solver``); then per size J and method, the largest size first, one
+   ``python -m agents.train`` (``agents.retrain.run_training``: one torch thread, ``--jobs`` at a time) with the
+   committed policies' ``QUICK`` configuration on the member ``scale_jJ`` (fresh training instances >= 1000 every
+   episode, never the scored ones), ``training_steps(J)`` env-steps (``--uav-steps`` UAV-steps, at least
+   ``MIN_UPDATES`` updates), exported where the runner's learned solvers read it
+   (``agents/checkpoints/scale_jJ__METHOD.pt``). Each policy's compute (env-steps, UAV-steps, wall time, device,
+   threads) is a row of ``OUT/training.csv`` (``TRAINING_COLUMNS``), which the report amortises. A policy whose
+   provenance holds the same configuration and whose row is of this commit is kept (a rerun at the same commit
+   resumes). ``--train-only`` stops here: the largest size can train in one process while another records the
+   rest (``--sizes 4,...,64 --skip-training`` once their policies are in).
 2. Records: per size, smallest first, ``python -m sagin_bench.run`` on ``scenarios/scaling/scale_jJ.toml`` with the
-   heuristics, the oracles, each method with its greedy twin and each size-free solver with its twin, into ``OUT`` (one store for all sizes: the family
-   names differ), ``--executor`` ``local`` or ``ray`` (``RAY_ADDRESS``: a cluster of several machines,
-   docs/usage.md). A job past ``--job-timeout`` and an oracle refusing a size over its cap (``OracleSizeError``)
-   are failed records: the report's "did not finish".
+   heuristics, the oracles (``STUDY_ORACLES``), each method with its greedy twin and each size-free solver with its
+   twin, into ``OUT`` (one store for all sizes: the family names differ), ``--executor`` ``local`` or ``ray``
+   (``RAY_ADDRESS``: a cluster of several machines, docs/usage.md). A job past ``--job-timeout`` and an oracle
+   refusing a size (over its memory cap, or with cells) are failed records: the report's "did not finish".
 
 Then ``python -m sagin_bench.scaling_report`` writes docs/results/scaling.md from ``OUT``.
 """
