@@ -250,6 +250,14 @@ class NeurCommFreeSolver(NeurCommSolver):
     policy_family = FREE_FAMILY
     trained_by = "make scaling"
 
+    def _solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+        """The committed size-free policy at every budget but ``full``, which it refuses (``NoPolicyError``): a
+        training run on the instance is ``neurcomm``'s full budget, not this policy."""
+        if budget == "full":
+            raise NoPolicyError(f"{self.name} plays the committed size-free policy ({FREE_FAMILY}__{self.method}.pt); "
+                                f"the full budget's training on the instance is {self.method}'s")
+        return super()._solve(scenario, seed, budget)
+
 
 NeurCommGreedySolver = greedy_variant(NeurCommSolver)
 NeurCommFreeGreedySolver = greedy_variant(NeurCommFreeSolver)

@@ -67,6 +67,8 @@ def test_neurcomm_free_plays_the_mix_policy_at_a_size_it_did_not_train_on(tmp_pa
     sc = load_scenario(J16, 0)                             # J = 16, K = 64: the tiny mix trained at J = 4 and 8
     with pytest.raises(NoPolicyError, match="scale_free__neurcomm.pt; make scaling trains it"):
         NeurCommFreeSolver().solve(sc, 0, "quick")
+    with pytest.raises(NoPolicyError, match="full budget"):
+        NeurCommFreeSolver().solve(sc, 0, "full")
     Trainer(TINY, None).export(tmp_path / "scale_free__neurcomm.pt", "test")   # untrained: the plumbing only
     result = NeurCommFreeGreedySolver().solve(sc, 0, "quick")
     assert result.plan.solver == "neurcomm_free_greedy" and "scale_free__neurcomm.pt" in result.info.notes
