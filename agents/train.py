@@ -285,7 +285,7 @@ class Trainer:
         torch.manual_seed(cfg.seed)
         fresh = cfg.train_instances == "fresh"
         env = self.training_env(episode) if fresh else BatchedEnv(self.scenario, cfg.num_envs,
-                                                             cfg.env_options(record=False), device=cfg.device)
+                                                                   cfg.env_options(record=False), device=cfg.device)
         self.eval_envs = [BatchedEnv(sc, 1, cfg.env_options(record=True), device=cfg.device) for sc in evaluated]
         """One greedy-evaluation copy per member (``members``), each of instance ``cfg.instance``."""
         self.policy = build_policy(cfg, env)
