@@ -28,7 +28,6 @@ TINY = TrainConfig(method="neurcomm", scenario=J4, mix=f"{J4},{J8}", size_free=1
 
 
 def test_a_mix_switches_members_and_the_state_follows_the_instance_and_a_resume_continues_it(tmp_path) -> None:
-    torch.set_num_threads(1)
     first = Trainer(TINY, tmp_path)
     assert (first.env.num_uavs, first.env.scenario.instance) == (4, TRAINING_FIRST)
     first.train()
@@ -62,7 +61,6 @@ def test_a_member_whose_episode_a_rollout_cannot_end_with_is_refused_in_one_line
 
 
 def test_neurcomm_free_plays_the_mix_policy_at_a_size_it_did_not_train_on(tmp_path, monkeypatch) -> None:
-    torch.set_num_threads(1)
     monkeypatch.setattr(solver, "CHECKPOINTS", tmp_path)
     sc = load_scenario(J16, 0)                             # J = 16, K = 64: the tiny mix trained at J = 4 and 8
     with pytest.raises(NoPolicyError, match="scale_free__neurcomm.pt; make scaling trains it"):
