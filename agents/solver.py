@@ -29,6 +29,7 @@ import torch
 from sagin_bench.env import BatchedEnv
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario
+from sagin_bench.scenario.scaling import SIZES, family_name
 from sagin_bench.scenario.splits import TRAINING_FIRST
 from sagin_bench.solver import Budget, Information, SolveInfo, SolveResult
 
@@ -101,6 +102,10 @@ def _fits(policy: Method, env: BatchedEnv) -> bool:
 
 GREEDY_SUFFIX = "_greedy"
 """Registry names ending in this play the policy's argmax (``greedy_variant``)."""
+FREE_SUFFIX = "_free"
+"""Registry names ending in this (before ``GREEDY_SUFFIX``) play one size-free policy at every size."""
+FREE_FAMILY = "scale_free"
+"""The size-free scaling policy's file stem: ``agents/checkpoints/scale_free__METHOD.pt`` (``make scaling``)."""
 
 
 def greedy_variant(cls: type) -> type:
@@ -130,6 +135,10 @@ class MarlSolver:
     """The seed draws the episode (and the ``full`` budget's training)."""
     trains_on_instance = True
     """At the ``full`` budget: train on the instance (True), or play the committed policy as at the others."""
+    policy_family: str | None = None
+    """The committed policy's family stem (``FAMILY__METHOD.pt``); None: the instance's family."""
+    trained_by = "make retrain"
+    """The command that trains the committed policy (named when it is missing)."""
 
     def __init__(self, greedy: bool | None = None) -> None:
         if greedy is not None:
@@ -138,18 +147,19 @@ class MarlSolver:
     @property
     def method(self) -> str:
         """The method (``agents.methods.METHODS``) whose policy this solver plays."""
-        return self.name.removesuffix(GREEDY_SUFFIX)
+        return self.name.removesuffix(GREEDY_SUFFIX).removesuffix(FREE_SUFFIX)
 
-    @property
-    def policy_name(self) -> str:
-        """The committed policy's file stem after ``FAMILY__`` (the solver's name without ``_greedy``)."""
-        return self.name.removesuffix(GREEDY_SUFFIX)
+    @classmethod
+    def policy_stem(cls) -> str:
+        """The committed policy's file stem after ``FAMILY__``: the solver's name without ``_greedy`` and
+        ``_free`` (``neurcomm_bc`` plays ``FAMILY__neurcomm_bc.pt``, ``neurcomm_free`` ``scale_free__neurcomm.pt``)."""
+        return cls.name.removesuffix(GREEDY_SUFFIX).removesuffix(FREE_SUFFIX)
 
     @classmethod
     def plays_family(cls, family: str) -> bool:
         """Whether a committed policy of this solver exists for ``family``: the runner's default selection (and
         the every-solver tests) run it only there."""
-        return checkpoint_path(family, cls.name.removesuffix(GREEDY_SUFFIX)).exists()
+        return checkpoint_path(cls.policy_family or family, cls.policy_stem()).exists()
 
     def solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
         """Plan one episode on one torch thread (the runner parallelises over jobs; on a loaded 2-core machine two
@@ -168,10 +178,10 @@ class MarlSolver:
             torch.set_num_threads(threads)
 
     def _committed(self, scenario: Scenario, env: BatchedEnv) -> tuple[Method, str]:
-        path = checkpoint_path(scenario.family, self.policy_name)
+        path = checkpoint_path(self.policy_family or scenario.family, self.policy_stem())
         if not path.exists():
-            raise NoPolicyError(f"no committed {self.policy_name} policy for family {scenario.family!r} ({path.name}; "
-                                "make retrain trains it); an untrained network is not scored")
+            raise NoPolicyError(f"no committed {self.policy_stem()} policy for family {scenario.family!r} ({path.name}; "
+                                f"{self.trained_by} trains it); an untrained network is not scored")
         record = load(path)
         check_policy_fields(record, str(path))
         refuse_trained_instance(trained_span(record.get("meta", {})), scenario, f"policy {path.name}")
@@ -260,8 +270,31 @@ class CommNetSolver(MarlSolver):
     name = "commnet"
 
 
+class NeurCommFreeSolver(NeurCommSolver):
+    """NeurComm's one size-free policy of the scaling study (``scale_free__neurcomm.pt``, trained on a mix of the
+    series' sizes J <= 16 by ``make scaling``), played at every size: zero-shot at the sizes it did not train on."""
+
+    name = "neurcomm" + FREE_SUFFIX
+    policy_family = FREE_FAMILY
+    trained_by = "make scaling"
+
+    @classmethod
+    def plays_family(cls, family: str) -> bool:
+        """By default only on the scaling series' members (it trained on some of them), once its policy exists."""
+        return family in {family_name(j) for j in SIZES} and super().plays_family(family)
+
+    def _solve(self, scenario: Scenario, seed: int, budget: Budget) -> SolveResult:
+        """The committed size-free policy at every budget but ``full``, which it refuses (``NoPolicyError``): a
+        training run on the instance is ``neurcomm``'s full budget, not this policy."""
+        if budget == "full":
+            raise NoPolicyError(f"{self.name} plays the committed size-free policy ({FREE_FAMILY}__{self.method}.pt); "
+                                f"the full budget's training on the instance is {self.method}'s")
+        return super()._solve(scenario, seed, budget)
+
+
 NeurCommGreedySolver = greedy_variant(NeurCommSolver)
 NeurCommBCGreedySolver = greedy_variant(NeurCommBCSolver)
+NeurCommFreeGreedySolver = greedy_variant(NeurCommFreeSolver)
 IA2CGreedySolver = greedy_variant(IA2CSolver)
 ConseNetGreedySolver = greedy_variant(ConseNetSolver)
 FPrintGreedySolver = greedy_variant(FPrintSolver)
