@@ -180,8 +180,8 @@ class MarlSolver:
     def _committed(self, scenario: Scenario, env: BatchedEnv) -> tuple[Method, str]:
         path = checkpoint_path(self.policy_family or scenario.family, self.policy_stem())
         if not path.exists():
-            raise NoPolicyError(f"no committed {self.policy_stem()} policy for family {scenario.family!r} ({path.name}; "
-                                f"{self.trained_by} trains it); an untrained network is not scored")
+            raise NoPolicyError(f"no committed {self.policy_stem()} policy for family {scenario.family!r} "
+                                f"({path.name}; {self.trained_by} trains it); an untrained network is not scored")
         record = load(path)
         check_policy_fields(record, str(path))
         refuse_trained_instance(trained_span(record.get("meta", {})), scenario, f"policy {path.name}")
