@@ -76,11 +76,20 @@ retrain: $(DEV)
 	$(PY) -m agents.retrain --jobs 2 --write-committed
 
 # the committed TorchRL MAPPO policies in agents/checkpoints/mappo (python -m agents.mappo_train, one family at a
-# time, its default recipe; MAPPO_STEPS env-steps each on the training instances 1000, 1001, ...: about 51 min for
-# all seven on one loaded core, docs/marl.md)
-MAPPO_STEPS ?= 300000
+# time, its default recipe: MAPPO-Lagrangian, validated C2 first and stopped by --patience; at most MAPPO_STEPS
+# env-steps each on the training instances 1000, 1001, ...). Each new policy then meets the one committed before on
+# validation instances 105-114 (python -m agents.incumbent); the better stays, the choice goes to choices.csv.
+MAPPO_STEPS ?= 240000
+MAPPO_DIR := agents/checkpoints/mappo
 mappo-policies: $(DEV)
-	for f in $(FAMILIES); do OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet --write-committed || exit 1; done
+	mkdir -p out/mappo/incumbents
+	for f in $(FAMILIES); do \
+	  if [ -f $(MAPPO_DIR)/$$f.pt ]; then cp $(MAPPO_DIR)/$$f.pt $(MAPPO_DIR)/$$f.json out/mappo/incumbents/; fi; \
+	  OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet \
+	    --write-committed || exit 1; \
+	  if [ -f out/mappo/incumbents/$$f.pt ]; then $(PY) -m agents.incumbent --family $$f --method mappo \
+	    --incumbent out/mappo/incumbents/$$f.pt --candidate $(MAPPO_DIR)/$$f.pt --write-committed || exit 1; fi; \
+	done
 
 # issue 5's experiments (agents/experiment.py, docs/marl.md): 72 training jobs, 2 at a time; rerun to resume
 marl-experiments: $(DEV)

@@ -6,7 +6,8 @@ validation instances that the run's own choice of its best checkpoint (100-104) 
 the committed ``FAMILY__METHOD.pt``; a tie keeps the incumbent. Each choice is a row of ``CHOICES_FILE``
 (``CHOICE_COLUMNS``), so the recipe behind every committed policy is chosen on validation and said.
 
-    python -m agents.incumbent --family F --method M --incumbent OLD.pt --candidate NEW.pt [--write-committed]
+    python -m agents.incumbent --family F --method M|mappo --incumbent OLD.pt --candidate NEW.pt
+        [--write-committed]
 
 Without ``--write-committed`` it prints the choice and changes nothing.
 """
@@ -22,9 +23,12 @@ from pathlib import Path
 import pandas as pd
 
 from sagin_bench.errors import ArgumentParser, InputError, cli_entry
-from sagin_bench.scenario import family_names
+from sagin_bench.scenario import family_names, load_scenario
 
 from .checkpoint import COMMITTED_DIR, load, policy_from_record, write_text_atomic
+from .mappo import POLICY_FORMAT as MAPPO_FORMAT
+from .mappo import actor_play, load_actor, policy_config
+from .mappo import policy_path as mappo_policy_path
 from .methods import METHODS
 from .solver import QUICK, checkpoint_path
 from .validation import COLUMNS, c2_first_key, validation_score
@@ -35,15 +39,29 @@ CHOICES_FILE = COMMITTED_DIR / "choices.csv"
 """One row per (family, method): which policy is committed and both validation scores."""
 CHOICE_COLUMNS = ("family", "method", "kept", "candidate_commit", "incumbent_commit",
                   *(f"{who}_{c.removeprefix('val_')}" for who in ("candidate", "incumbent") for c in COLUMNS))
+MAPPO = "mappo"
+"""The library MAPPO's policies meet their incumbents like the six methods' (``make mappo-policies``)."""
 PROG = "python -m agents.incumbent"
 SIBLINGS = (".json", ".log.csv")
 """Files that travel with a policy file (its provenance and, for a validated run, its log)."""
 
 
 def score(path: Path, family: str, instances: Sequence[int] = CHOICE_INSTANCES) -> dict[str, float]:
-    """``agents.validation.COLUMNS`` of the policy file ``path`` on ``family``'s ``instances``."""
-    policy = policy_from_record(load(path), str(path))
+    """``agents.validation.COLUMNS`` of the policy file ``path`` (an in-house policy or a ``mappo`` one, as the
+    file's format says) on ``family``'s ``instances``."""
+    record = load(path)
+    if record.get("format") == MAPPO_FORMAT:
+        cfg = policy_config(record, str(path))
+        actor = load_actor(record, cfg.make_env(load_scenario(family, instances[0]), 0, 1, True, demand_bonus=0.0),
+                           str(path))
+        return validation_score(None, family, instances, None, play=actor_play(actor, cfg))
+    policy = policy_from_record(record, str(path))
     return validation_score(policy, family, instances, QUICK.env_options(record=True))
+
+
+def committed_path(family: str, method: str) -> Path:
+    """Where the committed policy of ``method`` (an in-house method or ``mappo``) for ``family`` lies."""
+    return mappo_policy_path(family) if method == MAPPO else checkpoint_path(family, method)
 
 
 def _commit(path: Path) -> str:
@@ -92,7 +110,7 @@ def install(source: Path, target: Path) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     p = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     p.add_argument("--family", required=True, choices=family_names())
-    p.add_argument("--method", required=True, choices=list(METHODS))
+    p.add_argument("--method", required=True, choices=[*METHODS, MAPPO])
     p.add_argument("--incumbent", type=Path, required=True, help="the policy committed before")
     p.add_argument("--candidate", type=Path, required=True, help="the retrained policy")
     p.add_argument("--write-committed", action="store_true", help="install the better one as the committed "
@@ -104,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     row = choose(args.family, args.method, args.incumbent, args.candidate)
     print(pd.Series(row).to_string())
     if args.write_committed:
-        target = checkpoint_path(args.family, args.method)
+        target = committed_path(args.family, args.method)
         chosen = args.candidate if row["kept"] == "candidate" else args.incumbent
         if chosen.resolve() != target.resolve():
             install(chosen, target)

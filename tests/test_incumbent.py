@@ -52,3 +52,11 @@ def test_the_choices_file_keeps_one_row_per_family_and_method(tmp_path) -> None:
     assert list(rows.columns) == list(incumbent.CHOICE_COLUMNS)
     assert sorted(zip(rows["family"], rows["kept"], strict=True)) == [("dense_gts", "candidate"),
                                                                      ("paper", "candidate")]
+
+
+def test_a_mappo_policy_meets_its_incumbent_by_the_same_rule() -> None:
+    path = incumbent.committed_path("paper", incumbent.MAPPO)
+    assert path.parent.name == "mappo" and path.is_file()
+    row = incumbent.choose("paper", incumbent.MAPPO, path, path, ONE)
+    assert row["kept"] == "incumbent" and row["candidate_greedy_uj_per_bit"] == row["incumbent_greedy_uj_per_bit"]
+    assert 0.0 <= row["candidate_stochastic_c2_feasible_fraction"] <= 1.0
