@@ -85,8 +85,8 @@ mappo-policies: $(DEV)
 	mkdir -p out/mappo/incumbents
 	for f in $(FAMILIES); do \
 	  if [ -f $(MAPPO_DIR)/$$f.pt ]; then cp $(MAPPO_DIR)/$$f.pt $(MAPPO_DIR)/$$f.json out/mappo/incumbents/; fi; \
-	  OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 --quiet \
-	    --write-committed || exit 1; \
+	  OMP_NUM_THREADS=1 nice -n 10 $(PY) -m agents.mappo_train --family $$f --steps $(MAPPO_STEPS) --seed 0 \
+	    --quiet --write-committed || exit 1; \
 	  if [ -f out/mappo/incumbents/$$f.pt ]; then $(PY) -m agents.incumbent --family $$f --method mappo \
 	    --incumbent out/mappo/incumbents/$$f.pt --candidate $(MAPPO_DIR)/$$f.pt --write-committed || exit 1; fi; \
 	done
