@@ -9,7 +9,8 @@ the committed ``FAMILY__METHOD.pt``; a tie keeps the incumbent. Each choice is a
     python -m agents.incumbent --family F --method M|mappo --incumbent OLD.pt --candidate NEW.pt
         [--write-committed]
 
-Without ``--write-committed`` it prints the choice and changes nothing.
+Without ``--write-committed`` it prints the choice and changes nothing; with it, the policy that lost is copied to
+``rejected/`` beside ``--incumbent`` before the winner is installed.
 """
 
 from __future__ import annotations
@@ -65,10 +66,12 @@ def committed_path(family: str, method: str) -> Path:
 
 
 def _commit(path: Path) -> str:
+    """The commit a policy was trained at, from its provenance (``git_commit``; a ``mappo`` file's ``commit``)."""
     provenance = path.with_suffix(".json")
     if not provenance.is_file():
         return "unknown"
-    return str(pd.read_json(provenance, typ="series").get("git_commit", "unknown"))
+    fields = pd.read_json(provenance, typ="series")
+    return str(fields.get("git_commit", fields.get("commit", "unknown")))
 
 
 def choose(family: str, method: str, incumbent: Path, candidate: Path,
@@ -123,7 +126,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(pd.Series(row).to_string())
     if args.write_committed:
         target = committed_path(args.family, args.method)
+        loser = args.incumbent if row["kept"] == "candidate" else args.candidate
         chosen = args.candidate if row["kept"] == "candidate" else args.incumbent
+        kept_aside = args.incumbent.parent / "rejected" / target.name
+        kept_aside.parent.mkdir(parents=True, exist_ok=True)
+        install(loser, kept_aside)                 # the policy that lost stays readable beside the incumbent's copy
         if chosen.resolve() != target.resolve():
             install(chosen, target)
         record_choice(row)

@@ -59,4 +59,5 @@ def test_a_mappo_policy_meets_its_incumbent_by_the_same_rule() -> None:
     assert path.parent.name == "mappo" and path.is_file()
     row = incumbent.choose("paper", incumbent.MAPPO, path, path, ONE)
     assert row["kept"] == "incumbent" and row["candidate_greedy_uj_per_bit"] == row["incumbent_greedy_uj_per_bit"]
+    assert row["incumbent_commit"] not in ("unknown", "None")        # a mappo file names its commit as "commit"
     assert 0.0 <= row["candidate_stochastic_c2_feasible_fraction"] <= 1.0

@@ -36,20 +36,21 @@ def two_node_cluster(monkeypatch, hanging_solver):  # noqa: F811 - the fixture i
 def test_a_size_sweeps_on_a_two_node_cluster_and_a_stuck_job_times_out(two_node_cluster, tmp_path) -> None:
     """The two jobs run at once, one on each node's CPU; the heuristic's record is complete; a job past
     --job-timeout is cancelled (its worker killed) and recorded as failed, and the sweep goes on. The timeout
-    counts from a job's submission, a fresh Ray worker's start included (over 12 s for hover on the loaded
-    2-core machine), hence 40 s."""
+    counts from a job's submission, a fresh Ray worker's start and the record's bound included: over 12 s for hover
+    on the loaded 2-core machine, and past 40 s with one training job beside the suite (a clean-clone run of this
+    stop), hence 90 s."""
     cluster, pids = two_node_cluster
     began = time.monotonic()
     assert run_main(["--scenario", str(member_path(4)), "--instances", "0", "--seeds", "0", "--solvers",
-                     "hover,hang", "--budget", "smoke", "--executor", "ray", "--job-timeout", "40",
+                     "hover,hang", "--budget", "smoke", "--executor", "ray", "--job-timeout", "90",
                      "--traces", "none", "--out", str(tmp_path / "r")]) == 0
     assert ray.cluster_resources()["CPU"] == 2
     df = ResultStore(tmp_path / "r").load().set_index("solver")
     assert set(df.index) == {"hover", "hang"} and set(df["family"]) == {"scale_j4"}
     assert df.loc["hover", "status"] == "ok" and df.loc["hover", "epb_lower_bound_j"] > 0
     assert df.loc["hang", "status"] == "failed"
-    assert df.loc["hang", "error"].startswith("timed out after 40 s (--job-timeout)")
-    assert 40 <= df.loc["hang", "wall_time_s"] < time.monotonic() - began
+    assert df.loc["hang", "error"].startswith("timed out after 90 s (--job-timeout)")
+    assert 90 <= df.loc["hang", "wall_time_s"] < time.monotonic() - began
     hung = [int(p.name) for p in pids.iterdir()]
     assert len(hung) == 1 and hung[0] != os.getpid()
     deadline = time.monotonic() + 30
