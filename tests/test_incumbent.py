@@ -61,3 +61,18 @@ def test_a_mappo_policy_meets_its_incumbent_by_the_same_rule() -> None:
     assert row["kept"] == "incumbent" and row["candidate_greedy_uj_per_bit"] == row["incumbent_greedy_uj_per_bit"]
     assert row["incumbent_commit"] not in ("unknown", "None")        # a mappo file names its commit as "commit"
     assert 0.0 <= row["candidate_stochastic_c2_feasible_fraction"] <= 1.0
+
+
+def test_the_cli_installs_the_winner_and_keeps_the_loser_readable(tmp_path, monkeypatch) -> None:
+    old, new, target = tmp_path / "old" / "p.pt", tmp_path / "new" / "p.pt", tmp_path / "committed" / "p.pt"
+    for path, text in ((old, b"old"), (new, b"new"), (target, b"new")):
+        path.parent.mkdir(exist_ok=True)
+        path.write_bytes(text)
+    recorded = []
+    monkeypatch.setattr(incumbent, "choose", lambda *a: {"kept": "incumbent", "family": "paper", "method": "dial"})
+    monkeypatch.setattr(incumbent, "committed_path", lambda family, method: target)
+    monkeypatch.setattr(incumbent, "record_choice", recorded.append)
+    assert incumbent.main(["--family", "paper", "--method", "dial", "--incumbent", str(old), "--candidate", str(new),
+                           "--write-committed"]) == 0
+    assert target.read_bytes() == b"old" and (old.parent / "rejected" / "p.pt").read_bytes() == b"new"
+    assert recorded and recorded[0]["kept"] == "incumbent"
