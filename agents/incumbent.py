@@ -53,8 +53,7 @@ def score(path: Path, family: str, instances: Sequence[int] = CHOICE_INSTANCES) 
     record = load(path)
     if record.get("format") == MAPPO_FORMAT:
         cfg = policy_config(record, str(path))
-        actor = load_actor(record, cfg.make_env(load_scenario(family, instances[0]), 0, 1, True, demand_bonus=0.0),
-                           str(path))
+        actor = load_actor(record, cfg.play_env(load_scenario(family, instances[0])), str(path))
         return validation_score(None, family, instances, None, play=actor_play(actor, cfg))
     policy = policy_from_record(record, str(path))
     return validation_score(policy, family, instances, QUICK.env_options(record=True))

@@ -93,6 +93,11 @@ class MappoConfig:
 
         return make_env(scenario, instance, num_envs, record, {**self.env_kwargs(), **overrides}, self.dual)
 
+    def play_env(self, scenario: Any) -> Any:
+        """The one-copy recording env a policy of this configuration plays a scored episode in (no demand-share
+        bonus: the reward does not enter the plan): the solver's, the validation's and the incumbent meeting's."""
+        return self.make_env(scenario, 0, 1, True, demand_bonus=0.0)
+
     def env_kwargs(self) -> dict[str, Any]:
         """``SaginTorchRLEnv`` keyword arguments of this configuration."""
         return {"ris_mode": self.ris_mode, "observation": self.observation, "reward": self.reward,
@@ -203,14 +208,14 @@ def build_actor(env: Any, cfg: MappoConfig) -> Any:
 
 def actor_play(actor: Any, cfg: MappoConfig) -> Any:
     """``agents.validation.Play`` of a MAPPO actor: each way's episode in its own one-copy env of ``cfg``
-    (``make_env``, no demand bonus), greedy as the actor's deterministic action, else drawn from torch's global
+    (``MappoConfig.play_env``), greedy as the actor's deterministic action, else drawn from torch's global
     generator."""
     from tensordict.nn import InteractionType, set_interaction_type
 
     def play(scenario: Scenario, greedy: torch.Tensor) -> list[Any]:
         plans = []
         for way_greedy in greedy.tolist():
-            env = cfg.make_env(scenario, 0, 1, True, demand_bonus=0.0)
+            env = cfg.play_env(scenario)
             mode = InteractionType.DETERMINISTIC if way_greedy else InteractionType.RANDOM
             with torch.no_grad(), set_interaction_type(mode):
                 env.rollout(env.max_steps, actor, break_when_any_done=True)
@@ -355,8 +360,8 @@ class MappoSolver(ActorSolver):
         return policy_config(self._record(scenario), str(policy_path(scenario.family)))
 
     def make_env(self, scenario: Scenario) -> Any:
-        """The policy's env (``MappoConfig.make_env``: with its paced multipliers when it is state-augmented)."""
-        return self._config(scenario).make_env(scenario, 0, 1, True, demand_bonus=0.0)
+        """The policy's env (``MappoConfig.play_env``: with its paced multipliers when it is state-augmented)."""
+        return self._config(scenario).play_env(scenario)
 
     def actor(self, scenario: Scenario, env: Any) -> Any:
         return load_actor(self._record(scenario), env, str(policy_path(scenario.family)))

@@ -132,7 +132,8 @@ def uav_steps_of(cfg: train.TrainConfig, env_steps: int) -> int:
     uavs = [load_scenario(m, 0).num_uavs for m in cfg.members]
     episode = cfg.num_envs * load_scenario(cfg.members[0], 0).num_slots
     done, partial = divmod(env_steps, episode)
-    return sum(uavs[e % len(uavs)] for e in range(done)) * episode + uavs[done % len(uavs)] * partial
+    cycles, rest = divmod(done, len(uavs))
+    return (cycles * sum(uavs) + sum(uavs[:rest])) * episode + uavs[rest] * partial
 
 
 @dataclasses.dataclass(frozen=True)

@@ -146,8 +146,9 @@ class MarlSolver:
 
     @property
     def method(self) -> str:
-        """The method (``agents.methods.METHODS``) whose policy this solver plays."""
-        return self.name.removesuffix(GREEDY_SUFFIX).removesuffix(FREE_SUFFIX)
+        """The method (``agents.methods.METHODS``) whose policy this solver plays (its ``policy_stem`` unless a
+        subclass says otherwise)."""
+        return self.policy_stem()
 
     @classmethod
     def policy_stem(cls) -> str:

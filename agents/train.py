@@ -628,8 +628,8 @@ def check_mix(cfg: TrainConfig, members: Sequence[Scenario]) -> None:
 
 
 def mean_over_members(rows: Sequence[dict[str, float]]) -> dict[str, float]:
-    """Each key's mean over the members' scores (one member: its score unchanged)."""
-    return {key: float(np.mean([row[key] for row in rows])) for key in rows[0]} if len(rows) > 1 else rows[0]
+    """Each key's mean over the members' scores (one member: its score)."""
+    return {key: float(np.mean([row[key] for row in rows])) for key in rows[0]}
 
 
 def config_argv(cfg: TrainConfig) -> list[str]:
