@@ -51,9 +51,9 @@ def capped_fraction(bits: torch.Tensor, demand_bits: torch.Tensor) -> torch.Tens
     return torch.where(d > 0, torch.minimum(bits, d) / d.clamp_min(1e-300), torch.ones_like(bits))
 
 
-def demand_bonus(values: torch.Tensor, demand_bits: torch.Tensor, bits_before: torch.Tensor,
-                 bits_after: torch.Tensor) -> torch.Tensor:
-    """``[B]`` the slot's demand term sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k.
+def demand_gain(values: torch.Tensor, demand_bits: torch.Tensor, bits_before: torch.Tensor,
+                bits_after: torch.Tensor) -> torch.Tensor:
+    """``[B, K]`` each GT's term lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k of the slot's demand bonus.
 
     Args:
         values: lambda, ``[K]``, ``[1]`` (shared) or ``[B, K]`` (one per copy).
@@ -61,7 +61,31 @@ def demand_bonus(values: torch.Tensor, demand_bits: torch.Tensor, bits_before: t
         bits_before, bits_after: ``[B, K]`` bits each GT had received before and after the slot (float64).
     """
     gain = capped_fraction(bits_after, demand_bits) - capped_fraction(bits_before, demand_bits)
-    return (gain * values.to(gain.device)).sum(dim=-1)
+    return gain * values.to(gain.device)
+
+
+def demand_bonus(values: torch.Tensor, demand_bits: torch.Tensor, bits_before: torch.Tensor,
+                 bits_after: torch.Tensor) -> torch.Tensor:
+    """``[B]`` the slot's demand term sum_k lambda_k (min(b_k[n], D_k) - min(b_k[n-1], D_k)) / D_k (arguments as in
+    ``demand_gain``)."""
+    return demand_gain(values, demand_bits, bits_before, bits_after).sum(dim=-1)
+
+
+BONUS_CREDITS = ("fleet", "voters")
+"""Who is paid the slot's demand term: every UAV alike (``fleet``), or the UAVs that voted for each GT
+(``voters``, ``credit_voters``)."""
+
+
+def credit_voters(gain: torch.Tensor, votes: torch.Tensor) -> torch.Tensor:
+    """``[B, J]`` the demand term paid to the voters: UAV j receives J g_v / n_v for its vote v, ``gain [B, K]`` the
+    per-GT terms g_k (``demand_gain``), ``votes [B, J]`` the GT each UAV voted for, n_v the UAVs that voted for v.
+
+    A GT is served only if some UAV voted for it (M16, M26), so the J payments sum to J sum_k g_k per copy, the
+    fleet's ``fleet`` credit in total; a UAV whose GT was not served is paid nothing for that slot.
+    """
+    j = votes.shape[-1]
+    count = torch.zeros_like(gain).scatter_add_(-1, votes, torch.ones_like(votes, dtype=gain.dtype))
+    return gain.gather(-1, votes) * j / count.gather(-1, votes)
 
 
 class DemandMultipliers:
@@ -95,6 +119,10 @@ class DemandMultipliers:
     def bonus(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
         """``[B]`` the slot's demand term (``demand_bonus``) of ``[B, K]`` bits before and after the slot."""
         return demand_bonus(self.values, self.demand, bits_before, bits_after)
+
+    def gain(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
+        """``[B, K]`` the slot's per-GT demand terms (``demand_gain``)."""
+        return demand_gain(self.values, self.demand, bits_before, bits_after)
 
     def violation(self, bits: torch.Tensor) -> torch.Tensor:
         """``[K]`` mean over copies of clip(1 - b_k / D_k, -1, 1) (0 where D_k = 0), ``bits [B, K]`` an episode's."""
@@ -175,6 +203,10 @@ class PacedMultipliers:
     def bonus(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
         """``[B]`` the slot's demand term (``demand_bonus``) with each copy's own lambda_k."""
         return demand_bonus(self.values, self.demand, bits_before, bits_after)
+
+    def gain(self, bits_before: torch.Tensor, bits_after: torch.Tensor) -> torch.Tensor:
+        """``[B, K]`` the slot's per-GT demand terms (``demand_gain``) with each copy's own lambda_k."""
+        return demand_gain(self.values, self.demand, bits_before, bits_after)
 
     def after_slot(self, slot_index: int, bits: torch.Tensor) -> None:
         """The dual step when slot ``slot_index`` (1-based, slots played so far) closes a window or the episode;

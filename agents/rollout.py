@@ -19,7 +19,7 @@ from sagin_bench.env.graph import hop_distances
 from sagin_bench.plan import Plan
 
 from .heads import ActionSpace, SampledAction
-from .lagrangian import DemandMultipliers, PacedMultipliers
+from .lagrangian import BONUS_CREDITS, DemandMultipliers, PacedMultipliers, credit_voters
 from .methods import Carry, Method
 from .tokens import policy_observation
 
@@ -123,12 +123,16 @@ class Collector:
         multipliers: the C2 multipliers (None: train on M22 alone).
         next_env: builds the environment of the next episode from its index (fresh training instances); None
             plays ``env`` again.
+        credit: who is paid the multipliers' demand term (``lagrangian.BONUS_CREDITS``).
     """
 
     def __init__(self, env: BatchedEnv, policy: Method,
                  multipliers: DemandMultipliers | PacedMultipliers | None = None,
-                 next_env: Callable[[int], BatchedEnv] | None = None) -> None:
+                 next_env: Callable[[int], BatchedEnv] | None = None, credit: str = "fleet") -> None:
+        if credit not in BONUS_CREDITS:
+            raise ValueError(f"Collector: credit must be one of {', '.join(BONUS_CREDITS)} (got {credit!r})")
         self.env, self.policy, self.multipliers, self.next_env = env, policy, multipliers, next_env
+        self.credit = credit
         self.paced = multipliers if isinstance(multipliers, PacedMultipliers) else None
         self.space = policy.space
         self._start_episode()
@@ -202,7 +206,9 @@ class Collector:
             result = env.step(action.to_env(self.space))
             indices[t], unit[t], angle[t] = action.indices, action.unit, action.angle
             rewards[t] = result.reward
-            if m:
+            if m and self.credit == "voters":
+                rewards[t] += credit_voters(m.gain(before, env.bits_per_gt), action.indices[3].T).to(rewards.dtype)
+            elif m:
                 rewards[t] += m.bonus(before, env.bits_per_gt).to(rewards.dtype).unsqueeze(-1)
             if self.paced is not None:
                 self.paced.after_slot(env.slot_index, env.bits_per_gt)

@@ -70,7 +70,7 @@ from .checkpoint import (
     write_json_atomic,
     write_text_atomic,
 )
-from .lagrangian import LAMBDA_MAX, PACED_MAX, DemandMultipliers, PacedMultipliers
+from .lagrangian import BONUS_CREDITS, LAMBDA_MAX, PACED_MAX, DemandMultipliers, PacedMultipliers
 from .methods import METHODS, Carry, Method
 from .policy_log import write_compact_log
 from .rollout import Collector, EpisodeStats, action_space, demand_bits, play_episode
@@ -127,6 +127,8 @@ class TrainConfig:
                                     "(paced, lagrangian.PacedMultipliers), by multipliers across episodes "
                                     "(lagrangian: per GT on a fixed instance, pooled with a tolerance on fresh ones) "
                                     "or ignored (none)", CONSTRAINTS)
+    bonus_credit: str = _opt("fleet", "who is paid the multipliers' demand term: every UAV alike (fleet) or the UAVs "
+                                      "that voted for each GT, J / n_voters each (voters)", BONUS_CREDITS)
     dual_step: float = _opt(0.5, "paced: the dual step eta per window")
     dual_window: int = _opt(5, "paced: slots T0 per dual step")
     lagrange_lr: float = _opt(0.05, "dual step of the multipliers per finished episode")
@@ -297,7 +299,8 @@ class Trainer:
         elif cfg.constraint == "lagrangian":
             self.multipliers = DemandMultipliers(demand_bits(env), cfg.lagrange_lr, cfg.lagrange_init, shared=fresh,
                                                  target=cfg.lagrange_target)
-        self.collector = Collector(env, self.policy, self.multipliers, self.training_env if fresh else None)
+        self.collector = Collector(env, self.policy, self.multipliers, self.training_env if fresh else None,
+                                   cfg.bonus_credit)
         self.best = BestValidated(self.policy.state_dict())
         """The best validated policy so far (``--validate-every``), the one ``export`` writes."""
         self.env_steps = self.updates = self.episodes = 0

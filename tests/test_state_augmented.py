@@ -13,7 +13,7 @@ import torch
 
 from agents import solver as marl_solver
 from agents.checkpoint import CheckpointError, policy_from_record, policy_record
-from agents.lagrangian import PacedMultipliers
+from agents.lagrangian import PacedMultipliers, credit_voters
 from agents.rollout import Collector, demand_bits, play_episode
 from agents.solver import QUICK
 from agents.tokens import TOKEN_FEATURES, TOKEN_NAMES, split_tokens
@@ -58,6 +58,33 @@ def test_two_gt_toy_the_binding_demand_rises_and_the_slack_one_falls_to_zero() -
     assert m.values[0, 0] > mid[0, 0] > 1.0                 # still short: keeps rising
     assert m.values[0, 1] == 0.0
     assert m.features()[0, 1] == 0.0 and m.features()[0, 0] == pytest.approx(float(torch.log1p(m.values[0, 0])))
+
+
+def test_voter_credit_pays_the_served_gts_voters_the_fleets_total() -> None:
+    gain = torch.tensor([[0.0, 0.3, 0.0], [0.5, 0.0, 0.0]], dtype=torch.float64)       # GT 1 served, then GT 0
+    votes = torch.tensor([[1, 1, 0, 2], [0, 0, 2, 0]])
+    paid = credit_voters(gain, votes)
+    third = 4 / 3 * 0.5                                                                   # J g / n: 3 voters
+    torch.testing.assert_close(paid, torch.tensor([[0.6, 0.6, 0.0, 0.0], [third, third, 0.0, third]],
+                                                  dtype=torch.float64))
+    torch.testing.assert_close(paid.sum(dim=-1), 4 * gain.sum(dim=-1))                    # J x the fleet term
+
+
+def test_a_collector_with_voter_credit_trains_on_m22_plus_the_voters_share() -> None:
+    """The same seeded slots with fleet and voter credit: M22 is the same, the bonus moves to the voters."""
+    env = _env("paper", 1000, 2, record=False)
+    policy = build_policy(SIZE_FREE, env)
+    rollouts = []
+    for credit in ("fleet", "voters"):
+        torch.manual_seed(3)
+        env = _env("paper", 1000, 2, record=False)
+        rollouts.append(Collector(env, policy, PacedMultipliers(*policy.dual), credit=credit).collect(12))
+    fleet, voters = rollouts
+    torch.testing.assert_close(fleet.indices, voters.indices)                               # the same play
+    torch.testing.assert_close(fleet.rewards.sum(dim=-1), voters.rewards.sum(dim=-1))       # the same total paid
+    assert not torch.allclose(fleet.rewards, voters.rewards)                                 # ... to other UAVs
+    with pytest.raises(ValueError, match="credit must be one of"):
+        Collector(env, policy, None, credit="everyone")
 
 
 def test_the_multipliers_follow_the_instance_without_stale_state() -> None:
