@@ -195,19 +195,21 @@ def policy_record(policy: Method, meta: dict[str, Any], half: bool = True) -> di
             "slot_min_s": s.slot_min_s, "slot_max_s": s.slot_max_s, "periodic_phases": s.periodic_phases,
             "slot_choices": s.slot_choices, "mask_votes": s.mask_votes, "gt_heads": s.gt_heads,
             "grid_span": list(s.grid_span), "size_free": s.size_free, "dual": list(policy.dual or ()),
-            "meta": dict(meta), "state": state}
+            "critic_time": policy.critic_time, "meta": dict(meta), "state": state}
 
 
 POLICY_FIELDS: dict[str, type] = {"format": str, "method": str, "hidden": int, "num_uavs": int, "shared": bool,
                                    "obs_dim": int, "num_ma": int, "num_gts": int, "phase_dim": int,
                                    "slot_min_s": float, "slot_max_s": float, "periodic_phases": bool,
                                    "slot_choices": int, "mask_votes": bool, "gt_heads": bool, "grid_span": list,
-                                   "size_free": bool, "dual": list, "meta": dict, "state": dict}
-"""A policy file's keys and their types (``gt_heads``, ``grid_span``, ``shared``, ``size_free`` and ``dual`` may be
-missing in older files). ``size_free``: the policy reads GT tokens and plays any J and K (``num_uavs``, ``num_gts``,
+                                   "size_free": bool, "dual": list, "critic_time": bool, "meta": dict,
+                                   "state": dict}
+"""A policy file's keys and their types (``gt_heads``, ``grid_span``, ``shared``, ``size_free``, ``dual`` and ``critic_time``
+may be missing in older files). ``size_free``: the policy reads GT tokens and plays any J and K (``num_uavs``, ``num_gts``,
 ``obs_dim`` and ``grid_span`` are then the sizes it was built at); ``dual``: the paced multipliers' [step, window,
-init] it plays with (``lagrangian.PacedMultipliers``), empty for none."""
-OPTIONAL_POLICY_FIELDS = frozenset({"gt_heads", "grid_span", "shared", "size_free", "dual"})
+init] it plays with (``lagrangian.PacedMultipliers``), empty for none; ``critic_time``: the critic reads the
+slot's time (``Method``), false when missing."""
+OPTIONAL_POLICY_FIELDS = frozenset({"gt_heads", "grid_span", "shared", "size_free", "dual", "critic_time"})
 POLICY_LIMITS = {"hidden": 4096, "num_uavs": 1024, "obs_dim": 300_004, "num_ma": 4096, "num_gts": 100_000,
                  "phase_dim": 2**20, "slot_choices": 4096}
 """Largest sizes a policy file may declare (the scenario maxima; ``hidden`` as ``agents.train``'s)."""
@@ -254,7 +256,8 @@ def policy_from_record(record: dict[str, Any], source: str) -> Method:
     try:
         policy = METHODS[record["method"]](record["num_uavs"], record["obs_dim"], space, record["hidden"],
                                            shared=bool(record.get("shared", False)),
-                                           dual=(float(dual[0]), int(dual[1]), float(dual[2])) if dual else None)
+                                           dual=(float(dual[0]), int(dual[1]), float(dual[2])) if dual else None,
+                                           critic_time=record.get("critic_time", False))
     except ValueError as err:
         raise CheckpointError(source, "size_free", str(err)) from None
     stored = {k: v.float() if isinstance(v, torch.Tensor) and v.is_floating_point() else v

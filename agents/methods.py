@@ -4,8 +4,9 @@ Timing (the paper's Step 1..3, prior-decision): at the start of slot n every UAV
 over the slot's M21 graph, receives from each neighbour i the message M_i[n] = S_i[n] + pi_i[n-1] + h_i[n-1]
 (its state now, its previous policy fingerprint and its previous belief: one hop per slot). It then updates
 its belief h_j[n] = LSTM(h_j[n-1], x_j[n]) with the method's input x_j[n] below, acts from pi_j(. | h_j[n])
-and its critic is V_j(h_j[n], a_{N_j}[n]) (the neighbours' discrete actions, one-hot, averaged). The critic's
-head predicts the return normalised by per-UAV running statistics (PopArt, ``a2c.update_value_statistics``):
+and its critic is V_j(h_j[n], a_{N_j}[n]) (the neighbours' discrete actions, one-hot, averaged; with ``critic_time``
+also tau[n] = n / N and tau[n]^2, read from the observation: a finite horizon's return depends on the time left,
+Pardo et al. 2018, "Time Limits in Reinforcement Learning"). The critic's head predicts the return normalised by per-UAV running statistics (PopArt, ``a2c.update_value_statistics``):
 V_j = mu_j + sigma_j * head_j(.).
 
 Belief inputs x_i[n] (the paper's Baselines list; "mean_N" is the mean over the neighbours, zeros when
@@ -39,6 +40,10 @@ from .tokens import TOKEN_FEATURES
 
 SET_WIDTH = 32
 """E, the code width of the size-free state encoder's local entries and GT tokens."""
+CRITIC_TIME_FEATURES = 2
+"""tau = n / N and tau^2, the critic's time features when ``critic_time``."""
+SLOT_ENTRY = LOCAL_OBS - 1
+"""Index of the slot index n / N in both observation layouts (the last of the LOCAL_OBS local entries)."""
 
 
 @dataclass
@@ -67,6 +72,8 @@ class Method(nn.Module, ABC):
             per UAV, since each is rescaled by its UAV's PopArt statistics.
         dual: the state-augmented multipliers' rule (step, window, init) of ``PacedMultipliers`` the policy was
             trained with and plays with (its observation carries their features), or None.
+        critic_time: the critic also reads the slot's time tau = n / N and tau^2 (``CRITIC_TIME_FEATURES``); the
+            actor is unchanged.
 
     A size-free space (``space.size_free``, token observations) makes every weight shared, the critic head and its
     PopArt statistics included: the method then plays any J and K (``num_uavs`` and ``obs_dim`` are only the sizes
@@ -78,15 +85,16 @@ class Method(nn.Module, ABC):
     """The belief input's width in units of H."""
 
     def __init__(self, num_uavs: int, obs_dim: int, space: ActionSpace, hidden: int = 64, shared: bool = False,
-                 dual: tuple[float, int, float] | None = None) -> None:
+                 dual: tuple[float, int, float] | None = None, critic_time: bool = False) -> None:
         super().__init__()
         self.num_uavs, self.obs_dim, self.space, self.hidden, self.shared = num_uavs, obs_dim, space, hidden, shared
-        self.dual = dual
+        self.dual, self.critic_time = dual, critic_time
         self.build_encoders()
         self.lstm = StackedLSTMCell(num_uavs, self.belief_input_size_factor * hidden, hidden, shared=shared)
         self.actor = PolicyHeads(num_uavs, hidden, space, shared=shared)
         stats = 1 if space.size_free else num_uavs
-        self.critic = StackedLinear(num_uavs, hidden + space.onehot_dim, 1, gain=1.0, shared=space.size_free)
+        critic_in = hidden + space.onehot_dim + (CRITIC_TIME_FEATURES if critic_time else 0)
+        self.critic = StackedLinear(num_uavs, critic_in, 1, gain=1.0, shared=space.size_free)
         self.register_buffer("value_mean", torch.zeros(stats, 1))
         """``[J, 1]`` PopArt mean mu_j of UAV j's return targets (``[1, 1]``, one for all UAVs, when size-free)."""
         self.register_buffer("value_std", torch.ones(stats, 1))
@@ -131,10 +139,16 @@ class Method(nn.Module, ABC):
         h, c = self.lstm(x, carry.h, carry.c)
         return self.actor(h, local), h, c
 
-    def value(self, h: torch.Tensor, adj: torch.Tensor, action_onehot: torch.Tensor) -> torch.Tensor:
-        """Critic V_j(h_j[n], a_{N_j}[n]) ``[J, B]`` (neighbour one-hot actions averaged over N_j), in return units:
+    def value(self, h: torch.Tensor, adj: torch.Tensor, action_onehot: torch.Tensor,
+              obs: torch.Tensor) -> torch.Tensor:
+        """Critic V_j(h_j[n], a_{N_j}[n]) ``[J, B]`` (neighbour one-hot actions averaged over N_j; with
+        ``critic_time`` also tau = n / N and tau^2, ``obs [B, J, D]``'s slot entry), in return units:
         mu_j + sigma_j * head_j."""
-        raw = self.critic(torch.cat((h, neighbour_mean(adj, action_onehot)), dim=-1)).squeeze(-1)
+        parts = [h, neighbour_mean(adj, action_onehot)]
+        if self.critic_time:
+            tau = obs[..., SLOT_ENTRY].transpose(0, 1).unsqueeze(-1).to(h.dtype)          # [J, B, 1]
+            parts += [tau, tau.square()]
+        raw = self.critic(torch.cat(parts, dim=-1)).squeeze(-1)
         return self.value_mean + self.value_std * raw
 
     def after_update(self, consensus: torch.Tensor) -> None:  # noqa: B027 - only ConseNet acts here

@@ -106,7 +106,7 @@ def _advance(policy: Method, obs: torch.Tensor, adj: torch.Tensor, carry: Carry,
     if action is None:
         action = policy.actor.sample(out, greedy)
     onehot = action.onehot(policy.space)
-    return action, Carry(h, c, out.fingerprint(), onehot), policy.value(h, adj, onehot)
+    return action, Carry(h, c, out.fingerprint(), onehot), policy.value(h, adj, onehot, obs)
 
 
 def demand_bits(env: BatchedEnv) -> torch.Tensor:
@@ -244,7 +244,7 @@ def replay(policy: Method, rollout: Rollout) -> Replay:
         action = SampledAction(idx, unit, angle)
         log_prob, entropy = policy.actor.log_prob_and_entropy(out, action)
         onehot = action.onehot(policy.space)
-        values.append(policy.value(h, adj, onehot))
+        values.append(policy.value(h, adj, onehot, obs))
         carry = Carry(h, c, out.fingerprint(), onehot)
         log_probs.append(log_prob)
         entropies.append(entropy)

@@ -107,6 +107,8 @@ class TrainConfig:
     lr_actor: float = _opt(1e-2, "Adam learning rate of encoders, LSTM and actor heads")
     lr_critic: float = _opt(3e-3, "Adam learning rate of the critic head")
     value_coef: float = _opt(0.1, "weight of the critic loss in the summed loss")
+    critic_time: int = _opt(0, "1: the critic also reads the slot's time n / N and its square (a finite horizon's "
+                               "return depends on the time left); 0: the paper's critic V(h, neighbours' actions)")
     grad_clip: float = _opt(5.0, "global gradient-norm clip")
     grad_ratio_every: int = _opt(20, "measure the critic/actor gradient ratio on shared layers every this many updates")
     rollout: int = _opt(20, "slots per rollout (one update each; bootstrapped where it cuts an episode)")
@@ -259,7 +261,7 @@ def build_policy(cfg: TrainConfig, env: BatchedEnv) -> Method:
     gts = env.scenario.num_gts
     obs_dim = token_dim(gts) if cfg.size_free else env.obs_dim + (gts if dual else 0)
     return METHODS[cfg.method](env.num_uavs, obs_dim, space, cfg.hidden, shared=bool(cfg.share_weights),
-                               dual=dual).to(env.device)
+                               dual=dual, critic_time=bool(cfg.critic_time)).to(env.device)
 
 
 class Trainer:

@@ -60,7 +60,7 @@ def test_shapes_ranges_and_an_isolated_uav(name: str) -> None:
     assert out.concentration1.shape == (J, B, SPACE.phase_dim) and bool((out.concentration1 >= 1).all())
     action = policy.actor.sample(out)
     log_prob, entropy = policy.actor.log_prob_and_entropy(out, action)
-    value = policy.value(h, adj, action.onehot(SPACE))
+    value = policy.value(h, adj, action.onehot(SPACE), obs)
     assert log_prob.shape == value.shape == (J, B) and entropy.shape == (len(SPACE.head_names), J, B)
     assert bool(torch.isfinite(log_prob).all() & torch.isfinite(value).all())
     env_action = action.to_env(SPACE)
@@ -307,3 +307,31 @@ def test_consensus_with_shared_weights_averages_only_the_critic_heads() -> None:
     policy.after_update(weights)
     torch.testing.assert_close(policy.lstm.weight.detach(), lstm_before)
     torch.testing.assert_close(policy.critic.weight.detach(), critic_before.mean(0, keepdim=True).expand(J, -1, -1))
+
+
+def test_a_time_reading_critic_reads_the_slot_entry_alone_and_round_trips() -> None:
+    """``critic_time``: V changes with the observation's slot entry n / N and with no other entry (h, the neighbours'
+    actions and the slot entry are its inputs); the paper's critic ignores the slot entry given h; the policy file
+    keeps the option, and a file without the key (every older one) loads the paper's critic."""
+    from agents.checkpoint import policy_from_record, policy_record
+    from agents.methods import SLOT_ENTRY
+
+    torch.manual_seed(0)
+    timed, plain = (METHODS["fprint"](J, D, SPACE, hidden=8, critic_time=t).double() for t in (True, False))
+    h, onehot = torch.randn(J, B, 8, dtype=torch.float64), torch.zeros(J, B, SPACE.onehot_dim, dtype=torch.float64)
+    adj, obs = chain(), torch.rand(B, J, D, dtype=torch.float64)
+    later, other = obs.clone(), obs.clone()
+    later[..., SLOT_ENTRY] += 0.5
+    other[..., 0] += 0.5                                                 # a non-slot entry
+    with torch.no_grad():
+        timed.critic.weight[:, -2:] = 1.0                                 # the time features' weights
+        assert not torch.allclose(timed.value(h, adj, onehot, later), timed.value(h, adj, onehot, obs))
+        torch.testing.assert_close(timed.value(h, adj, onehot, other), timed.value(h, adj, onehot, obs))
+        torch.testing.assert_close(plain.value(h, adj, onehot, later), plain.value(h, adj, onehot, obs))
+    record = policy_record(timed, {}, half=False)
+    assert record["critic_time"] is True
+    again = policy_from_record(record, "p.pt").double()
+    torch.testing.assert_close(again.value(h, adj, onehot, later), timed.value(h, adj, onehot, later).detach())
+    older = policy_record(plain, {}, half=False)
+    del older["critic_time"]
+    assert not policy_from_record(older, "p.pt").critic_time

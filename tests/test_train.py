@@ -63,13 +63,14 @@ def test_popart_statistics_are_the_targets_moments_and_values_are_preserved() ->
     h, adj = torch.randn(2, 5, 8, dtype=torch.float64), torch.zeros(5, 2, 2, dtype=torch.bool)
     onehot = torch.zeros(2, 5, space.onehot_dim, dtype=torch.float64)
     first, second = 3.0 + 2.0 * torch.randn(7, 2, 5, dtype=torch.float64), torch.randn(7, 2, 5, dtype=torch.float64)
-    before = policy.value(h, adj, onehot)
+    obs = torch.rand(5, 2, 4, dtype=torch.float64)
+    before = policy.value(h, adj, onehot, obs)
     update_value_statistics(policy, first, rate=0.01)
     update_value_statistics(policy, second, rate=0.01)
     both = torch.cat((first, second)).transpose(0, 1).reshape(2, -1)
     torch.testing.assert_close(policy.value_mean.squeeze(-1), both.mean(dim=1))
     torch.testing.assert_close(policy.value_std.squeeze(-1), both.std(dim=1, unbiased=False))
-    torch.testing.assert_close(policy.value(h, adj, onehot), before)
+    torch.testing.assert_close(policy.value(h, adj, onehot, obs), before)
     assert int(policy.value_updates) == 2
 
 
