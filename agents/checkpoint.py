@@ -204,11 +204,11 @@ POLICY_FIELDS: dict[str, type] = {"format": str, "method": str, "hidden": int, "
                                    "slot_choices": int, "mask_votes": bool, "gt_heads": bool, "grid_span": list,
                                    "size_free": bool, "dual": list, "critic_time": bool, "meta": dict,
                                    "state": dict}
-"""A policy file's keys and their types (``gt_heads``, ``grid_span``, ``shared``, ``size_free``, ``dual`` and ``critic_time``
-may be missing in older files). ``size_free``: the policy reads GT tokens and plays any J and K (``num_uavs``, ``num_gts``,
-``obs_dim`` and ``grid_span`` are then the sizes it was built at); ``dual``: the paced multipliers' [step, window,
-init] it plays with (``lagrangian.PacedMultipliers``), empty for none; ``critic_time``: the critic reads the
-slot's time (``Method``), false when missing."""
+"""A policy file's keys and their types (``gt_heads``, ``grid_span``, ``shared``, ``size_free``, ``dual`` and
+``critic_time`` may be missing in older files). ``size_free``: the policy reads GT tokens and plays any J and K
+(``num_uavs``, ``num_gts``, ``obs_dim`` and ``grid_span`` are then the sizes it was built at); ``dual``: the paced
+multipliers' [step, window, init] it plays with (``lagrangian.PacedMultipliers``), empty for none; ``critic_time``:
+the critic reads the slot's time (``Method``), false when missing."""
 OPTIONAL_POLICY_FIELDS = frozenset({"gt_heads", "grid_span", "shared", "size_free", "dual", "critic_time"})
 POLICY_LIMITS = {"hidden": 4096, "num_uavs": 1024, "obs_dim": 300_004, "num_ma": 4096, "num_gts": 100_000,
                  "phase_dim": 2**20, "slot_choices": 4096}

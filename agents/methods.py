@@ -6,8 +6,8 @@ over the slot's M21 graph, receives from each neighbour i the message M_i[n] = S
 its belief h_j[n] = LSTM(h_j[n-1], x_j[n]) with the method's input x_j[n] below, acts from pi_j(. | h_j[n])
 and its critic is V_j(h_j[n], a_{N_j}[n]) (the neighbours' discrete actions, one-hot, averaged; with ``critic_time``
 also tau[n] = n / N and tau[n]^2, read from the observation: a finite horizon's return depends on the time left,
-Pardo et al. 2018, "Time Limits in Reinforcement Learning"). The critic's head predicts the return normalised by per-UAV running statistics (PopArt, ``a2c.update_value_statistics``):
-V_j = mu_j + sigma_j * head_j(.).
+Pardo et al. 2018, "Time Limits in Reinforcement Learning"). The critic's head predicts the return normalised by
+per-UAV running statistics (PopArt, ``a2c.update_value_statistics``): V_j = mu_j + sigma_j * head_j(.).
 
 Belief inputs x_i[n] (the paper's Baselines list; "mean_N" is the mean over the neighbours, zeros when
 there are none, ``layers.neighbour_mean``; S_V = (S_i, mean_N S)):
