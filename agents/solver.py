@@ -40,13 +40,17 @@ from .train import TrainConfig, Trainer
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 """The committed family policies."""
+TIMED_CRITIC = {"critic_time": 1, "lr_critic": 0.1}
+"""The critic reads the slot's time and learns at 0.1 (the paper's critic at 3e-3 explained none of its targets'
+variance in 150-600 updates; this one 0.6-0.9 on ``fixed_antenna``, docs/marl_c2.md)."""
 QUICK = TrainConfig(hidden=32, alpha=0.0, num_envs=32, train_instances="fresh", instance=100, steps=240_000,
-                    eval_every=10)
-"""The committed family policies' configuration (``make retrain``, which sets the steps per family): H = 32,
-alpha = 0 (each UAV's own M22 reward: its own energy is credited to it, and no M23 incentive to cluster), fresh
-instances >= 1000 every episode, greedy evaluation on validation instance 100 (never tabulated), aligned RIS, extended
-observation, shared weights, GT-scored heads, C2 multipliers."""
-FULL = TrainConfig(steps=1_000_000, eval_every=10)
+                    eval_every=10, **TIMED_CRITIC)
+"""The family policies' configuration (``make retrain``, which sets the steps per family): H = 32, alpha = 0 (each
+UAV's own M22 reward: its own energy is credited to it, and no M23 incentive to cluster), fresh instances >= 1000
+every episode, greedy evaluation on validation instance 100 (never tabulated), aligned RIS, extended observation,
+shared weights, GT-scored heads, C2 multipliers, the timed critic. Each committed policy's provenance keeps the
+configuration it was trained with."""
+FULL = TrainConfig(steps=1_000_000, eval_every=10, **TIMED_CRITIC)
 """The full budget's training run on the instance (H = 64, 1M env-steps)."""
 
 
