@@ -369,9 +369,11 @@ def _draw(ax: plt.Axes, logs: pd.DataFrame, metric: str, methods: Sequence[str])
 LEARNING_PANELS = (("spatial_reward", "M23 reward, Mbit/J per UAV and slot (trained)"),
                    ("mean_reward", "local M22 reward, Mbit/J per UAV and slot"), ("mean_degree", "neighbours per UAV"))
 DIAGNOSTIC_PANELS = (("explained_variance", "critic's explained variance"), ("entropy", "policy entropy (all heads)"),
-                     ("train_c2_satisfied_fraction", "C2 satisfied (training episodes)"),
+                     ("train_c2_satisfied_fraction", "share of GTs with C2 met (training episodes)"),
                      ("multiplier_mean", "mean C2 multiplier"))
 """The training diagnostics' figure: the critic's fit, exploration, and the C2 constraint with its multipliers."""
+SHARES = ("train_c2_satisfied_fraction",)
+"""Log columns that are shares: their panels span 0 to 1."""
 
 
 def _key(fig: plt.Figure, ax: plt.Axes) -> None:
@@ -389,6 +391,8 @@ def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str
         _draw(ax, logs, metric, METHODS)
         ax.set_xlabel("env-steps (slots × copies)", fontsize=FONT)
         ax.set_ylabel(label, fontsize=FONT)
+        if metric in SHARES:
+            ax.set_ylim(0.0, 1.0)
     _key(fig, axes[0])
     fig.suptitle(f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band", fontsize=FONT + 1)
     save_figure(fig, path, REPORT_DPI)

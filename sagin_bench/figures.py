@@ -21,9 +21,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from .scenario import Scenario  # noqa: E402
+from .selection import CHOSEN_ON_VALIDATION  # noqa: E402
 
 FAMILY_STYLE: dict[str, tuple[str, str]] = {"model-based": ("tab:blue", "o"), "marl": ("tab:orange", "^"),
                                             "heuristic": ("tab:green", "s")}
@@ -49,6 +51,8 @@ TRADEOFF_X = "demand met (%): mean over runs and GTs of min(1, delivered / deman
 TRADEOFF_Y = "energy per bit (µJ/bit), C2-feasible runs"
 BELOW_BOUND = "below the certified bound: only C2-infeasible plans"
 BELOW_BOUND_STYLE = {"facecolor": "0.9", "edgecolor": "0.75", "hatch": "///", "linewidth": 0}
+REPRESENTATIVE = "large: its solver family's representative in the tables"
+REPRESENTATIVE_CHOSEN = " (learned, heuristic: chosen on validation, so a small point may beat it here)"
 
 
 def style_of(solver_family: str) -> tuple[str, str]:
@@ -166,6 +170,10 @@ def _tradeoff_legend(fig: plt.Figure, points: pd.DataFrame, loc: str) -> None:
     if (~points["feasible"]).any():
         handles.append(plt.Line2D([], [], marker="o", color="0.3", markerfacecolor="white", linestyle="none",
                                   label="no C2-feasible run: energy over all runs"))
+    if points["highlighted"].any():
+        chosen = "chosen_on" in points and (points["chosen_on"][points["highlighted"]] == CHOSEN_ON_VALIDATION).any()
+        handles.append(plt.Line2D([], [], marker="o", color="0.3", markersize=8, linestyle="none",
+                                  label=REPRESENTATIVE + (REPRESENTATIVE_CHOSEN if chosen else "")))
     if points["yours"].astype(bool).any():
         handles.append(plt.Line2D([], [], marker="*", color="k", markersize=10, linestyle="none", label="yours"))
     handles += [plt.Line2D([], [], color="k", linestyle="--", label="certified bound (mean over instances)"),
@@ -188,6 +196,7 @@ def plot_tradeoff(rows: pd.DataFrame, bound_j: float, highlighted: set[str], tit
     right; the ``highlighted`` solvers (each solver family's representative, the user's) larger, with 95 %
     bootstrap bars. ``rows``: ``aggregate`` rows with ``label`` (the name to print) and ``yours`` columns."""
     points = _points(rows)
+    points = points.assign(highlighted=points["solver"].isin(highlighted))
     fig, ax = plt.subplots(figsize=(10, max(4.8, 0.2 * len(points) + 1.5)), layout="constrained")
     _draw_bound(ax, bound_j)
     _draw_points(ax, points, highlighted, bars=True)
@@ -212,7 +221,7 @@ def plot_tradeoff_grid(rows_by_family: Mapping[str, pd.DataFrame], bounds_j: Map
     drawn = []
     for ax, family in zip(axes.ravel(), families, strict=False):
         points = _points(rows_by_family[family])
-        points = points[points["solver"].isin(highlighted[family])]
+        points = points[points["solver"].isin(highlighted[family])].assign(highlighted=False)
         drawn.append(points)
         _draw_bound(ax, bounds_j[family])
         _draw_points(ax, points, highlighted[family], bars=False)
@@ -228,6 +237,8 @@ def plot_tradeoff_grid(rows_by_family: Mapping[str, pd.DataFrame], bounds_j: Map
     fig.supylabel(TRADEOFF_Y, fontsize=FONT)
     if drawn:
         _tradeoff_legend(fig, pd.concat(drawn), "outside upper center")
+    fig.suptitle("Per family, each solver family's representative in the tables (every solver: the family's page)",
+                 fontsize=FONT + 1)
     save_figure(fig, path, REPORT_DPI)
 
 
@@ -379,7 +390,7 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         z = np.asarray(traces[solver]["uav0_levels"]) * g.level_m
         ax3.plot(xy[:, 0], xy[:, 1], z, color=colour(solver), lw=1.4)
         ax3.scatter(xy[0, 0], xy[0, 1], z[0], marker="o", color=colour(solver), s=30)
-        ax3.scatter(xy[-1, 0], xy[-1, 1], z[-1], marker="s", color=colour(solver), s=30)
+        ax3.scatter(xy[-1, 0], xy[-1, 1], z[-1], marker="s", edgecolors=colour(solver), facecolors="none", s=60)
         ax3.scatter(gts[:, 0], gts[:, 1], np.zeros(len(gts)), marker="x", color="k", s=12)
         ax3.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
         ax3.set_xlabel("x (m)", fontsize=FONT)
@@ -387,7 +398,7 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         ax3.set_zlabel("altitude (m)", fontsize=FONT)
         ax3.set(xlim=(0, g.nx * g.cell_m), ylim=(0, g.ny * g.cell_m), zlim=(0, 1.05 * top_m))
         ax3.tick_params(labelsize=FONT)
-    fig.suptitle(f"{family} instance {instance}: UAV 0 trajectory (3-D; dot: start, square: end; shared axes)",
+    fig.suptitle(f"{family} instance {instance}: UAV 0 trajectory (3-D; dot: start, hollow square: end; shared axes)",
                  fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_3d.png", REPORT_DPI)
 
@@ -427,6 +438,8 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
         ax.set_xlabel("RIS element column (x)", fontsize=FONT)
         ax.set_ylabel("RIS element row (y)", fontsize=FONT)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))    # element indices: whole numbers
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.tick_params(labelsize=FONT)
     if im is not None:
         bar = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)

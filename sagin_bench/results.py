@@ -28,21 +28,22 @@ import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
-from scipy import stats
 
 from .cli import CommandParser
 from .errors import InputError, cli_entry
-from .evaluate import Evaluation, relative_shortfall
 from .locks import held
 from .plan import Plan
 from .scenario import Scenario, family_names, load_scenario
 from .scenario.model import NAME_PATTERN
 from .solver import registered_family
+
+if TYPE_CHECKING:     # the evaluator (torch) is imported where it is used: the runner's first line comes before it
+    from .evaluate import Evaluation
 
 PARQUET_OPTIONS: dict[str, Any] = {"compression": "zstd", "compression_level": 3}
 """How every records table is written: zstd at level 3 is a third smaller than parquet's default snappy for the
@@ -112,6 +113,8 @@ def evaluation_columns(ev: Evaluation, demand_bits: Sequence[float]) -> dict[str
     scenario's ``[K]`` demands D_k (bits), for the relative shortfall. ``c2_feasible`` (C2 met),
     ``other_constraints_met`` (no violation of C1, C3-C8 or the final position) and ``feasible`` (all of C1-C8)
     are the evaluator's three verdicts."""
+    from .evaluate import relative_shortfall
+
     num_gts = len(demand_bits)
     counts = {f"violations_{code}": 0 for code in CONSTRAINT_CODES}
     for v in ev.violations:
@@ -500,6 +503,8 @@ def bootstrap_ci(values: np.ndarray, confidence: float = 0.95, seed: int = 0) ->
         return math.nan, math.nan
     if np.all(values == values[0]):
         return float(values[0]), float(values[0])
+    from scipy import stats
+
     res = stats.bootstrap((values,), np.mean, confidence_level=confidence, n_resamples=10_000,
                           random_state=np.random.default_rng(seed), method="percentile")
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
@@ -525,6 +530,8 @@ def run_key(bits_per_gt: Sequence[float], demand_bits: Sequence[float],
             energy_per_bit_j: float) -> tuple[float, float, float]:
     """``feasibility_first_key`` of one run (or one candidate plan) from its ``[K]`` delivered bits and demands:
     C2 met (every b_k >= D_k), its relative shortfall, its energy per bit."""
+    from .evaluate import relative_shortfall
+
     met = bool(np.all(np.asarray(bits_per_gt, dtype=float) >= np.asarray(demand_bits, dtype=float)))
     return feasibility_first_key(float(met), relative_shortfall(bits_per_gt, demand_bits), energy_per_bit_j)
 
@@ -615,6 +622,8 @@ def _shortfalls(df: pd.DataFrame) -> pd.Series:
     missing = short.isna() & (df["status"] == "ok")
     if not missing.any() or "bits_per_gt" not in df:
         return short
+    from .evaluate import relative_shortfall
+
     scenarios: dict[tuple[str, int], Scenario] = {}
     for index, row in df[missing].iterrows():
         key = (str(row["family"]), int(row["instance"]))

@@ -43,7 +43,6 @@ from tqdm import tqdm
 
 from .cli import CommandParser
 from .errors import MAX_CLI_INT, InputError, cli_entry, cli_int, parse_cli_int
-from .job import failed_outcome, run_job
 from .locks import LockHeld, exclusive_or_refuse
 from .plan import save_plan
 from .pool_worker import READY, worker_main
@@ -226,6 +225,8 @@ def _finished(worker: _Worker, commit: str, timeout_s: float) -> tuple[dict[str,
         if outcome is not None:
             worker.job = None
             return outcome, job
+    from .job import failed_outcome     # here, not at the top: the runner's first line comes before torch
+
     elapsed = time.monotonic() - worker.started
     if not worker.process.is_alive():
         return failed_outcome(job, "", commit, f"worker process died (exit code {worker.process.exitcode}; crashed "
@@ -278,6 +279,8 @@ def _ray_run(jobs: Sequence[Job], keep_plans: bool, commit: str,
     submission; a job past ``timeout_s`` (0: no limit) is cancelled (its worker killed) and becomes a failed record,
     like a task whose worker died, and the sweep goes on."""
     import ray
+
+    from .job import failed_outcome, run_job
 
     env = {"OMP_NUM_THREADS": "1", **({WORK_DIR_ENV: os.environ[WORK_DIR_ENV]} if WORK_DIR_ENV in os.environ else {})}
     ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False,
@@ -505,6 +508,8 @@ def check_arguments(argv: Sequence[str]) -> Sweep:
 
 
 def _checked(args: argparse.Namespace) -> Sweep:
+    """``check_arguments`` of a parsed command line: the checks that need no solver first, then one line saying
+    what loads (the solvers' classes and the instances import torch, CVXPY and CasADi: seconds), then the rest."""
     if args.scenario is None:
         raise InputError(PROG, "<arguments>", "the following arguments are required: --scenario")
     if args.split is not None and args.instances is not None:
@@ -516,20 +521,12 @@ def _checked(args: argparse.Namespace) -> Sweep:
     registered = available_solvers()
     named = registered if args.solvers is None else [s.strip() for s in args.solvers.split(",") if s.strip()]
     solvers = list(dict.fromkeys(named))     # a solver named twice runs once
-    if args.solvers is None:                 # the default: only solvers meant for the family's cells and policies
-        spec = load_family(family).spec
-        cells = 1 if spec.cells is None else spec.cells.count
-        solvers = [s for s in solvers if registered_min_cells(s) <= cells and registered_plays(s, spec.name)]
     unknown = [s for s in solvers if s not in registered]
     if unknown or not solvers:
         raise RunError("--solvers", ",".join(unknown) or "''", f"unknown solver; registered: {', '.join(registered)}")
-    if args.solver_families is not None:
-        kinds = [f.strip() for f in args.solver_families.split(",") if f.strip()]
-        if not kinds or any(f not in SOLVER_FAMILIES for f in kinds):
-            raise RunError("--solver-families", args.solver_families, f"must name some of {', '.join(SOLVER_FAMILIES)}")
-        solvers = [s for s in solvers if registered_family(s) in kinds]
-        if not solvers:
-            raise RunError("--solver-families", args.solver_families, "no solver of these families is selected")
+    kinds = None if args.solver_families is None else [f.strip() for f in args.solver_families.split(",") if f.strip()]
+    if kinds is not None and (not kinds or any(f not in SOLVER_FAMILIES for f in kinds)):
+        raise RunError("--solver-families", args.solver_families, f"must name some of {', '.join(SOLVER_FAMILIES)}")
     if args.budget not in BUDGETS:
         raise RunError("--budget", args.budget, f"must be one of {', '.join(BUDGETS)}")
     if args.executor not in ("local", "ray"):
@@ -542,7 +539,8 @@ def _checked(args: argparse.Namespace) -> Sweep:
         log.warning("--jobs %d: this process may use %d cores; running at most %d workers", args.jobs,
                     default_jobs(), default_jobs())
         args.jobs = default_jobs()
-    instances = (sweep_instances(args.split, load_family(family).spec.name) if args.split is not None
+    spec = load_family(family).spec
+    instances = (sweep_instances(args.split, spec.name) if args.split is not None
                  else parse_range("0-4" if args.instances is None else args.instances, "--instances"))
     seeds = parse_range(args.seeds, "--seeds")
     timeout_s = DEFAULT_JOB_TIMEOUT_S[args.budget] if args.job_timeout is None else args.job_timeout
@@ -554,9 +552,19 @@ def _checked(args: argparse.Namespace) -> Sweep:
         probe.unlink()
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
-
     if args.executor == "ray":
         check_ray_address()
+
+    log.info("%s: loading %d solvers and %d instances", spec.name, len(solvers), len(instances))
+    if args.solvers is None:                 # the default: only solvers meant for the family's cells and policies
+        cells = 1 if spec.cells is None else spec.cells.count
+        solvers = [s for s in solvers if registered_min_cells(s) <= cells and registered_plays(s, spec.name)]
+        if not solvers:
+            raise RunError("--scenario", family, "no registered solver is meant for this family's cells and policies")
+    if kinds is not None:
+        solvers = [s for s in solvers if registered_family(s) in kinds]
+        if not solvers:
+            raise RunError("--solver-families", args.solver_families, "no solver of these families is selected")
     scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
     return Sweep(args, store, scenarios, solvers, instances, seeds, timeout_s)
 

@@ -508,9 +508,13 @@ def cost_series(runs: pd.DataFrame) -> dict[str, pd.Series]:
     return {s: v for s, v in series.items() if not v.empty}
 
 
+TRAINING = " training"
+"""How a cost series of a method's training is named after the method (``training_series``)."""
+
+
 def training_series(training: pd.DataFrame) -> dict[str, pd.Series]:
     """Per method ``METHOD training``: the training wall time of each size's policy by J."""
-    return {f"{m} training": g.set_index("uavs")["wall_time_s"].astype(float).sort_index()
+    return {f"{m}{TRAINING}": g.set_index("uavs")["wall_time_s"].astype(float).sort_index()
             for m, g in training.groupby("method")}
 
 
@@ -596,14 +600,14 @@ def plot_cost(series: dict[str, pd.Series], fits: dict[str, PowerLaw | None], ki
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(10, 5.6), layout="constrained")
-    colours = solver_colours(sorted(series))
+    colours = solver_colours(sorted({s.removesuffix(TRAINING) for s in series}))   # a solver's training: its colour
     sizes = sorted({j for v in series.values() for j in v.index} | {j for _, j in recorded})
     top = max(float(v.max()) for v in series.values()) * 4
     unfinished = sorted({s for s, j in recorded if s in series and j not in series[s].index})
     for s, v in sorted(series.items()):
-        colour, marker = colours[s], style_of(kinds.get(s.split()[0], ""))[1]
+        colour, marker = colours[s.removesuffix(TRAINING)], style_of(kinds.get(s.split()[0], ""))[1]
         nudge = 2.0 ** (DNF_DODGE * (unfinished.index(s) - (len(unfinished) - 1) / 2)) if s in unfinished else 1
-        ax.plot(v.index, v.to_numpy(), marker=marker, color=colour, linestyle="--" if "training" in s else "-",
+        ax.plot(v.index, v.to_numpy(), marker=marker, color=colour, linestyle="--" if s.endswith(TRAINING) else "-",
                 markersize=7, label=s)
         fit = fits.get(s)
         if fit is not None and fit.points >= 3 and fit.r2 >= FIT_SHOWN_R2:
@@ -688,7 +692,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     costs = runs.groupby(["uavs", "solver"])["seconds"].mean().to_dict()
     series = cost_series(runs) | training_series(training)
     recorded = set(zip(runs["solver"], runs["uavs"], strict=True))
-    fit_text, fits = fit_table(series, sizes, kinds | {f"{m} training": LEARNED for m in training["method"]},
+    fit_text, fits = fit_table(series, sizes, kinds | {f"{m}{TRAINING}": LEARNED for m in training["method"]},
                                recorded)
     outcomes = {b: instance_outcomes(runs, b, amortise) for b in (*BUDGETS_S, math.inf)}
     tables = {b: summarise(outcomes[b]) for b in BUDGETS_S}
@@ -697,7 +701,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
     header = HEADER.format(results=results)
     if plots:
         (docs / FIGURE_DIR).mkdir(parents=True, exist_ok=True)
-        plot_cost(series, fits, kinds | {f"{m} training": LEARNED for m in training["method"]},
+        plot_cost(series, fits, kinds | {f"{m}{TRAINING}": LEARNED for m in training["method"]},
                   docs / FIGURE_DIR / COST_FIGURE, recorded)
         plot_quality(agg, docs / FIGURE_DIR / QUALITY_FIGURE)
     instances = sorted(df["instance"].unique())

@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sagin_bench.evaluate import relative_shortfall
 from sagin_bench.results import (
     ProvenanceError,
     ResultStore,
@@ -17,7 +18,6 @@ from sagin_bench.results import (
     feasibility_first_key,
     is_clean_commit,
     record_commits,
-    relative_shortfall,
     run_key,
 )
 from tests.synthetic_records import CLEAN, failed, frame, record

@@ -158,8 +158,8 @@ def test_bad_runner_input_is_one_line(args, message, capsys) -> None:
 def test_known_bad_plan_is_recorded_as_infeasible() -> None:
     import numpy as np
 
-    from sagin_bench.evaluate import evaluate
-    from sagin_bench.results import evaluation_columns, relative_shortfall
+    from sagin_bench.evaluate import evaluate, relative_shortfall
+    from sagin_bench.results import evaluation_columns
     from sagin_bench.scenario import load_scenario
     from solvers.heuristics import HoverSolver
 
@@ -269,3 +269,31 @@ def test_several_families_run_as_one_sweep_under_one_progress_bar(tmp_path, caps
     assert "2 families: 4/4 jobs" in err and "paper: 0/" not in err                 # one bar, for both
     assert sorted(p.name for p in (tmp_path / "traces").iterdir()) == [
         "no_ris__i0__hover__s0.json.xz", "paper__i0__hover__s0.json.xz"]          # each family's first instance
+
+
+def test_the_runner_says_what_it_loads_before_it_imports_torch(tmp_path) -> None:
+    """Item 6 of issue 37: the first line within seconds. Importing the runner (and reading a family's files) pulls
+    in neither torch nor scipy; the first log line comes before the first solver class loads, which needs them."""
+    code = textwrap.dedent("""
+        import logging, sys
+        import sagin_bench.run as run
+        from sagin_bench.scenario import load_family
+        load_family("paper")
+        heavy = sorted(m for m in ("torch", "scipy", "cvxpy", "casadi") if m in sys.modules)
+        records, seen = [], []
+        handler = logging.Handler()
+        handler.emit = records.append
+        logging.getLogger("sagin_bench.run").addHandler(handler)
+        def first_solver_class(name):
+            seen.append(("torch" in sys.modules, [r.getMessage() for r in records]))
+            raise SystemExit(0)
+        run.registered_min_cells = first_solver_class
+        try:
+            run.main(["--scenario", "paper", "--instances", "0-1", "--out", sys.argv[1]])
+        finally:
+            print(heavy, seen)
+    """)
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parent.parent).stdout.strip()
+    solvers = len(run_module.available_solvers())
+    assert out == f"[] [(False, ['paper: loading {solvers} solvers and 2 instances'])]", out

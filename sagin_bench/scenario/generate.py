@@ -13,7 +13,6 @@ from typing import Any
 
 import numpy as np
 
-from ..physics.antenna import ma_offsets_grid_m
 from ..units import dbm_to_w, free_space_xi
 from .cells import split_into_cells
 from .family import Family, FamilySpec
@@ -67,6 +66,8 @@ def start_formation(spec: FamilySpec) -> tuple[list[list[int]], list[int]]:
 def make_instance(family: Family, instance: int) -> Scenario:
     """Resolve instance ``instance`` of ``family`` into a validated sagin-scenario/1 ``Scenario``: with the family's
     ``cells`` (M25), its GTs split into equal cells by position (``cells.split_into_cells``, balanced)."""
+    from ..physics.antenna import ma_offsets_grid_m   # here: reading a family's files needs no torch
+
     spec = family.spec
     rng = instance_rng(family.stream, instance)
     gts = draw_gt_positions_m(spec, rng)

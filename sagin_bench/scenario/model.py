@@ -11,18 +11,19 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
-import torch
 from annotated_types import Ge, Le, Len
 from pydantic import BaseModel, ConfigDict, NonNegativeFloat, PositiveFloat, StringConstraints, field_validator
 
 from ..errors import ScenarioError, validate_model
-from ..physics.energy import RotorParams, propulsion_power_w
-from ..physics.ris import RisGeometry
 from ..strictjson import read_json
 from .size import JobSize, check_job_size, job_size
+
+if TYPE_CHECKING:     # the physics (torch) is imported where it is used: a scenario's file reads without it
+    from ..physics.energy import RotorParams
+    from ..physics.ris import RisGeometry
 
 SCENARIO_FORMAT = "sagin-scenario/1"
 
@@ -106,6 +107,8 @@ class Rotor(StrictModel):
 
     def params(self) -> RotorParams:
         """The physics-layer view of these constants."""
+        from ..physics.energy import RotorParams
+
         return RotorParams(**self.model_dump())
 
 
@@ -144,6 +147,8 @@ class Ris(StrictModel):
 
     def geometry(self) -> RisGeometry:
         """The physics-layer view of the array."""
+        from ..physics.ris import RisGeometry
+
         return RisGeometry(tuple(self.position_m), self.rows, self.cols,  # type: ignore[arg-type]
                            self.row_spacing_m, self.col_spacing_m)
 
@@ -253,6 +258,9 @@ def check_grid(g: Grid, source: str) -> None:
 
 def check_consistency(sc: Scenario, source: str) -> Scenario:
     """Cross-field rules that a type check cannot express; the first broken rule is a ``ScenarioError``."""
+    import torch
+
+    from ..physics.energy import propulsion_power_w
 
     def fail(key: str, message: str) -> None:
         raise ScenarioError(source, key, message)
