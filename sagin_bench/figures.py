@@ -52,7 +52,7 @@ TRADEOFF_Y = "energy per bit (µJ/bit), C2-feasible runs"
 BELOW_BOUND = "below the certified bound: only C2-infeasible plans"
 BELOW_BOUND_STYLE = {"facecolor": "0.9", "edgecolor": "0.75", "hatch": "///", "linewidth": 0}
 REPRESENTATIVE = "large: its solver family's representative in the tables"
-REPRESENTATIVE_CHOSEN = " (learned, heuristic: chosen on validation, so a small point may beat it here)"
+REPRESENTATIVE_CHOSEN = " (chosen on validation)"
 
 
 def style_of(solver_family: str) -> tuple[str, str]:
@@ -69,7 +69,7 @@ def family_bound_j(df: pd.DataFrame, family: str) -> float:
 
 
 REPORT_DPI = 100
-"""Resolution of the report's figures (7-point text stays legible)."""
+"""Resolution of the report's figures: their 9-point text (``FONT``) is 12.5 px, legible at the committed size."""
 
 
 PNG_COLOURS = 256
@@ -89,10 +89,12 @@ def save_figure(fig: plt.Figure, path: Path, dpi: int = 72) -> None:
 
 def palette_png(png: bytes) -> bytes:
     """``png`` (bytes of any PNG) as an optimised palette PNG of at most ``PNG_COLOURS`` colours, no dithering
-    (median cut: the same input gives the same bytes)."""
+    (the same input gives the same bytes). Octree, not median cut: median cut spends its palette on the shades of
+    large areas (confidence bands) and merges thin lines' colours; octree keeps every hue and fewer edge shades,
+    so the file is a third smaller (the committed PNGs: 2.34 MB median cut, 1.60 MB octree)."""
     image = Image.open(io.BytesIO(png)).convert("RGB")
     out = io.BytesIO()
-    image.quantize(PNG_COLOURS, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+    image.quantize(PNG_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
         out, format="PNG", optimize=True)
     return out.getvalue()
 
@@ -101,6 +103,13 @@ def palette_png(png: bytes) -> bytes:
 
 FONT = 9
 """Smallest text size of the report's figures (pt), legible at the committed size."""
+
+
+def key_columns(labels: Sequence[str], width_in: float, most: int = 5) -> int:
+    """Columns of a figure key of ``labels`` (``FONT`` pt) that fit ``width_in`` inches: each column as wide as
+    the longest label (a character about 0.6 em) and its line (about 3 em); at most ``most``, at least 1."""
+    column_in = (0.6 * max(map(len, labels), default=1) + 3.0) * FONT / 72
+    return max(1, min(most, len(labels), int(width_in / column_in)))
 
 
 def _points(rows: pd.DataFrame) -> pd.DataFrame:
@@ -178,8 +187,8 @@ def _tradeoff_legend(fig: plt.Figure, points: pd.DataFrame, loc: str) -> None:
         handles.append(plt.Line2D([], [], marker="*", color="k", markersize=10, linestyle="none", label="yours"))
     handles += [plt.Line2D([], [], color="k", linestyle="--", label="certified bound (mean over instances)"),
                 Patch(label=BELOW_BOUND, **BELOW_BOUND_STYLE)]
-    ncol = max(2, min(4, int(fig.get_figwidth() / 3.2)))
-    fig.legend(handles=handles, loc=loc, ncol=ncol, fontsize=FONT, frameon=False)
+    fig.legend(handles=handles, loc=loc, ncol=key_columns([h.get_label() for h in handles], fig.get_figwidth(), 4),
+               fontsize=FONT, frameon=False)
 
 
 def _tradeoff_axes(ax: plt.Axes, points: pd.DataFrame, bound_j: float) -> None:
@@ -237,8 +246,6 @@ def plot_tradeoff_grid(rows_by_family: Mapping[str, pd.DataFrame], bounds_j: Map
     fig.supylabel(TRADEOFF_Y, fontsize=FONT)
     if drawn:
         _tradeoff_legend(fig, pd.concat(drawn), "outside upper center")
-    fig.suptitle("Per family, each solver family's representative in the tables (every solver: the family's page)",
-                 fontsize=FONT + 1)
     save_figure(fig, path, REPORT_DPI)
 
 
@@ -280,8 +287,9 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
     nrows = math.ceil(len(names) / cols)
     drawn = {name: profile_lines(profiles[name], solver_families) for name in names}
     colours = solver_colours([s for name in names for s in drawn[name]])
-    fig, axes = plt.subplots(nrows, cols, figsize=(max(7.0, 4.0 * cols), 3.6 * nrows + 1.2), squeeze=False,
-                             sharey=True, layout="constrained")
+    width_in = max(7.0, 4.0 * cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(width_in, 3.6 * nrows + 1.2), squeeze=False, sharey=True,
+                             layout="constrained")
     for ax, name in zip(axes.ravel(), names, strict=False):
         profile = profiles[name]
         taus = np.asarray(profile.columns, dtype=float)
@@ -302,8 +310,8 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
     handles = [plt.Line2D([], [], color=c, lw=2, linestyle=PROFILE_STYLES.get(solver_families.get(s, ""), "-"),
                           label=f"{s} ({FAMILY_LABELS.get(solver_families.get(s, ''), '?')})")
                for s, c in colours.items()]
-    fig.legend(handles=handles, loc="outside upper center", ncol=min(5, max(1, len(handles))), fontsize=FONT,
-               frameon=False)
+    ncol = key_columns([h.get_label() for h in handles], width_in)
+    fig.legend(handles=handles, loc="outside upper center", ncol=ncol, fontsize=FONT, frameon=False)
     fig.supxlabel("τ: energy per bit within τ × the best C2-feasible plan on the instance", fontsize=FONT)
     fig.supylabel("share of instances within τ (infeasible runs never)", fontsize=FONT)
     save_figure(fig, path, REPORT_DPI)
@@ -361,11 +369,12 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         paths = fleet_cells(traces[solver]) * g.cell_m                          # [N+1, J, 2] m
         drawn = paths.shape[1]
         ax.scatter(gts[:, 0], gts[:, 1], marker="x", color="k", s=18, zorder=3)
-        ax.scatter(*sc.ris.position_m[:2], marker="s", color="tab:purple", zorder=3)
+        ax.scatter(*sc.ris.position_m[:2], marker="D", color="tab:purple", zorder=3)
         for j in range(drawn):       # one UAV (an older trace): the solver family's colour, as in the 3-D view
             tint = uav_colours[j] if drawn > 1 else colour(solver)
             ax.plot(paths[:, j, 0], paths[:, j, 1], color=tint, lw=1.2)
             ax.plot(*paths[0, j], marker="o", color=tint, markersize=4)
+            ax.plot(*paths[-1, j], marker="s", markeredgecolor=tint, markerfacecolor="none", markersize=6)
         pad = 0.02 * max(g.nx, g.ny) * g.cell_m        # a path along the grid's edge stays visible
         ax.set(aspect="equal", xlim=(-pad, g.nx * g.cell_m + pad), ylim=(-pad, g.ny * g.cell_m + pad))
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
@@ -379,7 +388,8 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         bar.set_label("UAV", fontsize=FONT)
         bar.ax.tick_params(labelsize=FONT)
     which = f"all {sc.num_uavs} UAVs" if drawn == sc.num_uavs else f"UAV 0 of {sc.num_uavs} (the trace keeps UAV 0)"
-    fig.suptitle(f"{family} instance {instance}: {which}, dot: start; GTs (x), RIS (square)", fontsize=FONT + 1)
+    fig.suptitle(f"{family} instance {instance}: {which}; dot: start, hollow square: end; GTs (x), RIS (diamond)",
+                 fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_2d.png", REPORT_DPI)
 
     top_m = max(float(np.max(np.asarray(traces[s]["uav0_levels"]))) for s in solvers) * g.level_m
@@ -429,7 +439,7 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
                  fontsize=FONT + 1)
     save_figure(fig, out_dir / "votes.png", REPORT_DPI)
 
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1.2, 3.6), squeeze=False, sharey=True, layout="constrained")
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1.2, 3.8), squeeze=False, sharey=True, layout="compressed")
     im = None
     for ax, solver in zip(axes[0], solvers, strict=True):
         phases = np.asarray(traces[solver]["uav0_phases"]).reshape(sc.ris.rows, sc.ris.cols)
@@ -437,10 +447,10 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
                        interpolation="nearest")
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
         ax.set_xlabel("RIS element column (x)", fontsize=FONT)
-        ax.set_ylabel("RIS element row (y)", fontsize=FONT)
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))    # element indices: whole numbers
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.tick_params(labelsize=FONT)
+    axes[0, 0].set_ylabel("RIS element row (y)", fontsize=FONT)
     if im is not None:
         bar = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
         bar.set_label("phase (rad)", fontsize=FONT)

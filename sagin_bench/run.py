@@ -225,7 +225,7 @@ def _finished(worker: _Worker, commit: str, timeout_s: float) -> tuple[dict[str,
         if outcome is not None:
             worker.job = None
             return outcome, job
-    from .job import failed_outcome     # here, not at the top: the runner's first line comes before torch
+    from .job import failed_outcome  # here, not at the top: the runner's first line comes before torch
 
     elapsed = time.monotonic() - worker.started
     if not worker.process.is_alive():

@@ -36,3 +36,23 @@ def test_a_trace_keeps_every_uavs_cells() -> None:
     trace = trace_of(plan, evaluate(sc, plan))
     assert fleet_cells(trace).shape == (plan.num_slots + 1, sc.num_uavs, 2)             # N+1 waypoints
     assert np.array_equal(fleet_cells(trace)[:, 0], np.asarray(trace["uav0_cells"]))
+
+
+def test_a_one_panel_profile_keeps_its_whole_key_inside_the_figure(monkeypatch, tmp_path) -> None:
+    """The family pages' profile is one panel (7 in): its key of 9 solvers, each named with its solver family,
+    wraps into as many rows as it needs instead of running past the figure's edges (issue 37)."""
+    import pandas as pd
+
+    import sagin_bench.figures as figures
+
+    kinds = {f"solver_{i}_greedy": ("model-based", "marl", "heuristic")[i % 3] for i in range(9)}
+    taus = np.linspace(1.0, 2.0, 11)
+    profile = pd.DataFrame([np.clip(taus - 1 - 0.05 * i, 0, 1) for i in range(9)], index=list(kinds), columns=taus)
+    kept = {}
+    monkeypatch.setattr(figures, "save_figure", lambda fig, path, dpi: kept.update(fig=fig, dpi=dpi))
+    figures.plot_profiles({"paper": profile}, kinds, {"paper": 20}, tmp_path / "profile.png")
+    fig = kept["fig"]
+    fig.canvas.draw()
+    box, key = fig.bbox, fig.legends[0].get_window_extent()
+    assert len(fig.legends[0].get_texts()) == 9
+    assert box.x0 <= key.x0 and key.x1 <= box.x1 and box.y0 <= key.y0 and key.y1 <= box.y1, (key, box)

@@ -21,7 +21,7 @@ def cluster_gts(positions_m: np.ndarray, count: int, balanced: bool = False) -> 
     every cluster gets K // count GTs (the first K mod count one more), each round by the assignment of GTs to
     the clusters' places of least total distance (``scipy.optimize.linear_sum_assignment``).
     """
-    from scipy.optimize import linear_sum_assignment   # here: reading a family's files needs no scipy
+    from scipy.optimize import linear_sum_assignment  # here: reading a family's files needs no scipy
 
     centres = [positions_m[0]]
     for _ in range(1, count):

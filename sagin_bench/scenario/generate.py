@@ -66,7 +66,7 @@ def start_formation(spec: FamilySpec) -> tuple[list[list[int]], list[int]]:
 def make_instance(family: Family, instance: int) -> Scenario:
     """Resolve instance ``instance`` of ``family`` into a validated sagin-scenario/1 ``Scenario``: with the family's
     ``cells`` (M25), its GTs split into equal cells by position (``cells.split_into_cells``, balanced)."""
-    from ..physics.antenna import ma_offsets_grid_m   # here: reading a family's files needs no torch
+    from ..physics.antenna import ma_offsets_grid_m  # here: reading a family's files needs no torch
 
     spec = family.spec
     rng = instance_rng(family.stream, instance)
