@@ -608,7 +608,7 @@ def plot_cost(series: dict[str, pd.Series], fits: dict[str, PowerLaw | None], ki
         colour, marker = colours[s.removesuffix(TRAINING)], style_of(kinds.get(s.split()[0], ""))[1]
         nudge = 2.0 ** (DNF_DODGE * (unfinished.index(s) - (len(unfinished) - 1) / 2)) if s in unfinished else 1
         ax.plot(v.index, v.to_numpy(), marker=marker, color=colour, linestyle="--" if s.endswith(TRAINING) else "-",
-                markersize=7, label=s)
+                markersize=7, label=f"{s} ({family_name(kinds.get(s.split()[0], ''))})")
         fit = fits.get(s)
         if fit is not None and fit.points >= 3 and fit.r2 >= FIT_SHOWN_R2:
             x = np.array([v.index.min(), v.index.max()], dtype=float)
