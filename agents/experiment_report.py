@@ -392,7 +392,7 @@ def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str
         ax.set_xlabel("env-steps (slots × copies)", fontsize=FONT)
         ax.set_ylabel(label, fontsize=FONT)
         if metric in SHARES:
-            ax.set_ylim(0.0, 1.0)
+            ax.set_ylim(-0.03, 1.03)                 # a curve at 0 or 1 clear of the frame
     _key(fig, axes[0])
     fig.suptitle(f"{family}, alpha = {ALPHA}: mean over seeds, 95 % CI band", fontsize=FONT + 1)
     save_figure(fig, path, REPORT_DPI)

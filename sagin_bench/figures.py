@@ -301,8 +301,12 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
         if not lines:
             ax.text(0.5, 0.5, "no C2-feasible plan\non any instance", ha="center", va="center", fontsize=FONT,
                     transform=ax.transAxes)
+        absent = [FAMILY_LABELS[f] for f in FAMILY_STYLE if lines
+                  and any(solver_families.get(s) == f for s in profile.index)
+                  and not any(solver_families.get(s) == f for s in lines)]     # solver families without a curve
+        why = f"\nno curve: no {' or '.join(absent)} solver within τ = {taus[-1]:g}" if absent else ""
         ax.set(xlim=(1 - 0.02 * (_tau_limit(profile, lines) - 1), _tau_limit(profile, lines)), ylim=(-0.04, 1.06))
-        ax.set_title(f"{name} ({problems[name]} instances)", fontsize=FONT + 1)
+        ax.set_title(f"{name} ({problems[name]} instances){why}", fontsize=FONT + 1)
         ax.tick_params(labelsize=FONT)
         ax.grid(alpha=0.3)
     for ax in axes.ravel()[len(names):]:
@@ -329,6 +333,13 @@ FIGURES: tuple[tuple[str, str], ...] = (
     ("ma.png", "Movable-antenna position chosen by each UAV over time (M8)"),
 )
 """The figures drawn per family, with their captions."""
+
+
+CDF_WIDTHS = (3.4, 2.2, 1.2)
+"""Line widths of a CDF figure's solvers in drawing order (the rest as the last): where two CDFs coincide
+(a constant energy per slot, a rate at its cap) the later line runs inside the earlier one."""
+VOTE_AREA = 36.0
+"""Marker area (pt²) of a vote that every UAV cast in ``votes.png``; one UAV's vote a quarter of it."""
 
 
 UAV_COLOURS: tuple[tuple[float, float, float], ...] = (*plt.get_cmap("tab20").colors, *plt.get_cmap("tab20b").colors,
@@ -417,26 +428,30 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
              "the scheduled GT's throughput"),
             ("slot_energy_j", "fleet energy per slot (J)", 1.0, "cdf_energy.png", "the fleet's energy per slot")):
         fig, ax = plt.subplots(figsize=(6, 4.2), layout="constrained")
-        for solver in solvers:
+        for i, solver in enumerate(solvers):       # the first thickest: a coincident CDF stays visible
             values = np.sort(np.asarray(traces[solver][key]) * scale)
             ax.step(values, np.arange(1, len(values) + 1) / len(values), where="post", color=colour(solver),
-                    label=solver)
+                    label=solver, lw=CDF_WIDTHS[min(i, len(CDF_WIDTHS) - 1)])
         ax.set(xlabel=unit, ylabel="fraction of slots", title=f"{family} instance {instance}: CDF of {what}")
         fig.legend(loc="outside lower center", ncol=max(1, n), fontsize=FONT, frameon=False)
         save_figure(fig, out_dir / name, REPORT_DPI)
 
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.7 * n + 0.8), sharex=True, squeeze=False, layout="constrained")
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.7 * n + 0.8), sharex=True, sharey=True, squeeze=False,
+                             layout="constrained")
     for ax, solver in zip(axes[:, 0], solvers, strict=True):
-        votes = np.asarray(traces[solver]["votes"])
+        votes = np.asarray(traces[solver]["votes"])                             # [N, J] GT index per UAV
         slots = np.repeat(np.arange(1, votes.shape[0] + 1), votes.shape[1])
-        ax.scatter(slots, votes.ravel(), s=2, color="0.6", alpha=0.5, rasterized=True)
-        ax.plot(np.arange(1, votes.shape[0] + 1), traces[solver]["served_gt"], color="tab:red", lw=1)
+        (slot, gt), count = np.unique(np.stack([slots, votes.ravel()]), axis=1, return_counts=True)
+        ax.plot(np.arange(1, votes.shape[0] + 1), traces[solver]["served_gt"], color="tab:red", lw=1, zorder=2)
+        ax.scatter(slot, gt, s=VOTE_AREA * (0.25 + 0.75 * count / votes.shape[1]), facecolors="none",
+                   edgecolors="0.4", linewidths=0.6, zorder=3, rasterized=True)
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT, loc="left")
-        ax.set_ylabel("GT", fontsize=FONT)
+        ax.set_ylabel("GT index", fontsize=FONT)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))      # GT indices: whole numbers
         ax.tick_params(labelsize=FONT)
     axes[-1, 0].set_xlabel("slot n", fontsize=FONT)
-    fig.suptitle(f"{family} instance {instance}: GT votes of the UAVs (grey) and the scheduled GT (red)",
-                 fontsize=FONT + 1)
+    fig.suptitle(f"{family} instance {instance}: the UAVs' GT votes (grey circles, larger: more UAVs)\n"
+                 "and the scheduled GT (red, M16)", fontsize=FONT + 1)
     save_figure(fig, out_dir / "votes.png", REPORT_DPI)
 
     fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1.2, 3.8), squeeze=False, sharey=True, layout="compressed")
@@ -456,7 +471,8 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         bar.set_label("phase (rad)", fontsize=FONT)
         bar.ax.tick_params(labelsize=FONT)
     slot = next(iter(traces.values()))["phase_slot"]
-    fig.suptitle(f"{family}: UAV 0's RIS phases at slot {slot} (x right, y up)", fontsize=FONT + 1)
+    off = "; a_RIS = 0: the RIS reflects nothing, so its phases have no effect (M11)" if sc.ris.amplitude == 0 else ""
+    fig.suptitle(f"{family}: UAV 0's RIS phases at slot {slot} (x right, y up){off}", fontsize=FONT + 1)
     save_figure(fig, out_dir / "ris_phases.png", REPORT_DPI)
 
     positions = sc.num_ma_positions
@@ -473,7 +489,8 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
     bar.set_label("MA position index (M8)", fontsize=FONT)
     bar.ax.tick_params(labelsize=FONT)
     axes[-1, 0].set_xlabel("slot n", fontsize=FONT)
-    fig.suptitle(f"{family} instance {instance}: movable-antenna position per UAV and slot", fontsize=FONT + 1)
+    fixed = "; one position: the antenna is fixed" if positions == 1 else ""
+    fig.suptitle(f"{family} instance {instance}: movable-antenna position per UAV and slot{fixed}", fontsize=FONT + 1)
     save_figure(fig, out_dir / "ma.png", REPORT_DPI)
 
 

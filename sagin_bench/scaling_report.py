@@ -639,8 +639,9 @@ DNF_SHORTFALL = 112.0
 def plot_quality(agg: pd.DataFrame, path: Path) -> None:
     """Mean relative shortfall (%) against J, one colour per solver (marker: its solver family), each named in the
     key; a point is filled where every run is C2-feasible, hollow otherwise; a size where every run failed is an
-    x in a band above 100 %, "did not finish". Each solver's points are nudged sideways by ``QUALITY_DODGE`` of a
-    doubling, so that equal values stay visible side by side."""
+    x in a band above 100 %, "did not finish"; a size where some runs failed names how many finished. Each
+    solver's points are nudged sideways by ``QUALITY_DODGE`` of a doubling, so that equal values stay visible
+    side by side."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(10, 5.6), layout="constrained")
@@ -656,6 +657,9 @@ def plot_quality(agg: pd.DataFrame, path: Path) -> None:
         for r in done.itertuples():
             ax.plot(r.uavs * nudge, 100 * r.shortfall_mean, marker=marker, color=colour, markersize=7,
                     markerfacecolor=colour if r.feasible_share == 1 else "white")
+            if r.failed:                     # a mean over the finished runs only: say how many those were
+                ax.annotate(f"{r.runs - r.failed} of {r.runs} runs finished", (r.uavs * nudge, 100 * r.shortfall_mean),
+                            xytext=(8, 0), textcoords="offset points", va="center", fontsize=FONT, color=colour)
         dnf = g[g["failed"] >= g["runs"]]
         ax.plot(dnf["uavs"] * nudge, [DNF_SHORTFALL] * len(dnf), marker="x", color=colour, markersize=8,
                 markeredgewidth=2, linestyle="none")

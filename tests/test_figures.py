@@ -56,3 +56,51 @@ def test_a_one_panel_profile_keeps_its_whole_key_inside_the_figure(monkeypatch, 
     box, key = fig.bbox, fig.legends[0].get_window_extent()
     assert len(fig.legends[0].get_texts()) == 9
     assert box.x0 <= key.x0 and key.x1 <= box.x1 and box.y0 <= key.y0 and key.y1 <= box.y1, (key, box)
+
+
+def _family_figures(monkeypatch, tmp_path, family: str) -> dict:
+    """The figures ``plot_family`` draws for ``family`` instance 0 from two hover traces, by file name."""
+    import sagin_bench.figures as figures
+    from sagin_bench.evaluate import evaluate
+    from sagin_bench.results import trace_of
+    from sagin_bench.scenario import load_scenario
+    from solvers.heuristics import HoverSolver
+
+    sc = load_scenario(family, 0)
+    plan = HoverSolver().solve(sc, 0, "quick").plan
+    trace = trace_of(plan, evaluate(sc, plan))
+    kept = {}
+    monkeypatch.setattr(figures, "save_figure", lambda fig, path, dpi: kept.update({path.name: fig}))
+    figures.plot_family(sc, family, 0, {"hover": trace, "hover_again": trace},
+                        {"hover": "heuristic", "hover_again": "model-based"}, tmp_path)
+    return kept
+
+
+def test_coincident_cdfs_stay_visible_and_votes_are_whole_gt_indices(monkeypatch, tmp_path) -> None:
+    """Two solvers with the same trace: the later CDF line runs inside the earlier one (thinner), the vote
+    panels tick whole GT indices only, and no_ris's RIS figure says its phases have no effect (issue 37)."""
+    figs = _family_figures(monkeypatch, tmp_path, "no_ris")
+    for name in ("cdf_energy.png", "cdf_throughput.png"):
+        first, second = figs[name].axes[0].get_lines()
+        assert first.get_linewidth() > second.get_linewidth()
+    for ax in figs["votes.png"].axes:
+        assert all(float(t).is_integer() for t in ax.get_yticks())
+    assert "a_RIS = 0" in figs["ris_phases.png"].get_suptitle()
+    assert "antenna is fixed" not in figs["ma.png"].get_suptitle()
+
+
+def test_a_profile_panel_says_which_solver_families_have_no_curve(monkeypatch, tmp_path) -> None:
+    """A solver family none of whose solvers comes within the grid's largest tau draws no line; its panel's
+    title says so instead of leaving the reader to wonder (issue 37)."""
+    import pandas as pd
+
+    import sagin_bench.figures as figures
+
+    taus = np.linspace(1.0, 2.0, 11)
+    profile = pd.DataFrame([np.ones(11), np.zeros(11)], index=["oracle", "never"], columns=taus)
+    kept = {}
+    monkeypatch.setattr(figures, "save_figure", lambda fig, path, dpi: kept.update(fig=fig))
+    figures.plot_profiles({"swarm": profile}, {"oracle": "model-based", "never": "heuristic"}, {"swarm": 10},
+                          tmp_path / "profile.png")
+    title = kept["fig"].axes[0].get_title()
+    assert "no curve: no heuristic solver within τ = 2" in title and "MARL" not in title
