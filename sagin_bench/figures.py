@@ -47,7 +47,9 @@ SOLVER_PALETTE: tuple[str, ...] = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "
 """Distinct colours, one per solver of a profile figure."""
 TRADEOFF = "tradeoff.png"
 PROFILE = "profile.png"
-TRADEOFF_X = "demand met (%): mean over runs and GTs of min(1, delivered / demand)"
+TRADEOFF_X = ("demand met (%) = 100 − the tables' mean relative shortfall: mean over runs and GTs of "
+              "min(1, delivered / demand)")
+"""The trade-off's x axis: the complement of the tables' shortfall column (more demand met to the right)."""
 TRADEOFF_Y = "energy per bit (µJ/bit), C2-feasible runs"
 BELOW_BOUND = "below the certified bound: only C2-infeasible plans"
 BELOW_BOUND_STYLE = {"facecolor": "0.9", "edgecolor": "0.75", "hatch": "///", "linewidth": 0}
