@@ -30,6 +30,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import types
 from collections.abc import Iterator, Sequence
@@ -383,16 +384,44 @@ def job_costs(directories: Sequence[Path]) -> dict[tuple[str, str], float]:
     return costs
 
 
-def eta_text(remaining: Sequence[Job], costs: dict[tuple[str, str], float], workers: int) -> str:
+def eta_text(remaining: Sequence[Job], costs: dict[tuple[str, str], float], workers: int,
+             running_s: float = 0.0) -> str:
     """``about 12 min left (measured job times)`` for the jobs ``remaining`` on ``workers``: their summed measured
-    cost shared by the workers, never less than the longest; empty when a remaining job has no measured cost."""
+    cost shared by the workers, never less than the longest, less the ``running_s`` seconds the workers have spent
+    on them since the last job finished; empty when a remaining job has no measured cost."""
     if not remaining or any((j.family, j.solver) not in costs for j in remaining):
         return ""
     each = [costs[(j.family, j.solver)] for j in remaining]
-    left_s = max(sum(each) / max(1, min(workers, len(each))), max(each))
+    left_s = max(sum(each) / max(1, min(workers, len(each))), max(each)) - running_s
     if left_s < 60:
         return "under 1 min left (measured job times)"
     return f"about {math.ceil(left_s / 60)} min left (measured job times)"
+
+
+BAR_TICK_S = 5.0
+"""Seconds between redraws of the progress bar on a terminal while no job finishes (its clock and ETA move on)."""
+
+
+@contextlib.contextmanager
+def ticking(bar: tqdm, postfix: Any) -> Iterator[None]:
+    """Redraw ``bar`` every ``BAR_TICK_S`` with ``postfix()`` (its ETA text) while the block runs, so that a
+    terminal sees the clock move while the longest jobs (first in the queue) run; nothing off a terminal."""
+    stop = threading.Event()
+
+    def tick() -> None:
+        while not stop.wait(BAR_TICK_S):
+            bar.postfix = postfix()
+            bar.refresh()
+
+    ticker = threading.Thread(target=tick, name="progress-bar", daemon=True)
+    if not bar.disable and sys.stderr.isatty():
+        ticker.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if ticker.is_alive():
+            ticker.join()
 
 
 def solver_listing() -> str:
@@ -637,21 +666,31 @@ def _sweep(sweeps: Sequence[Sweep]) -> int:
         costs = job_costs([store.directory, *COST_SOURCES]) if jobs else {}
         remaining = {j.key: j for j in jobs}
         label = next(iter(firsts)) if len(firsts) == 1 else f"{len(firsts)} families"
+        last_done, guard = time.monotonic(), threading.Lock()     # guard: the bar's ticker reads them too
+
+        def eta() -> str:
+            with guard:
+                return eta_text(list(remaining.values()), costs, args.jobs, time.monotonic() - last_done)
+
         bar = tqdm(total=len(jobs), desc=label, file=sys.stderr, bar_format=BAR_FORMAT,
                    disable=not jobs or not log.isEnabledFor(logging.INFO),                 # -q: no bar
-                   postfix=eta_text(list(remaining.values()), costs, args.jobs))
-        for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit, sweeps[0].timeout_s):
-            first = (job.instance, job.seed) == firsts[job.family]
-            if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
-                store.write_trace(job, outcome["trace"])
-            if outcome["plan"] is not None:
-                store.plans.mkdir(parents=True, exist_ok=True)
-                save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
-            store.append([outcome["record"]])          # last: the record is the commit of the job
-            finished += 1
-            remaining.pop(job.key, None)
-            bar.postfix = eta_text(list(remaining.values()), costs, args.jobs)
-            bar.update()
+                   postfix=eta())
+        with ticking(bar, eta):
+            for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit,
+                                        sweeps[0].timeout_s):
+                first = (job.instance, job.seed) == firsts[job.family]
+                if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
+                    store.write_trace(job, outcome["trace"])
+                if outcome["plan"] is not None:
+                    store.plans.mkdir(parents=True, exist_ok=True)
+                    save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
+                store.append([outcome["record"]])          # last: the record is the commit of the job
+                finished += 1
+                with guard:
+                    remaining.pop(job.key, None)
+                    last_done = time.monotonic()
+                bar.postfix = eta()
+                bar.update()
         bar.close()
     except KeyboardInterrupt as err:
         log.warning("interrupted: %d finished records kept in %s", finished, store.parquet)

@@ -297,3 +297,36 @@ def test_the_runner_says_what_it_loads_before_it_imports_torch(tmp_path) -> None
                          cwd=Path(__file__).resolve().parent.parent).stdout.strip()
     solvers = len(run_module.available_solvers())
     assert out == f"[] [(False, ['paper: loading {solvers} solvers and 2 instances'])]", out
+
+
+def test_the_eta_counts_down_while_no_job_finishes() -> None:
+    """Issue 37 item 5: the ETA is honest between finished jobs too: the seconds the workers spent on the
+    remaining jobs since the last one finished come off it."""
+    from sagin_bench.results import Job
+    from sagin_bench.run import eta_text
+    jobs = [Job("f", i, "a", 0, "quick") for i in range(4)]          # 4 x 300 s on 2 workers: 10 min
+    assert eta_text(jobs, {("f", "a"): 300.0}, 2) == "about 10 min left (measured job times)"
+    assert eta_text(jobs, {("f", "a"): 300.0}, 2, running_s=290.0) == "about 6 min left (measured job times)"
+    assert eta_text(jobs, {("f", "a"): 300.0}, 2, running_s=900.0) == "under 1 min left (measured job times)"
+
+
+def test_a_terminal_sees_the_bar_redrawn_while_no_job_finishes(monkeypatch) -> None:
+    """On a terminal the bar is redrawn every BAR_TICK_S with a fresh ETA; off a terminal (a log file) never."""
+    import types
+
+    class Bar:
+        disable, postfix, draws = False, "", 0
+
+        def refresh(self) -> None:
+            self.draws += 1
+
+    monkeypatch.setattr(run_module, "BAR_TICK_S", 0.01)
+    for tty, redrawn in ((True, True), (False, False)):
+        monkeypatch.setattr(run_module.sys, "stderr", types.SimpleNamespace(isatty=lambda tty=tty: tty))
+        bar = Bar()
+        with run_module.ticking(bar, lambda: "about 3 min left"):
+            time.sleep(0.2)
+        draws = bar.draws
+        time.sleep(0.05)
+        assert (draws > 0) is redrawn and bar.draws == draws                       # none after the block
+        assert bar.postfix == ("about 3 min left" if redrawn else "")
