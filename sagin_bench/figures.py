@@ -21,9 +21,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from .scenario import Scenario  # noqa: E402
+from .selection import CHOSEN_ON_VALIDATION  # noqa: E402
 
 FAMILY_STYLE: dict[str, tuple[str, str]] = {"model-based": ("tab:blue", "o"), "marl": ("tab:orange", "^"),
                                             "heuristic": ("tab:green", "s")}
@@ -45,10 +47,14 @@ SOLVER_PALETTE: tuple[str, ...] = ("#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "
 """Distinct colours, one per solver of a profile figure."""
 TRADEOFF = "tradeoff.png"
 PROFILE = "profile.png"
-TRADEOFF_X = "demand met (%): mean over runs and GTs of min(1, delivered / demand)"
+TRADEOFF_X = ("demand met (%) = 100 − the tables' mean relative shortfall: mean over runs and GTs of "
+              "min(1, delivered / demand)")
+"""The trade-off's x axis: the complement of the tables' shortfall column (more demand met to the right)."""
 TRADEOFF_Y = "energy per bit (µJ/bit), C2-feasible runs"
 BELOW_BOUND = "below the certified bound: only C2-infeasible plans"
 BELOW_BOUND_STYLE = {"facecolor": "0.9", "edgecolor": "0.75", "hatch": "///", "linewidth": 0}
+REPRESENTATIVE = "large: its solver family's representative in the tables"
+REPRESENTATIVE_CHOSEN = " (chosen on validation)"
 
 
 def style_of(solver_family: str) -> tuple[str, str]:
@@ -65,7 +71,7 @@ def family_bound_j(df: pd.DataFrame, family: str) -> float:
 
 
 REPORT_DPI = 100
-"""Resolution of the report's figures (7-point text stays legible)."""
+"""Resolution of the report's figures: their 9-point text (``FONT``) is 12.5 px, legible at the committed size."""
 
 
 PNG_COLOURS = 256
@@ -85,10 +91,12 @@ def save_figure(fig: plt.Figure, path: Path, dpi: int = 72) -> None:
 
 def palette_png(png: bytes) -> bytes:
     """``png`` (bytes of any PNG) as an optimised palette PNG of at most ``PNG_COLOURS`` colours, no dithering
-    (median cut: the same input gives the same bytes)."""
+    (the same input gives the same bytes). Octree, not median cut: median cut spends its palette on the shades of
+    large areas (confidence bands) and merges thin lines' colours; octree keeps every hue and fewer edge shades,
+    so the file is a third smaller (the committed PNGs: 2.34 MB median cut, 1.60 MB octree)."""
     image = Image.open(io.BytesIO(png)).convert("RGB")
     out = io.BytesIO()
-    image.quantize(PNG_COLOURS, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+    image.quantize(PNG_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
         out, format="PNG", optimize=True)
     return out.getvalue()
 
@@ -97,6 +105,13 @@ def palette_png(png: bytes) -> bytes:
 
 FONT = 9
 """Smallest text size of the report's figures (pt), legible at the committed size."""
+
+
+def key_columns(labels: Sequence[str], width_in: float, most: int = 5) -> int:
+    """Columns of a figure key of ``labels`` (``FONT`` pt) that fit ``width_in`` inches: each column as wide as
+    the longest label (a character about 0.6 em) and its line (about 3 em); at most ``most``, at least 1."""
+    column_in = (0.6 * max(map(len, labels), default=1) + 3.0) * FONT / 72
+    return max(1, min(most, len(labels), int(width_in / column_in)))
 
 
 def _points(rows: pd.DataFrame) -> pd.DataFrame:
@@ -166,12 +181,16 @@ def _tradeoff_legend(fig: plt.Figure, points: pd.DataFrame, loc: str) -> None:
     if (~points["feasible"]).any():
         handles.append(plt.Line2D([], [], marker="o", color="0.3", markerfacecolor="white", linestyle="none",
                                   label="no C2-feasible run: energy over all runs"))
+    if points["highlighted"].any():
+        chosen = "chosen_on" in points and (points["chosen_on"][points["highlighted"]] == CHOSEN_ON_VALIDATION).any()
+        handles.append(plt.Line2D([], [], marker="o", color="0.3", markersize=8, linestyle="none",
+                                  label=REPRESENTATIVE + (REPRESENTATIVE_CHOSEN if chosen else "")))
     if points["yours"].astype(bool).any():
         handles.append(plt.Line2D([], [], marker="*", color="k", markersize=10, linestyle="none", label="yours"))
     handles += [plt.Line2D([], [], color="k", linestyle="--", label="certified bound (mean over instances)"),
                 Patch(label=BELOW_BOUND, **BELOW_BOUND_STYLE)]
-    ncol = max(2, min(4, int(fig.get_figwidth() / 3.2)))
-    fig.legend(handles=handles, loc=loc, ncol=ncol, fontsize=FONT, frameon=False)
+    fig.legend(handles=handles, loc=loc, ncol=key_columns([h.get_label() for h in handles], fig.get_figwidth(), 4),
+               fontsize=FONT, frameon=False)
 
 
 def _tradeoff_axes(ax: plt.Axes, points: pd.DataFrame, bound_j: float) -> None:
@@ -188,6 +207,7 @@ def plot_tradeoff(rows: pd.DataFrame, bound_j: float, highlighted: set[str], tit
     right; the ``highlighted`` solvers (each solver family's representative, the user's) larger, with 95 %
     bootstrap bars. ``rows``: ``aggregate`` rows with ``label`` (the name to print) and ``yours`` columns."""
     points = _points(rows)
+    points = points.assign(highlighted=points["solver"].isin(highlighted))
     fig, ax = plt.subplots(figsize=(10, max(4.8, 0.2 * len(points) + 1.5)), layout="constrained")
     _draw_bound(ax, bound_j)
     _draw_points(ax, points, highlighted, bars=True)
@@ -212,7 +232,7 @@ def plot_tradeoff_grid(rows_by_family: Mapping[str, pd.DataFrame], bounds_j: Map
     drawn = []
     for ax, family in zip(axes.ravel(), families, strict=False):
         points = _points(rows_by_family[family])
-        points = points[points["solver"].isin(highlighted[family])]
+        points = points[points["solver"].isin(highlighted[family])].assign(highlighted=False)
         drawn.append(points)
         _draw_bound(ax, bounds_j[family])
         _draw_points(ax, points, highlighted[family], bars=False)
@@ -269,8 +289,9 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
     nrows = math.ceil(len(names) / cols)
     drawn = {name: profile_lines(profiles[name], solver_families) for name in names}
     colours = solver_colours([s for name in names for s in drawn[name]])
-    fig, axes = plt.subplots(nrows, cols, figsize=(max(7.0, 4.0 * cols), 3.6 * nrows + 1.2), squeeze=False,
-                             sharey=True, layout="constrained")
+    width_in = max(7.0, 4.0 * cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(width_in, 3.6 * nrows + 1.2), squeeze=False, sharey=True,
+                             layout="constrained")
     for ax, name in zip(axes.ravel(), names, strict=False):
         profile = profiles[name]
         taus = np.asarray(profile.columns, dtype=float)
@@ -282,8 +303,12 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
         if not lines:
             ax.text(0.5, 0.5, "no C2-feasible plan\non any instance", ha="center", va="center", fontsize=FONT,
                     transform=ax.transAxes)
+        absent = [FAMILY_LABELS[f] for f in FAMILY_STYLE if lines
+                  and any(solver_families.get(s) == f for s in profile.index)
+                  and not any(solver_families.get(s) == f for s in lines)]     # solver families without a curve
+        why = f"\nno curve: no {' or '.join(absent)} solver within τ = {taus[-1]:g}" if absent else ""
         ax.set(xlim=(1 - 0.02 * (_tau_limit(profile, lines) - 1), _tau_limit(profile, lines)), ylim=(-0.04, 1.06))
-        ax.set_title(f"{name} ({problems[name]} instances)", fontsize=FONT + 1)
+        ax.set_title(f"{name} ({problems[name]} instances){why}", fontsize=FONT + 1)
         ax.tick_params(labelsize=FONT)
         ax.grid(alpha=0.3)
     for ax in axes.ravel()[len(names):]:
@@ -291,8 +316,8 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
     handles = [plt.Line2D([], [], color=c, lw=2, linestyle=PROFILE_STYLES.get(solver_families.get(s, ""), "-"),
                           label=f"{s} ({FAMILY_LABELS.get(solver_families.get(s, ''), '?')})")
                for s, c in colours.items()]
-    fig.legend(handles=handles, loc="outside upper center", ncol=min(5, max(1, len(handles))), fontsize=FONT,
-               frameon=False)
+    ncol = key_columns([h.get_label() for h in handles], width_in)
+    fig.legend(handles=handles, loc="outside upper center", ncol=ncol, fontsize=FONT, frameon=False)
     fig.supxlabel("τ: energy per bit within τ × the best C2-feasible plan on the instance", fontsize=FONT)
     fig.supylabel("share of instances within τ (infeasible runs never)", fontsize=FONT)
     save_figure(fig, path, REPORT_DPI)
@@ -310,6 +335,13 @@ FIGURES: tuple[tuple[str, str], ...] = (
     ("ma.png", "Movable-antenna position chosen by each UAV over time (M8)"),
 )
 """The figures drawn per family, with their captions."""
+
+
+CDF_WIDTHS = (3.4, 2.2, 1.2)
+"""Line widths of a CDF figure's solvers in drawing order (the rest as the last): where two CDFs coincide
+(a constant energy per slot, a rate at its cap) the later line runs inside the earlier one."""
+VOTE_AREA = 36.0
+"""Marker area (pt²) of a vote that every UAV cast in ``votes.png``; one UAV's vote a quarter of it."""
 
 
 UAV_COLOURS: tuple[tuple[float, float, float], ...] = (*plt.get_cmap("tab20").colors, *plt.get_cmap("tab20b").colors,
@@ -350,11 +382,12 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         paths = fleet_cells(traces[solver]) * g.cell_m                          # [N+1, J, 2] m
         drawn = paths.shape[1]
         ax.scatter(gts[:, 0], gts[:, 1], marker="x", color="k", s=18, zorder=3)
-        ax.scatter(*sc.ris.position_m[:2], marker="s", color="tab:purple", zorder=3)
+        ax.scatter(*sc.ris.position_m[:2], marker="D", color="tab:purple", zorder=3)
         for j in range(drawn):       # one UAV (an older trace): the solver family's colour, as in the 3-D view
             tint = uav_colours[j] if drawn > 1 else colour(solver)
             ax.plot(paths[:, j, 0], paths[:, j, 1], color=tint, lw=1.2)
             ax.plot(*paths[0, j], marker="o", color=tint, markersize=4)
+            ax.plot(*paths[-1, j], marker="s", markeredgecolor=tint, markerfacecolor="none", markersize=6)
         pad = 0.02 * max(g.nx, g.ny) * g.cell_m        # a path along the grid's edge stays visible
         ax.set(aspect="equal", xlim=(-pad, g.nx * g.cell_m + pad), ylim=(-pad, g.ny * g.cell_m + pad))
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
@@ -368,7 +401,8 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         bar.set_label("UAV", fontsize=FONT)
         bar.ax.tick_params(labelsize=FONT)
     which = f"all {sc.num_uavs} UAVs" if drawn == sc.num_uavs else f"UAV 0 of {sc.num_uavs} (the trace keeps UAV 0)"
-    fig.suptitle(f"{family} instance {instance}: {which}, dot: start; GTs (x), RIS (square)", fontsize=FONT + 1)
+    fig.suptitle(f"{family} instance {instance}: {which}; dot: start, hollow square: end; GTs (x), RIS (diamond)",
+                 fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_2d.png", REPORT_DPI)
 
     top_m = max(float(np.max(np.asarray(traces[s]["uav0_levels"]))) for s in solvers) * g.level_m
@@ -379,7 +413,7 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         z = np.asarray(traces[solver]["uav0_levels"]) * g.level_m
         ax3.plot(xy[:, 0], xy[:, 1], z, color=colour(solver), lw=1.4)
         ax3.scatter(xy[0, 0], xy[0, 1], z[0], marker="o", color=colour(solver), s=30)
-        ax3.scatter(xy[-1, 0], xy[-1, 1], z[-1], marker="s", color=colour(solver), s=30)
+        ax3.scatter(xy[-1, 0], xy[-1, 1], z[-1], marker="s", edgecolors=colour(solver), facecolors="none", s=60)
         ax3.scatter(gts[:, 0], gts[:, 1], np.zeros(len(gts)), marker="x", color="k", s=12)
         ax3.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
         ax3.set_xlabel("x (m)", fontsize=FONT)
@@ -387,7 +421,7 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
         ax3.set_zlabel("altitude (m)", fontsize=FONT)
         ax3.set(xlim=(0, g.nx * g.cell_m), ylim=(0, g.ny * g.cell_m), zlim=(0, 1.05 * top_m))
         ax3.tick_params(labelsize=FONT)
-    fig.suptitle(f"{family} instance {instance}: UAV 0 trajectory (3-D; dot: start, square: end; shared axes)",
+    fig.suptitle(f"{family} instance {instance}: UAV 0 trajectory (3-D; dot: start, hollow square: end; shared axes)",
                  fontsize=FONT + 1)
     save_figure(fig, out_dir / "trajectory_3d.png", REPORT_DPI)
 
@@ -396,29 +430,33 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
              "the scheduled GT's throughput"),
             ("slot_energy_j", "fleet energy per slot (J)", 1.0, "cdf_energy.png", "the fleet's energy per slot")):
         fig, ax = plt.subplots(figsize=(6, 4.2), layout="constrained")
-        for solver in solvers:
+        for i, solver in enumerate(solvers):       # the first thickest: a coincident CDF stays visible
             values = np.sort(np.asarray(traces[solver][key]) * scale)
             ax.step(values, np.arange(1, len(values) + 1) / len(values), where="post", color=colour(solver),
-                    label=solver)
+                    label=solver, lw=CDF_WIDTHS[min(i, len(CDF_WIDTHS) - 1)])
         ax.set(xlabel=unit, ylabel="fraction of slots", title=f"{family} instance {instance}: CDF of {what}")
         fig.legend(loc="outside lower center", ncol=max(1, n), fontsize=FONT, frameon=False)
         save_figure(fig, out_dir / name, REPORT_DPI)
 
-    fig, axes = plt.subplots(n, 1, figsize=(7, 1.7 * n + 0.8), sharex=True, squeeze=False, layout="constrained")
+    fig, axes = plt.subplots(n, 1, figsize=(7, 1.7 * n + 0.8), sharex=True, sharey=True, squeeze=False,
+                             layout="constrained")
     for ax, solver in zip(axes[:, 0], solvers, strict=True):
-        votes = np.asarray(traces[solver]["votes"])
+        votes = np.asarray(traces[solver]["votes"])                             # [N, J] GT index per UAV
         slots = np.repeat(np.arange(1, votes.shape[0] + 1), votes.shape[1])
-        ax.scatter(slots, votes.ravel(), s=2, color="0.6", alpha=0.5, rasterized=True)
-        ax.plot(np.arange(1, votes.shape[0] + 1), traces[solver]["served_gt"], color="tab:red", lw=1)
+        (slot, gt), count = np.unique(np.stack([slots, votes.ravel()]), axis=1, return_counts=True)
+        ax.plot(np.arange(1, votes.shape[0] + 1), traces[solver]["served_gt"], color="tab:red", lw=1, zorder=2)
+        ax.scatter(slot, gt, s=VOTE_AREA * (0.25 + 0.75 * count / votes.shape[1]), facecolors="none",
+                   edgecolors="0.4", linewidths=0.6, zorder=3, rasterized=True)
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT, loc="left")
-        ax.set_ylabel("GT", fontsize=FONT)
+        ax.set_ylabel("GT index", fontsize=FONT)
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))      # GT indices: whole numbers
         ax.tick_params(labelsize=FONT)
     axes[-1, 0].set_xlabel("slot n", fontsize=FONT)
-    fig.suptitle(f"{family} instance {instance}: GT votes of the UAVs (grey) and the scheduled GT (red)",
-                 fontsize=FONT + 1)
+    fig.suptitle(f"{family} instance {instance}: the UAVs' GT votes (grey circles, larger: more UAVs)\n"
+                 "and the scheduled GT (red, M16)", fontsize=FONT + 1)
     save_figure(fig, out_dir / "votes.png", REPORT_DPI)
 
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1.2, 3.6), squeeze=False, sharey=True, layout="constrained")
+    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1.2, 3.8), squeeze=False, sharey=True, layout="compressed")
     im = None
     for ax, solver in zip(axes[0], solvers, strict=True):
         phases = np.asarray(traces[solver]["uav0_phases"]).reshape(sc.ris.rows, sc.ris.cols)
@@ -426,14 +464,17 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
                        interpolation="nearest")
         ax.set_title(_panel_title(solver, solver_families.get(solver, "")), fontsize=FONT)
         ax.set_xlabel("RIS element column (x)", fontsize=FONT)
-        ax.set_ylabel("RIS element row (y)", fontsize=FONT)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))    # element indices: whole numbers
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.tick_params(labelsize=FONT)
+    axes[0, 0].set_ylabel("RIS element row (y)", fontsize=FONT)
     if im is not None:
         bar = fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8)
         bar.set_label("phase (rad)", fontsize=FONT)
         bar.ax.tick_params(labelsize=FONT)
     slot = next(iter(traces.values()))["phase_slot"]
-    fig.suptitle(f"{family}: UAV 0's RIS phases at slot {slot} (x right, y up)", fontsize=FONT + 1)
+    off = "; a_RIS = 0: the RIS reflects nothing, so its phases have no effect (M11)" if sc.ris.amplitude == 0 else ""
+    fig.suptitle(f"{family}: UAV 0's RIS phases at slot {slot} (x right, y up){off}", fontsize=FONT + 1)
     save_figure(fig, out_dir / "ris_phases.png", REPORT_DPI)
 
     positions = sc.num_ma_positions
@@ -450,7 +491,8 @@ def plot_family(sc: Scenario, family: str, instance: int, traces: Mapping[str, d
     bar.set_label("MA position index (M8)", fontsize=FONT)
     bar.ax.tick_params(labelsize=FONT)
     axes[-1, 0].set_xlabel("slot n", fontsize=FONT)
-    fig.suptitle(f"{family} instance {instance}: movable-antenna position per UAV and slot", fontsize=FONT + 1)
+    fixed = "; one position: the antenna is fixed" if positions == 1 else ""
+    fig.suptitle(f"{family} instance {instance}: movable-antenna position per UAV and slot{fixed}", fontsize=FONT + 1)
     save_figure(fig, out_dir / "ma.png", REPORT_DPI)
 
 

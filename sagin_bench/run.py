@@ -30,6 +30,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import types
 from collections.abc import Iterator, Sequence
@@ -43,7 +44,6 @@ from tqdm import tqdm
 
 from .cli import CommandParser
 from .errors import MAX_CLI_INT, InputError, cli_entry, cli_int, parse_cli_int
-from .job import failed_outcome, run_job
 from .locks import LockHeld, exclusive_or_refuse
 from .plan import save_plan
 from .pool_worker import READY, worker_main
@@ -226,6 +226,8 @@ def _finished(worker: _Worker, commit: str, timeout_s: float) -> tuple[dict[str,
         if outcome is not None:
             worker.job = None
             return outcome, job
+    from .job import failed_outcome  # here, not at the top: the runner's first line comes before torch
+
     elapsed = time.monotonic() - worker.started
     if not worker.process.is_alive():
         return failed_outcome(job, "", commit, f"worker process died (exit code {worker.process.exitcode}; crashed "
@@ -278,6 +280,8 @@ def _ray_run(jobs: Sequence[Job], keep_plans: bool, commit: str,
     submission; a job past ``timeout_s`` (0: no limit) is cancelled (its worker killed) and becomes a failed record,
     like a task whose worker died, and the sweep goes on."""
     import ray
+
+    from .job import failed_outcome, run_job
 
     env = {"OMP_NUM_THREADS": "1", **({WORK_DIR_ENV: os.environ[WORK_DIR_ENV]} if WORK_DIR_ENV in os.environ else {})}
     ray.init(ignore_reinit_error=True, include_dashboard=False, log_to_driver=False,
@@ -380,16 +384,44 @@ def job_costs(directories: Sequence[Path]) -> dict[tuple[str, str], float]:
     return costs
 
 
-def eta_text(remaining: Sequence[Job], costs: dict[tuple[str, str], float], workers: int) -> str:
+def eta_text(remaining: Sequence[Job], costs: dict[tuple[str, str], float], workers: int,
+             running_s: float = 0.0) -> str:
     """``about 12 min left (measured job times)`` for the jobs ``remaining`` on ``workers``: their summed measured
-    cost shared by the workers, never less than the longest; empty when a remaining job has no measured cost."""
+    cost shared by the workers, never less than the longest, less the ``running_s`` seconds the workers have spent
+    on them since the last job finished; empty when a remaining job has no measured cost."""
     if not remaining or any((j.family, j.solver) not in costs for j in remaining):
         return ""
     each = [costs[(j.family, j.solver)] for j in remaining]
-    left_s = max(sum(each) / max(1, min(workers, len(each))), max(each))
+    left_s = max(sum(each) / max(1, min(workers, len(each))), max(each)) - running_s
     if left_s < 60:
         return "under 1 min left (measured job times)"
     return f"about {math.ceil(left_s / 60)} min left (measured job times)"
+
+
+BAR_TICK_S = 5.0
+"""Seconds between redraws of the progress bar on a terminal while no job finishes (its clock and ETA move on)."""
+
+
+@contextlib.contextmanager
+def ticking(bar: tqdm, postfix: Any) -> Iterator[None]:
+    """Redraw ``bar`` every ``BAR_TICK_S`` with ``postfix()`` (its ETA text) while the block runs, so that a
+    terminal sees the clock move while the longest jobs (first in the queue) run; nothing off a terminal."""
+    stop = threading.Event()
+
+    def tick() -> None:
+        while not stop.wait(BAR_TICK_S):
+            bar.postfix = postfix()
+            bar.refresh()
+
+    ticker = threading.Thread(target=tick, name="progress-bar", daemon=True)
+    if not bar.disable and sys.stderr.isatty():
+        ticker.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        if ticker.is_alive():
+            ticker.join()
 
 
 def solver_listing() -> str:
@@ -505,6 +537,8 @@ def check_arguments(argv: Sequence[str]) -> Sweep:
 
 
 def _checked(args: argparse.Namespace) -> Sweep:
+    """``check_arguments`` of a parsed command line: the checks that need no solver first, then one line saying
+    what loads (the solvers' classes and the instances import torch, CVXPY and CasADi: seconds), then the rest."""
     if args.scenario is None:
         raise InputError(PROG, "<arguments>", "the following arguments are required: --scenario")
     if args.split is not None and args.instances is not None:
@@ -516,20 +550,12 @@ def _checked(args: argparse.Namespace) -> Sweep:
     registered = available_solvers()
     named = registered if args.solvers is None else [s.strip() for s in args.solvers.split(",") if s.strip()]
     solvers = list(dict.fromkeys(named))     # a solver named twice runs once
-    if args.solvers is None:                 # the default: only solvers meant for the family's cells and policies
-        spec = load_family(family).spec
-        cells = 1 if spec.cells is None else spec.cells.count
-        solvers = [s for s in solvers if registered_min_cells(s) <= cells and registered_plays(s, spec.name)]
     unknown = [s for s in solvers if s not in registered]
     if unknown or not solvers:
         raise RunError("--solvers", ",".join(unknown) or "''", f"unknown solver; registered: {', '.join(registered)}")
-    if args.solver_families is not None:
-        kinds = [f.strip() for f in args.solver_families.split(",") if f.strip()]
-        if not kinds or any(f not in SOLVER_FAMILIES for f in kinds):
-            raise RunError("--solver-families", args.solver_families, f"must name some of {', '.join(SOLVER_FAMILIES)}")
-        solvers = [s for s in solvers if registered_family(s) in kinds]
-        if not solvers:
-            raise RunError("--solver-families", args.solver_families, "no solver of these families is selected")
+    kinds = None if args.solver_families is None else [f.strip() for f in args.solver_families.split(",") if f.strip()]
+    if kinds is not None and (not kinds or any(f not in SOLVER_FAMILIES for f in kinds)):
+        raise RunError("--solver-families", args.solver_families, f"must name some of {', '.join(SOLVER_FAMILIES)}")
     if args.budget not in BUDGETS:
         raise RunError("--budget", args.budget, f"must be one of {', '.join(BUDGETS)}")
     if args.executor not in ("local", "ray"):
@@ -542,7 +568,8 @@ def _checked(args: argparse.Namespace) -> Sweep:
         log.warning("--jobs %d: this process may use %d cores; running at most %d workers", args.jobs,
                     default_jobs(), default_jobs())
         args.jobs = default_jobs()
-    instances = (sweep_instances(args.split, load_family(family).spec.name) if args.split is not None
+    spec = load_family(family).spec
+    instances = (sweep_instances(args.split, spec.name) if args.split is not None
                  else parse_range("0-4" if args.instances is None else args.instances, "--instances"))
     seeds = parse_range(args.seeds, "--seeds")
     timeout_s = DEFAULT_JOB_TIMEOUT_S[args.budget] if args.job_timeout is None else args.job_timeout
@@ -554,9 +581,19 @@ def _checked(args: argparse.Namespace) -> Sweep:
         probe.unlink()
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
-
     if args.executor == "ray":
         check_ray_address()
+
+    log.info("%s: loading %d solvers and %d instances", spec.name, len(solvers), len(instances))
+    if args.solvers is None:                 # the default: only solvers meant for the family's cells and policies
+        cells = 1 if spec.cells is None else spec.cells.count
+        solvers = [s for s in solvers if registered_min_cells(s) <= cells and registered_plays(s, spec.name)]
+        if not solvers:
+            raise RunError("--scenario", family, "no registered solver is meant for this family's cells and policies")
+    if kinds is not None:
+        solvers = [s for s in solvers if registered_family(s) in kinds]
+        if not solvers:
+            raise RunError("--solver-families", args.solver_families, "no solver of these families is selected")
     scenarios = {i: load_scenario(family, i) for i in instances}   # a bad family fails before any job
     return Sweep(args, store, scenarios, solvers, instances, seeds, timeout_s)
 
@@ -629,21 +666,31 @@ def _sweep(sweeps: Sequence[Sweep]) -> int:
         costs = job_costs([store.directory, *COST_SOURCES]) if jobs else {}
         remaining = {j.key: j for j in jobs}
         label = next(iter(firsts)) if len(firsts) == 1 else f"{len(firsts)} families"
+        last_done, guard = time.monotonic(), threading.Lock()     # guard: the bar's ticker reads them too
+
+        def eta() -> str:
+            with guard:
+                return eta_text(list(remaining.values()), costs, args.jobs, time.monotonic() - last_done)
+
         bar = tqdm(total=len(jobs), desc=label, file=sys.stderr, bar_format=BAR_FORMAT,
                    disable=not jobs or not log.isEnabledFor(logging.INFO),                 # -q: no bar
-                   postfix=eta_text(list(remaining.values()), costs, args.jobs))
-        for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit, sweeps[0].timeout_s):
-            first = (job.instance, job.seed) == firsts[job.family]
-            if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
-                store.write_trace(job, outcome["trace"])
-            if outcome["plan"] is not None:
-                store.plans.mkdir(parents=True, exist_ok=True)
-                save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
-            store.append([outcome["record"]])          # last: the record is the commit of the job
-            finished += 1
-            remaining.pop(job.key, None)
-            bar.postfix = eta_text(list(remaining.values()), costs, args.jobs)
-            bar.update()
+                   postfix=eta())
+        with ticking(bar, eta):
+            for job, outcome in execute(jobs, args.executor, args.jobs, args.save_plans, commit,
+                                        sweeps[0].timeout_s):
+                first = (job.instance, job.seed) == firsts[job.family]
+                if outcome["trace"] is not None and (args.traces == "all" or (args.traces == "first" and first)):
+                    store.write_trace(job, outcome["trace"])
+                if outcome["plan"] is not None:
+                    store.plans.mkdir(parents=True, exist_ok=True)
+                    save_plan(outcome["plan"], store.plans / f"{job.label}.npz")
+                store.append([outcome["record"]])          # last: the record is the commit of the job
+                finished += 1
+                with guard:
+                    remaining.pop(job.key, None)
+                    last_done = time.monotonic()
+                bar.postfix = eta()
+                bar.update()
         bar.close()
     except KeyboardInterrupt as err:
         log.warning("interrupted: %d finished records kept in %s", finished, store.parquet)
