@@ -320,8 +320,7 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     rows = []
     for m in table.index:
         r = table.loc[m]
-        for play, source in (("stochastic", f"trained here (stochastic, {len(EVAL_SEEDS)} episodes per run)"),
-                             ("greedy", "trained here (greedy)")):
+        for play, source in (("stochastic", "trained here, stochastic"), ("greedy", "trained here, greedy")):
             epb, c2 = f"{play}_energy_per_bit_j", f"{play}_c2_satisfied_fraction"
             if not math.isfinite(r[epb]) and not math.isfinite(r[c2]):
                 continue                                          # summaries without this evaluation
@@ -441,9 +440,9 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
             f"observation, C2 constraint `{first['constraint']}`, the trainer's other defaults (docs/marl.md), 1 "
             f"torch thread. Training took {hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s "
             f"per job). Final metrics are means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes "
-            "(the greedy ones: its last evaluation). The trained policy is also played stochastically on its "
-            f"instance, {len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run, as the runner "
-            "plays it. Intervals are 95 % bootstrap CIs over seeds.\n",
+            "(the greedy ones: its last evaluation). A trained policy is also played stochastically, as the runner "
+            f"plays it: {len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run. Intervals are "
+            "95 % bootstrap CIs over seeds.\n",
             f"Rewards are per UAV and slot, in the tables × {first['reward_scale']:g} (the figures draw Mbit/J). "
             "The local M22 reward is in bits/J. The M23 reward is the alpha-weighted sum over the UAVs the M21 graph "
             "connects: the reward the M24 returns discount and A2C maximises. TD and advantage errors are on "
@@ -463,10 +462,9 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
                      f"![{family}: explained variance, entropy, C2 and its multipliers]"
                      f"(marl/diagnostics_{family}.png)\n",
                      behaviour_sentence(runs[sel], fam_logs), training_table(table),
-                     f"The trained policies beside the solvers of `{results}/records.parquet` on {family} "
-                     f"instance {int(first['instance'])}, the instance they were trained on (the committed family "
-                     "policies of the benchmark's tables are trained on other instances), best energy per bit "
-                     "first:\n",
+                     f"The policies trained here beside the solvers of `{results}/records.parquet` on {family} "
+                     f"instance {int(first['instance'])}, their training instance (the benchmark's policies train "
+                     "on others), best energy per bit first:\n",
                      energy_table(table, reference_solvers(results, family, int(first["instance"])))]
     alpha_table = None
     study = runs[(runs["family"] == ALPHA_FAMILY) & runs["alpha"].isin(ALPHA_STUDY)

@@ -173,14 +173,18 @@ def same_or(before: str, cell: str) -> str:
 
 
 def results_table(agg: pd.DataFrame, with_family: bool) -> str:
-    """A markdown table of the available ``aggregate`` rows, in rank order within each family."""
+    """A markdown table of the available ``aggregate`` rows, in rank order within each family. The C1, C3–C8
+    column is left out, and said in a sentence, when every run of every row meets them."""
+    ranked = agg[agg["rank"].notna()]
+    all_feasible = bool(len(ranked)) and bool((ranked["feasible_rate"] == 1).all())
     head = (["family"] if with_family else []) + [
         "#", "solver", "solver family", "policy", "information", "runs", "C2-feasible runs (95 % CI)",
         "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
         "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
-        "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible"]
+        "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met"] + (
+        [] if all_feasible else ["C1, C3–C8 feasible"])
     rows = []
-    for r in agg[agg["rank"].notna()].itertuples():
+    for r in ranked.itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         cells = ([r.family] if with_family else []) + [
             f"{int(r.rank)}", solver_cell(r), family_name(r.solver_family), r.policy, r.information,
@@ -191,9 +195,11 @@ def results_table(agg: pd.DataFrame, with_family: bool) -> str:
                                       r.epb_feasible_ci_high_j),
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
             format_gap(r.gap_feasible_mean),
-            format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)]
+            format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean)] + (
+            [] if all_feasible else [format_pct(r.feasible_rate)])
         rows.append(cells)
-    return md_table(head, rows) + "\n"
+    note = "\nEvery run of every row meets C1 and C3–C8.\n" if all_feasible else ""
+    return md_table(head, rows) + "\n" + note
 
 
 TIMING = "timing.md"
@@ -373,12 +379,9 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(VERDICT_HEAD, [row for f in families for row in verdict_rows(agg, table, f)]) + "\n"
 
 
-READ_ON_INDEX = ("The ranking rule, the paired verdicts, the columns and the profiles are explained once, on [the "
-                 "index](index.md#how-to-read-the-tables).")
-"""What a family page says instead of repeating the index's explanations."""
-FAMILY_VERDICTS = ("The paired verdicts of this family's first-ranked solver against each other solver family's top "
-                   "are on [the index](index.md#leaderboard).")
-"""What a family page says instead of repeating the index's verdict rows."""
+READ_ON_INDEX = ("This family's paired verdicts are on [the index](index.md#leaderboard), which explains the rule, "
+                 "the columns and the profiles [once](index.md#how-to-read-the-tables).")
+"""What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
                "Differences are first − other: points of C2-feasible share or shortfall, % of energy per bit.")
@@ -422,7 +425,7 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
     tops = leaders(agg)
     head = ["family", "solver family", "top solver", "policy", "C2-feasible runs", "demand met",
             "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
-            "normalised score (95 % CI)", "instances", "records' commit"]
+            "normalised score (95 % CI)", "instances"]
     rows = []
     families = compared_families(agg)
     for family in sorted(agg["family"].unique()):
@@ -432,10 +435,9 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
                 family, family_name(r.solver_family), leader_cell(r), r.policy, format_pct(r.feasible_share),
                 format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
                 same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)),
-                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}",
-                r.commits])
+                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}"])
         for missing in (f for f in families if f not in set(mine["solver_family"])):
-            rows.append([family, family_name(missing), "–", absent_reason(agg, family, missing), *["–"] * 8])
+            rows.append([family, family_name(missing), "–", absent_reason(agg, family, missing), *["–"] * 7])
     verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
     return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
 
@@ -741,12 +743,10 @@ def validation_text(validation: pd.DataFrame, directory: Path) -> str:
 VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
-SELECTION_RULE = ("Which choices are made on validation instances: the learned solver and the heuristic that stand "
-                  "for their solver family (on the leaderboard, in the verdicts and in the head-to-head counts) are "
-                  "the ones ranked first, by the rule above, on validation instances. Those come from `make "
-                  "validation`: the learned solvers and the heuristics on instances of the validation set 100–199, "
-                  "which no table scores. They are marked *chosen on validation*. The oracles are not run on "
-                  "validation: the model-based representative is the test table's first-ranked.")
+SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family (leaderboard, verdicts, "
+                  "head-to-head counts) are the ones ranked first on validation instances (100–199, `make "
+                  "validation`), which no table scores; they are marked *chosen on validation*. The oracles are not "
+                  "run on validation: the model-based representative is the test table's first-ranked.")
 """What is chosen on validation, and what is not."""
 
 
@@ -824,17 +824,15 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "its table of every solver and its figures: " + ", ".join(f"[{f}]({f}.md)" for f in families)
              + f". Solve times (machine-dependent, kept apart): [{TIMING}]({TIMING}).\n",
              "## Leaderboard\n", RULE + "\n", PAIRED_RULE + "\n",
-             "Per family, the top solver of each solver family by the rule (learned solvers only with a trained "
-             "policy); the gap is its energy per bit over the certified lower bound on its C2-feasible runs, the "
-             "normalised score is defined below.\n",
+             "Per family, the top solver of each solver family (learned solvers only with a trained policy); the "
+             "gap and the normalised score are defined below.\n",
              SELECTION_RULE + (f" Here: {chosen_text}." if chosen_text else " These records come without "
                                "validation records, so every representative is the test table's first-ranked.")
              + "\n",
              leaderboard(agg, table, scores), commit_line(committed),
              "## Solver families head to head\n",
-             "Per pair of solver families, on how many families the paired verdict between their top solvers is a "
-             "win, no significant difference or a loss, and over all those families' instances on how many one "
-             "ranks above the other by the ranking rule (each instance's means over seeds).\n",
+             "Per pair of solver families: the paired verdicts of their top solvers counted over families, and "
+             "the instances where one ranks above the other.\n",
              head_to_head(agg, table),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
              "## How to read the tables\n", COLUMNS + "\n",
@@ -842,10 +840,9 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",
              f"![Energy per bit against demand met, zoomed on the top solvers, every family]({TRADEOFF})\n",
-             "Per family, each solver family's representative (the leaderboard's): the demand met against the "
-             "ranking's energy per bit. That is over the C2-feasible runs, or over all runs (hollow) where none is. "
-             "Below the dashed certified bound only C2-infeasible plans can lie. Each family page draws every "
-             "solver, named. A representative is chosen on validation, so another solver can lie better here.\n"]
+             "Per family, the leaderboard's representatives: demand met against energy per bit (C2-feasible runs; "
+             "all runs, hollow, where none is). Only C2-infeasible plans can lie below the dashed bound. The family "
+             "pages draw every solver.\n"]
     if yours_text:
         index += [yours_text, commit_line(mine.drop(columns="solver").rename(columns={"label": "solver"}),
                                           "Your records")]
@@ -883,9 +880,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         text = [header, f"# {family}\n",
                 f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
-                FAMILY_VERDICTS + "\n", choice_line(agg, family, chosen_text),
-                satisfiability_line(rows) if not rows.empty else "",
-                READ_ON_INDEX + "\n", results_table(fam, with_family=False),
+                READ_ON_INDEX + "\n", choice_line(agg, family, chosen_text),
+                satisfiability_line(rows) if not rows.empty else "", results_table(fam, with_family=False),
                 commit_line(rows) if not rows.empty else ""]
         if not fam_yours.empty:
             text.append(commit_line(fam_yours.drop(columns="solver").rename(columns={"label": "solver"}),

@@ -427,7 +427,7 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
     rows say at which sizes the learned solver wins over the opponent's plan, where the opponent had no plan by
     then (``without_plan``), and where the opponent wins."""
     article = _article(opponent)
-    rows = []
+    rows: list[tuple[str, ...]] = []
     for (budget, amortised), found in found_by.items():
         if not found:
             continue
@@ -437,11 +437,15 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
         lost = [j for j, c in found.items() if c.winner == c.b]
         what = ("+ training" if amortised else "inference") if math.isfinite(budget) else "final plans"
         when = f"{budget:g} s" if math.isfinite(budget) else "none"
-        rows.append((when, what, *(_sizes_text(x, sizes) if x else "–" for x in (won, won_free, lost))))
+        row = (when, what, *(_sizes_text(x, sizes) if x else "–" for x in (won, won_free, lost)))
+        if amortised and rows and rows[-1] == (when, "inference", *row[2:]):
+            rows[-1] = (when, "inference (= + training)", *row[2:])
+            continue
+        rows.append(row)
     if not rows:
         return f"No size has both a learned solver and {article} {opponent} recorded: the records cannot tell.\n"
-    return (f"Where the best learned solver beats the best {opponent}, paired by instance by the benchmark's verdict "
-            f"rule; {article} {opponent} without a plan by the budget counts as C2 missed with shortfall 1.\n\n"
+    return (f"Where the best learned solver beats the best {opponent}, paired by instance; {article} {opponent} "
+            "without a plan by the budget counts as C2 missed with shortfall 1.\n\n"
             + md_table(("budget per instance", "learned cost", f"learned wins over the {opponent}'s plan",
                         f"learned wins where the {opponent} had none", f"the {opponent} wins"), rows) + "\n")
 
@@ -482,17 +486,16 @@ def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
     """Markdown: per size and solver (rank order within a size) C2-feasible share, mean relative shortfall,
     energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit, seconds per
     instance; "did not finish" where every run failed."""
-    lines = ["| J | solver | solver family | runs | C2-feasible | shortfall | energy per bit µJ/bit, C2-feasible "
-             "runs | gap | energy per bit µJ/bit, all runs | s per instance |", "|---" * 10 + "|"]
+    lines = ["| J | solver | runs | C2-feasible | shortfall | energy per bit µJ/bit, C2-feasible runs | gap | "
+             "energy per bit µJ/bit, all runs | s per instance |", "|---" * 9 + "|"]
     for r in agg.sort_values(["uavs", "rank"], na_position="last").itertuples():
         cost = costs.get((r.uavs, r.solver), math.nan)
         if r.failed == r.runs:         # how long a stopped run ran; a refused or crashed one has no cost to show
             ran = f"≥ {cost:.3g}" if "timed out" in str(r.error) else "–"
-            lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs} | "
-                         f"{_finished_text(r)} | – | – | – | – | {ran} |")
+            lines.append(f"| {r.uavs} | {r.solver} | {r.runs} | {_finished_text(r)} | – | – | – | – | {ran} |")
             continue
         failed = f" ({r.failed} failed)" if r.failed else ""
-        lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs}{failed} | "
+        lines.append(f"| {r.uavs} | {r.solver} | {r.runs}{failed} | "
                      f"{format_pct(r.feasible_share)} | {format_pct1(r.shortfall_mean)} | "
                      f"{format_uj(r.epb_feasible_mean_j)} | {format_gap(r.gap_feasible_mean)} | "
                      f"{same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))} | {cost:.3g} |")
@@ -551,6 +554,8 @@ def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str
                 else:
                     cells.append(f"{r['solver']}: {format_pct(r['feasible_share'])}, "
                                  f"{format_pct1(r['shortfall_mean'])}, {format_gap(r['gap_mean'])}")
+            if cells[-1] != "–" and cells[-1].replace(AMORTISED, "") == cells[-2]:
+                cells[-1] = "="
             lines.append(f"| {budget:g} s | {j} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -709,37 +714,33 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             overtake_sentence(found_by, outcomes, sizes),
             overtake_sentence(versus_heuristics, outcomes, sizes, "heuristic"),
             "## Cost against size\n",
-            "Seconds per instance: an oracle's own clock over its whole solve (its SCA stage counted even where "
-            "another job had cached it), a heuristic's solve, a learned solver's inference; a policy's training "
-            "is its own row (seconds per policy). Fitted exponent b of cost ≈ a·J^b by least squares on the logs, "
-            "with its 95 % t-interval and R², over the sizes where every run finished (dnf: did not finish). "
-            "Wall times depend on the machine and its load; the records do not say how loaded it was.\n",
+            "Seconds per instance: an oracle's whole solve (its SCA stage counted even where cached), a heuristic's "
+            "solve, a learned solver's inference; training is its own row (seconds per policy). Exponent b of cost "
+            "≈ a·J^b, least squares on the logs, with its 95 % t-interval and R², over the sizes where every run "
+            "finished (dnf: did not finish). The records do not say the machine's load.\n",
             fit_text, f"![Cost against size, log-log]({FIGURE_DIR}/{COST_FIGURE})\n" if plots else "",
             "## Training compute\n", training_table(training, amortise),
             "## Quality against size\n",
-            "Per size, the solvers in rank order (feasibility first). A failed run counts as C2-infeasible; a size "
-            "where every run failed did not finish (≥: how long a run stopped at the job timeout ran). `=`: the "
-            "same as over the C2-feasible runs.\n",
+            "Per size, the solvers in rank order. A failed run counts as C2-infeasible; where every run failed the "
+            "size did not finish (≥: how long a run stopped at the job timeout ran). `=`: as over the C2-feasible "
+            "runs.\n",
             quality_table(agg, costs), f"![C2-feasible share and shortfall against size, the sizes that finished]"
             f"({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
             f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, each solver family's best solver with "
-            "its C2-feasible share, mean relative shortfall and gap (C2-feasible runs), in that order. An oracle "
-            "plays the best plan of its anytime curve by then, any other solver its plan if finished; without a "
-            "plan a run is C2-infeasible with shortfall 1. Learned solvers twice: inference alone, and with "
-            f"training spread over {amortise} instances.\n", budget_table(tables, sizes),
+            "its C2-feasible share, mean relative shortfall and gap, in that order. An oracle plays the best plan "
+            "of its anytime curve by then, any other solver its plan if finished; without a plan a run is "
+            "C2-infeasible with shortfall 1. Learned solvers twice: inference alone, and with training spread over "
+            f"{amortise} instances (`=`: the same).\n", budget_table(tables, sizes),
             "## The best learned solver against the best oracle, paired by instance\n",
-            "Per budget (none: each solver's final plan) and size, the best learned solver against the best "
-            "oracle above, paired by instance (sagin_bench.paired). Differences learned − oracle: C2-feasible "
-            "share and shortfall in points, energy per bit in % where both are C2-feasible, with the 95 % paired "
-            "bootstrap interval, Wilcoxon p and n instances. The first whose interval excludes 0 with p < 0.05 "
-            "decides; six instances are the fewest that can (smallest p: 2 / 2^n). Above/below: instances where "
-            "the first named ranks above or below.\n",
+            "Per budget (none: each solver's final plan) and size, paired by instance (sagin_bench.paired), as "
+            "[the index](index.md#leaderboard) decides a verdict. Differences learned − oracle: points of "
+            "C2-feasible share or shortfall, % of energy per bit, with the 95 % interval, Wilcoxon p and n. Six "
+            "instances are the fewest that can decide (smallest p: 2 / 2^n).\n",
             crossover_table(found_by),
             "## The best learned solver against the best heuristic, paired by instance\n",
-            "The same verdict on each solver's final plan against the best heuristic of each size (no training, "
-            "a plan in seconds at every size), the baseline a learned solver has to beat where the oracles have no "
-            "plan.\n",
+            "The same verdict on the final plans against each size's best heuristic: the baseline where the "
+            "oracles have no plan.\n",
             crossover_table(versus_heuristics, "heuristic"),
             commit_line(df)]
     docs.mkdir(parents=True, exist_ok=True)

@@ -114,24 +114,27 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
             if line.startswith("| ") and line.count("|") == 6}                 # the overtake tables' rows
     assert rows[("1 s", "inference")] == "| 1 s | inference | – | from J = 8 on | at J = 4 |"
     assert rows[("1 s", "+ training")] == "| 1 s | + training | – | at J = 8 | at J = 4 |"
-    assert rows[("10 s", "inference")] == "| 10 s | inference | at J = 8 | from J = 16 on | at J = 4 |"
+    # at 10 s training changes no verdict: one row says so
+    assert rows[("10 s", "inference (= + training)")] == ("| 10 s | inference (= + training) | at J = 8 | "
+                                                          "from J = 16 on | at J = 4 |")
+    assert ("10 s", "+ training") not in rows
     assert "| none | final plans | – | from J = 16 on | at J = 4, 8 |" in page               # against the oracle
-    assert "Where the best learned solver beats the best heuristic, paired by instance by the benchmark's" in page
+    assert "Where the best learned solver beats the best heuristic, paired by instance;" in page
     assert "| none | final plans | from J = 8 on | – | at J = 4 |" in page                 # against the heuristic
     assert "| none | final plans | 4 | neurcomm vs patrol: patrol wins (energy per bit" in page
     assert ("| 1 s | inference (= + training) | 8 | neurcomm vs sca_oracle: neurcomm wins (C2-feasible "
             "share +100.0 points (+100.0 to +100.0), p=0.031, n=6; above/below on 6/0 of 6) |") in page
-    assert ("| 16 | sca_oracle | model-based | 6 | did not finish (refused: over the size cap) | – | – | – | – | – |"
+    assert ("| 16 | sca_oracle | 6 | did not finish (refused: over the size cap) | – | – | – | – | – |"
             in page)
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["patrol"]        # 0.1, 0.2, 0.4 s
     assert fit_rows["sca_oracle"].split(" | ")[2] == "2.00, 2 sizes" and fit_rows["sca_oracle"].endswith("| dnf |")
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
-    assert "| 16 | tour | heuristic | 6 | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
-    assert "| 8 | neurcomm | MARL | 6 | 100% | 0.0% | 13.000 | 1.30 | = | 0.05 |" in page
+    assert "| 16 | tour | 6 | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
+    assert "| 8 | neurcomm | 6 | 100% | 0.0% | 13.000 | 1.30 | = | 0.05 |" in page
     assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100%, 0.0%, 1.40 | neurcomm: "
-            "100%, 0.0%, 1.30 | neurcomm + training: 100%, 0.0%, 1.30 |") in page
+            "100%, 0.0%, 1.30 | = |") in page
     assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100%, 0.0%, 1.40 |" in page
     assert "all from commit" in page
 
