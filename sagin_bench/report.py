@@ -172,33 +172,43 @@ def same_or(before: str, cell: str) -> str:
     return "=" if cell == before and cell != "–" else cell
 
 
-def results_table(agg: pd.DataFrame, with_family: bool) -> str:
-    """A markdown table of the available ``aggregate`` rows, in rank order within each family. The C1, C3–C8
-    column is left out, and said in a sentence, when every run of every row meets them."""
-    ranked = agg[agg["rank"].notna()]
-    all_feasible = bool(len(ranked)) and bool((ranked["feasible_rate"] == 1).all())
-    head = (["family"] if with_family else []) + [
-        "#", "solver", "solver family", "policy", "information", "runs", "C2-feasible runs (95 % CI)",
-        "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
-        "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
-        "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met"] + (
-        [] if all_feasible else ["C1, C3–C8 feasible"])
+def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]], droppable: Sequence[str]
+                             ) -> tuple[list[str], list[list[str]], list[tuple[str, str]]]:
+    """``head`` and ``rows`` less each column named in ``droppable`` whose cell is the same in every row (and
+    there is a row), with the (column, cell) pairs left out, in column order."""
+    keep = [i for i, name in enumerate(head) if name not in droppable or not rows
+            or len({row[i] for row in rows}) > 1]
+    gone = [(name, rows[0][i]) for i, name in enumerate(head) if i not in keep]
+    return [head[i] for i in keep], [[row[i] for i in keep] for row in rows], gone
+
+
+RESULTS_HEAD = ("#", "solver", "solver family", "policy", "information", "runs", "C2-feasible runs (95 % CI)",
+                "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
+                "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
+                "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible")
+"""The columns of a family page's table of every solver."""
+SAME_IN_EVERY_ROW = RESULTS_HEAD[6:]
+"""The measured columns a family table leaves out, and says once, where every row reads the same."""
+
+
+def results_table(agg: pd.DataFrame) -> str:
+    """A markdown table of one family's available ``aggregate`` rows, in rank order. A measured column that reads
+    the same in every row is left out and said once below the table."""
     rows = []
-    for r in ranked.itertuples():
+    for r in agg[agg["rank"].notna()].itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
-        cells = ([r.family] if with_family else []) + [
+        feasible_epb = format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j)
+        rows.append([
             f"{int(r.rank)}", solver_cell(r), family_name(r.solver_family), r.policy, r.information,
             f"{r.runs}{notes}",
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
-            format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high),
-            feasible_epb := format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j,
-                                      r.epb_feasible_ci_high_j),
+            format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
-            format_gap(r.gap_feasible_mean),
-            format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean)] + (
-            [] if all_feasible else [format_pct(r.feasible_rate)])
-        rows.append(cells)
-    note = "\nEvery run of every row meets C1 and C3–C8.\n" if all_feasible else ""
+            format_gap(r.gap_feasible_mean), format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean),
+            format_pct(r.feasible_rate)])
+    head, rows, gone = without_constant_columns(RESULTS_HEAD, rows, SAME_IN_EVERY_ROW)
+    said = "; ".join(f"{name}: {'as over the C2-feasible runs' if cell == '=' else cell}" for name, cell in gone)
+    note = f"\nThe same in every row: {said}.\n" if gone else ""
     return md_table(head, rows) + "\n" + note
 
 
@@ -881,7 +891,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
                 f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
                 READ_ON_INDEX + "\n", choice_line(agg, family, chosen_text),
-                satisfiability_line(rows) if not rows.empty else "", results_table(fam, with_family=False),
+                satisfiability_line(rows) if not rows.empty else "", results_table(fam),
                 commit_line(rows) if not rows.empty else ""]
         if not fam_yours.empty:
             text.append(commit_line(fam_yours.drop(columns="solver").rename(columns={"label": "solver"}),

@@ -55,6 +55,7 @@ from .report import (
     format_uj,
     plural,
     same_or,
+    without_constant_columns,
 )
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .scenario.scaling import tiling
@@ -451,24 +452,21 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
 
 
 def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
-    """Markdown: per budget, cost basis and size the paired comparison of the best learned solver against the best
-    ``opponent`` (``all_crossovers``), as the main tables write a verdict."""
-    lines = [f"| budget per instance | learned cost | J | verdict, learned − {opponent} |", "|---|---|---|---|"]
+    """Markdown: per size the paired comparison of the best learned solver against the best ``opponent``
+    (``all_crossovers``), as the main tables write a verdict. The budgets that give one verdict share a row; a
+    verdict with training amortised has its own budget (``10 s + training``) only where it reads differently."""
     texts = {(budget, amortised, j): f"{c.a} vs {c.b}: {comparison_text(c, c.a, c.b)}"
              for (budget, amortised), found in found_by.items() for j, c in found.items()}
-
-    def same_with_training(budget: float, j: int) -> bool:
-        """The amortised verdict reads as the inference one but for the learned solver's ``+ training`` name."""
-        return texts.get((budget, True, j), "").replace(" + training", "") == texts[(budget, False, j)]
-
-    for (budget, amortised, j), text in texts.items():
-        if amortised and same_with_training(budget, j):
+    budgets: dict[tuple[int, str], list[str]] = {}
+    for (budget, amortised, j), text in sorted(texts.items(), key=lambda item: item[0][2]):   # stable: by size
+        if amortised and text.replace(" + training", "") == texts.get((budget, False, j)):
             continue
-        basis = ("final plans" if not math.isfinite(budget) else "+ training" if amortised
-                 else "inference (= + training)" if same_with_training(budget, j) else "inference")
-        lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | {text} |")
-    return "\n".join(lines) + "\n" if len(lines) > 2 else \
-        f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
+        when = f"{budget:g} s" if math.isfinite(budget) else "none"
+        budgets.setdefault((j, text), []).append(f"{when} + training" if amortised else when)
+    if not budgets:
+        return f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
+    return md_table(("J", "budgets per instance", f"verdict, learned − {opponent}"),
+                    [(j, ", ".join(whens), text) for (j, text), whens in budgets.items()]) + "\n"
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
@@ -482,24 +480,35 @@ def _finished_text(r: pd.Series) -> str:
     return f"did not finish ({reason})"
 
 
+QUALITY_HEAD = ("J", "solver", "runs", "C2-feasible", "shortfall", "energy per bit µJ/bit, C2-feasible runs", "gap",
+                "energy per bit µJ/bit, all runs", "s per instance")
+"""The columns of the quality-against-size table."""
+
+
 def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
     """Markdown: per size and solver (rank order within a size) C2-feasible share, mean relative shortfall,
     energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit, seconds per
-    instance; "did not finish" where every run failed."""
-    lines = ["| J | solver | runs | C2-feasible | shortfall | energy per bit µJ/bit, C2-feasible runs | gap | "
-             "energy per bit µJ/bit, all runs | s per instance |", "|---" * 9 + "|"]
+    instance; "did not finish" where every run failed. A solver refused at a size (over its size cap) is said in
+    a sentence instead of a row; the run count, where every row has the same, too."""
+    rows, refused = [], {}
     for r in agg.sort_values(["uavs", "rank"], na_position="last").itertuples():
         cost = costs.get((r.uavs, r.solver), math.nan)
-        if r.failed == r.runs:         # how long a stopped run ran; a refused or crashed one has no cost to show
+        if r.failed == r.runs and "did not start" in str(r.error):
+            refused.setdefault(r.solver, []).append(r.uavs)
+        elif r.failed == r.runs:       # how long a stopped run ran; a crashed one has no cost to show
             ran = f"≥ {cost:.3g}" if "timed out" in str(r.error) else "–"
-            lines.append(f"| {r.uavs} | {r.solver} | {r.runs} | {_finished_text(r)} | – | – | – | – | {ran} |")
-            continue
-        failed = f" ({r.failed} failed)" if r.failed else ""
-        lines.append(f"| {r.uavs} | {r.solver} | {r.runs}{failed} | "
-                     f"{format_pct(r.feasible_share)} | {format_pct1(r.shortfall_mean)} | "
-                     f"{format_uj(r.epb_feasible_mean_j)} | {format_gap(r.gap_feasible_mean)} | "
-                     f"{same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))} | {cost:.3g} |")
-    return "\n".join(lines) + "\n"
+            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", _finished_text(r), "–", "–", "–", "–", ran])
+        else:
+            failed = f" ({r.failed} of {r.runs} failed)" if r.failed else ""
+            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", f"{format_pct(r.feasible_share)}{failed}",
+                         format_pct1(r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
+                         format_gap(r.gap_feasible_mean),
+                         same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)), f"{cost:.3g}"])
+    head, rows, gone = without_constant_columns(QUALITY_HEAD, rows, ("runs",))
+    said = "".join(f" Every row has {cell} runs." for _, cell in gone)
+    said += "".join(f" `{solver}` refused {_sizes_text(sizes, sorted(agg['uavs'].unique()))} (over its size cap)."
+                    for solver, sizes in refused.items())
+    return md_table(head, rows) + "\n" + (f"\n{said.strip()}\n" if said else "")
 
 
 def cost_series(runs: pd.DataFrame) -> dict[str, pd.Series]:
@@ -533,11 +542,11 @@ def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[st
 
 def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
     """Markdown: per budget and size the best solver of each solver family (learned twice: inference only, and
-    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order."""
+    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order. The
+    amortised column is left out, and said so, where every row reads as inference alone (``=``)."""
     columns = [("model-based", [ORACLES], None), ("heuristic", [HEURISTICS], None),
                ("MARL, inference", [LEARNED], False), ("MARL, + training", [LEARNED], True)]
-    lines = ["| budget per instance | J | " + " | ".join(c[0] for c in columns) + " |",
-             "|---|---|" + "---|" * len(columns)]
+    rows = []
     for budget, table in tables.items():
         bests = [best_of(table, kinds, amortised) for _, kinds, amortised in columns]
         for j in sizes:
@@ -556,20 +565,27 @@ def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str
                                  f"{format_pct1(r['shortfall_mean'])}, {format_gap(r['gap_mean'])}")
             if cells[-1] != "–" and cells[-1].replace(AMORTISED, "") == cells[-2]:
                 cells[-1] = "="
-            lines.append(f"| {budget:g} s | {j} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+            rows.append([f"{budget:g} s", f"{j}", *cells])
+    head = ["budget per instance", "J", *(c[0] for c in columns)]
+    if rows and all(row[-1] == "=" for row in rows):
+        return (md_table(head[:-1], [row[:-1] for row in rows])
+                + f"\n\n{columns[-1][0]}: as inference alone at every budget and size.\n")
+    return md_table(head, rows) + "\n"
 
 
 def training_table(training: pd.DataFrame, amortise: int) -> str:
-    """Markdown: per size and method the policy's training compute."""
+    """Markdown: per size and method the policy's training compute; the device and the thread count, where every
+    policy had the same, said once below the table."""
     if training.empty:
         return "No training records (training.csv): the learned solvers' policies were not trained by this sweep.\n"
-    lines = ["| J | method | env-steps | UAV-steps | updates | wall time s | device | threads | "
-             f"s per instance over {amortise} |", "|---|---|---|---|---|---|---|---|---|"]
-    for r in training.sort_values(["uavs", "method"]).itertuples():
-        lines.append(f"| {r.uavs} | {r.method} | {r.env_steps:,} | {r.uav_steps:,} | {r.updates} | "
-                     f"{r.wall_time_s:.1f} | {r.device} | {r.threads} | {r.wall_time_s / amortise:.3g} |")
-    return "\n".join(lines) + "\n"
+    rows = [[f"{r.uavs}", r.method, f"{r.env_steps:,}", f"{r.uav_steps:,}", f"{r.updates}", f"{r.wall_time_s:.1f}",
+             f"{r.device}", f"{r.threads}", f"{r.wall_time_s / amortise:.3g}"]
+            for r in training.sort_values(["uavs", "method"]).itertuples()]
+    head, rows, gone = without_constant_columns(
+        ("J", "method", "env-steps", "UAV-steps", "updates", "wall time s", "device", "threads",
+         f"s per instance over {amortise}"), rows, ("device", "threads"))
+    said = "; ".join(f"{name} {cell}" for name, cell in gone)
+    return md_table(head, rows) + "\n" + (f"\nEvery policy: {said}.\n" if said else "")
 
 
 # ---- figures --------------------------------------------------------------------------------------------
@@ -733,10 +749,11 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "C2-infeasible with shortfall 1. Learned solvers twice: inference alone, and with training spread over "
             f"{amortise} instances (`=`: the same).\n", budget_table(tables, sizes),
             "## The best learned solver against the best oracle, paired by instance\n",
-            "Per budget (none: each solver's final plan) and size, paired by instance (sagin_bench.paired), as "
-            "[the index](index.md#leaderboard) decides a verdict. Differences learned − oracle: points of "
-            "C2-feasible share or shortfall, % of energy per bit, with the 95 % interval, Wilcoxon p and n. Six "
-            "instances are the fewest that can decide (smallest p: 2 / 2^n).\n",
+            "Per size, paired by instance (sagin_bench.paired) as [the index](index.md#leaderboard) decides a verdict; "
+            "the budgets that give one verdict share a row (none: each solver's final plan; + training: amortised, "
+            "listed only where it changes the verdict). Differences learned − oracle: points of C2-feasible share "
+            "or shortfall, % of energy per bit, with the 95 % interval, Wilcoxon p and n. Six instances are the "
+            "fewest that can decide (smallest p: 2 / 2^n).\n",
             crossover_table(found_by),
             "## The best learned solver against the best heuristic, paired by instance\n",
             "The same verdict on the final plans against each size's best heuristic: the baseline where the "

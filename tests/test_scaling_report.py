@@ -121,18 +121,23 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "| none | final plans | – | from J = 16 on | at J = 4, 8 |" in page               # against the oracle
     assert "Where the best learned solver beats the best heuristic, paired by instance;" in page
     assert "| none | final plans | from J = 8 on | – | at J = 4 |" in page                 # against the heuristic
-    assert "| none | final plans | 4 | neurcomm vs patrol: patrol wins (energy per bit" in page
-    assert ("| 1 s | inference (= + training) | 8 | neurcomm vs sca_oracle: neurcomm wins (C2-feasible "
-            "share +100.0 points (+100.0 to +100.0), p=0.031, n=6; above/below on 6/0 of 6) |") in page
-    assert ("| 16 | sca_oracle | 6 | did not finish (refused: over the size cap) | – | – | – | – | – |"
-            in page)
+    assert "| 4 | none | neurcomm vs patrol: patrol wins (energy per bit" in page
+    # the budgets that give one verdict share a row; the amortised verdict has its own only where it differs
+    assert ("| 8 | 1 s | neurcomm vs sca_oracle: neurcomm wins (C2-feasible share +100.0 points (+100.0 to +100.0), "
+            "p=0.031, n=6; above/below on 6/0 of 6) |") in page
+    assert "| 4 | 10 s, 100 s, none | neurcomm vs sca_oracle: sca_oracle wins (energy per bit +33.3 %" in page
+    assert "| 16 | 1 s + training | neurcomm + training vs sca_oracle: no significant difference" in page
+    assert "| 8 | 1 s + training |" not in page
+    # refused sizes are a sentence, not rows; every row has 6 runs, said once
+    assert "Every row has 6 runs. `sca_oracle` refused from J = 16 on (over its size cap)." in page
+    assert "| 16 | sca_oracle |" not in page and "Every policy: device cpu; threads 1." in page
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["patrol"]        # 0.1, 0.2, 0.4 s
     assert fit_rows["sca_oracle"].split(" | ")[2] == "2.00, 2 sizes" and fit_rows["sca_oracle"].endswith("| dnf |")
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
-    assert "| 16 | tour | 6 | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
-    assert "| 8 | neurcomm | 6 | 100% | 0.0% | 13.000 | 1.30 | = | 0.05 |" in page
+    assert "| 16 | tour | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
+    assert "| 8 | neurcomm | 100% | 0.0% | 13.000 | 1.30 | = | 0.05 |" in page
     assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100%, 0.0%, 1.40 | neurcomm: "
             "100%, 0.0%, 1.30 | = |") in page
     assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100%, 0.0%, 1.40 |" in page
