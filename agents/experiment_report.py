@@ -33,7 +33,7 @@ import pandas as pd  # noqa: E402
 from sagin_bench.errors import InputError  # noqa: E402
 from sagin_bench.figures import REPORT_DPI, save_figure  # noqa: E402
 from sagin_bench.markdown import table as md_table  # noqa: E402
-from sagin_bench.report import format_ci, format_pct, format_uj  # noqa: E402
+from sagin_bench.report import format_ci, format_pct, format_uj, without_constant_columns  # noqa: E402
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
 from .experiment_jobs import (  # noqa: E402
@@ -287,11 +287,35 @@ TRAINING_COLUMNS = (("final M23 reward", "spatial_reward"), ("final M22 reward",
                     ("final mean C2 multiplier", "multiplier_mean"))
 
 
+def _said_once(head: Sequence[str], rows: list[list[str]], droppable: Sequence[str]) -> str:
+    """A markdown table of ``rows`` under ``head``; a ``droppable`` column that reads the same in every row is said
+    once below it instead."""
+    head, rows, gone = without_constant_columns(head, rows, droppable)
+    said = "; ".join(f"{name} {cell}" for name, cell in gone)
+    return md_table(head, rows) + "\n" + (f"\nEvery row: {said}.\n" if said else "")
+
+
+CONSTANT_OR_SAID = ("seeds", "final C2 satisfied (training episodes)", "final mean C2 multiplier")
+"""The columns of the training tables said once where every row has the same (one seed count; C2 met, no
+multiplier)."""
+
+
 def training_table(table: pd.DataFrame) -> str:
     """Final training metrics per method, mean over seeds (95 % CI)."""
     head = ["method", "seeds", *(name for name, _ in TRAINING_COLUMNS)]
-    return md_table(head, [[f"`{m}`", int(table.loc[m, "seeds"]), *(_with_ci(table, m, c) for _, c in TRAINING_COLUMNS)]
-                           for m in table.index]) + "\n"
+    return _said_once(head, [[f"`{m}`", f"{int(table.loc[m, 'seeds'])}",
+                              *(_with_ci(table, m, c) for _, c in TRAINING_COLUMNS)] for m in table.index],
+                      CONSTANT_OR_SAID)
+
+
+def alpha_table_text(per_alpha: Sequence[pd.DataFrame]) -> str:
+    """The alpha study's final training metrics (but the env-steps to the level), per alpha and method, mean over
+    seeds (95 % CI); each frame of ``per_alpha`` one alpha's ``standings``."""
+    columns = [c for c in TRAINING_COLUMNS if c[1] != "steps_to_level"]
+    head = ["alpha", "method", "seeds", *(name for name, _ in columns)]
+    rows = [[f"{t['alpha'].iloc[0]:g}", f"`{m}`", f"{int(t.loc[m, 'seeds'])}", *(_with_ci(t, m, c) for _, c in columns)]
+            for t in per_alpha for m in t.index]
+    return _said_once(head, rows, CONSTANT_OR_SAID)
 
 
 def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame, explain: bool = True) -> str:
@@ -480,16 +504,10 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         per_alpha = [standings(study[study["alpha"] == a], sub[sub["alpha"] == a])[0].assign(alpha=a)
                      for a in ALPHA_STUDY if (study["alpha"] == a).any()]
         alpha_table = pd.concat(per_alpha)
-        columns = [c for c in TRAINING_COLUMNS if c[1] != "steps_to_level"]
-        lines = ["| alpha | method | seeds | " + " | ".join(f"{name} (95 % CI)" for name, _ in columns) + " |",
-                 "|" + "---|" * (3 + len(columns))]
-        for t in per_alpha:
-            lines += [f"| {t['alpha'].iloc[0]:g} | `{m}` | {int(t.loc[m, 'seeds'])} | "
-                      + " | ".join(_with_ci(t, m, c) for _, c in columns) + " |" for m in t.index]
         sections += [f"{OURS} and the strongest baseline, **{baseline}** (the highest mean final M23 reward over "
                      f"seeds among the five baselines on {ALPHA_FAMILY} at alpha = {ALPHA}).\n",
                      *(f"![{label} per alpha](marl/{name})\n" for _, label, name in ALPHA_FIGURES),
-                     "\n".join(lines) + "\n",
+                     alpha_table_text(per_alpha),
                      *(f"alpha = {a:g} ({OURS} and {baseline}): "
                        + behaviour_sentence(study[study["alpha"] == a], sub, explain=False)
                        for a in ALPHA_STUDY if (sub["alpha"] == a).any())]

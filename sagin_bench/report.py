@@ -182,13 +182,23 @@ def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]],
     return [head[i] for i in keep], [[row[i] for i in keep] for row in rows], gone
 
 
-RESULTS_HEAD = ("#", "solver", "solver family", "policy", "information", "runs", "C2-feasible runs (95 % CI)",
+RESULTS_HEAD = ("#", "solver", "solver family", "policy", "runs", "C2-feasible runs (95 % CI)",
                 "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
                 "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
                 "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible")
 """The columns of a family page's table of every solver."""
-SAME_IN_EVERY_ROW = RESULTS_HEAD[6:]
+SAME_IN_EVERY_ROW = RESULTS_HEAD[5:]
 """The measured columns a family table leaves out, and says once, where every row reads the same."""
+
+
+def information_line(agg: pd.DataFrame) -> str:
+    """Which solvers of ``agg`` plan centrally and which act on each UAV's own information: a solver's, not a
+    family's, so said once for every family table."""
+    ranked = agg[agg["rank"].notna()]
+    groups = {info: ", ".join(f"`{label}`" for label in sorted(set(rows["label"])))
+              for info, rows in ranked.groupby("information")}
+    return ("*Information*, the same for a solver on every family page: "
+            + "; ".join(f"{info}: {names}" for info, names in sorted(groups.items())) + ".")
 
 
 def results_table(agg: pd.DataFrame) -> str:
@@ -199,8 +209,7 @@ def results_table(agg: pd.DataFrame) -> str:
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         feasible_epb = format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j)
         rows.append([
-            f"{int(r.rank)}", solver_cell(r), family_name(r.solver_family), r.policy, r.information,
-            f"{r.runs}{notes}",
+            f"{int(r.rank)}", solver_cell(r), family_name(r.solver_family), r.policy, f"{r.runs}{notes}",
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
@@ -414,19 +423,18 @@ def leader_cell(r: Any) -> str:
 
 
 def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
-    """Which of ``family``'s leaders were chosen on validation (``validation_text`` says which instances) and which
-    are the test table's first-ranked."""
+    """Which of ``family``'s leaders were chosen on validation (the index says on which instances, and why) and
+    which are the test table's first-ranked."""
     tops = leaders(agg[agg["family"] == family])
     chosen = tops[tops.get("chosen_on", pd.Series("", index=tops.index)) == CHOSEN_ON_VALIDATION]
     if chosen.empty:
         return ("Each solver family's representative is this table's first-ranked of it (no validation records "
                 + ("of this family" if validation_text else "were given") + ").\n")
-    names = "; ".join(f"best {'learned' if r.solver_family in LEARNED_FAMILIES else family_name(r.solver_family)} "
-                      f"(chosen on validation): `{r.solver}`" for r in chosen.itertuples())
+    names = ", ".join(f"{'learned' if r.solver_family in LEARNED_FAMILIES else family_name(r.solver_family)} "
+                      f"`{r.solver}`" for r in chosen.itertuples())
     rest = [family_name(f) for f in tops["solver_family"] if f not in set(chosen["solver_family"])]
-    return (f"{names}. Chosen on {validation_text}, which these tables never score"
-            + (f"; the {' and '.join(rest)} representative is this table's first-ranked (not run on validation)"
-               if rest else "") + ".\n")
+    return (f"Representatives [chosen on validation](index.md#leaderboard): {names}"
+            + (f"; {' and '.join(rest)}: this table's first-ranked" if rest else "") + ".\n")
 
 
 def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) -> str:
@@ -845,7 +853,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "the instances where one ranks above the other.\n",
              head_to_head(agg, table),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
-             "## How to read the tables\n", COLUMNS + "\n",
+             "## How to read the tables\n", COLUMNS + "\n", information_line(agg) + "\n",
              "## Performance profiles\n",
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",
