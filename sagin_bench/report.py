@@ -48,6 +48,7 @@ from .paired import Comparison, PairedDifference, compare, per_instance
 from .profiles import aggregate_scores, normalised_scores, performance_profile, performance_ratios
 from .results import (
     LEARNED_FAMILIES,
+    NOT_LEARNED_LABEL,
     Job,
     ResultStore,
     aggregate,
@@ -182,13 +183,19 @@ def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]],
     return [head[i] for i in keep], [[row[i] for i in keep] for row in rows], gone
 
 
-RESULTS_HEAD = ("#", "solver", "solver family", "policy", "runs", "C2-feasible runs (95 % CI)",
+RESULTS_HEAD = ("#", "solver", "solver family (policy)", "runs", "C2-feasible runs (95 % CI)",
                 "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
                 "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
                 "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible")
 """The columns of a family page's table of every solver."""
-SAME_IN_EVERY_ROW = RESULTS_HEAD[5:]
+SAME_IN_EVERY_ROW = RESULTS_HEAD[4:]
 """The measured columns a family table leaves out, and says once, where every row reads the same."""
+
+
+def family_policy_cell(r: Any) -> str:
+    """A row's solver family, with where its policy came from unless it learns none: ``MARL (library policy)``."""
+    family = family_name(r.solver_family)
+    return family if r.policy == NOT_LEARNED_LABEL else f"{family} ({r.policy})"
 
 
 def information_line(agg: pd.DataFrame) -> str:
@@ -209,7 +216,7 @@ def results_table(agg: pd.DataFrame) -> str:
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         feasible_epb = format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j)
         rows.append([
-            f"{int(r.rank)}", solver_cell(r), family_name(r.solver_family), r.policy, f"{r.runs}{notes}",
+            f"{int(r.rank)}", solver_cell(r), family_policy_cell(r), f"{r.runs}{notes}",
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),

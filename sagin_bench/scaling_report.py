@@ -541,12 +541,13 @@ def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[st
 
 
 def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
-    """Markdown: per budget and size the best solver of each solver family (learned twice: inference only, and
-    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order. The
+    """Markdown: per size and budget the best solver of each solver family (learned twice: inference only, and
+    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order; the budgets
+    that give the same row share it. The
     amortised column is left out, and said so, where every row reads as inference alone (``=``)."""
     columns = [("model-based", [ORACLES], None), ("heuristic", [HEURISTICS], None),
                ("MARL, inference", [LEARNED], False), ("MARL, + training", [LEARNED], True)]
-    rows = []
+    budgets: dict[tuple[int, tuple[str, ...]], list[str]] = {}
     for budget, table in tables.items():
         bests = [best_of(table, kinds, amortised) for _, kinds, amortised in columns]
         for j in sizes:
@@ -565,8 +566,9 @@ def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str
                                  f"{format_pct1(r['shortfall_mean'])}, {format_gap(r['gap_mean'])}")
             if cells[-1] != "–" and cells[-1].replace(AMORTISED, "") == cells[-2]:
                 cells[-1] = "="
-            rows.append([f"{budget:g} s", f"{j}", *cells])
-    head = ["budget per instance", "J", *(c[0] for c in columns)]
+            budgets.setdefault((j, tuple(cells)), []).append(f"{budget:g} s")
+    rows = [[f"{j}", ", ".join(whens), *cells] for (j, cells), whens in sorted(budgets.items(), key=lambda b: b[0][0])]
+    head = ["J", "budgets per instance", *(c[0] for c in columns)]
     if rows and all(row[-1] == "=" for row in rows):
         return (md_table(head[:-1], [row[:-1] for row in rows])
                 + f"\n\n{columns[-1][0]}: as inference alone at every budget and size.\n")

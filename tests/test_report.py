@@ -81,7 +81,7 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     table = [line for line in family.splitlines() if line.split(" | ")[0][2:].isdigit()]   # the rank column
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
     assert [line.split(" | ")[1] for line in table] == ["`briefly`", "`oracle`", "`tour`", "`hover`"]
-    assert "| untrained |" in table[0] and "mappo" not in "".join(table)
+    assert "| MARL (untrained) |" in table[0] and "mappo" not in "".join(table)
     assert "relaxation's local optimum µJ/bit (not a bound)" in family and "| 29.000 |" in table[1]
     assert "not achieved" not in family and "achieves it" not in family
 

@@ -138,9 +138,10 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
     assert "| 16 | tour | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
     assert "| 8 | neurcomm | 100% | 0.0% | 13.000 | 1.30 | = | 0.05 |" in page
-    assert ("| 1 s | 8 | sca_oracle: no plan by then | patrol: 100%, 0.0%, 1.40 | neurcomm: "
+    assert ("| 8 | 1 s | sca_oracle: no plan by then | patrol: 100%, 0.0%, 1.40 | neurcomm: "
             "100%, 0.0%, 1.30 | = |") in page
-    assert "| 100 s | 16 | sca_oracle: did not finish | patrol: 100%, 0.0%, 1.40 |" in page
+    # the budgets whose row reads the same share it
+    assert "| 16 | 10 s, 100 s | sca_oracle: did not finish | patrol: 100%, 0.0%, 1.40 |" in page
     assert "all from commit" in page
 
 
