@@ -471,39 +471,41 @@ def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
 
 # ---- tables ---------------------------------------------------------------------------------------------
 
-def _finished_text(r: pd.Series) -> str:
+def _finished_text(r: Any, ran_s: float = math.nan) -> str:
+    """``did not finish (why)`` for an aggregate row whose every run failed; ``ran_s``, where finite, how long a
+    timed-out run ran (s)."""
     reason = str(r.error).split(":")[0] if r.error else "no reason"
     if "did not start" in str(r.error):
         reason = "refused: over the size cap"
     elif "timed out" in str(r.error):
-        reason = "timed out"
+        reason = "timed out" + (f", ran ≥ {ran_s:.3g} s" if math.isfinite(ran_s) else "")
     return f"did not finish ({reason})"
 
 
 QUALITY_HEAD = ("J", "solver", "runs", "C2-feasible", "shortfall", "energy per bit µJ/bit, C2-feasible runs", "gap",
-                "energy per bit µJ/bit, all runs", "s per instance")
+                "energy per bit µJ/bit, all runs")
 """The columns of the quality-against-size table."""
 
 
 def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
     """Markdown: per size and solver (rank order within a size) C2-feasible share, mean relative shortfall,
-    energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit, seconds per
-    instance; "did not finish" where every run failed. A solver refused at a size (over its size cap) is said in
-    a sentence instead of a row; the run count, where every row has the same, too."""
+    energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit (the
+    seconds are the cost table's); "did not finish" where every run failed, with how long a timed-out run ran
+    (``costs``, s). A solver refused at a size (over its size cap) is a sentence instead of a row; the run count,
+    where every row has the same, too."""
     rows, refused = [], {}
     for r in agg.sort_values(["uavs", "rank"], na_position="last").itertuples():
         cost = costs.get((r.uavs, r.solver), math.nan)
         if r.failed == r.runs and "did not start" in str(r.error):
             refused.setdefault(r.solver, []).append(r.uavs)
-        elif r.failed == r.runs:       # how long a stopped run ran; a crashed one has no cost to show
-            ran = f"≥ {cost:.3g}" if "timed out" in str(r.error) else "–"
-            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", _finished_text(r), "–", "–", "–", "–", ran])
+        elif r.failed == r.runs:
+            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", _finished_text(r, cost), "–", "–", "–", "–"])
         else:
             failed = f" ({r.failed} of {r.runs} failed)" if r.failed else ""
             rows.append([f"{r.uavs}", r.solver, f"{r.runs}", f"{format_pct(r.feasible_share)}{failed}",
                          format_pct1(r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
                          format_gap(r.gap_feasible_mean),
-                         same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)), f"{cost:.3g}"])
+                         same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))])
     head, rows, gone = without_constant_columns(QUALITY_HEAD, rows, ("runs",))
     said = "".join(f" Every row has {cell} runs." for _, cell in gone)
     said += "".join(f" `{solver}` refused {_sizes_text(sizes, sorted(agg['uavs'].unique()))} (over its size cap)."
@@ -740,8 +742,7 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "## Training compute\n", training_table(training, amortise),
             "## Quality against size\n",
             "Per size, the solvers in rank order. A failed run counts as C2-infeasible; where every run failed the "
-            "size did not finish (≥: how long a run stopped at the job timeout ran). `=`: as over the C2-feasible "
-            "runs.\n",
+            "size did not finish. `=`: as over the C2-feasible runs. Seconds per instance: the cost table above.\n",
             quality_table(agg, costs), f"![C2-feasible share and shortfall against size, the sizes that finished]"
             f"({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",

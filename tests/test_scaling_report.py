@@ -136,8 +136,8 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert fit_rows["sca_oracle"].split(" | ")[2] == "2.00, 2 sizes" and fit_rows["sca_oracle"].endswith("| dnf |")
     assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
-    assert "| 16 | tour | did not finish (timed out) | – | – | – | – | ≥ 1.8e+03 |" in page
-    assert "| 8 | neurcomm | 100% | 0.0% | 13.000 | 1.30 | = | 0.05 |" in page
+    assert "| 16 | tour | did not finish (timed out, ran ≥ 1.8e+03 s) | – | – | – | – |" in page
+    assert "| 8 | neurcomm | 100% | 0.0% | 13.000 | 1.30 | = |" in page          # its seconds: the cost table's
     assert ("| 8 | 1 s | sca_oracle: no plan by then | patrol: 100%, 0.0%, 1.40 | neurcomm: "
             "100%, 0.0%, 1.30 | = |") in page
     # the budgets whose row reads the same share it
