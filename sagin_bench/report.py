@@ -49,6 +49,7 @@ from .profiles import aggregate_scores, normalised_scores, performance_profile, 
 from .results import (
     LEARNED_FAMILIES,
     NOT_LEARNED_LABEL,
+    POLICY_LABELS,
     Job,
     ResultStore,
     aggregate,
@@ -157,8 +158,9 @@ COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95
            "docs/oracle.md), C2-feasible runs: 1.00 would be provably optimal. *Relaxation's local optimum* is the "
            "energy per bit an oracle's continuous relaxation reached before rounding: neither a bound nor a score. "
            "*GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs "
-           "without another violation. *Policy* says where a learned policy came from (`untrained`: trained briefly "
-           "at solve time; `unknown`: the records do not say); such rows are tabulated, not on the leaderboard. Rows "
+           "without another violation. A learned solver's policy was trained on the family's training instances unless "
+           "its solver family says otherwise (`untrained`: trained briefly at solve time; `unknown`: the records do "
+           "not say; such rows are tabulated, not on the leaderboard). †: chosen on validation. Rows "
            "marked *yours* come from `--also`, with their own commits.")
 """What the table columns mean."""
 
@@ -192,10 +194,15 @@ SAME_IN_EVERY_ROW = RESULTS_HEAD[4:]
 """The measured columns a family table leaves out, and says once, where every row reads the same."""
 
 
+USUAL_POLICY = POLICY_LABELS["trained_family"]
+"""The policy source the tables leave unsaid (``COLUMNS`` says it once): a policy trained on the family."""
+
+
 def family_policy_cell(r: Any) -> str:
-    """A row's solver family, with where its policy came from unless it learns none: ``MARL (library policy)``."""
+    """A row's solver family, with where its policy came from unless it learns none or it is ``USUAL_POLICY``:
+    ``MARL (library policy)``."""
     family = family_name(r.solver_family)
-    return family if r.policy == NOT_LEARNED_LABEL else f"{family} ({r.policy})"
+    return family if r.policy in (NOT_LEARNED_LABEL, USUAL_POLICY) else f"{family} ({r.policy})"
 
 
 def information_line(agg: pd.DataFrame) -> str:
@@ -371,17 +378,17 @@ def family_comparisons(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> t
 
 
 VERDICT_HEAD = ("family", "first-ranked", "against", "verdict", "criterion", "difference (95 % CI)", "Wilcoxon p",
-                "instances", "first above / below")
+                "first above / below")
 """The verdict tables' header: one row per comparison of a family's first-ranked solver."""
 
 
 def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[list[str]]:
     """The family's verdict rows (cells under ``VERDICT_HEAD``): its first-ranked solver against each other solver
     family's top, with the deciding criterion (or, without one, the first that differs) and its paired difference
-    (first − other)."""
+    (first − other). The p cell names the instances it is over where they are fewer than the pair ran."""
     tops, comparisons = family_comparisons(agg, table, family)
     if tops.empty:
-        return [[family, "–", "no solver has a successful run with a known policy", *["–"] * 6]]
+        return [[family, "–", "no solver has a successful run with a known policy", *["–"] * 5]]
     best = tops.iloc[0]
     rows = []
     for other, c in zip(tops.iloc[1:].itertuples(), comparisons, strict=True):
@@ -392,17 +399,21 @@ def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[li
                                                     if math.isfinite(d.ci_low) else "")) if d is not None else "–"
         rows.append([family, f"`{best.solver}` ({family_name(best.solver_family)})",
                      f"`{other.solver}` ({family_name(other.solver_family)})", verdict, what, diff,
-                     f"{d.p_value:.2g}" if d is not None else "–", f"{d.n if d is not None else c.instances}",
+                     "–" if d is None else f"{d.p_value:.2g}" + (f" (n = {d.n})" if d.n != c.instances else ""),
                      f"{c.better} / {c.worse} of {c.instances}"])
     for missing in (f for f in compared_families(agg) if f not in set(tops["solver_family"])):
         rows.append([family, f"`{best.solver}`",
-                     f"no {family_name(missing)} solver: {absent_reason(agg, family, missing)}", *["–"] * 6])
+                     f"no {family_name(missing)} solver: {absent_reason(agg, family, missing)}", *["–"] * 5])
     return rows
 
 
 def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str]) -> str:
-    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table."""
-    return md_table(VERDICT_HEAD, [row for f in families for row in verdict_rows(agg, table, f)]) + "\n"
+    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table; a first-ranked solver that is
+    the same in every row is said once below it."""
+    rows = [row for f in families for row in verdict_rows(agg, table, f)]
+    head, rows, gone = without_constant_columns(VERDICT_HEAD, rows, ("first-ranked",) if len(rows) > 1 else ())
+    said = "".join(f"\nThe first-ranked solver of every family: {cell}.\n" for _, cell in gone)
+    return md_table(head, rows) + "\n" + said
 
 
 READ_ON_INDEX = ("This family's paired verdicts are on [the index](index.md#leaderboard), which explains the rule, "
@@ -424,9 +435,9 @@ def family_scores(scores: pd.DataFrame, family: str, solver: str) -> str:
 
 
 def leader_cell(r: Any) -> str:
-    """A leader as the leaderboard writes it: ``name``, marked when it was chosen on validation."""
+    """A leader as the leaderboard writes it: ``name``, marked † when it was chosen on validation."""
     chosen = getattr(r, "chosen_on", "") == CHOSEN_ON_VALIDATION
-    return f"`{r.solver}`" + (" (chosen on validation)" if chosen else "")
+    return f"`{r.solver}`" + ("†" if chosen else "")
 
 
 def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
@@ -448,7 +459,7 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
     """The index's leaderboard: per family the top solver of each solver family, with its gap, normalised score
     and commits, and a paired verdict per family."""
     tops = leaders(agg)
-    head = ["family", "solver family", "top solver", "policy", "C2-feasible runs", "demand met",
+    head = ["family", "solver family", "top solver", "C2-feasible runs", "demand met",
             "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
             "normalised score (95 % CI)", "instances"]
     rows = []
@@ -457,12 +468,12 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
         mine = tops[tops["family"] == family]
         for r in mine.itertuples():
             rows.append([
-                family, family_name(r.solver_family), leader_cell(r), r.policy, format_pct(r.feasible_share),
+                family, family_policy_cell(r), leader_cell(r), format_pct(r.feasible_share),
                 format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
                 same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)),
                 format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}"])
         for missing in (f for f in families if f not in set(mine["solver_family"])):
-            rows.append([family, family_name(missing), "–", absent_reason(agg, family, missing), *["–"] * 7])
+            rows.append([family, family_name(missing), f"– ({absent_reason(agg, family, missing)})", *["–"] * 7])
     verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
     return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
 
@@ -770,7 +781,7 @@ VALIDATION_RECORDS = "results/validation"
 
 SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family (leaderboard, verdicts, "
                   "head-to-head counts) are the ones ranked first on validation instances (100–199, `make "
-                  "validation`), which no table scores; they are marked *chosen on validation*. The oracles are not "
+                  "validation`), which no table scores; they are marked † (chosen on validation). The oracles are not "
                   "run on validation: the model-based representative is the test table's first-ranked.")
 """What is chosen on validation, and what is not."""
 

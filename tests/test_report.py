@@ -70,8 +70,8 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     rows = [line for line in board.splitlines() if line.startswith("| f |")]
     assert rows[0].startswith("| f | model-based | `oracle` |") and "| 3.00 |" in rows[0]     # gap 3e-5 / 1e-5
     assert rows[1].startswith("| f | heuristic | `tour` |")           # meets every demand: beats the cheap hover
-    assert rows[2].startswith("| f | MARL | – | none with a known trained policy")   # `briefly` is untrained
-    assert index.count("| g | MARL | – | none in these records |") == 1
+    assert rows[2].startswith("| f | MARL | – (none with a known trained policy")   # `briefly` is untrained
+    assert index.count("| g | MARL | – (none in these records) |") == 1
     # two instances: the paired test cannot call 25 % less energy per bit a win
     assert "| f | `oracle` (model-based) | `tour` (heuristic) | no significant difference | energy per bit | " \
            "−25.0 %" in board
@@ -99,7 +99,7 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     assert "| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based > heuristic |" in readme.read_text()
     index = (docs / "index.md").read_text()
     assert ("| f | `oracle` (model-based) | `tour` (heuristic) | wins | energy per bit | −25.0 % (−25.0 to −25.0) | "
-            "0.031 | 6 | 6 / 0 of 6 |") in index
+            "0.031 | 6 / 0 of 6 |") in index
     assert "| model-based vs heuristic | 1 | 0 | 0 | 0 | 6 / 0 / 0 |" in index
     assert "vs MARL" not in index                                       # no MARL solver in these records
     # normalised score: the oracle (6e-5 - 3e-5) / (6e-5 - 1e-5) = 0.6 on every instance, tour 0.4, hover 0 (never

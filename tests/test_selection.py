@@ -46,15 +46,14 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     assert "| f | MARL | `b` |" in plain and "| f | heuristic | `tour` |" in plain        # test's first-ranked
     write_reports(results, tmp_path / "docs", plots=False, validation=validation)
     board = _board(tmp_path / "docs")
-    assert "| f | MARL | `a` (chosen on validation) |" in board
-    assert "| f | heuristic | `patrol` (chosen on validation) |" in board
-    assert "| f | model-based | `oracle` |" in board and "| 6 | " in board                # instances column
+    assert "| f | MARL | `a`† |" in board and "marked † (chosen on validation)" in board
+    assert "| f | heuristic | `patrol`† |" in board
+    assert "| f | model-based | `oracle` |" in board and "| 6 |\n" in board               # instances column
     assert "| `a` (MARL) |" in board and "`b`" not in board
     assert f"validation instances 100–103 (4 per family, `{validation}`)" in board      # the folder given
     family = (tmp_path / "docs" / "f.md").read_text()
-    assert ("best learned (chosen on validation): `a`; best heuristic (chosen on validation): `patrol`. Chosen on "
-            "validation instances 100–103") in family
-    assert "the model-based representative is this table's first-ranked (not run on validation)" in family
+    assert ("Representatives [chosen on validation](index.md#leaderboard): learned `a`, heuristic `patrol`; "
+            "model-based: this table's first-ranked.") in family
     assert "(no validation records of this family)" in (tmp_path / "docs" / "g.md").read_text()
     table = [line.split(" | ")[1] for line in family.splitlines() if line.split(" | ")[0][2:].isdigit()]
     assert table == ["`oracle`", "`b`", "`a`", "`tour`", "`patrol`"]       # the table itself still ranks on test
