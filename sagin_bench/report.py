@@ -187,8 +187,8 @@ def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]],
 
 RESULTS_HEAD = ("#", "solver", "solver family (policy)", "runs", "C2-feasible runs (95 % CI)",
                 "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
-                "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
-                "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible")
+                "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)", "GTs with C2 met",
+                "C1, C3–C8 feasible")
 """The columns of a family page's table of every solver."""
 SAME_IN_EVERY_ROW = RESULTS_HEAD[4:]
 """The measured columns a family table leaves out, and says once, where every row reads the same."""
@@ -227,12 +227,21 @@ def results_table(agg: pd.DataFrame) -> str:
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
-            format_gap(r.gap_feasible_mean), format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean),
-            format_pct(r.feasible_rate)])
+            format_gap(r.gap_feasible_mean), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)])
     head, rows, gone = without_constant_columns(RESULTS_HEAD, rows, SAME_IN_EVERY_ROW)
     said = "; ".join(f"{name}: {'as over the C2-feasible runs' if cell == '=' else cell}" for name, cell in gone)
     note = f"\nThe same in every row: {said}.\n" if gone else ""
-    return md_table(head, rows) + "\n" + note
+    return md_table(head, rows) + "\n" + note + relaxation_line(agg)
+
+
+def relaxation_line(agg: pd.DataFrame) -> str:
+    """The solvers with a relaxation's local optimum (the oracles), each with its mean energy per bit (µJ/bit), in
+    one sentence below the table; ``""`` when none has one."""
+    rows = agg[agg["rank"].notna() & agg["relaxed_epb_mean_j"].astype(float).map(math.isfinite)]
+    if rows.empty:
+        return ""
+    values = ", ".join(f"{solver_cell(r)} {format_uj(r.relaxed_epb_mean_j)}" for r in rows.itertuples())
+    return f"\nRelaxation's local optimum, µJ/bit (not a bound): {values}.\n"
 
 
 TIMING = "timing.md"

@@ -82,7 +82,7 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
     assert [line.split(" | ")[1] for line in table] == ["`briefly`", "`oracle`", "`tour`", "`hover`"]
     assert "| MARL (untrained) |" in table[0] and "mappo" not in "".join(table)
-    assert "relaxation's local optimum µJ/bit (not a bound)" in family and "| 29.000 |" in table[1]
+    assert "Relaxation's local optimum, µJ/bit (not a bound): `oracle` 29.000." in family
     assert "not achieved" not in family and "achieves it" not in family
 
 
