@@ -391,6 +391,21 @@ VERDICT_HEAD = ("family", "first-ranked", "against", "verdict", "criterion", "di
 """The verdict tables' header: one row per comparison of a family's first-ranked solver."""
 
 
+def verdict_cells(c: Comparison) -> list[str]:
+    """A paired comparison as the verdict tables write it, from A's side: ``wins``, ``loses`` or ``no significant
+    difference``; the deciding criterion (or, without one, the first that differs); its difference A − B (points,
+    or % of energy per bit) with the 95 % interval; the Wilcoxon p, naming the instances it is over where they are
+    fewer than the pair ran; and the instances where A ranks above and below B."""
+    d = c.deciding or next((x for x in c.differences if x.n and x.mean != 0), None)
+    verdict = "wins" if c.winner == c.a else "loses" if c.winner == c.b else "no significant difference"
+    if d is None:
+        return [verdict, "equal on every criterion", "–", "–", f"{c.better} / {c.worse} of {c.instances}"]
+    what, unit = CRITERION_TEXT[d.criterion]
+    ci = f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})" if math.isfinite(d.ci_low) else ""
+    p = f"{d.p_value:.2g}" + (f" (n = {d.n})" if d.n != c.instances else "")
+    return [verdict, what, f"{_signed(d.mean, 100)} {unit}{ci}", p, f"{c.better} / {c.worse} of {c.instances}"]
+
+
 def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[list[str]]:
     """The family's verdict rows (cells under ``VERDICT_HEAD``): its first-ranked solver against each other solver
     family's top, with the deciding criterion (or, without one, the first that differs) and its paired difference
@@ -401,15 +416,8 @@ def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[li
     best = tops.iloc[0]
     rows = []
     for other, c in zip(tops.iloc[1:].itertuples(), comparisons, strict=True):
-        d = c.deciding or next((x for x in c.differences if x.n and x.mean != 0), None)
-        verdict = ("wins" if c.winner == c.a else "loses" if c.winner == c.b else "no significant difference")
-        what, unit = CRITERION_TEXT[d.criterion] if d is not None else ("equal on every criterion", "")
-        diff = (f"{_signed(d.mean, 100)} {unit}" + (f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})"
-                                                    if math.isfinite(d.ci_low) else "")) if d is not None else "–"
         rows.append([family, f"`{best.solver}` ({family_name(best.solver_family)})",
-                     f"`{other.solver}` ({family_name(other.solver_family)})", verdict, what, diff,
-                     "–" if d is None else f"{d.p_value:.2g}" + (f" (n = {d.n})" if d.n != c.instances else ""),
-                     f"{c.better} / {c.worse} of {c.instances}"])
+                     f"`{other.solver}` ({family_name(other.solver_family)})", *verdict_cells(c)])
     for missing in (f for f in compared_families(agg) if f not in set(tops["solver_family"])):
         rows.append([family, f"`{best.solver}`",
                      f"no {family_name(missing)} solver: {absent_reason(agg, family, missing)}", *["–"] * 5])

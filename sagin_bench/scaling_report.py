@@ -47,7 +47,6 @@ from .markdown import table as md_table
 from .paired import Comparison, compare
 from .report import (
     commit_line,
-    comparison_text,
     family_name,
     format_gap,
     format_pct,
@@ -55,6 +54,7 @@ from .report import (
     format_uj,
     plural,
     same_or,
+    verdict_cells,
     without_constant_columns,
 )
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
@@ -455,18 +455,19 @@ def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
     """Markdown: per size the paired comparison of the best learned solver against the best ``opponent``
     (``all_crossovers``), as the main tables write a verdict. The budgets that give one verdict share a row; a
     verdict with training amortised has its own budget (``10 s + training``) only where it reads differently."""
-    texts = {(budget, amortised, j): f"{c.a} vs {c.b}: {comparison_text(c, c.a, c.b)}"
+    cells = {(budget, amortised, j): (c.a, c.b, *verdict_cells(c))
              for (budget, amortised), found in found_by.items() for j, c in found.items()}
-    budgets: dict[tuple[int, str], list[str]] = {}
-    for (budget, amortised, j), text in sorted(texts.items(), key=lambda item: item[0][2]):   # stable: by size
-        if amortised and text.replace(" + training", "") == texts.get((budget, False, j)):
+    budgets: dict[tuple[int, tuple[str, ...]], list[str]] = {}
+    for (budget, amortised, j), row in sorted(cells.items(), key=lambda item: item[0][2]):   # stable: by size
+        if amortised and (row[0].replace(" + training", ""), *row[1:]) == cells.get((budget, False, j)):
             continue
         when = f"{budget:g} s" if math.isfinite(budget) else "none"
-        budgets.setdefault((j, text), []).append(f"{when} + training" if amortised else when)
+        budgets.setdefault((j, row), []).append(f"{when} + training" if amortised else when)
     if not budgets:
         return f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
-    return md_table(("J", "budgets per instance", f"verdict, learned − {opponent}"),
-                    [(j, ", ".join(whens), text) for (j, text), whens in budgets.items()]) + "\n"
+    return md_table(("J", "budgets per instance", "learned", opponent, "verdict", "criterion",
+                     f"difference, learned − {opponent} (95 % CI)", "Wilcoxon p", "learned above / below"),
+                    [(j, ", ".join(whens), *row) for (j, row), whens in budgets.items()]) + "\n"
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
@@ -754,9 +755,9 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "## The best learned solver against the best oracle, paired by instance\n",
             "Per size, paired by instance (sagin_bench.paired) as [the index](index.md#leaderboard) decides a verdict; "
             "the budgets that give one verdict share a row (none: each solver's final plan; + training: amortised, "
-            "listed only where it changes the verdict). Differences learned − oracle: points of C2-feasible share "
-            "or shortfall, % of energy per bit, with the 95 % interval, Wilcoxon p and n. Six instances are the "
-            "fewest that can decide (smallest p: 2 / 2^n).\n",
+            "listed only where it changes the verdict). The verdict is the learned solver's, on the criterion that decides "
+            "(or, with no significant difference, the first that differs). Differences: points of C2-feasible share "
+            "or shortfall, % of energy per bit. Six instances are the fewest that can decide (smallest p: 2 / 2^n).\n",
             crossover_table(found_by),
             "## The best learned solver against the best heuristic, paired by instance\n",
             "The same verdict on the final plans against each size's best heuristic: the baseline where the "

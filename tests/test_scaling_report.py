@@ -121,12 +121,12 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "| none | final plans | – | from J = 16 on | at J = 4, 8 |" in page               # against the oracle
     assert "Where the best learned solver beats the best heuristic, paired by instance;" in page
     assert "| none | final plans | from J = 8 on | – | at J = 4 |" in page                 # against the heuristic
-    assert "| 4 | none | neurcomm vs patrol: patrol wins (energy per bit" in page
+    assert "| 4 | none | neurcomm | patrol | loses | energy per bit |" in page
     # the budgets that give one verdict share a row; the amortised verdict has its own only where it differs
-    assert ("| 8 | 1 s | neurcomm vs sca_oracle: neurcomm wins (C2-feasible share +100.0 points (+100.0 to +100.0), "
-            "p=0.031, n=6; above/below on 6/0 of 6) |") in page
-    assert "| 4 | 10 s, 100 s, none | neurcomm vs sca_oracle: sca_oracle wins (energy per bit +33.3 %" in page
-    assert "| 16 | 1 s + training | neurcomm + training vs sca_oracle: no significant difference" in page
+    assert ("| 8 | 1 s | neurcomm | sca_oracle | wins | C2-feasible share | +100.0 points (+100.0 to +100.0) | "
+            "0.031 | 6 / 0 of 6 |") in page
+    assert "| 4 | 10 s, 100 s, none | neurcomm | sca_oracle | loses | energy per bit | +33.3 %" in page
+    assert "| 16 | 1 s + training | neurcomm + training | sca_oracle | no significant difference |" in page
     assert "| 8 | 1 s + training |" not in page
     # refused sizes are a sentence, not rows; every row has 6 runs, said once
     assert "Every row has 6 runs. `sca_oracle` refused from J = 16 on (over its size cap)." in page
