@@ -129,9 +129,8 @@ RULE = ("Solvers are ranked feasibility first (Deb 2000): the larger share of C2
 """The ranking rule in three sentences (``sagin_bench.results.feasibility_first_key``)."""
 
 PAIRED_RULE = ("Verdicts are paired: two solvers are compared instance by instance (each instance's mean over seeds) "
-               "on the ranking rule's criteria in order. These are the C2-feasible share and the mean relative "
-               "shortfall on every instance both ran, then the relative energy per bit where both have a "
-               "C2-feasible run. A difference is significant when its paired 95 % bootstrap interval excludes 0 "
+               "on the ranking rule's criteria in order, energy per bit only where both have a C2-feasible run. "
+               "A difference is significant when its paired 95 % bootstrap interval excludes 0 "
                "and the two-sided Wilcoxon signed-rank test (zeros dropped) gives p < 0.05. The first significant "
                "criterion decides who *wins*; with none the verdict is *no significant difference*. With 5 "
                "instances the smallest Wilcoxon p is 1/16, so 5 instances never give a win.")
@@ -433,8 +432,8 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(head, rows) + "\n" + said
 
 
-READ_ON_INDEX = ("This family's paired verdicts are on [the index](index.md#leaderboard), which explains the rule, "
-                 "the columns and the profiles [once](index.md#how-to-read-the-tables).")
+READ_ON_INDEX = ("Paired verdicts and the ranking rule: [the index](index.md#leaderboard); the columns: [how to read "
+                 "the tables](index.md#how-to-read-the-tables).")
 """What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
