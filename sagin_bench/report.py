@@ -477,7 +477,7 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
     tops = leaders(agg)
     head = ["family", "solver family", "top solver", "C2-feasible runs", "demand met",
             "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
-            "normalised score (95 % CI)", "instances"]
+            "normalised score (95 % CI)"]
     rows = []
     families = compared_families(agg)
     for family in sorted(agg["family"].unique()):
@@ -487,9 +487,9 @@ def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) ->
                 family, family_policy_cell(r), leader_cell(r), format_pct(r.feasible_share),
                 format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
                 same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)),
-                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}"])
+                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver)])
         for missing in (f for f in families if f not in set(mine["solver_family"])):
-            rows.append([family, family_name(missing), f"– ({absent_reason(agg, family, missing)})", *["–"] * 7])
+            rows.append([family, family_name(missing), f"– ({absent_reason(agg, family, missing)})", *["–"] * 6])
     verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
     return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
 
@@ -562,9 +562,12 @@ def score_table(agg: pd.DataFrame, scores: pd.DataFrame) -> str:
     for solver_family in compared_families(agg):
         mine = totals[totals["solver"].map(families) == solver_family].head(SCORE_ROWS_PER_FAMILY)
         rows += [[family_name(solver_family), f"`{r.solver}`",
-                  format_ci(lambda v: f"{v:.3f}", r.score, r.ci_low, r.ci_high), r.problems, r.families]
+                  format_ci(lambda v: f"{v:.3f}", r.score, r.ci_low, r.ci_high), f"{r.problems}", f"{r.families}"]
                  for r in mine.itertuples()]
-    return md_table(head, rows) + "\n"
+    head, rows, gone = without_constant_columns(head, rows, ("instances", "families"))
+    said = " and ".join(f"{cell} {name if cell != '1' else {'instances': 'instance', 'families': 'family'}[name]}"
+                        for name, cell in gone)
+    return md_table(head, rows) + "\n" + (f"\nEvery row is over {said}.\n" if said else "")
 
 
 VERDICT_ALPHA = 0.05

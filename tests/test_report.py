@@ -104,8 +104,8 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     assert "vs MARL" not in index                                       # no MARL solver in these records
     # normalised score: the oracle (6e-5 - 3e-5) / (6e-5 - 1e-5) = 0.6 on every instance, tour 0.4, hover 0 (never
     # C2-feasible), random 0
-    assert "| model-based | `oracle` | 0.600 | 6 | 1 |" in index
-    assert "| heuristic | `tour` | 0.400 | 6 | 1 |" in index
+    assert "| model-based | `oracle` | 0.600 |\n" in index and "| heuristic | `tour` | 0.400 |\n" in index
+    assert "Every row is over 6 instances and 1 family." in index
     assert "| f | model-based | `oracle` |" in index and "| 0.60 |" in index
 
 

@@ -48,7 +48,7 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     board = _board(tmp_path / "docs")
     assert "| f | MARL | `a`† |" in board and "marked † (chosen on validation)" in board
     assert "| f | heuristic | `patrol`† |" in board
-    assert "| f | model-based | `oracle` |" in board and "| 6 |\n" in board               # instances column
+    assert "| f | model-based | `oracle` |" in board
     assert "| `a` (MARL) |" in board and "`b`" not in board
     assert f"validation instances 100–103 (4 per family, `{validation}`)" in board      # the folder given
     family = (tmp_path / "docs" / "f.md").read_text()
