@@ -151,7 +151,7 @@ PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): per solver, the shar
 """What the profile figures show (``sagin_bench.profiles``)."""
 
 COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap intervals over "
-           "instances (rough with few instances; left out when it reads as its mean). *Energy per bit, C2-feasible "
+           "instances in brackets (rough with few instances; left out when it reads as its mean). *Energy per bit, C2-feasible "
            "runs* averages the runs that met every demand; *all runs* every run that delivered a bit (`=`: the same). "
            "*Gap* is energy per bit over the instance's certified lower bound (`sagin_bench/bound.py`, "
            "docs/oracle.md), C2-feasible runs: 1.00 would be provably optimal. *Relaxation's local optimum* is the "
@@ -184,11 +184,10 @@ def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]],
     return [head[i] for i in keep], [[row[i] for i in keep] for row in rows], gone
 
 
-RESULTS_HEAD = ("#", "solver", "solver family (policy)", "runs", "C2-feasible runs (95 % CI)",
-                "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
-                "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)", "GTs with C2 met",
-                "C1, C3–C8 feasible")
-"""The columns of a family page's table of every solver."""
+RESULTS_HEAD = ("#", "solver", "solver family (policy)", "runs", "C2-feasible runs", "mean relative shortfall",
+                "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit",
+                "gap × bound (C2-feasible runs)", "GTs with C2 met", "C1, C3–C8 feasible")
+"""The columns of a family page's table of every solver (the 95 % intervals in brackets, as ``COLUMNS`` says)."""
 SAME_IN_EVERY_ROW = RESULTS_HEAD[4:]
 """The measured columns a family table leaves out, and says once, where every row reads the same."""
 
