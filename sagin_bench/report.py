@@ -48,6 +48,8 @@ from .paired import Comparison, PairedDifference, compare, per_instance
 from .profiles import aggregate_scores, normalised_scores, performance_profile, performance_ratios
 from .results import (
     LEARNED_FAMILIES,
+    NOT_LEARNED_LABEL,
+    POLICY_LABELS,
     Job,
     ResultStore,
     aggregate,
@@ -127,9 +129,8 @@ RULE = ("Solvers are ranked feasibility first (Deb 2000): the larger share of C2
 """The ranking rule in three sentences (``sagin_bench.results.feasibility_first_key``)."""
 
 PAIRED_RULE = ("Verdicts are paired: two solvers are compared instance by instance (each instance's mean over seeds) "
-               "on the ranking rule's criteria in order. These are the C2-feasible share and the mean relative "
-               "shortfall on every instance both ran, then the relative energy per bit where both have a "
-               "C2-feasible run. A difference is significant when its paired 95 % bootstrap interval excludes 0 "
+               "on the ranking rule's criteria in order, energy per bit only where both have a C2-feasible run. "
+               "A difference is significant when its paired 95 % bootstrap interval excludes 0 "
                "and the two-sided Wilcoxon signed-rank test (zeros dropped) gives p < 0.05. The first significant "
                "criterion decides who *wins*; with none the verdict is *no significant difference*. With 5 "
                "instances the smallest Wilcoxon p is 1/16, so 5 instances never give a win.")
@@ -150,14 +151,15 @@ PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): per solver, the shar
 """What the profile figures show (``sagin_bench.profiles``)."""
 
 COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap intervals over "
-           "instances (rough with few instances; left out when it reads as its mean). *Energy per bit, C2-feasible "
+           "instances in brackets (rough with few instances; left out when it reads as its mean). *Energy per bit, C2-feasible "
            "runs* averages the runs that met every demand; *all runs* every run that delivered a bit (`=`: the same). "
            "*Gap* is energy per bit over the instance's certified lower bound (`sagin_bench/bound.py`, "
            "docs/oracle.md), C2-feasible runs: 1.00 would be provably optimal. *Relaxation's local optimum* is the "
            "energy per bit an oracle's continuous relaxation reached before rounding: neither a bound nor a score. "
            "*GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs "
-           "without another violation. *Policy* says where a learned policy came from (`untrained`: trained briefly "
-           "at solve time; `unknown`: the records do not say); such rows are tabulated, not on the leaderboard. Rows "
+           "without another violation. A learned solver's policy was trained on the family's training instances unless "
+           "its solver family says otherwise (`untrained`: trained briefly at solve time; `unknown`: the records do "
+           "not say; such rows are tabulated, not on the leaderboard). †: chosen on validation. Rows "
            "marked *yours* come from `--also`, with their own commits.")
 """What the table columns mean."""
 
@@ -172,28 +174,72 @@ def same_or(before: str, cell: str) -> str:
     return "=" if cell == before and cell != "–" else cell
 
 
-def results_table(agg: pd.DataFrame, with_family: bool) -> str:
-    """A markdown table of the available ``aggregate`` rows, in rank order within each family."""
-    head = (["family"] if with_family else []) + [
-        "#", "solver", "solver family", "policy", "information", "runs", "C2-feasible runs (95 % CI)",
-        "mean relative shortfall (95 % CI)", "energy per bit, C2-feasible runs µJ/bit (95 % CI)",
-        "energy per bit, all runs µJ/bit (95 % CI)", "gap × bound (C2-feasible runs)",
-        "relaxation's local optimum µJ/bit (not a bound)", "GTs with C2 met", "C1, C3–C8 feasible"]
+def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]], droppable: Sequence[str]
+                             ) -> tuple[list[str], list[list[str]], list[tuple[str, str]]]:
+    """``head`` and ``rows`` less each column named in ``droppable`` whose cell is the same in every row (and
+    there is a row), with the (column, cell) pairs left out, in column order."""
+    keep = [i for i, name in enumerate(head) if name not in droppable or not rows
+            or len({row[i] for row in rows}) > 1]
+    gone = [(name, rows[0][i]) for i, name in enumerate(head) if i not in keep]
+    return [head[i] for i in keep], [[row[i] for i in keep] for row in rows], gone
+
+
+RESULTS_HEAD = ("#", "solver", "solver family (policy)", "runs", "C2-feasible runs", "mean relative shortfall",
+                "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit",
+                "gap × bound (C2-feasible runs)", "GTs with C2 met", "C1, C3–C8 feasible")
+"""The columns of a family page's table of every solver (the 95 % intervals in brackets, as ``COLUMNS`` says)."""
+SAME_IN_EVERY_ROW = RESULTS_HEAD[4:]
+"""The measured columns a family table leaves out, and says once, where every row reads the same."""
+
+
+USUAL_POLICY = POLICY_LABELS["trained_family"]
+"""The policy source the tables leave unsaid (``COLUMNS`` says it once): a policy trained on the family."""
+
+
+def family_policy_cell(r: Any) -> str:
+    """A row's solver family, with where its policy came from unless it learns none or it is ``USUAL_POLICY``:
+    ``MARL (library policy)``."""
+    family = family_name(r.solver_family)
+    return family if r.policy in (NOT_LEARNED_LABEL, USUAL_POLICY) else f"{family} ({r.policy})"
+
+
+def information_line(agg: pd.DataFrame) -> str:
+    """Which solvers of ``agg`` plan centrally and which act on each UAV's own information: a solver's, not a
+    family's, so said once for every family table."""
+    ranked = agg[agg["rank"].notna()]
+    groups = {info: ", ".join(f"`{label}`" for label in sorted(set(rows["label"])))
+              for info, rows in ranked.groupby("information")}
+    return ("*Information*, the same for a solver on every family page: "
+            + "; ".join(f"{info}: {names}" for info, names in sorted(groups.items())) + ".")
+
+
+def results_table(agg: pd.DataFrame) -> str:
+    """A markdown table of one family's available ``aggregate`` rows, in rank order. A measured column that reads
+    the same in every row is left out and said once below the table."""
     rows = []
     for r in agg[agg["rank"].notna()].itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
-        cells = ([r.family] if with_family else []) + [
-            f"{int(r.rank)}", solver_cell(r), family_name(r.solver_family), r.policy, r.information,
-            f"{r.runs}{notes}",
+        feasible_epb = format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j)
+        rows.append([
+            f"{int(r.rank)}", solver_cell(r), family_policy_cell(r), f"{r.runs}{notes}",
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
-            format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high),
-            feasible_epb := format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j,
-                                      r.epb_feasible_ci_high_j),
+            format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
-            format_gap(r.gap_feasible_mean),
-            format_uj(r.relaxed_epb_mean_j), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)]
-        rows.append(cells)
-    return md_table(head, rows) + "\n"
+            format_gap(r.gap_feasible_mean), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)])
+    head, rows, gone = without_constant_columns(RESULTS_HEAD, rows, SAME_IN_EVERY_ROW)
+    said = "; ".join(f"{name}: {'as over the C2-feasible runs' if cell == '=' else cell}" for name, cell in gone)
+    note = f"\nThe same in every row: {said}.\n" if gone else ""
+    return md_table(head, rows) + "\n" + note + relaxation_line(agg)
+
+
+def relaxation_line(agg: pd.DataFrame) -> str:
+    """The solvers with a relaxation's local optimum (the oracles), each with its mean energy per bit (µJ/bit), in
+    one sentence below the table; ``""`` when none has one."""
+    rows = agg[agg["rank"].notna() & agg["relaxed_epb_mean_j"].astype(float).map(math.isfinite)]
+    if rows.empty:
+        return ""
+    values = ", ".join(f"{solver_cell(r)} {format_uj(r.relaxed_epb_mean_j)}" for r in rows.itertuples())
+    return f"\nRelaxation's local optimum, µJ/bit (not a bound): {values}.\n"
 
 
 TIMING = "timing.md"
@@ -339,46 +385,55 @@ def family_comparisons(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> t
 
 
 VERDICT_HEAD = ("family", "first-ranked", "against", "verdict", "criterion", "difference (95 % CI)", "Wilcoxon p",
-                "instances", "first above / below")
+                "first above / below")
 """The verdict tables' header: one row per comparison of a family's first-ranked solver."""
+
+
+def verdict_cells(c: Comparison) -> list[str]:
+    """A paired comparison as the verdict tables write it, from A's side: ``wins``, ``loses`` or ``no significant
+    difference``; the deciding criterion (or, without one, the first that differs); its difference A − B (points,
+    or % of energy per bit) with the 95 % interval; the Wilcoxon p, naming the instances it is over where they are
+    fewer than the pair ran; and the instances where A ranks above and below B."""
+    d = c.deciding or next((x for x in c.differences if x.n and x.mean != 0), None)
+    verdict = "wins" if c.winner == c.a else "loses" if c.winner == c.b else "no significant difference"
+    if d is None:
+        return [verdict, "equal on every criterion", "–", "–", f"{c.better} / {c.worse} of {c.instances}"]
+    what, unit = CRITERION_TEXT[d.criterion]
+    ci = f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})" if math.isfinite(d.ci_low) else ""
+    p = f"{d.p_value:.2g}" + (f" (n = {d.n})" if d.n != c.instances else "")
+    return [verdict, what, f"{_signed(d.mean, 100)} {unit}{ci}", p, f"{c.better} / {c.worse} of {c.instances}"]
 
 
 def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[list[str]]:
     """The family's verdict rows (cells under ``VERDICT_HEAD``): its first-ranked solver against each other solver
     family's top, with the deciding criterion (or, without one, the first that differs) and its paired difference
-    (first − other)."""
+    (first − other). The p cell names the instances it is over where they are fewer than the pair ran."""
     tops, comparisons = family_comparisons(agg, table, family)
     if tops.empty:
-        return [[family, "–", "no solver has a successful run with a known policy", *["–"] * 6]]
+        return [[family, "–", "no solver has a successful run with a known policy", *["–"] * 5]]
     best = tops.iloc[0]
     rows = []
     for other, c in zip(tops.iloc[1:].itertuples(), comparisons, strict=True):
-        d = c.deciding or next((x for x in c.differences if x.n and x.mean != 0), None)
-        verdict = ("wins" if c.winner == c.a else "loses" if c.winner == c.b else "no significant difference")
-        what, unit = CRITERION_TEXT[d.criterion] if d is not None else ("equal on every criterion", "")
-        diff = (f"{_signed(d.mean, 100)} {unit}" + (f" ({_signed(d.ci_low, 100)} to {_signed(d.ci_high, 100)})"
-                                                    if math.isfinite(d.ci_low) else "")) if d is not None else "–"
         rows.append([family, f"`{best.solver}` ({family_name(best.solver_family)})",
-                     f"`{other.solver}` ({family_name(other.solver_family)})", verdict, what, diff,
-                     f"{d.p_value:.2g}" if d is not None else "–", f"{d.n if d is not None else c.instances}",
-                     f"{c.better} / {c.worse} of {c.instances}"])
+                     f"`{other.solver}` ({family_name(other.solver_family)})", *verdict_cells(c)])
     for missing in (f for f in compared_families(agg) if f not in set(tops["solver_family"])):
         rows.append([family, f"`{best.solver}`",
-                     f"no {family_name(missing)} solver: {absent_reason(agg, family, missing)}", *["–"] * 6])
+                     f"no {family_name(missing)} solver: {absent_reason(agg, family, missing)}", *["–"] * 5])
     return rows
 
 
 def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str]) -> str:
-    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table."""
-    return md_table(VERDICT_HEAD, [row for f in families for row in verdict_rows(agg, table, f)]) + "\n"
+    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table; a first-ranked solver that is
+    the same in every row is said once below it."""
+    rows = [row for f in families for row in verdict_rows(agg, table, f)]
+    head, rows, gone = without_constant_columns(VERDICT_HEAD, rows, ("first-ranked",) if len(rows) > 1 else ())
+    said = "".join(f"\nThe first-ranked solver of every family: {cell}.\n" for _, cell in gone)
+    return md_table(head, rows) + "\n" + said
 
 
-READ_ON_INDEX = ("The ranking rule, the paired verdicts, the columns and the profiles are explained once, on [the "
-                 "index](index.md#how-to-read-the-tables).")
-"""What a family page says instead of repeating the index's explanations."""
-FAMILY_VERDICTS = ("The paired verdicts of this family's first-ranked solver against each other solver family's top "
-                   "are on [the index](index.md#leaderboard).")
-"""What a family page says instead of repeating the index's verdict rows."""
+READ_ON_INDEX = ("Paired verdicts and the ranking rule: [the index](index.md#leaderboard); the columns: [how to read "
+                 "the tables](index.md#how-to-read-the-tables).")
+"""What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
                "Differences are first − other: points of C2-feasible share or shortfall, % of energy per bit.")
@@ -395,47 +450,45 @@ def family_scores(scores: pd.DataFrame, family: str, solver: str) -> str:
 
 
 def leader_cell(r: Any) -> str:
-    """A leader as the leaderboard writes it: ``name``, marked when it was chosen on validation."""
+    """A leader as the leaderboard writes it: ``name``, marked † when it was chosen on validation."""
     chosen = getattr(r, "chosen_on", "") == CHOSEN_ON_VALIDATION
-    return f"`{r.solver}`" + (" (chosen on validation)" if chosen else "")
+    return f"`{r.solver}`" + ("†" if chosen else "")
 
 
 def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
-    """Which of ``family``'s leaders were chosen on validation (``validation_text`` says which instances) and which
-    are the test table's first-ranked."""
+    """Which of ``family``'s leaders were chosen on validation (the index says on which instances, and why) and
+    which are the test table's first-ranked."""
     tops = leaders(agg[agg["family"] == family])
     chosen = tops[tops.get("chosen_on", pd.Series("", index=tops.index)) == CHOSEN_ON_VALIDATION]
     if chosen.empty:
         return ("Each solver family's representative is this table's first-ranked of it (no validation records "
                 + ("of this family" if validation_text else "were given") + ").\n")
-    names = "; ".join(f"best {'learned' if r.solver_family in LEARNED_FAMILIES else family_name(r.solver_family)} "
-                      f"(chosen on validation): `{r.solver}`" for r in chosen.itertuples())
+    names = ", ".join(f"{'learned' if r.solver_family in LEARNED_FAMILIES else family_name(r.solver_family)} "
+                      f"`{r.solver}`" for r in chosen.itertuples())
     rest = [family_name(f) for f in tops["solver_family"] if f not in set(chosen["solver_family"])]
-    return (f"{names}. Chosen on {validation_text}, which these tables never score"
-            + (f"; the {' and '.join(rest)} representative is this table's first-ranked (not run on validation)"
-               if rest else "") + ".\n")
+    return (f"Representatives [chosen on validation](index.md#leaderboard): {names}"
+            + (f"; {' and '.join(rest)}: this table's first-ranked" if rest else "") + ".\n")
 
 
 def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) -> str:
     """The index's leaderboard: per family the top solver of each solver family, with its gap, normalised score
     and commits, and a paired verdict per family."""
     tops = leaders(agg)
-    head = ["family", "solver family", "top solver", "policy", "C2-feasible runs", "demand met",
+    head = ["family", "solver family", "top solver", "C2-feasible runs", "demand met",
             "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
-            "normalised score (95 % CI)", "instances", "records' commit"]
+            "normalised score (95 % CI)"]
     rows = []
     families = compared_families(agg)
     for family in sorted(agg["family"].unique()):
         mine = tops[tops["family"] == family]
         for r in mine.itertuples():
             rows.append([
-                family, family_name(r.solver_family), leader_cell(r), r.policy, format_pct(r.feasible_share),
+                family, family_policy_cell(r), leader_cell(r), format_pct(r.feasible_share),
                 format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
                 same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)),
-                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver), f"{r.instances}",
-                r.commits])
+                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver)])
         for missing in (f for f in families if f not in set(mine["solver_family"])):
-            rows.append([family, family_name(missing), "–", absent_reason(agg, family, missing), *["–"] * 8])
+            rows.append([family, family_name(missing), f"– ({absent_reason(agg, family, missing)})", *["–"] * 6])
     verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
     return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
 
@@ -508,9 +561,12 @@ def score_table(agg: pd.DataFrame, scores: pd.DataFrame) -> str:
     for solver_family in compared_families(agg):
         mine = totals[totals["solver"].map(families) == solver_family].head(SCORE_ROWS_PER_FAMILY)
         rows += [[family_name(solver_family), f"`{r.solver}`",
-                  format_ci(lambda v: f"{v:.3f}", r.score, r.ci_low, r.ci_high), r.problems, r.families]
+                  format_ci(lambda v: f"{v:.3f}", r.score, r.ci_low, r.ci_high), f"{r.problems}", f"{r.families}"]
                  for r in mine.itertuples()]
-    return md_table(head, rows) + "\n"
+    head, rows, gone = without_constant_columns(head, rows, ("instances", "families"))
+    said = " and ".join(f"{cell} {name if cell != '1' else {'instances': 'instance', 'families': 'family'}[name]}"
+                        for name, cell in gone)
+    return md_table(head, rows) + "\n" + (f"\nEvery row is over {said}.\n" if said else "")
 
 
 VERDICT_ALPHA = 0.05
@@ -741,12 +797,10 @@ def validation_text(validation: pd.DataFrame, directory: Path) -> str:
 VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
-SELECTION_RULE = ("Which choices are made on validation instances: the learned solver and the heuristic that stand "
-                  "for their solver family (on the leaderboard, in the verdicts and in the head-to-head counts) are "
-                  "the ones ranked first, by the rule above, on validation instances. Those come from `make "
-                  "validation`: the learned solvers and the heuristics on instances of the validation set 100–199, "
-                  "which no table scores. They are marked *chosen on validation*. The oracles are not run on "
-                  "validation: the model-based representative is the test table's first-ranked.")
+SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family (leaderboard, verdicts, "
+                  "head-to-head counts) are the ones ranked first on validation instances (100–199, `make "
+                  "validation`), which no table scores; they are marked † (chosen on validation). The oracles are not "
+                  "run on validation: the model-based representative is the test table's first-ranked.")
 """What is chosen on validation, and what is not."""
 
 
@@ -824,28 +878,25 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "its table of every solver and its figures: " + ", ".join(f"[{f}]({f}.md)" for f in families)
              + f". Solve times (machine-dependent, kept apart): [{TIMING}]({TIMING}).\n",
              "## Leaderboard\n", RULE + "\n", PAIRED_RULE + "\n",
-             "Per family, the top solver of each solver family by the rule (learned solvers only with a trained "
-             "policy); the gap is its energy per bit over the certified lower bound on its C2-feasible runs, the "
-             "normalised score is defined below.\n",
+             "Per family, the top solver of each solver family (learned solvers only with a trained policy); the "
+             "gap and the normalised score are defined below.\n",
              SELECTION_RULE + (f" Here: {chosen_text}." if chosen_text else " These records come without "
                                "validation records, so every representative is the test table's first-ranked.")
              + "\n",
              leaderboard(agg, table, scores), commit_line(committed),
              "## Solver families head to head\n",
-             "Per pair of solver families, on how many families the paired verdict between their top solvers is a "
-             "win, no significant difference or a loss, and over all those families' instances on how many one "
-             "ranks above the other by the ranking rule (each instance's means over seeds).\n",
+             "Per pair of solver families: the paired verdicts of their top solvers counted over families, and "
+             "the instances where one ranks above the other.\n",
              head_to_head(agg, table),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
-             "## How to read the tables\n", COLUMNS + "\n",
+             "## How to read the tables\n", COLUMNS + "\n", information_line(agg) + "\n",
              "## Performance profiles\n",
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",
              f"![Energy per bit against demand met, zoomed on the top solvers, every family]({TRADEOFF})\n",
-             "Per family, each solver family's representative (the leaderboard's): the demand met against the "
-             "ranking's energy per bit. That is over the C2-feasible runs, or over all runs (hollow) where none is. "
-             "Below the dashed certified bound only C2-infeasible plans can lie. Each family page draws every "
-             "solver, named. A representative is chosen on validation, so another solver can lie better here.\n"]
+             "Per family, the leaderboard's representatives: demand met against energy per bit (C2-feasible runs; "
+             "all runs, hollow, where none is). Only C2-infeasible plans can lie below the dashed bound. The family "
+             "pages draw every solver.\n"]
     if yours_text:
         index += [yours_text, commit_line(mine.drop(columns="solver").rename(columns={"label": "solver"}),
                                           "Your records")]
@@ -883,9 +934,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         text = [header, f"# {family}\n",
                 f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
                 f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
-                FAMILY_VERDICTS + "\n", choice_line(agg, family, chosen_text),
-                satisfiability_line(rows) if not rows.empty else "",
-                READ_ON_INDEX + "\n", results_table(fam, with_family=False),
+                READ_ON_INDEX + "\n", choice_line(agg, family, chosen_text),
+                satisfiability_line(rows) if not rows.empty else "", results_table(fam),
                 commit_line(rows) if not rows.empty else ""]
         if not fam_yours.empty:
             text.append(commit_line(fam_yours.drop(columns="solver").rename(columns={"label": "solver"}),

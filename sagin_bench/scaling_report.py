@@ -47,7 +47,6 @@ from .markdown import table as md_table
 from .paired import Comparison, compare
 from .report import (
     commit_line,
-    comparison_text,
     family_name,
     format_gap,
     format_pct,
@@ -55,6 +54,8 @@ from .report import (
     format_uj,
     plural,
     same_or,
+    verdict_cells,
+    without_constant_columns,
 )
 from .results import ResultStore, aggregate, check_provenance, feasibility_first_key
 from .scenario.scaling import tiling
@@ -427,7 +428,7 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
     rows say at which sizes the learned solver wins over the opponent's plan, where the opponent had no plan by
     then (``without_plan``), and where the opponent wins."""
     article = _article(opponent)
-    rows = []
+    rows: list[tuple[str, ...]] = []
     for (budget, amortised), found in found_by.items():
         if not found:
             continue
@@ -437,66 +438,80 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
         lost = [j for j, c in found.items() if c.winner == c.b]
         what = ("+ training" if amortised else "inference") if math.isfinite(budget) else "final plans"
         when = f"{budget:g} s" if math.isfinite(budget) else "none"
-        rows.append((when, what, *(_sizes_text(x, sizes) if x else "–" for x in (won, won_free, lost))))
+        row = (when, what, *(_sizes_text(x, sizes) if x else "–" for x in (won, won_free, lost)))
+        if amortised and rows and rows[-1] == (when, "inference", *row[2:]):
+            rows[-1] = (when, "inference (= + training)", *row[2:])
+            continue
+        rows.append(row)
     if not rows:
         return f"No size has both a learned solver and {article} {opponent} recorded: the records cannot tell.\n"
-    return (f"Where the best learned solver beats the best {opponent}, paired by instance by the benchmark's verdict "
-            f"rule; {article} {opponent} without a plan by the budget counts as C2 missed with shortfall 1.\n\n"
+    return (f"Where the best learned solver beats the best {opponent}, paired by instance; {article} {opponent} "
+            "without a plan by the budget counts as C2 missed with shortfall 1.\n\n"
             + md_table(("budget per instance", "learned cost", f"learned wins over the {opponent}'s plan",
                         f"learned wins where the {opponent} had none", f"the {opponent} wins"), rows) + "\n")
 
 
 def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
-    """Markdown: per budget, cost basis and size the paired comparison of the best learned solver against the best
-    ``opponent`` (``all_crossovers``), as the main tables write a verdict."""
-    lines = [f"| budget per instance | learned cost | J | verdict, learned − {opponent} |", "|---|---|---|---|"]
-    texts = {(budget, amortised, j): f"{c.a} vs {c.b}: {comparison_text(c, c.a, c.b)}"
+    """Markdown: per size the paired comparison of the best learned solver against the best ``opponent``
+    (``all_crossovers``), as the main tables write a verdict. The budgets that give one verdict share a row; a
+    verdict with training amortised has its own budget (``10 s + training``) only where it reads differently."""
+    cells = {(budget, amortised, j): (c.a, c.b, *verdict_cells(c))
              for (budget, amortised), found in found_by.items() for j, c in found.items()}
-
-    def same_with_training(budget: float, j: int) -> bool:
-        """The amortised verdict reads as the inference one but for the learned solver's ``+ training`` name."""
-        return texts.get((budget, True, j), "").replace(" + training", "") == texts[(budget, False, j)]
-
-    for (budget, amortised, j), text in texts.items():
-        if amortised and same_with_training(budget, j):
+    budgets: dict[tuple[int, tuple[str, ...]], list[str]] = {}
+    for (budget, amortised, j), row in sorted(cells.items(), key=lambda item: item[0][2]):   # stable: by size
+        if amortised and (row[0].replace(" + training", ""), *row[1:]) == cells.get((budget, False, j)):
             continue
-        basis = ("final plans" if not math.isfinite(budget) else "+ training" if amortised
-                 else "inference (= + training)" if same_with_training(budget, j) else "inference")
-        lines.append(f"| {f'{budget:g} s' if math.isfinite(budget) else 'none'} | {basis} | {j} | {text} |")
-    return "\n".join(lines) + "\n" if len(lines) > 2 else \
-        f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
+        when = f"{budget:g} s" if math.isfinite(budget) else "none"
+        budgets.setdefault((j, row), []).append(f"{when} + training" if amortised else when)
+    if not budgets:
+        return f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
+    return md_table(("J", "budgets per instance", "learned", opponent, "verdict", "criterion",
+                     f"difference, learned − {opponent} (95 % CI)", "Wilcoxon p", "learned above / below"),
+                    [(j, ", ".join(whens), *row) for (j, row), whens in budgets.items()]) + "\n"
 
 
 # ---- tables ---------------------------------------------------------------------------------------------
 
-def _finished_text(r: pd.Series) -> str:
+def _finished_text(r: Any, ran_s: float = math.nan) -> str:
+    """``did not finish (why)`` for an aggregate row whose every run failed; ``ran_s``, where finite, how long a
+    timed-out run ran (s)."""
     reason = str(r.error).split(":")[0] if r.error else "no reason"
     if "did not start" in str(r.error):
         reason = "refused: over the size cap"
     elif "timed out" in str(r.error):
-        reason = "timed out"
+        reason = "timed out" + (f", ran ≥ {ran_s:.3g} s" if math.isfinite(ran_s) else "")
     return f"did not finish ({reason})"
+
+
+QUALITY_HEAD = ("J", "solver", "runs", "C2-feasible", "shortfall", "energy per bit µJ/bit, C2-feasible runs", "gap",
+                "energy per bit µJ/bit, all runs")
+"""The columns of the quality-against-size table."""
 
 
 def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
     """Markdown: per size and solver (rank order within a size) C2-feasible share, mean relative shortfall,
-    energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit, seconds per
-    instance; "did not finish" where every run failed."""
-    lines = ["| J | solver | solver family | runs | C2-feasible | shortfall | energy per bit µJ/bit, C2-feasible "
-             "runs | gap | energy per bit µJ/bit, all runs | s per instance |", "|---" * 10 + "|"]
+    energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit (the
+    seconds are the cost table's); "did not finish" where every run failed, with how long a timed-out run ran
+    (``costs``, s). A solver refused at a size (over its size cap) is a sentence instead of a row; the run count,
+    where every row has the same, too."""
+    rows, refused = [], {}
     for r in agg.sort_values(["uavs", "rank"], na_position="last").itertuples():
         cost = costs.get((r.uavs, r.solver), math.nan)
-        if r.failed == r.runs:         # how long a stopped run ran; a refused or crashed one has no cost to show
-            ran = f"≥ {cost:.3g}" if "timed out" in str(r.error) else "–"
-            lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs} | "
-                         f"{_finished_text(r)} | – | – | – | – | {ran} |")
-            continue
-        failed = f" ({r.failed} failed)" if r.failed else ""
-        lines.append(f"| {r.uavs} | {r.solver} | {family_name(r.solver_family)} | {r.runs}{failed} | "
-                     f"{format_pct(r.feasible_share)} | {format_pct1(r.shortfall_mean)} | "
-                     f"{format_uj(r.epb_feasible_mean_j)} | {format_gap(r.gap_feasible_mean)} | "
-                     f"{same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))} | {cost:.3g} |")
-    return "\n".join(lines) + "\n"
+        if r.failed == r.runs and "did not start" in str(r.error):
+            refused.setdefault(r.solver, []).append(r.uavs)
+        elif r.failed == r.runs:
+            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", _finished_text(r, cost), "–", "–", "–", "–"])
+        else:
+            failed = f" ({r.failed} of {r.runs} failed)" if r.failed else ""
+            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", f"{format_pct(r.feasible_share)}{failed}",
+                         format_pct1(r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
+                         format_gap(r.gap_feasible_mean),
+                         same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))])
+    head, rows, gone = without_constant_columns(QUALITY_HEAD, rows, ("runs",))
+    said = "".join(f" Every row has {cell} runs." for _, cell in gone)
+    said += "".join(f" `{solver}` refused {_sizes_text(sizes, sorted(agg['uavs'].unique()))} (over its size cap)."
+                    for solver, sizes in refused.items())
+    return md_table(head, rows) + "\n" + (f"\n{said.strip()}\n" if said else "")
 
 
 def cost_series(runs: pd.DataFrame) -> dict[str, pd.Series]:
@@ -533,12 +548,13 @@ def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[st
 
 
 def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
-    """Markdown: per budget and size the best solver of each solver family (learned twice: inference only, and
-    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order."""
+    """Markdown: per size and budget the best solver of each solver family (learned twice: inference only, and
+    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order; the budgets
+    that give the same row share it. The
+    amortised column is left out, and said so, where every row reads as inference alone (``=``)."""
     columns = [("model-based", [ORACLES], None), ("heuristic", [HEURISTICS], None),
                ("MARL, inference", [LEARNED], False), ("MARL, + training", [LEARNED], True)]
-    lines = ["| budget per instance | J | " + " | ".join(c[0] for c in columns) + " |",
-             "|---|---|" + "---|" * len(columns)]
+    budgets: dict[tuple[int, tuple[str, ...]], list[str]] = {}
     for budget, table in tables.items():
         bests = [best_of(table, kinds, amortised) for _, kinds, amortised in columns]
         for j in sizes:
@@ -555,20 +571,30 @@ def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str
                 else:
                     cells.append(f"{r['solver']}: {format_pct(r['feasible_share'])}, "
                                  f"{format_pct1(r['shortfall_mean'])}, {format_gap(r['gap_mean'])}")
-            lines.append(f"| {budget:g} s | {j} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+            if cells[-1] != "–" and cells[-1].replace(AMORTISED, "") == cells[-2]:
+                cells[-1] = "="
+            budgets.setdefault((j, tuple(cells)), []).append(f"{budget:g} s")
+    rows = [[f"{j}", ", ".join(whens), *cells] for (j, cells), whens in sorted(budgets.items(), key=lambda b: b[0][0])]
+    head = ["J", "budgets per instance", *(c[0] for c in columns)]
+    if rows and all(row[-1] == "=" for row in rows):
+        return (md_table(head[:-1], [row[:-1] for row in rows])
+                + f"\n\n{columns[-1][0]}: as inference alone at every budget and size.\n")
+    return md_table(head, rows) + "\n"
 
 
 def training_table(training: pd.DataFrame, amortise: int) -> str:
-    """Markdown: per size and method the policy's training compute."""
+    """Markdown: per size and method the policy's training compute; the device and the thread count, where every
+    policy had the same, said once below the table."""
     if training.empty:
         return "No training records (training.csv): the learned solvers' policies were not trained by this sweep.\n"
-    lines = ["| J | method | env-steps | UAV-steps | updates | wall time s | device | threads | "
-             f"s per instance over {amortise} |", "|---|---|---|---|---|---|---|---|---|"]
-    for r in training.sort_values(["uavs", "method"]).itertuples():
-        lines.append(f"| {r.uavs} | {r.method} | {r.env_steps:,} | {r.uav_steps:,} | {r.updates} | "
-                     f"{r.wall_time_s:.1f} | {r.device} | {r.threads} | {r.wall_time_s / amortise:.3g} |")
-    return "\n".join(lines) + "\n"
+    rows = [[f"{r.uavs}", r.method, f"{r.env_steps:,}", f"{r.uav_steps:,}", f"{r.updates}", f"{r.wall_time_s:.1f}",
+             f"{r.device}", f"{r.threads}", f"{r.wall_time_s / amortise:.3g}"]
+            for r in training.sort_values(["uavs", "method"]).itertuples()]
+    head, rows, gone = without_constant_columns(
+        ("J", "method", "env-steps", "UAV-steps", "updates", "wall time s", "device", "threads",
+         f"s per instance over {amortise}"), rows, ("device", "threads"))
+    said = "; ".join(f"{name} {cell}" for name, cell in gone)
+    return md_table(head, rows) + "\n" + (f"\nEvery policy: {said}.\n" if said else "")
 
 
 # ---- figures --------------------------------------------------------------------------------------------
@@ -717,37 +743,33 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             overtake_sentence(found_by, outcomes, sizes),
             overtake_sentence(versus_heuristics, outcomes, sizes, "heuristic"),
             "## Cost against size\n",
-            "Seconds per instance: an oracle's own clock over its whole solve (its SCA stage counted even where "
-            "another job had cached it), a heuristic's solve, a learned solver's inference; a policy's training "
-            "is its own row (seconds per policy). Fitted exponent b of cost ≈ a·J^b by least squares on the logs, "
-            "with its 95 % t-interval and R², over the sizes where every run finished (dnf: did not finish). "
-            "Wall times depend on the machine and its load; the records do not say how loaded it was.\n",
+            "Seconds per instance: an oracle's whole solve (its SCA stage counted even where cached), a heuristic's "
+            "solve, a learned solver's inference; training is its own row (seconds per policy). Exponent b of cost "
+            "≈ a·J^b, least squares on the logs, with its 95 % t-interval and R², over the sizes where every run "
+            "finished (dnf: did not finish). The records do not say the machine's load.\n",
             fit_text, f"![Cost against size, log-log]({FIGURE_DIR}/{COST_FIGURE})\n" if plots else "",
             "## Training compute\n", training_table(training, amortise),
             "## Quality against size\n",
-            "Per size, the solvers in rank order (feasibility first). A failed run counts as C2-infeasible; a size "
-            "where every run failed did not finish (≥: how long a run stopped at the job timeout ran). `=`: the "
-            "same as over the C2-feasible runs.\n",
+            "Per size, the solvers in rank order. A failed run counts as C2-infeasible; where every run failed the "
+            "size did not finish. `=`: as over the C2-feasible runs. Seconds per instance: the cost table above.\n",
             quality_table(agg, costs), f"![C2-feasible share and shortfall against size, the sizes that finished]"
             f"({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
             f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, each solver family's best solver with "
-            "its C2-feasible share, mean relative shortfall and gap (C2-feasible runs), in that order. An oracle "
-            "plays the best plan of its anytime curve by then, any other solver its plan if finished; without a "
-            "plan a run is C2-infeasible with shortfall 1. Learned solvers twice: inference alone, and with "
-            f"training spread over {amortise} instances.\n", budget_table(tables, sizes),
+            "its C2-feasible share, mean relative shortfall and gap, in that order. An oracle plays the best plan "
+            "of its anytime curve by then, any other solver its plan if finished; without a plan a run is "
+            "C2-infeasible with shortfall 1. Learned solvers twice: inference alone, and with training spread over "
+            f"{amortise} instances (`=`: the same).\n", budget_table(tables, sizes),
             "## The best learned solver against the best oracle, paired by instance\n",
-            "Per budget (none: each solver's final plan) and size, the best learned solver against the best "
-            "oracle above, paired by instance (sagin_bench.paired). Differences learned − oracle: C2-feasible "
-            "share and shortfall in points, energy per bit in % where both are C2-feasible, with the 95 % paired "
-            "bootstrap interval, Wilcoxon p and n instances. The first whose interval excludes 0 with p < 0.05 "
-            "decides; six instances are the fewest that can (smallest p: 2 / 2^n). Above/below: instances where "
-            "the first named ranks above or below.\n",
+            "Per size, paired by instance (sagin_bench.paired) as [the index](index.md#leaderboard) decides a verdict; "
+            "the budgets that give one verdict share a row (none: each solver's final plan; + training: amortised, "
+            "listed only where it changes the verdict). The verdict is the learned solver's, on the criterion that decides "
+            "(or, with no significant difference, the first that differs). Differences: points of C2-feasible share "
+            "or shortfall, % of energy per bit. Six instances are the fewest that can decide (smallest p: 2 / 2^n).\n",
             crossover_table(found_by),
             "## The best learned solver against the best heuristic, paired by instance\n",
-            "The same verdict on each solver's final plan against the best heuristic of each size (no training, "
-            "a plan in seconds at every size), the baseline a learned solver has to beat where the oracles have no "
-            "plan.\n",
+            "The same verdict on the final plans against each size's best heuristic: the baseline where the "
+            "oracles have no plan.\n",
             crossover_table(versus_heuristics, "heuristic"),
             commit_line(df)]
     docs.mkdir(parents=True, exist_ok=True)
