@@ -151,8 +151,9 @@ PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): per solver, the shar
 """What the profile figures show (``sagin_bench.profiles``)."""
 
 COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap intervals over "
-           "instances in brackets (rough with few instances; left out when it reads as its mean). *Energy per bit, C2-feasible "
-           "runs* averages the runs that met every demand; *all runs* every run that delivered a bit (`=`: the same). "
+           "instances in brackets (rough with few instances; left out when it reads as its mean). "
+           "*Energy per bit, C2-feasible runs* averages the runs that met every demand; *all runs* every run that "
+           "delivered a bit (`=`: the same). "
            "*Gap* is energy per bit over the instance's certified lower bound (`sagin_bench/bound.py`, "
            "docs/oracle.md), C2-feasible runs: 1.00 would be provably optimal. *Relaxation's local optimum* is the "
            "energy per bit an oracle's continuous relaxation reached before rounding: neither a bound nor a score. "

@@ -64,6 +64,8 @@ from .solver import (
 )
 
 log = logging.getLogger(__name__)
+RUN_LOCK = ".run.lock"
+"""The lock file of ``--out`` that one runner holds for its whole sweep (a second one is refused)."""
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -581,6 +583,11 @@ def _checked(args: argparse.Namespace) -> Sweep:
         probe.unlink()
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
+    try:                                     # refused before the first log line, so the refusal is one line
+        with exclusive_or_refuse(store.directory / RUN_LOCK):
+            pass
+    except LockHeld as err:
+        raise held_refusal(args.out, err) from None
     if args.executor == "ray":
         check_ray_address()
 
@@ -607,11 +614,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     sweeps = [_checked(one) for one in per_family(args)]
     try:
-        with exclusive_or_refuse(sweeps[0].store.directory / ".run.lock"):   # one runner per folder, the whole sweep
+        with exclusive_or_refuse(sweeps[0].store.directory / RUN_LOCK):   # one runner per folder, the whole sweep
             return _sweep(sweeps)
     except LockHeld as err:
-        raise RunError("--out", str(args.out), f"another sagin_bench.run (process {err.pid or 'unknown'}) is "
-                       "recording into this folder: wait for it to end, or pass another --out") from None
+        raise held_refusal(args.out, err) from None
+
+
+def held_refusal(out: Path, err: LockHeld) -> RunError:
+    """The one-line refusal of a second runner on the folder ``out``."""
+    return RunError("--out", str(out), f"another sagin_bench.run (process {err.pid or 'unknown'}) is recording into "
+                    "this folder: wait for it to end, or pass another --out")
 
 
 def per_family(args: argparse.Namespace) -> list[argparse.Namespace]:

@@ -763,9 +763,10 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             "## The best learned solver against the best oracle, paired by instance\n",
             "Per size, paired by instance (sagin_bench.paired) as [the index](index.md#leaderboard) decides a verdict; "
             "the budgets that give one verdict share a row (none: each solver's final plan; + training: amortised, "
-            "listed only where it changes the verdict). The verdict is the learned solver's, on the criterion that decides "
-            "(or, with no significant difference, the first that differs). Differences: points of C2-feasible share "
-            "or shortfall, % of energy per bit. Six instances are the fewest that can decide (smallest p: 2 / 2^n).\n",
+            "listed only where it changes the verdict). The verdict is the learned solver's, on the criterion that "
+            "decides (or, with no significant difference, the first that differs). "
+            "Differences: points of C2-feasible share or shortfall, % of energy per bit. "
+            "Six instances are the fewest that can decide (smallest p: 2 / 2^n).\n",
             crossover_table(found_by),
             "## The best learned solver against the best heuristic, paired by instance\n",
             "The same verdict on the final plans against each size's best heuristic: the baseline where the "

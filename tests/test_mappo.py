@@ -12,7 +12,8 @@ from agents import mappo  # noqa: E402
 from agents.checkpoint import load, save_atomic  # noqa: E402
 from agents.mappo_train import train  # noqa: E402
 from sagin_bench.evaluate import evaluate  # noqa: E402
-from sagin_bench.run import Job, run_job  # noqa: E402
+from sagin_bench.job import run_job  # noqa: E402
+from sagin_bench.results import Job  # noqa: E402
 from sagin_bench.scenario import scenario_from_dict  # noqa: E402
 from tests.conftest import tiny_doc  # noqa: E402
 

@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from sagin_bench.evaluate import evaluate
+from sagin_bench.job import run_job
 from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.kinematics import step_toward
 from sagin_bench.physics.ris import Reflection, cascaded_amplitude
 from sagin_bench.results import TIMING_COLUMNS, Job
-from sagin_bench.run import run_job
 from sagin_bench.scenario import load_scenario
 from sagin_bench.solver import Solver, SolverError, available_solvers, load_solver
 from sagin_bench.system import SystemModel
