@@ -315,6 +315,63 @@ def airtime_rows(scenario: Scenario, rates_bps: np.ndarray, split_bps: np.ndarra
     return sps.vstack(blocks, format="csr")
 
 
+def slot_energy_vertices(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Durations T_i (s, increasing, t_min and t_max included) and energies psi(T_i) (J) at the vertices of psi =
+    max_m (a_m + b_m t) (``slot_energy_minorant``) on [t_min, t_max]: between two neighbours one line is the
+    maximum, so psi is their linear interpolation there and s psi(t / s) = min sum_i psi(T_i) w_i over w >= 0 with
+    sum_i w_i = s and sum_i T_i w_i = t (s > 0, t / s in [t_min, t_max])."""
+    a, b = slot_energy_minorant(scenario)
+    lo, hi = scenario.uavs.slot_min_s, scenario.uavs.slot_max_s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossing = (a[:, None] - a[None, :]) / (b[None, :] - b[:, None])                 # where lines i, j meet
+    points = np.unique(np.concatenate([[lo, hi], crossing[np.isfinite(crossing) & (crossing > lo) & (crossing < hi)]]))
+    middle = (points[1:] + points[:-1]) / 2
+    top = (a[None, :] + b[None, :] * middle[:, None]).argmax(axis=1)                     # the maximum between points
+    vertices = points[np.r_[True, top[1:] != top[:-1], True]]                            # where the maximum changes
+    return vertices, (a[None, :] + b[None, :] * vertices[:, None]).max(axis=1)
+
+
+def _slot_energy_by_lines(scenario: Scenario, n: int, first: int,
+                          columns: int) -> tuple[sps.csr_matrix, sps.csr_matrix, np.ndarray, list]:
+    """psi by its lines (``slot_energy_minorant``): e_n (columns ``first`` ..) >= a_m s + b_m t_n, one row per slot
+    and line, with t_min s <= t_n <= t_max s (t_n: the N columns before ``first``; s: the last of ``columns``).
+    Returns the rows ``<= 0``, the rows ``= 0`` (none), the cost and the bounds of the N e columns."""
+    u = scenario.uavs
+    a, b = slot_energy_minorant(scenario)
+    m, it, js, slots = len(a), first - n, columns - 1, np.arange(n)
+    rows, slot_of = np.arange(n * m), np.repeat(slots, m)
+    lines = sps.csr_matrix((np.concatenate([np.tile(a, n), np.tile(b, n), -np.ones(n * m)]),
+                            (np.concatenate([rows, rows, rows]),
+                             np.concatenate([np.full(n * m, js), it + slot_of, first + slot_of]))),
+                           shape=(n * m, columns))
+    shortest = sps.csr_matrix((np.concatenate([np.full(n, u.slot_min_s), -np.ones(n)]),
+                               (np.concatenate([slots, slots]), np.concatenate([np.full(n, js), it + slots]))),
+                              shape=(n, columns))
+    longest = sps.csr_matrix((np.concatenate([np.ones(n), np.full(n, -u.slot_max_s)]),
+                              (np.concatenate([slots, slots]), np.concatenate([it + slots, np.full(n, js)]))),
+                             shape=(n, columns))
+    return (sps.vstack([lines, shortest, longest], format="csr"), sps.csr_matrix((0, columns)), np.ones(n),
+            [(None, None)] * n)
+
+
+def _slot_energy_by_vertices(durations: np.ndarray, energies: np.ndarray, n: int, first: int,
+                             columns: int) -> tuple[sps.csr_matrix, sps.csr_matrix, np.ndarray, list]:
+    """psi by its P vertices (``slot_energy_vertices``: ``durations`` s, ``energies`` J): weights w_ni >= 0 (columns
+    ``first`` .., slot-major) with sum_i w_ni = s and sum_i T_i w_ni = t_n cost sum_i psi(T_i) w_ni, the least e_n
+    of the lines' rows (the durations' rows are implied). Same returns as ``_slot_energy_by_lines``, for the N P
+    w columns."""
+    p, it, js, slots = len(durations), first - n, columns - 1, np.arange(n)
+    weights, slot_of = first + np.arange(n * p), np.repeat(slots, p)
+    total = sps.csr_matrix((np.concatenate([np.ones(n * p), -np.ones(n)]),
+                            (np.concatenate([slot_of, slots]), np.concatenate([weights, np.full(n, js)]))),
+                           shape=(n, columns))
+    mean = sps.csr_matrix((np.concatenate([np.ones(n), -np.tile(durations, n)]),
+                           (np.concatenate([slots, slot_of]), np.concatenate([it + slots, weights]))),
+                          shape=(n, columns))
+    return (sps.csr_matrix((0, columns)), sps.vstack([total, mean], format="csr"), np.tile(energies, n),
+            [(0, None)] * (n * p))
+
+
 def _linprog(cells: bool, cost: np.ndarray, **lp: object) -> so.OptimizeResult:
     """``scipy.optimize.linprog`` by HiGHS: dual simplex for one cell; with cells its interior-point method, several
     times faster there, without the crossover to a vertex (22 % faster again at J = 128; the optimum moves by 1e-8
@@ -333,36 +390,30 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     (``airtime_rows``: sum_k tau_k[n] <= t[n] per cell, and with ``split_bps`` the cells' split of the fleet) and
     (if ``demand_bits`` is given) sum_n tau_k[n] rbar_k[n] >= D_k, J/bit.
 
-    Charnes-Cooper: with s = 1 / (the bits) and every variable multiplied by s, the ratio becomes the LP
-    min sum_n e_n  s.t.  sum rbar tau = 1, e_n >= a_m s + b_m t_n, t_min s <= t_n <= t_max s,
-    the airtime rows, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is the ratio's global
-    minimum. Returns inf when the demands cannot be met (the LP is infeasible).
+    Charnes-Cooper: with s = Q / (the bits) and every variable multiplied by s, the ratio times Q becomes the LP
+    min sum_n e_n  s.t.  sum rbar tau = Q, e_n >= a_m s + b_m t_n, t_min s <= t_n <= t_max s,
+    the airtime rows, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is Q times the ratio's global
+    minimum. Q = 1 Mbit, or with cells and demands their total (s near 1: 15 % fewer interior-point iterations
+    at J = 128). With cells e_n and its rows are written by psi's vertices (``_slot_energy_by_vertices``: 200
+    rows instead of 5100 at J = 128, the interior-point method twice as fast; the same optimum).
+    Returns inf when the demands cannot be met (the LP is infeasible).
     """
-    u = scenario.uavs
     k, n = rates_bps.shape
-    a, b = slot_energy_minorant(scenario)
-    m = len(a)
+    cells = split_bps is not None
     r = rates_bps / 1e6                                                                  # Mbit/s: J/Mbit out
-    # variables: tau [K, N] (k-major), t [N], e [N], s
-    nv = k * n + 2 * n + 1
-    it, ie, js = k * n, k * n + n, k * n + 2 * n
-    slots = np.arange(n)
-    blocks = []
-    # a_m s + b_m t_n - e_n <= 0, one row per (slot, line)
-    rows = np.arange(n * m)
-    slot_of = np.repeat(slots, m)
-    blocks.append(sps.csr_matrix((np.concatenate([np.tile(a, n), np.tile(b, n), -np.ones(n * m)]),
-                                  (np.concatenate([rows, rows, rows]),
-                                   np.concatenate([np.full(n * m, js), it + slot_of, ie + slot_of]))),
-                                 shape=(n * m, nv)))
-    # t_min s - t_n <= 0 and t_n - t_max s <= 0
-    blocks.append(sps.csr_matrix((np.concatenate([np.full(n, u.slot_min_s), -np.ones(n)]),
-                                  (np.concatenate([slots, slots]), np.concatenate([np.full(n, js), it + slots]))),
-                                 shape=(n, nv)))
-    blocks.append(sps.csr_matrix((np.concatenate([np.ones(n), np.full(n, -u.slot_max_s)]),
-                                  (np.concatenate([slots, slots]), np.concatenate([it + slots, np.full(n, js)]))),
-                                 shape=(n, nv)))
-    blocks.append(airtime_rows(scenario, rates_bps, split_bps, nv))
+    total = float(np.sum(demand_bits)) / 1e6 if cells and demand_bits is not None else 0.0
+    scale = total if total > 0 else 1.0                                                  # Q, Mbit
+    # variables: tau [K, N] (k-major), t [N], the slot energy's columns (e [N], or w [N, P] with cells), s
+    first = k * n + n
+    if cells:
+        durations, energies = slot_energy_vertices(scenario)
+        nv = first + n * len(durations) + 1
+        energy_ub, energy_eq, energy_cost, energy_bounds = _slot_energy_by_vertices(durations, energies, n, first, nv)
+    else:
+        nv = first + n + 1
+        energy_ub, energy_eq, energy_cost, energy_bounds = _slot_energy_by_lines(scenario, n, first, nv)
+    js = nv - 1
+    blocks = [energy_ub, airtime_rows(scenario, rates_bps, split_bps, nv)]
     tau_cols = np.arange(k * n)
     if demand_bits is not None:                                  # D_k s - sum_n rbar tau <= 0
         gts = np.arange(k)
@@ -372,22 +423,21 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
                                      shape=(k, nv)))
     a_ub = sps.vstack(blocks, format="csr")
     cost = np.zeros(nv)
-    cost[ie:ie + n] = 1.0
-    equality = sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv))
-    bounds = [(0, None)] * (k * n + n) + [(None, None)] * n + [(0, None)]
+    cost[first:js] = energy_cost
+    equality = sps.vstack([sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv)),
+                           energy_eq], format="csr")
+    b_eq = np.r_[scale, np.zeros(energy_eq.shape[0])]
+    bounds = [(0, None)] * (k * n + n) + energy_bounds + [(0, None)]
     if demand_bits is None and not (r > 0).all():    # a tau of rate 0 carries no bit, only airtime: dropped (exact)
         keep = np.concatenate([r.reshape(-1) > 0, np.ones(nv - k * n, dtype=bool)])
         a_ub, equality, cost = a_ub[:, keep], equality[:, keep], cost[keep]
         bounds = [b for b, kept in zip(bounds, keep, strict=True) if kept]
-    # with cells HiGHS's interior-point method is several times faster than simplex; without its crossover to a
-    # vertex 22 % faster again at J = 128 (the optimum moves by 1e-8 relative, inside LP_SAFETY)
-    result = _linprog(split_bps is not None, cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=[1.0],
-                      bounds=bounds)
+    result = _linprog(cells, cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=b_eq, bounds=bounds)
     if result.status == 2:
         return math.inf
     if result.status != 0:
         raise RuntimeError(f"bound LP: {result.message}")
-    return float(result.fun) * (1 - LP_SAFETY) / 1e6
+    return float(result.fun) / scale * (1 - LP_SAFETY) / 1e6
 
 
 def least_relative_shortfall(scenario: Scenario) -> float:
