@@ -175,30 +175,36 @@ def reachable_geometry_m(scenario: Scenario, points_m: np.ndarray) -> tuple[np.n
     chunk = max(1, CHUNK_ELEMENTS // (n_slots * max(len(pts), 1)))
     for first in range(0, len(start), chunk):    # a few UAVs at a time: temporaries that stay in the cache
         part = slice(first, first + chunk)
-        horizontal[:, part] = _least_horizontal_cells(g, n, start[part], offsets, pts) * g.cell_m
+        horizontal[:, part] = np.sqrt(_least_horizontal_sq_cells(g, n, start[part], offsets, pts)) * g.cell_m
     slots = n[:, :, 0]                                                                   # [N, 1]
     z_lo = np.maximum(level - slots, g.level_min) * g.level_m
     z_hi = np.minimum(level + slots, g.level_max) * g.level_m
     return horizontal, z_lo, z_hi
 
 
-def _least_horizontal_cells(g: Grid, n: np.ndarray, start: np.ndarray, offsets: np.ndarray,
-                            pts: np.ndarray) -> np.ndarray:
-    """``[N, J', P]`` ``reachable_geometry_m``'s least horizontal distance, in cells, for the UAVs starting at
-    ``start`` (``[J', 2]`` cells) after ``n`` (``[N, 1, 1]``) moves, from the points ``pts`` (``[P, >= 2]`` metres),
-    least over the MA ``offsets`` (``[Q, 2]`` metres)."""
+def _least_horizontal_sq_cells(g: Grid, n: np.ndarray, start: np.ndarray, offsets: np.ndarray,
+                               pts: np.ndarray) -> np.ndarray:
+    """``[N, J', P]`` the square of ``reachable_geometry_m``'s least horizontal distance, in cells^2, for the UAVs
+    starting at ``start`` (``[J', 2]`` cells) after ``n`` (``[N, 1, 1]``) moves, from the points ``pts``
+    (``[P, >= 2]`` metres), least over the MA ``offsets`` (``[Q, 2]`` metres). Squares (x^2 + y^2, not hypot: 3 x
+    faster, within one rounding of it) because the gains need d^2."""
     sx, sy = start[None, :, 0, None], start[None, :, 1, None]                            # [1, J', 1] each
     x_lo, x_hi = np.maximum(sx - n, 0.0), np.minimum(sx + n, g.nx - 1)                   # [N, J', 1] the box
     y_lo, y_hi = np.maximum(sy - n, 0.0), np.minimum(sy + n, g.ny - 1)
     half = n / math.sqrt(2)
     least = np.full((n.shape[0], len(start), len(pts)), np.inf)
+    box_x: dict[float, np.ndarray] = {}      # the box's squared x gap by the offset's x (offsets on a grid share)
+    box_y: dict[float, np.ndarray] = {}
     for offset in offsets:                   # one MA offset at a time: [N, J', P] temporaries, not [N, J', Q, P]
         px, py = ((pts[:, :2] - offset) / g.cell_m).T[:, None, None, :]                  # [1, 1, P] cells each
-        box_x = np.maximum(np.maximum(x_lo - px, px - x_hi), 0.0)
-        box_y = np.maximum(np.maximum(y_lo - py, py - y_hi), 0.0)
-        a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
-        diamond = np.hypot(np.maximum(np.abs(a) - half, 0.0), np.maximum(np.abs(b) - half, 0.0))
-        np.minimum(least, np.maximum(np.hypot(box_x, box_y), diamond), out=least)
+        if offset[0] not in box_x:
+            box_x[offset[0]] = np.square(np.maximum(np.maximum(x_lo - px, px - x_hi), 0.0))
+        if offset[1] not in box_y:
+            box_y[offset[1]] = np.square(np.maximum(np.maximum(y_lo - py, py - y_hi), 0.0))
+        a, b = np.abs((px - sx + py - sy) / math.sqrt(2)), np.abs((px - sx - py + sy) / math.sqrt(2))
+        diamond = np.square(np.maximum(a - half, 0.0))
+        diamond += np.square(np.maximum(b - half, 0.0))
+        np.minimum(least, np.maximum(box_x[offset[0]] + box_y[offset[1]], diamond, out=diamond), out=least)
     return least
 
 
@@ -233,26 +239,47 @@ def max_rates_bps(scenario: Scenario, gains: np.ndarray | None = None) -> np.nda
 def uav_gain_bounds(scenario: Scenario) -> np.ndarray:
     """``[N, J, K]`` an upper bound on UAV j's term of M14 for GT k at the end of slot n (linear gain): the
     per-UAV bound of ``max_rates_bps``, with the cascaded path through the RIS of GT k's cell (M25, M27; the one
-    RIS without cells)."""
-    sc, radio, ris = scenario, scenario.radio, scenario.ris
-    r_pos = np.asarray(sc.ris_positions_m, dtype=np.float64)                             # [C, 3]
-    gts = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
+    RIS without cells). Computed a few slots at a time (``CHUNK_ELEMENTS``): the same values, element for element,
+    as over all slots at once, with temporaries that stay in the cache."""
+    sc, g = scenario, scenario.grid
+    n_slots, j = sc.num_slots, sc.num_uavs
+    points = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
+    points = np.concatenate([points, np.asarray(sc.ris_positions_m, dtype=np.float64)])   # [K + C, 3]: GTs, RISs
+    start = np.asarray(sc.uavs.start_cells, dtype=np.float64)                            # [J, 2] cells
+    level = np.asarray(sc.uavs.start_levels, dtype=np.float64)[None, :]                  # [1, J]
+    offsets = np.asarray(sc.antenna.offsets_m, dtype=np.float64)                         # [Q, 2]
+    gains = np.empty((n_slots, j, sc.num_gts))
+    per = max(1, CHUNK_ELEMENTS // (j * len(points)))                                    # slots per chunk
+    for first in range(0, n_slots, per):
+        n = np.arange(first + 1, min(first + per, n_slots) + 1, dtype=np.float64)[:, None, None]   # [N', 1, 1]
+        squared = _least_horizontal_sq_cells(g, n, start, offsets, points) * g.cell_m ** 2   # [N', J, K + C] m^2
+        z_lo = np.maximum(level - n[:, :, 0], g.level_min) * g.level_m                   # [N', J]
+        z_hi = np.minimum(level + n[:, :, 0], g.level_max) * g.level_m
+        gains[first:first + len(n)] = _gains_from_geometry(sc, points, squared, z_lo, z_hi)
+    return gains
+
+
+def _gains_from_geometry(sc: Scenario, points: np.ndarray, squared: np.ndarray, z_lo: np.ndarray,
+                         z_hi: np.ndarray) -> np.ndarray:
+    """``[N', J, K]`` ``uav_gain_bounds`` for N' slots from their reachable geometry: ``squared`` the
+    ``[N', J, K + C]`` square of the least horizontal distance (``reachable_geometry_m``), m^2, to ``points`` (the
+    GTs, then the RISs, ``[K + C, 3]`` m); ``[N', J]`` the lowest and highest heights, m."""
+    radio, ris = sc.radio, sc.ris
     k, own = sc.num_gts, np.asarray(sc.gt_cells)
-    points = np.concatenate([gts, r_pos])
-    horizontal, z_lo, z_hi = reachable_geometry_m(sc, points)
+    gts, r_pos = points[:k], points[k:]
     z = points[None, None, :, 2]
-    d = np.hypot(horizontal, np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N, J, K+C]
-    d_gt = d[..., :k]
-    d_ur = d[..., -1:] if sc.num_cells == 1 else d[..., k + own]                         # [N, J, 1 or K]
+    d2 = squared + np.square(np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N', J, K+C]
+    d2_gt = d2[..., :k]                                                                  # least distance^2, m^2
+    d2_ur = d2[..., -1:] if sc.num_cells == 1 else d2[..., k + own]                      # [N', J, 1 or K]
     d_rg = np.linalg.norm(gts - r_pos[own], axis=1)                                      # [K]
-    steepest = elevation_deg(torch.as_tensor(np.broadcast_to(z_hi[..., None], horizontal[..., :k].shape).copy()),
-                             torch.as_tensor(horizontal[..., :k]))                      # [N, J, K] degrees
-    p_los_max = los_probability(steepest, radio.los_a, radio.los_b).numpy()
+    steepest = elevation_deg(torch.as_tensor(z_hi[..., None]), torch.as_tensor(np.sqrt(squared[..., :k])))  # deg
+    p_los_max = los_probability(steepest, radio.los_a, radio.los_b).numpy()              # [N', J, K]
     with np.errstate(divide="ignore"):
-        direct = radio.xi / d_gt ** 2
-        coherent = (ris.amplitude * sc.num_ris_elements * radio.xi / (d_ur * d_rg)) ** 2
-    coherent = np.where(ris.amplitude * sc.num_ris_elements == 0, 0.0, coherent)
-    return np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)          # [N, J, K]
+        direct = radio.xi / d2_gt
+        coherent = (ris.amplitude * sc.num_ris_elements * radio.xi) ** 2 / (d2_ur * d_rg ** 2)
+    if ris.amplitude * sc.num_ris_elements == 0:
+        coherent = np.zeros_like(coherent)
+    return np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)          # [N', J, K]
 
 
 def split_rate_bps(scenario: Scenario, gains: np.ndarray) -> np.ndarray:
