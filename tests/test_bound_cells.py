@@ -13,7 +13,14 @@ import pandas as pd
 import pytest
 
 from benchmarks.evaluate_speed import random_walk_plan
-from sagin_bench.bound import energy_per_bit_bound, least_relative_shortfall, split_rate_bps, uav_gain_bounds
+from sagin_bench.bound import (
+    energy_per_bit_bound,
+    least_relative_shortfall,
+    slot_energy_minorant,
+    slot_energy_vertices,
+    split_rate_bps,
+    uav_gain_bounds,
+)
 from sagin_bench.evaluate import evaluate, relative_shortfall
 from sagin_bench.scenario import Scenario, load_scenario
 from sagin_bench.scenario.cells import cluster_gts, split_into_cells
@@ -40,6 +47,21 @@ def test_the_greedy_split_is_the_best_split_of_the_fleet() -> None:
     brute = [max(sum(radio.bandwidth_hz * math.log2(1 + x * s) for x, s in zip(counts, best[n], strict=True))
                  for counts in itertools.product(range(5), repeat=3) if sum(counts) <= 4) for n in range(4)]
     assert split_rate_bps(sc, gains) == pytest.approx(brute, rel=1e-12)
+
+
+@pytest.mark.parametrize("family", ["paper", "sparse_wide", "dense_gts"])
+def test_the_minorant_is_the_interpolation_of_its_vertices(family: str) -> None:
+    """The cell-aware LP writes psi by its vertices: their interpolation is the maximum of the lines on
+    [t_min, t_max], ends included (``sparse_wide``: a move fits from t* = 2 s, inside the range)."""
+    sc = load_scenario(family)
+    a, b = slot_energy_minorant(sc)
+    durations, energies = slot_energy_vertices(sc)
+    u = sc.uavs
+    assert durations[0] == u.slot_min_s and durations[-1] == u.slot_max_s and np.all(np.diff(durations) > 0)
+    t = np.linspace(u.slot_min_s, u.slot_max_s, 10_007)
+    psi = (a[:, None] + b[:, None] * t[None]).max(axis=0)
+    np.testing.assert_allclose(np.interp(t, durations, energies), psi, rtol=1e-12)
+    assert len(durations) <= len(a) + 1
 
 
 def test_split_into_cells_keeps_every_cell_populated_and_its_ris_out_of_reach() -> None:

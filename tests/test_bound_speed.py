@@ -18,6 +18,8 @@ def test_times_the_bound_of_each_instance():
     assert row["energy_per_bit_j"][0] != row["energy_per_bit_j"][1]
     assert row["demands_meetable"] == [True, True]  # J = 4: the bound's demand headroom 1.66-1.71 (docs/scenarios.md)
     assert all(1.0 < h < 2.0 for h in row["demand_headroom"]) and row["cpu_s"][0] > 0
+    assert row["least_relative_shortfall"] == [0.0, 0.0]   # demands meetable: nothing need fall short
+    assert row["shortfall_max_s"] == max(row["shortfall_seconds"]) > 0 and row["shortfall_cpu_s"][0] > 0
 
 
 def test_refuses_a_size_outside_the_series():
