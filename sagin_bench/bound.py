@@ -351,10 +351,11 @@ def slot_energy_vertices(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = scenario.uavs.slot_min_s, scenario.uavs.slot_max_s
     with np.errstate(divide="ignore", invalid="ignore"):
         crossing = (a[:, None] - a[None, :]) / (b[None, :] - b[:, None])                 # where lines i, j meet
-    points = np.unique(np.concatenate([[lo, hi], crossing[np.isfinite(crossing) & (crossing > lo) & (crossing < hi)]]))
+    inside = crossing[np.isfinite(crossing) & (crossing > lo) & (crossing < hi)]
+    points = np.unique(np.concatenate([[lo, hi], inside]))                               # one point if t_min = t_max
     middle = (points[1:] + points[:-1]) / 2
     top = (a[None, :] + b[None, :] * middle[:, None]).argmax(axis=1)                     # the maximum between points
-    vertices = points[np.r_[True, top[1:] != top[:-1], True]]                            # where the maximum changes
+    vertices = points[np.r_[True, top[1:] != top[:-1], True]] if len(points) > 1 else points   # where it changes
     return vertices, (a[None, :] + b[None, :] * vertices[:, None]).max(axis=1)
 
 

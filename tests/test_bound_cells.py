@@ -64,6 +64,17 @@ def test_the_minorant_is_the_interpolation_of_its_vertices(family: str) -> None:
     assert len(durations) <= len(a) + 1
 
 
+def test_a_fixed_slot_duration_is_one_vertex_and_random_plans_stay_above_the_bound() -> None:
+    sc = multi_cell_scenario()
+    sc = sc.model_copy(update={"uavs": sc.uavs.model_copy(update={"slot_min_s": 2.0, "slot_max_s": 2.0})})
+    durations, _ = slot_energy_vertices(sc)
+    assert durations.tolist() == [2.0]
+    bound = energy_per_bit_bound(sc)
+    for seed in range(2):
+        ev = evaluate(sc, random_walk_plan(sc, seed))
+        assert ev.other_constraints_met and ev.energy_per_bit_j >= bound.demand_free_energy_per_bit_j > 0
+
+
 def test_split_into_cells_keeps_every_cell_populated_and_its_ris_out_of_reach() -> None:
     sc = load_scenario("dense_gts", 0)
     labels = cluster_gts(np.asarray(sc.gts.positions_m), 6)
