@@ -24,6 +24,7 @@ import math
 import warnings
 from dataclasses import dataclass
 
+import clarabel
 import numpy as np
 import scipy.optimize as so
 import scipy.sparse as sps
@@ -412,6 +413,38 @@ def _linprog(cells: bool, cost: np.ndarray, **lp: object) -> so.OptimizeResult:
         return so.linprog(cost, method="highs-ipm", options={"run_crossover": "off"}, **lp)
 
 
+def _certified_by_clarabel(cost: np.ndarray, a_ub: sps.csr_matrix, equality: sps.csr_matrix, b_eq: np.ndarray,
+                           upper: np.ndarray) -> float | None:
+    """A lower bound on min cost x over x >= 0, ``a_ub`` x <= 0, ``equality`` x = ``b_eq``, certified by weak duality.
+
+    Clarabel's interior point (twice as fast as HiGHS's on the C2 LP at J = 128) gives multipliers y (equality)
+    and u >= 0 (``a_ub``, clipped at 0); every feasible x lies in 0 <= x <= ``upper``, so
+    cost x >= -b_eq y + sum_j min(0, (cost + equality' y + a_ub' u)_j) upper_j for any such y, u. Less the
+    worst-case rounding of that sum (gamma = (columns + 8) machine epsilons on the magnitudes of its terms).
+    None where Clarabel does not solve it (infeasible included), or the certificate is more than ``LP_SAFETY``
+    below its own optimum: the caller then asks HiGHS."""
+    nv, m = len(cost), equality.shape[0]
+    scale = float(np.abs(cost).max()) or 1.0                 # cost entries at most 1: fewer interior-point steps
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solution = clarabel.DefaultSolver(
+        sps.csc_matrix((nv, nv)), cost / scale, sps.vstack([equality, a_ub, -sps.identity(nv)], format="csc"),
+        np.concatenate([b_eq, np.zeros(a_ub.shape[0] + nv)]),
+        [clarabel.ZeroConeT(m), clarabel.NonnegativeConeT(a_ub.shape[0] + nv)], settings).solve()
+    if solution.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+        return None
+    z = np.asarray(solution.z)
+    y, u = z[:m], np.maximum(z[m:m + a_ub.shape[0]], 0.0)
+    reduced = cost / scale + equality.T @ y + a_ub.T @ u
+    magnitude = np.abs(cost / scale) + abs(equality).T @ np.abs(y) + abs(a_ub).T @ u   # of each reduced cost's terms
+    below = reduced < 0
+    if not np.isfinite(upper).all():
+        return None
+    rounding = (nv + 8) * np.finfo(np.float64).eps * (float(np.abs(b_eq) @ np.abs(y)) + float(upper @ magnitude))
+    certified = (-float(b_eq @ y) + float(reduced[below] @ upper[below]) - float(rounding)) * scale
+    return certified if certified >= solution.obj_val * scale * (1 - LP_SAFETY) else None
+
+
 def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None,
                      split_bps: np.ndarray | None = None) -> float:
     """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0, the airtime rows
@@ -460,6 +493,13 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
         keep = np.concatenate([r.reshape(-1) > 0, np.ones(nv - k * n, dtype=bool)])
         a_ub, equality, cost = a_ub[:, keep], equality[:, keep], cost[keep]
         bounds = [b for b, kept in zip(bounds, keep, strict=True) if kept]
+    if cells and total > 0:          # every column >= 0, and s <= Q / total = 1 (the demand rows summed)
+        t_max = scenario.uavs.slot_max_s
+        upper = np.full(nv, 1.0)                             # w_ni <= s <= 1
+        upper[:first] = t_max                                # tau_kn <= t_n (airtime row) <= t_max s <= t_max
+        certified = _certified_by_clarabel(cost, a_ub, equality, b_eq, upper)
+        if certified is not None:                            # a certificate: no allowance for tolerances needed
+            return certified / scale / 1e6
     result = _linprog(cells, cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=b_eq, bounds=bounds)
     if result.status == 2:
         return math.inf

@@ -12,10 +12,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import sagin_bench.bound as bound_module
 from benchmarks.evaluate_speed import random_walk_plan
 from sagin_bench.bound import (
+    LP_SAFETY,
     energy_per_bit_bound,
+    fractional_bound,
     least_relative_shortfall,
+    max_rates_bps,
     slot_energy_minorant,
     slot_energy_vertices,
     split_rate_bps,
@@ -73,6 +77,19 @@ def test_a_fixed_slot_duration_is_one_vertex_and_random_plans_stay_above_the_bou
     for seed in range(2):
         ev = evaluate(sc, random_walk_plan(sc, seed))
         assert ev.other_constraints_met and ev.energy_per_bit_j >= bound.demand_free_energy_per_bit_j > 0
+
+
+@pytest.mark.parametrize("index", [1, 2])
+def test_the_certified_c2_bound_is_at_most_the_lp_optimum_and_within_its_safety(index: int, monkeypatch) -> None:
+    """Clarabel's certificate (weak duality) against HiGHS on the same LP: HiGHS's optimum less ``LP_SAFETY`` is at
+    most the certificate, and the certificate at most HiGHS's optimum (plus its tolerance, 1e-9)."""
+    sc = two_cell_instances()[index]
+    gains = uav_gain_bounds(sc)
+    rates, split, demands = max_rates_bps(sc, gains), split_rate_bps(sc, gains), np.asarray(sc.gts.demand_bits)
+    certified = fractional_bound(sc, rates, demands, split)
+    monkeypatch.setattr(bound_module, "_certified_by_clarabel", lambda *args: None)
+    by_highs = fractional_bound(sc, rates, demands, split)
+    assert by_highs <= certified <= by_highs / (1 - LP_SAFETY) * (1 + 1e-9)
 
 
 def test_split_into_cells_keeps_every_cell_populated_and_its_ris_out_of_reach() -> None:
