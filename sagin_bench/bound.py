@@ -419,8 +419,8 @@ def _certified_by_clarabel(cost: np.ndarray, a_ub: sps.csr_matrix, equality: sps
 
     Clarabel's interior point (twice as fast as HiGHS's on the C2 LP at J = 128) gives multipliers y (equality)
     and u >= 0 (``a_ub``, clipped at 0); every feasible x lies in 0 <= x <= ``upper``, so
-    cost x >= -b_eq y + sum_j min(0, (cost + equality' y + a_ub' u)_j) upper_j for any such y, u. Less the
-    worst-case rounding of that sum (gamma = (columns + 8) machine epsilons on the magnitudes of its terms).
+    cost x >= -b_eq y + sum_j min(0, (cost + equality' y + a_ub' u)_j) upper_j for any such y, u. The sum's
+    worst-case rounding is taken off (gamma = (columns + 8) machine epsilons on the magnitudes of its terms).
     None where Clarabel does not solve it (infeasible included), or the certificate is more than ``LP_SAFETY``
     below its own optimum: the caller then asks HiGHS."""
     nv, m = len(cost), equality.shape[0]
@@ -456,7 +456,9 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
     the airtime rows, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is Q times the ratio's global
     minimum. Q = 1 Mbit, or with cells and demands their total (s near 1: 15 % fewer interior-point iterations
     at J = 128). With cells e_n and its rows are written by psi's vertices (``_slot_energy_by_vertices``: 200
-    rows instead of 5100 at J = 128, the interior-point method twice as fast; the same optimum).
+    rows instead of 5100 at J = 128, the interior-point method twice as fast; the same optimum). With cells and
+    demands the value is Clarabel's certificate (``_certified_by_clarabel``: a lower bound by weak duality, no
+    ``LP_SAFETY`` taken off); otherwise, or where it fails, HiGHS's optimum less ``LP_SAFETY``.
     Returns inf when the demands cannot be met (the LP is infeasible).
     """
     k, n = rates_bps.shape
