@@ -11,7 +11,8 @@ Two bounds, the second at least the first:
   C2-feasible plan. This is ``energy_per_bit_j``, the runner's gap column.
 
 psi is a convex piecewise-linear minorant, so each program is a linear-fractional program; the
-Charnes-Cooper substitution makes it one LP, solved to global optimality by HiGHS (``scipy.optimize.linprog``).
+Charnes-Cooper substitution makes it one LP, solved to global optimality by HiGHS (``scipy.optimize.linprog``);
+with cells the C2 LP by Clarabel, its value certified by weak duality (``_certified_by_clarabel``).
 
 With cells (M25-M27) the airtime row is one per cell and slot, and each slot's bits are capped by the fleet's
 best split between the cells (``split_rate_bps``); with one cell the LP is the one above, row for row.
