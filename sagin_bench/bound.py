@@ -11,7 +11,8 @@ Two bounds, the second at least the first:
   C2-feasible plan. This is ``energy_per_bit_j``, the runner's gap column.
 
 psi is a convex piecewise-linear minorant, so each program is a linear-fractional program; the
-Charnes-Cooper substitution makes it one LP, solved to global optimality by HiGHS (``scipy.optimize.linprog``).
+Charnes-Cooper substitution makes it one LP, solved to global optimality by HiGHS (``scipy.optimize.linprog``);
+with cells the C2 LP by Clarabel, its value certified by weak duality (``_certified_by_clarabel``).
 
 With cells (M25-M27) the airtime row is one per cell and slot, and each slot's bits are capped by the fleet's
 best split between the cells (``split_rate_bps``); with one cell the LP is the one above, row for row.
@@ -24,6 +25,7 @@ import math
 import warnings
 from dataclasses import dataclass
 
+import clarabel
 import numpy as np
 import scipy.optimize as so
 import scipy.sparse as sps
@@ -175,30 +177,36 @@ def reachable_geometry_m(scenario: Scenario, points_m: np.ndarray) -> tuple[np.n
     chunk = max(1, CHUNK_ELEMENTS // (n_slots * max(len(pts), 1)))
     for first in range(0, len(start), chunk):    # a few UAVs at a time: temporaries that stay in the cache
         part = slice(first, first + chunk)
-        horizontal[:, part] = _least_horizontal_cells(g, n, start[part], offsets, pts) * g.cell_m
+        horizontal[:, part] = np.sqrt(_least_horizontal_sq_cells(g, n, start[part], offsets, pts)) * g.cell_m
     slots = n[:, :, 0]                                                                   # [N, 1]
     z_lo = np.maximum(level - slots, g.level_min) * g.level_m
     z_hi = np.minimum(level + slots, g.level_max) * g.level_m
     return horizontal, z_lo, z_hi
 
 
-def _least_horizontal_cells(g: Grid, n: np.ndarray, start: np.ndarray, offsets: np.ndarray,
-                            pts: np.ndarray) -> np.ndarray:
-    """``[N, J', P]`` ``reachable_geometry_m``'s least horizontal distance, in cells, for the UAVs starting at
-    ``start`` (``[J', 2]`` cells) after ``n`` (``[N, 1, 1]``) moves, from the points ``pts`` (``[P, >= 2]`` metres),
-    least over the MA ``offsets`` (``[Q, 2]`` metres)."""
+def _least_horizontal_sq_cells(g: Grid, n: np.ndarray, start: np.ndarray, offsets: np.ndarray,
+                               pts: np.ndarray) -> np.ndarray:
+    """``[N, J', P]`` the square of ``reachable_geometry_m``'s least horizontal distance, in cells^2, for the UAVs
+    starting at ``start`` (``[J', 2]`` cells) after ``n`` (``[N, 1, 1]``) moves, from the points ``pts``
+    (``[P, >= 2]`` metres), least over the MA ``offsets`` (``[Q, 2]`` metres). Squares (x^2 + y^2, not hypot: 3 x
+    faster, within one rounding of it) because the gains need d^2."""
     sx, sy = start[None, :, 0, None], start[None, :, 1, None]                            # [1, J', 1] each
     x_lo, x_hi = np.maximum(sx - n, 0.0), np.minimum(sx + n, g.nx - 1)                   # [N, J', 1] the box
     y_lo, y_hi = np.maximum(sy - n, 0.0), np.minimum(sy + n, g.ny - 1)
     half = n / math.sqrt(2)
     least = np.full((n.shape[0], len(start), len(pts)), np.inf)
+    box_x: dict[float, np.ndarray] = {}      # the box's squared x gap by the offset's x (offsets on a grid share)
+    box_y: dict[float, np.ndarray] = {}
     for offset in offsets:                   # one MA offset at a time: [N, J', P] temporaries, not [N, J', Q, P]
         px, py = ((pts[:, :2] - offset) / g.cell_m).T[:, None, None, :]                  # [1, 1, P] cells each
-        box_x = np.maximum(np.maximum(x_lo - px, px - x_hi), 0.0)
-        box_y = np.maximum(np.maximum(y_lo - py, py - y_hi), 0.0)
-        a, b = (px - sx + py - sy) / math.sqrt(2), (px - sx - py + sy) / math.sqrt(2)
-        diamond = np.hypot(np.maximum(np.abs(a) - half, 0.0), np.maximum(np.abs(b) - half, 0.0))
-        np.minimum(least, np.maximum(np.hypot(box_x, box_y), diamond), out=least)
+        if offset[0] not in box_x:
+            box_x[offset[0]] = np.square(np.maximum(np.maximum(x_lo - px, px - x_hi), 0.0))
+        if offset[1] not in box_y:
+            box_y[offset[1]] = np.square(np.maximum(np.maximum(y_lo - py, py - y_hi), 0.0))
+        a, b = np.abs((px - sx + py - sy) / math.sqrt(2)), np.abs((px - sx - py + sy) / math.sqrt(2))
+        diamond = np.square(np.maximum(a - half, 0.0))
+        diamond += np.square(np.maximum(b - half, 0.0))
+        np.minimum(least, np.maximum(box_x[offset[0]] + box_y[offset[1]], diamond, out=diamond), out=least)
     return least
 
 
@@ -233,26 +241,47 @@ def max_rates_bps(scenario: Scenario, gains: np.ndarray | None = None) -> np.nda
 def uav_gain_bounds(scenario: Scenario) -> np.ndarray:
     """``[N, J, K]`` an upper bound on UAV j's term of M14 for GT k at the end of slot n (linear gain): the
     per-UAV bound of ``max_rates_bps``, with the cascaded path through the RIS of GT k's cell (M25, M27; the one
-    RIS without cells)."""
-    sc, radio, ris = scenario, scenario.radio, scenario.ris
-    r_pos = np.asarray(sc.ris_positions_m, dtype=np.float64)                             # [C, 3]
-    gts = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
+    RIS without cells). Computed a few slots at a time (``CHUNK_ELEMENTS``): the same values, element for element,
+    as over all slots at once, with temporaries that stay in the cache."""
+    sc, g = scenario, scenario.grid
+    n_slots, j = sc.num_slots, sc.num_uavs
+    points = np.concatenate([np.asarray(sc.gts.positions_m, dtype=np.float64), np.zeros((sc.num_gts, 1))], axis=1)
+    points = np.concatenate([points, np.asarray(sc.ris_positions_m, dtype=np.float64)])   # [K + C, 3]: GTs, RISs
+    start = np.asarray(sc.uavs.start_cells, dtype=np.float64)                            # [J, 2] cells
+    level = np.asarray(sc.uavs.start_levels, dtype=np.float64)[None, :]                  # [1, J]
+    offsets = np.asarray(sc.antenna.offsets_m, dtype=np.float64)                         # [Q, 2]
+    gains = np.empty((n_slots, j, sc.num_gts))
+    per = max(1, CHUNK_ELEMENTS // (j * len(points)))                                    # slots per chunk
+    for first in range(0, n_slots, per):
+        n = np.arange(first + 1, min(first + per, n_slots) + 1, dtype=np.float64)[:, None, None]   # [N', 1, 1]
+        squared = _least_horizontal_sq_cells(g, n, start, offsets, points) * g.cell_m ** 2   # [N', J, K + C] m^2
+        z_lo = np.maximum(level - n[:, :, 0], g.level_min) * g.level_m                   # [N', J]
+        z_hi = np.minimum(level + n[:, :, 0], g.level_max) * g.level_m
+        gains[first:first + len(n)] = _gains_from_geometry(sc, points, squared, z_lo, z_hi)
+    return gains
+
+
+def _gains_from_geometry(sc: Scenario, points: np.ndarray, squared: np.ndarray, z_lo: np.ndarray,
+                         z_hi: np.ndarray) -> np.ndarray:
+    """``[N', J, K]`` ``uav_gain_bounds`` for N' slots from their reachable geometry: ``squared`` the
+    ``[N', J, K + C]`` square of the least horizontal distance (``reachable_geometry_m``), m^2, to ``points`` (the
+    GTs, then the RISs, ``[K + C, 3]`` m); ``[N', J]`` the lowest and highest heights, m."""
+    radio, ris = sc.radio, sc.ris
     k, own = sc.num_gts, np.asarray(sc.gt_cells)
-    points = np.concatenate([gts, r_pos])
-    horizontal, z_lo, z_hi = reachable_geometry_m(sc, points)
+    gts, r_pos = points[:k], points[k:]
     z = points[None, None, :, 2]
-    d = np.hypot(horizontal, np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N, J, K+C]
-    d_gt = d[..., :k]
-    d_ur = d[..., -1:] if sc.num_cells == 1 else d[..., k + own]                         # [N, J, 1 or K]
+    d2 = squared + np.square(np.maximum(np.maximum(z_lo[..., None] - z, z - z_hi[..., None]), 0.0))  # [N', J, K+C]
+    d2_gt = d2[..., :k]                                                                  # least distance^2, m^2
+    d2_ur = d2[..., -1:] if sc.num_cells == 1 else d2[..., k + own]                      # [N', J, 1 or K]
     d_rg = np.linalg.norm(gts - r_pos[own], axis=1)                                      # [K]
-    steepest = elevation_deg(torch.as_tensor(np.broadcast_to(z_hi[..., None], horizontal[..., :k].shape).copy()),
-                             torch.as_tensor(horizontal[..., :k]))                      # [N, J, K] degrees
-    p_los_max = los_probability(steepest, radio.los_a, radio.los_b).numpy()
+    steepest = elevation_deg(torch.as_tensor(z_hi[..., None]), torch.as_tensor(np.sqrt(squared[..., :k])))  # deg
+    p_los_max = los_probability(steepest, radio.los_a, radio.los_b).numpy()              # [N', J, K]
     with np.errstate(divide="ignore"):
-        direct = radio.xi / d_gt ** 2
-        coherent = (ris.amplitude * sc.num_ris_elements * radio.xi / (d_ur * d_rg)) ** 2
-    coherent = np.where(ris.amplitude * sc.num_ris_elements == 0, 0.0, coherent)
-    return np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)          # [N, J, K]
+        direct = radio.xi / d2_gt
+        coherent = (ris.amplitude * sc.num_ris_elements * radio.xi) ** 2 / (d2_ur * d_rg ** 2)
+    if ris.amplitude * sc.num_ris_elements == 0:
+        coherent = np.zeros_like(coherent)
+    return np.maximum(p_los_max * direct + (1 - p_los_max) * coherent, coherent)          # [N', J, K]
 
 
 def split_rate_bps(scenario: Scenario, gains: np.ndarray) -> np.ndarray:
@@ -315,6 +344,64 @@ def airtime_rows(scenario: Scenario, rates_bps: np.ndarray, split_bps: np.ndarra
     return sps.vstack(blocks, format="csr")
 
 
+def slot_energy_vertices(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Durations T_i (s, increasing, t_min and t_max included) and energies psi(T_i) (J) at the vertices of psi =
+    max_m (a_m + b_m t) (``slot_energy_minorant``) on [t_min, t_max]: between two neighbours one line is the
+    maximum, so psi is their linear interpolation there and s psi(t / s) = min sum_i psi(T_i) w_i over w >= 0 with
+    sum_i w_i = s and sum_i T_i w_i = t (s > 0, t / s in [t_min, t_max])."""
+    a, b = slot_energy_minorant(scenario)
+    lo, hi = scenario.uavs.slot_min_s, scenario.uavs.slot_max_s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossing = (a[:, None] - a[None, :]) / (b[None, :] - b[:, None])                 # where lines i, j meet
+    inside = crossing[np.isfinite(crossing) & (crossing > lo) & (crossing < hi)]
+    points = np.unique(np.concatenate([[lo, hi], inside]))                               # one point if t_min = t_max
+    middle = (points[1:] + points[:-1]) / 2
+    top = (a[None, :] + b[None, :] * middle[:, None]).argmax(axis=1)                     # the maximum between points
+    vertices = points[np.r_[True, top[1:] != top[:-1], True]] if len(points) > 1 else points   # where it changes
+    return vertices, (a[None, :] + b[None, :] * vertices[:, None]).max(axis=1)
+
+
+def _slot_energy_by_lines(scenario: Scenario, n: int, first: int,
+                          columns: int) -> tuple[sps.csr_matrix, sps.csr_matrix, np.ndarray, list]:
+    """psi by its lines (``slot_energy_minorant``): e_n (columns ``first`` ..) >= a_m s + b_m t_n, one row per slot
+    and line, with t_min s <= t_n <= t_max s (t_n: the N columns before ``first``; s: the last of ``columns``).
+    Returns the rows ``<= 0``, the rows ``= 0`` (none), the cost and the bounds of the N e columns."""
+    u = scenario.uavs
+    a, b = slot_energy_minorant(scenario)
+    m, it, js, slots = len(a), first - n, columns - 1, np.arange(n)
+    rows, slot_of = np.arange(n * m), np.repeat(slots, m)
+    lines = sps.csr_matrix((np.concatenate([np.tile(a, n), np.tile(b, n), -np.ones(n * m)]),
+                            (np.concatenate([rows, rows, rows]),
+                             np.concatenate([np.full(n * m, js), it + slot_of, first + slot_of]))),
+                           shape=(n * m, columns))
+    shortest = sps.csr_matrix((np.concatenate([np.full(n, u.slot_min_s), -np.ones(n)]),
+                               (np.concatenate([slots, slots]), np.concatenate([np.full(n, js), it + slots]))),
+                              shape=(n, columns))
+    longest = sps.csr_matrix((np.concatenate([np.ones(n), np.full(n, -u.slot_max_s)]),
+                              (np.concatenate([slots, slots]), np.concatenate([it + slots, np.full(n, js)]))),
+                             shape=(n, columns))
+    return (sps.vstack([lines, shortest, longest], format="csr"), sps.csr_matrix((0, columns)), np.ones(n),
+            [(None, None)] * n)
+
+
+def _slot_energy_by_vertices(durations: np.ndarray, energies: np.ndarray, n: int, first: int,
+                             columns: int) -> tuple[sps.csr_matrix, sps.csr_matrix, np.ndarray, list]:
+    """psi by its P vertices (``slot_energy_vertices``: ``durations`` s, ``energies`` J): weights w_ni >= 0 (columns
+    ``first`` .., slot-major) with sum_i w_ni = s and sum_i T_i w_ni = t_n cost sum_i psi(T_i) w_ni, the least e_n
+    of the lines' rows (the durations' rows are implied). Same returns as ``_slot_energy_by_lines``, for the N P
+    w columns."""
+    p, it, js, slots = len(durations), first - n, columns - 1, np.arange(n)
+    weights, slot_of = first + np.arange(n * p), np.repeat(slots, p)
+    total = sps.csr_matrix((np.concatenate([np.ones(n * p), -np.ones(n)]),
+                            (np.concatenate([slot_of, slots]), np.concatenate([weights, np.full(n, js)]))),
+                           shape=(n, columns))
+    mean = sps.csr_matrix((np.concatenate([np.ones(n), -np.tile(durations, n)]),
+                           (np.concatenate([slots, slot_of]), np.concatenate([it + slots, weights]))),
+                          shape=(n, columns))
+    return (sps.csr_matrix((0, columns)), sps.vstack([total, mean], format="csr"), np.tile(energies, n),
+            [(0, None)] * (n * p))
+
+
 def _linprog(cells: bool, cost: np.ndarray, **lp: object) -> so.OptimizeResult:
     """``scipy.optimize.linprog`` by HiGHS: dual simplex for one cell; with cells its interior-point method, several
     times faster there, without the crossover to a vertex (22 % faster again at J = 128; the optimum moves by 1e-8
@@ -327,42 +414,70 @@ def _linprog(cells: bool, cost: np.ndarray, **lp: object) -> so.OptimizeResult:
         return so.linprog(cost, method="highs-ipm", options={"run_crossover": "off"}, **lp)
 
 
+def _certified_by_clarabel(cost: np.ndarray, a_ub: sps.csr_matrix, equality: sps.csr_matrix, b_eq: np.ndarray,
+                           upper: np.ndarray) -> float | None:
+    """A lower bound on min cost x over x >= 0, ``a_ub`` x <= 0, ``equality`` x = ``b_eq``, certified by weak duality.
+
+    Clarabel's interior point (twice as fast as HiGHS's on the C2 LP at J = 128) gives multipliers y (equality)
+    and u >= 0 (``a_ub``, clipped at 0); every feasible x lies in 0 <= x <= ``upper``, so
+    cost x >= -b_eq y + sum_j min(0, (cost + equality' y + a_ub' u)_j) upper_j for any such y, u. The sum's
+    worst-case rounding is taken off (gamma = (columns + 8) machine epsilons on the magnitudes of its terms).
+    None where Clarabel does not solve it (infeasible included), or the certificate is more than ``LP_SAFETY``
+    below its own optimum: the caller then asks HiGHS."""
+    nv, m = len(cost), equality.shape[0]
+    scale = float(np.abs(cost).max()) or 1.0                 # cost entries at most 1: fewer interior-point steps
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solution = clarabel.DefaultSolver(
+        sps.csc_matrix((nv, nv)), cost / scale, sps.vstack([equality, a_ub, -sps.identity(nv)], format="csc"),
+        np.concatenate([b_eq, np.zeros(a_ub.shape[0] + nv)]),
+        [clarabel.ZeroConeT(m), clarabel.NonnegativeConeT(a_ub.shape[0] + nv)], settings).solve()
+    if solution.status not in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
+        return None
+    z = np.asarray(solution.z)
+    y, u = z[:m], np.maximum(z[m:m + a_ub.shape[0]], 0.0)
+    reduced = cost / scale + equality.T @ y + a_ub.T @ u
+    magnitude = np.abs(cost / scale) + abs(equality).T @ np.abs(y) + abs(a_ub).T @ u   # of each reduced cost's terms
+    below = reduced < 0
+    if not np.isfinite(upper).all():
+        return None
+    rounding = (nv + 8) * np.finfo(np.float64).eps * (float(np.abs(b_eq) @ np.abs(y)) + float(upper @ magnitude))
+    certified = (-float(b_eq @ y) + float(reduced[below] @ upper[below]) - float(rounding)) * scale
+    return certified if certified >= solution.obj_val * scale * (1 - LP_SAFETY) else None
+
+
 def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.ndarray | None,
                      split_bps: np.ndarray | None = None) -> float:
     """min sum_n psi(t[n]) / sum_{k,n} tau_k[n] rbar_k[n] over t[n] in [t_min, t_max], tau >= 0, the airtime rows
     (``airtime_rows``: sum_k tau_k[n] <= t[n] per cell, and with ``split_bps`` the cells' split of the fleet) and
     (if ``demand_bits`` is given) sum_n tau_k[n] rbar_k[n] >= D_k, J/bit.
 
-    Charnes-Cooper: with s = 1 / (the bits) and every variable multiplied by s, the ratio becomes the LP
-    min sum_n e_n  s.t.  sum rbar tau = 1, e_n >= a_m s + b_m t_n, t_min s <= t_n <= t_max s,
-    the airtime rows, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is the ratio's global
-    minimum. Returns inf when the demands cannot be met (the LP is infeasible).
+    Charnes-Cooper: with s = Q / (the bits) and every variable multiplied by s, the ratio times Q becomes the LP
+    min sum_n e_n  s.t.  sum rbar tau = Q, e_n >= a_m s + b_m t_n, t_min s <= t_n <= t_max s,
+    the airtime rows, sum_n rbar_k[n] tau_k[n] >= D_k s, s >= 0; its optimum is Q times the ratio's global
+    minimum. Q = 1 Mbit, or with cells and demands their total (s near 1: 15 % fewer interior-point iterations
+    at J = 128). With cells e_n and its rows are written by psi's vertices (``_slot_energy_by_vertices``: 200
+    rows instead of 5100 at J = 128, the interior-point method twice as fast; the same optimum). With cells and
+    demands the value is Clarabel's certificate (``_certified_by_clarabel``: a lower bound by weak duality, no
+    ``LP_SAFETY`` taken off); otherwise, or where it fails, HiGHS's optimum less ``LP_SAFETY``.
+    Returns inf when the demands cannot be met (the LP is infeasible).
     """
-    u = scenario.uavs
     k, n = rates_bps.shape
-    a, b = slot_energy_minorant(scenario)
-    m = len(a)
+    cells = split_bps is not None
     r = rates_bps / 1e6                                                                  # Mbit/s: J/Mbit out
-    # variables: tau [K, N] (k-major), t [N], e [N], s
-    nv = k * n + 2 * n + 1
-    it, ie, js = k * n, k * n + n, k * n + 2 * n
-    slots = np.arange(n)
-    blocks = []
-    # a_m s + b_m t_n - e_n <= 0, one row per (slot, line)
-    rows = np.arange(n * m)
-    slot_of = np.repeat(slots, m)
-    blocks.append(sps.csr_matrix((np.concatenate([np.tile(a, n), np.tile(b, n), -np.ones(n * m)]),
-                                  (np.concatenate([rows, rows, rows]),
-                                   np.concatenate([np.full(n * m, js), it + slot_of, ie + slot_of]))),
-                                 shape=(n * m, nv)))
-    # t_min s - t_n <= 0 and t_n - t_max s <= 0
-    blocks.append(sps.csr_matrix((np.concatenate([np.full(n, u.slot_min_s), -np.ones(n)]),
-                                  (np.concatenate([slots, slots]), np.concatenate([np.full(n, js), it + slots]))),
-                                 shape=(n, nv)))
-    blocks.append(sps.csr_matrix((np.concatenate([np.ones(n), np.full(n, -u.slot_max_s)]),
-                                  (np.concatenate([slots, slots]), np.concatenate([it + slots, np.full(n, js)]))),
-                                 shape=(n, nv)))
-    blocks.append(airtime_rows(scenario, rates_bps, split_bps, nv))
+    total = float(np.sum(demand_bits)) / 1e6 if cells and demand_bits is not None else 0.0
+    scale = total if total > 0 else 1.0                                                  # Q, Mbit
+    # variables: tau [K, N] (k-major), t [N], the slot energy's columns (e [N], or w [N, P] with cells), s
+    first = k * n + n
+    if cells:
+        durations, energies = slot_energy_vertices(scenario)
+        nv = first + n * len(durations) + 1
+        energy_ub, energy_eq, energy_cost, energy_bounds = _slot_energy_by_vertices(durations, energies, n, first, nv)
+    else:
+        nv = first + n + 1
+        energy_ub, energy_eq, energy_cost, energy_bounds = _slot_energy_by_lines(scenario, n, first, nv)
+    js = nv - 1
+    blocks = [energy_ub, airtime_rows(scenario, rates_bps, split_bps, nv)]
     tau_cols = np.arange(k * n)
     if demand_bits is not None:                                  # D_k s - sum_n rbar tau <= 0
         gts = np.arange(k)
@@ -372,22 +487,28 @@ def fractional_bound(scenario: Scenario, rates_bps: np.ndarray, demand_bits: np.
                                      shape=(k, nv)))
     a_ub = sps.vstack(blocks, format="csr")
     cost = np.zeros(nv)
-    cost[ie:ie + n] = 1.0
-    equality = sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv))
-    bounds = [(0, None)] * (k * n + n) + [(None, None)] * n + [(0, None)]
+    cost[first:js] = energy_cost
+    equality = sps.vstack([sps.csr_matrix((r.reshape(-1), (np.zeros(k * n, dtype=int), tau_cols)), shape=(1, nv)),
+                           energy_eq], format="csr")
+    b_eq = np.r_[scale, np.zeros(energy_eq.shape[0])]
+    bounds = [(0, None)] * (k * n + n) + energy_bounds + [(0, None)]
     if demand_bits is None and not (r > 0).all():    # a tau of rate 0 carries no bit, only airtime: dropped (exact)
         keep = np.concatenate([r.reshape(-1) > 0, np.ones(nv - k * n, dtype=bool)])
         a_ub, equality, cost = a_ub[:, keep], equality[:, keep], cost[keep]
         bounds = [b for b, kept in zip(bounds, keep, strict=True) if kept]
-    # with cells HiGHS's interior-point method is several times faster than simplex; without its crossover to a
-    # vertex 22 % faster again at J = 128 (the optimum moves by 1e-8 relative, inside LP_SAFETY)
-    result = _linprog(split_bps is not None, cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=[1.0],
-                      bounds=bounds)
+    if cells and total > 0:          # every column >= 0, and s <= Q / total = 1 (the demand rows summed)
+        t_max = scenario.uavs.slot_max_s
+        upper = np.full(nv, 1.0)                             # w_ni <= s <= 1
+        upper[:first] = t_max                                # tau_kn <= t_n (airtime row) <= t_max s <= t_max
+        certified = _certified_by_clarabel(cost, a_ub, equality, b_eq, upper)
+        if certified is not None:                            # a certificate: no allowance for tolerances needed
+            return certified / scale / 1e6
+    result = _linprog(cells, cost, A_ub=a_ub, b_ub=np.zeros(a_ub.shape[0]), A_eq=equality, b_eq=b_eq, bounds=bounds)
     if result.status == 2:
         return math.inf
     if result.status != 0:
         raise RuntimeError(f"bound LP: {result.message}")
-    return float(result.fun) * (1 - LP_SAFETY) / 1e6
+    return float(result.fun) / scale * (1 - LP_SAFETY) / 1e6
 
 
 def least_relative_shortfall(scenario: Scenario) -> float:
@@ -418,7 +539,7 @@ def least_relative_shortfall(scenario: Scenario) -> float:
     u = scenario.uavs
     bounds = ([(0, None)] * (k * n) + [(u.slot_min_s, u.slot_max_s)] * n
               + [(0.0, 1.0) if w else (0.0, 0.0) for w in wanted])
-    result = so.linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds, method="highs")
+    result = _linprog(split is not None, cost, A_ub=a_ub, b_ub=b_ub, bounds=bounds)   # cells: 3 x faster at J = 128
     if result.status != 0:
         raise RuntimeError(f"shortfall bound LP: {result.message}")
     return max(0.0, float(result.fun) - SHORTFALL_SAFETY)

@@ -12,8 +12,19 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import sagin_bench.bound as bound_module
 from benchmarks.evaluate_speed import random_walk_plan
-from sagin_bench.bound import energy_per_bit_bound, least_relative_shortfall, split_rate_bps, uav_gain_bounds
+from sagin_bench.bound import (
+    LP_SAFETY,
+    energy_per_bit_bound,
+    fractional_bound,
+    least_relative_shortfall,
+    max_rates_bps,
+    slot_energy_minorant,
+    slot_energy_vertices,
+    split_rate_bps,
+    uav_gain_bounds,
+)
 from sagin_bench.evaluate import evaluate, relative_shortfall
 from sagin_bench.scenario import Scenario, load_scenario
 from sagin_bench.scenario.cells import cluster_gts, split_into_cells
@@ -40,6 +51,45 @@ def test_the_greedy_split_is_the_best_split_of_the_fleet() -> None:
     brute = [max(sum(radio.bandwidth_hz * math.log2(1 + x * s) for x, s in zip(counts, best[n], strict=True))
                  for counts in itertools.product(range(5), repeat=3) if sum(counts) <= 4) for n in range(4)]
     assert split_rate_bps(sc, gains) == pytest.approx(brute, rel=1e-12)
+
+
+@pytest.mark.parametrize("family", ["paper", "sparse_wide", "dense_gts"])
+def test_the_minorant_is_the_interpolation_of_its_vertices(family: str) -> None:
+    """The cell-aware LP writes psi by its vertices: their interpolation is the maximum of the lines on
+    [t_min, t_max], ends included (``sparse_wide``: a move fits from t* = 2 s, inside the range)."""
+    sc = load_scenario(family)
+    a, b = slot_energy_minorant(sc)
+    durations, energies = slot_energy_vertices(sc)
+    u = sc.uavs
+    assert durations[0] == u.slot_min_s and durations[-1] == u.slot_max_s and np.all(np.diff(durations) > 0)
+    t = np.linspace(u.slot_min_s, u.slot_max_s, 10_007)
+    psi = (a[:, None] + b[:, None] * t[None]).max(axis=0)
+    np.testing.assert_allclose(np.interp(t, durations, energies), psi, rtol=1e-12)
+    assert len(durations) <= len(a) + 1
+
+
+def test_a_fixed_slot_duration_is_one_vertex_and_random_plans_stay_above_the_bound() -> None:
+    sc = multi_cell_scenario()
+    sc = sc.model_copy(update={"uavs": sc.uavs.model_copy(update={"slot_min_s": 2.0, "slot_max_s": 2.0})})
+    durations, _ = slot_energy_vertices(sc)
+    assert durations.tolist() == [2.0]
+    bound = energy_per_bit_bound(sc)
+    for seed in range(2):
+        ev = evaluate(sc, random_walk_plan(sc, seed))
+        assert ev.other_constraints_met and ev.energy_per_bit_j >= bound.demand_free_energy_per_bit_j > 0
+
+
+@pytest.mark.parametrize("index", [1, 2])
+def test_the_certified_c2_bound_is_at_most_the_lp_optimum_and_within_its_safety(index: int, monkeypatch) -> None:
+    """Clarabel's certificate (weak duality) against HiGHS on the same LP: HiGHS's optimum less ``LP_SAFETY`` is at
+    most the certificate, and the certificate at most HiGHS's optimum (plus its tolerance, 1e-9)."""
+    sc = two_cell_instances()[index]
+    gains = uav_gain_bounds(sc)
+    rates, split, demands = max_rates_bps(sc, gains), split_rate_bps(sc, gains), np.asarray(sc.gts.demand_bits)
+    certified = fractional_bound(sc, rates, demands, split)
+    monkeypatch.setattr(bound_module, "_certified_by_clarabel", lambda *args: None)
+    by_highs = fractional_bound(sc, rates, demands, split)
+    assert by_highs <= certified <= by_highs / (1 - LP_SAFETY) * (1 + 1e-9)
 
 
 def test_split_into_cells_keeps_every_cell_populated_and_its_ris_out_of_reach() -> None:
