@@ -33,27 +33,33 @@ def two_node_cluster(monkeypatch, hanging_solver):  # noqa: F811 - the fixture i
     cluster.shutdown()
 
 
+STUCK_TIMEOUT_S = 30
+"""--job-timeout of the stuck jobs' sweep: it counts from submission, a fresh Ray worker's start included (several
+seconds on the loaded 2-core machine), so the hanging solver has started and written its pid when it fires. The
+heuristic's sweep keeps the default timeout: its job and the record's bound took past 40 s under load."""
+
+
 def test_a_size_sweeps_on_a_two_node_cluster_and_a_stuck_job_times_out(two_node_cluster, tmp_path) -> None:
-    """The two jobs run at once, one on each node's CPU; the heuristic's record is complete; a job past
-    --job-timeout is cancelled (its worker killed) and recorded as failed, and the sweep goes on. The timeout
-    counts from a job's submission, a fresh Ray worker's start and the record's bound included: over 12 s for hover
-    on the loaded 2-core machine, and past 40 s with one training job beside the suite (a clean-clone run of this
-    stop), hence 90 s."""
+    """A heuristic's record is complete on the two-node cluster. Two stuck jobs, one on each node's CPU, are each
+    cancelled at --job-timeout (their workers killed) and recorded as failed: the sweep goes on past the first."""
     cluster, pids = two_node_cluster
-    began = time.monotonic()
-    assert run_main(["--scenario", str(member_path(4)), "--instances", "0", "--seeds", "0", "--solvers",
-                     "hover,hang", "--budget", "smoke", "--executor", "ray", "--job-timeout", "90",
-                     "--traces", "none", "--out", str(tmp_path / "r")]) == 0
+    common = ["--scenario", str(member_path(4)), "--instances", "0", "--budget", "smoke", "--executor", "ray",
+              "--traces", "none"]
+    assert run_main([*common, "--seeds", "0", "--solvers", "hover", "--out", str(tmp_path / "r")]) == 0
     assert ray.cluster_resources()["CPU"] == 2
-    df = ResultStore(tmp_path / "r").load().set_index("solver")
-    assert set(df.index) == {"hover", "hang"} and set(df["family"]) == {"scale_j4"}
-    assert df.loc["hover", "status"] == "ok" and df.loc["hover", "epb_lower_bound_j"] > 0
-    assert df.loc["hang", "status"] == "failed"
-    assert df.loc["hang", "error"].startswith("timed out after 90 s (--job-timeout)")
-    assert 90 <= df.loc["hang", "wall_time_s"] < time.monotonic() - began
+    began = time.monotonic()
+    assert run_main([*common, "--seeds", "0,1", "--solvers", "hang", "--job-timeout", str(STUCK_TIMEOUT_S),
+                     "--out", str(tmp_path / "r")]) == 0
+    df = ResultStore(tmp_path / "r").load().set_index(["solver", "seed"])
+    assert set(df.index) == {("hover", 0), ("hang", 0), ("hang", 1)} and set(df["family"]) == {"scale_j4"}
+    assert df.loc[("hover", 0), "status"] == "ok" and df.loc[("hover", 0), "epb_lower_bound_j"] > 0
+    hang = df.loc["hang"]
+    assert (hang["status"] == "failed").all()
+    assert hang["error"].str.startswith(f"timed out after {STUCK_TIMEOUT_S} s (--job-timeout)").all()
+    assert ((hang["wall_time_s"] >= STUCK_TIMEOUT_S) & (hang["wall_time_s"] < time.monotonic() - began)).all()
     hung = [int(p.name) for p in pids.iterdir()]
-    assert len(hung) == 1 and hung[0] != os.getpid()
+    assert len(hung) == 2 and os.getpid() not in hung
     deadline = time.monotonic() + 30
-    while _alive(hung[0]) and time.monotonic() < deadline:     # the cancelled task's worker process is killed
+    while any(_alive(pid) for pid in hung) and time.monotonic() < deadline:   # the cancelled tasks' workers die
         time.sleep(0.2)
-    assert not _alive(hung[0])
+    assert not any(_alive(pid) for pid in hung)
