@@ -21,14 +21,12 @@ REVERSAL_DIR := out/reversal
 .PHONY: demo test bench results validation reversal-check retrain mappo-policies marl-experiments clean
 
 # what the main job needs (make demo); the dev extras (BenchMARL, Ray, the test tools) only for make test and the
-# sweeps. pip's own output goes to .venv/pip.log, shown only if an install fails. --no-compile: Python compiles
-# only the modules a job imports, on first use (a venv of the main job: 1.63 GB, 1.72 GB once the solvers have
-# been imported, instead of 1.89 GB with every module precompiled; CPU torch 2.13.0, measured at 09540ce).
+# sweeps. pip's own output goes to .venv/pip.log, shown only if an install fails.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip > $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
-	$(PY) -m pip install --quiet --no-compile torch==2.13.0 >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
-	$(PY) -m pip install --quiet --no-compile -e '.[torchrl]' >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
+	$(PY) -m pip install --quiet torch==2.13.0 >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
+	$(PY) -m pip install --quiet -e '.[torchrl]' >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
 	touch $(STAMP)
 
 $(DEV): $(STAMP)
