@@ -488,30 +488,53 @@ QUALITY_HEAD = ("J", "solver", "runs", "C2-feasible", "shortfall", "energy per b
 """The columns of the quality-against-size table."""
 
 
+def _quality_cells(r: Any, cost: float) -> list[str]:
+    """An aggregate row's C2-feasible share (with its failed runs), mean relative shortfall, energy per bit and gap
+    over the feasible runs and energy per bit over every run; "did not finish" and dashes where every run failed."""
+    if r.failed == r.runs:
+        return [_finished_text(r, cost), "–", "–", "–", "–"]
+    failed = f" ({r.failed} of {r.runs} failed)" if r.failed else ""
+    return [f"{format_pct(r.feasible_share)}{failed}", format_pct1(r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
+            format_gap(r.gap_feasible_mean), same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))]
+
+
 def quality_table(agg: pd.DataFrame, costs: pd.DataFrame) -> str:
     """Markdown: per size and solver (rank order within a size) C2-feasible share, mean relative shortfall,
     energy per bit and gap over the feasible runs, energy per bit over every run that delivered a bit (the
     seconds are the cost table's); "did not finish" where every run failed, with how long a timed-out run ran
-    (``costs``, s). A solver refused at a size (over its size cap) is a sentence instead of a row; the run count,
-    where every row has the same, too."""
-    rows, refused = [], {}
-    for r in agg.sort_values(["uavs", "rank"], na_position="last").itertuples():
-        cost = costs.get((r.uavs, r.solver), math.nan)
+    (``costs``, s). The sizes where no run is C2-feasible are a second table, one row per solver and one column
+    per size (shortfall and energy per bit over all runs): their feasible-run columns would be empty. A solver
+    refused at a size (over its size cap) is a sentence instead of a row; the run count, where every row has the
+    same, too."""
+    rows, refused, runs = [], {}, set()
+    ordered = agg.sort_values(["uavs", "rank"], na_position="last")
+    unmet = sorted(j for j, share in ordered.groupby("uavs")["feasible_share"].max().items() if not share > 0)
+    late: dict[str, dict[int, str]] = {}
+    for r in ordered.itertuples():
+        cells = _quality_cells(r, costs.get((r.uavs, r.solver), math.nan))
         if r.failed == r.runs and "did not start" in str(r.error):
             refused.setdefault(r.solver, []).append(r.uavs)
+            continue
+        runs.add(f"{r.runs}")
+        if r.uavs not in unmet:
+            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", *cells])
         elif r.failed == r.runs:
-            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", _finished_text(r, cost), "–", "–", "–", "–"])
+            late.setdefault(r.solver, {})[r.uavs] = cells[0]
         else:
             failed = f" ({r.failed} of {r.runs} failed)" if r.failed else ""
-            rows.append([f"{r.uavs}", r.solver, f"{r.runs}", f"{format_pct(r.feasible_share)}{failed}",
-                         format_pct1(r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
-                         format_gap(r.gap_feasible_mean),
-                         same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j))])
-    head, rows, gone = without_constant_columns(QUALITY_HEAD, rows, ("runs",))
-    said = "".join(f" Every row has {cell} runs." for _, cell in gone)
+            late.setdefault(r.solver, {})[r.uavs] = f"{cells[1]}, {cells[4]}{failed}"
+    head, rows, _ = without_constant_columns(QUALITY_HEAD, rows, ("runs",) if len(runs) == 1 else ())
+    said = f" Every row has {runs.pop()} runs." if len(runs) == 1 else ""
     said += "".join(f" `{solver}` refused {_sizes_text(sizes, sorted(agg['uavs'].unique()))} (over its size cap)."
                     for solver, sizes in refused.items())
-    return md_table(head, rows) + "\n" + (f"\n{said.strip()}\n" if said else "")
+    text = md_table(head, rows) + "\n" if rows else ""
+    if late:
+        text += (f"\nNo run is C2-feasible {_sizes_text(unmet, sorted(agg['uavs'].unique()))}: per solver and size, "
+                 "the mean relative shortfall and the energy per bit µJ/bit over all runs (solvers by their "
+                 "rank at the first of these sizes).\n\n"
+                 + md_table(["solver", *(f"J = {j}" for j in unmet)],
+                            [[solver, *(by.get(j, "–") for j in unmet)] for solver, by in late.items()]) + "\n")
+    return text + (f"\n{said.strip()}\n" if said else "")
 
 
 def cost_series(runs: pd.DataFrame) -> dict[str, pd.Series]:
