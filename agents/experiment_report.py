@@ -318,33 +318,55 @@ def alpha_table_text(per_alpha: Sequence[pd.DataFrame]) -> str:
     return _said_once(head, rows, CONSTANT_OR_SAID)
 
 
-def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame, explain: bool = True) -> str:
-    """First against final values, each the mean over ``runs``, of the M23 reward, the local M22 reward and the
-    neighbour count, and what their directions say (why, when ``explain``). First: each run's first log row in
-    ``logs``; final: the runs' final metrics (their summaries)."""
+BEHAVIOUR = (("spatial_reward", "M23 reward"), ("mean_reward", "local M22 reward"),
+             ("mean_degree", "neighbours per UAV"))
+"""The metrics whose first-episode and final values say what the policies learned (column, name)."""
+
+
+def first_to_final(runs: pd.DataFrame, logs: pd.DataFrame) -> list[tuple[float, float]]:
+    """Per ``BEHAVIOUR`` metric, its mean over ``runs`` at the first episode (each run's first row in ``logs``) and
+    at the end (the runs' final metrics, their summaries)."""
     first = logs[logs["label"].isin(runs["label"])].sort_values("episode").groupby("label").head(1)
-    change = {k: (float(first[k].mean()), float(runs[k].mean())) for k in ("spatial_reward", "mean_reward",
-                                                                           "mean_degree")}
-    parts = [f"{name} {a:.4g} → {b:.4g} ({100 * (b / a - 1):+.0f} %)" for name, (a, b) in
-             zip(("M23 reward", "local M22 reward", "neighbours per UAV"), change.values(), strict=True)]
+    return [(float(first[k].mean()), float(runs[k].mean())) for k, _ in BEHAVIOUR]
+
+
+def _change(a: float, b: float) -> str:
+    return f"{a:.4g} → {b:.4g} ({100 * (b / a - 1):+.0f} %)"
+
+
+def alpha_behaviour_table(study: pd.DataFrame, logs: pd.DataFrame, alphas: Sequence[float]) -> str:
+    """Per alpha of ``alphas`` with runs in ``study``: ``first_to_final`` of its runs, one row each."""
+    rows = [[f"{a:g}", f"{(study['alpha'] == a).sum()}",
+             *(_change(*pair) for pair in first_to_final(study[study["alpha"] == a], logs))]
+            for a in alphas if (study["alpha"] == a).any()]
+    return md_table(["alpha", "runs", *(f"{name}, first episode → final" if i == 0 else name
+                                        for i, (_, name) in enumerate(BEHAVIOUR))], rows) + "\n"
+
+
+def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame) -> str:
+    """First against final values (``first_to_final``) of the M23 reward, the local M22 reward and the neighbour
+    count, and what their directions say."""
+    change = first_to_final(runs, logs)
+    parts = [f"{name} {_change(a, b)}" for (_, name), (a, b) in zip(BEHAVIOUR, change, strict=True)]
     text = (f"Over all {len(runs)} runs, first episode → final: " + "; ".join(parts) + ".")
-    (s0, s1), (r0, r1), (d0, d1) = change.values()
+    (s0, s1), (r0, r1), (d0, d1) = change
     if s1 > s0 and r1 < r0 and d1 > d0:
-        if explain:
-            text += (" The methods raise the objective they are trained on while the fleet delivers fewer bits per "
-                     "joule: M23 adds a neighbour's reward only while the M21 graph connects the two (alpha^inf = 0), "
-                     "so flying together raises every UAV's return whatever it delivers.")
-        text += " The policies learned to cluster."
+        text += (" The methods raise the objective they are trained on while the fleet delivers fewer bits per "
+                 "joule: M23 adds a neighbour's reward only while the M21 graph connects the two (alpha^inf = 0), "
+                 "so flying together raises every UAV's return whatever it delivers. The policies learned to cluster.")
     return text + "\n"
 
 
 def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     """Energy per bit (µJ/bit) and C2 satisfied of the trained methods, played stochastically (as the runner plays
-    them) and greedily, beside the records' solvers."""
+    them) and greedily, beside the records' solvers; the source column reads ``stochastic``, ``greedy`` or
+    ``records`` (with the budget where the records hold several)."""
     rows = []
+    budgets = set(reference["budget"]) if len(reference) else set()
     for m in table.index:
         r = table.loc[m]
-        for play, source in (("stochastic", "trained here, stochastic"), ("greedy", "trained here, greedy")):
+        for play in ("stochastic", "greedy"):
+            source = play
             epb, c2 = f"{play}_energy_per_bit_j", f"{play}_c2_satisfied_fraction"
             if not math.isfinite(r[epb]) and not math.isfinite(r[c2]):
                 continue                                          # summaries without this evaluation
@@ -353,7 +375,8 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
                                                                                  r[epb + "_high"]),
                          (r[c2], r[c2 + "_low"], r[c2 + "_high"])))
     for r in reference.itertuples():
-        rows.append((r.epb[0], f"`{r.solver}`", f"records ({r.budget})", str(r.seeds), r.epb, r.c2))
+        rows.append((r.epb[0], f"`{r.solver}`", "records" if len(budgets) == 1 else f"records ({r.budget})",
+                     str(r.seeds), r.epb, r.c2))
     head = ["solver", "source", "seeds", "energy per bit µJ/bit (95 % CI)", "C2 satisfied (95 % CI)"]
     ordered = sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0]))
     return md_table(head, [[name, source, seeds, format_ci(format_uj, *epb), format_ci(format_pct, *c2)]
@@ -484,16 +507,19 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         fam_logs = logs[(logs["family"] == family) & (logs["alpha"] == ALPHA)]
         table, level = standings(runs[sel], fam_logs)
         tables[family] = (table, level)
+        reference = reference_solvers(results, family, int(first["instance"]))
         plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png", first["reward_scale"])
         plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png", first["reward_scale"])
         sections += [f"## {family}\n", f"![{family}: learning curves](marl/learning_{family}.png)\n",
                      f"![{family}: explained variance, entropy, C2 and its multipliers]"
                      f"(marl/diagnostics_{family}.png)\n",
                      behaviour_sentence(runs[sel], fam_logs), training_table(table),
-                     f"The policies trained here beside the solvers of `{results}/records.parquet` on {family} "
-                     f"instance {int(first['instance'])}, their training instance (the benchmark's policies train "
-                     "on others), best energy per bit first:\n",
-                     energy_table(table, reference_solvers(results, family, int(first["instance"])))]
+                     f"The policies trained here, played `greedy` or `stochastic`, beside the solvers of "
+                     f"`{results}/records.parquet` (`records`"
+                     + (f", budget {', '.join(sorted(set(reference['budget'])))}" if len(reference) else "")
+                     + f") on {family} instance {int(first['instance'])}, their training instance (the benchmark's "
+                     "policies train on others), best energy per bit first:\n",
+                     energy_table(table, reference)]
     alpha_table = None
     study = runs[(runs["family"] == ALPHA_FAMILY) & runs["alpha"].isin(ALPHA_STUDY)
                  & runs["method"].isin([OURS, baseline])]
@@ -511,10 +537,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         sections += [f"{OURS} and the strongest baseline, **{baseline}** (the highest mean final M23 reward over "
                      f"seeds among the five baselines on {ALPHA_FAMILY} at alpha = {ALPHA}).\n",
                      *(f"![{label} per alpha](marl/{name})\n" for _, label, name in ALPHA_FIGURES),
-                     alpha_table_text(per_alpha),
-                     *(f"alpha = {a:g} ({OURS} and {baseline}): "
-                       + behaviour_sentence(study[study["alpha"] == a], sub, explain=False)
-                       for a in ALPHA_STUDY if (sub["alpha"] == a).any())]
+                     alpha_table_text(per_alpha), f"Over {OURS}'s and {baseline}'s runs, per alpha:\n",
+                     alpha_behaviour_table(study[study["label"].isin(sub["label"])], sub, ALPHA_STUDY)]
     text += ["## The paper's claim\n",
              "\"Ours learns fastest and reaches the highest reward and lowest errors.\"\n",
              claim_paragraph(tables, alpha_table, baseline), *sections]
