@@ -122,10 +122,10 @@ def family_name(solver_family: str) -> str:
     return FAMILY_NAMES.get(solver_family, solver_family)
 
 
-RULE = ("Solvers are ranked feasibility first (Deb 2000): the larger share of C2-feasible runs (every GT's demand D_k "
-        "met) ranks higher, whatever the energy. Between equal shares, the smaller mean relative shortfall ranks "
-        "higher: the mean over GTs of max(0, D_k − b_k)/D_k, averaged over runs, a failed run counting 1. Then the "
-        "lower energy per bit over the C2-feasible runs wins (over all runs when none is feasible).")
+RULE = ("Solvers are ranked feasibility first (Deb 2000): first the larger share of C2-feasible runs (every GT's "
+        "demand D_k met), whatever the energy. Then the smaller mean relative shortfall: the mean over GTs of "
+        "max(0, D_k − b_k)/D_k, over runs, a failed run counting 1. Then the lower energy per bit over the "
+        "C2-feasible runs (over all runs when none is).")
 """The ranking rule in three sentences (``sagin_bench.results.feasibility_first_key``)."""
 
 PAIRED_RULE = ("Verdicts are paired: two solvers are compared instance by instance (each instance's mean over seeds) "
@@ -432,8 +432,8 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(head, rows) + "\n" + said
 
 
-READ_ON_INDEX = ("Paired verdicts and the ranking rule: [the index](index.md#leaderboard); the columns: [how to read "
-                 "the tables](index.md#how-to-read-the-tables).")
+READ_ON_INDEX = ("Ranking and verdicts: [the index](index.md#leaderboard); columns: "
+                 "[how to read the tables](index.md#how-to-read-the-tables).")
 """What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
@@ -799,9 +799,9 @@ VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
 SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family (leaderboard, verdicts, "
-                  "head-to-head counts) are the ones ranked first on validation instances (100–199, `make "
-                  "validation`), which no table scores; they are marked † (chosen on validation). The oracles are not "
-                  "run on validation: the model-based representative is the test table's first-ranked.")
+                  "head to head) are those ranked first on validation instances (100–199, `make validation`), which "
+                  "no table scores: marked † (chosen on validation). The oracles are not run on validation: the "
+                  "model-based representative is the test table's first-ranked.")
 """What is chosen on validation, and what is not."""
 
 
@@ -879,8 +879,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "its table of every solver and its figures: " + ", ".join(f"[{f}]({f}.md)" for f in families)
              + f". Solve times (machine-dependent, kept apart): [{TIMING}]({TIMING}).\n",
              "## Leaderboard\n", RULE + "\n", PAIRED_RULE + "\n",
-             "Per family, the top solver of each solver family (learned solvers only with a trained policy); the "
-             "gap and the normalised score are defined below.\n",
+             "Per family, the top solver of each solver family (learned solvers only with a trained policy); gap "
+             "and normalised score: below.\n",
              SELECTION_RULE + (f" Here: {chosen_text}." if chosen_text else " These records come without "
                                "validation records, so every representative is the test table's first-ranked.")
              + "\n",
