@@ -212,14 +212,13 @@ def criterion_row(table: pd.DataFrame, family: str, name: str, column: str, lowe
     role = "tied with" if ties else "runner-up" if rank == 1 else "best"
     overlap = _overlap(table, OURS, other, column)
     resolved = "–" if overlap is None else "overlap: not resolved" if overlap else "do not overlap"
-    row = (f"| {family} | {name} | {_with_ci(table, OURS, column)} | {rank} of {len(order)} | {role} {other} "
-           f"{_with_ci(table, other, column)} | {resolved} |")
+    row = f"| {family} | {name} | {rank} of {len(order)} | {role} {other} | {resolved} |"
     return row, rank == 1 and not ties, overlap is True
 
 
-CLAIM_HEAD = (f"| family | criterion | {OURS} (95 % CI) | rank | best other method (95 % CI) | 95 % CIs |\n"
-              "|---|---|---|---|---|---|")
-"""The claim table's header: one row per family and criterion."""
+CLAIM_HEAD = (f"| family | criterion | {OURS}'s rank | best other method | 95 % CIs |\n"
+              "|---|---|---|---|---|")
+"""The claim table's header: one row per family and criterion (the values are in each family's training table)."""
 
 
 def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.DataFrame | None,
@@ -255,7 +254,8 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
     text = [head + f" The criteria, on each family at alpha = {ALPHA}, are " + ", ".join(n for n, _, _ in CRITERIA)
             + ". Each is the mean over seeds (95 % bootstrap CI over seeds). The claim holds on a family when "
               f"{OURS} is strictly first by the mean on all of them (a tie is not first). The M23 level is the lowest "
-              "final value of the methods' mean M23 reward curves.\n", *lines]
+              "final value of the methods' mean M23 reward curves. The values: each family's table below.\n",
+            *lines]
     if rows:
         text += ["", CLAIM_HEAD, *rows]
     if alpha is not None and baseline is not None:

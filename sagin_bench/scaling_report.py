@@ -209,10 +209,10 @@ def fit_power_law(sizes: Sequence[float], values: Sequence[float], confidence: f
 
 
 def format_fit(fit: PowerLaw | None) -> str:
-    """``1.23 (1.01 – 1.45), R² 0.98, 5 sizes``; ``–`` without a fit."""
+    """``1.23 (1.01–1.45), R² 0.98, 5 sizes``; ``–`` without a fit."""
     if fit is None:
         return "–"
-    ci = f" ({fit.ci_low:.2f} – {fit.ci_high:.2f})" if math.isfinite(fit.ci_low) else ""
+    ci = f" ({fit.ci_low:.2f}–{fit.ci_high:.2f})" if math.isfinite(fit.ci_low) else ""
     r2 = f", R² {fit.r2:.3f}" if math.isfinite(fit.r2) else ""
     return f"{fit.exponent:.2f}{ci}{r2}, {plural(fit.points, 'size')}"
 
@@ -606,8 +606,8 @@ def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str
 
 
 def training_table(training: pd.DataFrame, amortise: int) -> str:
-    """Markdown: per size and method the policy's training compute; the device and the thread count, where every
-    policy had the same, said once below the table."""
+    """Markdown: per size and method the policy's training compute; the method, the device and the thread count,
+    where every policy had the same, said once below the table."""
     if training.empty:
         return "No training records (training.csv): the learned solvers' policies were not trained by this sweep.\n"
     rows = [[f"{r.uavs}", r.method, f"{r.env_steps:,}", f"{r.uav_steps:,}", f"{r.updates}", f"{r.wall_time_s:.1f}",
@@ -615,7 +615,7 @@ def training_table(training: pd.DataFrame, amortise: int) -> str:
             for r in training.sort_values(["uavs", "method"]).itertuples()]
     head, rows, gone = without_constant_columns(
         ("J", "method", "env-steps", "UAV-steps", "updates", "wall time s", "device", "threads",
-         f"s per instance over {amortise}"), rows, ("device", "threads"))
+         f"s per instance over {amortise}"), rows, ("method", "device", "threads"))
     said = "; ".join(f"{name} {cell}" for name, cell in gone)
     return md_table(head, rows) + "\n" + (f"\nEvery policy: {said}.\n" if said else "")
 

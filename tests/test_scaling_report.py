@@ -130,11 +130,11 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "| 8 | 1 s + training |" not in page
     # refused sizes are a sentence, not rows; every row has 6 runs, said once
     assert "Every row has 6 runs. `sca_oracle` refused from J = 16 on (over its size cap)." in page
-    assert "| 16 | sca_oracle |" not in page and "Every policy: device cpu; threads 1." in page
+    assert "| 16 | sca_oracle |" not in page and "Every policy: method neurcomm; device cpu; threads 1." in page
     fit_rows = {line.split(" | ")[0].strip("| "): line for line in page.splitlines() if line.startswith("| ")}
-    assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["patrol"]        # 0.1, 0.2, 0.4 s
+    assert "1.00 (1.00–1.00), R² 1.000, 3 sizes" in fit_rows["patrol"]        # 0.1, 0.2, 0.4 s
     assert fit_rows["sca_oracle"].split(" | ")[2] == "2.00, 2 sizes" and fit_rows["sca_oracle"].endswith("| dnf |")
-    assert "1.00 (1.00 – 1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
+    assert "1.00 (1.00–1.00), R² 1.000, 3 sizes" in fit_rows["neurcomm training"]
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
     assert "| 16 | tour | did not finish (timed out, ran ≥ 1.8e+03 s) | – | – | – | – |" in page
     assert "| 8 | neurcomm | 100% | 0.0% | 13.000 | 1.30 | = |" in page          # its seconds: the cost table's
