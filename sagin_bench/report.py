@@ -145,18 +145,18 @@ SCORE_RULE = ("The *normalised score* puts the certified lower bound at 1 and `r
 PROFILE_RULE = ("Performance profiles (Dolan & Moré 2002): per solver, the share of instances where its energy per "
                 "bit is within τ × the best C2-feasible plan found there, τ from 1 to 2, shown up to where the "
                 "curves stop changing. A run that is not C2-feasible is never within; an instance without a "
-                "C2-feasible plan counts against every solver. Seeded solvers count per run. Each panel draws the "
-                "three solvers per solver family with the largest area, leaving out any never within 2 ×. A "
-                "solver keeps its colour in every panel; the line style is its solver family's.")
+                "C2-feasible plan counts against every solver; seeded solvers count per run. Each panel draws each "
+                "solver family's three solvers of largest area, leaving out any never within 2 ×. Colour: the "
+                "solver, in every panel; line style: its solver family.")
 """What the profile figures show (``sagin_bench.profiles``)."""
 
 COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95 % bootstrap intervals over "
            "instances in brackets (rough with few instances; left out when it reads as its mean). "
            "*Energy per bit, C2-feasible runs* averages the runs that met every demand; *all runs* every run that "
            "delivered a bit (`=`: the same). "
-           "*Gap* is energy per bit over the instance's certified lower bound (`sagin_bench/bound.py`, "
-           "docs/oracle.md), C2-feasible runs: 1.00 would be provably optimal. *Relaxation's local optimum* is the "
-           "energy per bit an oracle's continuous relaxation reached before rounding: neither a bound nor a score. "
+           "*Gap* is energy per bit over the instance's certified lower bound (docs/oracle.md), C2-feasible runs: "
+           "1.00 would be provably optimal. *Relaxation's local optimum*: what an oracle's continuous relaxation "
+           "reached before rounding, neither a bound nor a score. "
            "*GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs "
            "without another violation. A learned solver's policy was trained on the family's training instances unless "
            "its solver family says otherwise (`untrained`: trained briefly at solve time; `unknown`: the records do "
@@ -886,8 +886,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              + "\n",
              leaderboard(agg, table, scores), commit_line(committed),
              "## Solver families head to head\n",
-             "Per pair of solver families: the paired verdicts of their top solvers counted over families, and "
-             "the instances where one ranks above the other.\n",
+             "Per pair of solver families: their top solvers' paired verdicts counted over families, and the "
+             "instances where one ranks above the other.\n",
              head_to_head(agg, table),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
              "## How to read the tables\n", COLUMNS + "\n", information_line(agg) + "\n",
@@ -896,7 +896,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "## The trade-off\n",
              f"![Energy per bit against demand met, zoomed on the top solvers, every family]({TRADEOFF})\n",
              "Per family, the leaderboard's representatives: demand met against energy per bit (C2-feasible runs; "
-             "all runs, hollow, where none is). Only C2-infeasible plans can lie below the dashed bound. The family "
+             "all runs, hollow, where none is). Only C2-infeasible plans can lie below the dashed bound; the family "
              "pages draw every solver.\n"]
     if yours_text:
         index += [yours_text, commit_line(mine.drop(columns="solver").rename(columns={"label": "solver"}),
