@@ -454,7 +454,8 @@ def overtake_sentence(found_by: Verdicts, outcomes: dict[float, pd.DataFrame], s
 def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
     """Markdown: per size the paired comparison of the best learned solver against the best ``opponent``
     (``all_crossovers``), as the main tables write a verdict. The budgets that give one verdict share a row; a
-    verdict with training amortised has its own budget (``10 s + training``) only where it reads differently."""
+    verdict with training amortised has its own budget (``10 s + training``) only where it reads differently. Where
+    every row is over the same instances, their count is said once, in the last column's head."""
     cells = {(budget, amortised, j): (c.a, c.b, *verdict_cells(c))
              for (budget, amortised), found in found_by.items() for j, c in found.items()}
     budgets: dict[tuple[int, tuple[str, ...]], list[str]] = {}
@@ -465,9 +466,14 @@ def crossover_table(found_by: Verdicts, opponent: str = "oracle") -> str:
         budgets.setdefault((j, row), []).append(f"{when} + training" if amortised else when)
     if not budgets:
         return f"No size has both a learned solver and {_article(opponent)} {opponent}.\n"
+    rows = [[j, ", ".join(whens), *row] for (j, row), whens in budgets.items()]
+    counts = {row[-1].rpartition(" of ")[2] for row in rows}
+    last = "learned above / below"
+    if len(counts) == 1:
+        last += f" (of {counts.pop()})"
+        rows = [[*row[:-1], row[-1].rpartition(" of ")[0]] for row in rows]
     return md_table(("J", "budgets per instance", "learned", opponent, "verdict", "criterion",
-                     f"difference, learned − {opponent} (95 % CI)", "Wilcoxon p", "learned above / below"),
-                    [(j, ", ".join(whens), *row) for (j, row), whens in budgets.items()]) + "\n"
+                     f"difference, learned − {opponent} (95 % CI)", "Wilcoxon p", last), rows) + "\n"
 
 
 # ---- tables ---------------------------------------------------------------------------------------------

@@ -124,7 +124,7 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert "| 4 | none | neurcomm | patrol | loses | energy per bit |" in page
     # the budgets that give one verdict share a row; the amortised verdict has its own only where it differs
     assert ("| 8 | 1 s | neurcomm | sca_oracle | wins | C2-feasible share | +100.0 points (+100.0 to +100.0) | "
-            "0.031 | 6 / 0 of 6 |") in page
+            "0.031 | 6 / 0 |") in page and "learned above / below (of 6) |" in page
     assert "| 4 | 10 s, 100 s, none | neurcomm | sca_oracle | loses | energy per bit | +33.3 %" in page
     assert "| 16 | 1 s + training | neurcomm + training | sca_oracle | no significant difference |" in page
     assert "| 8 | 1 s + training |" not in page
