@@ -23,10 +23,10 @@ def test_no_hand_written_page_is_over_the_limit() -> None:
     assert not over, f"hand-written pages over {MAX_PAGE_WORDS} words: {over}"
 
 
-MAX_TOTAL_WORDS = 33_020
-"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (34.1k
-after issue 37's sixth round, from 42.0k) with room for short appended sections, so the docs cannot grow back.
-Issue 37's goal is 30,000: lower this as pages are cut."""
+MAX_TOTAL_WORDS = 33_000
+"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (33.0k
+after issue 37's seventh round, from 42.0k) with a little room, so the docs cannot grow back. Issue 37's goal is
+30,000: lower this as pages are cut."""
 
 
 def test_the_docs_together_stay_under_the_ceiling() -> None:
