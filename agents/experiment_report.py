@@ -279,12 +279,12 @@ def alpha_sentence(alpha: pd.DataFrame, baseline: str) -> str:
     return f"Alpha study ({ALPHA_FAMILY}, {OURS} against {baseline}): {OURS} has " + "; ".join(parts) + "."
 
 
-TRAINING_COLUMNS = (("final M23 reward", "spatial_reward"), ("final M22 reward", "mean_reward"),
-                    ("final neighbours", "mean_degree"), ("env-steps to the M23 level", "steps_to_level"),
-                    ("final TD error", "td_error"), ("final advantage error", "advantage_error"),
-                    ("final explained variance", "explained_variance"),
-                    ("final C2 satisfied (training episodes)", "train_c2_satisfied_fraction"),
-                    ("final mean C2 multiplier", "multiplier_mean"))
+TRAINING_COLUMNS = (("M23 reward", "spatial_reward"), ("M22 reward", "mean_reward"),
+                    ("neighbours", "mean_degree"), ("env-steps to the M23 level", "steps_to_level"),
+                    ("TD error", "td_error"), ("advantage error", "advantage_error"),
+                    ("explained variance", "explained_variance"),
+                    ("C2 satisfied (training episodes)", "train_c2_satisfied_fraction"),
+                    ("mean C2 multiplier", "multiplier_mean"))
 
 
 def _said_once(head: Sequence[str], rows: list[list[str]], droppable: Sequence[str]) -> str:
@@ -295,7 +295,7 @@ def _said_once(head: Sequence[str], rows: list[list[str]], droppable: Sequence[s
     return md_table(head, rows) + "\n" + (f"\nEvery row: {said}.\n" if said else "")
 
 
-CONSTANT_OR_SAID = ("seeds", "final C2 satisfied (training episodes)", "final mean C2 multiplier")
+CONSTANT_OR_SAID = ("seeds", "C2 satisfied (training episodes)", "mean C2 multiplier")
 """The columns of the training tables said once where every row has the same (one seed count; C2 met, no
 multiplier)."""
 
@@ -490,7 +490,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
             f"Settings: H = {int(first['hidden'])}, `{first['ris_mode']}` RIS mode, `{first['observation']}` "
             f"observation, C2 constraint `{first['constraint']}`, the trainer's other defaults (docs/marl.md), 1 "
             f"torch thread. Training took {hours:.2f} h summed over jobs ({runs['train_wall_time_s'].mean():.0f} s "
-            f"per job). Final metrics are means over the last {100 * FINAL_FRACTION:.0f} % of a run's episodes "
+            f"per job). The training tables' metrics are final: means over the last {100 * FINAL_FRACTION:.0f} % of a "
+            "run's episodes "
             "(the greedy ones: its last evaluation). A trained policy is also played stochastically, as the runner "
             f"plays it: {len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run. Intervals are "
             "95 % bootstrap CIs over seeds.\n",
