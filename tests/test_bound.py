@@ -18,7 +18,7 @@ from sagin_bench.bound import (
 )
 from sagin_bench.evaluate import evaluate
 from sagin_bench.physics.energy import propulsion_power_w
-from sagin_bench.scenario import Scenario, load_scenario
+from sagin_bench.scenario import Scenario, family_names, load_scenario
 from tests.conftest import families_sharing_plans, solved_plan, solvers_to_check, tiny_scenario
 
 
@@ -99,12 +99,26 @@ def test_rate_bound_takes_the_steepest_reachable_elevation() -> None:
         assert rates[n - 1] == pytest.approx(rate, rel=1e-12)
 
 
-def test_no_committed_c2_feasible_record_is_below_the_bound() -> None:
-    """Every C2-feasible plan the committed records scored (results/records.parquet) costs at least the bound."""
+@pytest.fixture(scope="module")
+def committed_c2_feasible() -> pd.DataFrame:
+    """The committed records (results/records.parquet) of the plans that met every constraint, C2 included."""
     records = pd.read_parquet(Path(__file__).parents[1] / "results" / "records.parquet")
-    met = records[(records["status"] == "ok") & records["feasible"] & (records["c2_satisfied_fraction"] == 1.0)]
+    return records[(records["status"] == "ok") & records["feasible"] & (records["c2_satisfied_fraction"] == 1.0)]
+
+
+def test_every_committed_family_is_checked_against_the_bound(committed_c2_feasible: pd.DataFrame) -> None:
+    """The families of the committed C2-feasible records are those ``test_no_committed_c2_feasible_record_is_below_
+    the_bound`` takes one by one: none escapes it."""
+    assert set(committed_c2_feasible["family"]) <= set(family_names())
+
+
+@pytest.mark.parametrize("family", family_names())
+def test_no_committed_c2_feasible_record_is_below_the_bound(family: str, committed_c2_feasible: pd.DataFrame) -> None:
+    """Every C2-feasible plan the committed records scored on ``family`` costs at least the bound (one test per
+    family: ``make test`` spreads the families' bounds over its workers)."""
+    met = committed_c2_feasible[committed_c2_feasible["family"] == family]
     assert len(met) > 0
-    for (family, instance), rows in met.groupby(["family", "instance"]):
+    for instance, rows in met.groupby("instance"):
         bound = energy_per_bit_bound(load_scenario(family, int(instance))).energy_per_bit_j
         cheapest = rows["energy_per_bit_j"].min()
         assert cheapest >= bound, (family, instance, cheapest, bound)
