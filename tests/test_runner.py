@@ -21,8 +21,10 @@ from sagin_bench.run import parse_range
 
 
 def _sweep(out, *extra: str) -> int:
+    """Two seeded solvers x two seeds on paper: 4 jobs, on one worker process unless ``extra`` names ``--jobs``
+    (a second worker would import the package again, for jobs of well under a second)."""
     return run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0-1", "--solvers", "tour,random",
-                     "--out", str(out), *extra])     # two seeded solvers x two seeds: 4 jobs
+                     "--out", str(out), "--jobs", "1", *extra])
 
 
 def test_parse_range() -> None:
