@@ -126,7 +126,7 @@ def test_saved_plans_can_be_rescored(tmp_path, capsys) -> None:
 
 def test_killed_and_restarted_sweep_has_one_record_per_job(tmp_path) -> None:
     cmd = [sys.executable, "-m", "sagin_bench.run", "--scenario", "dense_gts", "--instances", "0-1", "--seeds",
-           "0-1", "--solvers", "random,tour", "--out", str(tmp_path)]
+           "0-1", "--solvers", "random,tour", "--jobs", "1", "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     store = ResultStore(tmp_path)
     deadline = time.time() + 120
