@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import math
 import random
 from typing import Any
 
@@ -14,7 +15,7 @@ from hypothesis import settings
 
 from sagin_bench.plan import Plan
 from sagin_bench.scenario import Scenario, family_names, load_scenario, scenario_from_dict
-from sagin_bench.solver import available_solvers, load_solver, registered_plays
+from sagin_bench.solver import available_solvers, load_solver, registered_min_cells, registered_plays
 
 PAPER_ROTOR = {"P0_w": 79.85628, "P1_w": 88.62793774108202, "P2_w_per_mps": 11.46, "U_tip_mps": 120.0,
                "v0_mps": 4.3, "d0": 0.6, "s": 0.05, "rho_kg_m3": 1.225, "G_m2": 0.503}
@@ -61,11 +62,20 @@ ORACLES_SKIP_FAMILIES = frozenset({"swarm"})
 oracle plans are exercised by ``make results`` and ``benchmarks/oracle_speed.py``."""
 
 
+FEW_CELLS_WITNESS = "paper"
+"""The one family on which the every-solver tests also run the solvers that the runner's default selection leaves
+out for want of M25 cells (``min_cells``: ``cell_oracle``, on one cell an ``sca_oracle`` solve of a cropped
+instance, about 10 s a family); elsewhere they follow that selection."""
+
+
 def solvers_to_check(family: str) -> list[str]:
     """The registered solvers the every-solver-on-every-family tests run on ``family``: those the runner's default
-    selection runs there (``registered_plays``: a learned solver with a committed policy for the family)."""
+    selection runs on its instance 1 (``registered_plays``: a learned solver with a committed policy for the family;
+    ``registered_min_cells``: enough cells, except on ``FEW_CELLS_WITNESS``)."""
     skip = {"sca_oracle", "nlp_oracle", "cell_oracle"} if family in ORACLES_SKIP_FAMILIES else set()
-    return [name for name in available_solvers() if name not in skip and registered_plays(name, family)]
+    cells = math.inf if family == FEW_CELLS_WITNESS else load_scenario(family, 1).num_cells
+    return [name for name in available_solvers()
+            if name not in skip and registered_plays(name, family) and registered_min_cells(name) <= cells]
 
 
 def families_sharing_plans() -> list[Any]:
