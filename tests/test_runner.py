@@ -21,8 +21,10 @@ from sagin_bench.run import parse_range
 
 
 def _sweep(out, *extra: str) -> int:
+    """Two seeded solvers x two seeds on paper: 4 jobs, on one worker process unless ``extra`` names ``--jobs``
+    (a second worker would import the package again, for jobs of well under a second)."""
     return run_main(["--scenario", "paper", "--instances", "0", "--seeds", "0-1", "--solvers", "tour,random",
-                     "--out", str(out), *extra])     # two seeded solvers x two seeds: 4 jobs
+                     "--out", str(out), "--jobs", "1", *extra])
 
 
 def test_parse_range() -> None:
@@ -124,7 +126,7 @@ def test_saved_plans_can_be_rescored(tmp_path, capsys) -> None:
 
 def test_killed_and_restarted_sweep_has_one_record_per_job(tmp_path) -> None:
     cmd = [sys.executable, "-m", "sagin_bench.run", "--scenario", "dense_gts", "--instances", "0-1", "--seeds",
-           "0-1", "--solvers", "random,tour", "--out", str(tmp_path)]
+           "0-1", "--solvers", "random,tour", "--jobs", "1", "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     store = ResultStore(tmp_path)
     deadline = time.time() + 120
