@@ -11,6 +11,7 @@ import fcntl
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import IO
 
 
 class LockHeld(RuntimeError):
@@ -38,11 +39,7 @@ def exclusive_or_refuse(path: Path) -> Iterator[None]:
     """Hold ``path``'s lock exclusively for the block, writing this process's pid into it; ``LockHeld`` at once
     (nothing waited for) when another process holds it."""
     with path.open("a+") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            handle.seek(0)
-            raise LockHeld(path, handle.read().strip()[:20]) from None
+        _take_or_refuse(handle, path)
         try:
             handle.truncate(0)
             handle.write(str(os.getpid()))
@@ -51,3 +48,20 @@ def exclusive_or_refuse(path: Path) -> Iterator[None]:
         finally:
             handle.truncate(0)
             fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def refuse_if_held(path: Path) -> None:
+    """``LockHeld`` at once when another process holds ``path``'s lock; otherwise take it and let it go at once (a
+    probe: a command refuses before its first output, then takes the lock with ``exclusive_or_refuse``)."""
+    with path.open("a+") as handle:
+        _take_or_refuse(handle, path)
+        fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _take_or_refuse(handle: IO[str], path: Path) -> None:
+    """Take ``handle``'s exclusive lock without waiting, or raise ``LockHeld`` with the pid its holder wrote."""
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        handle.seek(0)
+        raise LockHeld(path, handle.read().strip()[:20]) from None

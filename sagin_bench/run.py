@@ -44,7 +44,7 @@ from tqdm import tqdm
 
 from .cli import CommandParser
 from .errors import MAX_CLI_INT, InputError, cli_entry, cli_int, parse_cli_int
-from .locks import LockHeld, exclusive_or_refuse
+from .locks import LockHeld, exclusive_or_refuse, refuse_if_held
 from .plan import save_plan
 from .pool_worker import READY, worker_main
 from .results import Job, ResultStore, aggregate, config_hash, record_commits, short_commit
@@ -584,8 +584,7 @@ def _checked(args: argparse.Namespace) -> Sweep:
     except OSError as err:
         raise RunError("--out", str(args.out), f"cannot write there ({err.strerror})") from None
     try:                                     # refused before the first log line, so the refusal is one line
-        with exclusive_or_refuse(store.directory / RUN_LOCK):
-            pass
+        refuse_if_held(store.directory / RUN_LOCK)
     except LockHeld as err:
         raise held_refusal(args.out, err) from None
     if args.executor == "ray":
