@@ -2,7 +2,7 @@
 ``docs/results/marl/``, from the kept logs and summaries of ``agents.experiment`` and the committed records alone.
 
 - learning curves per family against env-steps: the M23 reward (the per-slot reward the M24 returns discount:
-  what A2C maximises), the local M22 reward (bits/J, scaled by ``reward_scale``, per UAV and slot) and the mean
+  what A2C maximises), the local M22 reward (both in Mbit/J per UAV and slot: ``in_mbit_per_j``) and the mean
   neighbour count; each the mean over seeds with its 95 % bootstrap CI band (``sagin_bench.results.bootstrap_ci``),
   each seed's curve first smoothed by a trailing mean over ``SMOOTH_FRACTION`` of its episodes and interpolated
   onto a common env-step grid of at most ``GRID_POINTS`` points;
@@ -240,7 +240,7 @@ def claim_paragraph(tables: dict[str, tuple[pd.DataFrame, float]], alpha: pd.Dat
                    f"does not hold ({OURS} is first on none of the {len(CRITERIA)} criteria)")
         if unresolved:
             verdict += f"; on {unresolved} of them its 95 % CI overlaps the runner-up's"
-        lines.append(f"- **{family}**: the claim {verdict}. Its M23 level is {level:.4g}.")
+        lines.append(f"- **{family}**: the claim {verdict}. Its M23 level is {level:.4g} Mbit/J.")
     held = [f for f, ok in families if ok]
     if not families:
         head = "**Verdict: not computed** (no family has every method's runs yet)."
@@ -279,9 +279,9 @@ def alpha_sentence(alpha: pd.DataFrame, baseline: str) -> str:
     return f"Alpha study ({ALPHA_FAMILY}, {OURS} against {baseline}): {OURS} has " + "; ".join(parts) + "."
 
 
-TRAINING_COLUMNS = (("M23 reward", "spatial_reward"), ("M22 reward", "mean_reward"),
+TRAINING_COLUMNS = (("M23 reward Mbit/J", "spatial_reward"), ("M22 reward Mbit/J", "mean_reward"),
                     ("neighbours", "mean_degree"), ("env-steps to the M23 level", "steps_to_level"),
-                    ("TD error", "td_error"), ("advantage error", "advantage_error"),
+                    ("TD error Mbit/J", "td_error"), ("advantage error (Mbit/J)²", "advantage_error"),
                     ("explained variance", "explained_variance"),
                     ("C2 satisfied (training episodes)", "train_c2_satisfied_fraction"),
                     ("mean C2 multiplier", "multiplier_mean"))
@@ -318,7 +318,7 @@ def alpha_table_text(per_alpha: Sequence[pd.DataFrame]) -> str:
     return _said_once(head, rows, CONSTANT_OR_SAID)
 
 
-BEHAVIOUR = (("spatial_reward", "M23 reward"), ("mean_reward", "local M22 reward"),
+BEHAVIOUR = (("spatial_reward", "M23 reward (Mbit/J)"), ("mean_reward", "local M22 reward (Mbit/J)"),
              ("mean_degree", "neighbours per UAV"))
 """The metrics whose first-episode and final values say what the policies learned (column, name)."""
 
@@ -387,13 +387,19 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
 
 FONT = 9
 """Smallest text size of the figures (pt) at the committed size."""
-REWARD_METRICS = ("spatial_reward", "mean_reward")
-"""Log columns in reward units (bits/J × ``reward_scale``), drawn in Mbit/J."""
+REWARD_METRICS = ("spatial_reward", "mean_reward", "td_error")
+"""Columns in reward units (bits/J × the run's ``reward_scale``), reported in Mbit/J: the rewards and the mean
+absolute TD error."""
+SQUARED_METRICS = ("advantage_error",)
+"""Columns in squared reward units (the mean squared advantage-estimation error), reported in (Mbit/J)²."""
 
 
-def in_mbit_per_j(logs: pd.DataFrame, reward_scale: float) -> pd.DataFrame:
-    """``logs`` with the ``REWARD_METRICS`` turned from scaled rewards into Mbit/J (÷ ``reward_scale`` ÷ 1e6)."""
-    return logs.assign(**{m: logs[m] / reward_scale / 1e6 for m in REWARD_METRICS if m in logs})
+def in_mbit_per_j(frame: pd.DataFrame, reward_scale: pd.Series) -> pd.DataFrame:
+    """``frame`` (runs or logs) with ``REWARD_METRICS`` turned from scaled rewards into Mbit/J (÷ ``reward_scale``
+    ÷ 1e6) and ``SQUARED_METRICS`` into (Mbit/J)²; ``reward_scale``: each row's, aligned with ``frame``."""
+    unit = reward_scale.to_numpy(dtype=float) * 1e6
+    return frame.assign(**{m: frame[m] / unit for m in REWARD_METRICS if m in frame},
+                        **{m: frame[m] / unit**2 for m in SQUARED_METRICS if m in frame})
 
 
 def _draw(ax: plt.Axes, logs: pd.DataFrame, metric: str, methods: Sequence[str]) -> None:
@@ -427,11 +433,9 @@ def _key(fig: plt.Figure, ax: plt.Axes) -> None:
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=6, fontsize=FONT, frameon=False)
 
 
-def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str]], path: Path,
-                reward_scale: float) -> None:
+def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str]], path: Path) -> None:
     """One panel per (log column, label) of ``panels``: each method's mean over seeds with its 95 % CI band
     (rewards in Mbit/J: ``in_mbit_per_j``)."""
-    logs = in_mbit_per_j(logs, reward_scale)
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.2), sharex=True, layout="constrained")
     for ax, (metric, label) in zip(axes, panels, strict=True):
         _draw(ax, logs, metric, METHODS)
@@ -444,10 +448,9 @@ def plot_panels(logs: pd.DataFrame, family: str, panels: Sequence[tuple[str, str
     save_figure(fig, path, REPORT_DPI)
 
 
-def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[str], path: Path,
-               reward_scale: float) -> None:
-    """One panel per alpha of ``ALPHA_STUDY`` on a shared y axis: ``metric`` for each of ``methods``."""
-    logs = in_mbit_per_j(logs, reward_scale)
+def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[str], path: Path) -> None:
+    """One panel per alpha of ``ALPHA_STUDY`` on a shared y axis: ``metric`` for each of ``methods`` (rewards in
+    Mbit/J: ``in_mbit_per_j``)."""
     alphas = [a for a in ALPHA_STUDY if (logs["alpha"] == a).any()]
     fig, axes = plt.subplots(1, len(alphas), figsize=(4.2 * len(alphas), 3.8), sharex=True, sharey=True,
                              squeeze=False, layout="constrained")
@@ -465,8 +468,8 @@ def plot_alpha(logs: pd.DataFrame, metric: str, label: str, methods: Sequence[st
 ALPHA_FIGURES = (("spatial_reward", "M23 reward (Mbit/J per UAV and slot)", "alpha_spatial_reward.png"),
                  ("mean_reward", "local M22 reward (Mbit/J per UAV and slot)", "alpha_reward.png"),
                  ("mean_degree", "neighbours per UAV", "alpha_degree.png"),
-                 ("td_error", "TD error", "alpha_td_error.png"),
-                 ("advantage_error", "advantage-estimation error", "alpha_advantage_error.png"))
+                 ("td_error", "TD error (Mbit/J)", "alpha_td_error.png"),
+                 ("advantage_error", "advantage-estimation error ((Mbit/J)²)", "alpha_advantage_error.png"))
 
 
 # ---- the document ----------------------------------------------------------------------------------
@@ -475,6 +478,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     """Write ``docs/marl.md`` and ``docs/marl/*.png``; returns the paths written."""
     summaries = read_summaries(out, complete=True)
     runs, logs = load_runs(out, summaries)
+    logs = in_mbit_per_j(logs, logs["label"].map(runs.set_index("label")["reward_scale"]))
+    runs = in_mbit_per_j(runs, runs["reward_scale"])
     figures = docs / "marl"
     figures.mkdir(parents=True, exist_ok=True)
     steps = int(runs["steps"].iloc[0])
@@ -495,10 +500,10 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
             "(the greedy ones: its last evaluation). A trained policy is also played stochastically, as the runner "
             f"plays it: {len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run. Intervals are "
             "95 % bootstrap CIs over seeds.\n",
-            f"Rewards are per UAV and slot, in the tables × {first['reward_scale']:g} (the figures draw Mbit/J). "
-            "The local M22 reward is in bits/J. The M23 reward is the alpha-weighted sum over the UAVs the M21 graph "
-            "connects: the reward the M24 returns discount and A2C maximises. TD and advantage errors are on "
-            "M23/M24's returns. Neighbours: the mean |N_j| of M21.\n"]
+            "Rewards are per UAV and slot, in Mbit/J: the local M22 reward, and the M23 reward, the alpha-weighted "
+            "sum over the UAVs the M21 graph connects (what the M24 returns discount and A2C maximises). The TD error "
+            "(mean |δ|, Mbit/J) and the advantage error (mean square, (Mbit/J)²) are on M23/M24's returns. "
+            "Neighbours: the mean |N_j| of M21.\n"]
     tables: dict[str, tuple[pd.DataFrame, float]] = {}
     sections = []
     for family in FAMILIES:
@@ -509,8 +514,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         table, level = standings(runs[sel], fam_logs)
         tables[family] = (table, level)
         reference = reference_solvers(results, family, int(first["instance"]))
-        plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png", first["reward_scale"])
-        plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png", first["reward_scale"])
+        plot_panels(fam_logs, family, LEARNING_PANELS, figures / f"learning_{family}.png")
+        plot_panels(fam_logs, family, DIAGNOSTIC_PANELS, figures / f"diagnostics_{family}.png")
         sections += [f"## {family}\n", f"![{family}: learning curves](marl/learning_{family}.png)\n",
                      f"![{family}: explained variance, entropy, C2 and its multipliers]"
                      f"(marl/diagnostics_{family}.png)\n",
@@ -531,7 +536,7 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
     else:
         sub = logs[logs["label"].isin(study["label"])]
         for metric, label, name in ALPHA_FIGURES:
-            plot_alpha(sub, metric, label, [OURS, baseline], figures / name, first["reward_scale"])
+            plot_alpha(sub, metric, label, [OURS, baseline], figures / name)
         per_alpha = [standings(study[study["alpha"] == a], sub[sub["alpha"] == a])[0].assign(alpha=a)
                      for a in ALPHA_STUDY if (study["alpha"] == a).any()]
         alpha_table = pd.concat(per_alpha)

@@ -326,15 +326,15 @@ def plot_profiles(profiles: Mapping[str, pd.DataFrame], solver_families: Mapping
 # ---- the paper's figures from traces ------------------------------------------------------------------
 
 FIGURES: tuple[tuple[str, str], ...] = (
-    ("trajectory_2d.png", "The UAVs' trajectories (top view) under each top solver"),
-    ("trajectory_3d.png", "UAV 0's trajectory in 3-D"),
-    ("cdf_throughput.png", "CDF over slots of the scheduled GT's throughput"),
-    ("cdf_energy.png", "CDF over slots of the fleet's energy"),
-    ("votes.png", "GT votes per slot and the scheduled GT (M16)"),
-    ("ris_phases.png", "UAV 0's RIS phase recommendation at slot {slot}"),
-    ("ma.png", "Movable-antenna position chosen by each UAV over time (M8)"),
+    ("trajectory_2d.png", "trajectories, top view"),
+    ("trajectory_3d.png", "UAV 0 in 3-D"),
+    ("cdf_throughput.png", "throughput CDF"),
+    ("cdf_energy.png", "energy CDF"),
+    ("votes.png", "GT votes (M16)"),
+    ("ris_phases.png", "RIS phases, slot {slot}"),
+    ("ma.png", "antenna positions (M8)"),
 )
-"""The figures drawn per family, with their captions."""
+"""The figures drawn per family, with their alt texts (short: each figure's own title says what it draws)."""
 
 
 CDF_WIDTHS = (3.4, 2.2, 1.2)

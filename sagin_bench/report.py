@@ -214,9 +214,23 @@ def information_line(agg: pd.DataFrame) -> str:
             + "; ".join(f"{info}: {names}" for info, names in sorted(groups.items())) + ".")
 
 
-def results_table(agg: pd.DataFrame) -> str:
+ONCE_PER_INSTANCE = "deterministic solvers and greedy twins once per instance"
+"""Which solvers run one seed per instance (``Solver.seeded`` false), said beside a page's seed count."""
+
+
+def runs_said(agg: pd.DataFrame, instances: int, seeds: int) -> bool:
+    """Whether every tabulated row of ``agg`` ran ``instances`` × ``seeds`` runs, or ``instances`` (one seed), with
+    none failed and none without bits: then the page's first line (``ONCE_PER_INSTANCE``) says each row's runs
+    and the table leaves its runs column out."""
+    rows = agg[agg["rank"].notna()]
+    return bool((rows["runs"].isin([instances, instances * seeds]) & (rows["instances"] == instances)
+                 & (rows["failed"] == 0) & (rows["no_bits"] == 0)).all())
+
+
+def results_table(agg: pd.DataFrame, runs_column: bool = True) -> str:
     """A markdown table of one family's available ``aggregate`` rows, in rank order. A measured column that reads
-    the same in every row is left out and said once below the table."""
+    the same in every row is left out and said once below the table; so is the runs column unless
+    ``runs_column`` (``runs_said`` says when the page's first line gives every row's runs)."""
     rows = []
     for r in agg[agg["rank"].notna()].itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
@@ -227,7 +241,11 @@ def results_table(agg: pd.DataFrame) -> str:
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
             format_gap(r.gap_feasible_mean), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)])
-    head, rows, gone = without_constant_columns(RESULTS_HEAD, rows, SAME_IN_EVERY_ROW)
+    if not runs_column:
+        runs = RESULTS_HEAD.index("runs")
+        rows = [row[:runs] + row[runs + 1:] for row in rows]
+    head = RESULTS_HEAD if runs_column else tuple(h for h in RESULTS_HEAD if h != "runs")
+    head, rows, gone = without_constant_columns(head, rows, SAME_IN_EVERY_ROW)
     said = "; ".join(f"{name}: {'as over the C2-feasible runs' if cell == '=' else cell}" for name, cell in gone)
     note = f"\nThe same in every row: {said}.\n" if gone else ""
     return md_table(head, rows) + "\n" + note + relaxation_line(agg)
@@ -773,8 +791,7 @@ def _instances_text(df: pd.DataFrame) -> str:
     common = next(phrases[f] for f in counts.index if counts[f] == usual)
     others = "; ".join(f"{f}: {phrases[f]}" for f in counts.index if counts[f] != usual)
     return (f"{common} per family" + (f" ({others})" if others else "")
-            + f" × up to {int(df.groupby('family')['seed'].nunique().max())} seeds "
-            "(deterministic solvers and greedy twins once per instance)")
+            + f" × up to {int(df.groupby('family')['seed'].nunique().max())} seeds ({ONCE_PER_INSTANCE})")
 
 
 def load_validation(directory: Path, committed: pd.DataFrame, allow_dirty: bool) -> pd.DataFrame:
@@ -932,11 +949,13 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
                 plot_family(load_scenario(family, instance), family, instance, traces, solver_families,
                             docs / family)
         fam_yours = mine[mine["family"] == family]
+        seeds = rows["seed"].nunique()
+        said = not rows.empty and runs_said(fam, rows["instance"].nunique(), seeds)
         text = [header, f"# {family}\n",
-                f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
-                f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
+                f"{instances_phrase(rows, family)} × {seeds} seeds" + (f" ({ONCE_PER_INSTANCE})" if said else "")
+                + f", budget {', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
                 READ_ON_INDEX + "\n", choice_line(agg, family, chosen_text),
-                satisfiability_line(rows) if not rows.empty else "", results_table(fam),
+                satisfiability_line(rows) if not rows.empty else "", results_table(fam, runs_column=not said),
                 commit_line(rows) if not rows.empty else ""]
         if not fam_yours.empty:
             text.append(commit_line(fam_yours.drop(columns="solver").rename(columns={"label": "solver"}),
@@ -946,8 +965,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
             text.append("No figures: these records are not of the shipped family of this name (a family TOML of "
                         "the same name), so its instances cannot be drawn from the name.\n")
         if profiled:
-            text.append(f"![{family}: performance profiles]({family}/{PROFILE})\n")
-        text.append(f"![{family}: energy per bit against demand met]({family}/{TRADEOFF})\n")
+            text.append(f"![performance profiles]({family}/{PROFILE})\n")
+        text.append(f"![energy against demand met]({family}/{TRADEOFF})\n")
         if traces:
             slot = next(iter(traces.values()))["phase_slot"]
             text.append(f"Figures: instance {instance}, first seed, the top solver of each solver family.\n")

@@ -216,5 +216,14 @@ def test_the_behaviour_sentence_reports_first_and_final_values_and_names_cluster
 
     clustered = experiment_report.behaviour_sentence(final(logs(8.0)), logs(8.0))
     assert "Over all 2 runs" in clustered and "neighbours per UAV 1 → 8 (+700 %)" in clustered
-    assert "M23 reward 0.1 → 1 (+900 %)" in clustered and "learned to cluster" in clustered
+    assert "M23 reward (Mbit/J) 0.1 → 1 (+900 %)" in clustered and "learned to cluster" in clustered
     assert "learned to cluster" not in experiment_report.behaviour_sentence(final(logs(0.5)), logs(0.5))
+
+
+def test_the_report_turns_scaled_rewards_and_errors_into_mbit_per_j() -> None:
+    """Rewards of 0.32 at the default scale 1e-7 are 3.2e6 bits/J: 3.2 Mbit/J; a squared error scales squared."""
+    frame = pd.DataFrame({"spatial_reward": [0.32], "mean_reward": [0.035], "td_error": [0.5],
+                          "advantage_error": [1.0], "mean_degree": [8.0]})
+    got = experiment_report.in_mbit_per_j(frame, pd.Series([1e-7]))
+    assert got.iloc[0].to_dict() == pytest.approx({"spatial_reward": 3.2, "mean_reward": 0.35, "td_error": 5.0,
+                                                   "advantage_error": 100.0, "mean_degree": 8.0})
