@@ -501,7 +501,9 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
             f"plays it: {len(EVAL_SEEDS)} episodes (seeds {', '.join(map(str, EVAL_SEEDS))}) per run. Intervals are "
             "95 % bootstrap CIs over seeds.\n",
             "Rewards are per UAV and slot, in Mbit/J: the local M22 reward, and the M23 reward, the alpha-weighted "
-            "sum over the UAVs the M21 graph connects (what the M24 returns discount and A2C maximises). The TD error "
+            "sum over the UAVs the M21 graph connects (what the M24 returns discount and A2C maximises). Where the C2 "
+            "multipliers are non-zero, M23 also carries their demand term, so it can exceed the neighbours' M22 "
+            "rewards. The TD error "
             "(mean |δ|, Mbit/J) and the advantage error (mean square, (Mbit/J)²) are on M23/M24's returns. "
             "Neighbours: the mean |N_j| of M21.\n"]
     tables: dict[str, tuple[pd.DataFrame, float]] = {}
