@@ -33,7 +33,13 @@ import pandas as pd  # noqa: E402
 from sagin_bench.errors import InputError  # noqa: E402
 from sagin_bench.figures import REPORT_DPI, save_figure  # noqa: E402
 from sagin_bench.markdown import table as md_table  # noqa: E402
-from sagin_bench.report import format_ci, format_pct, format_uj, without_constant_columns  # noqa: E402
+from sagin_bench.report import (  # noqa: E402
+    ONCE_PER_INSTANCE,
+    format_ci,
+    format_pct,
+    format_uj,
+    without_constant_columns,
+)
 from sagin_bench.results import ResultStore, bootstrap_ci  # noqa: E402
 
 from .experiment_jobs import (  # noqa: E402
@@ -308,14 +314,20 @@ def training_table(table: pd.DataFrame) -> str:
                       CONSTANT_OR_SAID)
 
 
-def alpha_table_text(per_alpha: Sequence[pd.DataFrame]) -> str:
+def alpha_table_text(per_alpha: Sequence[pd.DataFrame], tabulated: bool = False) -> str:
     """The alpha study's final training metrics (but the env-steps to the level), per alpha and method, mean over
-    seeds (95 % CI); each frame of ``per_alpha`` one alpha's ``standings``."""
+    seeds (95 % CI); each frame of ``per_alpha`` one alpha's ``standings``. With ``tabulated`` (the
+    ``ALPHA_FAMILY`` section's table is on the page) the rows at ``ALPHA``, the same runs as that table's, are
+    left out and a sentence points there."""
     columns = [c for c in TRAINING_COLUMNS if c[1] != "steps_to_level"]
     head = ["alpha", "method", "seeds", *(name for name, _ in columns)]
+    kept = [t for t in per_alpha if not (tabulated and t["alpha"].iloc[0] == ALPHA)]
     rows = [[f"{t['alpha'].iloc[0]:g}", f"`{m}`", f"{int(t.loc[m, 'seeds'])}", *(_with_ci(t, m, c) for _, c in columns)]
-            for t in per_alpha for m in t.index]
-    return _said_once(head, rows, CONSTANT_OR_SAID)
+            for t in kept for m in t.index]
+    note = (f"
+At alpha = {ALPHA:g}: the {ALPHA_FAMILY} table above.
+" if len(kept) < len(per_alpha) else "")
+    return (_said_once(head, rows, CONSTANT_OR_SAID) if rows else "") + note
 
 
 BEHAVIOUR = (("spatial_reward", "M23 reward (Mbit/J)"), ("mean_reward", "local M22 reward (Mbit/J)"),
@@ -360,7 +372,8 @@ def behaviour_sentence(runs: pd.DataFrame, logs: pd.DataFrame) -> str:
 def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     """Energy per bit (µJ/bit) and C2 satisfied of the trained methods, played stochastically (as the runner plays
     them) and greedily, beside the records' solvers; the source column reads ``stochastic``, ``greedy`` or
-    ``records`` (with the budget where the records hold several)."""
+    ``records`` (with the budget where the records hold several). The seed counts are said once below the table
+    where every policy trained here has the same and the records have one or one other."""
     rows = []
     budgets = set(reference["budget"]) if len(reference) else set()
     for m in table.index:
@@ -377,10 +390,20 @@ def energy_table(table: pd.DataFrame, reference: pd.DataFrame) -> str:
     for r in reference.itertuples():
         rows.append((r.epb[0], f"`{r.solver}`", "records" if len(budgets) == 1 else f"records ({r.budget})",
                      str(r.seeds), r.epb, r.c2))
-    head = ["solver", "source", "seeds", "energy per bit µJ/bit (95 % CI)", "C2 satisfied (95 % CI)"]
     ordered = sorted(rows, key=lambda r: (not math.isfinite(r[0]), r[0]))
-    return md_table(head, [[name, source, seeds, format_ci(format_uj, *epb), format_ci(format_pct, *c2)]
-                           for _, name, source, seeds, epb, c2 in ordered]) + "\n"
+    trained = {seeds for _, _, source, seeds, _, _ in rows if not source.startswith("records")}
+    recorded = {int(seeds) for _, _, source, seeds, _, _ in rows if source.startswith("records")}
+    most = max(recorded, default=1)
+    said = len(trained) == 1 and next(iter(trained)).isdigit() and recorded <= {1, most}
+    head = ["solver", "source", *([] if said else ["seeds"]), "energy per bit µJ/bit (95 % CI)",
+            "C2 satisfied (95 % CI)"]
+    text = md_table(head, [[name, source, *([] if said else [seeds]), format_ci(format_uj, *epb),
+                            format_ci(format_pct, *c2)] for _, name, source, seeds, epb, c2 in ordered]) + "\n"
+    if said:
+        once = f" ({ONCE_PER_INSTANCE})" if recorded == {1, most} and most > 1 else ""
+        text += (f"\nSeeds: {next(iter(trained))} per policy trained here"
+                 + (f"; records: {most}{once}" if recorded else "") + ".\n")
+    return text
 
 
 # ---- figures ---------------------------------------------------------------------------------------
@@ -545,7 +568,8 @@ def write_report(out: Path, results: Path, docs: Path) -> list[Path]:
         sections += [f"{OURS} and the strongest baseline, **{baseline}** (the highest mean final M23 reward over "
                      f"seeds among the five baselines on {ALPHA_FAMILY} at alpha = {ALPHA}).\n",
                      *(f"![{label} per alpha](marl/{name})\n" for _, label, name in ALPHA_FIGURES),
-                     alpha_table_text(per_alpha), f"Over {OURS}'s and {baseline}'s runs, per alpha:\n",
+                     alpha_table_text(per_alpha, tabulated=ALPHA_FAMILY in tables),
+                     f"Over {OURS}'s and {baseline}'s runs, per alpha:\n",
                      alpha_behaviour_table(study[study["label"].isin(sub["label"])], sub, ALPHA_STUDY)]
     text += ["## The paper's claim\n",
              "\"Ours learns fastest and reaches the highest reward and lowest errors.\"\n",
