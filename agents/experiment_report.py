@@ -324,9 +324,7 @@ def alpha_table_text(per_alpha: Sequence[pd.DataFrame], tabulated: bool = False)
     kept = [t for t in per_alpha if not (tabulated and t["alpha"].iloc[0] == ALPHA)]
     rows = [[f"{t['alpha'].iloc[0]:g}", f"`{m}`", f"{int(t.loc[m, 'seeds'])}", *(_with_ci(t, m, c) for _, c in columns)]
             for t in kept for m in t.index]
-    note = (f"
-At alpha = {ALPHA:g}: the {ALPHA_FAMILY} table above.
-" if len(kept) < len(per_alpha) else "")
+    note = f"\nAt alpha = {ALPHA:g}: the {ALPHA_FAMILY} table above.\n" if len(kept) < len(per_alpha) else ""
     return (_said_once(head, rows, CONSTANT_OR_SAID) if rows else "") + note
 
 
