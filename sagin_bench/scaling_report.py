@@ -576,38 +576,51 @@ def fit_table(series: dict[str, pd.Series], sizes: Sequence[int], kinds: dict[st
     return "\n".join(lines) + "\n", fits
 
 
+def _budget_cell(best: pd.DataFrame, j: int) -> str:
+    """One solver family's best at size ``j`` under one budget (``best``: ``best_of`` of that budget's table):
+    ``solver: C2-feasible share, shortfall, gap``, or why it has none."""
+    if j not in best.index:
+        return "–"
+    r = best.loc[j]
+    if not r["finished"]:
+        return f"{r['solver']}: did not finish"
+    if r["planned"] == 0:
+        return f"{r['solver']}: no plan by then"
+    return (f"{r['solver']}: {format_pct(r['feasible_share'])}, {format_pct1(r['shortfall_mean'])}, "
+            f"{format_gap(r['gap_mean'])}")
+
+
+def _by_budget(cells: dict[float, str]) -> str:
+    """One cell for the budgets of ``cells`` (budget, s -> cell): the cell itself where every budget gives it,
+    else each distinct cell after the budgets that give it (``1 s: …; 10 s, 100 s: …``)."""
+    groups: dict[str, list[str]] = {}
+    for budget, cell in cells.items():
+        groups.setdefault(cell, []).append(f"{budget:g} s")
+    if len(groups) == 1:
+        return next(iter(groups))
+    return "; ".join(f"{', '.join(budgets)}: {cell}" for cell, budgets in groups.items())
+
+
 def budget_table(tables: dict[float, pd.DataFrame], sizes: Sequence[int]) -> str:
-    """Markdown: per size and budget the best solver of each solver family (learned twice: inference only, and
-    with training amortised): its C2-feasible share, mean relative shortfall and gap, in that order; the budgets
-    that give the same row share it. The
-    amortised column is left out, and said so, where every row reads as inference alone (``=``)."""
-    columns = [("model-based", [ORACLES], None), ("heuristic", [HEURISTICS], None),
-               ("MARL, inference", [LEARNED], False), ("MARL, + training", [LEARNED], True)]
-    budgets: dict[tuple[int, tuple[str, ...]], list[str]] = {}
-    for budget, table in tables.items():
-        bests = [best_of(table, kinds, amortised) for _, kinds, amortised in columns]
-        for j in sizes:
-            cells = []
-            for best in bests:
-                if j not in best.index:
-                    cells.append("–")
-                    continue
-                r = best.loc[j]
-                if not r["finished"]:
-                    cells.append(f"{r['solver']}: did not finish")
-                elif r["planned"] == 0:
-                    cells.append(f"{r['solver']}: no plan by then")
-                else:
-                    cells.append(f"{r['solver']}: {format_pct(r['feasible_share'])}, "
-                                 f"{format_pct1(r['shortfall_mean'])}, {format_gap(r['gap_mean'])}")
-            if cells[-1] != "–" and cells[-1].replace(AMORTISED, "") == cells[-2]:
-                cells[-1] = "="
-            budgets.setdefault((j, tuple(cells)), []).append(f"{budget:g} s")
-    rows = [[f"{j}", ", ".join(whens), *cells] for (j, cells), whens in sorted(budgets.items(), key=lambda b: b[0][0])]
-    head = ["J", "budgets per instance", *(c[0] for c in columns)]
+    """Markdown, one row per size: the best oracle under each budget (a column each), then the best solver of
+    each other solver family (learned twice: inference only, and with training amortised), one cell for every
+    budget unless they differ (``_by_budget``); each cell its C2-feasible share, mean relative shortfall and gap.
+    The amortised column is left out, and said so, where every row reads as inference alone (``=``)."""
+    budgets = list(tables)
+    model = {b: best_of(tables[b], [ORACLES]) for b in budgets}
+    others = [("heuristic", [HEURISTICS], None), ("MARL, inference", [LEARNED], False),
+              ("MARL, + training", [LEARNED], True)]
+    bests = {name: {b: best_of(tables[b], kinds, amortised) for b in budgets} for name, kinds, amortised in others}
+    rows = []
+    for j in sizes:
+        cells = [_by_budget({b: _budget_cell(bests[name][b], j) for b in budgets}) for name, _, _ in others]
+        if cells[-1] != "–" and cells[-1].replace(AMORTISED, "") == cells[-2]:
+            cells[-1] = "="
+        rows.append([f"{j}", *(_budget_cell(model[b], j) for b in budgets), *cells])
+    head = ["J", *(f"model-based, {b:g} s" for b in budgets), *(name for name, _, _ in others)]
     if rows and all(row[-1] == "=" for row in rows):
         return (md_table(head[:-1], [row[:-1] for row in rows])
-                + f"\n\n{columns[-1][0]}: as inference alone at every budget and size.\n")
+                + f"\n\n{others[-1][0]}: as inference alone at every budget and size.\n")
     return md_table(head, rows) + "\n"
 
 
@@ -785,10 +798,11 @@ def write_scaling_report(results: Path, docs: Path, plots: bool = True, allow_di
             f"({FIGURE_DIR}/{QUALITY_FIGURE})\n" if plots else "",
             "## Quality at equal wall-clock budgets\n",
             f"At {', '.join(f'{b:g} s' for b in BUDGETS_S)} per instance, each solver family's best solver with "
-            "its C2-feasible share, mean relative shortfall and gap, in that order. An oracle plays the best plan "
-            "of its anytime curve by then, any other solver its plan if finished; without a plan a run is "
-            "C2-infeasible with shortfall 1. Learned solvers twice: inference alone, and with training spread over "
-            f"{amortise} instances (`=`: the same).\n", budget_table(tables, sizes),
+            "its C2-feasible share, mean relative shortfall and gap, in that order; one cell for every budget "
+            "unless they differ. An oracle plays the best plan of its anytime curve by then, any other solver its "
+            "plan if finished; without a plan a run is C2-infeasible with shortfall 1. Learned solvers twice: "
+            f"inference alone, and with training spread over {amortise} instances (`=`: the same).\n",
+            budget_table(tables, sizes),
             "## The best learned solver against the best oracle, paired by instance\n",
             "Per size, paired by instance (sagin_bench.paired) as [the index](index.md#leaderboard) decides a verdict; "
             "the budgets that give one verdict share a row (none: each solver's final plan; + training: amortised, "

@@ -138,10 +138,13 @@ def test_the_page_from_synthetic_records(tmp_path) -> None:
     assert fit_rows["tour"].endswith("| 3 | 3 | dnf |")
     assert "| 16 | tour | did not finish (timed out, ran ≥ 1.8e+03 s) | – | – | – | – |" in page
     assert "| 8 | neurcomm | 100% | 0.0% | 13.000 | 1.30 | = |" in page          # its seconds: the cost table's
-    assert ("| 8 | 1 s | sca_oracle: no plan by then | patrol: 100%, 0.0%, 1.40 | neurcomm: "
-            "100%, 0.0%, 1.30 | = |") in page
-    # the budgets whose row reads the same share it
-    assert "| 16 | 10 s, 100 s | sca_oracle: did not finish | patrol: 100%, 0.0%, 1.40 |" in page
+    # one row per size: the oracle under each budget, then each other solver family's best
+    assert ("| 8 | sca_oracle: no plan by then | sca_oracle: 100%, 0.0%, 1.60 | sca_oracle: 100%, 0.0%, 1.20 | "
+            "patrol: 100%, 0.0%, 1.40 | neurcomm: 100%, 0.0%, 1.30 | = |") in page
+    # a solver family's cell is said once where every budget gives it, else per group of budgets
+    assert ("| 16 | sca_oracle: did not finish | sca_oracle: did not finish | sca_oracle: did not finish | "
+            "patrol: 100%, 0.0%, 1.40 | neurcomm: 100%, 0.0%, 1.30 | 1 s: neurcomm + training: no plan by then; "
+            "10 s, 100 s: neurcomm + training: 100%, 0.0%, 1.30 |") in page
     assert "all from commit" in page
 
 
