@@ -180,9 +180,11 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
             "alpha_advantage_error.png", "alpha_reward.png", "alpha_spatial_reward.png", "alpha_degree.png"} <= names
     text = (tmp_path / "docs" / "marl.md").read_text()
     assert "**Verdict: the claim holds here**" in text and "72 of 72 planned jobs" in text
-    assert "**commnet**" in text and "| `hover` | records | 2 | 28.000 |" in text
-    assert "| `neurcomm` | stochastic | 5 | 15.000 | 50" in text
-    assert "| `neurcomm` | greedy | 5 | 10.000 | 100" in text
+    assert "**commnet**" in text and "| `hover` | records | 28.000 |" in text      # seeds said once, below
+    assert "Seeds: 5 per policy trained here; records: 2." in text
+    assert "| `neurcomm` | stochastic | 15.000 | 50" in text
+    assert "| `neurcomm` | greedy | 10.000 | 100" in text
+    assert "At alpha = 0.9: the paper table above." in text     # the alpha table leaves out the paper table's rows
     assert "at 3 of 3 alpha values" in text
     assert "Over neurcomm's and commnet's runs, per alpha:" in text and "(`records`, budget quick)" in text
     assert all(f"\n| {a:g} | " in text for a in (0.8, 0.9, 1))
