@@ -185,11 +185,12 @@ def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]],
     return [head[i] for i in keep], [[row[i] for i in keep] for row in rows], gone
 
 
-RESULTS_HEAD = ("#", "solver", "solver family (policy)", "runs", "C2-feasible runs", "mean relative shortfall",
+RESULTS_HEAD = ("solver", "solver family (policy)", "runs", "C2-feasible runs", "mean relative shortfall",
                 "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit",
                 "gap × bound (C2-feasible runs)", "GTs with C2 met", "C1, C3–C8 feasible")
-"""The columns of a family page's table of every solver (the 95 % intervals in brackets, as ``COLUMNS`` says)."""
-SAME_IN_EVERY_ROW = RESULTS_HEAD[4:]
+"""The columns of a family page's table of every solver, its rows in rank order (the 95 % intervals in brackets, as
+``COLUMNS`` says)."""
+SAME_IN_EVERY_ROW = RESULTS_HEAD[3:]
 """The measured columns a family table leaves out, and says once, where every row reads the same."""
 
 
@@ -236,7 +237,7 @@ def results_table(agg: pd.DataFrame, runs_column: bool = True) -> str:
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         feasible_epb = format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j)
         rows.append([
-            f"{int(r.rank)}", solver_cell(r), family_policy_cell(r), f"{r.runs}{notes}",
+            solver_cell(r), family_policy_cell(r), f"{r.runs}{notes}",
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
@@ -450,7 +451,7 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(head, rows) + "\n" + said
 
 
-READ_ON_INDEX = ("Ranking and verdicts: [the index](index.md#leaderboard); columns: "
+READ_ON_INDEX = ("Rows in rank order; ranking and verdicts: [the index](index.md#leaderboard); columns: "
                  "[how to read the tables](index.md#how-to-read-the-tables).")
 """What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "

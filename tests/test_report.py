@@ -78,9 +78,10 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     assert "Not available" in index and "`mappo` (2 runs failed: RuntimeError: no trained policy fits" in index
     assert "## Every solver" not in index                              # the full tables are on the family pages
     family = (docs / "f.md").read_text()
-    table = [line for line in family.splitlines() if line.split(" | ")[0][2:].isdigit()]   # the rank column
+    table = [line for line in family.splitlines() if line.startswith("| `")]       # its rows, in rank order
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
-    assert [line.split(" | ")[1] for line in table] == ["`briefly`", "`oracle`", "`tour`", "`hover`"]
+    assert [line.split(" | ")[0][2:] for line in table] == ["`briefly`", "`oracle`", "`tour`", "`hover`"]
+    assert "Rows in rank order;" in family
     assert "| MARL (untrained) |" in table[0] and "mappo" not in "".join(table)
     assert "Relaxation's local optimum, µJ/bit (not a bound): `oracle` 29.000." in family
     assert "not achieved" not in family and "achieves it" not in family
@@ -118,14 +119,14 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     docs = tmp_path / "docs"
     assert main(["--results", str(committed), "--docs", str(docs), "--no-plots", "--also", str(mine)]) == 0
     family = (docs / "f.md").read_text()
-    table = [line for line in family.splitlines() if line.split(" | ")[0][2:].isdigit()]   # the rank column
+    table = [line for line in family.splitlines() if line.startswith("| `")]       # its rows, in rank order
     mark = f"(yours: {mine}, {dirty[:12]}-dirty)"
-    assert [line.split(" | ")[1] for line in table] == ["`briefly`", f"`mysolver` {mark}", "`oracle`",
-                                                        f"`tour` {mark}", "`tour`", "`hover`"]
+    assert [line.split(" | ")[0][2:] for line in table] == ["`briefly`", f"`mysolver` {mark}", "`oracle`",
+                                                            f"`tour` {mark}", "`tour`", "`hover`"]
     assert f"all from commit {CLEAN[:12]}" in family and "Your records: 4, from " in family
     own = (docs / "h.md").read_text()
     index = (docs / "index.md").read_text()
-    assert f"| 1 | `mysolver` {mark} |" in own and "no solver has a successful run with a known policy" in index
+    assert f"| `mysolver` {mark} |" in own and "no solver has a successful run with a known policy" in index
     board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
     assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
     yours = index.split("## Your records beside the committed ones")[1]

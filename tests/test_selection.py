@@ -55,7 +55,7 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     assert ("Representatives [chosen on validation](index.md#leaderboard): learned `a`, heuristic `patrol`; "
             "model-based: this table's first-ranked.") in family
     assert "(no validation records of this family)" in (tmp_path / "docs" / "g.md").read_text()
-    table = [line.split(" | ")[1] for line in family.splitlines() if line.split(" | ")[0][2:].isdigit()]
+    table = [line.split(" | ")[0][2:] for line in family.splitlines() if line.startswith("| `")]   # rank order
     assert table == ["`oracle`", "`b`", "`a`", "`tour`", "`patrol`"]       # the table itself still ranks on test
 
 
