@@ -185,11 +185,12 @@ def without_constant_columns(head: Sequence[str], rows: Sequence[Sequence[str]],
     return [head[i] for i in keep], [[row[i] for i in keep] for row in rows], gone
 
 
-RESULTS_HEAD = ("#", "solver", "solver family (policy)", "runs", "C2-feasible runs", "mean relative shortfall",
+RESULTS_HEAD = ("solver", "solver family (policy)", "runs", "C2-feasible runs", "mean relative shortfall",
                 "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit",
                 "gap × bound (C2-feasible runs)", "GTs with C2 met", "C1, C3–C8 feasible")
-"""The columns of a family page's table of every solver (the 95 % intervals in brackets, as ``COLUMNS`` says)."""
-SAME_IN_EVERY_ROW = RESULTS_HEAD[4:]
+"""The columns of a family page's table of every solver, its rows in rank order (the 95 % intervals in brackets, as
+``COLUMNS`` says)."""
+SAME_IN_EVERY_ROW = RESULTS_HEAD[3:]
 """The measured columns a family table leaves out, and says once, where every row reads the same."""
 
 
@@ -214,20 +215,38 @@ def information_line(agg: pd.DataFrame) -> str:
             + "; ".join(f"{info}: {names}" for info, names in sorted(groups.items())) + ".")
 
 
-def results_table(agg: pd.DataFrame) -> str:
+ONCE_PER_INSTANCE = "deterministic solvers and greedy twins once per instance"
+"""Which solvers run one seed per instance (``Solver.seeded`` false), said beside a page's seed count."""
+
+
+def runs_said(agg: pd.DataFrame, instances: int, seeds: int) -> bool:
+    """Whether every tabulated row of ``agg`` ran ``instances`` × ``seeds`` runs, or ``instances`` (one seed), with
+    none failed and none without bits: then the page's first line (``ONCE_PER_INSTANCE``) says each row's runs
+    and the table leaves its runs column out."""
+    rows = agg[agg["rank"].notna()]
+    return bool((rows["runs"].isin([instances, instances * seeds]) & (rows["instances"] == instances)
+                 & (rows["failed"] == 0) & (rows["no_bits"] == 0)).all())
+
+
+def results_table(agg: pd.DataFrame, runs_column: bool = True) -> str:
     """A markdown table of one family's available ``aggregate`` rows, in rank order. A measured column that reads
-    the same in every row is left out and said once below the table."""
+    the same in every row is left out and said once below the table; so is the runs column unless
+    ``runs_column`` (``runs_said`` says when the page's first line gives every row's runs)."""
     rows = []
     for r in agg[agg["rank"].notna()].itertuples():
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         feasible_epb = format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j)
         rows.append([
-            f"{int(r.rank)}", solver_cell(r), family_policy_cell(r), f"{r.runs}{notes}",
+            solver_cell(r), family_policy_cell(r), f"{r.runs}{notes}",
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
             format_gap(r.gap_feasible_mean), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)])
-    head, rows, gone = without_constant_columns(RESULTS_HEAD, rows, SAME_IN_EVERY_ROW)
+    if not runs_column:
+        runs = RESULTS_HEAD.index("runs")
+        rows = [row[:runs] + row[runs + 1:] for row in rows]
+    head = RESULTS_HEAD if runs_column else tuple(h for h in RESULTS_HEAD if h != "runs")
+    head, rows, gone = without_constant_columns(head, rows, SAME_IN_EVERY_ROW)
     said = "; ".join(f"{name}: {'as over the C2-feasible runs' if cell == '=' else cell}" for name, cell in gone)
     note = f"\nThe same in every row: {said}.\n" if gone else ""
     return md_table(head, rows) + "\n" + note + relaxation_line(agg)
@@ -432,7 +451,7 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(head, rows) + "\n" + said
 
 
-READ_ON_INDEX = ("Ranking and verdicts: [the index](index.md#leaderboard); columns: "
+READ_ON_INDEX = ("Rows in rank order; ranking and verdicts: [the index](index.md#leaderboard); columns: "
                  "[how to read the tables](index.md#how-to-read-the-tables).")
 """What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
@@ -773,8 +792,7 @@ def _instances_text(df: pd.DataFrame) -> str:
     common = next(phrases[f] for f in counts.index if counts[f] == usual)
     others = "; ".join(f"{f}: {phrases[f]}" for f in counts.index if counts[f] != usual)
     return (f"{common} per family" + (f" ({others})" if others else "")
-            + f" × up to {int(df.groupby('family')['seed'].nunique().max())} seeds "
-            "(deterministic solvers and greedy twins once per instance)")
+            + f" × up to {int(df.groupby('family')['seed'].nunique().max())} seeds ({ONCE_PER_INSTANCE})")
 
 
 def load_validation(directory: Path, committed: pd.DataFrame, allow_dirty: bool) -> pd.DataFrame:
@@ -932,11 +950,13 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
                 plot_family(load_scenario(family, instance), family, instance, traces, solver_families,
                             docs / family)
         fam_yours = mine[mine["family"] == family]
+        seeds = rows["seed"].nunique()
+        said = not rows.empty and runs_said(fam, rows["instance"].nunique(), seeds)
         text = [header, f"# {family}\n",
-                f"{instances_phrase(rows, family)} × {rows['seed'].nunique()} seeds, budget "
-                f"{', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
+                f"{instances_phrase(rows, family)} × {seeds} seeds" + (f" ({ONCE_PER_INSTANCE})" if said else "")
+                + f", budget {', '.join(sorted(rows['budget'].unique()))}.\n" if not rows.empty else "",
                 READ_ON_INDEX + "\n", choice_line(agg, family, chosen_text),
-                satisfiability_line(rows) if not rows.empty else "", results_table(fam),
+                satisfiability_line(rows) if not rows.empty else "", results_table(fam, runs_column=not said),
                 commit_line(rows) if not rows.empty else ""]
         if not fam_yours.empty:
             text.append(commit_line(fam_yours.drop(columns="solver").rename(columns={"label": "solver"}),
@@ -946,8 +966,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
             text.append("No figures: these records are not of the shipped family of this name (a family TOML of "
                         "the same name), so its instances cannot be drawn from the name.\n")
         if profiled:
-            text.append(f"![{family}: performance profiles]({family}/{PROFILE})\n")
-        text.append(f"![{family}: energy per bit against demand met]({family}/{TRADEOFF})\n")
+            text.append(f"![performance profiles]({family}/{PROFILE})\n")
+        text.append(f"![energy against demand met]({family}/{TRADEOFF})\n")
         if traces:
             slot = next(iter(traces.values()))["phase_slot"]
             text.append(f"Figures: instance {instance}, first seed, the top solver of each solver family.\n")

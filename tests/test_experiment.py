@@ -180,9 +180,11 @@ def test_the_report_writes_its_files_and_its_verdict_follows_the_data(tmp_path: 
             "alpha_advantage_error.png", "alpha_reward.png", "alpha_spatial_reward.png", "alpha_degree.png"} <= names
     text = (tmp_path / "docs" / "marl.md").read_text()
     assert "**Verdict: the claim holds here**" in text and "72 of 72 planned jobs" in text
-    assert "**commnet**" in text and "| `hover` | records | 2 | 28.000 |" in text
-    assert "| `neurcomm` | stochastic | 5 | 15.000 | 50" in text
-    assert "| `neurcomm` | greedy | 5 | 10.000 | 100" in text
+    assert "**commnet**" in text and "| `hover` | records | 28.000 |" in text      # seeds said once, below
+    assert "Seeds: 5 per policy trained here; records: 2." in text
+    assert "| `neurcomm` | stochastic | 15.000 | 50" in text
+    assert "| `neurcomm` | greedy | 10.000 | 100" in text
+    assert "At alpha = 0.9: the paper table above." in text     # the alpha table leaves out the paper table's rows
     assert "at 3 of 3 alpha values" in text
     assert "Over neurcomm's and commnet's runs, per alpha:" in text and "(`records`, budget quick)" in text
     assert all(f"\n| {a:g} | " in text for a in (0.8, 0.9, 1))
@@ -216,5 +218,14 @@ def test_the_behaviour_sentence_reports_first_and_final_values_and_names_cluster
 
     clustered = experiment_report.behaviour_sentence(final(logs(8.0)), logs(8.0))
     assert "Over all 2 runs" in clustered and "neighbours per UAV 1 → 8 (+700 %)" in clustered
-    assert "M23 reward 0.1 → 1 (+900 %)" in clustered and "learned to cluster" in clustered
+    assert "M23 reward (Mbit/J) 0.1 → 1 (+900 %)" in clustered and "learned to cluster" in clustered
     assert "learned to cluster" not in experiment_report.behaviour_sentence(final(logs(0.5)), logs(0.5))
+
+
+def test_the_report_turns_scaled_rewards_and_errors_into_mbit_per_j() -> None:
+    """Rewards of 0.32 at the default scale 1e-7 are 3.2e6 bits/J: 3.2 Mbit/J; a squared error scales squared."""
+    frame = pd.DataFrame({"spatial_reward": [0.32], "mean_reward": [0.035], "td_error": [0.5],
+                          "advantage_error": [1.0], "mean_degree": [8.0]})
+    got = experiment_report.in_mbit_per_j(frame, pd.Series([1e-7]))
+    assert got.iloc[0].to_dict() == pytest.approx({"spatial_reward": 3.2, "mean_reward": 0.35, "td_error": 5.0,
+                                                   "advantage_error": 100.0, "mean_degree": 8.0})
