@@ -24,6 +24,7 @@ from .errors import cli_entry
 from .figures import plot_sizes, plot_winners
 from .markdown import table as md_table
 from .report import (
+    FINDINGS_PAGE,
     HeadToHead,
     family_comparisons,
     family_name,
@@ -32,6 +33,7 @@ from .report import (
     head_to_head_counts,
     leaders,
     load_standings,
+    optimality_sentence,
     plural,
     short_commit,
 )
@@ -39,7 +41,8 @@ from .results import ResultStore, aggregate, check_provenance, record_commits
 from .scaling_report import size_of
 from .solver import SOLVER_FAMILIES
 
-PAGE = "findings.md"
+PAGE = FINDINGS_PAGE
+"""The page this module writes, in the docs folder."""
 FIGURE_DIR = "findings"
 WINNERS = "winners.png"
 SIZES = "sizes.png"
@@ -94,19 +97,6 @@ def pair_sentence(h: HeadToHead) -> str:
     if h.losses:
         text += f", loses on {h.losses} ({', '.join(h.families_lost)})"
     return text + f"; above on {h.above} of {h.above + h.level + h.below} instances."
-
-
-def optimality_sentence(tops: pd.DataFrame) -> str:
-    """How far each family's first-ranked C2-feasible plans lie above the certified bound: the range."""
-    first = tops.groupby("family").head(1)
-    first = first[first["gap_feasible_mean"].notna()].sort_values("gap_feasible_mean")
-    if first.empty:
-        return "No family's first-ranked solver has a C2-feasible run, so no gap is known.\n"
-    lo, hi = first.iloc[0], first.iloc[-1]
-    names = sorted(set(first["solver"]))
-    return (f"The first-ranked plans ({', '.join(f'`{n}`' for n in names)}) use {format_gap(lo.gap_feasible_mean)} "
-            f"× ({lo.family}) to {format_gap(hi.gap_feasible_mean)} × ({hi.family}) the certified lower bound; "
-            "the optimum lies in between.\n")
 
 
 def claim_sentence(claims: dict[str, tuple[int, int, int]]) -> str:

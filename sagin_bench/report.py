@@ -14,8 +14,9 @@ paper's figures from the stored traces of the leaderboard's solvers (first insta
 ``--also DIR`` (repeatable) adds a user's records folder: its rows are ranked beside the committed ones in the family
 tables, marked as the user's and labelled with their own commits, and compared (paired) with each family's top
 committed solver in the index; the provenance check (one clean commit) still applies to ``--results``. The
-leaderboard, verdicts, profiles and scores are the committed records'. ``--readme FILE`` writes the "who wins" table
-between ``<!-- who-wins:start -->`` and ``<!-- who-wins:end -->`` in FILE.
+leaderboard, verdicts, profiles and scores are the committed records'. ``--readme FILE`` writes the "who wins"
+verdict (a few sentences and a link to the findings page) between ``<!-- who-wins:start -->`` and
+``<!-- who-wins:end -->`` in FILE.
 """
 
 from __future__ import annotations
@@ -490,25 +491,31 @@ def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
             + (f"; {' and '.join(rest)}: this table's first-ranked" if rest else "") + ".\n")
 
 
+RANK_HEADS: tuple[str, ...] = ("first-ranked", "second", "third")
+"""The leaderboard's columns after the family: its representatives in rank order, one per solver family
+(``SOLVER_FAMILIES``)."""
+LEADERBOARD_KEY = ("Per family, the top solver of each solver family (learned solvers only with a trained policy), "
+                   "in rank order, with its [normalised score](#across-families-the-normalised-score) on the family "
+                   "(95 % CI). Each solver's other columns are in its family's table.")
+"""What the leaderboard's cells say, and where the rest of each row is."""
+
+
 def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) -> str:
-    """The index's leaderboard: per family the top solver of each solver family, with its gap, normalised score
-    and commits, and a paired verdict per family."""
+    """The index's leaderboard: one row per family, its representatives (``leaders``) in rank order, each with its
+    solver family and normalised score on the family (none where it is undefined: no `random` run there); then the
+    paired verdicts (``verdict_table``). A solver family without a representative gets a cell saying why
+    (``absent_reason``)."""
     tops = leaders(agg)
-    head = ["family", "solver family", "top solver", "C2-feasible runs", "demand met",
-            "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
-            "normalised score (95 % CI)"]
-    rows = []
     families = compared_families(agg)
+    rows = []
     for family in sorted(agg["family"].unique()):
         mine = tops[tops["family"] == family]
-        for r in mine.itertuples():
-            rows.append([
-                family, family_policy_cell(r), leader_cell(r), format_pct(r.feasible_share),
-                format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
-                same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)),
-                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver)])
-        for missing in (f for f in families if f not in set(mine["solver_family"])):
-            rows.append([family, family_name(missing), f"– ({absent_reason(agg, family, missing)})", *["–"] * 6])
+        cells = [f"{leader_cell(r)} ({family_policy_cell(r)})" + ("" if (score := family_scores(
+                 scores, family, r.solver)) == "–" else f" {score}") for r in mine.itertuples()]
+        cells += [f"no {family_name(m)} solver: {absent_reason(agg, family, m)}"
+                  for m in families if m not in set(mine["solver_family"])]
+        rows.append([family, *cells])
+    head = ["family", *RANK_HEADS[:len(families)]]
     verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
     return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
 
@@ -648,60 +655,66 @@ def yours_section(agg: pd.DataFrame, table: pd.DataFrame) -> str:
     return "\n".join([*lines, md_table(head, cells)]) + "\n"
 
 
-# ---- the README's "who wins" table --------------------------------------------------------------------
+# ---- the README's "who wins" block -------------------------------------------------------------------
 
 README_START = "<!-- who-wins:start -->"
 README_END = "<!-- who-wins:end -->"
+FINDINGS_PAGE = "findings.md"
+"""The findings page in the docs folder (``sagin_bench.findings`` writes it; the README's block links it)."""
 
 
-def _leader_cell(tops: pd.DataFrame, solver_family: str) -> str:
-    mine = tops[tops["solver_family"] == solver_family]
-    if mine.empty:
-        return "–"
-    r = mine.iloc[0]
-    if math.isfinite(r.gap_feasible_mean):
-        return f"`{r.solver}` {format_gap(r.gap_feasible_mean)} ×" + (
-            f" ({format_pct(r.feasible_share)})" if r.feasible_share < 1 else "")
-    return f"`{r.solver}` (0%; {format_pct1(1 - r.shortfall_mean)} of demand)"
+def optimality_sentence(tops: pd.DataFrame) -> str:
+    """How far each family's first-ranked C2-feasible plans lie above the certified bound: the range."""
+    first = tops.groupby("family").head(1)
+    first = first[first["gap_feasible_mean"].notna()].sort_values("gap_feasible_mean")
+    if first.empty:
+        return "No family's first-ranked solver has a C2-feasible run, so no gap is known.\n"
+    lo, hi = first.iloc[0], first.iloc[-1]
+    names = sorted(set(first["solver"]))
+    return (f"The first-ranked plans ({', '.join(f'`{n}`' for n in names)}) use {format_gap(lo.gap_feasible_mean)} "
+            f"× ({lo.family}) to {format_gap(hi.gap_feasible_mean)} × ({hi.family}) the certified lower bound; "
+            "the optimum lies in between.\n")
 
 
-def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, index_link: str) -> str:
-    """The README's table: per family the best model-based, MARL and heuristic solver with its gap to the bound
-    (energy per bit over the certified bound, C2-feasible runs), and the paired verdict of the first-ranked one."""
-    rows = []
-    for family in sorted(agg["family"].unique()):
-        tops, comparisons = family_comparisons(agg, table, family)
-        if tops.empty:
-            rows.append([family, *["–"] * (len(SOLVER_FAMILIES) + 1)])
-            continue
-        first = family_name(tops.iloc[0]["solver_family"])
-        signs = [f"{'>' if c.winner == c.a else '<' if c.winner == c.b else '≈'} {family_name(o)}"
-                 for o, c in zip(tops["solver_family"].iloc[1:], comparisons, strict=True)]
-        rows.append([family, *(_leader_cell(tops, f) for f in SOLVER_FAMILIES),
-                     f"{first} {', '.join(signs)}" if signs else f"{first} only"])
-    head = ["family", *(f"best {family_name(f)} (gap × bound)" for f in SOLVER_FAMILIES), "paired verdict"]
-    lines = [f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; "
-             "do not edit -->", "", md_table(head, rows)]
+def instances_per_family(table: pd.DataFrame) -> str:
+    """``20 (swarm 10)``: the usual count of instances per family, and the families with another."""
     counts = table.groupby("family")["instance"].nunique() if not table.empty else pd.Series(dtype=int)
     usual = int(counts.mode().max()) if len(counts) else 0
     others = ", ".join(f"{f} {n}" for f, n in counts.items() if n != usual)
-    n = f"{usual}" + (f" ({others})" if others else "")
-    lines.append(f"\nGap: energy per bit over the certified lower bound on the C2-feasible runs (1.00: provably "
-                 f"optimal); (n %): the share of runs that are C2-feasible, where not all are. Verdict: the first-"
-                 f"ranked solver against each other family's, paired over {n} instances: > wins (95 % interval "
-                 f"excludes 0 and Wilcoxon p < 0.05), ≈ no significant difference, < loses ([details]({index_link})).")
-    return "\n".join(lines) + "\n"
+    return f"{usual}" + (f" ({others})" if others else "")
 
 
-def write_readme_table(readme: Path, table_text: str) -> None:
-    """Replace what lies between ``README_START`` and ``README_END`` in ``readme`` with ``table_text``, atomically;
+def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, findings_link: str) -> str:
+    """The README's verdict in a few sentences: which solver ranks first on how many families, how far its plans
+    lie from the certified bound (``optimality_sentence``), the paired verdicts counted per pair of solver families
+    (``head_to_head_counts``) and over how many instances; then the link to the findings page (numbers per family)."""
+    tops = leaders(agg)
+    n = agg["family"].nunique()
+    firsts = tops.groupby("family").head(1).groupby(["solver", "solver_family"], sort=False).size()
+    ranks = [f"`{s}` ({family_name(f)}) on {k}" for (s, f), k in firsts.sort_values(ascending=False,
+                                                                                  kind="stable").items()]
+    ranked = (f"First-ranked: {', '.join(ranks)} of {n} families." if ranks
+              else f"No solver ranks on any of {n} families.")
+    counts = "; ".join(f"{family_name(h.a)} against {family_name(h.b)} {h.wins} / {h.ties} / {h.losses}"
+                       + (f" (lost: {', '.join(h.families_lost)})" if h.families_lost else "")
+                       + (f" ({h.absent} not compared)" if h.absent else "")
+                       for h in head_to_head_counts(agg, table) if h.absent < n)
+    verdicts = f" Wins / no significant difference / losses over the families: {counts}." if counts else ""
+    return (f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; do not edit "
+            f"-->\n\n{ranked} {optimality_sentence(tops).strip()} Verdicts are paired over "
+            f"{instances_per_family(table)} test instances per family.{verdicts} Per family, with figures and what the "
+            f"records cannot say yet: [findings]({findings_link}).\n")
+
+
+def write_readme_block(readme: Path, block: str) -> None:
+    """Replace what lies between ``README_START`` and ``README_END`` in ``readme`` with ``block``, atomically;
     a file without both markers (in that order) is an ``InputError`` naming it."""
     text = readme.read_text(encoding="utf-8")
     start, end = text.find(README_START), text.find(README_END)
     if start < 0 or end < start:
         raise InputError(str(readme), README_START, f"the markers {README_START} … {README_END} are not in this "
-                         "file (in that order): put them where the who-wins table goes")
-    new = text[:start + len(README_START)] + "\n" + table_text + text[end:]
+                         "file (in that order): put them where the who-wins verdict goes")
+    new = text[:start + len(README_START)] + "\n" + block + text[end:]
     tmp = readme.with_name(f".{readme.name}.tmp")
     tmp.write_text(new, encoding="utf-8")
     os.replace(tmp, readme)
@@ -867,7 +880,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
     Refuses (``ProvenanceError``, one line) when the records in ``results`` do not all come from one clean commit,
     unless ``allow_dirty``; the commit(s) are printed under every table either way. ``also``: users' records
     folders, tabulated beside the committed rows and marked as theirs (``load_yours``). ``readme``: a file whose
-    who-wins markers receive the README table (``write_readme_table``). ``validation``: the validation records
+    who-wins markers receive the README verdict (``write_readme_block``). ``validation``: the validation records
     folder; each family's learned and heuristic representative is then chosen on it (``sagin_bench.selection``)."""
     store = ResultStore(results)
     st = load_standings(results, allow_dirty, also, validation)
@@ -897,11 +910,9 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              "its table of every solver and its figures: " + ", ".join(f"[{f}]({f}.md)" for f in families)
              + f". Solve times (machine-dependent, kept apart): [{TIMING}]({TIMING}).\n",
              "## Leaderboard\n", RULE + "\n", PAIRED_RULE + "\n",
-             "Per family, the top solver of each solver family (learned solvers only with a trained policy); gap "
-             "and normalised score: below.\n",
              SELECTION_RULE + (f" Here: {chosen_text}." if chosen_text else " These records come without "
                                "validation records, so every representative is the test table's first-ranked.")
-             + "\n",
+             + "\n", LEADERBOARD_KEY + "\n",
              leaderboard(agg, table, scores), commit_line(committed),
              "## Solver families head to head\n",
              "Per pair of solver families: their top solvers' paired verdicts counted over families, and the "
@@ -977,8 +988,8 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         path.write_text("\n".join(t for t in text if t), encoding="utf-8")
         written.append(path)
     if readme is not None:
-        link = os.path.relpath(docs / "index.md", readme.resolve().parent if readme.parent else Path("."))
-        write_readme_table(readme, who_wins(agg, table, str(results), Path(link).as_posix()))
+        link = os.path.relpath(docs / FINDINGS_PAGE, readme.resolve().parent if readme.parent else Path("."))
+        write_readme_block(readme, who_wins(agg, table, str(results), Path(link).as_posix()))
         written.append(readme)
     return written
 
@@ -998,7 +1009,7 @@ def main(argv: list[str] | None = None) -> int:
                    "yours with its own commits; the provenance check still applies to --results")
     p.add_argument("--validation", metavar="DIR", help="validation records (make validation, "
                    f"{VALIDATION_RECORDS}): choose each family's best learned solver and heuristic on them")
-    p.add_argument("--readme", metavar="FILE", help=f"write the who-wins table between {README_START} and "
+    p.add_argument("--readme", metavar="FILE", help=f"write the who-wins verdict between {README_START} and "
                    f"{README_END} in FILE")
     args = p.parse_args(argv)
     seen = {Path(args.results).resolve()}

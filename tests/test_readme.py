@@ -1,4 +1,4 @@
-"""The README fits two screens and its claims hold: the who-wins block names the leaderboard's solvers, its links
+"""The README fits two screens and its claims hold: the who-wins block agrees with the leaderboard, its links
 resolve, `make demo` resumes instead of deleting, and LICENSE and CITATION.cff match pyproject.toml."""
 
 import re
@@ -27,22 +27,31 @@ def test_readme_links_resolve() -> None:
         assert (ROOT / target).exists(), target
 
 
-def _leaderboard() -> dict[tuple[str, str], str]:
-    """(family, solver family) -> top solver, from the generated docs/results/index.md (a solver chosen on the
-    validation records carries a note after its name)."""
+def _first_ranked() -> dict[str, str]:
+    """family -> first-ranked solver, from the generated docs/results/index.md's leaderboard (a solver chosen on the
+    validation records carries a † after its name)."""
     index = (ROOT / "docs" / "results" / "index.md").read_text()
-    rows = re.findall(r"^\| (\w+) \| (model-based|MARL|heuristic) \| `(\w+)`[^|]*\|", index, flags=re.M)
-    return {(family, kind): solver for family, kind, solver in rows}
+    board = index.split("\n| family | first-ranked |")[1].split("\n\n")[0]
+    return dict(re.findall(r"^\| (\w+) \| `(\w+)`†? \((?:model-based|MARL|heuristic)[^|]*\|", board, flags=re.M))
 
 
-def test_who_wins_block_names_each_familys_top_solvers() -> None:
+def _head_to_head() -> list[tuple[str, str, str, str, str]]:
+    """(A, B, A wins, no significant difference, B wins) per pair of solver families, from the index."""
+    index = (ROOT / "docs" / "results" / "index.md").read_text()
+    return re.findall(r"^\| (\S+) vs (\S+) \| (\d+) \| (\d+) \| (\d+) \|", index, flags=re.M)
+
+
+def test_who_wins_block_agrees_with_the_leaderboard() -> None:
     block = README.split("<!-- who-wins:start -->")[1].split("<!-- who-wins:end -->")[0]
-    # family, then the top model-based, MARL and heuristic solvers (the paired verdict column follows)
-    rows = re.findall(r"^\| (\w+) \| `(\w+)`[^|]*\| `(\w+)`[^|]*\| `(\w+)`[^|]*\|", block, flags=re.M)
-    assert sorted(r[0] for r in rows) == sorted(family_names())
-    board = _leaderboard()
-    for family, *tops in rows:
-        assert tops == [board[(family, kind)] for kind in ("model-based", "MARL", "heuristic")], family
+    firsts = _first_ranked()
+    assert sorted(firsts) == sorted(family_names())
+    ranked = re.search(r"First-ranked: (.*?) of (\d+) families\.", block)
+    assert ranked and int(ranked[2]) == len(firsts)
+    claimed = dict(re.findall(r"`(\w+)` \([^)]+\) on (\d+)", ranked[1]))
+    assert claimed == {s: str(list(firsts.values()).count(s)) for s in set(firsts.values())}
+    pairs = _head_to_head()
+    assert pairs and all(f"{a} against {b} {w} / {t} / {l}" in block for a, b, w, t, l in pairs)
+    assert "](docs/results/findings.md)" in block and "|" not in block          # a verdict, not a copy of the table
 
 
 def test_make_demo_resumes_instead_of_deleting() -> None:

@@ -68,10 +68,12 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     index = (docs / "index.md").read_text()
     board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
     rows = [line for line in board.splitlines() if line.startswith("| f |")]
-    assert rows[0].startswith("| f | model-based | `oracle` |") and "| 3.00 |" in rows[0]     # gap 3e-5 / 1e-5
-    assert rows[1].startswith("| f | heuristic | `tour` |")           # meets every demand: beats the cheap hover
-    assert rows[2].startswith("| f | MARL | – (none with a known trained policy")   # `briefly` is untrained
-    assert index.count("| g | MARL | – (none in these records) |") == 1
+    # one row per family, its representatives in rank order (no `random` run here, so no normalised score):
+    # tour meets every demand, so it beats the cheap hover; `briefly` is untrained, so MARL has no representative
+    assert rows[0] == ("| f | `oracle` (model-based) | `tour` (heuristic) | no MARL solver: none with a known "
+                       "trained policy (untrained or unknown ones are in the tables) |")
+    assert index.count("| g | `tour` (heuristic) | no model-based solver: none in these records | no MARL solver: "
+                       "none in these records |") == 1
     # two instances: the paired test cannot call 25 % less energy per bit a win
     assert "| f | `oracle` (model-based) | `tour` (heuristic) | no significant difference | energy per bit | " \
            "−25.0 %" in board
@@ -97,7 +99,10 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     docs, readme = tmp_path / "docs", tmp_path / "README.md"
     readme.write_text("<!-- who-wins:start --><!-- who-wins:end -->\n")
     write_reports(_store(tmp_path / "r", rows), docs, plots=False, readme=readme)
-    assert "| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based > heuristic |" in readme.read_text()
+    assert ("First-ranked: `oracle` (model-based) on 1 of 1 families. The first-ranked plans (`oracle`) use 3.00 × "
+            "(f) to 3.00 × (f) the certified lower bound; the optimum lies in between. Verdicts are paired over 6 "
+            "test instances per family. Wins / no significant difference / losses over the families: model-based "
+            "against heuristic 1 / 0 / 0. Per family") in readme.read_text()
     index = (docs / "index.md").read_text()
     assert ("| f | `oracle` (model-based) | `tour` (heuristic) | wins | energy per bit | −25.0 % (−25.0 to −25.0) | "
             "0.031 | 6 / 0 of 6 |") in index
@@ -107,7 +112,7 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     # C2-feasible), random 0
     assert "| model-based | `oracle` | 0.600 |\n" in index and "| heuristic | `tour` | 0.400 |\n" in index
     assert "Every row is over 6 instances and 1 family." in index
-    assert "| f | model-based | `oracle` |" in index and "| 0.60 |" in index
+    assert "| f | `oracle` (model-based) 0.60 | `tour` (heuristic) 0.40 |" in index
 
 
 def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
@@ -151,7 +156,7 @@ def test_your_records_of_another_scenario_under_a_shipped_name_are_refused(tmp_p
     assert "\n" not in err and f"{mine / 'records.parquet'}: config_hash: family 'paper' instance 0" in err
 
 
-def test_readme_who_wins_table(tmp_path, capsys) -> None:
+def test_readme_who_wins_verdict(tmp_path, capsys) -> None:
     readme = tmp_path / "README.md"
     readme.write_text("# x\n\nintro\n\n<!-- who-wins:start -->\nold\n<!-- who-wins:end -->\n\nrest\n")
     results = _store(tmp_path / "r", _mixed_records())
@@ -160,10 +165,13 @@ def test_readme_who_wins_table(tmp_path, capsys) -> None:
     text = readme.read_text()
     assert text.startswith("# x\n\nintro\n\n<!-- who-wins:start -->\n<!-- generated") and text.endswith(
         "<!-- who-wins:end -->\n\nrest\n") and "old" not in text
-    rows = [line for line in text.splitlines() if line.startswith("| f |") or line.startswith("| g |")]
-    assert rows == ["| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based ≈ heuristic |",
-                    "| g | – | – | `tour` 5.00 × | heuristic only |"]
-    assert "[details](docs/index.md)" in text
+    # f: the oracle first, no significant difference from tour (two instances); g: tour alone; no MARL solver ranks
+    assert ("\n\nFirst-ranked: `oracle` (model-based) on 1, `tour` (heuristic) on 1 of 2 families. The first-ranked "
+            "plans (`oracle`, `tour`) use 3.00 × (f) to 5.00 × (g) the certified lower bound; the optimum lies in "
+            "between. Verdicts are paired over 2 test instances per family. Wins / no significant difference / "
+            "losses over the families: model-based against heuristic 0 / 1 / 0 (1 not compared). Per family, with "
+            "figures and what the records cannot say yet: [findings](docs/findings.md).\n<!-- who-wins:end -->") in text
+    assert "MARL against" not in text and "|" not in text                # no pair that compared nothing; no table
     first = readme.read_bytes()
     assert main(["--results", str(results), "--docs", str(docs), "--no-plots", "--readme", str(readme)]) == 0
     assert readme.read_bytes() == first

@@ -43,12 +43,11 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     write_reports(results, tmp_path / "plain", plots=False)
     assert "(no validation records were given)" in (tmp_path / "plain" / "f.md").read_text()
     plain = _board(tmp_path / "plain")
-    assert "| f | MARL | `b` |" in plain and "| f | heuristic | `tour` |" in plain        # test's first-ranked
+    assert "| f | `oracle` (model-based) | `b` (MARL) | `tour` (heuristic) |" in plain        # test's first-ranked
     write_reports(results, tmp_path / "docs", plots=False, validation=validation)
     board = _board(tmp_path / "docs")
-    assert "| f | MARL | `a`† |" in board and "marked † (chosen on validation)" in board
-    assert "| f | heuristic | `patrol`† |" in board
-    assert "| f | model-based | `oracle` |" in board
+    assert "| f | `oracle` (model-based) | `a`† (MARL) | `patrol`† (heuristic) |" in board
+    assert "marked † (chosen on validation)" in board
     assert "| `a` (MARL) |" in board and "`b`" not in board
     assert f"validation instances 100–103 (4 per family, `{validation}`)" in board      # the folder given
     family = (tmp_path / "docs" / "f.md").read_text()
