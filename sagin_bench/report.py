@@ -452,8 +452,8 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(head, rows) + "\n" + said
 
 
-READ_ON_INDEX = ("Rows in rank order; ranking and verdicts: [the index](index.md#leaderboard); columns: "
-                 "[how to read the tables](index.md#how-to-read-the-tables).")
+READ_ON_INDEX = ("Rows in rank order ([the rule and the verdicts](index.md#leaderboard), [the columns]"
+                 "(index.md#how-to-read-the-tables)).")
 """What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
@@ -478,7 +478,8 @@ def leader_cell(r: Any) -> str:
 
 def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
     """Which of ``family``'s leaders were chosen on validation (the index says on which instances, and why) and
-    which are the test table's first-ranked."""
+    which learned solver or heuristic is the test table's first-ranked for want of validation records; the
+    model-based one always is (``SELECTION_RULE`` says so once, on the index)."""
     tops = leaders(agg[agg["family"] == family])
     chosen = tops[tops.get("chosen_on", pd.Series("", index=tops.index)) == CHOSEN_ON_VALIDATION]
     if chosen.empty:
@@ -486,7 +487,8 @@ def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
                 + ("of this family" if validation_text else "were given") + ").\n")
     names = ", ".join(f"{'learned' if r.solver_family in LEARNED_FAMILIES else family_name(r.solver_family)} "
                       f"`{r.solver}`" for r in chosen.itertuples())
-    rest = [family_name(f) for f in tops["solver_family"] if f not in set(chosen["solver_family"])]
+    rest = [family_name(f) for f in tops["solver_family"]
+            if f not in set(chosen["solver_family"]) and f in (*LEARNED_FAMILIES, "heuristic")]
     return (f"Representatives [chosen on validation](index.md#leaderboard): {names}"
             + (f"; {' and '.join(rest)}: this table's first-ranked" if rest else "") + ".\n")
 

@@ -51,8 +51,8 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     assert "| `a` (MARL) |" in board and "`b`" not in board
     assert f"validation instances 100–103 (4 per family, `{validation}`)" in board      # the folder given
     family = (tmp_path / "docs" / "f.md").read_text()
-    assert ("Representatives [chosen on validation](index.md#leaderboard): learned `a`, heuristic `patrol`; "
-            "model-based: this table's first-ranked.") in family
+    # the model-based representative is always the test table's first-ranked: the index says so once
+    assert "Representatives [chosen on validation](index.md#leaderboard): learned `a`, heuristic `patrol`.\n" in family
     assert "(no validation records of this family)" in (tmp_path / "docs" / "g.md").read_text()
     table = [line.split(" | ")[0][2:] for line in family.splitlines() if line.startswith("| `")]   # rank order
     assert table == ["`oracle`", "`b`", "`a`", "`tour`", "`patrol`"]       # the table itself still ranks on test
