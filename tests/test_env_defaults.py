@@ -1,5 +1,5 @@
 """One set of environment defaults across sagin_v0 / parallel_env, SaginTorchRLEnv and the BenchMARL task; the
-PettingZoo-style sagin_v0 module; and the python blocks of docs/marl.md and README.md, run as written."""
+PettingZoo-style sagin_v0 module; and the python blocks of docs/marl.md and README.md (if any), run as written."""
 
 import re
 import warnings
@@ -78,7 +78,6 @@ def test_the_marl_docs_snippets_run_as_written(name: str) -> None:
 
 
 def test_every_readme_python_block_runs_as_written() -> None:
-    blocks = _blocks(ROOT / "README.md")
-    assert blocks, "README.md has no python block to run"
+    blocks = _blocks(ROOT / "README.md")       # none today: the README links docs/marl.md's snippets instead
     for name, block in blocks.items():
         exec(compile(block, f"README.md:{name}", "exec"), {})
