@@ -444,12 +444,13 @@ def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[li
 
 
 def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str]) -> str:
-    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table; a first-ranked solver that is
-    the same in every row is said once below it."""
+    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table; a first-ranked solver or a
+    verdict that is the same in every row is said once below it."""
     rows = [row for f in families for row in verdict_rows(agg, table, f)]
-    head, rows, gone = without_constant_columns(VERDICT_HEAD, rows, ("first-ranked",) if len(rows) > 1 else ())
-    said = "".join(f"\nThe first-ranked solver of every family: {cell}.\n" for _, cell in gone)
-    return md_table(head, rows) + "\n" + said
+    head, rows, gone = without_constant_columns(VERDICT_HEAD, rows,
+                                                ("first-ranked", "verdict") if len(rows) > 1 else ())
+    said = {"first-ranked": "The first-ranked solver of every family: {}.", "verdict": "The verdict in every row: {}."}
+    return md_table(head, rows) + "\n" + "".join(f"\n{said[column].format(cell)}\n" for column, cell in gone)
 
 
 READ_ON_INDEX = ("Rows in rank order ([the rule and the verdicts](index.md#leaderboard), [the columns]"
