@@ -23,9 +23,9 @@ def test_no_hand_written_page_is_over_the_limit() -> None:
     assert not over, f"hand-written pages over {MAX_PAGE_WORDS} words: {over}"
 
 
-MAX_TOTAL_WORDS = 31_285
-"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (31.2k
-after issue 37's eighth round, from 42.0k) with a little room, so the docs cannot grow back. Issue 37's goal is
+MAX_TOTAL_WORDS = 30_355
+"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (30,325
+after issue 37's ninth round, from 42.0k) with a little room, so the docs cannot grow back. Issue 37's goal is
 30,000: lower this as pages are cut."""
 
 
