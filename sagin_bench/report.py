@@ -6,10 +6,11 @@
 Every table ranks solvers feasibility first (``sagin_bench.results.feasibility_first_key``) and names the commit(s)
 its records come from; records of several commits or of a ``-dirty`` tree are refused unless ``--allow-dirty``.
 Every verdict ("A wins") comes from paired per-instance differences (``sagin_bench.paired``). Writes ``index.md``
-(the leaderboard with the paired verdicts, win/tie/loss counts per pair of solver families, the normalised score
-across families, the performance profiles ``profiles.png`` and the trade-off small multiples ``tradeoff.png``),
-``FAMILY.md`` per family with its table of every solver, ``FAMILY/profile.png``, ``FAMILY/tradeoff.png`` and the
-paper's figures from the stored traces of the leaderboard's solvers (first instance and seed).
+(the leaderboard with the paired verdicts, the normalised score across families, the performance profiles
+``profiles.png`` and the trade-off small multiples ``tradeoff.png``; the verdicts counted per pair of solver families
+are the README's and the findings page's), ``FAMILY.md`` per family with its table of every solver,
+``FAMILY/profile.png``, ``FAMILY/tradeoff.png`` and the paper's figures from the stored traces of the leaderboard's
+solvers (first instance and seed).
 
 ``--also DIR`` (repeatable) adds a user's records folder: its rows are ranked beside the committed ones in the family
 tables, marked as the user's and labelled with their own commits, and compared (paired) with each family's top
@@ -566,16 +567,6 @@ def head_to_head_counts(agg: pd.DataFrame, table: pd.DataFrame) -> list[HeadToHe
     return found
 
 
-def head_to_head(agg: pd.DataFrame, table: pd.DataFrame) -> str:
-    """Win/tie/loss counts per pair of solver families: over the families, the paired verdict of their top solvers,
-    and over every instance, on how many the one ranks above, level with, below the other."""
-    head = ["solver families (A vs B)", "families: A wins", "no significant difference", "B wins", "not compared",
-            "instances: A above / level / B above"]
-    rows = [[f"{family_name(h.a)} vs {family_name(h.b)}", h.wins, h.ties, h.losses, h.absent,
-             f"{h.above} / {h.level} / {h.below}"] for h in head_to_head_counts(agg, table)]
-    return md_table(head, rows) + "\n"
-
-
 SCORE_ROWS_PER_FAMILY = 3
 """Solvers per solver family in the index's table of normalised scores."""
 
@@ -833,7 +824,7 @@ VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
 SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family (leaderboard, verdicts, "
-                  "head to head) are those ranked first on validation instances (100–199, `make validation`), which "
+                  "findings) are those ranked first on validation instances (100–199, `make validation`), which "
                   "no table scores: marked † (chosen on validation). The oracles are not run on validation: the "
                   "model-based representative is the test table's first-ranked.")
 """What is chosen on validation, and what is not."""
@@ -917,10 +908,6 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
                                "validation records, so every representative is the test table's first-ranked.")
              + "\n", LEADERBOARD_KEY + "\n",
              leaderboard(agg, table, scores), commit_line(committed),
-             "## Solver families head to head\n",
-             "Per pair of solver families: their top solvers' paired verdicts counted over families, and the "
-             "instances where one ranks above the other.\n",
-             head_to_head(agg, table),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
              "## How to read the tables\n", COLUMNS + "\n", information_line(agg) + "\n",
              "## Performance profiles\n",

@@ -36,9 +36,12 @@ def _first_ranked() -> dict[str, str]:
 
 
 def _head_to_head() -> list[tuple[str, str, str, str, str]]:
-    """(A, B, A wins, no significant difference, B wins) per pair of solver families, from the index."""
-    index = (ROOT / "docs" / "results" / "index.md").read_text()
-    return re.findall(r"^\| (\S+) vs (\S+) \| (\d+) \| (\d+) \| (\d+) \|", index, flags=re.M)
+    """(A, B, A wins, no significant difference, B wins) per pair of solver families, from the generated
+    docs/results/findings.md's sentences (``Model-based against MARL: wins on 7 of 7 families, ...``)."""
+    findings = (ROOT / "docs" / "results" / "findings.md").read_text()
+    found = re.findall(r"(\S+) against (\S+): wins on (\d+) of \d+ families(?:, no significant difference on (\d+))?"
+                       r"(?:, loses on (\d+))?", findings)
+    return [(a, b, w, t or "0", l or "0") for a, b, w, t, l in found]
 
 
 def test_who_wins_block_agrees_with_the_leaderboard() -> None:
@@ -50,7 +53,8 @@ def test_who_wins_block_agrees_with_the_leaderboard() -> None:
     claimed = dict(re.findall(r"`(\w+)` \([^)]+\) on (\d+)", ranked[1]))
     assert claimed == {s: str(list(firsts.values()).count(s)) for s in set(firsts.values())}
     pairs = _head_to_head()
-    assert pairs and all(f"{a} against {b} {w} / {t} / {l}" in block for a, b, w, t, l in pairs)
+    assert len(pairs) == 3 and all(f"{a} against {b} {w} / {t} / {l}".lower() in block.lower()
+                                   for a, b, w, t, l in pairs)
     assert "](docs/results/findings.md)" in block and "|" not in block          # a verdict, not a copy of the table
 
 

@@ -66,7 +66,7 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     docs = tmp_path / "docs"
     write_reports(_store(tmp_path / "r", _mixed_records()), docs, plots=False)
     index = (docs / "index.md").read_text()
-    board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
+    board = index.split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
     rows = [line for line in board.splitlines() if line.startswith("| f |")]
     # one row per family, its representatives in rank order (no `random` run here, so no normalised score):
     # tour meets every demand, so it beats the cheap hover; `briefly` is untrained, so MARL has no representative
@@ -106,8 +106,8 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     index = (docs / "index.md").read_text()
     assert ("| f | `oracle` (model-based) | `tour` (heuristic) | wins | energy per bit | −25.0 % (−25.0 to −25.0) | "
             "0.031 | 6 / 0 of 6 |") in index
-    assert "| model-based vs heuristic | 1 | 0 | 0 | 0 | 6 / 0 / 0 |" in index
-    assert "vs MARL" not in index                                       # no MARL solver in these records
+    assert "Solver families head to head" not in index           # the counts are the README's (above) and findings'
+    assert "against MARL" not in readme.read_text()                     # no MARL solver in these records
     # normalised score: the oracle (6e-5 - 3e-5) / (6e-5 - 1e-5) = 0.6 on every instance, tour 0.4, hover 0 (never
     # C2-feasible), random 0
     assert "| model-based | `oracle` | 0.600 |\n" in index and "| heuristic | `tour` | 0.400 |\n" in index
@@ -132,7 +132,7 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     own = (docs / "h.md").read_text()
     index = (docs / "index.md").read_text()
     assert f"| `mysolver` {mark} |" in own and "no solver has a successful run with a known policy" in index
-    board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
+    board = index.split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
     assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
     yours = index.split("## Your records beside the committed ones")[1]
     # two shared instances: no paired verdict is possible, and the row says so; both means over those two only
