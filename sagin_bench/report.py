@@ -162,7 +162,7 @@ COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95
            "*GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs "
            "without another violation. A learned solver's policy was trained on the family's training instances unless "
            "its solver family says otherwise (`untrained`: trained briefly at solve time; `unknown`: the records do "
-           "not say; such rows are tabulated, not on the leaderboard). †: chosen on validation. Rows "
+           "not say; such rows are tabulated, not on the leaderboard). Rows "
            "marked *yours* come from `--also`, with their own commits.")
 """What the table columns mean."""
 
@@ -209,10 +209,16 @@ def family_policy_cell(r: Any) -> str:
 
 def information_line(agg: pd.DataFrame) -> str:
     """Which solvers of ``agg`` plan centrally and which act on each UAV's own information: a solver's, not a
-    family's, so said once for every family table."""
+    family's, so said once for every family table. A solver family whose every solver declares the same is named
+    instead of its solvers (``every MARL solver``)."""
     ranked = agg[agg["rank"].notna()]
-    groups = {info: ", ".join(f"`{label}`" for label in sorted(set(rows["label"])))
-              for info, rows in ranked.groupby("information")}
+    kinds = ranked.groupby("solver_family")["information"].nunique()
+    groups = {}
+    for info, rows in ranked.groupby("information"):
+        whole = sorted(f for f in set(rows["solver_family"]) if kinds[f] == 1)
+        names = [f"every {family_name(f)} solver" for f in whole] + [
+            f"`{label}`" for label in sorted(set(rows[~rows["solver_family"].isin(whole)]["label"]))]
+        groups[info] = ", ".join(names)
     return ("*Information*, the same for a solver on every family page: "
             + "; ".join(f"{info}: {names}" for info, names in sorted(groups.items())) + ".")
 
