@@ -277,8 +277,9 @@ TIMING = "timing.md"
 def timing_page(agg: pd.DataFrame, records: pd.DataFrame, header: str, commits: str) -> str:
     """Markdown: one row per solver (the slowest first, by its largest family mean), one column per family (``–``: not
     run there); each cell the mean time of a job alone in seconds (``timing.job_alone_s``), its mean wall time beside
-    it where the two differ. ``records``: the rows ``agg`` aggregates. Oracle cells with records that predate
-    ``solver_alone_s`` are marked ``*`` and a sentence says their time alone is their wall time."""
+    it where the two differ (and a sentence says why, when one does). ``records``: the rows ``agg`` aggregates.
+    Oracle cells with records that predate ``solver_alone_s`` are marked ``*`` and a sentence says their time alone
+    is their wall time."""
     alone = records.assign(alone_s=job_alone_s(records), has_alone=has_alone_time(records))
     by_solver = alone.groupby(["family", "solver"])
     mean_alone, complete = by_solver["alone_s"].mean(), by_solver["has_alone"].all()
@@ -304,9 +305,10 @@ def timing_page(agg: pd.DataFrame, records: pd.DataFrame, header: str, commits: 
              "Mean time of one job (solve and evaluation), seconds, as the records measured it. Budgets are "
              "iteration counts, so the plans do not depend on the machine or its load; these times do. The records "
              "do not say the load; docs/performance.md does.\n",
-             "Each cell is the time the job would have cost alone (records' `solver_alone_s`). In a sweep "
-             "`sca_oracle` reads the SCA stage `nlp_oracle` computed on the same instance; its wall time, in "
-             "brackets, leaves the stage out.\n",
+             "Each cell is the time the job would have cost alone (records' `solver_alone_s`)."
+             + (" In a sweep `sca_oracle` reads the SCA stage `nlp_oracle` computed on the same instance; its wall "
+                "time, in brackets, leaves the stage out." if any("wall)" in t for t in text.values()) else "")
+             + "\n",
              md_table(["solver", *families], cells)]
     if old:
         lines.append(f"\n\\* Without `solver_alone_s` (older commits): {plural(old, 'oracle record')}. Their time "

@@ -45,9 +45,12 @@ def test_timing_page_shows_alone_beside_wall_and_marks_old_records() -> None:
     assert rows["`nlp_oracle`"] == "35.50"                      # alone = wall: no bracket
     assert rows["`tour`"] == "4.00"                             # a heuristic shares nothing: not marked
     assert list(rows) == ["`nlp_oracle`", "`sca_oracle`", "`tour`"]   # the slowest first
-    assert "(older commits): 1 oracle record." in page
+    assert "(older commits): 1 oracle record." in page and "in brackets, leaves the stage out" in page
     full = df[df["solver_alone_s"].notna() | (df["solver"] == "tour")]
     assert "older commits" not in timing_page(agg, full, "HEADER", "COMMITS")
+    tour = df[df["solver"] == "tour"]                            # shares no stage: alone = wall
+    same = timing_page(aggregate(tour).assign(yours=False, label=lambda a: a["solver"]), tour, "HEADER", "COMMITS")
+    assert "wall)" not in same and "in brackets" not in same    # no bracket: no sentence explaining one
 
 
 def test_scaling_cost_reads_the_time_alone_where_there_is_no_anytime_curve() -> None:
