@@ -52,6 +52,8 @@ from .results import (
     LEARNED_FAMILIES,
     NOT_LEARNED_LABEL,
     POLICY_LABELS,
+    UNKNOWN_POLICY_LABEL,
+    UNTRAINED_LABEL,
     Job,
     ResultStore,
     aggregate,
@@ -161,10 +163,21 @@ COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95
            "reached before rounding, neither a bound nor a score. "
            "*GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs "
            "without another violation. A learned solver's policy was trained on the family's training instances unless "
-           "its solver family says otherwise (`untrained`: trained briefly at solve time; `unknown`: the records do "
-           "not say; such rows are tabulated, not on the leaderboard). Rows "
-           "marked *yours* come from `--also`, with their own commits.")
-"""What the table columns mean."""
+           "its solver family says otherwise.")
+"""What the table columns mean (``columns_text`` adds what only some records need)."""
+UNTRAINED_NOTE = (f"`{UNTRAINED_LABEL}`: trained briefly at solve time; `{UNKNOWN_POLICY_LABEL}`: the records do not "
+                  "say; such rows are tabulated, not on the leaderboard.")
+"""Said when some row's policy is untrained or unknown."""
+YOURS_NOTE = "Rows marked *yours* come from `--also`, with their own commits."
+"""Said when the tables hold a user's rows."""
+
+
+def columns_text(agg: pd.DataFrame) -> str:
+    """``COLUMNS``, with ``UNTRAINED_NOTE`` where a row's policy is untrained or unknown and ``YOURS_NOTE`` where a
+    row is the user's: each note only where the tables need it."""
+    untrained = agg["policy"].isin([UNTRAINED_LABEL, UNKNOWN_POLICY_LABEL]).any()
+    yours = agg["yours"].astype(bool).any()
+    return " ".join([COLUMNS, *([UNTRAINED_NOTE] if untrained else []), *([YOURS_NOTE] if yours else [])])
 
 
 def solver_cell(r: Any) -> str:
@@ -917,7 +930,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              + "\n", LEADERBOARD_KEY + "\n",
              leaderboard(agg, table, scores), commit_line(committed),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
-             "## How to read the tables\n", COLUMNS + "\n", information_line(agg) + "\n",
+             "## How to read the tables\n", columns_text(agg) + "\n", information_line(agg) + "\n",
              "## Performance profiles\n",
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",

@@ -79,6 +79,8 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
            "−25.0 %" in board
     assert "Not available" in index and "`mappo` (2 runs failed: RuntimeError: no trained policy fits" in index
     assert "## Every solver" not in index                              # the full tables are on the family pages
+    # how to read the tables says what only some records need where they need it: an untrained row, no user's rows
+    assert "`untrained`: trained briefly at solve time" in index and "Rows marked *yours*" not in index
     family = (docs / "f.md").read_text()
     table = [line for line in family.splitlines() if line.startswith("| `")]       # its rows, in rank order
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
@@ -135,6 +137,7 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     board = index.split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
     assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
     yours = index.split("## Your records beside the committed ones")[1]
+    assert "Rows marked *yours* come from `--also`" in index
     # two shared instances: no paired verdict is possible, and the row says so; both means over those two only
     assert (f"| f | `mysolver` {mark} | `oracle` | 2 | 100% / 100% | 25.000 / 30.000 | none possible: 2 shared "
             "instances (at least 6 needed)") in yours
