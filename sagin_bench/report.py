@@ -136,9 +136,19 @@ PAIRED_RULE = ("Verdicts are paired: two solvers are compared instance by instan
                "on the ranking rule's criteria in order, energy per bit only where both have a C2-feasible run. "
                "A difference is significant when its paired 95 % bootstrap interval excludes 0 "
                "and the two-sided Wilcoxon signed-rank test (zeros dropped) gives p < 0.05. The first significant "
-               "criterion decides who *wins*; with none the verdict is *no significant difference*. With 5 "
-               "instances the smallest Wilcoxon p is 1/16, so 5 instances never give a win.")
+               "criterion decides who *wins*; with none the verdict is *no significant difference*.")
 """How the verdicts are decided (``sagin_bench.paired``)."""
+FEW_INSTANCES = ("With n instances the smallest two-sided Wilcoxon p is 2 / 2^n, so fewer than {fewest} never give a "
+                 "win: {families}.")
+"""Said after ``PAIRED_RULE`` where a family has too few instances for any verdict (``min_verdict_instances``)."""
+
+
+def paired_rule(table: pd.DataFrame) -> str:
+    """``PAIRED_RULE``, and ``FEW_INSTANCES`` naming the families with fewer instances than any win needs."""
+    fewest = min_verdict_instances()
+    counts = table.groupby("family")["instance"].nunique() if not table.empty else pd.Series(dtype=int)
+    few = [f"{f} ({plural(int(n), 'instance')})" for f, n in counts.items() if n < fewest]
+    return PAIRED_RULE + (" " + FEW_INSTANCES.format(fewest=fewest, families=", ".join(few)) if few else "")
 
 SCORE_RULE = ("The *normalised score* puts the certified lower bound at 1 and `random` at 0: a C2-feasible run with "
               "energy per bit E scores max(0, (E_random − E)/(E_random − B)), B the instance's bound and E_random "
@@ -924,7 +934,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              f"{_instances_text(committed)}, budget {', '.join(sorted(committed['budget'].unique()))}. Per family, "
              "its table of every solver and its figures: " + ", ".join(f"[{f}]({f}.md)" for f in families)
              + f". Solve times (machine-dependent, kept apart): [{TIMING}]({TIMING}).\n",
-             "## Leaderboard\n", RULE + "\n", PAIRED_RULE + "\n",
+             "## Leaderboard\n", RULE + "\n", paired_rule(table) + "\n",
              SELECTION_RULE + (f" Here: {chosen_text}." if chosen_text else " These records come without "
                                "validation records, so every representative is the test table's first-ranked.")
              + "\n", LEADERBOARD_KEY + "\n",

@@ -81,6 +81,7 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     assert "## Every solver" not in index                              # the full tables are on the family pages
     # how to read the tables says what only some records need where they need it: an untrained row, no user's rows
     assert "`untrained`: trained briefly at solve time" in index and "Rows marked *yours*" not in index
+    assert "so fewer than 6 never give a win: f (2 instances), g (2 instances)." in index
     family = (docs / "f.md").read_text()
     table = [line for line in family.splitlines() if line.startswith("| `")]       # its rows, in rank order
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
@@ -109,6 +110,7 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     assert ("| f | `oracle` (model-based) | `tour` (heuristic) | wins | energy per bit | −25.0 % (−25.0 to −25.0) | "
             "0.031 | 6 / 0 of 6 |") in index
     assert "Solver families head to head" not in index           # the counts are the README's (above) and findings'
+    assert "never give a win" not in index                             # six instances can give one
     assert "against MARL" not in readme.read_text()                     # no MARL solver in these records
     # normalised score: the oracle (6e-5 - 3e-5) / (6e-5 - 1e-5) = 0.6 on every instance, tour 0.4, hover 0 (never
     # C2-feasible), random 0
