@@ -246,8 +246,9 @@ def information_line(agg: pd.DataFrame) -> str:
             + "; ".join(f"{info}: {names}" for info, names in sorted(groups.items())) + ".")
 
 
-ONCE_PER_INSTANCE = "deterministic solvers and greedy twins once per instance"
-"""Which solvers run one seed per instance (``Solver.seeded`` false), said beside a page's seed count."""
+ONCE_PER_INSTANCE = "deterministic solvers once per instance"
+"""Which solvers run one seed per instance (``Solver.seeded`` false: the oracles, `hover`, `nearest_gt` and the
+greedy twins, which play the argmax action), said beside a page's seed count."""
 
 
 def runs_said(agg: pd.DataFrame, instances: int, seeds: int) -> bool:
@@ -1002,7 +1003,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         text.append(f"![energy against demand met]({family}/{TRADEOFF})\n")
         if traces:
             slot = next(iter(traces.values()))["phase_slot"]
-            text.append(f"Figures: instance {instance}, first seed, the top solver of each solver family.\n")
+            text.append(f"Figures: instance {instance}, first seed, each solver family's top solver.\n")
             for name, caption in FIGURES:
                 text.append(f"![{caption.format(slot=slot)}]({family}/{name})\n")
         path = docs / f"{family}.md"
