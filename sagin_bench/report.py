@@ -486,8 +486,8 @@ def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str
     return md_table(head, rows) + "\n" + "".join(f"\n{said[column].format(cell)}\n" for column, cell in gone)
 
 
-READ_ON_INDEX = ("Rows in rank order ([the rule and the verdicts](index.md#leaderboard), [the columns]"
-                 "(index.md#how-to-read-the-tables)).")
+READ_ON_INDEX = ("Rows in rank order ([ranking rule and verdicts](index.md#leaderboard), "
+                 "[columns](index.md#how-to-read-the-tables)).")
 """What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
@@ -532,7 +532,7 @@ RANK_HEADS: tuple[str, ...] = ("first-ranked", "second", "third")
 (``SOLVER_FAMILIES``)."""
 LEADERBOARD_KEY = ("Per family, the top solver of each solver family (learned solvers only with a trained policy), "
                    "in rank order, with its [normalised score](#across-families-the-normalised-score) on the family "
-                   "(95 % CI). Each solver's other columns are in its family's table.")
+                   "(95 % CI); its other columns are in the family's table.")
 """What the leaderboard's cells say, and where the rest of each row is."""
 
 
@@ -855,10 +855,10 @@ def validation_text(validation: pd.DataFrame, directory: Path) -> str:
 VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
-SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family (leaderboard, verdicts, "
-                  "findings) are those ranked first on validation instances (100–199, `make validation`), which "
-                  "no table scores: marked † (chosen on validation). The oracles are not run on validation: the "
-                  "model-based representative is the test table's first-ranked.")
+SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family are those ranked first "
+                  "on validation instances (100–199, `make validation`), which no table scores: marked † (chosen on "
+                  "validation). The oracles are not run on validation: the model-based representative is the test "
+                  "table's first-ranked.")
 """What is chosen on validation, and what is not."""
 
 

@@ -23,10 +23,10 @@ def test_no_hand_written_page_is_over_the_limit() -> None:
     assert not over, f"hand-written pages over {MAX_PAGE_WORDS} words: {over}"
 
 
-MAX_TOTAL_WORDS = 30_355
-"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (30,325
-after issue 37's ninth round, from 42.0k) with a little room, so the docs cannot grow back. Issue 37's goal is
-30,000: lower this as pages are cut."""
+MAX_TOTAL_WORDS = 29_970
+"""A ceiling on every page together (README.md and docs/**/*.md, generated pages included): today's total (29,933
+after issue 37's ninth round, from 42.0k) with a little room, so the docs cannot grow back past issue 37's goal of
+30,000."""
 
 
 def test_the_docs_together_stay_under_the_ceiling() -> None:

@@ -41,7 +41,7 @@ def _head_to_head() -> list[tuple[str, str, str, str, str]]:
     findings = (ROOT / "docs" / "results" / "findings.md").read_text()
     found = re.findall(r"(\S+) against (\S+): wins on (\d+) of \d+ families(?:, no significant difference on (\d+))?"
                        r"(?:, loses on (\d+))?", findings)
-    return [(a, b, w, t or "0", l or "0") for a, b, w, t, l in found]
+    return [(a, b, wins, ties or "0", losses or "0") for a, b, wins, ties, losses in found]
 
 
 def test_who_wins_block_agrees_with_the_leaderboard() -> None:
@@ -53,8 +53,8 @@ def test_who_wins_block_agrees_with_the_leaderboard() -> None:
     claimed = dict(re.findall(r"`(\w+)` \([^)]+\) on (\d+)", ranked[1]))
     assert claimed == {s: str(list(firsts.values()).count(s)) for s in set(firsts.values())}
     pairs = _head_to_head()
-    assert len(pairs) == 3 and all(f"{a} against {b} {w} / {t} / {l}".lower() in block.lower()
-                                   for a, b, w, t, l in pairs)
+    assert len(pairs) == 3 and all(f"{a} against {b} {wins} / {ties} / {losses}".lower() in block.lower()
+                                   for a, b, wins, ties, losses in pairs)
     assert "](docs/results/findings.md)" in block and "|" not in block          # a verdict, not a copy of the table
 
 

@@ -86,7 +86,7 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     table = [line for line in family.splitlines() if line.startswith("| `")]       # its rows, in rank order
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
     assert [line.split(" | ")[0][2:] for line in table] == ["`briefly`", "`oracle`", "`tour`", "`hover`"]
-    assert "Rows in rank order ([the rule and the verdicts](index.md#leaderboard)" in family
+    assert "Rows in rank order ([ranking rule and verdicts](index.md#leaderboard)" in family
     assert "| MARL (untrained) |" in table[0] and "mappo" not in "".join(table)
     assert "Relaxation's local optimum, µJ/bit (not a bound): `oracle` 29.000." in family
     assert "not achieved" not in family and "achieves it" not in family

@@ -33,7 +33,8 @@ VALIDATION_EPB = {"a": 4e-5, "b": 5e-5, "tour": 7e-5, "patrol": 6e-5}
 
 
 def _board(docs: Path) -> str:
-    return (docs / "index.md").read_text().split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
+    index = (docs / "index.md").read_text()
+    return index.split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
 
 
 def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path) -> None:
