@@ -6,16 +6,18 @@
 Every table ranks solvers feasibility first (``sagin_bench.results.feasibility_first_key``) and names the commit(s)
 its records come from; records of several commits or of a ``-dirty`` tree are refused unless ``--allow-dirty``.
 Every verdict ("A wins") comes from paired per-instance differences (``sagin_bench.paired``). Writes ``index.md``
-(the leaderboard with the paired verdicts, win/tie/loss counts per pair of solver families, the normalised score
-across families, the performance profiles ``profiles.png`` and the trade-off small multiples ``tradeoff.png``),
-``FAMILY.md`` per family with its table of every solver, ``FAMILY/profile.png``, ``FAMILY/tradeoff.png`` and the
-paper's figures from the stored traces of the leaderboard's solvers (first instance and seed).
+(the leaderboard with the paired verdicts, the normalised score across families, the performance profiles
+``profiles.png`` and the trade-off small multiples ``tradeoff.png``; the verdicts counted per pair of solver families
+are the README's and the findings page's), ``FAMILY.md`` per family with its table of every solver,
+``FAMILY/profile.png``, ``FAMILY/tradeoff.png`` and the paper's figures from the stored traces of the leaderboard's
+solvers (first instance and seed).
 
 ``--also DIR`` (repeatable) adds a user's records folder: its rows are ranked beside the committed ones in the family
 tables, marked as the user's and labelled with their own commits, and compared (paired) with each family's top
 committed solver in the index; the provenance check (one clean commit) still applies to ``--results``. The
-leaderboard, verdicts, profiles and scores are the committed records'. ``--readme FILE`` writes the "who wins" table
-between ``<!-- who-wins:start -->`` and ``<!-- who-wins:end -->`` in FILE.
+leaderboard, verdicts, profiles and scores are the committed records'. ``--readme FILE`` writes the "who wins"
+verdict (a few sentences and a link to the findings page) between ``<!-- who-wins:start -->`` and
+``<!-- who-wins:end -->`` in FILE.
 """
 
 from __future__ import annotations
@@ -50,6 +52,8 @@ from .results import (
     LEARNED_FAMILIES,
     NOT_LEARNED_LABEL,
     POLICY_LABELS,
+    UNKNOWN_POLICY_LABEL,
+    UNTRAINED_LABEL,
     Job,
     ResultStore,
     aggregate,
@@ -132,9 +136,19 @@ PAIRED_RULE = ("Verdicts are paired: two solvers are compared instance by instan
                "on the ranking rule's criteria in order, energy per bit only where both have a C2-feasible run. "
                "A difference is significant when its paired 95 % bootstrap interval excludes 0 "
                "and the two-sided Wilcoxon signed-rank test (zeros dropped) gives p < 0.05. The first significant "
-               "criterion decides who *wins*; with none the verdict is *no significant difference*. With 5 "
-               "instances the smallest Wilcoxon p is 1/16, so 5 instances never give a win.")
+               "criterion decides who *wins*; with none the verdict is *no significant difference*.")
 """How the verdicts are decided (``sagin_bench.paired``)."""
+FEW_INSTANCES = ("With n instances the smallest two-sided Wilcoxon p is 2 / 2^n, so fewer than {fewest} never give a "
+                 "win: {families}.")
+"""Said after ``PAIRED_RULE`` where a family has too few instances for any verdict (``min_verdict_instances``)."""
+
+
+def paired_rule(table: pd.DataFrame) -> str:
+    """``PAIRED_RULE``, and ``FEW_INSTANCES`` naming the families with fewer instances than any win needs."""
+    fewest = min_verdict_instances()
+    counts = table.groupby("family")["instance"].nunique() if not table.empty else pd.Series(dtype=int)
+    few = [f"{f} ({plural(int(n), 'instance')})" for f, n in counts.items() if n < fewest]
+    return PAIRED_RULE + (" " + FEW_INSTANCES.format(fewest=fewest, families=", ".join(few)) if few else "")
 
 SCORE_RULE = ("The *normalised score* puts the certified lower bound at 1 and `random` at 0: a C2-feasible run with "
               "energy per bit E scores max(0, (E_random − E)/(E_random − B)), B the instance's bound and E_random "
@@ -159,10 +173,21 @@ COLUMNS = ("Means are over instances of each instance's mean over seeds, with 95
            "reached before rounding, neither a bound nor a score. "
            "*GTs with C2 met* is the mean fraction of GTs whose demand is met; *C1, C3–C8 feasible* the share of runs "
            "without another violation. A learned solver's policy was trained on the family's training instances unless "
-           "its solver family says otherwise (`untrained`: trained briefly at solve time; `unknown`: the records do "
-           "not say; such rows are tabulated, not on the leaderboard). †: chosen on validation. Rows "
-           "marked *yours* come from `--also`, with their own commits.")
-"""What the table columns mean."""
+           "its solver family says otherwise.")
+"""What the table columns mean (``columns_text`` adds what only some records need)."""
+UNTRAINED_NOTE = (f"`{UNTRAINED_LABEL}`: trained briefly at solve time; `{UNKNOWN_POLICY_LABEL}`: the records do not "
+                  "say; such rows are tabulated, not on the leaderboard.")
+"""Said when some row's policy is untrained or unknown."""
+YOURS_NOTE = "Rows marked *yours* come from `--also`, with their own commits."
+"""Said when the tables hold a user's rows."""
+
+
+def columns_text(agg: pd.DataFrame) -> str:
+    """``COLUMNS``, with ``UNTRAINED_NOTE`` where a row's policy is untrained or unknown and ``YOURS_NOTE`` where a
+    row is the user's: each note only where the tables need it."""
+    untrained = agg["policy"].isin([UNTRAINED_LABEL, UNKNOWN_POLICY_LABEL]).any()
+    yours = agg["yours"].astype(bool).any()
+    return " ".join([COLUMNS, *([UNTRAINED_NOTE] if untrained else []), *([YOURS_NOTE] if yours else [])])
 
 
 def solver_cell(r: Any) -> str:
@@ -207,16 +232,23 @@ def family_policy_cell(r: Any) -> str:
 
 def information_line(agg: pd.DataFrame) -> str:
     """Which solvers of ``agg`` plan centrally and which act on each UAV's own information: a solver's, not a
-    family's, so said once for every family table."""
+    family's, so said once for every family table. A solver family whose every solver declares the same is named
+    instead of its solvers (``every MARL solver``)."""
     ranked = agg[agg["rank"].notna()]
-    groups = {info: ", ".join(f"`{label}`" for label in sorted(set(rows["label"])))
-              for info, rows in ranked.groupby("information")}
+    kinds = ranked.groupby("solver_family")["information"].nunique()
+    groups = {}
+    for info, rows in ranked.groupby("information"):
+        whole = sorted(f for f in set(rows["solver_family"]) if kinds[f] == 1)
+        names = [f"every {family_name(f)} solver" for f in whole] + [
+            f"`{label}`" for label in sorted(set(rows[~rows["solver_family"].isin(whole)]["label"]))]
+        groups[info] = ", ".join(names)
     return ("*Information*, the same for a solver on every family page: "
             + "; ".join(f"{info}: {names}" for info, names in sorted(groups.items())) + ".")
 
 
-ONCE_PER_INSTANCE = "deterministic solvers and greedy twins once per instance"
-"""Which solvers run one seed per instance (``Solver.seeded`` false), said beside a page's seed count."""
+ONCE_PER_INSTANCE = "deterministic solvers once per instance"
+"""Which solvers run one seed per instance (``Solver.seeded`` false: the oracles, `hover`, `nearest_gt` and the
+greedy twins, which play the argmax action), said beside a page's seed count."""
 
 
 def runs_said(agg: pd.DataFrame, instances: int, seeds: int) -> bool:
@@ -269,8 +301,9 @@ TIMING = "timing.md"
 def timing_page(agg: pd.DataFrame, records: pd.DataFrame, header: str, commits: str) -> str:
     """Markdown: one row per solver (the slowest first, by its largest family mean), one column per family (``–``: not
     run there); each cell the mean time of a job alone in seconds (``timing.job_alone_s``), its mean wall time beside
-    it where the two differ. ``records``: the rows ``agg`` aggregates. Oracle cells with records that predate
-    ``solver_alone_s`` are marked ``*`` and a sentence says their time alone is their wall time."""
+    it where the two differ (and a sentence says why, when one does). ``records``: the rows ``agg`` aggregates.
+    Oracle cells with records that predate ``solver_alone_s`` are marked ``*`` and a sentence says their time alone
+    is their wall time."""
     alone = records.assign(alone_s=job_alone_s(records), has_alone=has_alone_time(records))
     by_solver = alone.groupby(["family", "solver"])
     mean_alone, complete = by_solver["alone_s"].mean(), by_solver["has_alone"].all()
@@ -296,9 +329,10 @@ def timing_page(agg: pd.DataFrame, records: pd.DataFrame, header: str, commits: 
              "Mean time of one job (solve and evaluation), seconds, as the records measured it. Budgets are "
              "iteration counts, so the plans do not depend on the machine or its load; these times do. The records "
              "do not say the load; docs/performance.md does.\n",
-             "Each cell is the time the job would have cost alone (records' `solver_alone_s`). In a sweep "
-             "`sca_oracle` reads the SCA stage `nlp_oracle` computed on the same instance; its wall time, in "
-             "brackets, leaves the stage out.\n",
+             "Each cell is the time the job would have cost alone (records' `solver_alone_s`)."
+             + (" In a sweep `sca_oracle` reads the SCA stage `nlp_oracle` computed on the same instance; its wall "
+                "time, in brackets, leaves the stage out." if any("wall)" in t for t in text.values()) else "")
+             + "\n",
              md_table(["solver", *families], cells)]
     if old:
         lines.append(f"\n\\* Without `solver_alone_s` (older commits): {plural(old, 'oracle record')}. Their time "
@@ -443,16 +477,17 @@ def verdict_rows(agg: pd.DataFrame, table: pd.DataFrame, family: str) -> list[li
 
 
 def verdict_table(agg: pd.DataFrame, table: pd.DataFrame, families: Sequence[str]) -> str:
-    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table; a first-ranked solver that is
-    the same in every row is said once below it."""
+    """Markdown: the paired verdicts of ``families`` (``verdict_rows``), one table; a first-ranked solver or a
+    verdict that is the same in every row is said once below it."""
     rows = [row for f in families for row in verdict_rows(agg, table, f)]
-    head, rows, gone = without_constant_columns(VERDICT_HEAD, rows, ("first-ranked",) if len(rows) > 1 else ())
-    said = "".join(f"\nThe first-ranked solver of every family: {cell}.\n" for _, cell in gone)
-    return md_table(head, rows) + "\n" + said
+    head, rows, gone = without_constant_columns(VERDICT_HEAD, rows,
+                                                ("first-ranked", "verdict") if len(rows) > 1 else ())
+    said = {"first-ranked": "The first-ranked solver of every family: {}.", "verdict": "The verdict in every row: {}."}
+    return md_table(head, rows) + "\n" + "".join(f"\n{said[column].format(cell)}\n" for column, cell in gone)
 
 
-READ_ON_INDEX = ("Rows in rank order; ranking and verdicts: [the index](index.md#leaderboard); columns: "
-                 "[how to read the tables](index.md#how-to-read-the-tables).")
+READ_ON_INDEX = ("Rows in rank order ([ranking rule and verdicts](index.md#leaderboard), "
+                 "[columns](index.md#how-to-read-the-tables)).")
 """What a family page says instead of repeating the index's verdict rows and explanations."""
 VERDICT_KEY = ("Each row compares the first-ranked solver with another solver family's top, instance by instance. "
                "The criterion is the one that decides (or, with no significant difference, the first that differs). "
@@ -477,7 +512,8 @@ def leader_cell(r: Any) -> str:
 
 def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
     """Which of ``family``'s leaders were chosen on validation (the index says on which instances, and why) and
-    which are the test table's first-ranked."""
+    which learned solver or heuristic is the test table's first-ranked for want of validation records; the
+    model-based one always is (``SELECTION_RULE`` says so once, on the index)."""
     tops = leaders(agg[agg["family"] == family])
     chosen = tops[tops.get("chosen_on", pd.Series("", index=tops.index)) == CHOSEN_ON_VALIDATION]
     if chosen.empty:
@@ -485,30 +521,37 @@ def choice_line(agg: pd.DataFrame, family: str, validation_text: str) -> str:
                 + ("of this family" if validation_text else "were given") + ").\n")
     names = ", ".join(f"{'learned' if r.solver_family in LEARNED_FAMILIES else family_name(r.solver_family)} "
                       f"`{r.solver}`" for r in chosen.itertuples())
-    rest = [family_name(f) for f in tops["solver_family"] if f not in set(chosen["solver_family"])]
+    rest = [family_name(f) for f in tops["solver_family"]
+            if f not in set(chosen["solver_family"]) and f in (*LEARNED_FAMILIES, "heuristic")]
     return (f"Representatives [chosen on validation](index.md#leaderboard): {names}"
             + (f"; {' and '.join(rest)}: this table's first-ranked" if rest else "") + ".\n")
 
 
+RANK_HEADS: tuple[str, ...] = ("first-ranked", "second", "third")
+"""The leaderboard's columns after the family: its representatives in rank order, one per solver family
+(``SOLVER_FAMILIES``)."""
+LEADERBOARD_KEY = ("Per family, the top solver of each solver family (learned solvers only with a trained policy), "
+                   "in rank order, with its [normalised score](#across-families-the-normalised-score) on the family "
+                   "(95 % CI); its other columns are in the family's table.")
+"""What the leaderboard's cells say, and where the rest of each row is."""
+
+
 def leaderboard(agg: pd.DataFrame, table: pd.DataFrame, scores: pd.DataFrame) -> str:
-    """The index's leaderboard: per family the top solver of each solver family, with its gap, normalised score
-    and commits, and a paired verdict per family."""
+    """The index's leaderboard: one row per family, its representatives (``leaders``) in rank order, each with its
+    solver family and normalised score on the family (none where it is undefined: no `random` run there); then the
+    paired verdicts (``verdict_table``). A solver family without a representative gets a cell saying why
+    (``absent_reason``)."""
     tops = leaders(agg)
-    head = ["family", "solver family", "top solver", "C2-feasible runs", "demand met",
-            "energy per bit, C2-feasible runs µJ/bit", "energy per bit, all runs µJ/bit", "gap × bound",
-            "normalised score (95 % CI)"]
-    rows = []
     families = compared_families(agg)
+    rows = []
     for family in sorted(agg["family"].unique()):
         mine = tops[tops["family"] == family]
-        for r in mine.itertuples():
-            rows.append([
-                family, family_policy_cell(r), leader_cell(r), format_pct(r.feasible_share),
-                format_pct1(1 - r.shortfall_mean), format_uj(r.epb_feasible_mean_j),
-                same_or(format_uj(r.epb_feasible_mean_j), format_uj(r.epb_mean_j)),
-                format_gap(r.gap_feasible_mean), family_scores(scores, family, r.solver)])
-        for missing in (f for f in families if f not in set(mine["solver_family"])):
-            rows.append([family, family_name(missing), f"– ({absent_reason(agg, family, missing)})", *["–"] * 6])
+        cells = [f"{leader_cell(r)} ({family_policy_cell(r)})" + ("" if (score := family_scores(
+                 scores, family, r.solver)) == "–" else f" {score}") for r in mine.itertuples()]
+        cells += [f"no {family_name(m)} solver: {absent_reason(agg, family, m)}"
+                  for m in families if m not in set(mine["solver_family"])]
+        rows.append([family, *cells])
+    head = ["family", *RANK_HEADS[:len(families)]]
     verdicts = verdict_table(agg, table, sorted(agg["family"].unique()))
     return md_table(head, rows) + "\n\n" + VERDICT_KEY + "\n\n" + verdicts
 
@@ -554,16 +597,6 @@ def head_to_head_counts(agg: pd.DataFrame, table: pd.DataFrame) -> list[HeadToHe
             lost += [family] if c.winner == c.b else []
         found.append(HeadToHead(x, y, **counts, families_won=tuple(won), families_lost=tuple(lost)))
     return found
-
-
-def head_to_head(agg: pd.DataFrame, table: pd.DataFrame) -> str:
-    """Win/tie/loss counts per pair of solver families: over the families, the paired verdict of their top solvers,
-    and over every instance, on how many the one ranks above, level with, below the other."""
-    head = ["solver families (A vs B)", "families: A wins", "no significant difference", "B wins", "not compared",
-            "instances: A above / level / B above"]
-    rows = [[f"{family_name(h.a)} vs {family_name(h.b)}", h.wins, h.ties, h.losses, h.absent,
-             f"{h.above} / {h.level} / {h.below}"] for h in head_to_head_counts(agg, table)]
-    return md_table(head, rows) + "\n"
 
 
 SCORE_ROWS_PER_FAMILY = 3
@@ -648,60 +681,66 @@ def yours_section(agg: pd.DataFrame, table: pd.DataFrame) -> str:
     return "\n".join([*lines, md_table(head, cells)]) + "\n"
 
 
-# ---- the README's "who wins" table --------------------------------------------------------------------
+# ---- the README's "who wins" block -------------------------------------------------------------------
 
 README_START = "<!-- who-wins:start -->"
 README_END = "<!-- who-wins:end -->"
+FINDINGS_PAGE = "findings.md"
+"""The findings page in the docs folder (``sagin_bench.findings`` writes it; the README's block links it)."""
 
 
-def _leader_cell(tops: pd.DataFrame, solver_family: str) -> str:
-    mine = tops[tops["solver_family"] == solver_family]
-    if mine.empty:
-        return "–"
-    r = mine.iloc[0]
-    if math.isfinite(r.gap_feasible_mean):
-        return f"`{r.solver}` {format_gap(r.gap_feasible_mean)} ×" + (
-            f" ({format_pct(r.feasible_share)})" if r.feasible_share < 1 else "")
-    return f"`{r.solver}` (0%; {format_pct1(1 - r.shortfall_mean)} of demand)"
+def optimality_sentence(tops: pd.DataFrame) -> str:
+    """How far each family's first-ranked C2-feasible plans lie above the certified bound: the range."""
+    first = tops.groupby("family").head(1)
+    first = first[first["gap_feasible_mean"].notna()].sort_values("gap_feasible_mean")
+    if first.empty:
+        return "No family's first-ranked solver has a C2-feasible run, so no gap is known.\n"
+    lo, hi = first.iloc[0], first.iloc[-1]
+    names = sorted(set(first["solver"]))
+    return (f"The first-ranked plans ({', '.join(f'`{n}`' for n in names)}) use {format_gap(lo.gap_feasible_mean)} "
+            f"× ({lo.family}) to {format_gap(hi.gap_feasible_mean)} × ({hi.family}) the certified lower bound; "
+            "the optimum lies in between.\n")
 
 
-def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, index_link: str) -> str:
-    """The README's table: per family the best model-based, MARL and heuristic solver with its gap to the bound
-    (energy per bit over the certified bound, C2-feasible runs), and the paired verdict of the first-ranked one."""
-    rows = []
-    for family in sorted(agg["family"].unique()):
-        tops, comparisons = family_comparisons(agg, table, family)
-        if tops.empty:
-            rows.append([family, *["–"] * (len(SOLVER_FAMILIES) + 1)])
-            continue
-        first = family_name(tops.iloc[0]["solver_family"])
-        signs = [f"{'>' if c.winner == c.a else '<' if c.winner == c.b else '≈'} {family_name(o)}"
-                 for o, c in zip(tops["solver_family"].iloc[1:], comparisons, strict=True)]
-        rows.append([family, *(_leader_cell(tops, f) for f in SOLVER_FAMILIES),
-                     f"{first} {', '.join(signs)}" if signs else f"{first} only"])
-    head = ["family", *(f"best {family_name(f)} (gap × bound)" for f in SOLVER_FAMILIES), "paired verdict"]
-    lines = [f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; "
-             "do not edit -->", "", md_table(head, rows)]
+def instances_per_family(table: pd.DataFrame) -> str:
+    """``20 (swarm 10)``: the usual count of instances per family, and the families with another."""
     counts = table.groupby("family")["instance"].nunique() if not table.empty else pd.Series(dtype=int)
     usual = int(counts.mode().max()) if len(counts) else 0
     others = ", ".join(f"{f} {n}" for f, n in counts.items() if n != usual)
-    n = f"{usual}" + (f" ({others})" if others else "")
-    lines.append(f"\nGap: energy per bit over the certified lower bound on the C2-feasible runs (1.00: provably "
-                 f"optimal); (n %): the share of runs that are C2-feasible, where not all are. Verdict: the first-"
-                 f"ranked solver against each other family's, paired over {n} instances: > wins (95 % interval "
-                 f"excludes 0 and Wilcoxon p < 0.05), ≈ no significant difference, < loses ([details]({index_link})).")
-    return "\n".join(lines) + "\n"
+    return f"{usual}" + (f" ({others})" if others else "")
 
 
-def write_readme_table(readme: Path, table_text: str) -> None:
-    """Replace what lies between ``README_START`` and ``README_END`` in ``readme`` with ``table_text``, atomically;
+def who_wins(agg: pd.DataFrame, table: pd.DataFrame, results: str, findings_link: str) -> str:
+    """The README's verdict in a few sentences: which solver ranks first on how many families, how far its plans
+    lie from the certified bound (``optimality_sentence``), the paired verdicts counted per pair of solver families
+    (``head_to_head_counts``) and over how many instances; then the link to the findings page (numbers per family)."""
+    tops = leaders(agg)
+    n = agg["family"].nunique()
+    firsts = tops.groupby("family").head(1).groupby(["solver", "solver_family"], sort=False).size()
+    ranks = [f"`{s}` ({family_name(f)}) on {k}" for (s, f), k in firsts.sort_values(ascending=False,
+                                                                                  kind="stable").items()]
+    ranked = (f"First-ranked: {', '.join(ranks)} of {n} families." if ranks
+              else f"No solver ranks on any of {n} families.")
+    counts = "; ".join(f"{family_name(h.a)} against {family_name(h.b)} {h.wins} / {h.ties} / {h.losses}"
+                       + (f" (lost: {', '.join(h.families_lost)})" if h.families_lost else "")
+                       + (f" ({h.absent} not compared)" if h.absent else "")
+                       for h in head_to_head_counts(agg, table) if h.absent < n)
+    verdicts = f" Wins / no significant difference / losses over the families: {counts}." if counts else ""
+    return (f"<!-- generated by `python -m sagin_bench.report --readme` from the records in {results}; do not edit "
+            f"-->\n\n{ranked} {optimality_sentence(tops).strip()} Verdicts are paired over "
+            f"{instances_per_family(table)} test instances per family.{verdicts} Per family, with figures and what the "
+            f"records cannot say yet: [findings]({findings_link}).\n")
+
+
+def write_readme_block(readme: Path, block: str) -> None:
+    """Replace what lies between ``README_START`` and ``README_END`` in ``readme`` with ``block``, atomically;
     a file without both markers (in that order) is an ``InputError`` naming it."""
     text = readme.read_text(encoding="utf-8")
     start, end = text.find(README_START), text.find(README_END)
     if start < 0 or end < start:
         raise InputError(str(readme), README_START, f"the markers {README_START} … {README_END} are not in this "
-                         "file (in that order): put them where the who-wins table goes")
-    new = text[:start + len(README_START)] + "\n" + table_text + text[end:]
+                         "file (in that order): put them where the who-wins verdict goes")
+    new = text[:start + len(README_START)] + "\n" + block + text[end:]
     tmp = readme.with_name(f".{readme.name}.tmp")
     tmp.write_text(new, encoding="utf-8")
     os.replace(tmp, readme)
@@ -816,10 +855,10 @@ def validation_text(validation: pd.DataFrame, directory: Path) -> str:
 VALIDATION_RECORDS = "results/validation"
 """Where ``make validation`` writes the records the choices are made on."""
 
-SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family (leaderboard, verdicts, "
-                  "head to head) are those ranked first on validation instances (100–199, `make validation`), which "
-                  "no table scores: marked † (chosen on validation). The oracles are not run on validation: the "
-                  "model-based representative is the test table's first-ranked.")
+SELECTION_RULE = ("The learned solver and the heuristic that stand for their solver family are those ranked first "
+                  "on validation instances (100–199, `make validation`), which no table scores: marked † (chosen on "
+                  "validation). The oracles are not run on validation: the model-based representative is the test "
+                  "table's first-ranked.")
 """What is chosen on validation, and what is not."""
 
 
@@ -867,7 +906,7 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
     Refuses (``ProvenanceError``, one line) when the records in ``results`` do not all come from one clean commit,
     unless ``allow_dirty``; the commit(s) are printed under every table either way. ``also``: users' records
     folders, tabulated beside the committed rows and marked as theirs (``load_yours``). ``readme``: a file whose
-    who-wins markers receive the README table (``write_readme_table``). ``validation``: the validation records
+    who-wins markers receive the README verdict (``write_readme_block``). ``validation``: the validation records
     folder; each family's learned and heuristic representative is then chosen on it (``sagin_bench.selection``)."""
     store = ResultStore(results)
     st = load_standings(results, allow_dirty, also, validation)
@@ -896,19 +935,13 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
              f"{_instances_text(committed)}, budget {', '.join(sorted(committed['budget'].unique()))}. Per family, "
              "its table of every solver and its figures: " + ", ".join(f"[{f}]({f}.md)" for f in families)
              + f". Solve times (machine-dependent, kept apart): [{TIMING}]({TIMING}).\n",
-             "## Leaderboard\n", RULE + "\n", PAIRED_RULE + "\n",
-             "Per family, the top solver of each solver family (learned solvers only with a trained policy); gap "
-             "and normalised score: below.\n",
+             "## Leaderboard\n", RULE + "\n", paired_rule(table) + "\n",
              SELECTION_RULE + (f" Here: {chosen_text}." if chosen_text else " These records come without "
                                "validation records, so every representative is the test table's first-ranked.")
-             + "\n",
+             + "\n", LEADERBOARD_KEY + "\n",
              leaderboard(agg, table, scores), commit_line(committed),
-             "## Solver families head to head\n",
-             "Per pair of solver families: their top solvers' paired verdicts counted over families, and the "
-             "instances where one ranks above the other.\n",
-             head_to_head(agg, table),
              "## Across families: the normalised score\n", SCORE_RULE + "\n", score_table(agg, scores),
-             "## How to read the tables\n", COLUMNS + "\n", information_line(agg) + "\n",
+             "## How to read the tables\n", columns_text(agg) + "\n", information_line(agg) + "\n",
              "## Performance profiles\n",
              f"![Performance profiles: every family pooled, then each family]({PROFILES})\n", PROFILE_RULE + "\n",
              "## The trade-off\n",
@@ -970,15 +1003,15 @@ def write_reports(results: Path, docs: Path, plots: bool = True, allow_dirty: bo
         text.append(f"![energy against demand met]({family}/{TRADEOFF})\n")
         if traces:
             slot = next(iter(traces.values()))["phase_slot"]
-            text.append(f"Figures: instance {instance}, first seed, the top solver of each solver family.\n")
+            text.append(f"Figures: instance {instance}, first seed, each solver family's top solver.\n")
             for name, caption in FIGURES:
                 text.append(f"![{caption.format(slot=slot)}]({family}/{name})\n")
         path = docs / f"{family}.md"
         path.write_text("\n".join(t for t in text if t), encoding="utf-8")
         written.append(path)
     if readme is not None:
-        link = os.path.relpath(docs / "index.md", readme.resolve().parent if readme.parent else Path("."))
-        write_readme_table(readme, who_wins(agg, table, str(results), Path(link).as_posix()))
+        link = os.path.relpath(docs / FINDINGS_PAGE, readme.resolve().parent if readme.parent else Path("."))
+        write_readme_block(readme, who_wins(agg, table, str(results), Path(link).as_posix()))
         written.append(readme)
     return written
 
@@ -998,7 +1031,7 @@ def main(argv: list[str] | None = None) -> int:
                    "yours with its own commits; the provenance check still applies to --results")
     p.add_argument("--validation", metavar="DIR", help="validation records (make validation, "
                    f"{VALIDATION_RECORDS}): choose each family's best learned solver and heuristic on them")
-    p.add_argument("--readme", metavar="FILE", help=f"write the who-wins table between {README_START} and "
+    p.add_argument("--readme", metavar="FILE", help=f"write the who-wins verdict between {README_START} and "
                    f"{README_END} in FILE")
     args = p.parse_args(argv)
     seen = {Path(args.results).resolve()}

@@ -66,22 +66,27 @@ def test_leaderboard_tables_and_footnotes(tmp_path) -> None:
     docs = tmp_path / "docs"
     write_reports(_store(tmp_path / "r", _mixed_records()), docs, plots=False)
     index = (docs / "index.md").read_text()
-    board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
+    board = index.split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
     rows = [line for line in board.splitlines() if line.startswith("| f |")]
-    assert rows[0].startswith("| f | model-based | `oracle` |") and "| 3.00 |" in rows[0]     # gap 3e-5 / 1e-5
-    assert rows[1].startswith("| f | heuristic | `tour` |")           # meets every demand: beats the cheap hover
-    assert rows[2].startswith("| f | MARL | – (none with a known trained policy")   # `briefly` is untrained
-    assert index.count("| g | MARL | – (none in these records) |") == 1
+    # one row per family, its representatives in rank order (no `random` run here, so no normalised score):
+    # tour meets every demand, so it beats the cheap hover; `briefly` is untrained, so MARL has no representative
+    assert rows[0] == ("| f | `oracle` (model-based) | `tour` (heuristic) | no MARL solver: none with a known "
+                       "trained policy (untrained or unknown ones are in the tables) |")
+    assert index.count("| g | `tour` (heuristic) | no model-based solver: none in these records | no MARL solver: "
+                       "none in these records |") == 1
     # two instances: the paired test cannot call 25 % less energy per bit a win
     assert "| f | `oracle` (model-based) | `tour` (heuristic) | no significant difference | energy per bit | " \
            "−25.0 %" in board
     assert "Not available" in index and "`mappo` (2 runs failed: RuntimeError: no trained policy fits" in index
     assert "## Every solver" not in index                              # the full tables are on the family pages
+    # how to read the tables says what only some records need where they need it: an untrained row, no user's rows
+    assert "`untrained`: trained briefly at solve time" in index and "Rows marked *yours*" not in index
+    assert "so fewer than 6 never give a win: f (2 instances), g (2 instances)." in index
     family = (docs / "f.md").read_text()
     table = [line for line in family.splitlines() if line.startswith("| `")]       # its rows, in rank order
     # the table ranks every row by the rule, the untrained one labelled so; only the leaderboard leaves it out
     assert [line.split(" | ")[0][2:] for line in table] == ["`briefly`", "`oracle`", "`tour`", "`hover`"]
-    assert "Rows in rank order;" in family
+    assert "Rows in rank order ([ranking rule and verdicts](index.md#leaderboard)" in family
     assert "| MARL (untrained) |" in table[0] and "mappo" not in "".join(table)
     assert "Relaxation's local optimum, µJ/bit (not a bound): `oracle` 29.000." in family
     assert "not achieved" not in family and "achieves it" not in family
@@ -97,17 +102,21 @@ def test_verdicts_and_head_to_head_come_from_the_paired_test(tmp_path) -> None:
     docs, readme = tmp_path / "docs", tmp_path / "README.md"
     readme.write_text("<!-- who-wins:start --><!-- who-wins:end -->\n")
     write_reports(_store(tmp_path / "r", rows), docs, plots=False, readme=readme)
-    assert "| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based > heuristic |" in readme.read_text()
+    assert ("First-ranked: `oracle` (model-based) on 1 of 1 families. The first-ranked plans (`oracle`) use 3.00 × "
+            "(f) to 3.00 × (f) the certified lower bound; the optimum lies in between. Verdicts are paired over 6 "
+            "test instances per family. Wins / no significant difference / losses over the families: model-based "
+            "against heuristic 1 / 0 / 0. Per family") in readme.read_text()
     index = (docs / "index.md").read_text()
     assert ("| f | `oracle` (model-based) | `tour` (heuristic) | wins | energy per bit | −25.0 % (−25.0 to −25.0) | "
             "0.031 | 6 / 0 of 6 |") in index
-    assert "| model-based vs heuristic | 1 | 0 | 0 | 0 | 6 / 0 / 0 |" in index
-    assert "vs MARL" not in index                                       # no MARL solver in these records
+    assert "Solver families head to head" not in index           # the counts are the README's (above) and findings'
+    assert "never give a win" not in index                             # six instances can give one
+    assert "against MARL" not in readme.read_text()                     # no MARL solver in these records
     # normalised score: the oracle (6e-5 - 3e-5) / (6e-5 - 1e-5) = 0.6 on every instance, tour 0.4, hover 0 (never
     # C2-feasible), random 0
     assert "| model-based | `oracle` | 0.600 |\n" in index and "| heuristic | `tour` | 0.400 |\n" in index
     assert "Every row is over 6 instances and 1 family." in index
-    assert "| f | model-based | `oracle` |" in index and "| 0.60 |" in index
+    assert "| f | `oracle` (model-based) 0.60 | `tour` (heuristic) 0.40 |" in index
 
 
 def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
@@ -127,9 +136,10 @@ def test_your_records_beside_the_committed_ones(tmp_path, capsys) -> None:
     own = (docs / "h.md").read_text()
     index = (docs / "index.md").read_text()
     assert f"| `mysolver` {mark} |" in own and "no solver has a successful run with a known policy" in index
-    board = index.split("## Leaderboard")[1].split("## Solver families head to head")[0]
+    board = index.split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
     assert "yours" not in board and "mysolver" not in board          # the leaderboard is the committed records'
     yours = index.split("## Your records beside the committed ones")[1]
+    assert "Rows marked *yours* come from `--also`" in index
     # two shared instances: no paired verdict is possible, and the row says so; both means over those two only
     assert (f"| f | `mysolver` {mark} | `oracle` | 2 | 100% / 100% | 25.000 / 30.000 | none possible: 2 shared "
             "instances (at least 6 needed)") in yours
@@ -151,7 +161,7 @@ def test_your_records_of_another_scenario_under_a_shipped_name_are_refused(tmp_p
     assert "\n" not in err and f"{mine / 'records.parquet'}: config_hash: family 'paper' instance 0" in err
 
 
-def test_readme_who_wins_table(tmp_path, capsys) -> None:
+def test_readme_who_wins_verdict(tmp_path, capsys) -> None:
     readme = tmp_path / "README.md"
     readme.write_text("# x\n\nintro\n\n<!-- who-wins:start -->\nold\n<!-- who-wins:end -->\n\nrest\n")
     results = _store(tmp_path / "r", _mixed_records())
@@ -160,10 +170,13 @@ def test_readme_who_wins_table(tmp_path, capsys) -> None:
     text = readme.read_text()
     assert text.startswith("# x\n\nintro\n\n<!-- who-wins:start -->\n<!-- generated") and text.endswith(
         "<!-- who-wins:end -->\n\nrest\n") and "old" not in text
-    rows = [line for line in text.splitlines() if line.startswith("| f |") or line.startswith("| g |")]
-    assert rows == ["| f | `oracle` 3.00 × | – | `tour` 4.00 × | model-based ≈ heuristic |",
-                    "| g | – | – | `tour` 5.00 × | heuristic only |"]
-    assert "[details](docs/index.md)" in text
+    # f: the oracle first, no significant difference from tour (two instances); g: tour alone; no MARL solver ranks
+    assert ("\n\nFirst-ranked: `oracle` (model-based) on 1, `tour` (heuristic) on 1 of 2 families. The first-ranked "
+            "plans (`oracle`, `tour`) use 3.00 × (f) to 5.00 × (g) the certified lower bound; the optimum lies in "
+            "between. Verdicts are paired over 2 test instances per family. Wins / no significant difference / "
+            "losses over the families: model-based against heuristic 0 / 1 / 0 (1 not compared). Per family, with "
+            "figures and what the records cannot say yet: [findings](docs/findings.md).\n<!-- who-wins:end -->") in text
+    assert "MARL against" not in text and "|" not in text                # no pair that compared nothing; no table
     first = readme.read_bytes()
     assert main(["--results", str(results), "--docs", str(docs), "--no-plots", "--readme", str(readme)]) == 0
     assert readme.read_bytes() == first

@@ -33,7 +33,8 @@ VALIDATION_EPB = {"a": 4e-5, "b": 5e-5, "tour": 7e-5, "patrol": 6e-5}
 
 
 def _board(docs: Path) -> str:
-    return (docs / "index.md").read_text().split("## Leaderboard")[1].split("## Solver families head to head")[0]
+    index = (docs / "index.md").read_text()
+    return index.split("## Leaderboard")[1].split("## Across families: the normalised score")[0]
 
 
 def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path) -> None:
@@ -43,17 +44,16 @@ def test_learned_and_heuristic_representatives_are_chosen_on_validation(tmp_path
     write_reports(results, tmp_path / "plain", plots=False)
     assert "(no validation records were given)" in (tmp_path / "plain" / "f.md").read_text()
     plain = _board(tmp_path / "plain")
-    assert "| f | MARL | `b` |" in plain and "| f | heuristic | `tour` |" in plain        # test's first-ranked
+    assert "| f | `oracle` (model-based) | `b` (MARL) | `tour` (heuristic) |" in plain        # test's first-ranked
     write_reports(results, tmp_path / "docs", plots=False, validation=validation)
     board = _board(tmp_path / "docs")
-    assert "| f | MARL | `a`† |" in board and "marked † (chosen on validation)" in board
-    assert "| f | heuristic | `patrol`† |" in board
-    assert "| f | model-based | `oracle` |" in board
+    assert "| f | `oracle` (model-based) | `a`† (MARL) | `patrol`† (heuristic) |" in board
+    assert "marked † (chosen on validation)" in board
     assert "| `a` (MARL) |" in board and "`b`" not in board
     assert f"validation instances 100–103 (4 per family, `{validation}`)" in board      # the folder given
     family = (tmp_path / "docs" / "f.md").read_text()
-    assert ("Representatives [chosen on validation](index.md#leaderboard): learned `a`, heuristic `patrol`; "
-            "model-based: this table's first-ranked.") in family
+    # the model-based representative is always the test table's first-ranked: the index says so once
+    assert "Representatives [chosen on validation](index.md#leaderboard): learned `a`, heuristic `patrol`.\n" in family
     assert "(no validation records of this family)" in (tmp_path / "docs" / "g.md").read_text()
     table = [line.split(" | ")[0][2:] for line in family.splitlines() if line.startswith("| `")]   # rank order
     assert table == ["`oracle`", "`b`", "`a`", "`tour`", "`patrol`"]       # the table itself still ranks on test
