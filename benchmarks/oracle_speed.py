@@ -14,7 +14,9 @@ depend on the load, but the time does.
 
 Each oracle runs alone (the SCA stage cache is cleared first), so ``nlp_oracle``'s time includes the stage it
 shares with ``sca_oracle`` in a sweep. ``cpu_time_s`` is the process's CPU time (one torch and BLAS thread): on a
-loaded machine it is the steadier figure; ``wall_time_s`` is what the goals name, on an idle one.
+loaded machine it is the steadier figure; ``wall_time_s`` is what the goals name, on an idle one. ``cpu_parts_s``
+says where the CPU time went (``PARTS``; each part inclusive of what it calls, so they overlap: the schedule's
+HiGHS and plays are inside ``schedule``).
 
 ``--baseline`` takes this benchmark's JSON from an earlier commit (before a change) and adds to each row of the
 same case, solver and budget its ``before_wall_time_s``, ``before_energy_per_bit_j``, ``before_c2_satisfied_fraction``
@@ -27,15 +29,26 @@ Goals (issue 34, 2 idle cores, each oracle alone): ``nlp_oracle`` <= 15 s and ``
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import json
 import os
 import platform
 import sys
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import torch
+from cvxpy.reductions.solvers.conic_solvers import clarabel_conif
 
+import solvers.nlp
+import solvers.oracle
+import solvers.relaxation
+import solvers.rounding
+import solvers.sca
+import solvers.schedule
 from sagin_bench.bound import energy_per_bit_bound
 from sagin_bench.evaluate import evaluate
 from sagin_bench.scenario import Scenario, load_scenario, scenario_from_dict
@@ -43,6 +56,53 @@ from sagin_bench.solver import load_solver
 from solvers.stage_cache import sca_stage_cache
 
 SOLVERS = ("sca_oracle", "nlp_oracle")
+
+PARTS: dict[str, list[tuple[object, str]]] = {
+    "sca_stage": [(solvers.oracle.OracleSolver, "_sca_stage")],
+    "sca_subproblems": [(solvers.sca.ScaSubproblem, "solve")],
+    "clarabel": [(clarabel_conif.CLARABEL, "solve_via_data")],
+    "ipopt": [(solvers.oracle, "solve_nlp")],
+    "schedule": [(solvers.oracle, "schedule_milp")],
+    "highs": [(solvers.schedule, "_highs")],
+    "plays": [(solvers.schedule, "play"), (solvers.rounding, "play"), (solvers.oracle, "play")],
+    "link_state": [(m, "link_state") for m in (solvers.relaxation, solvers.sca, solvers.schedule, solvers.oracle,
+                                               solvers.nlp)],
+}
+"""Where an oracle's CPU time goes: each part's functions, by the module or class attribute the oracle calls them
+through. ``sca_stage`` is what ``sca_oracle`` costs alone, ``sca_subproblems`` the SCA's convex subproblems (CVXPY's
+compilation and Clarabel), ``ipopt`` IPOPT and its CasADi model, ``schedule`` the schedule step (HiGHS, the
+replays), ``plays`` every play through the environment (starts, rounding, replays)."""
+
+
+@contextlib.contextmanager
+def cpu_parts(totals: dict[str, float]) -> Iterator[None]:
+    """Adds each part's CPU seconds (``time.process_time``) to ``totals`` while the block runs (``PARTS``' functions
+    wrapped, restored afterwards). A function reached through several names counts once per call."""
+    saved: list[tuple[object, str, object]] = []
+    missing = object()
+
+    def timed(part: str, function: Callable[..., Any]) -> Callable[..., Any]:
+        @functools.wraps(function)
+        def run(*args: Any, **kwargs: Any) -> Any:
+            began = time.process_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                totals[part] = totals.get(part, 0.0) + time.process_time() - began
+        return run
+
+    for part, targets in PARTS.items():
+        for owner, name in targets:
+            saved.append((owner, name, vars(owner).get(name, missing)))
+            setattr(owner, name, timed(part, getattr(owner, name)))
+    try:
+        yield
+    finally:
+        for owner, name, original in reversed(saved):
+            if original is missing:
+                delattr(owner, name)            # inherited: the base class's function shows through again
+            else:
+                setattr(owner, name, original)
 
 
 def resized(base: Scenario, slots: int, uavs: int) -> Scenario:
@@ -78,15 +138,19 @@ def run_case(name: str, scenario: Scenario, solver: str, budget: str) -> dict:
     """One oracle on one instance: wall time, iterations, status, score and gap."""
     sca_stage_cache.cache_clear()            # each oracle alone: its SCA stage computed, not read from a cache
     load_before = os.getloadavg()[0]
-    began, cpu_began = time.perf_counter(), time.process_time()
-    result = load_solver(solver).solve(scenario, 0, budget)  # type: ignore[arg-type]
-    wall, cpu = time.perf_counter() - began, time.process_time() - cpu_began
+    parts: dict[str, float] = {}
+    oracle = load_solver(solver)
+    with cpu_parts(parts):
+        began, cpu_began = time.perf_counter(), time.process_time()
+        result = oracle.solve(scenario, 0, budget)  # type: ignore[arg-type]
+        wall, cpu = time.perf_counter() - began, time.process_time() - cpu_began
     ev = evaluate(scenario, result.plan)
     bounds = energy_per_bit_bound(scenario)
     bound = bounds.energy_per_bit_j
     epb = ev.energy_per_bit_j
     return {"case": name, "solver": solver, "budget": budget, "N": scenario.num_slots, "J": scenario.num_uavs,
             "K": scenario.num_gts, "wall_time_s": round(wall, 2), "cpu_time_s": round(cpu, 2),
+            "cpu_parts_s": {part: round(seconds, 2) for part, seconds in parts.items()},
             "sca_stage_s": result.info.extra.get("sca_stage_s"), "iterations": result.info.iterations,
             "status": result.info.status, "start": result.info.extra.get("start"),
             "stopped_by_time": result.info.extra.get("stopped_by_time"),

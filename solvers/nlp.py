@@ -37,6 +37,8 @@ class NlpResult:
     iterations: int
     objective: float
     """IPOPT's objective: energy per bit in uJ/bit plus the shortfall penalty."""
+    links: LinkState
+    """``link_state`` of ``plan`` (the one ``score`` was computed with; the caller's rounding and schedule reuse it)."""
 
 
 def solve_nlp(model: SystemModel, start: ContinuousPlan, target_bits: np.ndarray, max_iterations: int = 300,
@@ -126,8 +128,9 @@ def solve_nlp(model: SystemModel, start: ContinuousPlan, target_bits: np.ndarray
     shares = np.maximum(np.asarray(value(tau)).reshape(k, n), 0.0)
     shares = shares / np.maximum(shares.sum(axis=0) / slot, 1.0)
     plan = ContinuousPlan(np.concatenate([start.positions_m[:1], positions]), slot, shares)
-    return NlpResult(plan, relaxed_score(model, plan), str(stats.get("return_status", "unknown")),
-                     int(stats.get("iter_count", 0)), float(value(objective)))
+    plan_links = link_state(model, plan.positions_m[1:])
+    return NlpResult(plan, relaxed_score(model, plan, plan_links), str(stats.get("return_status", "unknown")),
+                     int(stats.get("iter_count", 0)), float(value(objective)), plan_links)
 
 
 def _bits_mbit(model: SystemModel, links: LinkState, start: ContinuousPlan, pos: list, tau, ell: float,

@@ -203,7 +203,7 @@ class OracleSolver:
                                limits.nlp_tolerance, hessian, WARM_START if hessian == "limited-memory" else None)
             candidates.append(dataclasses.replace(
                 self._finish(scenario, model, f"{best_sca.label}/nlp", result.plan, result.score, result.status,
-                             result.iterations, limits, left_s(), None), elapsed_s=elapsed_s()))
+                             result.iterations, limits, left_s(), result.links), elapsed_s=elapsed_s()))
         best = min(candidates, key=lambda c: c.played.rank())
         stopped_by_time = left_s() <= 0 or any("time" in c.status.lower() for c in candidates)
         relaxed = best.relaxed
