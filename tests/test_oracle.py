@@ -15,6 +15,7 @@ from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.solver import WORK_DIR_ENV, load_solver
 from sagin_bench.system import SystemModel
 from solvers.heuristics import HoverSolver, PatrolSolver
+from solvers.nlp import solve_nlp
 from solvers.oracle import ORACLE_BUDGETS, nlp_hessian, nlp_iteration_cap, sca_stage_cache
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
 from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
@@ -157,6 +158,15 @@ def test_ipopt_and_sca_agree(tiny) -> None:
     relaxed = {n: load_solver(n).solve(sc, 0, "quick").info.extra["relaxed_energy_per_bit_j"]
                for n in ("sca_oracle", "nlp_oracle")}
     assert relaxed["nlp_oracle"] == pytest.approx(relaxed["sca_oracle"], rel=AGREEMENT)
+
+
+def test_ipopt_hands_on_the_link_state_its_score_was_computed_with(tiny, sca_run) -> None:
+    sc, model, _ = tiny
+    result = solve_nlp(model, sca_run.plan, np.asarray(sc.gts.demand_bits, dtype=np.float64) * 1.03, 5)
+    fresh = link_state(model, result.plan.positions_m[1:])
+    for field in dataclasses.fields(fresh):
+        np.testing.assert_array_equal(getattr(result.links, field.name), getattr(fresh, field.name))
+    np.testing.assert_array_equal(result.score.bits, relaxed_score(model, result.plan).bits)
 
 
 def test_a_failing_subproblem_is_a_status_not_a_crash(tiny, monkeypatch) -> None:
