@@ -20,13 +20,13 @@ REVERSAL_DIR := out/reversal
 
 .PHONY: demo test bench results validation reversal-check retrain mappo-policies marl-experiments clean
 
-# what the main job needs (make demo); the dev extras (BenchMARL, Ray, the test tools) only for make test and the
-# sweeps. pip's own output goes to .venv/pip.log, shown only if an install fails.
+# what the main job needs (make demo), torch pinned, in one pip call (one resolve); the dev extras (BenchMARL, Ray,
+# the test tools) only for make test and the sweeps. pip's own output goes to .venv/pip.log, shown only if an
+# install fails.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip > $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
-	$(PY) -m pip install --quiet torch==2.13.0 >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
-	$(PY) -m pip install --quiet -e '.[torchrl]' >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
+	$(PY) -m pip install --quiet torch==2.13.0 -e '.[torchrl]' >> $(VENV)/pip.log 2>&1 || { cat $(VENV)/pip.log; exit 1; }
 	touch $(STAMP)
 
 $(DEV): $(STAMP)
