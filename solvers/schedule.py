@@ -487,7 +487,12 @@ def _certified_completion(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.n
     fixed_lower[:c], fixed_upper[:c] = _fixed_where_integral(nn, x_lp, False)
     integrality = np.zeros(len(cost))
     integrality[:c] = 1
-    x, _ = _highs(cost, matrix, row_lo, row_hi, fixed_lower, fixed_upper, integrality, options, time_limit_s, None)
+    gap = options.mip_rel_gap
+    # the test below (v - b <= gap |v|) needs v <= b / (1 - gap) for b >= 0, v <= b / (1 + gap) for b < 0: HiGHS
+    # gives up once its dual bound is above that (no_ris 101: after 0.0x s instead of 0.5-6.7 s)
+    cutoff = (lp_bound / (1.0 - gap) if lp_bound >= 0 else lp_bound / (1.0 + gap)) + 1e-9
+    x, _ = _highs(cost, matrix, row_lo, row_hi, fixed_lower, fixed_upper, integrality, options, time_limit_s, None,
+                  give_up_above=cutoff)
     if x is None:
         return None
     value = float(cost @ x)
@@ -536,10 +541,11 @@ def _repair_toward(inst: _Instance, kk: np.ndarray, nn: np.ndarray, x_lp: np.nda
 
 def _highs(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.ndarray, row_hi: np.ndarray, lower: np.ndarray,
            upper: np.ndarray, integrality: np.ndarray | None, options: ScheduleOptions, time_limit_s: float,
-           initial: np.ndarray | None) -> tuple[np.ndarray | None, bool]:
+           initial: np.ndarray | None, give_up_above: float = np.inf) -> tuple[np.ndarray | None, bool]:
     """min cost x s.t. row_lo <= matrix x <= row_hi, lower <= x <= upper (x_i integer where ``integrality`` is 1;
     None: the LP relaxation) by HiGHS, from the feasible point ``initial`` if given: (x or None when no solution
-    was found, whether the time limit stopped it)."""
+    was found, whether the time limit stopped it). A MILP is interrupted once its dual bound exceeds
+    ``give_up_above`` (every solution it could still return is above it; the search until then is unchanged)."""
     h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     # one thread: the same schedules (no_ris 101: both schedule steps bit for bit) at 7-10 % less CPU, and no worker
@@ -566,6 +572,11 @@ def _highs(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.ndarray, row_hi:
         solution.col_value = list(initial)
         solution.value_valid = True
         h.setSolution(solution)
+    if integrality is not None and np.isfinite(give_up_above):
+        def interrupt(event: highspy.highs.HighsCallbackEvent) -> None:
+            if event.data_out.mip_dual_bound > give_up_above:
+                event.interrupt()
+        h.cbMipInterrupt += interrupt
     h.run()
     status = h.getModelStatus()
     hit = status == highspy.HighsModelStatus.kTimeLimit

@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+import scipy.sparse as sps
 import torch
 
 from sagin_bench.evaluate import evaluate
@@ -19,7 +20,8 @@ from solvers.nlp import solve_nlp
 from solvers.oracle import ORACLE_BUDGETS, nlp_hessian, nlp_iteration_cap, sca_stage_cache
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
 from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
-from solvers.schedule import ScheduleOptions, play, raise_worst_share, schedule_milp
+from solvers import schedule
+from solvers.schedule import ScheduleOptions, _highs, play, raise_worst_share, schedule_milp
 from solvers.starts import split_among_uavs, visiting_order
 
 from .conftest import tiny_scenario
@@ -389,3 +391,40 @@ def test_the_lp_completed_schedule_matches_the_exact_milp_within_its_gap() -> No
                           "hover")
     assert fast.played.c2_met and exact.played.c2_met
     assert fast.played.energy_per_bit_j <= exact.played.energy_per_bit_j * (1 + ScheduleOptions().mip_rel_gap)
+
+
+def test_highs_gives_up_only_once_its_bound_is_above_the_cutoff() -> None:
+    """``_highs``'s give-up (the certified completion's): a cutoff above the MILP's optimum changes nothing; one
+    below it leaves no solution at or below the cutoff (max 5 x0 + 4 x1 + 3 x2, 2 x0 + 3 x1 + x2 <= 4, binary:
+    optimum -8 at (1, 0, 1), LP bound -26/3)."""
+    cost = np.array([-5.0, -4.0, -3.0])
+    matrix = sps.csr_matrix(np.array([[2.0, 3.0, 1.0]]))
+    args = (cost, matrix, np.array([-np.inf]), np.array([4.0]), np.zeros(3), np.ones(3), np.ones(3),
+            ScheduleOptions(mip_rel_gap=0.0), 60.0, None)
+    exact, _ = _highs(*args)
+    np.testing.assert_allclose(exact, [1.0, 0.0, 1.0], atol=1e-9)
+    np.testing.assert_array_equal(_highs(*args, give_up_above=-7.5)[0], exact)
+    below, _ = _highs(*args, give_up_above=-8.2)
+    assert below is None or float(cost @ below) > -8.2
+
+
+def test_the_give_up_never_changes_the_schedule(monkeypatch) -> None:
+    """The schedule step with the certified completion's give-up is the one without it (the give-up stops only a
+    MILP whose every answer would fail the certificate): at the default gap (certificate passes) and at gap 0
+    (it fails, so the warm MILP decides)."""
+    sc, model, greedy = hovering_with_demands(lambda rates, t: [3 * t * float(rates[:, 0].min()),
+                                                                3 * t * float(rates[:, 1].min())])
+    plain = schedule._highs
+
+    def never_give_up(*args, give_up_above: float = np.inf):
+        return plain(*args)
+
+    for options, status in ((ScheduleOptions(), "lp-completed"), (ScheduleOptions(mip_rel_gap=0.0), "milp")):
+        fast = schedule_milp(sc, model, greedy, options, "hover")
+        with monkeypatch.context() as patch:
+            patch.setattr(schedule, "_highs", never_give_up)
+            slow = schedule_milp(sc, model, greedy, options, "hover")
+        assert fast.status == slow.status == status and fast.milps == slow.milps
+        np.testing.assert_array_equal(fast.played.plan.votes, slow.played.plan.votes)
+        np.testing.assert_array_equal(fast.played.plan.slot_s, slow.played.plan.slot_s)
+        assert fast.played.energy_j == slow.played.energy_j
