@@ -33,7 +33,7 @@ Speed-ups, dropped whenever they lose C2: stage 2 first restricts x_k[n] to each
 GT's best-rate slots and the warm start's and the greedy schedule's pairs, and (``fix_integral_lp``) fixes the
 x the LP relaxation already makes 0/1. First in every slot, branching only where the LP is fractional; that
 schedule is kept if its objective is within the MIP gap of the LP's bound (``lp-completed``: no MILP could gain
-more than the gap). Else only in the slots where the LP keeps the warm schedule's GT (so the warm schedule
+more than the gap); HiGHS gives up on it once its dual bound rules that out. Else only in the slots where the LP keeps the warm schedule's GT (so the warm schedule
 stays feasible and HiGHS returns it or better); if that MILP finds no schedule, or its schedule misses a demand,
 the round is solved again over every pair without fixing. Each schedule is played through the environment
 (``ReplayPolicy``), which measures what the evaluator will score; the best played plan under the ranking's
