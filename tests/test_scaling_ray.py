@@ -41,7 +41,8 @@ heuristic's sweep keeps the default timeout: its job and the record's bound took
 
 def test_a_size_sweeps_on_a_two_node_cluster_and_a_stuck_job_times_out(two_node_cluster, tmp_path) -> None:
     """A heuristic's record is complete on the two-node cluster. Two stuck jobs, one on each node's CPU, are each
-    cancelled at --job-timeout (their workers killed) and recorded as failed: the sweep goes on past the first."""
+    cancelled at --job-timeout (the workers that started are killed) and recorded as failed: the sweep goes on past
+    the first. Under heavy load Ray may not have started the second worker when its timeout fires (seen at load 6)."""
     cluster, pids = two_node_cluster
     common = ["--scenario", str(member_path(4)), "--instances", "0", "--budget", "smoke", "--executor", "ray",
               "--traces", "none"]
@@ -57,8 +58,8 @@ def test_a_size_sweeps_on_a_two_node_cluster_and_a_stuck_job_times_out(two_node_
     assert (hang["status"] == "failed").all()
     assert hang["error"].str.startswith(f"timed out after {STUCK_TIMEOUT_S} s (--job-timeout)").all()
     assert ((hang["wall_time_s"] >= STUCK_TIMEOUT_S) & (hang["wall_time_s"] < time.monotonic() - began)).all()
-    hung = [int(p.name) for p in pids.iterdir()]
-    assert len(hung) == 2 and os.getpid() not in hung
+    hung = [int(p.name) for p in pids.iterdir()]        # a worker that Ray had not started by the timeout has no pid
+    assert 1 <= len(hung) <= 2 and os.getpid() not in hung
     deadline = time.monotonic() + 30
     while any(_alive(pid) for pid in hung) and time.monotonic() < deadline:   # the cancelled tasks' workers die
         time.sleep(0.2)
