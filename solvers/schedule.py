@@ -29,17 +29,16 @@ W sigma_k / (K D_k) is the ranking's mean relative shortfall (``results.run_key`
 HiGHS's relative gap is taken against the greedy plan's energy (a constant 1 is added to the scaled objective,
 whose Dinkelbach value is near 0).
 
-Speed-ups, dropped whenever they lose C2: stage 2 first restricts x_k[n] to each slot's best-rate GTs, each
-GT's best-rate slots and the warm start's and the greedy schedule's pairs, and (``fix_integral_lp``) fixes the
-x the LP relaxation already makes 0/1. First in every slot, branching only where the LP is fractional; that
-schedule is kept if its objective is within the MIP gap of the LP's bound (``lp-completed``: no MILP could gain
-more than the gap); HiGHS gives up on it once its dual bound rules that out. Else only in the slots where the LP keeps the warm schedule's GT (so the warm schedule
-stays feasible and HiGHS returns it or better); if that MILP finds no schedule, or its schedule misses a demand,
-the round is solved again over every pair without fixing. Each schedule is played through the environment
-(``ReplayPolicy``), which measures what the evaluator will score; the best played plan under the ranking's
-key (``Played.rank``: C2 met, then the mean relative shortfall, then energy per bit), the greedy one included,
-is kept. lambda is then the played plan's energy per bit.
-"""
+Speed-ups, dropped whenever they lose C2: stage 2 first restricts x_k[n] to each slot's best-rate GTs, each GT's
+best-rate slots and the warm start's and the greedy schedule's pairs, and (``fix_integral_lp``) fixes the x the LP
+relaxation already makes 0/1. First in every slot, branching only where the LP is fractional; that schedule is kept
+if its objective is within the MIP gap of the LP's bound (``lp-completed``: no MILP could gain more than the gap);
+HiGHS gives up on it once its dual bound rules that out. Else only in the slots where the LP keeps the warm
+schedule's GT (so the warm schedule stays feasible and HiGHS returns it or better); if that MILP finds no schedule,
+or its schedule misses a demand, the round is solved again over every pair without fixing. Each schedule is played
+through the environment (``ReplayPolicy``), which measures what the evaluator will score; the best played plan under
+the ranking's key (``Played.rank``: C2 met, then the mean relative shortfall, then energy per bit), the greedy one
+included, is kept. lambda is then the played plan's energy per bit."""
 
 from __future__ import annotations
 

@@ -15,12 +15,12 @@ from sagin_bench.physics.energy import propulsion_power_w
 from sagin_bench.physics.scheduling import scheduled_gt
 from sagin_bench.solver import WORK_DIR_ENV, load_solver
 from sagin_bench.system import SystemModel
+from solvers import schedule
 from solvers.heuristics import HoverSolver, PatrolSolver
 from solvers.nlp import solve_nlp
 from solvers.oracle import ORACLE_BUDGETS, nlp_hessian, nlp_iteration_cap, sca_stage_cache
 from solvers.relaxation import continuous_from_plan, link_state, relaxed_score, strongest_pairs
 from solvers.sca import RateTangent, ScaOptions, ScaRun, induced_slack, solve_sca, surrogate_induced_slack
-from solvers import schedule
 from solvers.schedule import ScheduleOptions, _highs, play, raise_worst_share, schedule_milp
 from solvers.starts import split_among_uavs, visiting_order
 
