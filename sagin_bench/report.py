@@ -269,15 +269,12 @@ def results_table(agg: pd.DataFrame, runs_column: bool = True) -> str:
         notes = "".join(f", {n} {what}" for n, what in ((r.failed, "failed"), (r.no_bits, "without bits")) if n)
         feasible_epb = format_ci(format_uj, r.epb_feasible_mean_j, r.epb_feasible_ci_low_j, r.epb_feasible_ci_high_j)
         rows.append([
-            solver_cell(r), family_policy_cell(r), f"{r.runs}{notes}",
+            solver_cell(r), family_policy_cell(r), *([f"{r.runs}{notes}"] if runs_column else []),
             format_ci(format_pct, r.feasible_share, r.feasible_ci_low, r.feasible_ci_high),
             format_ci(format_pct1, r.shortfall_mean, r.shortfall_ci_low, r.shortfall_ci_high), feasible_epb,
             same_or(feasible_epb, format_ci(format_uj, r.epb_mean_j, r.epb_ci_low_j, r.epb_ci_high_j)),
             format_gap(r.gap_feasible_mean), format_pct(r.c2_satisfied_mean), format_pct(r.feasible_rate)])
-    if not runs_column:
-        runs = RESULTS_HEAD.index("runs")
-        rows = [row[:runs] + row[runs + 1:] for row in rows]
-    head = RESULTS_HEAD if runs_column else tuple(h for h in RESULTS_HEAD if h != "runs")
+    head = tuple(h for h in RESULTS_HEAD if runs_column or h != "runs")
     head, rows, gone = without_constant_columns(head, rows, SAME_IN_EVERY_ROW)
     said = "; ".join(f"{name}: {'as over the C2-feasible runs' if cell == '=' else cell}" for name, cell in gone)
     note = f"\nThe same in every row: {said}.\n" if gone else ""

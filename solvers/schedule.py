@@ -495,7 +495,7 @@ def _certified_completion(cost: np.ndarray, matrix: sps.csr_matrix, row_lo: np.n
     if x is None:
         return None
     value = float(cost @ x)
-    return x if value - lp_bound <= options.mip_rel_gap * max(abs(value), 1e-12) else None
+    return x if value - lp_bound <= gap * max(abs(value), 1e-12) else None
 
 
 def _fixed_where_integral(nn: np.ndarray, x_lp: np.ndarray, also_free: np.ndarray | bool) -> tuple[np.ndarray,
